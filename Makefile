@@ -1,0 +1,38 @@
+# mrplan: every target works from a fresh clone; .venv/ is created on first use.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+SETUP ?= 4
+FAULTS ?=
+SEED ?= 1
+TIME_LIMIT ?= 20
+
+.PHONY: install test run-greenhouse bench paper lint typecheck clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+run-greenhouse: $(STAMP)
+	$(BIN)/mrplan run greenhouse --setup $(SETUP) --seed $(SEED) --time-limit $(TIME_LIMIT) $(if $(FAULTS),--faults $(FAULTS),) --out out/greenhouse/setup-$(SETUP)/plan.json
+
+bench: $(STAMP)
+	$(BIN)/python -m benchmarks.run $(if $(QUICK),--quick,)
+
+paper: $(STAMP)
+	$(BIN)/python -m benchmarks.paper
+
+lint: $(STAMP)
+	$(BIN)/ruff check agents mission transport scenarios tests benchmarks
+	$(BIN)/mypy
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

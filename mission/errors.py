@@ -1,0 +1,29 @@
+"""Errors that reach a user: every problem, each with its place."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Issue:
+    """One problem: where (file, field path, id) and what."""
+
+    where: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.where}: {self.message}" if self.where else self.message
+
+
+class MissionError(ValueError):
+    """A mission that cannot be planned; carries every problem found, not only the first."""
+
+    def __init__(self, issues: list[Issue], source: str = "") -> None:
+        self.issues = list(issues)
+        self.source = source
+        head = f"{source}: " if source else ""
+        n = len(self.issues)
+        lines = [f"{head}{n} problem{'s' if n != 1 else ''} in the mission:"]
+        lines += [f"  - {i}" for i in self.issues]
+        super().__init__("\n".join(lines))
