@@ -111,7 +111,7 @@ def robot_id(robot_type: str, k: int) -> str:
 def load_greenhouse_data() -> dict[str, Any]:
     """The greenhouse description shipped next to this module (never ``../shared``), so that an
     installed mrplan runs without the source tree."""
-    text = resources.files(__package__).joinpath(_DATA_FILE).read_text(encoding="utf-8")
+    text = resources.files(__name__).joinpath(_DATA_FILE).read_text(encoding="utf-8")
     return json.loads(text)
 
 
@@ -341,20 +341,21 @@ def build_mission(
     }
 
 
-def back_of_envelope(mission: Mapping[str, Any]) -> dict[str, Any]:
+def back_of_envelope(mission: Mapping[str, Any],
+                     data: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Work totals and simple lower bounds per branch, from a mission built here, so that a
     reader can judge a plan's makespan and cost at a glance (see README for the reasoning).
 
     Bounds ignore everything that only makes a plan longer or dearer, so every valid plan that
     takes that branch for every plant is at least this long and this dear."""
-    locs = {k: tuple(v) for k, v in mission["locations"].items()}
+    locs = {k: _point(v) for k, v in mission["locations"].items()}
     acts = {a["id"]: a for a in mission["actions"]}
+    types = (load_greenhouse_data() if data is None else data)["robot_types"]
+    speed = {t: float(types[t]["speed_mps"]) for t in ROBOT_TYPES}
+    power = {t: float(types[t]["power_w"]) for t in ROBOT_TYPES}
     count = {t: 0 for t in ROBOT_TYPES}
-    speed: dict[str, float] = {}
-    power: dict[str, float] = {}
     for r in mission["robots"]:
         count[r["type"]] += 1
-        speed[r["type"]], power[r["type"]] = r["speed_mps"], r["power_w"]
 
     def est(aid: str) -> dict[str, float]:
         return next(iter(acts[aid]["by"].values()))
@@ -377,7 +378,7 @@ def back_of_envelope(mission: Mapping[str, Any]) -> dict[str, Any]:
     carry = sum(est(stat_ids[x][i])["duration_s"] for x in plants for i in (0, 4))
     slots = [locs[f"slot_{x}"] for x in plants]
     ws, ugv_start = locs[WORKSPACE], locs[START_LOCATION["ugv"]]
-    ugv_v = speed.get("ugv", 0.5) or 0.5
+    ugv_v = speed["ugv"]
     # each o_X needs the UGV to drive to slot_X from somewhere else (start, workspace or
     # another slot): at least its nearest such point
     empty = sum(nearest(s, ugv_start, [ws, *slots]) for s in slots) / ugv_v
@@ -386,8 +387,8 @@ def back_of_envelope(mission: Mapping[str, Any]) -> dict[str, Any]:
     last = min(est(stat_ids[x][4])["duration_s"] for x in plants)
     n_ugv = max(count["ugv"], 1)
     n_arm = max(count["stationary_manipulator"], 1)
-    ugv_p = power.get("ugv", 0.0)
-    arm_p = power.get("stationary_manipulator", 0.0)
+    ugv_p = power["ugv"]
+    arm_p = power["stationary_manipulator"]
     stationary = {
         "arm_work_s": round(arm_work, 1),
         "ugv_carry_s": round(carry, 1),
@@ -401,10 +402,10 @@ def back_of_envelope(mission: Mapping[str, Any]) -> dict[str, Any]:
     mm_work = sum(est(a)["duration_s"] for x in plants for a in mob_ids[x])
     points = sorted({locs[acts[a]["at"]] for x in plants for a in mob_ids[x]})
     mm_start = locs[START_LOCATION["mobile_manipulator"]]
-    mm_v = speed.get("mobile_manipulator", 0.5) or 0.5
+    mm_v = speed["mobile_manipulator"]
     drive = sum(nearest(q, mm_start, points) for q in points) / mm_v
     n_mm = max(count["mobile_manipulator"], 1)
-    mm_p = power.get("mobile_manipulator", 0.0)
+    mm_p = power["mobile_manipulator"]
     mobile = {
         "mm_work_s": round(mm_work, 1),
         "access_points": len(points),
