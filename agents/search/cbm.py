@@ -1,0 +1,381 @@
+"""The Coalition-Based Metaheuristic agent (Meignan et al. 2009, as the paper uses it).
+
+An agent keeps a population and alternates two states. In *diversification* it picks a
+crossover or mutation by roulette over its weight row W[D]; the offspring becomes the
+current solution and the agent moves to *intensification*, where it applies local
+searches picked by roulette over W[I] until ``intensify_fail`` of them in a row fail to
+improve. That ends a *cycle*: the current solution enters the population (replacing the
+worst by fitness if it is better), and every (state, operator) pair used in the cycle is
+reinforced by sigma1 if the agent's own best improved and by sigma2 if the coalition's
+best did. Operators that cannot apply to the problem are zeroed in W (forbidden moves).
+When its best beats the coalition's, the agent shares elites and its weights; a receiver
+re-evaluates every solution before believing it, and imitates the weights of a better
+agent: W = (1 - rho) W + rho W_other.
+
+Nothing here knows about the network: the distributed robots wrap this class.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mission.check import completes_tree
+from mission.decompose import Decomposition
+from mission.greedy import greedy_insertion, topological_order
+from mission.problem import Problem
+from mission.schedule import OK, Evaluator
+
+from .fitness import Archive, fitness
+from .operators import OPERATORS, Context, Routes, freeze
+
+log = logging.getLogger(__name__)
+
+DIVERSIFICATION, INTENSIFICATION = 0, 1
+STATE_NAMES = ("diversification", "intensification")
+
+
+@dataclass
+class CBMConfig:
+    """Defaults as in the authors' code: population 50, sigma = (0.5, 1.0), rho = 0.3."""
+
+    population: int = 50
+    sigma1: float = 0.5
+    sigma2: float = 1.0
+    rho: float = 0.3
+    intensify_fail: int = 3
+    elite: int = 3
+    archive: int = 50
+    tournament: int = 2
+
+    def __post_init__(self) -> None:
+        if self.population < 2:
+            raise ValueError("population must be >= 2")
+        if not (0.0 <= self.rho <= 1.0):
+            raise ValueError("rho must lie in [0, 1]")
+
+
+@dataclass
+class Message:
+    """What an agent shares: elite genotypes (with claimed objectives) and its weights."""
+
+    sender: str
+    best_score: float
+    elites: list[tuple[Routes, float, float]] = field(default_factory=list)
+    weights: np.ndarray | None = None
+
+
+@dataclass
+class CycleReport:
+    iterations: int
+    improved_own: bool
+    improved_coalition: bool
+    best_score: float
+
+
+class CBMAgent:
+    def __init__(
+        self,
+        name: str,
+        problem: Problem,
+        decomposition: Decomposition,
+        rng: np.random.Generator,
+        config: CBMConfig | None = None,
+        evaluator: Evaluator | None = None,
+        alternative_offset: int = 0,
+    ) -> None:
+        self.name = name
+        self.problem = problem
+        self.decomposition = decomposition
+        self.rng = rng
+        self.config = config or CBMConfig()
+        self.ctx = Context.build(problem, evaluator, decomposition)
+        self.ops = OPERATORS
+        self.allowed = np.zeros((2, len(self.ops)))
+        for j, op in enumerate(self.ops):
+            if not op.applicable(self.ctx):
+                continue
+            row = INTENSIFICATION if op.kind == "intensification" else DIVERSIFICATION
+            self.allowed[row, j] = 1.0
+        self.weights = self._normalise(self.allowed.copy())
+        self.population: list[Routes] = []
+        self.objs: list[tuple[float, float]] = []
+        self._fit: np.ndarray | None = None
+        self.archive = Archive(self.config.archive)
+        self.best: tuple[Routes, float, float] | None = None
+        self.best_score = math.inf
+        self.coalition_best = math.inf
+        self.iterations = 0
+        self.cycles = 0
+        self.outbox: list[Message] = []
+        self.rejected = 0
+        self.accepted = 0
+        self.op_uses = np.zeros((2, len(self.ops)), np.int64)
+        self.op_wins = np.zeros((2, len(self.ops)), np.int64)
+        self._alt_offset = alternative_offset
+        self.initialised = False
+
+    # ------------------------------------------------------------------ set-up
+
+    def _normalise(self, w: np.ndarray) -> np.ndarray:
+        w = np.where(self.allowed > 0, np.maximum(w, 0.0), 0.0)
+        s = w.sum(axis=1, keepdims=True)
+        return np.divide(w, s, out=np.zeros_like(w), where=s > 0)
+
+    def initialise(self, seeds: Sequence[Sequence[Sequence[int]]] = ()) -> None:
+        """Population from greedy insertion of stage 1's alternatives, then randomised orders."""
+        ev = self.ctx.evaluator
+        alts = self.decomposition.alternatives
+        for routes in seeds:
+            self._consider(freeze(routes))
+        k = 0
+        attempts = 0
+        while len(self.population) < self.config.population and attempts < 4 * self.config.population:
+            attempts += 1
+            if not alts:
+                break
+            alt = alts[(self._alt_offset + k) % len(alts)]
+            k += 1
+            if k <= len(alts):
+                order = None  # the plain greedy of each alternative first
+            else:
+                order = self._random_order(alt.actions)
+            routes = greedy_insertion(self.problem, alt.actions, ev, order=order)
+            if routes is not None:
+                self._consider(freeze(routes))
+        self.initialised = True
+        log.debug("%s: population %d, best %.4f", self.name, len(self.population), self.best_score)
+
+    def _random_order(self, actions: Sequence[int]) -> list[int]:
+        """A random topological order: predecessors still come first."""
+        acts = list(actions)
+        perm = [acts[i] for i in self.rng.permutation(len(acts))]
+        rank = {a: i for i, a in enumerate(perm)}
+        order = topological_order(self.problem, acts)
+        # stable re-sort by random rank within the constraints: a randomised Kahn
+        chosen = set(acts)
+        indeg = {a: sum(1 for p in self.problem.preds(a) if int(p) in chosen) for a in acts}
+        ready = sorted((a for a in acts if indeg[a] == 0), key=rank.__getitem__)
+        out: list[int] = []
+        while ready:
+            a = ready.pop(0)
+            out.append(a)
+            for s in self.problem.succs(a):
+                s = int(s)
+                if s in chosen:
+                    indeg[s] -= 1
+                    if indeg[s] == 0:
+                        ready.append(s)
+                        ready.sort(key=rank.__getitem__)
+        return out if len(out) == len(order) else order
+
+    # ------------------------------------------------------------------ population
+
+    def _fitness(self) -> np.ndarray:
+        if self._fit is None:
+            self._fit = fitness(np.array(self.objs).reshape(-1, 2))
+        return self._fit
+
+    def _consider(self, routes: Routes, objs: tuple[float, float] | None = None) -> bool:
+        """Evaluate (unless known) and offer a solution to population, archive and best."""
+        if objs is None:
+            st, mk, c = self.ctx.evaluate(routes)
+            if st != OK:
+                return False
+        else:
+            mk, c = objs
+        self.archive.add(routes, mk, c)
+        s = self.ctx.score(mk, c)
+        improved = s < self.best_score - 1e-12
+        if improved:
+            self.best = (routes, mk, c)
+            self.best_score = s
+        if routes in self.population:
+            return improved
+        if len(self.population) < self.config.population:
+            self.population.append(routes)
+            self.objs.append((mk, c))
+            self._fit = None
+            return improved
+        objs_all = np.array(self.objs + [(mk, c)])
+        fit = fitness(objs_all)
+        worst = int(np.argmax(fit))
+        if worst < len(self.population):
+            self.population[worst] = routes
+            self.objs[worst] = (mk, c)
+            self._fit = None
+        return improved
+
+    def _tournament(self) -> int:
+        fit = self._fitness()
+        cands = self.rng.integers(len(self.population), size=self.config.tournament)
+        return int(min(cands, key=lambda i: fit[i]))
+
+    # ------------------------------------------------------------------ search
+
+    def _roulette(self, state: int) -> int:
+        w = self.weights[state]
+        total = w.sum()
+        if total <= 0:
+            return -1
+        return int(self.rng.choice(len(w), p=w / total))
+
+    def run_cycle(self) -> CycleReport:
+        """One diversification step and the intensification that follows it."""
+        if not self.initialised:
+            self.initialise()
+        if not self.population:
+            return CycleReport(0, False, False, self.best_score)
+        used: list[tuple[int, int]] = []
+        own_before = self.best_score
+        coalition_before = min(self.coalition_best, own_before)
+        it = 0
+        # diversification
+        current: Routes | None = None
+        for _ in range(5):  # a few tries: an operator may have nothing valid to offer
+            j = self._roulette(DIVERSIFICATION)
+            if j < 0:
+                break
+            op = self.ops[j]
+            it += 1
+            used.append((DIVERSIFICATION, j))
+            self.op_uses[DIVERSIFICATION, j] += 1
+            if op.kind == "crossover":
+                if len(self.population) < 2:
+                    continue
+                a, b = self._tournament(), self._tournament()
+                kids = op.fn(self.population[a], self.population[b], self.ctx, self.rng)
+                if kids is None:
+                    continue
+                scored = []
+                for kid in kids:
+                    st, mk, c = self.ctx.evaluate(kid)
+                    if st == OK:
+                        scored.append((self.ctx.score(mk, c), kid, (mk, c)))
+                if not scored:
+                    continue
+                scored.sort(key=lambda x: x[0])
+                for _, kid, objs in scored[1:]:
+                    self._consider(kid, objs)
+                current = scored[0][1]
+            else:
+                base = self.population[self._tournament()]
+                current = op.fn(base, self.ctx, self.rng)
+            if current is not None:
+                break
+        if current is None:
+            current = self.population[self._tournament()]
+        st, mk, c = self.ctx.evaluate(current)
+        cur_score = self.ctx.score(mk, c) if st == OK else math.inf
+        # intensification
+        fails = 0
+        while fails < self.config.intensify_fail:
+            j = self._roulette(INTENSIFICATION)
+            if j < 0:
+                break
+            it += 1
+            used.append((INTENSIFICATION, j))
+            self.op_uses[INTENSIFICATION, j] += 1
+            new = self.ops[j].fn(current, self.ctx, self.rng)
+            if new is None:
+                fails += 1
+                continue
+            st, mk2, c2 = self.ctx.evaluate(new)
+            s2 = self.ctx.score(mk2, c2) if st == OK else math.inf
+            if s2 < cur_score - 1e-12:
+                current, cur_score, mk, c = new, s2, mk2, c2
+                self.op_wins[INTENSIFICATION, j] += 1
+                fails = 0
+            else:
+                fails += 1
+        if math.isfinite(cur_score):
+            self._consider(current, (mk, c))
+        self.iterations += it
+        self.cycles += 1
+        own = self.best_score < own_before - 1e-12
+        coal = self.best_score < coalition_before - 1e-12
+        if own or coal:
+            bonus = self.config.sigma1 * own + self.config.sigma2 * coal
+            w = self.weights.copy()
+            for s, j in set(used):
+                w[s, j] += bonus
+                if s == DIVERSIFICATION:
+                    self.op_wins[s, j] += 1
+            self.weights = self._normalise(w)
+        if coal:
+            self.coalition_best = self.best_score
+            self.outbox.append(self.message())
+        return CycleReport(it, own, coal, self.best_score)
+
+    # ------------------------------------------------------------------ sharing
+
+    def elites(self, n: int | None = None) -> list[tuple[Routes, float, float]]:
+        n = self.config.elite if n is None else n
+        out: list[tuple[Routes, float, float]] = []
+        if self.best is not None:
+            out.append(self.best)
+        fit = self._fitness()
+        for i in np.argsort(fit, kind="stable"):
+            if len(out) >= n:
+                break
+            r = self.population[int(i)]
+            if all(r != e[0] for e in out):
+                out.append((r, *self.objs[int(i)]))
+        return out
+
+    def message(self) -> Message:
+        return Message(self.name, self.best_score, self.elites(), self.weights.copy())
+
+    def valid_genotype(self, routes: Any) -> Routes | None:
+        """A peer's genotype, if it is well-formed and completes the tree; else None."""
+        p = self.problem
+        try:
+            if len(routes) != p.n_robots:
+                return None
+            fr = freeze(routes)
+        except (TypeError, ValueError):
+            return None
+        acts = [a for r in fr for a in r]
+        if any(a < 0 or a >= p.n_actions for a in acts) or len(set(acts)) != len(acts):
+            return None
+        if not completes_tree(p, acts):
+            return None
+        return fr
+
+    def receive(self, msg: Message) -> None:
+        """Take a peer's elites (re-evaluated, never trusted) and imitate better weights."""
+        peer_best = math.inf
+        for item in msg.elites:
+            routes = self.valid_genotype(item[0])
+            if routes is None:
+                self.rejected += 1
+                continue
+            st, mk, c = self.ctx.evaluate(routes)
+            if st != OK:
+                self.rejected += 1
+                continue
+            self.accepted += 1
+            self._consider(routes, (mk, c))
+            peer_best = min(peer_best, self.ctx.score(mk, c))
+        self.coalition_best = min(self.coalition_best, peer_best)
+        w = msg.weights
+        # imitate only an agent whose best, as re-evaluated here, beats ours: its claim is not
+        # believed
+        if w is not None and peer_best < self.best_score + 1e-12:
+            w = np.asarray(w, float)
+            if w.shape == self.weights.shape and np.isfinite(w).all() and (w >= 0).all():
+                self.weights = self._normalise(
+                    (1 - self.config.rho) * self.weights + self.config.rho * self._normalise(w)
+                )
+
+    def weights_table(self) -> dict[str, dict[str, float]]:
+        return {
+            STATE_NAMES[s]: {op.name: round(float(self.weights[s, j]), 4)
+                             for j, op in enumerate(self.ops) if self.allowed[s, j]}
+            for s in (DIVERSIFICATION, INTENSIFICATION)
+        }

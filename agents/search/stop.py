@@ -1,0 +1,72 @@
+"""Stopping criteria as small objects behind one protocol (after PyVRP's ``pyvrp.stop``).
+
+A criterion is called once per search step with the current best score and answers
+whether to stop. Combine them with :class:`AnyOf` (stop when any says so).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol, runtime_checkable
+
+
+@runtime_checkable
+class StoppingCriterion(Protocol):
+    def __call__(self, best_score: float) -> bool: ...
+
+
+class MaxIterations:
+    """Stop after ``n`` operator applications; with a seed this gives the same plan every run."""
+
+    def __init__(self, n: int) -> None:
+        if n < 0:
+            raise ValueError("iterations must be >= 0")
+        self.n = n
+        self.count = 0
+
+    def __call__(self, best_score: float) -> bool:
+        self.count += 1
+        return self.count > self.n
+
+
+class MaxRuntime:
+    """Stop after ``seconds`` of wall time from the first call."""
+
+    def __init__(self, seconds: float) -> None:
+        if seconds < 0:
+            raise ValueError("time limit must be >= 0")
+        self.seconds = seconds
+        self.t0: float | None = None
+
+    def __call__(self, best_score: float) -> bool:
+        now = time.perf_counter()
+        if self.t0 is None:
+            self.t0 = now
+        return now - self.t0 >= self.seconds
+
+
+class NoImprovement:
+    """Stop after ``n`` calls in a row without a better best score."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.best = float("inf")
+        self.since = 0
+
+    def __call__(self, best_score: float) -> bool:
+        if best_score < self.best - 1e-12:
+            self.best = best_score
+            self.since = 0
+        else:
+            self.since += 1
+        return self.since >= self.n
+
+
+class AnyOf:
+    """Stop as soon as one of the criteria says so (each is still called every time)."""
+
+    def __init__(self, *criteria: StoppingCriterion) -> None:
+        self.criteria = criteria
+
+    def __call__(self, best_score: float) -> bool:
+        return any([c(best_score) for c in self.criteria])

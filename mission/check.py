@@ -1,0 +1,42 @@
+"""Checks of a decomposition against the tree, shared by the search and the broker."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from .problem import Problem
+
+
+def completes_tree(problem: Problem, actions: Iterable[int]) -> bool:
+    """Whether the chosen actions complete the root, with none in a branch that does not
+    count (an XOR's other branches, an OR's incomplete ones)."""
+    chosen = set(int(a) for a in actions)
+    return not tree_problems(problem, chosen)
+
+
+def tree_problems(problem: Problem, chosen: set[int]) -> list[str]:
+    """Why a set of actions does not complete the tree (empty when it does)."""
+    nodes = problem.nodes
+    complete = [False] * len(nodes)
+    touched = [False] * len(nodes)
+    out: list[str] = []
+    for node in reversed(nodes):
+        i = node.index
+        if node.is_leaf:
+            complete[i] = touched[i] = node.action in chosen
+            continue
+        assert node.qaf is not None
+        kids = node.children
+        touched[i] = any(touched[c] for c in kids)
+        done = sum(complete[c] for c in kids)
+        half = [nodes[c].id for c in kids if touched[c] and not complete[c]]
+        complete[i] = not half and node.qaf.complete(len(kids), done)
+        if touched[i] and not complete[i]:
+            if half:
+                out.append(f"task {node.id!r}: branches {half} are only partly done")
+            else:
+                out.append(f"task {node.id!r} ({node.qaf.name}): {done} of {len(kids)} "
+                           f"children done")
+    if not complete[problem.root] and not touched[problem.root]:
+        out.append("nothing is chosen")
+    return out
