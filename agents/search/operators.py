@@ -369,8 +369,7 @@ def one_move(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
 
 def two_opt(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """Intensifier: 2-opt (reverse the part between two positions) on one robot's route."""
-    return _local_search(routes, ctx, rng, lambda n: [(i, j) for i, j in _pairs(n) if j > i + 1],
-                         _reverse)
+    return _local_search(routes, ctx, rng, _pairs, _reverse)
 
 
 # --------------------------------------------------------------------------- registry

@@ -1,0 +1,171 @@
+"""The CBM search: fitness, archive, stopping criteria, agent learning, coalition results."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.search.cbm import DIVERSIFICATION, CBMAgent, CBMConfig, Message
+from agents.search.fitness import Archive, densities, fitness, pareto_ranks
+from agents.search.solve import solve
+from agents.search.stop import AnyOf, MaxIterations, MaxRuntime, NoImprovement
+from mission.decompose import decompose
+from mission.greedy import solve_greedy
+from mission.plan import export_mission
+from mission.problem import compile_mission
+from scenarios.greenhouse import build_greenhouse
+from validator import check_plan
+
+
+@pytest.fixture(scope="module")
+def greenhouse():
+    return {s: compile_mission(build_greenhouse(s)) for s in (3, 4, 5)}
+
+
+def test_pareto_rank_counts_dominating_solutions():
+    objs = np.array([[1, 5], [2, 2], [3, 3], [5, 1], [4, 4]])
+    # [3,3] is dominated by [2,2]; [4,4] by [2,2] and [3,3]
+    assert pareto_ranks(objs).tolist() == [0, 0, 1, 0, 2]
+
+
+def test_density_is_not_constant_and_favours_isolated_solutions():
+    objs = np.array([[0.0, 10.0], [0.1, 9.9], [5.0, 5.0], [10.0, 0.0]])
+    d = densities(objs)
+    assert len(set(np.round(d, 9))) > 1
+    assert d[2] < d[0]  # the isolated middle point has the lower (better) density term
+    f = fitness(objs)
+    assert (f < 1).all()  # all non-dominated: density never lifts a solution by a whole rank
+
+
+def test_archive_keeps_only_the_non_dominated():
+    a = Archive(size=10)
+    assert a.add((), 10, 10)
+    assert a.add((), 5, 20)
+    assert not a.add((), 11, 11)
+    assert a.add((), 4, 4)  # dominates both
+    assert a.front() == [(4, 4)]
+    assert a.pick((1.0, 0.0)).makespan == 4
+
+
+def test_archive_bounded_keeps_extremes():
+    a = Archive(size=5)
+    for i in range(20):
+        a.add((), float(i), float(20 - i))
+    assert len(a.entries) == 5
+    mk = [e.makespan for e in a.entries]
+    assert 0.0 in mk and 19.0 in mk
+
+
+def test_stopping_criteria():
+    it = MaxIterations(3)
+    assert [it(0.0) for _ in range(4)] == [False, False, False, True]
+    ni = NoImprovement(2)
+    assert [ni(s) for s in (5, 4, 4, 4)] == [False, False, False, True]
+    rt = MaxRuntime(0.0)
+    assert rt(0.0)
+    any_of = AnyOf(MaxIterations(100), MaxIterations(1))
+    assert [any_of(0.0) for _ in range(2)] == [False, True]
+
+
+def test_same_seed_same_plan(greenhouse):
+    p = greenhouse[4]
+    plans = [solve(p, MaxIterations(400), seed=7, agents=2).plan() for _ in range(2)]
+    for plan in plans:
+        for key in ("wall_s", "stage1_s"):
+            plan["stats"].pop(key)
+    assert json.dumps(plans[0], sort_keys=True) == json.dumps(plans[1], sort_keys=True)
+    other = solve(p, MaxIterations(400), seed=8, agents=2).plan()
+    assert other["schedules"] != plans[0]["schedules"]
+
+
+def _plants_stationary(plan):
+    return sum(1 for k, v in plan["branches"].items() if k.startswith("plant(")
+               and v and v[0].startswith("stationary"))
+
+
+@pytest.mark.parametrize("setup", [3, 4, 5])
+def test_cbm_plans_are_valid_and_beat_greedy(greenhouse, setup):
+    p = greenhouse[setup]
+    cbm = solve(p, MaxIterations(1500), seed=1, agents=3)
+    greedy = solve_greedy(p)
+    plan = cbm.plan()
+    assert check_plan(export_mission(p), plan) == []
+    if setup == 5:
+        assert cbm.makespan < greedy.makespan
+        # the mobile manipulator alone needs 1,260 s of work on all plants, before driving
+        assert cbm.makespan < 1260.0
+        assert 0 < _plants_stationary(plan) < 20  # the arm branch runs in parallel
+    if setup == 3:
+        assert cbm.cost <= greedy.cost + 1e-9
+        assert _plants_stationary(plan) == 20
+    if setup == 4:
+        assert 0 < _plants_stationary(plan) < 20  # balances between the branches
+    assert len(plan["pareto_front"]) >= 1
+
+
+def _agent(p, seed=0):
+    dec = decompose(p)
+    a = CBMAgent("a", p, dec, np.random.default_rng(seed), CBMConfig(population=8))
+    a.initialise()
+    return a
+
+
+def test_agent_learns_weights_only_for_allowed_operators(greenhouse):
+    a = _agent(greenhouse[5])
+    for _ in range(30):
+        a.run_cycle()
+    w = a.weights
+    assert np.allclose(w.sum(axis=1), 1.0)
+    assert (w[a.allowed == 0] == 0).all()
+    names = [op.name for op in a.ops]
+    # one robot per depot in setup 5: the intra-depot swap is forbidden
+    assert a.allowed[DIVERSIFICATION, names.index("intra_depot_swap")] == 0
+
+
+def test_receive_rejects_bad_genotypes_and_lies(greenhouse):
+    p = greenhouse[4]
+    a = _agent(p)
+    b = _agent(p, seed=1)
+    good = b.best
+    assert good is not None
+    routes = [list(r) for r in good[0]]
+    # breaks precedence: the arm's route reversed deadlocks against the UGV's deliveries
+    arm = p.robot_ids.index("arm-1")
+    bad_order = [list(r) for r in routes]
+    bad_order[arm] = bad_order[arm][::-1]
+    missing = [r[:-1] if r else r for r in routes]
+    dup = [list(r) for r in routes]
+    dup[0] = dup[0] + dup[0][:1]
+    wrong_robot = [list(r) for r in routes]
+    wrong_robot[arm], wrong_robot[0] = wrong_robot[0], wrong_robot[arm]
+    before = a.best_score
+    lie = Message("liar", -1e9, [(bad_order, 1.0, 1.0), (missing, 1.0, 1.0), (dup, 1.0, 1.0),
+                                 (wrong_robot, 1.0, 1.0), ("junk", 1.0, 1.0)],
+                  np.full_like(a.weights, 7.0))
+    w_before = a.weights.copy()
+    a.receive(lie)
+    assert a.rejected == 5 and a.accepted == 0
+    assert a.best_score == before
+    assert np.allclose(a.weights, w_before)  # its claimed best score is not believed
+
+
+def test_mimetism_moves_weights_towards_a_better_agent(greenhouse):
+    p = greenhouse[5]
+    a = _agent(p)
+    b = _agent(p, seed=3)
+    # make b clearly better: give it a's best plus a few cycles
+    for _ in range(40):
+        b.run_cycle()
+    if b.best_score >= a.best_score:
+        pytest.skip("b did not get better than a with this seed")
+    target = np.where(a.allowed > 0, 1.0, 0.0)
+    target[DIVERSIFICATION] = 0
+    target[DIVERSIFICATION, 0] = 1.0
+    w0 = a.weights.copy()
+    a.receive(Message("b", b.best_score, b.elites(), target))
+    rho = a.config.rho
+    expected = (1 - rho) * w0 + rho * (target / target.sum(axis=1, keepdims=True))
+    expected = expected / expected.sum(axis=1, keepdims=True)
+    assert np.allclose(a.weights, expected)
