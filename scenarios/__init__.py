@@ -8,7 +8,7 @@ from typing import Any
 from mission.errors import Issue, MissionError
 from mission.io import read_mission_data
 
-SCENARIOS = ("greenhouse",)
+SCENARIOS = ("greenhouse", "jobshop:NAME", "fjsp:NAME", "cmdvrp:NAME[+prec][:closed]")
 
 
 def resolve(mission: str, setup: int | None = None) -> tuple[dict[str, Any], str]:
@@ -27,6 +27,15 @@ def resolve(mission: str, setup: int | None = None) -> tuple[dict[str, Any], str
             return build_greenhouse(n), f"greenhouse(setup {n})"
         except ValueError as exc:
             raise MissionError([Issue("--setup", str(exc))]) from None
+    kind = mission.split(":", 1)[0]
+    if kind in ("jobshop", "fjsp"):
+        from .jobshop import resolve_name as resolve_shop
+
+        return resolve_shop(mission)
+    if kind == "cmdvrp":
+        from .cmdvrp import resolve_name as resolve_vrp
+
+        return resolve_vrp(mission)
     raise MissionError(
         [Issue(mission, f"no such file, and not a scenario ({', '.join(SCENARIOS)})")]
     )

@@ -1,0 +1,296 @@
+"""Cordeau's multi-depot VRP instances (and the authors' precedence file) as mrplan missions.
+
+* each customer becomes an action at its coordinates (location ``c<i>``, action ``c<i>``,
+  ``i`` the instance's 1-based customer label), lasting its service duration;
+* each depot ``k`` (1-based, in file order) is a location ``depot-<k>``, and its ``m``
+  vehicles are robots ``d<k>-v<v>`` of type ``vehicle`` starting there; with
+  ``closed=True`` each must end there too (``end``), otherwise routes are open;
+* speed 1 m/s, so travel time equals euclidean distance; power 1000 W, so the travel
+  cost in kJ equals the distance travelled, and a plan's ``cost_kj`` is the total route
+  length (actions cost nothing);
+* a customer restricted to some depots (its allowed visit combinations) can be done only
+  by those depots' vehicles;
+* the precedence file's ``pred succ`` pairs become precedence constraints (pred finishes
+  before succ starts, possibly on different vehicles).
+
+mrplan has no load capacity (nor route-duration limit) yet: these missions run
+**uncapacitated**; the demands and capacities are kept as extra fields (``demand`` on the
+actions, ``capacity`` and ``max_route_duration`` on the robots) and the mission's
+``notes`` says so. The criteria are total travel only (``cost: 1, makespan: 0``), the
+usual MDVRP objective.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+DATA = Path(__file__).resolve().parent / "data" / "cmdvrp"
+PRECEDENCE_DIR = DATA / "precedence"
+
+#: Best known total route length (capacitated, closed routes, euclidean, not rounded).
+#: Only p01's is given with the data (see data/README.md); the others stay None here.
+BEST_KNOWN: dict[str, float | None] = {
+    "p01": 576.87, "p02": None, "p03": None, "p04": None, "p05": None,
+}
+
+UNCAPACITATED_NOTE = (
+    "mrplan has no load capacity or route-duration limit yet: this C-MDVRP instance runs "
+    "uncapacitated (demands and capacities are kept as the extra fields `demand` and "
+    "`capacity` but not enforced), so its totals are not comparable to the capacitated "
+    "best known values. Speed 1 and power 1000 W make cost_kj equal the distance travelled."
+)
+
+
+@dataclass
+class Customer:
+    id: int
+    x: float
+    y: float
+    service: float
+    demand: float
+    #: 0-based indices of the depots allowed to serve it (all of them if the file allows all)
+    depots: list[int] = field(default_factory=list)
+
+
+@dataclass
+class MDVRPInstance:
+    name: str
+    vehicles_per_depot: int
+    customers: list[Customer]
+    depots: list[tuple[float, float]]
+    #: per depot: (max route duration, 0 = none; vehicle capacity)
+    limits: list[tuple[float, float]]
+
+
+def _nums(line: str, where: str) -> list[float]:
+    try:
+        return [float(t) for t in line.split()]
+    except ValueError:
+        raise ValueError(f"{where}: not all numbers: {line.strip()!r}") from None
+
+
+def _count(v: float, where: str) -> int:
+    if v != int(v) or v < 0:
+        raise ValueError(f"{where}: expected a non-negative integer, got {v:g}")
+    return int(v)
+
+
+def parse_cordeau(text: str, name: str = "cmdvrp") -> MDVRPInstance:
+    """Parse a Cordeau MDVRP file (type 2)."""
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise ValueError(f"{name}: empty file")
+    head = _nums(lines[0], f"{name} line 1")
+    if len(head) < 4:
+        raise ValueError(f"{name} line 1: expected `type m n t`")
+    typ, m, n, t = (_count(v, f"{name} line 1") for v in head[:4])
+    if typ != 2:
+        raise ValueError(f"{name}: problem type {typ}, only type 2 (MDVRP) is supported")
+    if t < 1 or m < 1:
+        raise ValueError(f"{name}: needs at least one depot and one vehicle per depot")
+    need = 1 + t + n + t
+    if len(lines) < need:
+        raise ValueError(f"{name}: expected {need} lines for {n} customers and {t} depots, "
+                         f"found {len(lines)}")
+    limits = []
+    for k in range(t):
+        v = _nums(lines[1 + k], f"{name} line {2 + k}")
+        if len(v) < 2:
+            raise ValueError(f"{name} line {2 + k}: expected `D Q`")
+        limits.append((v[0], v[1]))
+    customers = []
+    seen: set[int] = set()
+    full_mask = (1 << t) - 1
+    for i in range(n):
+        where = f"{name} customer line {i + 1}"
+        v = _nums(lines[1 + t + i], where)
+        if len(v) < 7:
+            raise ValueError(f"{where}: expected `i x y d q f a list`")
+        cid = _count(v[0], where)
+        if cid in seen:
+            raise ValueError(f"{where}: duplicate customer id {cid}")
+        seen.add(cid)
+        freq, n_comb = _count(v[5], where), _count(v[6], where)
+        if freq not in (0, 1):
+            raise ValueError(f"{where}: visit frequency {freq}; only single visits are supported")
+        combos = [_count(c, where) for c in v[7:7 + n_comb]]
+        if len(combos) < n_comb:
+            raise ValueError(f"{where}: {n_comb} visit combinations announced, {len(combos)} given")
+        mask = 0
+        for c in combos:
+            mask |= c
+        mask &= full_mask
+        if n_comb == 0 or mask == 0:
+            mask = full_mask
+        allowed = [k for k in range(t) if mask >> k & 1]
+        if v[3] < 0:
+            raise ValueError(f"{where}: negative service duration")
+        customers.append(Customer(cid, v[1], v[2], v[3], v[4], allowed))
+    depots: list[tuple[float, float]] = []
+    for k in range(t):
+        where = f"{name} depot line {k + 1}"
+        v = _nums(lines[1 + t + n + k], where)
+        if len(v) < 3:
+            raise ValueError(f"{where}: expected `i x y ...`")
+        depots.append((v[1], v[2]))
+    return MDVRPInstance(name, m, customers, depots, limits)
+
+
+def parse_precedence(text: str, name: str = "precedence") -> list[tuple[int, int]]:
+    """``pred succ [offset_start offset_end]`` lines; blank lines are skipped.
+
+    mrplan's precedence has no time lags: a line with a non-zero offset is refused.
+    """
+    pairs = []
+    for i, ln in enumerate(text.splitlines()):
+        if not ln.strip():
+            continue
+        where = f"{name} line {i + 1}"
+        v = _nums(ln, where)
+        if len(v) not in (2, 4):
+            raise ValueError(f"{where}: expected `pred succ [offset_start offset_end]`")
+        if len(v) == 4 and (v[2] != 0 or v[3] != 0):
+            raise ValueError(f"{where}: time offsets are not supported (only 0 0)")
+        pairs.append((_count(v[0], where), _count(v[1], where)))
+    return pairs
+
+
+def _num(v: float) -> float | int:
+    return int(v) if v == int(v) else v
+
+
+def mdvrp_mission(
+    inst: MDVRPInstance,
+    precedence: list[tuple[int, int]] | None = None,
+    closed: bool = True,
+    best: float | None = None,
+) -> dict[str, Any]:
+    locations: dict[str, list[float | int]] = {}
+    robots: list[dict[str, Any]] = []
+    by_depot: list[list[str]] = []
+    for k, (x, y) in enumerate(inst.depots):
+        loc = f"depot-{k + 1}"
+        locations[loc] = [_num(x), _num(y)]
+        ids = []
+        d_max, cap = inst.limits[k]
+        for v in range(inst.vehicles_per_depot):
+            rid = f"d{k + 1}-v{v + 1}"
+            ids.append(rid)
+            r: dict[str, Any] = {"id": rid, "type": "vehicle", "start": loc,
+                                 "speed_mps": 1, "power_w": 1000, "capacity": _num(cap)}
+            if d_max > 0:
+                r["max_route_duration"] = _num(d_max)
+            if closed:
+                r["end"] = loc
+            robots.append(r)
+        by_depot.append(ids)
+    actions = []
+    all_depots = list(range(len(inst.depots)))
+    for c in inst.customers:
+        loc = f"c{c.id}"
+        locations[loc] = [_num(c.x), _num(c.y)]
+        est = {"duration_s": _num(c.service), "cost_kj": 0}
+        if c.depots == all_depots:
+            by = {"vehicle": est}
+        else:
+            by = {rid: dict(est) for k in c.depots for rid in by_depot[k]}
+        actions.append({"id": loc, "at": loc, "by": by, "demand": _num(c.demand)})
+    known = {c.id for c in inst.customers}
+    prec = []
+    for a, b in precedence or []:
+        for x in (a, b):
+            if x not in known:
+                raise ValueError(f"{inst.name}: precedence names customer {x}, not in the instance")
+        prec.append([f"c{a}", f"c{b}"])
+    suffix = ("-prec" if precedence else "") + ("-closed" if closed else "-open")
+    notes = UNCAPACITATED_NOTE + (
+        f" {len(inst.customers)} customers, {len(inst.depots)} depots, "
+        f"{inst.vehicles_per_depot} vehicles per depot, "
+        + ("closed routes (each vehicle ends at its depot)" if closed else "open routes")
+        + (f", {len(prec)} precedence constraints" if prec else "")
+        + "."
+    )
+    mission: dict[str, Any] = {
+        "name": f"cmdvrp-{inst.name}{suffix}",
+        "robots": robots,
+        "locations": locations,
+        "tree": {"id": inst.name, "q": "AND", "children": [{"action": a["id"]} for a in actions]},
+        "actions": actions,
+        "criteria": {"makespan": 0, "cost": 1},
+        "precedence": prec,
+        "notes": notes,
+    }
+    if best is not None:
+        mission["best_known"] = {"cost_kj": best, "capacitated": True, "closed_routes": True}
+    return mission
+
+
+def best_known(name: str | Path) -> float | None:
+    """Best known total distance of the capacitated, closed-route instance; None if unknown."""
+    return BEST_KNOWN.get(Path(str(name)).name.lower())
+
+
+def _path(name_or_path: str | Path, folder: Path) -> Path:
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    cand = folder / str(name_or_path).lower()
+    if cand.is_file():
+        return cand
+    shipped = ", ".join(sorted(q.name for q in folder.iterdir() if q.is_file()))
+    raise ValueError(f"{name_or_path!r}: no such file, and not a shipped instance ({shipped})")
+
+
+def load_cmdvrp(
+    path: str | Path, precedence_path: str | Path | None = None, closed: bool = True
+) -> dict[str, Any]:
+    """The mission of a Cordeau MDVRP file (or a shipped name, ``p01``), uncapacitated."""
+    p = _path(path, DATA)
+    inst = parse_cordeau(p.read_text(), p.name)
+    prec = None
+    if precedence_path is not None:
+        q = Path(precedence_path)
+        if not q.is_file():
+            q = _path(q.name if q.suffix else f"{q.name}.txt", PRECEDENCE_DIR)
+        prec = parse_precedence(q.read_text(), q.name)
+    return mdvrp_mission(inst, prec, closed, best_known(p.name))
+
+
+def shipped_precedence(name: str) -> Path | None:
+    """The shipped precedence file of an instance (only p01 has one)."""
+    q = PRECEDENCE_DIR / f"{name.lower()}.txt"
+    return q if q.is_file() else None
+
+
+def resolve_name(name: str) -> tuple[dict[str, Any], str]:
+    """``cmdvrp:p01``, ``cmdvrp:p01+prec``, ``cmdvrp:p01:closed``, ``cmdvrp:p01+prec:closed``.
+
+    Without ``:closed`` the routes are open (``:open`` says so explicitly); ``+prec`` adds
+    the instance's shipped precedence file (only p01 has one). The instance may also be a
+    file path (``cmdvrp:/path/to/p01:closed``).
+    """
+    from mission.errors import Issue, MissionError
+
+    _, _, rest = name.partition(":")
+    closed = False
+    for tail, value in ((":closed", True), (":open", False)):
+        if rest.endswith(tail):
+            rest, closed = rest[: -len(tail)], value
+            break
+    prec = rest.endswith("+prec")
+    if prec:
+        rest = rest[: -len("+prec")]
+    if not rest:
+        raise MissionError([Issue(name, "expected cmdvrp:NAME[+prec][:closed|:open]")])
+    try:
+        prec_path = None
+        if prec:
+            prec_path = shipped_precedence(Path(rest).name)
+            if prec_path is None:
+                raise ValueError(f"{rest!r} has no precedence file (only p01 has one)")
+        mission = load_cmdvrp(rest, prec_path, closed=closed)
+    except (ValueError, OSError) as exc:
+        raise MissionError([Issue(name, str(exc))]) from None
+    return mission, name
