@@ -32,8 +32,8 @@ def topological_order(problem: Problem, actions: Sequence[int]) -> list[int]:
             if int(p) in chosen:
                 indeg[a] += 1
     cap = problem.capable
-    with np.errstate(invalid="ignore"):
-        mean_d = np.nanmean(np.where(cap, problem.duration, np.nan), axis=1)
+    # mean over the capable robots; 0 for an action nobody can do (no "empty slice" warning)
+    mean_d = np.where(cap, problem.duration, 0.0).sum(axis=1) / np.maximum(cap.sum(axis=1), 1)
     key = {a: (-float(np.nan_to_num(mean_d[a])), a) for a in chosen}
     ready = sorted((a for a in chosen if indeg[a] == 0), key=key.__getitem__)
     out: list[int] = []

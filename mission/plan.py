@@ -90,12 +90,20 @@ def export_mission(problem: Problem) -> dict[str, Any]:
     """The mission expanded: `by` per robot id, every location named, action-level precedence."""
     mf = problem.mission
     names = problem.loc_names
-    used_names: dict[str, str] = {}
+    # the file's own names come first; inline [x, y] points after them get a fresh name
+    n_named = len(mf.locations)
+    taken = set(names[:n_named])
+    out_names: list[str] = []
     for i, n in enumerate(names):
-        used_names[n] = n if not n.startswith("@") else f"loc{i}"
+        if i >= n_named:
+            n = f"loc{i}"
+            while n in taken:
+                n += "_"
+            taken.add(n)
+        out_names.append(n)
 
     def name(i: int) -> str:
-        return used_names[names[i]]
+        return out_names[i]
 
     actions = []
     for k, aid in enumerate(problem.action_ids):
@@ -139,8 +147,8 @@ def export_mission(problem: Problem) -> dict[str, Any]:
     out: dict[str, Any] = {
         "name": mf.name,
         "robots": robots,
-        "locations": {used_names[n]: [float(x), float(y)] for n, (x, y) in
-                      zip(names, problem.loc_xy.tolist())},
+        "locations": {n: [float(x), float(y)] for n, (x, y) in
+                      zip(out_names, problem.loc_xy.tolist())},
         "tree": tree(problem.root),
         "actions": actions,
         "criteria": {"makespan": m, "cost": c, "quality": q},

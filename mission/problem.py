@@ -13,11 +13,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from . import qaf as qaf_registry
 from .errors import Issue, MissionError
 from .io import parse_mission
-from .model import LocRef, MissionFile, TreeNode
+from .model import Criteria, LocRef, MissionFile, TreeNode
 from .qaf import QAF
 
 log = logging.getLogger(__name__)
@@ -361,12 +362,19 @@ def compile_mission(
             log.info("%d actions no robot present can do; their branches are never chosen",
                      len(impossible))
 
-    if ck.issues:
-        raise MissionError(ck.issues, source)
-
+    # ---- criteria, with the caller's override validated like the file's own weights
     crit = mf.criteria
     if criteria_override:
-        crit = crit.model_copy(update={k: float(v) for k, v in criteria_override.items()})
+        merged = {**crit.model_dump(), **{k: float(v) for k, v in criteria_override.items()}}
+        try:
+            crit = Criteria.model_validate(merged)
+        except ValidationError as err:
+            for e in err.errors():
+                loc = ".".join(str(x) for x in e.get("loc", ()))
+                ck.add(f"criteria{'.' + loc if loc else ''} (override)", str(e.get("msg")))
+
+    if ck.issues:
+        raise MissionError(ck.issues, source)
     return Problem(
         mission=mf,
         source=source,
