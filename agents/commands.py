@@ -1,0 +1,150 @@
+"""The distributed commands of ``mrplan``: ``run``, ``broker``, ``robot`` and ``result``.
+
+``agents.cli`` calls :func:`add_commands`; every module that opens a Zenoh session is imported
+only when its command runs (``mrplan plan`` never loads zenoh).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+from .runtime import add_transport_args
+
+
+def _planning_args(p: argparse.ArgumentParser, *, default_time: float | None) -> None:
+    p.add_argument("--seed", type=int, default=1, help="the coalition's seed (robot i gets "
+                   "SeedSequence(seed).spawn(n)[i], as in `mrplan plan`)")
+    p.add_argument("--time-limit", type=float, default=default_time,
+                   help="seconds of planning, from the mission's publication")
+    p.add_argument("--stall", type=float, default=None, metavar="S",
+                   help="also end planning after S seconds without a better coalition best")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="per-agent iteration budget; planning ends when every agent used it")
+    p.add_argument("--mu", type=int, default=10, help="stage 1: alternatives kept per task")
+    p.add_argument("--k", type=int, default=5, help="stage 1: root alternatives handed on")
+    p.add_argument("--robots", default=None, help="plan for these robots only: ugv-1,mm-1")
+    p.add_argument("--faults", default=None, metavar="SPEC",
+                   help="kill:ROBOT@T, stop:ROBOT@T1-T2, drop:P, delay:S, "
+                   "partition:A+B|C@T1-T2, corrupt:P (comma-separated)")
+    p.add_argument("--serve", action="store_true",
+                   help="keep serving the result until interrupted")
+    p.add_argument("--wait-timeout", type=float, default=60.0, metavar="S",
+                   help="how long the broker waits for every robot's token")
+    p.add_argument("--ack-timeout", type=float, default=5.0, metavar="S",
+                   help="how long the broker waits for archives, then for acknowledgements")
+    p.add_argument("--no-pictures", action="store_true", help="do not draw PNGs next to --out")
+
+
+def add_commands(sub: Any) -> None:
+    from .cli import _add_mission_args
+
+    p = sub.add_parser("run", help="broker + one robot process each, on Zenoh",
+                       description="Start the broker and one OS process per robot on Zenoh, "
+                       "show progress, end with the plan.")
+    _add_mission_args(p)
+    _planning_args(p, default_time=10.0)
+    add_transport_args(p, listen_help="the broker's endpoint (default: 127.0.0.1, a free port)",
+                       connect_help="also connect every process to this endpoint (a router)")
+    p.add_argument("--logs", default=None, help="log directory (default out/<mission_id>/logs)")
+    p.set_defaults(func=_run)
+
+    p = sub.add_parser("broker", help="the mission broker (stage 1, end of planning, consensus)")
+    _add_mission_args(p)
+    _planning_args(p, default_time=10.0)
+    add_transport_args(p, listen_help="listen here (default tcp/127.0.0.1:7447)",
+                       connect_help="connect to this endpoint")
+    p.set_defaults(func=_broker)
+
+    p = sub.add_parser("robot", help="one robot's planning process")
+    p.add_argument("robot_id")
+    p.add_argument("--mission-id", required=True, help="the mission to join (greenhouse-4)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="override the broker's seed (robot i gets SeedSequence(seed).spawn(n)[i])")
+    p.add_argument("--serve", action="store_true",
+                   help="after consensus, keep the token and serve my schedule")
+    p.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
+                   help="how long to wait for the mission")
+    add_transport_args(p, listen_help="listen here (default tcp/127.0.0.1:0)",
+                       connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)")
+    p.set_defaults(func=_robot)
+
+    p = sub.add_parser("result", help="read the plan (or the status) of a running broker")
+    p.add_argument("mission_id")
+    p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for a reply")
+    p.add_argument("--wait", type=float, default=None, metavar="S",
+                   help="ask again until the plan is final, at most S seconds (exit 5 if not)")
+    p.add_argument("--status", action="store_true", help="the status object, even when done")
+    p.add_argument("--out", default=None, help="write JSON here instead of standard output")
+    add_transport_args(p, listen_help="listen here (default: nowhere)",
+                       connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)")
+    p.set_defaults(func=_result)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .launcher import cmd_run
+
+    return cmd_run(args)
+
+
+def _broker(args: argparse.Namespace) -> int:
+    from .broker import cmd_broker
+
+    return cmd_broker(args)
+
+
+def _robot(args: argparse.Namespace) -> int:
+    from .robot import cmd_robot
+
+    return cmd_robot(args)
+
+
+def _result(args: argparse.Namespace) -> int:
+    from transport.config import DEFAULT_BROKER_ENDPOINT, settings_from_args
+    from transport.keys import Keys
+
+    from .cli import write_json
+
+    try:
+        keys = Keys(args.mission_id)
+        settings = settings_from_args(args, default_connect=[DEFAULT_BROKER_ENDPOINT])
+    except ValueError as exc:
+        print(f"mrplan result: {exc}", file=sys.stderr)
+        return 2
+    from transport.node import Node
+
+    node = Node(settings, "result-cli", args.mission_id)
+    try:
+        key = keys.status if args.status else keys.result
+        t_end = time.monotonic() + (args.wait or 0.0)
+        # a fresh session may not have heard the broker's declarations yet: ask a few times
+        t_first = time.monotonic() + max(args.timeout, 0.5)
+        obj: Any = None
+        while True:
+            for _, payload in node.get(key, timeout=args.timeout):
+                try:
+                    obj = json.loads(payload)
+                except ValueError:
+                    continue
+                break
+            now = time.monotonic()
+            final = isinstance(obj, dict) and "schedules" in obj
+            if obj is not None and (final or args.status or args.wait is None or now >= t_end):
+                break
+            if obj is None and now >= max(t_first, t_end):
+                print(f"mrplan result: nobody answers {key} (connect: "
+                      f"{', '.join(settings.connect)}); is a broker for {args.mission_id!r} "
+                      "running, with --serve?", file=sys.stderr)
+                return 1
+            time.sleep(0.1)
+        write_json(obj, args.out)
+        if args.wait is not None and not args.status and not ("schedules" in obj):
+            print(f"mrplan result: no plan within {args.wait:g} s (status "
+                  f"{obj.get('status')!r})", file=sys.stderr)
+            return 5
+        return 0
+    finally:
+        node.close()

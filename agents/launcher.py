@@ -1,0 +1,404 @@
+"""``mrplan run MISSION``: the broker and one OS process per robot, on loopback Zenoh.
+
+The launcher checks the mission and ``--faults`` first (bad input: a message, exit 2), picks
+a free port for the broker (unless ``--listen``), starts ``mrplan broker`` and one
+``mrplan robot`` per robot with ``subprocess`` (each in its own session, so that Ctrl-C
+reaches the launcher only and a fault can stop a robot's whole process group; output in
+``out/<mission_id>/logs/<name>.log``), then opens its own Zenoh session to show progress on
+standard error (the broker's status and each agent's best, messages per second). It ends with
+the plan: a summary line, the JSON on standard output or in ``--out``. With ``--serve`` the
+broker keeps answering until the launcher is interrupted. Every child is ended on the way
+out, Ctrl-C included; a child whose launcher died ends itself (``MRPLAN_PARENT_PID``).
+
+Process faults of ``--faults`` (``kill:ROBOT@T``, ``stop:ROBOT@T1-T2``) are applied here,
+counted from the moment the broker reports ``planning``; link faults travel to the robots
+with the mission and are applied in their receive path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from mission.plan import mission_id as make_mission_id
+from transport.config import ZENOH_RUNTIME, SessionSettings
+from transport.faults import FaultPlan, parse_faults
+
+from .broker import load_problem
+from .runtime import terminate_on_sigterm
+
+log = logging.getLogger("mrplan.run")
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def reachable(endpoint: str) -> str:
+    """The endpoint a local process connects to for a listen endpoint (0.0.0.0 -> loopback)."""
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.rpartition(":")
+    if host in ("0.0.0.0", "[::]", "::", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+class Child:
+    def __init__(self, name: str, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
+        self.name = name
+        self.cmd = cmd
+        self.log_path = log_path
+        self.log_file = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 (closed in stop)
+        self.proc = subprocess.Popen(cmd, stdout=self.log_file, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        self.reported = False
+        self.killed = False
+        self.stopped = False
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    def signal(self, sig: int) -> None:
+        try:
+            os.killpg(self.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def stop(self, grace: float) -> None:
+        if self.proc.poll() is None:
+            if self.stopped:
+                self.signal(signal.SIGCONT)
+            self.signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                pass
+        # the group too: anything the child left behind
+        self.signal(signal.SIGKILL)
+        try:
+            self.proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            pass
+        self.log_file.close()
+
+    def tail(self, n: int = 12) -> str:
+        try:
+            lines = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(f"  {self.name}| {line}" for line in lines[-n:])
+
+
+class Launcher:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.problem = load_problem(args)  # MissionError: exit 2 before anything starts
+        self.mid = make_mission_id(self.problem, args.mission_id)
+        self.robots = list(self.problem.robot_ids)
+        self.faults: FaultPlan = parse_faults(args.faults, self.robots)
+        if args.listen:
+            self.listen = list(args.listen)
+        else:
+            self.listen = [f"tcp/127.0.0.1:{free_port()}"]
+        self.broker_eps = [reachable(e) for e in self.listen]
+        self.extra_connect = list(args.connect or [])
+        self.logs = Path(args.logs) if args.logs else Path("out") / self.mid / "logs"
+        self.out = Path(args.out) if args.out else Path("out") / self.mid / "plan.json"
+        self.children: dict[str, Child] = {}
+        self.node: Any = None
+        self.tty = sys.stderr.isatty()
+        self.t_plan: float | None = None
+        self.status: dict[str, Any] = {}
+        self.progress: dict[str, Any] = {}
+        self.applied: set[str] = set()
+        self._last_counts: tuple[float, int, int] | None = None
+        self._rate = (0.0, 0.0)
+
+    # ------------------------------------------------------------------ children
+
+    def _env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env["MRPLAN_PARENT_PID"] = str(os.getpid())
+        env["PYTHONUNBUFFERED"] = "1"
+        env.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+        return env
+
+    def _common(self) -> list[str]:
+        out: list[str] = []
+        if self.args.zenoh_config:
+            out += ["--zenoh-config", self.args.zenoh_config]
+        return out
+
+    def broker_cmd(self) -> list[str]:
+        a = self.args
+        cmd = [sys.executable, "-m", "agents.cli", "broker", a.mission,
+               "--mission-id", self.mid, "--seed", str(a.seed), "--out", str(self.out),
+               "--mu", str(a.mu), "--k", str(a.k), "--wait-timeout", str(a.wait_timeout),
+               "--ack-timeout", str(a.ack_timeout)]
+        if a.setup is not None:
+            cmd += ["--setup", str(a.setup)]
+        if a.criteria:
+            cmd += ["--criteria", a.criteria]
+        if a.time_limit is not None:
+            cmd += ["--time-limit", str(a.time_limit)]
+        if a.stall is not None:
+            cmd += ["--stall", str(a.stall)]
+        if a.iterations is not None:
+            cmd += ["--iterations", str(a.iterations)]
+        if a.robots:
+            cmd += ["--robots", a.robots]
+        if a.faults:
+            cmd += ["--faults", a.faults]
+        if a.serve:
+            cmd += ["--serve"]
+        if a.no_pictures:
+            cmd += ["--no-pictures"]
+        for e in self.listen:
+            cmd += ["--listen", e]
+        for e in self.extra_connect:
+            cmd += ["--connect", e]
+        return cmd + self._common()
+
+    def robot_cmd(self, rid: str) -> list[str]:
+        cmd = [sys.executable, "-m", "agents.cli", "robot", rid, "--mission-id", self.mid,
+               "--wait-timeout", str(max(self.args.wait_timeout, 30.0) + 30.0)]
+        for e in self.broker_eps + self.extra_connect:
+            cmd += ["--connect", e]
+        loopback = all(e.split("/", 1)[-1].startswith("127.") for e in self.listen)
+        cmd += ["--listen", "tcp/127.0.0.1:0" if loopback else "tcp/0.0.0.0:0"]
+        if self.args.serve:
+            cmd += ["--serve"]
+        return cmd + self._common()
+
+    def start(self) -> None:
+        self.logs.mkdir(parents=True, exist_ok=True)
+        env = self._env()
+        self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log", env)
+        for rid in self.robots:
+            self.children[rid] = Child(rid, self.robot_cmd(rid), self.logs / f"{rid}.log", env)
+        (self.logs / "pids.json").write_text(json.dumps(
+            {name: c.pid for name, c in self.children.items()}, indent=1) + "\n")
+        log.info("%s: broker on %s, %d robot processes (%s); logs in %s", self.mid,
+                 ", ".join(self.listen), len(self.robots), ", ".join(self.robots), self.logs)
+
+    def open(self) -> None:
+        # only now: never open a Zenoh session before the children are started
+        from transport.node import Node
+
+        # it listens too: with the greater-zid strategy, a peer that nobody can reach misses
+        # the robots whose zid says that they should make the link
+        settings = SessionSettings(listen=["tcp/127.0.0.1:0"],
+                                   connect=self.broker_eps + self.extra_connect,
+                                   config_file=self.args.zenoh_config)
+        self.node = Node(settings, "launcher", self.mid)
+        self.progress_box = self.node.inbox(self.node.keys.progress("*"), ("progress",),
+                                            size=1024, filtered=False)
+
+    def cleanup(self) -> None:
+        robots = [c for n, c in self.children.items() if n != "broker"]
+        deadline = time.monotonic() + 3.0
+        while any(c.poll() is None for c in robots) and time.monotonic() < deadline \
+                and not self.args.serve:
+            time.sleep(0.05)  # robots leave on their own once the broker says "done"
+        for c in self.children.values():
+            c.stop(grace=3.0)
+        if self.node is not None:
+            self.node.close()
+            self.node = None
+
+    # ------------------------------------------------------------------ watching
+
+    def _get_json(self, key: str, timeout: float = 1.0) -> dict[str, Any] | None:
+        for _, payload in self.node.get(key, timeout=timeout):
+            try:
+                obj = json.loads(payload)
+            except ValueError:
+                continue
+            if isinstance(obj, dict):
+                return obj
+        return None
+
+    def _faults(self, now: float) -> None:
+        if self.t_plan is None or not (self.faults.kills or self.faults.stops):
+            return
+        t = now - self.t_plan
+        for k in self.faults.kills:
+            tag = f"kill:{k.robot}@{k.at}"
+            if tag not in self.applied and t >= k.at:
+                self.applied.add(tag)
+                c = self.children[k.robot]
+                c.killed = True
+                c.signal(signal.SIGKILL)
+                self._say(f"fault: killed {k.robot} at {t:.1f} s")
+        for s in self.faults.stops:
+            tag = f"stop:{s.robot}@{s.start}"
+            c = self.children[s.robot]
+            if tag not in self.applied and t >= s.start:
+                self.applied.add(tag)
+                c.stopped = True
+                c.signal(signal.SIGSTOP)
+                self._say(f"fault: froze {s.robot} at {t:.1f} s")
+            if tag in self.applied and tag + ":end" not in self.applied and t >= s.end:
+                self.applied.add(tag + ":end")
+                c.stopped = False
+                c.signal(signal.SIGCONT)
+                self._say(f"fault: let {s.robot} go on at {t:.1f} s")
+
+    def _say(self, text: str) -> None:
+        if self.tty:
+            sys.stderr.write("\r\033[K")
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+
+    def _line(self, now: float) -> str:
+        st = self.status
+        phase = st.get("status", "starting")
+        t = now - self.t_plan if self.t_plan is not None else 0.0
+        parts = [f"[{t:6.1f} s] {phase:<9}"]
+        best = st.get("best")
+        if best:
+            parts.append(f"best {best['makespan_s']:.1f} s {best['cost_kj']:.2f} kJ")
+        msgs = sum(p.msgs_out for p in self.progress.values())
+        byts = sum(p.bytes_out for p in self.progress.values())
+        if self._last_counts is not None and now - self._last_counts[0] > 0:
+            dt = now - self._last_counts[0]
+            self._rate = ((msgs - self._last_counts[1]) / dt, (byts - self._last_counts[2]) / dt)
+        self._last_counts = (now, msgs, byts)
+        for rid in self.robots:
+            p = self.progress.get(rid)
+            c = self.children.get(rid)
+            if c is not None and c.killed:
+                parts.append(f"{rid} killed")
+            elif c is not None and c.stopped:
+                parts.append(f"{rid} frozen")
+            elif p is None or p.best_makespan is None:
+                parts.append(f"{rid} {p.phase if p else '...'}")
+            else:
+                parts.append(f"{rid} {p.best_makespan:.1f}/{p.best_cost:.2f} {p.iterations}it")
+        parts.append(f"{self._rate[0]:.1f} msg/s {self._rate[1] / 1000:.1f} kB/s")
+        return " | ".join(parts)
+
+    def _show(self, now: float) -> None:
+        line = self._line(now)
+        if self.tty:
+            sys.stderr.write("\r\033[K" + line[: max(os.get_terminal_size(2).columns - 1, 40)])
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+    def watch(self) -> dict[str, Any] | None:
+        """Progress until the broker ends (or, with --serve, until the plan is served)."""
+        broker = self.children["broker"]
+        next_status = next_show = 0.0
+        period = 1.0 if self.tty else 2.0
+        while True:
+            now = time.monotonic()
+            for p in self.progress_box.drain():
+                if p.sender in self.robots:
+                    self.progress[p.sender] = p
+            if now >= next_status:
+                st = self._get_json(self.node.keys.status, timeout=0.5)
+                if st is not None:
+                    self.status = st
+                    if self.t_plan is None and st.get("status") not in (None, "waiting"):
+                        self.t_plan = now - float(st.get("planning_s", 0.0))
+                next_status = now + (0.25 if self.t_plan is None else 0.5)
+            self._faults(now)
+            if now >= next_show:
+                self._show(now)
+                next_show = now + period
+            for name, c in self.children.items():
+                rc = c.poll()
+                if name != "broker" and rc not in (None, 0) and not c.reported and not c.killed:
+                    c.reported = True
+                    self._say(f"{name} exited with status {rc}:\n{c.tail(6)}")
+            if broker.poll() is not None:
+                break
+            if self.args.serve and self.status.get("status") in ("done", "failed"):
+                if self.status["status"] == "done":
+                    plan = self._get_json(self.node.keys.result, timeout=2.0)
+                    if plan is not None and "schedules" in plan:
+                        return plan
+                else:
+                    return None
+            time.sleep(0.05)
+        if self.tty:
+            sys.stderr.write("\n")
+        return None
+
+    # ------------------------------------------------------------------ main
+
+    def run(self) -> int:
+        terminate_on_sigterm()
+        try:
+            self.start()
+            self.open()
+            plan = self.watch()
+            broker = self.children["broker"]
+            rc = broker.poll()
+            if plan is None:
+                if rc not in (0, None):
+                    print(f"mrplan run: the broker ended with status {rc}:\n{broker.tail()}",
+                          file=sys.stderr)
+                    return int(rc)
+                if rc is None:  # --serve, failed
+                    print(f"mrplan run: planning failed: {self.status.get('error')}",
+                          file=sys.stderr)
+                    return 4
+                try:
+                    plan = json.loads(self.out.read_text(encoding="utf-8"))
+                except (OSError, ValueError) as exc:
+                    print(f"mrplan run: the broker wrote no plan ({exc})", file=sys.stderr)
+                    return 1
+            self.report(plan)
+            if self.args.serve:
+                ep = ", ".join(self.broker_eps)
+                self._say(f"serving {self.mid} on {ep}: mrplan result {self.mid} --connect "
+                          f"{self.broker_eps[0]}   (Ctrl-C to stop)")
+                while broker.poll() is None:
+                    time.sleep(0.2)
+            return 0
+        finally:
+            self.cleanup()
+
+    def report(self, plan: dict[str, Any]) -> None:
+        from .cli import summary_line
+
+        stats = plan.get("stats", {})
+        log.info("%s", summary_line(plan))
+        per = stats.get("per_robot", {})
+        rates = ", ".join(
+            f"{r}: {s.get('msgs_out_per_s', 0):.1f} msg/s {s.get('bytes_out_per_s', 0) / 1000:.1f} kB/s"
+            f" ({100 * s.get('messaging_cpu_share', 0):.1f} % CPU on messaging)"
+            for r, s in per.items())
+        log.info("%d agents, %d evaluations, %d messages (%d elites), %.1f kB in %.1f s; %s",
+                 stats.get("agents", 0), stats.get("evaluations", 0),
+                 stats.get("messages_total", 0), stats.get("messages", 0),
+                 stats.get("bytes", 0) / 1000, stats.get("planning_s", 0), rates)
+        cons = stats.get("consensus", {})
+        if cons.get("not_agreed"):
+            log.warning("not agreed: %s", {r: cons["acks"][r] for r in cons["not_agreed"]})
+        if self.args.out:
+            log.info("wrote %s (logs in %s)", self.out, self.logs)
+        else:
+            sys.stdout.write(json.dumps(plan, indent=1) + "\n")
+            sys.stdout.flush()
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    return Launcher(args).run()

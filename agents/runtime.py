@@ -1,0 +1,143 @@
+"""Helpers shared by the distributed processes (broker, robots, launcher).
+
+Nothing here imports zenoh.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from mission.check import completes_tree
+from mission.problem import Problem
+from mission.schedule import OK, Evaluator
+
+log = logging.getLogger(__name__)
+
+BROKER = "broker"
+
+Routes = tuple[tuple[int, ...], ...]
+
+
+def freeze_routes(problem: Problem, routes: Any) -> Routes | None:
+    """A peer's genotype if well-formed (one route per robot, known actions, each once) and
+    completing the task tree; else None. (The broker's version of ``valid_genotype``.)"""
+    try:
+        if len(routes) != problem.n_robots:
+            return None
+        fr = tuple(tuple(int(a) for a in r) for r in routes)
+    except (TypeError, ValueError):
+        return None
+    acts = [a for r in fr for a in r]
+    if any(a < 0 or a >= problem.n_actions for a in acts) or len(set(acts)) != len(acts):
+        return None
+    if not completes_tree(problem, acts):
+        return None
+    return fr
+
+
+def evaluate_claim(problem: Problem, ev: Evaluator, routes: Any) -> tuple[Routes, float, float] | None:
+    """Re-evaluate a claimed genotype: (routes, makespan, cost) or None if it is not a plan."""
+    fr = freeze_routes(problem, routes)
+    if fr is None:
+        return None
+    st, mk, c = ev.evaluate(fr)
+    if st != OK:
+        return None
+    return fr, mk, c
+
+
+def alternatives_ids(problem: Problem, alternatives: Sequence[Any]) -> list[list[str]]:
+    """Stage 1's root alternatives as sorted action ids (what the broker publishes)."""
+    return [sorted(problem.action_ids[a] for a in alt.actions) for alt in alternatives]
+
+
+_WARM = {
+    "name": "warm-up",
+    "robots": [{"id": "r", "type": "t", "start": "a", "speed_mps": 1.0, "power_w": 1.0}],
+    "locations": {"a": [0, 0], "b": [1, 0]},
+    "tree": {"id": "m", "q": "AND", "children": [{"action": "x"}, {"action": "y"}]},
+    "actions": [
+        {"id": "x", "at": "a", "to": "b", "quality": 1, "by": {"t": {"duration_s": 1, "cost_kj": 1}}},
+        {"id": "y", "at": "b", "quality": 1, "by": {"t": {"duration_s": 1, "cost_kj": 1}}},
+    ],
+    "precedence": [["x", "y"]],
+}
+
+
+def warm_up() -> float:
+    """Load (or compile) the schedule kernels on a two-action mission, before the clock runs."""
+    t0 = time.perf_counter()
+    from mission.greedy import greedy_insertion
+    from mission.problem import compile_mission
+
+    p = compile_mission(dict(_WARM), "warm-up")
+    ev = Evaluator(p)
+    ev.evaluate(((0, 1),))
+    greedy_insertion(p, [0, 1], ev)
+    return time.perf_counter() - t0
+
+
+# --------------------------------------------------------------------------- processes
+
+
+class ParentWatch:
+    """Ends a child whose launcher died: ``MRPLAN_PARENT_PID`` names the launcher."""
+
+    def __init__(self) -> None:
+        pid = os.environ.get("MRPLAN_PARENT_PID")
+        self.pid = int(pid) if pid and pid.isdigit() else None
+        self._next = 0.0
+
+    def gone(self) -> bool:
+        if self.pid is None:
+            return False
+        now = time.monotonic()
+        if now < self._next:
+            return False
+        self._next = now + 0.5
+        if os.getppid() != self.pid:
+            return True
+        return False
+
+
+def terminate_on_sigterm() -> None:
+    """SIGTERM (and SIGHUP) raise KeyboardInterrupt in the main thread: clean shutdown."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGHUP, handler)
+
+
+def cpu_times() -> dict[str, float]:
+    """Process CPU (all threads, Zenoh's included) and this (main) thread's CPU, seconds."""
+    return {"process_cpu_s": time.process_time(), "main_thread_cpu_s": time.thread_time()}
+
+
+def thread_count() -> int:
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return threading.active_count()
+
+
+# --------------------------------------------------------------------------- arguments
+
+
+def add_transport_args(p: argparse.ArgumentParser, *, listen_help: str, connect_help: str) -> None:
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help=connect_help + " (repeatable), e.g. tcp/10.0.0.5:7447")
+    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help=listen_help + " (repeatable)")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="a Zenoh config file (JSON5) to start from; --listen/--connect win")

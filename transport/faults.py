@@ -1,0 +1,240 @@
+"""The contract's ``--faults`` grammar, and the link filter in every receive path.
+
+``kill:ROBOT@T``, ``stop:ROBOT@T1-T2``, ``drop:P``, ``delay:S``, ``partition:A+B|C@T1-T2``,
+``corrupt:P``, comma-separated; times are seconds after planning starts. :func:`parse_faults`
+checks a spec and names every bad item. Process faults (kill, stop) are the launcher's
+business; link faults (drop, delay, partition, corrupt) are applied by a :class:`LinkFilter`
+on the receiving side, keyed by the sender id that every message carries in its attachment.
+The filter is seeded and, with no faults, passes everything through untouched.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import random
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+from mission.errors import Issue, MissionError
+
+
+@dataclass(frozen=True)
+class Kill:
+    robot: str
+    at: float
+
+
+@dataclass(frozen=True)
+class Stop:
+    robot: str
+    start: float
+    end: float
+
+
+@dataclass(frozen=True)
+class Partition:
+    groups: tuple[frozenset[str], ...]
+    start: float
+    end: float
+
+    def separates(self, a: str, b: str) -> bool:
+        ga = next((i for i, g in enumerate(self.groups) if a in g), None)
+        gb = next((i for i, g in enumerate(self.groups) if b in g), None)
+        return ga is not None and gb is not None and ga != gb
+
+
+@dataclass
+class FaultPlan:
+    kills: list[Kill] = field(default_factory=list)
+    stops: list[Stop] = field(default_factory=list)
+    partitions: list[Partition] = field(default_factory=list)
+    drop: float = 0.0
+    delay: float = 0.0
+    corrupt: float = 0.0
+    spec: str = ""
+
+    @property
+    def has_link_faults(self) -> bool:
+        return bool(self.partitions) or self.drop > 0 or self.delay > 0 or self.corrupt > 0
+
+    @property
+    def robots(self) -> set[str]:
+        out = {k.robot for k in self.kills} | {s.robot for s in self.stops}
+        for p in self.partitions:
+            for g in p.groups:
+                out |= g
+        return out
+
+    def __bool__(self) -> bool:
+        return bool(self.kills or self.stops or self.has_link_faults)
+
+
+def _num(text: str, what: str, issues: list[Issue], item: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        issues.append(Issue("--faults", f"{item!r}: {what} {text!r} is not a number"))
+        return math.nan
+    if not math.isfinite(x) or x < 0:
+        issues.append(Issue("--faults", f"{item!r}: {what} must be finite and >= 0"))
+        return math.nan
+    return x
+
+
+def _interval(text: str, issues: list[Issue], item: str) -> tuple[float, float]:
+    a, sep, b = text.partition("-")
+    if not sep:
+        issues.append(Issue("--faults", f"{item!r}: expected an interval T1-T2 after '@'"))
+        return math.nan, math.nan
+    t1, t2 = _num(a, "start", issues, item), _num(b, "end", issues, item)
+    if t1 == t1 and t2 == t2 and t2 <= t1:
+        issues.append(Issue("--faults", f"{item!r}: the interval ends before it starts"))
+    return t1, t2
+
+
+def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> FaultPlan:
+    """Parse a ``--faults`` spec; with ``robots``, every robot named must be one of them."""
+    plan = FaultPlan(spec=spec or "")
+    if not spec or not spec.strip():
+        return plan
+    issues: list[Issue] = []
+    for raw in spec.split(","):
+        item = raw.strip()
+        kind, sep, rest = item.partition(":")
+        if not item:
+            issues.append(Issue("--faults", "empty item (two commas in a row?)"))
+            continue
+        if not sep or not rest:
+            issues.append(Issue("--faults", f"{item!r}: expected KIND:ARGS (kill:ROBOT@T, "
+                                "stop:ROBOT@T1-T2, drop:P, delay:S, partition:A+B|C@T1-T2, "
+                                "corrupt:P)"))
+            continue
+        if kind == "kill":
+            robot, at_sep, t = rest.partition("@")
+            if not at_sep or not robot:
+                issues.append(Issue("--faults", f"{item!r}: expected kill:ROBOT@T"))
+                continue
+            plan.kills.append(Kill(robot, _num(t, "time", issues, item)))
+        elif kind == "stop":
+            robot, at_sep, t = rest.partition("@")
+            if not at_sep or not robot:
+                issues.append(Issue("--faults", f"{item!r}: expected stop:ROBOT@T1-T2"))
+                continue
+            plan.stops.append(Stop(robot, *_interval(t, issues, item)))
+        elif kind in ("drop", "corrupt"):
+            p = _num(rest, "fraction", issues, item)
+            if p == p and p > 1:
+                issues.append(Issue("--faults", f"{item!r}: a fraction lies in [0, 1]"))
+            setattr(plan, kind, p)
+        elif kind == "delay":
+            plan.delay = _num(rest, "delay", issues, item)
+        elif kind == "partition":
+            groups_text, at_sep, t = rest.partition("@")
+            if not at_sep:
+                issues.append(Issue("--faults", f"{item!r}: expected partition:A+B|C@T1-T2"))
+                continue
+            groups = tuple(frozenset(x for x in g.split("+") if x) for g in groups_text.split("|"))
+            if len(groups) < 2 or any(not g for g in groups):
+                issues.append(Issue("--faults", f"{item!r}: a partition needs two or more "
+                                    "non-empty groups separated by '|'"))
+                continue
+            seen: set[str] = set()
+            for g in groups:
+                if seen & g:
+                    issues.append(Issue("--faults", f"{item!r}: {sorted(seen & g)} in two groups"))
+                seen |= g
+            plan.partitions.append(Partition(groups, *_interval(t, issues, item)))
+        else:
+            issues.append(Issue("--faults", f"{item!r}: unknown fault kind {kind!r} (kill, "
+                                "stop, drop, delay, partition, corrupt)"))
+    if robots is not None:
+        known = set(robots)
+        for r in sorted(plan.robots - known):
+            issues.append(Issue("--faults", f"{r!r} is not a robot of the mission "
+                                f"({', '.join(sorted(known))})"))
+    if issues:
+        raise MissionError(issues)
+    return plan
+
+
+class LinkFilter:
+    """Applies the link faults of a plan to what one process receives.
+
+    ``process(sender, payload)`` returns the (sender, payload) pairs to deliver now: the
+    message itself (maybe garbled), nothing (dropped, partitioned or delayed), plus any
+    delayed message whose time has come. Times count from :meth:`start` (planning start);
+    before it, nothing is filtered.
+    """
+
+    def __init__(self, me: str, plan: FaultPlan | None = None, seed: int = 0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.me = me
+        self.plan = plan or FaultPlan()
+        self.rng = random.Random(seed)
+        self.clock = clock
+        self.t0: float | None = None
+        self._held: list[tuple[float, int, str, bytes]] = []
+        self._n = itertools.count()
+        self.dropped = 0
+        self.delayed = 0
+        self.corrupted = 0
+        self.partitioned = 0
+
+    @property
+    def active(self) -> bool:
+        return self.plan.has_link_faults
+
+    def start(self, t0: float | None = None) -> None:
+        self.t0 = self.clock() if t0 is None else t0
+
+    def elapsed(self) -> float | None:
+        return None if self.t0 is None else self.clock() - self.t0
+
+    def process(self, sender: str, payload: bytes) -> list[tuple[str, bytes]]:
+        if not self.active:
+            return [(sender, payload)]
+        now = self.elapsed()
+        out = self.due()
+        if now is None or sender == self.me:
+            out.append((sender, payload))
+            return out
+        p = self.plan
+        if any(pt.start <= now < pt.end and pt.separates(self.me, sender) for pt in p.partitions):
+            self.partitioned += 1
+            return out
+        if p.drop > 0 and self.rng.random() < p.drop:
+            self.dropped += 1
+            return out
+        if p.corrupt > 0 and self.rng.random() < p.corrupt:
+            payload = self._garble(payload)
+            self.corrupted += 1
+        if p.delay > 0:
+            heapq.heappush(self._held, (self.clock() + p.delay, next(self._n), sender, payload))
+            self.delayed += 1
+            return out
+        out.append((sender, payload))
+        return out
+
+    def due(self) -> list[tuple[str, bytes]]:
+        out: list[tuple[str, bytes]] = []
+        now = self.clock()
+        while self._held and self._held[0][0] <= now:
+            _, _, s, pl = heapq.heappop(self._held)
+            out.append((s, pl))
+        return out
+
+    def _garble(self, payload: bytes) -> bytes:
+        if not payload:
+            return payload
+        b = bytearray(payload)
+        for _ in range(max(1, len(b) // 64)):
+            i = self.rng.randrange(len(b))
+            b[i] ^= 1 << self.rng.randrange(8)
+        return bytes(b)
+
+    def stats(self) -> dict[str, int]:
+        return {"dropped": self.dropped, "delayed": self.delayed, "corrupted": self.corrupted,
+                "partitioned": self.partitioned}

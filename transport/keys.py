@@ -1,0 +1,113 @@
+"""The Zenoh key space of one mission: every key lives under ``mrplan/<mission_id>/``.
+
+Contract keys: ``robots/<robot_id>`` (a liveliness token per robot process) and ``result``
+(the broker's queryable: the plan, or a status object before consensus). The others are
+the runtime's own:
+
+======================== ========== ==================================================
+key                      who puts   what
+======================== ========== ==================================================
+``broker``               broker     liveliness token of the broker
+``mission``              broker     the mission, stage 1's alternatives (put + queryable)
+``status``               broker     the status object, always (queryable, JSON)
+``control``              broker     "stop": planning is over, send your archive
+``proposal``             broker     the final plan proposed for consensus
+``elites/<robot_id>``    robot      elite genotypes and weight matrix (mimetism)
+``progress/<robot_id>``  robot      best makespan/cost, counters, at most a few Hz
+``final/<robot_id>``     robot      the robot's archive and stats, after "stop"
+``acks/<robot_id>``      robot      acknowledgement of its own schedule in the proposal
+``schedules/<robot_id>`` robot      its own schedule (queryable, with ``--serve``)
+======================== ========== ==================================================
+
+Nothing here imports zenoh: these are strings.
+"""
+
+from __future__ import annotations
+
+ROOT = "mrplan"
+_FORBIDDEN = set("*$?#/")
+
+
+def check_chunk(text: str, what: str = "id") -> str:
+    """A single key chunk: non-empty, no ``/ * $ ? #``, not starting with ``@``."""
+    if not isinstance(text, str) or not text:
+        raise ValueError(f"{what} must be a non-empty string")
+    bad = sorted(_FORBIDDEN.intersection(text))
+    if bad:
+        raise ValueError(f"{what} {text!r} may not contain {' '.join(bad)}")
+    if text.startswith("@"):
+        raise ValueError(f"{what} {text!r} may not start with '@'")
+    if any(c.isspace() for c in text):
+        raise ValueError(f"{what} {text!r} may not contain white space")
+    return text
+
+
+class Keys:
+    """Key builders for one mission id (validated once)."""
+
+    def __init__(self, mission_id: str) -> None:
+        self.mission_id = check_chunk(mission_id, "mission id")
+        self.prefix = f"{ROOT}/{mission_id}"
+
+    def _k(self, *parts: str) -> str:
+        return "/".join((self.prefix, *parts))
+
+    # contract
+    def robot(self, robot_id: str) -> str:
+        return self._k("robots", check_chunk(robot_id, "robot id"))
+
+    @property
+    def robots(self) -> str:
+        return self._k("robots", "*")
+
+    @property
+    def result(self) -> str:
+        return self._k("result")
+
+    # broker
+    @property
+    def broker(self) -> str:
+        return self._k("broker")
+
+    @property
+    def mission(self) -> str:
+        return self._k("mission")
+
+    @property
+    def status(self) -> str:
+        return self._k("status")
+
+    @property
+    def control(self) -> str:
+        return self._k("control")
+
+    @property
+    def proposal(self) -> str:
+        return self._k("proposal")
+
+    # robots
+    def elites(self, robot_id: str = "*") -> str:
+        return self._k("elites", robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    def progress(self, robot_id: str = "*") -> str:
+        return self._k("progress", robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    def final(self, robot_id: str = "*") -> str:
+        return self._k("final", robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    def ack(self, robot_id: str = "*") -> str:
+        return self._k("acks", robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    def schedule(self, robot_id: str = "*") -> str:
+        return self._k("schedules", robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    @property
+    def everything(self) -> str:
+        return self._k("**")
+
+    def last_chunk(self, key: str) -> str:
+        """The robot id at the end of ``.../robots/<id>`` and the like."""
+        return str(key).rsplit("/", 1)[-1]
+
+    def owns(self, key: str) -> bool:
+        return str(key).startswith(self.prefix + "/")

@@ -1,0 +1,269 @@
+"""One process's Zenoh session for one mission: publish, drain, liveliness, queryables.
+
+The search loop never gets callbacks: subscribers put samples into a
+``zenoh.handlers.RingChannel`` and the loop drains it with ``try_recv()`` between search
+cycles (:meth:`Inbox.drain`). Draining passes every payload through the link filter (a
+pass-through unless faults are set) and the codec (size limit, garbage, other missions:
+counted and dropped). The time spent in these calls is added to :attr:`Node.busy_s`, so
+that a process can report the share of its time that goes to messaging.
+
+Only the broker's queryables use callbacks: the broker does no search, and a queryable
+must answer while the broker is busy.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+from pydantic import BaseModel
+
+from .config import SessionSettings, make_config
+from .faults import LinkFilter
+from .keys import Keys
+from .messages import MAX_BYTES, Codec
+
+log = logging.getLogger(__name__)
+
+
+class Traffic:
+    """Message and byte counters of one process (payload bytes, without Zenoh's framing)."""
+
+    def __init__(self) -> None:
+        self.msgs_out = 0
+        self.bytes_out = 0
+        self.msgs_in = 0
+        self.bytes_in = 0
+        self.by_kind_out: dict[str, int] = {}
+        self.by_kind_in: dict[str, int] = {}
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"msgs_out": self.msgs_out, "bytes_out": self.bytes_out,
+                "msgs_in": self.msgs_in, "bytes_in": self.bytes_in,
+                "out_by_kind": dict(self.by_kind_out), "in_by_kind": dict(self.by_kind_in)}
+
+
+class Inbox:
+    """A subscriber drained between search steps; yields decoded, checked messages."""
+
+    def __init__(self, node: Node, key: str, kinds: tuple[str, ...], size: int,
+                 remote_only: bool = True, filtered: bool = True) -> None:
+        self.node = node
+        self.key = key
+        self.kinds = kinds
+        self.filtered = filtered
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self.sub = node.session.declare_subscriber(key, zenoh.handlers.RingChannel(size),
+                                                   allowed_origin=origin)
+
+    def drain(self, limit: int = 1000) -> list[Any]:
+        t0 = time.perf_counter()
+        node = self.node
+        out: list[Any] = []
+        raw: list[tuple[str, bytes]] = []
+        for _ in range(limit):
+            s = self.sub.try_recv()
+            if s is None:
+                break
+            payload = s.payload.to_bytes()
+            att = s.attachment
+            sender = (att.to_bytes().decode("utf-8", "replace") if att is not None
+                      else str(s.key_expr).rsplit("/", 1)[-1])
+            node.traffic.msgs_in += 1
+            node.traffic.bytes_in += len(payload)
+            if self.filtered:
+                raw.extend(node.link_filter.process(sender, payload))
+            else:
+                raw.append((sender, payload))
+        if self.filtered and node.link_filter.active:
+            raw.extend(node.link_filter.due())
+        for _sender, payload in raw:
+            msg = node.codec.decode(payload, self.kinds)
+            if msg is not None:
+                node.traffic.by_kind_in[msg.kind] = node.traffic.by_kind_in.get(msg.kind, 0) + 1
+                out.append(msg)
+        node.busy_s += time.perf_counter() - t0
+        return out
+
+    def close(self) -> None:
+        try:
+            self.sub.undeclare()
+        except Exception:
+            pass
+
+
+class LivelinessWatch:
+    """Liveliness tokens under a key expression, existing ones included (history)."""
+
+    def __init__(self, node: Node, keyexpr: str, size: int = 256) -> None:
+        self.node = node
+        self.sub = node.session.liveliness().declare_subscriber(
+            keyexpr, zenoh.handlers.RingChannel(size), history=True)
+
+    def drain(self) -> list[tuple[str, bool]]:
+        """(key, alive) changes since the last call, in order."""
+        t0 = time.perf_counter()
+        out: list[tuple[str, bool]] = []
+        while True:
+            s = self.sub.try_recv()
+            if s is None:
+                break
+            out.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT))
+        self.node.busy_s += time.perf_counter() - t0
+        return out
+
+    def close(self) -> None:
+        try:
+            self.sub.undeclare()
+        except Exception:
+            pass
+
+
+class Node:
+    """A Zenoh session for process ``me`` in mission ``mission_id``."""
+
+    def __init__(self, settings: SessionSettings, me: str, mission_id: str,
+                 link_filter: LinkFilter | None = None, max_bytes: int = MAX_BYTES) -> None:
+        self.me = me
+        self.keys = Keys(mission_id)
+        self.mission_id = mission_id
+        self.codec = Codec(mission_id, max_bytes)
+        self.link_filter = link_filter or LinkFilter(me)
+        self.traffic = Traffic()
+        self.busy_s = 0.0
+        self.seq = 0
+        self._attachment = me.encode()
+        self._publishers: dict[tuple[str, bool], Any] = {}
+        self._tokens: dict[str, Any] = {}
+        self._closeables: list[Any] = []
+        self._lock = threading.Lock()
+        self.config = make_config(settings)
+        self.session = zenoh.open(self.config)
+
+    @property
+    def zid(self) -> str:
+        return str(self.session.zid())
+
+    # ------------------------------------------------------------------ publishing
+
+    def _publisher(self, key: str, block: bool) -> Any:
+        pub = self._publishers.get((key, block))
+        if pub is None:
+            cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+            pub = self.session.declare_publisher(key, congestion_control=cc)
+            self._publishers[(key, block)] = pub
+        return pub
+
+    def next_seq(self) -> int:
+        with self._lock:
+            self.seq += 1
+            return self.seq
+
+    def encode(self, msg: BaseModel) -> bytes:
+        return self.codec.encode(msg)
+
+    def publish(self, key: str, msg: BaseModel, block: bool = False) -> int:
+        """Encode and put ``msg`` (its sender and mission id are the caller's job)."""
+        t0 = time.perf_counter()
+        payload = self.codec.encode(msg)
+        self._publisher(key, block).put(payload, attachment=self._attachment)
+        self.traffic.msgs_out += 1
+        self.traffic.bytes_out += len(payload)
+        kind = getattr(msg, "kind", "?")
+        self.traffic.by_kind_out[kind] = self.traffic.by_kind_out.get(kind, 0) + 1
+        self.busy_s += time.perf_counter() - t0
+        return len(payload)
+
+    # ------------------------------------------------------------------ receiving
+
+    def inbox(self, key: str, kinds: tuple[str, ...], size: int = 256,
+              remote_only: bool = True, filtered: bool = True) -> Inbox:
+        box = Inbox(self, key, kinds, size, remote_only, filtered)
+        self._closeables.append(box)
+        return box
+
+    def watch(self, keyexpr: str, size: int = 256) -> LivelinessWatch:
+        w = LivelinessWatch(self, keyexpr, size)
+        self._closeables.append(w)
+        return w
+
+    def get(self, key: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:
+        """(key, payload) of every reply; empty at once when nobody serves ``key``."""
+        t0 = time.perf_counter()
+        out: list[tuple[str, bytes]] = []
+        try:
+            for reply in self.session.get(key, timeout=timeout):
+                if reply.ok is not None:
+                    out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        finally:
+            self.busy_s += time.perf_counter() - t0
+        return out
+
+    def get_message(self, key: str, kinds: tuple[str, ...], timeout: float = 1.0) -> Any:
+        """The first reply to ``key`` that decodes to one of ``kinds``, or None."""
+        for _, payload in self.get(key, timeout):
+            msg = self.codec.decode(payload, kinds)
+            if msg is not None:
+                return msg
+        return None
+
+    # ------------------------------------------------------------------ declaring
+
+    def token(self, key: str) -> Any:
+        """Declare a liveliness token and keep it (an unreferenced token is undeclared)."""
+        tok = self.session.liveliness().declare_token(key)
+        self._tokens[key] = tok
+        return tok
+
+    def drop_token(self, key: str) -> None:
+        tok = self._tokens.pop(key, None)
+        if tok is not None:
+            try:
+                tok.undeclare()
+            except Exception:
+                pass
+
+    def queryable(self, key: str, answer: Callable[[], bytes | None]) -> Any:
+        """Serve ``key``: ``answer()`` gives the payload (None: no reply). Replies go on the
+        concrete key, never on the query's expression."""
+
+        def on_query(query: Any) -> None:
+            try:
+                payload = answer()
+                if payload is not None:
+                    query.reply(key, payload)
+            except Exception as exc:  # never let a callback die silently
+                log.warning("queryable %s: %s", key, exc)
+
+        q = self.session.declare_queryable(key, on_query, complete=True)
+        self._closeables.append(q)
+        return q
+
+    def close(self) -> None:
+        for c in reversed(self._closeables):
+            try:
+                c.close() if hasattr(c, "close") else c.undeclare()
+            except Exception:
+                pass
+        self._closeables.clear()
+        for key in list(self._tokens):
+            self.drop_token(key)
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
+        self._publishers.clear()
+        try:
+            self.session.close()
+        except Exception:
+            pass
+
+
+def json_bytes(obj: Any) -> bytes:
+    return json.dumps(obj, indent=1).encode()
