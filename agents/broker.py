@@ -30,7 +30,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from mission.decompose import Decomposition, decompose
 from mission.plan import mission_id as make_mission_id
@@ -51,7 +51,14 @@ from transport.messages import (
     mission_digest,
 )
 
-from .runtime import BROKER, ParentWatch, alternatives_ids, evaluate_claim, terminate_on_sigterm, warm_up
+from .runtime import (
+    BROKER,
+    ParentWatch,
+    alternatives_ids,
+    evaluate_claim,
+    terminate_on_sigterm,
+    warm_up,
+)
 from .search.fitness import Archive
 from .search.solve import _matching_alternative
 
@@ -131,6 +138,8 @@ class Broker:
             st["missing"] = [r for r in self.robots if r not in self.present]
         if self.ignored_robots:
             st["ignored"] = sorted(self.ignored_robots)
+        if self.node is not None and self.node.codec.stats.total_dropped:
+            st["dropped"] = dict(self.node.codec.stats.dropped)
         if self.acks:
             st["acks"] = {r: a.ok for r, a in self.acks.items()}
         if self.error:
@@ -322,7 +331,7 @@ class Broker:
                 return "every agent is done"
             self._tick()
 
-    def _control(self, command: str, robots: list[str] | None, reason: str = "") -> None:
+    def _control(self, command: Literal["stop", "done"], robots: list[str] | None, reason: str = "") -> None:
         self.node.publish(self.node.keys.control,
                           ControlMsg(sender=BROKER, mission_id=self.mid, seq=self.node.next_seq(),
                                      command=command, robots=robots, reason=reason), block=True)
@@ -442,7 +451,7 @@ class Broker:
                 per[r] = {"final": False}
             if r in self.lost:
                 per[r]["lost"] = True
-        for r, s in per.items():
+        for s in per.values():
             w = s.get("search_wall_s") or plan_wall or 1e-9
             if "msgs_out" in s:
                 s.setdefault("msgs_out_per_s", round(s["msgs_out"] / w, 3))

@@ -141,7 +141,7 @@ def _result(args: argparse.Namespace) -> int:
                 return 1
             time.sleep(0.1)
         write_json(obj, args.out)
-        if args.wait is not None and not args.status and not ("schedules" in obj):
+        if args.wait is not None and not args.status and "schedules" not in obj:
             print(f"mrplan result: no plan within {args.wait:g} s (status "
                   f"{obj.get('status')!r})", file=sys.stderr)
             return 5

@@ -50,7 +50,15 @@ from transport.messages import (
     mission_digest,
 )
 
-from .runtime import BROKER, ParentWatch, alternatives_ids, cpu_times, terminate_on_sigterm, thread_count, warm_up
+from .runtime import (
+    BROKER,
+    ParentWatch,
+    alternatives_ids,
+    cpu_times,
+    terminate_on_sigterm,
+    thread_count,
+    warm_up,
+)
 from .search.cbm import CBMAgent, CBMConfig, Message
 
 log = logging.getLogger("mrplan.robot")
@@ -338,7 +346,7 @@ class Robot:
             return False, (f"objectives differ: here {sched.makespan:.6f} s / "
                            f"{sched.cost:.6f} kJ, proposed {p.makespan:.6f} / {p.cost:.6f}")
         r = agent.problem.robot_ids.index(self.rid)
-        mine = [{"action": agent.problem.action_ids[e.action], "start_s": e.start,
+        mine: list[dict[str, Any]] = [{"action": agent.problem.action_ids[e.action], "start_s": e.start,
                  "finish_s": e.finish} for e in sched.entries(r)]
         theirs = p.schedules.get(self.rid)
         if theirs is None:

@@ -32,7 +32,7 @@ MAX_BYTES = 4 * 1024 * 1024
 class _Msg(BaseModel):
     model_config = ConfigDict(extra="ignore", allow_inf_nan=True)
 
-    v: Literal[1] = VERSION
+    v: Literal[1] = 1
     sender: str = Field(min_length=1, max_length=200)
     mission_id: str = Field(min_length=1, max_length=200)
     seq: int = 0

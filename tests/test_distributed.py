@@ -1,0 +1,251 @@
+"""The distributed runtime end to end: OS processes on loopback Zenoh, explicit endpoints.
+
+Every child runs in its own session and its process group is killed in the fixture's
+finalizer, whatever happens. Readiness is awaited on liveliness tokens and results with
+deadlines, never with fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from validator import check_plan
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Procs:
+    """Children started in new sessions; everything they started is killed at teardown."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.procs: list[subprocess.Popen[str]] = []
+        self.pid_files: list[Path] = []
+
+    def start(self, name: str, *args: str) -> subprocess.Popen[str]:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
+        p = subprocess.Popen([sys.executable, "-m", "agents.cli", *args], cwd=ROOT, env=env,
+                             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             start_new_session=True, text=True)
+        log.close()
+        self.procs.append(p)
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.tmp / f"{name}.log").read_text(errors="replace")
+
+    def kill_all(self) -> None:
+        pids = [p.pid for p in self.procs]
+        for f in self.pid_files:
+            try:
+                pids += list(json.loads(f.read_text()).values())
+            except (OSError, ValueError):
+                pass
+        for pid in pids:
+            for sig in (signal.SIGCONT, signal.SIGKILL):
+                try:
+                    os.killpg(pid, sig)
+                except (ProcessLookupError, PermissionError):
+                    pass
+        for p in self.procs:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+
+
+@pytest.fixture
+def procs(tmp_path: Path) -> Iterator[Procs]:
+    ps = Procs(tmp_path)
+    try:
+        yield ps
+    finally:
+        ps.kill_all()
+
+
+@pytest.fixture
+def session(procs: Procs) -> Iterator[Callable[[str], Any]]:
+    """A Zenoh session of the test itself, opened after the children it watches started."""
+    opened: list[Any] = []
+
+    def open_(connect: str) -> Any:
+        from transport.config import SessionSettings
+        from transport.node import Node
+
+        node = Node(SessionSettings(listen=["tcp/127.0.0.1:0"], connect=[connect]), "test",
+                    "test")
+        opened.append(node)
+        return node
+
+    yield open_
+    for n in opened:
+        n.close()
+
+
+def until(fn: Callable[[], Any], timeout: float, what: str, procs: Procs | None = None) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = fn()
+        if got:
+            return got
+        time.sleep(0.05)
+    logs = ""
+    if procs is not None:
+        logs = "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}"
+                         for f in sorted(procs.tmp.rglob("*.log")))
+    raise AssertionError(f"timed out waiting for {what}\n{logs}")
+
+
+def tokens(node: Any, keyexpr: str) -> set[str]:
+    out: set[str] = set()
+    for reply in node.session.liveliness().get(keyexpr, timeout=1.0):
+        if reply.ok is not None:
+            out.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+    return out
+
+
+def get_json(node: Any, key: str) -> dict[str, Any] | None:
+    for _, payload in node.get(key, timeout=2.0):
+        return json.loads(payload)
+    return None
+
+
+def greenhouse_export(setup: int = 4) -> dict[str, Any]:
+    from mission.plan import export_mission
+    from mission.problem import compile_mission
+    from scenarios import resolve
+
+    data, source = resolve("greenhouse", setup)
+    return export_mission(compile_mission(data, source))
+
+
+def test_run_broker_and_three_robots_plan_over_zenoh(procs: Procs, session, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    logs = tmp_path / "logs"
+    out = tmp_path / "out" / "plan.json"
+    procs.pid_files.append(logs / "pids.json")
+    run = procs.start("run", "run", "greenhouse", "--setup", "4", "--seed", "3",
+                      "--time-limit", "6", "--listen", ep, "--serve", "--no-pictures",
+                      "--out", str(out), "--logs", str(logs))
+    node = session(ep)
+    # readiness: the three robots' liveliness tokens, then the plan on the result key
+    robots = until(lambda: tokens(node, "mrplan/greenhouse-4/robots/*") == {"ugv-1", "mm-1", "arm-1"},
+                   60, "the robots' liveliness tokens", procs)
+    assert robots
+    status = until(lambda: get_json(node, "mrplan/greenhouse-4/status"), 30, "a status", procs)
+    assert status["status"] in ("waiting", "planning", "consensus", "done")
+    plan = until(lambda: (lambda p: p if p and "schedules" in p else None)(
+        get_json(node, "mrplan/greenhouse-4/result")), 90, "the plan on the result key", procs)
+    assert run.poll() is None  # --serve: still up
+
+    assert check_plan(greenhouse_export(4), plan) == []
+    assert plan["mission_id"] == "greenhouse-4" and plan["seed"] == 3
+    st = plan["stats"]
+    assert st["agents"] == 3 and st["evaluations"] > 0 and st["wall_s"] > 0
+    assert st["messages"] >= 1 and st["bytes"] > 0
+    assert st["consensus"]["acks"] == {"ugv-1": "ok", "mm-1": "ok", "arm-1": "ok"}
+    assert st["merge"]["archives_from"] == ["ugv-1", "mm-1", "arm-1"]
+    for rid in ("ugv-1", "mm-1", "arm-1"):
+        r = st["per_robot"][rid]
+        assert r["msgs_out_per_s"] > 0 and r["bytes_out_per_s"] > 0
+        assert r["iterations"] > 0 and 0 <= r["messaging_cpu_share"] < 1
+    # the same plan from `mrplan result`, a separate process
+    res = subprocess.run([sys.executable, "-m", "agents.cli", "result", "greenhouse-4",
+                          "--connect", ep], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["makespan_s"] == plan["makespan_s"]
+    assert json.loads(out.read_text())["cost_kj"] == plan["cost_kj"]
+    # Ctrl-C ends the launcher and every child
+    children = json.loads((logs / "pids.json").read_text())
+    os.kill(run.pid, signal.SIGINT)
+    assert run.wait(timeout=30) == 130
+    for name, pid in children.items():
+        until(lambda pid=pid: not _alive(pid), 15, f"{name} to exit")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (exited, not reaped by a dead parent yet) counts as gone
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_robots_of_another_mission_are_ignored(procs: Procs, session) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    procs.start("broker", "broker", "greenhouse", "--setup", "4", "--mission-id", "gh-a",
+                "--listen", ep, "--wait-timeout", "4", "--serve", "--no-pictures")
+    # a robot of the same name for another mission, and a stranger claiming this mission
+    procs.start("other", "robot", "ugv-1", "--mission-id", "gh-b", "--connect", ep,
+                "--wait-timeout", "60")
+    procs.start("stranger", "robot", "intruder", "--mission-id", "gh-a", "--connect", ep,
+                "--wait-timeout", "60")
+    node = session(ep)
+    until(lambda: tokens(node, "mrplan/gh-b/robots/*") == {"ugv-1"}, 60, "gh-b's robot", procs)
+    until(lambda: tokens(node, "mrplan/gh-a/robots/*") == {"intruder"}, 60, "the stranger", procs)
+    # a message of mission gh-b on gh-a's keys is dropped and counted by the broker
+    from transport.messages import Codec, ProgressMsg
+
+    stray = Codec("gh-b").encode(ProgressMsg(sender="ugv-1", mission_id="gh-b", phase="searching"))
+
+    def dropped() -> bool:
+        node.session.put("mrplan/gh-a/progress/ugv-1", stray)
+        st = get_json(node, "mrplan/gh-a/status")
+        return bool(st and st.get("dropped", {}).get("other_mission"))
+
+    until(dropped, 30, "the broker to drop gh-b's message", procs)
+    st = until(lambda: (lambda s: s if s and s["status"] == "failed" else None)(
+        get_json(node, "mrplan/gh-a/status")), 60, "the broker to give up", procs)
+    assert st["missing"] == ["ugv-1", "mm-1", "arm-1"]
+    assert st["ignored"] == ["intruder"]
+    assert st["robots"] == {"ugv-1": "missing", "mm-1": "missing", "arm-1": "missing"}
+    res = get_json(node, "mrplan/gh-a/result")
+    assert res is not None and res["status"] == "failed" and "schedules" not in res
+    assert "did not show up" in procs.log("broker") and "ugv-1, mm-1, arm-1" in procs.log("broker")
+    # gh-b's robot never joined gh-a: it is still waiting for its own mission
+    assert tokens(node, "mrplan/gh-b/robots/*") == {"ugv-1"}
+
+
+def test_result_command_says_when_nobody_answers() -> None:
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    res = subprocess.run([sys.executable, "-m", "agents.cli", "result", "nobody-1",
+                          "--connect", ep, "--timeout", "0.5"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 1
+    assert "nobody answers mrplan/nobody-1/result" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_run_rejects_bad_input_before_starting(tmp_path: Path) -> None:
+    for args, words in ((["--faults", "explode:mm-1@3"], "unknown fault kind"),
+                        (["--faults", "kill:robot-9@3"], "not a robot of the mission"),
+                        (["--setup", "9"], "--setup")):
+        res = subprocess.run([sys.executable, "-m", "agents.cli", "run", "greenhouse", *args,
+                              "--logs", str(tmp_path / "logs")], cwd=ROOT, capture_output=True,
+                             text=True, timeout=60)
+        assert res.returncode == 2, (args, res.stderr)
+        assert words in res.stderr and "Traceback" not in res.stderr
+        assert not (tmp_path / "logs").exists()
