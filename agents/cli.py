@@ -38,9 +38,7 @@ def parse_criteria(text: str | None) -> dict[str, float] | None:
         out[key] = w
     if problems:
         raise MissionError(problems)
-    if out and sum(out.values()) <= 0:
-        raise MissionError([Issue("--criteria", "the weights are all zero")])
-    return out
+    return out  # merged with the file's weights and checked by compile_mission
 
 
 def load_problem(args: argparse.Namespace):  # type: ignore[no-untyped-def]

@@ -23,32 +23,89 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def topological_order(problem: Problem, actions: Sequence[int]) -> list[int]:
-    """Kahn's order over the chosen actions; ties go to the longest mean duration first."""
+def _mean_duration(problem: Problem) -> np.ndarray:
+    cap = problem.capable
+    # mean over the capable robots; 0 for an action nobody can do (no "empty slice" warning)
+    return np.where(cap, problem.duration, 0.0).sum(axis=1) / np.maximum(cap.sum(axis=1), 1)
+
+
+def topological_order(
+    problem: Problem, actions: Sequence[int], rng: np.random.Generator | None = None
+) -> list[int]:
+    """Kahn's order over the chosen actions; ties go to the longest mean duration first
+    (or at random with ``rng``: a random topological order).
+
+    With location capacities the order also keeps few claims open: an action that helps
+    release a claim already placed (an ancestor of its release) goes before anything else,
+    and new claims go last. Partial plans built in this order rarely fill a location with
+    claims whose releases are not placed yet (the greenhouse's workspace: a group's plants
+    are all delivered, worked on and taken back before the next group comes in).
+    """
     chosen = set(int(a) for a in actions)
     indeg = {a: 0 for a in chosen}
     for a in chosen:
         for p in problem.preds(a):
             if int(p) in chosen:
                 indeg[a] += 1
-    cap = problem.capable
-    # mean over the capable robots; 0 for an action nobody can do (no "empty slice" warning)
-    mean_d = np.where(cap, problem.duration, 0.0).sum(axis=1) / np.maximum(cap.sum(axis=1), 1)
-    key = {a: (-float(np.nan_to_num(mean_d[a])), a) for a in chosen}
-    ready = sorted((a for a in chosen if indeg[a] == 0), key=key.__getitem__)
+    mean_d = _mean_duration(problem)
+    if rng is not None:
+        mean_d = rng.random(problem.n_actions)
+    resources = problem.has_resources
+    claims = np.diff(problem.claim_ptr) > 0 if resources else None
+    needed: set[int] = set()
+
+    def key(a: int) -> tuple[int, float, int]:
+        cls = 1
+        if claims is not None:
+            cls = 0 if a in needed else (2 if claims[a] else 1)
+        return (cls, -float(mean_d[a]), a)
+
+    ready = [a for a in chosen if indeg[a] == 0]
     out: list[int] = []
     while ready:
+        ready.sort(key=key)
         a = ready.pop(0)
         out.append(a)
+        if claims is not None and claims[a]:
+            needed |= _release_ancestors(problem, a, chosen)
         for s in problem.succs(a):
             s = int(s)
             if s in chosen:
                 indeg[s] -= 1
                 if indeg[s] == 0:
                     ready.append(s)
-                    ready.sort(key=key.__getitem__)
     if len(out) != len(chosen):
         raise ValueError("precedence among the chosen actions has a cycle")
+    return out
+
+
+def _release_ancestors(problem: Problem, claim: int, chosen: set[int]) -> set[int]:
+    """The chosen actions that must happen before some action releasing what ``claim`` takes
+    (the releases themselves included)."""
+    locs = set(problem.claim_res[problem.claim_ptr[claim] : problem.claim_ptr[claim + 1]].tolist())
+    # descendants of the claim that release one of its locations
+    seen = {claim}
+    stack = [claim]
+    releases = []
+    while stack:
+        v = stack.pop()
+        for s in problem.succs(v):
+            s = int(s)
+            if s in chosen and s not in seen:
+                seen.add(s)
+                stack.append(s)
+                rel = problem.release_res[problem.release_ptr[s] : problem.release_ptr[s + 1]]
+                if locs.intersection(rel.tolist()):
+                    releases.append(s)
+    out = set(releases)
+    stack = list(releases)
+    while stack:
+        v = stack.pop()
+        for p in problem.preds(v):
+            p = int(p)
+            if p in chosen and p not in out:
+                out.add(p)
+                stack.append(p)
     return out
 
 

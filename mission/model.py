@@ -32,6 +32,22 @@ class Estimate(_Model):
     quality: FiniteNonNeg | None = None
 
 
+class Place(_Model):
+    """A named location with a capacity: at most ``capacity`` units held there at once
+    (the greenhouse workspace's four holders)."""
+
+    xy: Point
+    capacity: Annotated[int, Field(ge=0)] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _bare_point(cls, value: Any) -> Any:
+        # `ws: [2, 0]` is a place without a capacity
+        if isinstance(value, (list, tuple)):
+            return {"xy": value}
+        return value
+
+
 class Robot(_Model):
     id: str = Field(min_length=1)
     type: str = Field(min_length=1)
@@ -39,6 +55,8 @@ class Robot(_Model):
     end: LocRef | None = None
     speed_mps: FiniteNonNeg = 0.0
     power_w: FiniteNonNeg = 0.0
+    #: the most load the robot carries at once (sum of its actions' `load` so far)
+    payload: FiniteNonNeg | None = None
 
 
 class Action(_Model):
@@ -48,6 +66,12 @@ class Action(_Model):
     quality: FiniteNonNeg = 1.0
     #: robot type or robot id -> estimates; a robot id entry wins over its type's.
     by: dict[str, Estimate] = Field(default_factory=dict)
+    #: units of a location's capacity taken when the action starts (a plant put in a holder)
+    claim: dict[str, Annotated[int, Field(ge=0)]] = Field(default_factory=dict)
+    #: units of a location's capacity given back when the action finishes
+    release: dict[str, Annotated[int, Field(ge=0)]] = Field(default_factory=dict)
+    #: load the robot picks up (positive) or drops (negative) with this action
+    load: Annotated[float, Field(allow_inf_nan=False)] = 0.0
 
     @property
     def dest(self) -> LocRef:
@@ -125,7 +149,7 @@ class Travel(_Model):
 class MissionFile(_Model):
     name: str = Field(min_length=1)
     robots: list[Robot]
-    locations: dict[str, Point] = Field(default_factory=dict)
+    locations: dict[str, Place] = Field(default_factory=dict)
     tree: TreeNode
     actions: list[Action]
     criteria: Criteria = Field(default_factory=Criteria)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from .decompose import Alternative
 from .problem import Problem
 from .schedule import Schedule
@@ -81,6 +83,17 @@ def plan_dict(
         "pareto_front": [{"makespan_s": m, "cost_kj": c} for m, c in sorted(front)],
         "stats": dict(stats or {}),
     }
+    if problem.has_resources or (problem.payload.size and np.isfinite(problem.payload).any()):
+        plan["resources"] = {
+            "peak_occupancy": {n: int(v) for n, v in zip(problem.res_names,
+                                                          schedule.peak_occupancy.tolist())},
+            "capacity": {n: int(c) for n, c in zip(problem.res_names, problem.res_cap.tolist())},
+            "peak_load": {rid: float(v) for rid, v in zip(problem.robot_ids,
+                                                          schedule.peak_load.tolist())},
+            "payload": {rid: float(v) for rid, v in zip(problem.robot_ids,
+                                                        problem.payload.tolist())
+                        if np.isfinite(v)},
+        }
     if alternative is not None:
         plan["stage1"] = alternative.describe(problem)
     return plan
@@ -122,6 +135,15 @@ def export_mission(problem: Problem) -> dict[str, Any]:
             entry["to"] = name(int(problem.to[k]))
         entry["quality"] = a.quality
         entry["by"] = by
+        for field_name, ptr, res, amt in (
+            ("claim", problem.claim_ptr, problem.claim_res, problem.claim_amt),
+            ("release", problem.release_ptr, problem.release_res, problem.release_amt),
+        ):
+            items = {problem.res_names[int(res[e])]: int(amt[e]) for e in range(ptr[k], ptr[k + 1])}
+            if items:
+                entry[field_name] = items
+        if problem.load.size and problem.load[k] != 0:
+            entry["load"] = float(problem.load[k])
         actions.append(entry)
 
     def tree(i: int) -> dict[str, Any]:
@@ -137,6 +159,8 @@ def export_mission(problem: Problem) -> dict[str, Any]:
                  "speed_mps": rob.speed_mps, "power_w": rob.power_w}
         if problem.end[r] >= 0:
             entry["end"] = name(int(problem.end[r]))
+        if rob.payload is not None:
+            entry["payload"] = rob.payload
         robots.append(entry)
     prec = [
         [problem.action_ids[a], problem.action_ids[int(b)]]
@@ -147,7 +171,7 @@ def export_mission(problem: Problem) -> dict[str, Any]:
     out: dict[str, Any] = {
         "name": mf.name,
         "robots": robots,
-        "locations": {n: [float(x), float(y)] for n, (x, y) in
+        "locations": {n: _place(n, x, y, problem) for n, (x, y) in
                       zip(out_names, problem.loc_xy.tolist())},
         "tree": tree(problem.root),
         "actions": actions,
@@ -163,3 +187,9 @@ def export_mission(problem: Problem) -> dict[str, Any]:
         }, "symmetric": False}
     return out
 
+
+def _place(name: str, x: float, y: float, problem: Problem) -> Any:
+    if name in problem.res_names:
+        cap = int(problem.res_cap[problem.res_names.index(name)])
+        return {"xy": [float(x), float(y)], "capacity": cap}
+    return [float(x), float(y)]

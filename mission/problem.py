@@ -81,6 +81,23 @@ class Problem:
     node_index: dict[str, int] = field(default_factory=dict)
     #: for each action, the leaf node holding it
     leaf_of: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    #: locations with a capacity, and their capacities
+    res_names: list[str] = field(default_factory=list)
+    res_cap: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    #: CSR per action: capacity units taken at its start / given back at its finish
+    claim_ptr: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int32))
+    claim_res: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    claim_amt: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    release_ptr: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int32))
+    release_res: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    release_amt: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    #: load picked up (+) or dropped (-) per action; payload per robot (inf: no limit)
+    load: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    payload: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def has_resources(self) -> bool:
+        return self.res_cap.size > 0
 
     @property
     def n_actions(self) -> int:
@@ -150,10 +167,17 @@ def compile_mission(
     loc_names: list[str] = []
     loc_xy: list[tuple[float, float]] = []
     loc_index: dict[str, int] = {}
-    for name, xy in mf.locations.items():
+    res_names: list[str] = []
+    res_cap: list[int] = []
+    for name, place in mf.locations.items():
+        xy = place.xy
         loc_index[name] = len(loc_names)
         loc_names.append(name)
         loc_xy.append((float(xy[0]), float(xy[1])))
+        if place.capacity is not None:
+            res_names.append(name)
+            res_cap.append(int(place.capacity))
+    res_index = {n: i for i, n in enumerate(res_names)}
     inline: dict[tuple[float, float], int] = {}
 
     def resolve(ref: LocRef, where: str) -> int:
@@ -250,6 +274,40 @@ def compile_mission(
                     f"robot {r.id!r} has speed 0 but the action moves it to "
                     f"{loc_names[to[k]] if to[k] >= 0 else '?'}",
                 )
+
+    # ---- resources: location capacities claimed and released, robot payload
+    claims: list[list[tuple[int, int]]] = [[] for _ in range(n_a)]
+    releases: list[list[tuple[int, int]]] = [[] for _ in range(n_a)]
+    load = np.zeros(n_a)
+    placed_r: set[str] = set()
+    for i, a in enumerate(mf.actions):
+        if a.id in placed_r:
+            continue
+        placed_r.add(a.id)
+        k = action_index[a.id]
+        load[k] = a.load
+        for field_name, amounts, out in (("claim", a.claim, claims), ("release", a.release,
+                                                                      releases)):
+            for loc, amt in amounts.items():
+                where = f"actions[{i}]({a.id}).{field_name}.{loc}"
+                if loc not in loc_index:
+                    ck.add(where, f"unknown location {loc!r}")
+                elif loc not in res_index:
+                    ck.add(where, f"location {loc!r} has no capacity")
+                elif amt > res_cap[res_index[loc]]:
+                    ck.add(where, f"claims {amt} but {loc!r} holds at most "
+                                  f"{res_cap[res_index[loc]]}")
+                elif amt > 0:
+                    out[k].append((res_index[loc], int(amt)))
+    payload = np.array([math.inf if r.payload is None else r.payload for r in mf.robots])
+    for k in range(n_a):
+        if load[k] > 0:
+            able = [j for j in range(n_r) if not np.isnan(duration[k, j])]
+            if able and all(load[k] > payload[j] + _EPS for j in able):
+                ck.add(f"actions({action_ids[k]}).load",
+                       f"load {load[k]:g} exceeds the payload of every robot able to do it")
+    claim_ptr, claim_res, claim_amt = _csr_weighted(claims)
+    release_ptr, release_res, release_amt = _csr_weighted(releases)
 
     capable = ~np.isnan(duration)
 
@@ -406,6 +464,16 @@ def compile_mission(
         robot_index={r: i for i, r in enumerate(robot_ids)},
         node_index=node_index,
         leaf_of=leaf_of,
+        res_names=res_names,
+        res_cap=np.array(res_cap, np.int32),
+        claim_ptr=claim_ptr,
+        claim_res=claim_res,
+        claim_amt=claim_amt,
+        release_ptr=release_ptr,
+        release_res=release_res,
+        release_amt=release_amt,
+        load=load,
+        payload=payload,
     )
 
 
@@ -448,6 +516,14 @@ def _csr(n: int, edges: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     counts = np.bincount(e[:, 0], minlength=n)
     ptr[1:] = np.cumsum(counts)
     return ptr, e[:, 1].copy()
+
+
+def _csr_weighted(rows: list[list[tuple[int, int]]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ptr = np.zeros(len(rows) + 1, np.int32)
+    ptr[1:] = np.cumsum([len(r) for r in rows])
+    idx = np.array([x for r in rows for x, _ in r], np.int32)
+    amt = np.array([y for r in rows for _, y in r], np.int32)
+    return ptr, idx, amt
 
 
 def _report_cycles(

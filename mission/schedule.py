@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -27,12 +27,16 @@ DEADLOCK = 1
 INCAPABLE = 2
 UNREACHABLE = 3
 DUPLICATE = 4
+RESOURCE_DEADLOCK = 5
+OVERLOAD = 6
 STATUS_TEXT = {
     OK: "ok",
     DEADLOCK: "deadlock: robot orders and precedence form a cycle",
     INCAPABLE: "an action is on a robot that cannot do it",
     UNREACHABLE: "a robot with speed 0 would have to move",
     DUPLICATE: "an action is scheduled twice",
+    RESOURCE_DEADLOCK: "deadlock: actions wait for location capacity that is never released",
+    OVERLOAD: "a robot would carry more than its payload (or less than nothing)",
 }
 
 
@@ -54,22 +58,109 @@ def _travel(r, i, j, loc_xy, dist, speed):  # type: ignore[no-untyped-def]
     return math.inf
 
 
+@njit(cache=True, inline="always")
+def _hpush(ht, hv, size, t, v):  # type: ignore[no-untyped-def]
+    """Push (t, v) on a binary min-heap kept in ht/hv; ties by v, so the order is fixed."""
+    i = size
+    ht[i] = t
+    hv[i] = v
+    while i > 0:
+        parent = (i - 1) >> 1
+        if ht[parent] < ht[i] or (ht[parent] == ht[i] and hv[parent] <= hv[i]):
+            break
+        ht[parent], ht[i] = ht[i], ht[parent]
+        hv[parent], hv[i] = hv[i], hv[parent]
+        i = parent
+    return size + 1
+
+
+@njit(cache=True, inline="always")
+def _hpop(ht, hv, size):  # type: ignore[no-untyped-def]
+    t = ht[0]
+    v = hv[0]
+    size -= 1
+    ht[0] = ht[size]
+    hv[0] = hv[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        c = left
+        right = left + 1
+        if right < size and (ht[right] < ht[left] or (ht[right] == ht[left] and hv[right] < hv[left])):
+            c = right
+        if ht[i] < ht[c] or (ht[i] == ht[c] and hv[i] <= hv[c]):
+            break
+        ht[c], ht[i] = ht[i], ht[c]
+        hv[c], hv[i] = hv[i], hv[c]
+        i = c
+    return t, v, size
+
+
+@njit(cache=True, inline="always")
+def _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc, pred_ptr,  # type: ignore[no-untyped-def]
+              pred_idx, mark, robot_of, pos_of, out_finish, out_travel):
+    """Earliest start of a ready action: robot free + travel, and every chosen pred done."""
+    r = robot_of[a]
+    k = pos_of[a]
+    if k > route_ptr[r]:
+        prev = route_act[k - 1]
+        free = out_finish[prev]
+        loc = to[prev]
+    else:
+        free = 0.0
+        loc = start_loc[r]
+    tr = _travel(r, loc, at[a], loc_xy, dist, speed)
+    out_travel[a] = tr
+    t = free + tr
+    for e in range(pred_ptr[a], pred_ptr[a + 1]):
+        p = pred_idx[e]
+        if mark[p] != 0 and out_finish[p] > t:
+            t = out_finish[p]
+    return t
+
+
 @njit(cache=True)
-def schedule_kernel(  # type: ignore[no-untyped-def]
-    route_ptr, route_act, dur, cost, at, to, loc_xy, dist, speed, power, start_loc, end_loc,
-    pred_ptr, pred_idx, succ_ptr, succ_idx,
-    mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
-):
+def schedule_kernel(route_ptr, route_act, P, S):  # type: ignore[no-untyped-def]
     """Semi-active schedule of the routes; returns (status, makespan, total cost).
 
-    ``mark`` must be all zero on entry and is all zero again on return. Results for action a
-    are in ``out_*[a]``.
+    ``P`` holds the problem's arrays, ``S`` the scratch and output buffers (see
+    :class:`Evaluator`). ``mark`` must be all zero on entry and is all zero again on return.
+    Results for action a are in ``out_*[a]``. Problems without location capacities take the
+    plain (faster) path.
     """
+    if P[14].shape[0] == 0:
+        return _schedule_plain(
+            route_ptr, route_act, P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
+            P[10], P[11], P[12], P[13], P[21], P[22], S[0], S[1], S[2], S[3], S[4], S[5], S[6],
+            S[7], S[8], S[15],
+        )
+    return _schedule(
+        route_ptr, route_act, P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
+        P[10], P[11], P[12], P[13], P[14], P[15], P[16], P[17], P[18], P[19], P[20], P[21],
+        P[22], S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10], S[11], S[12],
+        S[13], S[14], S[15], S[16],
+    )
+
+
+@njit(cache=True)
+def _schedule_plain(  # type: ignore[no-untyped-def]
+    route_ptr, route_act, dur, cost, at, to, loc_xy, dist, speed, power, start_loc, end_loc,
+    pred_ptr, pred_idx, succ_ptr, succ_idx, load, payload,
+    mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
+    load_peak,
+):
+    """The schedule without location capacities: actions in a topological order (Kahn) of
+    route order plus precedence; each starts when its robot is free and has travelled and
+    its chosen predecessors are done."""
     n_r = route_ptr.shape[0] - 1
     n = route_ptr[n_r]
     status = 0
     # mark chosen actions, remember robot and position
     for r in range(n_r):
+        carried = 0.0
+        most = 0.0
         for k in range(route_ptr[r], route_ptr[r + 1]):
             a = route_act[k]
             if mark[a] != 0:
@@ -79,6 +170,11 @@ def schedule_kernel(  # type: ignore[no-untyped-def]
             pos_of[a] = k
             if math.isnan(dur[a, r]):
                 status = 2
+            carried += load[a]
+            most = max(most, carried)
+            if carried > payload[r] + 1e-9 or carried < -1e-9:
+                status = 6
+        load_peak[r] = most
     if status != 0:
         for k in range(n):
             mark[route_act[k]] = 0
@@ -168,8 +264,190 @@ def schedule_kernel(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _ancestors(x, pred_ptr, pred_idx, chosen, seen, stack, forward):  # type: ignore[no-untyped-def]
-    """Mark in ``seen`` (value 1) the chosen actions reachable from x against (or with) edges."""
+def _schedule(  # type: ignore[no-untyped-def]
+    route_ptr, route_act, dur, cost, at, to, loc_xy, dist, speed, power, start_loc, end_loc,
+    pred_ptr, pred_idx, succ_ptr, succ_idx, res_cap, claim_ptr, claim_res, claim_amt,
+    release_ptr, release_res, release_amt, load, payload,
+    mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
+    heap_t, heap_v, rel_t, rel_v, occ, peak, load_peak, blocked,
+):
+    """Semi-active schedule of the routes; returns (status, makespan, total cost).
+
+    ``P`` holds the problem's arrays, ``S`` the scratch and output buffers (see
+    :class:`Evaluator`). ``mark`` must be all zero on entry and is all zero again on return.
+    Results for action a are in ``out_*[a]``.
+
+    Without location capacities, actions are placed in a topological order (Kahn) of route
+    order plus precedence. With capacities, ready actions are placed in order of their
+    earliest start (an event-driven list schedule): an action that would overfill a location
+    waits for the next release there; if nothing is left to release, it is blocked, and
+    when everything left is blocked the order deadlocks on the resource.
+    """
+    n_r = route_ptr.shape[0] - 1
+    n = route_ptr[n_r]
+    status = 0
+    # mark chosen actions, remember robot and position, check payload along each route
+    for r in range(n_r):
+        carried = 0.0
+        most = 0.0
+        for k in range(route_ptr[r], route_ptr[r + 1]):
+            a = route_act[k]
+            if mark[a] != 0:
+                status = 4
+            mark[a] = 1
+            robot_of[a] = r
+            pos_of[a] = k
+            if math.isnan(dur[a, r]):
+                status = 2
+            carried += load[a]
+            if carried > most:
+                most = carried
+            if carried > payload[r] + 1e-9 or carried < -1e-9:
+                status = 6
+        load_peak[r] = most
+    if status != 0:
+        for k in range(n):
+            mark[route_act[k]] = 0
+        return status, math.inf, math.inf
+    # in-degrees over the chosen sub-graph: route predecessor + chosen precedence preds
+    n_res = res_cap.shape[0]
+    head = 0
+    tail = 0
+    hs = 0
+    for r in range(n_r):
+        for k in range(route_ptr[r], route_ptr[r + 1]):
+            a = route_act[k]
+            d = 1 if k > route_ptr[r] else 0
+            for e in range(pred_ptr[a], pred_ptr[a + 1]):
+                if mark[pred_idx[e]] != 0:
+                    d += 1
+            indeg[a] = d
+            if d == 0:
+                if n_res == 0:
+                    queue[tail] = a
+                    tail += 1
+                else:
+                    t0 = _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc,
+                                   pred_ptr, pred_idx, mark, robot_of, pos_of, out_finish,
+                                   out_travel)
+                    hs = _hpush(heap_t, heap_v, hs, t0, a)
+    for i in range(n_res):
+        occ[i] = 0
+        peak[i] = 0
+    rs = 0
+    nb = 0
+    done = 0
+    total_cost = 0.0
+    while True:
+        if n_res == 0:
+            if head >= tail:
+                break
+            a = queue[head]
+            head += 1
+            t = _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc,
+                          pred_ptr, pred_idx, mark, robot_of, pos_of, out_finish, out_travel)
+        else:
+            if hs == 0:
+                break
+            t, a, hs = _hpop(heap_t, heap_v, hs)
+            # give back what was released up to t
+            while rs > 0 and rel_t[0] <= t:
+                _, v, rs = _hpop(rel_t, rel_v, rs)
+                occ[v >> 20] -= v & 0xFFFFF
+            fits = True
+            for e in range(claim_ptr[a], claim_ptr[a + 1]):
+                if occ[claim_res[e]] + claim_amt[e] > res_cap[claim_res[e]]:
+                    fits = False
+                    break
+            if not fits:
+                if rs > 0:
+                    hs = _hpush(heap_t, heap_v, hs, rel_t[0], a)  # wait for the next release
+                else:
+                    blocked[nb] = a
+                    nb += 1
+                continue
+            for e in range(claim_ptr[a], claim_ptr[a + 1]):
+                j = claim_res[e]
+                occ[j] += claim_amt[e]
+                if occ[j] > peak[j]:
+                    peak[j] = occ[j]
+        r = robot_of[a]
+        k = pos_of[a]
+        tr = out_travel[a]
+        if tr == math.inf:
+            status = 3
+        out_start[a] = t
+        f = t + dur[a, r]
+        out_finish[a] = f
+        c = cost[a, r] + tr * power[r] / 1000.0
+        out_cost[a] = c
+        total_cost += c
+        done += 1
+        if n_res > 0:
+            for e in range(release_ptr[a], release_ptr[a + 1]):
+                rs = _hpush(rel_t, rel_v, rs, f, (release_res[e] << 20) | release_amt[e])
+                # blocked claims get another chance when this release happens
+                for i in range(nb):
+                    hs = _hpush(heap_t, heap_v, hs, f, blocked[i])
+                nb = 0
+        # release the route successor and the chosen precedence successors
+        if k + 1 < route_ptr[r + 1]:
+            b = route_act[k + 1]
+            indeg[b] -= 1
+            if indeg[b] == 0:
+                if n_res == 0:
+                    queue[tail] = b
+                    tail += 1
+                else:
+                    tb = _earliest(b, route_ptr, route_act, at, to, loc_xy, dist, speed,
+                                   start_loc, pred_ptr, pred_idx, mark, robot_of, pos_of,
+                                   out_finish, out_travel)
+                    hs = _hpush(heap_t, heap_v, hs, tb, b)
+        for e in range(succ_ptr[a], succ_ptr[a + 1]):
+            b = succ_idx[e]
+            if mark[b] != 0:
+                indeg[b] -= 1
+                if indeg[b] == 0:
+                    if n_res == 0:
+                        queue[tail] = b
+                        tail += 1
+                    else:
+                        tb = _earliest(b, route_ptr, route_act, at, to, loc_xy, dist, speed,
+                                   start_loc, pred_ptr, pred_idx, mark, robot_of, pos_of,
+                                   out_finish, out_travel)
+                        hs = _hpush(heap_t, heap_v, hs, tb, b)
+    makespan = 0.0
+    if done < n:
+        status = 5 if nb > 0 else 1
+    else:
+        for r in range(n_r):
+            lo = route_ptr[r]
+            hi = route_ptr[r + 1]
+            if hi > lo:
+                last = route_act[hi - 1]
+                f = out_finish[last]
+                loc = to[last]
+            else:
+                f = 0.0
+                loc = start_loc[r]
+            if end_loc[r] >= 0:
+                tr = _travel(r, loc, end_loc[r], loc_xy, dist, speed)
+                if tr == math.inf:
+                    status = 3
+                f += tr
+                total_cost += tr * power[r] / 1000.0
+            if f > makespan:
+                makespan = f
+    for k in range(n):
+        mark[route_act[k]] = 0
+    if status != 0:
+        return status, math.inf, math.inf
+    return 0, makespan, total_cost
+
+
+@njit(cache=True)
+def _ancestors(x, pred_ptr, pred_idx, chosen, seen, stack):  # type: ignore[no-untyped-def]
+    """Mark in ``seen`` (value 1) the chosen actions reachable from x along the CSR edges."""
     top = 0
     stack[top] = x
     top += 1
@@ -188,26 +466,25 @@ def _ancestors(x, pred_ptr, pred_idx, chosen, seen, stack, forward):  # type: ig
 
 
 @njit(cache=True)
-def insertion_kernel(  # type: ignore[no-untyped-def]
-    route_ptr, route_act, x, allowed, w_mk, w_cost, dur, cost, at, to, loc_xy, dist, speed,
-    power, start_loc, end_loc, pred_ptr, pred_idx, succ_ptr, succ_idx,
-    mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
-    chosen, anc, desc, stack, cand_ptr, cand_act,
-):
+def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, I):  # type: ignore[no-untyped-def]
     """Best feasible place for action x (not in the routes) over the robots in ``allowed``.
 
     The positions tried on robot r lie in the feasibility window: after the last transitive
     predecessor of x on r and before its first transitive successor on r (over the chosen
-    actions); a candidate that still deadlocks through other robots is rejected by the
-    schedule. Returns (robot, position in route, makespan, cost), robot -1 if none fits.
+    actions); a candidate that still deadlocks through other robots, or on a resource, is
+    rejected by the schedule. Returns (robot, position in route, makespan, cost), robot -1
+    if none fits.
     """
+    dur = P[0]
+    pred_ptr, pred_idx, succ_ptr, succ_idx = P[10], P[11], P[12], P[13]
+    chosen, anc, desc, stack, cand_ptr, cand_act = I[0], I[1], I[2], I[3], I[4], I[5]
     n_r = route_ptr.shape[0] - 1
     n = route_ptr[n_r]
     for k in range(n):
         chosen[route_act[k]] = 1
     chosen[x] = 1
-    _ancestors(x, pred_ptr, pred_idx, chosen, anc, stack, False)
-    _ancestors(x, succ_ptr, succ_idx, chosen, desc, stack, True)
+    _ancestors(x, pred_ptr, pred_idx, chosen, anc, stack)
+    _ancestors(x, succ_ptr, succ_idx, chosen, desc, stack)
     best_r = -1
     best_p = -1
     best_s = math.inf
@@ -221,12 +498,10 @@ def insertion_kernel(  # type: ignore[no-untyped-def]
         lo = 0
         hi = hi_k - lo_k
         for k in range(lo_k, hi_k):
-            a = route_act[k]
-            if anc[a] != 0:
+            if anc[route_act[k]] != 0:
                 lo = k - lo_k + 1
         for k in range(hi_k - 1, lo_k - 1, -1):
-            a = route_act[k]
-            if desc[a] != 0:
+            if desc[route_act[k]] != 0:
                 hi = k - lo_k
         if lo > hi:
             continue
@@ -242,11 +517,7 @@ def insertion_kernel(  # type: ignore[no-untyped-def]
                 if k < n:
                     cand_act[j] = route_act[k]
                     j += 1
-            st, mk, c = schedule_kernel(
-                cand_ptr, cand_act[: n + 1], dur, cost, at, to, loc_xy, dist, speed, power,
-                start_loc, end_loc, pred_ptr, pred_idx, succ_ptr, succ_idx,
-                mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
-            )
+            st, mk, c = schedule_kernel(cand_ptr, cand_act[: n + 1], P, S)
             if st != 0:
                 continue
             s = w_mk * mk + w_cost * c
@@ -292,6 +563,10 @@ class Schedule:
     finish: np.ndarray
     travel: np.ndarray
     entry_cost: np.ndarray
+    #: highest occupancy of each location with a capacity (problem.res_names order)
+    peak_occupancy: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    #: highest load each robot carries
+    peak_load: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def feasible(self) -> bool:
@@ -316,26 +591,40 @@ class Evaluator:
         p = problem
         self.problem = p
         n_a = p.n_actions
-        self._args = (
+        n_rel = int(p.release_res.size) + 1
+        self._P = (
             p.duration, np.nan_to_num(p.cost, nan=0.0),
             p.at, p.to, p.loc_xy, p.dist, p.speed, p.power, p.start, p.end,
             p.pred_ptr, p.pred_idx, p.succ_ptr, p.succ_idx,
+            p.res_cap, p.claim_ptr, p.claim_res, p.claim_amt,
+            p.release_ptr, p.release_res, p.release_amt,
+            p.load if p.load.size else np.zeros(n_a),
+            p.payload if p.payload.size else np.full(p.n_robots, np.inf),
         )
-        self._mark = np.zeros(n_a, np.int8)
-        self._indeg = np.zeros(n_a, np.int32)
-        self._queue = np.zeros(n_a + 1, np.int32)
-        self._robot_of = np.zeros(n_a, np.int32)
-        self._pos_of = np.zeros(n_a + 1, np.int32)
         self.start = np.zeros(n_a)
         self.finish = np.zeros(n_a)
         self.travel = np.zeros(n_a)
         self.entry_cost = np.zeros(n_a)
-        self._chosen = np.zeros(n_a, np.int8)
-        self._anc = np.zeros(n_a, np.int8)
-        self._desc = np.zeros(n_a, np.int8)
-        self._stack = np.zeros(n_a + 1, np.int32)
-        self._cand_ptr = np.zeros(p.n_robots + 1, np.int32)
-        self._cand_act = np.zeros(n_a + 1, np.int32)
+        self.peak = np.zeros(max(p.res_cap.size, 1), np.int32)
+        self.load_peak = np.zeros(p.n_robots)
+        self._S = (
+            np.zeros(n_a, np.int8),  # mark
+            np.zeros(n_a, np.int32),  # indeg
+            np.zeros(n_a + 1, np.int32),  # queue
+            np.zeros(n_a, np.int32),  # robot_of
+            np.zeros(n_a + 1, np.int32),  # pos_of
+            self.start, self.finish, self.travel, self.entry_cost,
+            np.zeros(n_a + 1), np.zeros(n_a + 1, np.int64),  # event heap
+            np.zeros(n_rel), np.zeros(n_rel, np.int64),  # release heap
+            np.zeros(max(p.res_cap.size, 1), np.int32),  # occupancy
+            self.peak, self.load_peak,
+            np.zeros(n_a + 1, np.int32),  # blocked
+        )
+        self._I = (
+            np.zeros(n_a, np.int8), np.zeros(n_a, np.int8), np.zeros(n_a, np.int8),
+            np.zeros(n_a + 1, np.int32), np.zeros(p.n_robots + 1, np.int32),
+            np.zeros(n_a + 1, np.int32),
+        )
         self._all_robots = np.ones(p.n_robots, np.int8)
         self.evaluations = 0
         w_q, w_m, w_c = p.criteria
@@ -353,10 +642,7 @@ class Evaluator:
 
     def _run(self, ptr: np.ndarray, act: np.ndarray) -> tuple[int, float, float]:
         self.evaluations += 1
-        st, mk, c = schedule_kernel(
-            ptr, act, *self._args, self._mark, self._indeg, self._queue, self._robot_of,
-            self._pos_of, self.start, self.finish, self.travel, self.entry_cost,
-        )
+        st, mk, c = schedule_kernel(ptr, act, self._P, self._S)
         return int(st), float(mk), float(c)
 
     def evaluate(self, routes: Routes) -> tuple[int, float, float]:
@@ -370,9 +656,11 @@ class Evaluator:
 
     def schedule(self, routes: Routes) -> Schedule:
         st, mk, c = self.evaluate(routes)
+        n_res = self.problem.res_cap.size
         return Schedule(
             st, mk, c, [list(map(int, r)) for r in routes], self.start.copy(),
             self.finish.copy(), self.travel.copy(), self.entry_cost.copy(),
+            self.peak[:n_res].copy(), self.load_peak.copy(),
         )
 
     def best_insertion(
@@ -391,12 +679,8 @@ class Evaluator:
             if allowed[i] and self.problem.capable[action, i]
         )
         self.evaluations += n_cand
-        r, p, mk, c = insertion_kernel(
-            ptr, act, action, allowed, w_mk, w_c, *self._args,
-            self._mark, self._indeg, self._queue, self._robot_of, self._pos_of,
-            self.start, self.finish, self.travel, self.entry_cost,
-            self._chosen, self._anc, self._desc, self._stack, self._cand_ptr, self._cand_act,
-        )
+        r, p, mk, c = insertion_kernel(ptr, act, action, allowed, w_mk, w_c, self._P, self._S,
+                                       self._I)
         return int(r), int(p), float(mk), float(c)
 
     def score(self, makespan: float, cost: float) -> float:

@@ -222,7 +222,15 @@ def test_plant_0_1_0_by_hand(missions: dict[int, dict[str, Any]]) -> None:
     locs = missions[4]["locations"]
     assert locs["slot_0.1.0"] == [0.25, 1.5]
     assert locs["left_0.1.0"] == [-0.4, 1.5] and locs["right_0.1.0"] == [1.4, 1.5]
-    assert locs["ws"] == [-2.0, 2.75]
+    assert locs["ws"] == {"xy": [-2.0, 2.75], "capacity": 4}  # the workspace's four holders
+    assert acts["o_B(0.1.0)"]["claim"] == {"ws": 1}
+    assert acts["i_B(0.1.0)"]["release"] == {"ws": 1}
+
+
+def test_without_holders_the_workspace_is_a_plain_point() -> None:
+    m = build_greenhouse(4, holders=False)
+    assert m["locations"]["ws"] == [-2.0, 2.75]
+    assert not any("claim" in a or "release" in a for a in m["actions"])
 
 
 def test_build_does_not_touch_the_data(data: dict[str, Any]) -> None:

@@ -153,26 +153,7 @@ class CBMAgent:
 
     def _random_order(self, actions: Sequence[int]) -> list[int]:
         """A random topological order: predecessors still come first."""
-        acts = list(actions)
-        perm = [acts[i] for i in self.rng.permutation(len(acts))]
-        rank = {a: i for i, a in enumerate(perm)}
-        order = topological_order(self.problem, acts)
-        # stable re-sort by random rank within the constraints: a randomised Kahn
-        chosen = set(acts)
-        indeg = {a: sum(1 for p in self.problem.preds(a) if int(p) in chosen) for a in acts}
-        ready = sorted((a for a in acts if indeg[a] == 0), key=rank.__getitem__)
-        out: list[int] = []
-        while ready:
-            a = ready.pop(0)
-            out.append(a)
-            for s in self.problem.succs(a):
-                s = int(s)
-                if s in chosen:
-                    indeg[s] -= 1
-                    if indeg[s] == 0:
-                        ready.append(s)
-                        ready.sort(key=rank.__getitem__)
-        return out if len(out) == len(order) else order
+        return topological_order(self.problem, actions, rng=self.rng)
 
     # ------------------------------------------------------------------ population
 

@@ -75,7 +75,8 @@ class Context:
                 n.qaf.min_children(len(n.children)) == len(n.children)
             )
         ]
-        has_prec = np.diff(problem.pred_ptr) + np.diff(problem.succ_ptr) > 0
+        has_prec = (np.diff(problem.pred_ptr) + np.diff(problem.succ_ptr)
+                    + np.diff(problem.claim_ptr) + np.diff(problem.release_ptr)) > 0
         return cls(problem, ev, decomposition, depot, np.array(border, np.int32), choice,
                    has_prec)
 
@@ -100,9 +101,17 @@ def insert_actions(
     """Reinsert ``actions`` one by one at their best feasible place (BCRC's rule):
     the constrained ones first, in topological order, then the rest in random order."""
     acts = [int(a) for a in actions]
-    constrained = [a for a in acts if ctx.has_prec[a]]
+    constrained = {a for a in acts if ctx.has_prec[a]}
     free = [a for a in acts if not ctx.has_prec[a]]
-    order = topological_order(ctx.problem, constrained) if constrained else []
+    order: list[int] = []
+    if len(constrained) == 1:
+        order = list(constrained)
+    elif constrained:
+        # a topological order of everything chosen, so that order through already placed
+        # actions counts too, restricted to what is inserted
+        placed = [a for r in routes for a in r]
+        order = [a for a in topological_order(ctx.problem, placed + sorted(constrained))
+                 if a in constrained]
     if free:
         order += [free[i] for i in rng.permutation(len(free))]
     out = [list(r) for r in routes]

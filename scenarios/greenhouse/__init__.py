@@ -132,10 +132,14 @@ def greenhouse_plants(data: Mapping[str, Any] | None = None) -> list[Plant]:
     ]
 
 
-def build_greenhouse(setup: int, data: dict[str, Any] | None = None) -> dict[str, Any]:
+def build_greenhouse(
+    setup: int, data: dict[str, Any] | None = None, holders: bool = True
+) -> dict[str, Any]:
     """The mission dict of the paper's setup 1..5 (robots and criteria from the json's
     ``setups``); the mission id ``greenhouse-N`` is made by the caller from ``name`` and
-    ``setup``."""
+    ``setup``. With ``holders`` (the default) the workspace holds at most its four plants
+    at once (``workspace.holders`` in the json); ``holders=False`` gives the model without
+    that limit, as the paper's figures were made."""
     data = load_greenhouse_data() if data is None else data
     setups = {int(s["id"]): s for s in data["setups"]}
     if isinstance(setup, bool) or not isinstance(setup, int) or setup not in setups:
@@ -156,6 +160,7 @@ def build_greenhouse(setup: int, data: dict[str, Any] | None = None) -> dict[str
         criteria={"makespan": weight, "cost": cost_weight},
         workspace_xy=_point(data["workspace"]["xy"]),
         start_xy={t: _point(xy) for t, xy in data["start_xy"].items()},
+        holders=int(data["workspace"].get("holders", 4)) if holders else None,
     )
     mission["setup"] = setup
     log.debug("greenhouse setup %d: %d actions, %d precedence pairs",
@@ -252,9 +257,12 @@ def build_mission(
     criteria: Mapping[str, float],
     workspace_xy: tuple[float, float],
     start_xy: Mapping[str, tuple[float, float]],
+    holders: int | None = None,
 ) -> dict[str, Any]:
     """The mission dict for any set of plants: one XOR subtree per plant under an AND root,
-    the template's actions, in-plant chains and in-group batch synchronisation."""
+    the template's actions, in-plant chains and in-group batch synchronisation. With
+    ``holders``, the workspace has that capacity: a delivery claims a holder when it starts
+    and the return gives it back when it finishes."""
     types = data["robot_types"]
     unknown = sorted(set(robots) - set(ROBOT_TYPES))
     if unknown:
@@ -280,7 +288,10 @@ def build_mission(
                 "power_w": float(types[t]["power_w"]),
             })
 
-    locations: dict[str, list[float]] = {WORKSPACE: list(workspace_xy)}
+    locations: dict[str, Any] = {
+        WORKSPACE: list(workspace_xy) if holders is None
+        else {"xy": list(workspace_xy), "capacity": int(holders)}
+    }
     for t in ROBOT_TYPES:
         locations[START_LOCATION[t]] = list(start_xy[t])
 
@@ -308,13 +319,17 @@ def build_mission(
         lft, rgt = f"l_{g}({x})", f"r_{g}({x})"
         arm = "stationary_manipulator"
         mm = "mobile_manipulator"
+        claim = {"claim": {WORKSPACE: 1}} if holders is not None else {}
+        release = {"release": {WORKSPACE: 1}} if holders is not None else {}
         actions += [
-            {"id": o, "at": slot, "to": WORKSPACE, "quality": 1.0, "by": est("ugv", carry)},
+            {"id": o, "at": slot, "to": WORKSPACE, "quality": 1.0, "by": est("ugv", carry),
+             **claim},
             {"id": prep, "at": WORKSPACE, "quality": 1.0, "by": est(arm, PREP_S)},
             {"id": op, "at": WORKSPACE, "quality": 1.0,
              "by": est(arm, (p.left_ops + p.right_ops) * unit)},
             {"id": ready, "at": WORKSPACE, "quality": 1.0, "by": est(arm, READY_S)},
-            {"id": back, "at": WORKSPACE, "to": slot, "quality": 1.0, "by": est("ugv", carry)},
+            {"id": back, "at": WORKSPACE, "to": slot, "quality": 1.0, "by": est("ugv", carry),
+             **release},
             {"id": lft, "at": left, "quality": 1.0, "by": est(mm, p.left_ops * unit)},
             {"id": rgt, "at": right, "quality": 1.0, "by": est(mm, p.right_ops * unit)},
         ]
@@ -446,7 +461,10 @@ def _group_name(k: int) -> str:
     return name
 
 
-def _point(xy: Sequence[float]) -> tuple[float, float]:
+def _point(xy: Any) -> tuple[float, float]:
+    """A point from ``[x, y]`` or from a location with a capacity, ``{"xy": [x, y], ...}``."""
+    if isinstance(xy, Mapping):
+        xy = xy["xy"]
     return float(xy[0]), float(xy[1])
 
 
