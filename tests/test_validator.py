@@ -36,6 +36,9 @@ from __future__ import annotations
 import copy
 import json
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -488,3 +491,265 @@ def test_assert_valid_plan_lists_problems(mission, plan):
     plan["cost_kj"] = 1.0
     with pytest.raises(AssertionError, match="2 violation"):
         assert_valid_plan(mission, plan)
+
+
+# ---- resources: location capacity and robot payload (issue 6) ---------------------------
+#
+# A workspace `ws` with one holder; two robots, both starting at ws (no travel, power 0).
+# put-N claims the holder when it starts, take-N gives it back when it finishes; put-N
+# before take-N. A plan that overlaps the two pairs overfills ws; one whose second claim
+# starts exactly when the first release finishes is valid.
+
+
+def res_mission() -> dict:
+    def act(aid: str, **extra) -> dict:
+        return {"id": aid, "at": "ws", "quality": 1, "by": {"ugv": est(2, 0.1)}, **extra}
+
+    return {
+        "name": "tiny-resources",
+        "robots": [
+            {"id": "r1", "type": "ugv", "start": "ws", "speed_mps": 1, "power_w": 0},
+            {"id": "r2", "type": "ugv", "start": "ws", "speed_mps": 1, "power_w": 0},
+        ],
+        "locations": {"ws": {"xy": [2, 0], "capacity": 1}, "dock": [0, 0]},
+        "tree": {"id": "root", "q": "AND", "children": [
+            {"action": "put-1"}, {"action": "take-1"}, {"action": "put-2"}, {"action": "take-2"},
+        ]},
+        "actions": [
+            act("put-1", claim={"ws": 1}), act("take-1", release={"ws": 1}),
+            act("put-2", claim={"ws": 1}), act("take-2", release={"ws": 1}),
+        ],
+        "precedence": [["put-1", "take-1"], ["put-2", "take-2"]],
+    }
+
+
+def res_plan(second_start: float) -> dict:
+    s = second_start
+    return {
+        "mission": "tiny-resources",
+        "makespan_s": max(4.0, s + 4), "cost_kj": 0.4,
+        "actions": ["put-1", "take-1", "put-2", "take-2"],
+        "schedules": {
+            "r1": [entry("put-1", 0, 2, 0, 0.1), entry("take-1", 2, 4, 0, 0.1)],
+            "r2": [entry("put-2", s, s + 2, 0, 0.1), entry("take-2", s + 2, s + 4, 0, 0.1)],
+        },
+    }
+
+
+def test_capacity_overlap_fails_naming_location_and_time():
+    # r2 claims ws at t=1 while r1 holds it from 0 to 4
+    msg = only(check_plan(res_mission(), res_plan(1.0)), "location 'ws'", "t=1", "'put-2'",
+               "capacity 1")
+    assert "occupancy 2" in msg
+
+
+def test_capacity_claim_exactly_at_release_passes():
+    # take-1 finishes at 4 and put-2 starts at 4: the release comes first
+    assert check_plan(res_mission(), res_plan(4.0)) == []
+    # within the tolerance it is the same instant
+    assert check_plan(res_mission(), res_plan(4.0 - 1e-9)) == []
+    # but clearly before it overfills ws
+    only(check_plan(res_mission(), res_plan(3.5)), "location 'ws'", "t=3.5")
+
+
+def test_capacity_two_holders_allow_the_overlap():
+    m = res_mission()
+    m["locations"]["ws"]["capacity"] = 2
+    assert check_plan(m, res_plan(1.0)) == []
+
+
+def test_capacity_without_the_rule_the_overlap_is_fine():
+    # the same mission without claims/releases: the overlapping plan is valid
+    m = res_mission()
+    m["locations"]["ws"] = [2, 0]
+    for a in m["actions"]:
+        a.pop("claim", None)
+        a.pop("release", None)
+    assert check_plan(m, res_plan(1.0)) == []
+
+
+def test_capacity_counts_only_chosen_actions():
+    # an extra claim on ws by an action that is not chosen does not count
+    m = res_mission()
+    m["tree"]["children"].append({"id": "opt", "q": "OR", "children": [
+        {"action": "noop"}, {"action": "hog"}]})
+    m["actions"] += [
+        {"id": "noop", "at": "dock", "quality": 1, "by": {"ugv": est(1, 0.0)}},
+        {"id": "hog", "at": "ws", "quality": 1, "by": {"ugv": est(1, 0.0)}, "claim": {"ws": 1}},
+    ]
+    p = res_plan(4.0)
+    p["actions"].append("noop")
+    p["schedules"]["r1"].append(entry("noop", 6, 7, 2, 0.0))  # ws -> dock 2 m at 1 m/s
+    p["makespan_s"] = 8.0
+    assert check_plan(m, p) == []
+
+
+def test_capacity_location_given_as_object_everywhere():
+    m = res_mission()
+    m["robots"][0]["start"] = {"xy": [2, 0]}  # inline point written as an object
+    m["locations"]["dock"] = {"xy": [0, 0]}  # no capacity: no limit
+    assert check_plan(m, res_plan(4.0)) == []
+
+
+def test_claim_on_location_without_capacity_is_a_mission_error():
+    m = res_mission()
+    m["actions"][0]["claim"] = {"dock": 1}
+    some(check_plan(m, res_plan(4.0)), "mission:", "'put-1'", "'dock'", "no capacity")
+    m = res_mission()
+    m["actions"][1]["release"] = {"nowhere": 1}
+    some(check_plan(m, res_plan(4.0)), "mission:", "'take-1'", "unknown location 'nowhere'")
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, "4", True])
+def test_bad_capacity_is_a_mission_error(bad):
+    m = res_mission()
+    m["locations"]["ws"]["capacity"] = bad
+    some(check_plan(m, res_plan(4.0)), "mission:", "location 'ws'", "capacity")
+
+
+def test_resources_report_correct_passes():
+    p = res_plan(4.0)
+    p["resources"] = {"peak_occupancy": {"ws": 1}, "capacity": {"ws": 1},
+                      "peak_load": {"r1": 0.0, "r2": 0.0}, "payload": {}}
+    assert check_plan(res_mission(), p) == []
+
+
+def test_resources_wrong_peak_occupancy_fails():
+    p = res_plan(4.0)
+    p["resources"] = {"peak_occupancy": {"ws": 0}, "capacity": {"ws": 1}}
+    only(check_plan(res_mission(), p), "peak_occupancy['ws']", "0", "true peak", "1")
+    # claiming more than the capacity is wrong twice: not the true peak, and over the limit
+    p["resources"]["peak_occupancy"]["ws"] = 2
+    problems = check_plan(res_mission(), p)
+    assert len(problems) == 2, problems
+    some(problems, "peak_occupancy['ws'] is 2", "true peak")
+    some(problems, "peak_occupancy['ws'] 2", "exceeds the capacity 1")
+
+
+def test_resources_true_peak_reported_over_the_overlap():
+    # the overlapping plan reporting its true peak 2: the overflow is said once (timeline)
+    p = res_plan(1.0)
+    p["resources"] = {"peak_occupancy": {"ws": 2}, "capacity": {"ws": 1}}
+    only(check_plan(res_mission(), p), "location 'ws'", "t=1")
+    # hiding it behind a peak of 1 is a second violation
+    p["resources"]["peak_occupancy"]["ws"] = 1
+    problems = check_plan(res_mission(), p)
+    assert len(problems) == 2, problems
+    some(problems, "peak_occupancy['ws'] is 1", "true peak", "2")
+
+
+def test_resources_missing_entry_and_wrong_capacity():
+    p = res_plan(4.0)
+    p["resources"] = {"peak_occupancy": {}, "capacity": {"ws": 4}}
+    problems = check_plan(res_mission(), p)
+    assert len(problems) == 2, problems
+    some(problems, "peak_occupancy has no entry", "'ws'")
+    some(problems, "capacity['ws'] is 4", "mission's capacity", "1")
+    p["resources"] = "lots"
+    only(check_plan(res_mission(), p), "'resources'", "not an object")
+
+
+# Payload: pick-a and pick-b each pick up 3, drop-a / drop-b put 3 down; payload 5.
+
+
+def load_mission() -> dict:
+    def act(aid: str, load: float) -> dict:
+        return {"id": aid, "at": "ws", "quality": 1, "by": {"ugv": est(1, 0.0)}, "load": load}
+
+    m = res_mission()
+    m["name"] = "tiny-payload"
+    for r in m["robots"]:
+        r["payload"] = 5
+    m["actions"] = [act("pick-a", 3), act("pick-b", 3), act("drop-a", -3), act("drop-b", -3)]
+    m["tree"] = {"id": "root", "q": "AND", "children": [
+        {"action": a["id"]} for a in m["actions"]]}
+    m["precedence"] = [["pick-a", "drop-a"], ["pick-b", "drop-b"]]
+    return m
+
+
+def load_plan(split: bool) -> dict:
+    if split:
+        sched = {"r1": [entry("pick-a", 0, 1, 0, 0), entry("drop-a", 1, 2, 0, 0)],
+                 "r2": [entry("pick-b", 0, 1, 0, 0), entry("drop-b", 1, 2, 0, 0)]}
+        mk = 2.0
+    else:
+        sched = {"r1": [entry("pick-a", 0, 1, 0, 0), entry("pick-b", 1, 2, 0, 0),
+                        entry("drop-a", 2, 3, 0, 0), entry("drop-b", 3, 4, 0, 0)]}
+        mk = 4.0
+    return {"mission": "tiny-payload", "makespan_s": mk, "cost_kj": 0.0,
+            "actions": ["pick-a", "pick-b", "drop-a", "drop-b"], "schedules": sched}
+
+
+def test_payload_two_pickups_on_one_robot_fail():
+    only(check_plan(load_mission(), load_plan(split=False)),
+         "robot 'r1' entry 1 (action 'pick-b')", "running load to 6", "payload 5")
+
+
+def test_payload_split_over_two_robots_passes():
+    assert check_plan(load_mission(), load_plan(split=True)) == []
+
+
+def test_payload_one_robot_in_sequence_passes():
+    p = load_plan(split=False)
+    p["schedules"]["r1"] = [entry("pick-a", 0, 1, 0, 0), entry("drop-a", 1, 2, 0, 0),
+                            entry("pick-b", 2, 3, 0, 0), entry("drop-b", 3, 4, 0, 0)]
+    assert check_plan(load_mission(), p) == []
+
+
+def test_payload_absent_means_no_limit():
+    m = load_mission()
+    for r in m["robots"]:
+        del r["payload"]
+    assert check_plan(m, load_plan(split=False)) == []
+
+
+def test_load_below_zero_fails():
+    p = load_plan(split=True)
+    p["schedules"]["r1"] = [entry("drop-a", 0, 1, 0, 0), entry("pick-a", 1, 2, 0, 0)]
+    m = load_mission()
+    m["precedence"] = [["pick-b", "drop-b"]]  # drop-a before pick-a is allowed here
+    only(check_plan(m, p), "robot 'r1' entry 0 (action 'drop-a')", "below 0")
+
+
+def test_resources_peak_load():
+    p = load_plan(split=True)
+    p["resources"] = {"peak_load": {"r1": 3.0, "r2": 3.0}, "payload": {"r1": 5.0, "r2": 5.0}}
+    assert check_plan(load_mission(), p) == []
+    p["resources"]["peak_load"]["r2"] = 6.0
+    problems = check_plan(load_mission(), p)
+    assert len(problems) == 2, problems
+    some(problems, "peak_load['r2'] is 6", "true peak load", "3")
+    some(problems, "peak_load['r2'] 6", "exceeds the payload 5")
+    del p["resources"]["peak_load"]["r2"]
+    only(check_plan(load_mission(), p), "peak_load has no entry for robot 'r2'")
+
+
+def test_greenhouse_export_and_plan_with_holders(tmp_path):
+    """`mrplan export` / `mrplan plan` of greenhouse setup 4 (its workspace has holders):
+    valid, resources reported; the same plan breaks a tighter workspace."""
+    root = Path(__file__).resolve().parent.parent
+    exe = Path(sys.executable).parent / "mrplan"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "agents.cli"]
+    e, p = tmp_path / "e4.json", tmp_path / "p4.json"
+    for argv in (["export", "greenhouse", "--setup", "4", "--out", str(e)],
+                 ["plan", "greenhouse", "--setup", "4", "--iterations", "300", "--out", str(p)]):
+        done = subprocess.run([*cmd, *argv], cwd=root, capture_output=True, text=True,
+                              timeout=600)
+        assert done.returncode == 0, done.stderr
+    mission, plan = json.loads(e.read_text()), json.loads(p.read_text())
+    caps = {n: v["capacity"] for n, v in mission["locations"].items()
+            if isinstance(v, dict) and v.get("capacity") is not None}
+    assert caps, "the greenhouse workspace should have a capacity"
+    assert any("claim" in a for a in mission["actions"])
+    assert check_plan(mission, plan) == []
+    peaks = plan["resources"]["peak_occupancy"]
+    assert set(peaks) == set(caps)
+    loc = next(n for n in caps if peaks[n] > 0)
+    tight = copy.deepcopy(mission)
+    tight["locations"][loc]["capacity"] = peaks[loc] - 1
+    problems = check_plan(tight, plan)
+    some(problems, f"location {loc!r}", "exceeds its capacity")
+    some(problems, f"resources.capacity[{loc!r}]")
+    wrong = copy.deepcopy(plan)
+    wrong["resources"]["peak_occupancy"][loc] = peaks[loc] + 1
+    some(check_plan(mission, wrong), f"peak_occupancy[{loc!r}]", "true peak")

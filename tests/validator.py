@@ -17,12 +17,19 @@ missing estimates, ...) are reported with the prefix ``mission:``.
 
 Mission format (contract "Mission file", as written by ``mrplan export``):
 
-* ``robots``: a list of ``{id, type, start, end?, speed_mps, power_w}`` (a dict keyed by
-  robot id is accepted too).
-* ``locations``: name -> ``[x, y]``.  Wherever a location is expected (``at``, ``to``,
-  ``start``, ``end``) an inline ``[x, y]`` is accepted as well.
-* ``actions``: a list of ``{id, at, to?, quality, by}`` (or a dict keyed by action id);
-  ``to`` defaults to ``at``.  ``by`` maps a robot id or a robot type to
+* ``robots``: a list of ``{id, type, start, end?, speed_mps, power_w, payload?}`` (a dict
+  keyed by robot id is accepted too).  ``payload`` (a number >= 0) is the most load the
+  robot may carry at once.
+* ``locations``: name -> ``[x, y]`` or ``{"xy": [x, y], "capacity": N}`` (N an integer
+  >= 0; ``capacity`` absent or null: no limit).  Wherever a location is expected (``at``,
+  ``to``, ``start``, ``end``) an inline ``[x, y]`` (or ``{"xy": [x, y]}``) is accepted as
+  well.
+* ``actions``: a list of ``{id, at, to?, quality, by, claim?, release?, load?}`` (or a dict
+  keyed by action id); ``to`` defaults to ``at``.  ``claim`` / ``release`` map a location
+  name to an integer >= 0: units of that location's capacity taken at the action's start /
+  given back at its finish; naming a location without a capacity is a mission error.
+  ``load`` (a finite number, default 0) is picked up (> 0) or dropped (< 0) by the robot
+  doing the action.  ``by`` maps a robot id or a robot type to
   ``{duration_s, cost_kj}``: for a given robot, a key equal to its id wins, otherwise a key
   equal to its type applies.
 * ``tree``: nodes ``{id, q, children}`` with ``q`` in AND / XOR / OR (case-insensitive);
@@ -52,6 +59,29 @@ Readings of the contract made here (where it is not explicit):
 * Makespan of a plan with nothing to do (and no return travel) is 0.
 * Comparisons use ``|a - b| <= tol * (1 + max(|a|, |b|))`` (absolute + relative); the
   same slack applies to the inequalities.
+
+Resources (issue 6):
+
+* Occupancy of a location with a capacity, over time: units claimed so far minus units
+  released so far, by the chosen, scheduled actions (claims at ``start_s``, releases at
+  ``finish_s``).  It must never exceed the capacity.  Events at the same instant (within
+  the tolerance): releases first, then claims; so a claim may start exactly when a release
+  finishes.  The one exception is an action that claims and releases the same location
+  and lasts 0 s: its own release follows its own claim.  The first instant at which a
+  location overflows is reported (naming the location, the time and the claiming action),
+  with the number of further overflowing claims.  Occupancy below 0 (releasing more than
+  was claimed) is not a violation of that rule and is not reported; the peak is at least 0.
+* Load: along each robot's list, in list order, the running sum of the actions' ``load``
+  (from 0) never exceeds the robot's ``payload`` (when it has one) and never goes below 0.
+  The first entry breaking each bound is reported per robot.
+* A plan key ``resources`` is optional; when present it is checked:
+  ``peak_occupancy`` (location -> int) must give every location with a capacity and equal
+  the true peak of its occupancy (0 for a location without capacity); ``capacity`` must
+  equal the mission's capacities; ``peak_load`` (robot -> number) must give every robot
+  with a payload and equal the true peak running load (the maximum of 0 and the running
+  sums); ``payload`` must equal the mission's payloads.  A reported peak above its
+  reported limit is a violation too, unless the true peak already overflowed (then the
+  timeline or load check has said so once).
 """
 
 from __future__ import annotations
@@ -91,6 +121,17 @@ def _is_num(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _as_count(v: Any) -> int | None:
+    """An integer >= 0 (an integral float is read as one), else None."""
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, int):
+        return v if v >= 0 else None
+    if isinstance(v, float) and math.isfinite(v) and v.is_integer() and v >= 0:
+        return int(v)
+    return None
+
+
 def _short(v: Any, limit: int = 60) -> str:
     r = repr(v)
     return r if len(r) <= limit else r[: limit - 3] + "..."
@@ -118,7 +159,7 @@ class _Node:
 
 
 class _Robot:
-    __slots__ = ("id", "type", "start", "end", "has_end", "speed", "power")
+    __slots__ = ("id", "type", "start", "end", "has_end", "speed", "power", "payload")
 
     def __init__(self, rid: str) -> None:
         self.id = rid
@@ -128,16 +169,20 @@ class _Robot:
         self.has_end = False
         self.speed: float | None = None
         self.power: float | None = None
+        self.payload: float | None = None
 
 
 class _Action:
-    __slots__ = ("id", "at", "to", "by")
+    __slots__ = ("id", "at", "to", "by", "claim", "release", "load")
 
     def __init__(self, aid: str) -> None:
         self.id = aid
         self.at: tuple[float, float] | None = None
         self.to: tuple[float, float] | None = None
         self.by: dict = {}
+        self.claim: dict[str, int] = {}
+        self.release: dict[str, int] = {}
+        self.load = 0.0
 
 
 class _Checker:
@@ -148,6 +193,7 @@ class _Checker:
         self.out: list[str] = []
         self.mission_ok = isinstance(mission, dict)
         self.locations: dict[str, tuple[float, float]] = {}
+        self.capacity: dict[str, int] = {}
         self.robots: dict[str, _Robot] = {}
         self.actions: dict[str, _Action] = {}
         self.root: _Node | None = None
@@ -207,7 +253,7 @@ class _Checker:
                 return self.locations[v]
             self.merr(f"{where}: unknown location {v!r}")
             return None
-        p = self._xy(v)
+        p = self._xy(v["xy"] if isinstance(v, dict) and "xy" in v else v)
         if p is None:
             self.merr(f"{where}: {_short(v)} is neither a location name nor [x, y]")
         return p
@@ -218,11 +264,33 @@ class _Checker:
         locs = self.mission.get("locations", {})
         if isinstance(locs, dict):
             for name, v in locs.items():
-                p = self._xy(v)
-                if p is None:
-                    self.merr(f"location {name!r}: {_short(v)} is not [x, y] with finite numbers")
+                cap: Any = None
+                if isinstance(v, dict):
+                    cap = v.get("capacity")
+                    p = self._xy(v.get("xy"))
+                    if p is None:
+                        self.merr(
+                            f"location {name!r}: 'xy' is {_short(v.get('xy'))}, not [x, y] "
+                            f"with finite numbers"
+                        )
+                        continue
                 else:
-                    self.locations[str(name)] = p
+                    p = self._xy(v)
+                    if p is None:
+                        self.merr(
+                            f"location {name!r}: {_short(v)} is not [x, y] with finite "
+                            f"numbers (nor {{xy, capacity}})"
+                        )
+                        continue
+                self.locations[str(name)] = p
+                if cap is not None:
+                    n = _as_count(cap)
+                    if n is None:
+                        self.merr(
+                            f"location {name!r}: capacity {_short(cap)} is not an integer >= 0"
+                        )
+                    else:
+                        self.capacity[str(name)] = n
         else:
             self.merr("'locations' is not a mapping")
 
@@ -244,6 +312,12 @@ class _Checker:
                     setattr(r, attr, float(v))
                 else:
                     self.merr(f"{where}: '{key}' is {_short(v)}, not a finite number >= 0")
+            pl = spec.get("payload")
+            if pl is not None:
+                if _is_num(pl) and math.isfinite(pl) and pl >= 0:
+                    r.payload = float(pl)
+                else:
+                    self.merr(f"{where}: 'payload' is {_short(pl)}, not a finite number >= 0")
             self.robots.setdefault(rid, r)
 
         for aid, spec in self._items("actions"):
@@ -259,6 +333,31 @@ class _Checker:
                 a.by = by
             else:
                 self.merr(f"{where}: 'by' is not a mapping")
+            for key in ("claim", "release"):
+                raw = spec.get(key)
+                if raw is None:
+                    continue
+                if not isinstance(raw, dict):
+                    self.merr(f"{where}: '{key}' is {_short(raw)}, not a mapping location -> units")
+                    continue
+                amounts: dict[str, int] = {}
+                for loc, amt in raw.items():
+                    n = _as_count(amt)
+                    if n is None:
+                        self.merr(f"{where} {key}: {loc!r}: {_short(amt)} is not an integer >= 0")
+                    elif loc not in self.locations:
+                        self.merr(f"{where} {key}: unknown location {loc!r}")
+                    elif loc not in self.capacity:
+                        self.merr(f"{where} {key}: location {loc!r} has no capacity")
+                    elif n > 0:
+                        amounts[str(loc)] = n
+                setattr(a, key, amounts)
+            ld = spec.get("load")
+            if ld is not None:
+                if _is_num(ld) and math.isfinite(ld):
+                    a.load = float(ld)
+                else:
+                    self.merr(f"{where}: 'load' is {_short(ld)}, not a finite number")
             self.actions.setdefault(aid, a)
 
         tree = self.mission.get("tree")
@@ -628,6 +727,11 @@ class _Checker:
         chosen = listed_set | set(occurrences)
         self.check_tree(chosen)
         self.check_precedence(chosen, times)
+        occ_peaks, overflowed = self.check_capacity(chosen, times)
+        load_peaks, overloaded = self.check_loads(schedules, robot_ids)
+        if "resources" in plan:
+            self.check_resources(plan["resources"], occ_peaks, overflowed, load_peaks,
+                                 overloaded)
         return self.out
 
     # ---- task tree ------------------------------------------------------------------------
@@ -721,6 +825,249 @@ class _Checker:
                             f"precedence [{pa}, {pb}]: action {a!r} finishes at {_fmt(fa)} "
                             f"after action {b!r} starts at {_fmt(sb_)}"
                         )
+
+    # ---- location capacity -----------------------------------------------------------------
+    def check_capacity(
+        self, chosen: set[str], times: dict[str, tuple[float, float]]
+    ) -> tuple[dict[str, int], set[str]]:
+        """Sweep each capacity's occupancy timeline; returns (true peaks, overflowed locations)."""
+        peaks: dict[str, int] = {}
+        overflowed: set[str] = set()
+        for loc, cap in self.capacity.items():
+            # (time, order, delta, action): order 0 release, 1 claim, 2 own release of a
+            # zero-length action that claims the same place
+            events: list[tuple[float, int, int, str]] = []
+            for aid in sorted(chosen):
+                a = self.actions.get(aid)
+                if a is None or aid not in times:
+                    continue
+                start, finish = times[aid]
+                if loc in a.claim:
+                    events.append((start, 1, a.claim[loc], aid))
+                if loc in a.release:
+                    own = loc in a.claim and self.close(start, finish)
+                    events.append((finish, 2 if own else 0, -a.release[loc], aid))
+            events.sort(key=lambda e: (e[0], e[1], e[3]))
+            # group events at the same instant (within the tolerance), then order within
+            ordered: list[tuple[float, int, int, str]] = []
+            group: list[tuple[float, int, int, str]] = []
+            for ev in events:
+                if group and not self.close(group[0][0], ev[0]):
+                    ordered += sorted(group, key=lambda e: (e[1], e[0], e[3]))
+                    group = []
+                group.append(ev)
+            ordered += sorted(group, key=lambda e: (e[1], e[0], e[3]))
+
+            occ = 0
+            peak = 0
+            first: str | None = None
+            more = 0
+            claims_so_far: list[str] = []
+            releases_so_far: list[str] = []
+            for t, _order, delta, aid in ordered:
+                occ += delta
+                if delta > 0:
+                    claims_so_far.append(f"{aid!r} +{delta} at {_fmt(t)}")
+                else:
+                    releases_so_far.append(f"{aid!r} -{-delta} at {_fmt(t)}")
+                peak = max(peak, occ)
+                if delta > 0 and occ > cap:
+                    if first is None:
+                        first = (
+                            f"location {loc!r}: occupancy {occ} exceeds its capacity {cap} "
+                            f"at t={_fmt(t)}, when action {aid!r} claims {delta} at its "
+                            f"start (claimed so far: {_few(claims_so_far)}; released so "
+                            f"far: {_few(releases_so_far)})"
+                        )
+                    else:
+                        more += 1
+            peaks[loc] = peak
+            if first is not None:
+                overflowed.add(loc)
+                self.err(
+                    first
+                    + (f"; {more} later claim(s) also overfill it" if more else "")
+                    + f"; peak occupancy {peak}"
+                )
+        return peaks, overflowed
+
+    # ---- robot load --------------------------------------------------------------------------
+    def check_loads(
+        self, schedules: dict, robot_ids: list[str]
+    ) -> tuple[dict[str, float], set[str]]:
+        """Running load along each robot's list; returns (true peaks, overloaded robots)."""
+        peaks: dict[str, float] = {}
+        overloaded: set[str] = set()
+        for rid in robot_ids:
+            lst = schedules.get(rid, [])
+            if not isinstance(lst, list):
+                continue
+            robot = self.robots.get(rid)
+            payload = robot.payload if robot is not None else None
+            carried = 0.0
+            peak = 0.0
+            over = under = False
+            for i, entry in enumerate(lst):
+                if not isinstance(entry, dict):
+                    continue
+                aid = entry.get("action")
+                a = self.actions.get(aid) if isinstance(aid, str) else None
+                if a is None or a.load == 0:
+                    continue
+                carried += a.load
+                peak = max(peak, carried)
+                where = f"robot {rid!r} entry {i} (action {aid!r})"
+                if payload is not None and not over and not self.le(carried, payload):
+                    over = True
+                    overloaded.add(rid)
+                    self.err(
+                        f"{where}: load {_fmt(a.load)} brings the robot's running load to "
+                        f"{_fmt(carried)}, above its payload {_fmt(payload)}"
+                    )
+                if not under and not self.le(0.0, carried):
+                    under = True
+                    self.err(
+                        f"{where}: load {_fmt(a.load)} brings the robot's running load to "
+                        f"{_fmt(carried)}, below 0 (drops more than it carries)"
+                    )
+            peaks[rid] = peak
+        return peaks, overloaded
+
+    # ---- the plan's resources report -------------------------------------------------------
+    def check_resources(
+        self,
+        res: Any,
+        occ_peaks: dict[str, int],
+        overflowed: set[str],
+        load_peaks: dict[str, float],
+        overloaded: set[str],
+    ) -> None:
+        if not isinstance(res, dict):
+            self.err(f"plan: 'resources' is {_short(res)}, not an object")
+            return
+
+        def table(key: str) -> dict | None:
+            v = res.get(key)
+            if v is None:
+                return None
+            if not isinstance(v, dict):
+                self.err(f"plan: resources.{key} is {_short(v)}, not a mapping")
+                return None
+            return v
+
+        def number(key: str, name: str, v: Any) -> float | None:
+            if not (_is_num(v) and math.isfinite(v)):
+                self.err(f"plan: resources.{key}[{name!r}] is {_short(v)}, not a finite number")
+                return None
+            return float(v)
+
+        # locations
+        peak_occ = table("peak_occupancy")
+        caps = table("capacity")
+        said_cap: dict[str, float] = {}
+        if caps is not None:
+            for loc, v in caps.items():
+                n = number("capacity", loc, v)
+                if n is None:
+                    continue
+                said_cap[loc] = n
+                if loc not in self.locations:
+                    self.err(f"plan: resources.capacity names unknown location {loc!r}")
+                elif loc not in self.capacity:
+                    self.err(
+                        f"plan: resources.capacity[{loc!r}] is {_fmt(n)}, but the mission "
+                        f"gives location {loc!r} no capacity"
+                    )
+                elif not self.close(n, self.capacity[loc]):
+                    self.err(
+                        f"plan: resources.capacity[{loc!r}] is {_fmt(n)}, but the mission's "
+                        f"capacity of {loc!r} is {self.capacity[loc]}"
+                    )
+        if peak_occ is not None:
+            for loc in self.capacity:
+                if loc not in peak_occ:
+                    self.err(
+                        f"plan: resources.peak_occupancy has no entry for location {loc!r} "
+                        f"(capacity {self.capacity[loc]}, true peak {occ_peaks.get(loc, 0)})"
+                    )
+            for loc, v in peak_occ.items():
+                n = number("peak_occupancy", loc, v)
+                if n is None:
+                    continue
+                if loc not in self.locations:
+                    self.err(f"plan: resources.peak_occupancy names unknown location {loc!r}")
+                    continue
+                true = occ_peaks.get(loc, 0)
+                if not self.close(n, true):
+                    self.err(
+                        f"plan: resources.peak_occupancy[{loc!r}] is {_fmt(n)}, but the true "
+                        f"peak occupancy of {loc!r} is {true}"
+                    )
+                limit = said_cap.get(loc, self.capacity.get(loc))
+                if limit is not None and loc not in overflowed and not self.le(n, limit):
+                    self.err(
+                        f"plan: resources.peak_occupancy[{loc!r}] {_fmt(n)} exceeds the "
+                        f"capacity {_fmt(limit)}"
+                    )
+
+        # robots
+        peak_load = table("peak_load")
+        pays = table("payload")
+        said_pay: dict[str, float] = {}
+        if pays is not None:
+            for rid, v in pays.items():
+                n = number("payload", rid, v)
+                if n is None:
+                    continue
+                said_pay[rid] = n
+                robot = self.robots.get(rid)
+                if robot is None:
+                    self.err(f"plan: resources.payload names unknown robot {rid!r}")
+                elif robot.payload is None:
+                    self.err(
+                        f"plan: resources.payload[{rid!r}] is {_fmt(n)}, but the mission "
+                        f"gives robot {rid!r} no payload"
+                    )
+                elif not self.close(n, robot.payload):
+                    self.err(
+                        f"plan: resources.payload[{rid!r}] is {_fmt(n)}, but the mission's "
+                        f"payload of robot {rid!r} is {_fmt(robot.payload)}"
+                    )
+        if peak_load is not None:
+            for rid, robot in self.robots.items():
+                if robot.payload is not None and rid not in peak_load:
+                    self.err(
+                        f"plan: resources.peak_load has no entry for robot {rid!r} (payload "
+                        f"{_fmt(robot.payload)}, true peak load {_fmt(load_peaks.get(rid, 0.0))})"
+                    )
+            for rid, v in peak_load.items():
+                n = number("peak_load", rid, v)
+                if n is None:
+                    continue
+                robot = self.robots.get(rid)
+                if robot is None:
+                    self.err(f"plan: resources.peak_load names unknown robot {rid!r}")
+                    continue
+                true_l = load_peaks.get(rid, 0.0)
+                if not self.close(n, true_l):
+                    self.err(
+                        f"plan: resources.peak_load[{rid!r}] is {_fmt(n)}, but the true "
+                        f"peak load of robot {rid!r} is {_fmt(true_l)}"
+                    )
+                limit_l = said_pay.get(rid, robot.payload)
+                if limit_l is not None and rid not in overloaded and not self.le(n, limit_l):
+                    self.err(
+                        f"plan: resources.peak_load[{rid!r}] {_fmt(n)} exceeds the payload "
+                        f"{_fmt(limit_l)}"
+                    )
+
+
+def _few(items: list[str], limit: int = 8) -> str:
+    if not items:
+        return "none"
+    if len(items) <= limit:
+        return ", ".join(items)
+    return f"... {len(items) - limit} more, " + ", ".join(items[-limit:])
 
 
 def _sorted(s: Iterable[str]) -> list[str]:
