@@ -466,7 +466,7 @@ def _ancestors(x, pred_ptr, pred_idx, chosen, seen, stack):  # type: ignore[no-u
 
 
 @njit(cache=True)
-def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, I):  # type: ignore[no-untyped-def]
+def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W):  # type: ignore[no-untyped-def]
     """Best feasible place for action x (not in the routes) over the robots in ``allowed``.
 
     The positions tried on robot r lie in the feasibility window: after the last transitive
@@ -477,7 +477,7 @@ def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, I):  
     """
     dur = P[0]
     pred_ptr, pred_idx, succ_ptr, succ_idx = P[10], P[11], P[12], P[13]
-    chosen, anc, desc, stack, cand_ptr, cand_act = I[0], I[1], I[2], I[3], I[4], I[5]
+    chosen, anc, desc, stack, cand_ptr, cand_act = W[0], W[1], W[2], W[3], W[4], W[5]
     n_r = route_ptr.shape[0] - 1
     n = route_ptr[n_r]
     for k in range(n):
