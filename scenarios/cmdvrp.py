@@ -30,10 +30,18 @@ DATA = Path(__file__).resolve().parent / "data" / "cmdvrp"
 PRECEDENCE_DIR = DATA / "precedence"
 
 #: Best known total route length (capacitated, closed routes, euclidean, not rounded).
-#: Only p01's is given with the data (see data/README.md); the others stay None here.
+#: p01's is given with the data (see data/README.md); p02-p05 are the values commonly
+#: reported in the MDVRP literature (e.g. Vidal et al., Operations Research 2012).
 BEST_KNOWN: dict[str, float | None] = {
-    "p01": 576.87, "p02": None, "p03": None, "p04": None, "p05": None,
+    "p01": 576.87, "p02": 473.53, "p03": 641.19, "p04": 1001.04, "p05": 750.03,
 }
+
+CAPACITATED_NOTE = (
+    "Cordeau's vehicle capacity is enforced: each vehicle's payload is Q and each "
+    "customer's load its demand, so a route serves at most Q. The route-duration limit "
+    "(0 on p01-p05) is not modelled. Speed 1 and power 1000 W make cost_kj equal the "
+    "distance travelled."
+)
 
 UNCAPACITATED_NOTE = (
     "mrplan has no load capacity or route-duration limit yet: this C-MDVRP instance runs "
@@ -166,7 +174,11 @@ def mdvrp_mission(
     precedence: list[tuple[int, int]] | None = None,
     closed: bool = True,
     best: float | None = None,
+    capacitated: bool = False,
 ) -> dict[str, Any]:
+    """The mission of an instance. With ``capacitated`` each vehicle's `payload` is the
+    depot's capacity Q and each customer's `load` its demand, so a route carries at most Q
+    (Cordeau's problem, as the authors' implementation solves it)."""
     locations: dict[str, list[float | int]] = {}
     robots: list[dict[str, Any]] = []
     by_depot: list[list[str]] = []
@@ -180,6 +192,8 @@ def mdvrp_mission(
             ids.append(rid)
             r: dict[str, Any] = {"id": rid, "type": "vehicle", "start": loc,
                                  "speed_mps": 1, "power_w": 1000, "capacity": _num(cap)}
+            if capacitated:
+                r["payload"] = _num(cap)
             if d_max > 0:
                 r["max_route_duration"] = _num(d_max)
             if closed:
@@ -196,7 +210,10 @@ def mdvrp_mission(
             by = {"vehicle": est}
         else:
             by = {rid: dict(est) for k in c.depots for rid in by_depot[k]}
-        actions.append({"id": loc, "at": loc, "by": by, "demand": _num(c.demand)})
+        act = {"id": loc, "at": loc, "by": by, "demand": _num(c.demand)}
+        if capacitated:
+            act["load"] = _num(c.demand)
+        actions.append(act)
     known = {c.id for c in inst.customers}
     prec = []
     for a, b in precedence or []:
@@ -204,8 +221,10 @@ def mdvrp_mission(
             if x not in known:
                 raise ValueError(f"{inst.name}: precedence names customer {x}, not in the instance")
         prec.append([f"c{a}", f"c{b}"])
-    suffix = ("-prec" if precedence else "") + ("-closed" if closed else "-open")
-    notes = UNCAPACITATED_NOTE + (
+    suffix = (("-prec" if precedence else "") + ("-closed" if closed else "-open")
+              + ("-cap" if capacitated else ""))
+    head = (CAPACITATED_NOTE if capacitated else UNCAPACITATED_NOTE)
+    notes = head + (
         f" {len(inst.customers)} customers, {len(inst.depots)} depots, "
         f"{inst.vehicles_per_depot} vehicles per depot, "
         + ("closed routes (each vehicle ends at its depot)" if closed else "open routes")
@@ -244,9 +263,11 @@ def _path(name_or_path: str | Path, folder: Path) -> Path:
 
 
 def load_cmdvrp(
-    path: str | Path, precedence_path: str | Path | None = None, closed: bool = True
+    path: str | Path, precedence_path: str | Path | None = None, closed: bool = True,
+    capacitated: bool = False,
 ) -> dict[str, Any]:
-    """The mission of a Cordeau MDVRP file (or a shipped name, ``p01``), uncapacitated."""
+    """The mission of a Cordeau MDVRP file (or a shipped name, ``p01``); uncapacitated
+    unless ``capacitated``."""
     p = _path(path, DATA)
     inst = parse_cordeau(p.read_text(), p.name)
     prec = None
@@ -255,7 +276,7 @@ def load_cmdvrp(
         if not q.is_file():
             q = _path(q.name if q.suffix else f"{q.name}.txt", PRECEDENCE_DIR)
         prec = parse_precedence(q.read_text(), q.name)
-    return mdvrp_mission(inst, prec, closed, best_known(p.name))
+    return mdvrp_mission(inst, prec, closed, best_known(p.name), capacitated)
 
 
 def shipped_precedence(name: str) -> Path | None:
@@ -265,7 +286,8 @@ def shipped_precedence(name: str) -> Path | None:
 
 
 def resolve_name(name: str) -> tuple[dict[str, Any], str]:
-    """``cmdvrp:p01``, ``cmdvrp:p01+prec``, ``cmdvrp:p01:closed``, ``cmdvrp:p01+prec:closed``.
+    """``cmdvrp:p01``, ``cmdvrp:p01+prec``, ``cmdvrp:p01:closed``, ``cmdvrp:p01+prec:closed``,
+    and ``:cap`` for Cordeau's vehicle capacities (``cmdvrp:p01:closed:cap``).
 
     Without ``:closed`` the routes are open (``:open`` says so explicitly); ``+prec`` adds
     the instance's shipped precedence file (only p01 has one). The instance may also be a
@@ -275,10 +297,18 @@ def resolve_name(name: str) -> tuple[dict[str, Any], str]:
 
     _, _, rest = name.partition(":")
     closed = False
-    for tail, value in ((":closed", True), (":open", False)):
-        if rest.endswith(tail):
-            rest, closed = rest[: -len(tail)], value
-            break
+    capacitated = False
+    changed = True
+    while changed:
+        changed = False
+        for tail in (":closed", ":open", ":cap"):
+            if rest.endswith(tail):
+                rest = rest[: -len(tail)]
+                changed = True
+                if tail == ":cap":
+                    capacitated = True
+                else:
+                    closed = tail == ":closed"
     prec = rest.endswith("+prec")
     if prec:
         rest = rest[: -len("+prec")]
@@ -290,7 +320,7 @@ def resolve_name(name: str) -> tuple[dict[str, Any], str]:
             prec_path = shipped_precedence(Path(rest).name)
             if prec_path is None:
                 raise ValueError(f"{rest!r} has no precedence file (only p01 has one)")
-        mission = load_cmdvrp(rest, prec_path, closed=closed)
+        mission = load_cmdvrp(rest, prec_path, closed=closed, capacitated=capacitated)
     except (ValueError, OSError) as exc:
         raise MissionError([Issue(name, str(exc))]) from None
     return mission, name

@@ -138,7 +138,24 @@ def test_best_known_values() -> None:
     assert [js.best_known(n) for n in MK] == [40, 26, 204, 60, 172, 57, 139, 523, 307, 195]
     assert js.best_known("nope") is None
     assert vrp.best_known("p01") == 576.87
-    assert vrp.best_known("p02") is None
+    assert vrp.best_known("p02") == 473.53
+    assert vrp.best_known("p99") is None
+
+
+def test_capacitated_cmdvrp_respects_vehicle_capacity() -> None:
+    from mission.greedy import solve_greedy
+    from mission.plan import export_mission
+    from mission.problem import compile_mission
+    from scenarios import resolve
+    from validator import check_plan
+
+    mission, _ = resolve("cmdvrp:p01:closed:cap")
+    assert all(r["payload"] == 80 for r in mission["robots"])
+    assert "enforced" in mission["notes"]
+    p = compile_mission(mission)
+    plan = solve_greedy(p).plan()
+    assert max(plan["resources"]["peak_load"].values()) <= 80
+    assert check_plan(export_mission(p), plan) == []
 
 
 def test_classic_shapes() -> None:
