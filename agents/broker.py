@@ -7,9 +7,11 @@ Phases (the ``status`` of the status object served on ``result`` and ``status``)
                mission are logged and ignored; other missions' robots live under other keys.
 ``planning``   stage 1 ran; the mission, mu, k, seed and the root alternatives are published
                (and served on ``mission`` for late joiners). The broker re-evaluates every
-               elite it hears, tracks the coalition best and ends planning at the time limit,
-               after ``--stall`` seconds without a better coalition best, or when every live
-               agent has used its iteration budget.
+               elite it hears, tracks the coalition best and ends planning at the time limit
+               (counted from when every robot has started its search, as the one-process
+               coalition starts its clock after initialisation), after ``--stall`` seconds
+               without a better coalition best, or when every live agent has used its
+               iteration budget.
 ``consensus``  "stop" is published; each live robot answers with its archive; the archives are
                merged and the plan picked exactly as the one-process coalition does
                (``agents.search.solve._result``: a 100-plan archive fed in robot order, then
@@ -66,6 +68,9 @@ log = logging.getLogger("mrplan.broker")
 
 EXIT_OK, EXIT_MISSION, EXIT_INFEASIBLE, EXIT_ROBOTS = 0, 2, 3, 4
 REPEAT_S = 0.5
+#: the time limit counts from when every robot has started its search, or from this long
+#: after the mission's publication if some robot never reports
+START_GRACE_S = 30.0
 
 
 class BrokerFailure(Exception):
@@ -105,6 +110,8 @@ class Broker:
         self.t0 = time.perf_counter()
         self.t_plan: float | None = None
         self.t_improved: float | None = None
+        #: when every robot had started its search: the time limit counts from here
+        self.t_search: float | None = None
         self.plan: dict[str, Any] | None = None
         self._plan_bytes: bytes | None = None
         self._mission_bytes: bytes | None = None
@@ -123,6 +130,8 @@ class Broker:
         }
         if self.t_plan is not None:
             st["planning_s"] = round(now - self.t_plan, 3)
+        if self.t_search is not None:
+            st["search_s"] = round(now - self.t_search, 3)
         if self.time_limit is not None:
             st["time_limit_s"] = self.time_limit
         if self.best is not None:
@@ -231,7 +240,7 @@ class Broker:
                 self.best, self.best_score, self.best_from = got, s, m.sender
                 now = time.perf_counter()
                 self.t_improved = now
-                self.history.append((now - (self.t_plan or now), mk, c))
+                self.history.append((now - (self.t_search or self.t_plan or now), mk, c))
         if kept:
             self.last_elites[m.sender] = kept
 
@@ -314,12 +323,22 @@ class Broker:
             now = time.perf_counter()
             assert self.t_plan is not None
             live = self.live()
+            if self.t_search is None:
+                started = all(r in self.progress and self.progress[r].phase != "waiting"
+                              for r in live)
+                if started or now - self.t_plan > START_GRACE_S:
+                    self.t_search = self.t_improved = now
+                    log.info("search started on %d robots %.2f s after the mission's "
+                             "publication", len(live), now - self.t_plan)
+                else:
+                    self._tick()
+                    continue
             if not live:
                 if self.best is None:
                     raise BrokerFailure("every robot was lost before any plan was shared",
                                         EXIT_ROBOTS)
                 return "every robot was lost"
-            if self.time_limit is not None and now - self.t_plan >= self.time_limit:
+            if self.time_limit is not None and now - self.t_search >= self.time_limit:
                 return f"time limit {self.time_limit:g} s"
             if stall is not None and self.t_improved is not None and now - self.t_improved >= stall:
                 return f"no better plan for {stall:g} s"
@@ -434,7 +453,8 @@ class Broker:
 
     def build_stats(self, extra: dict[str, Any], consensus: dict[str, Any]) -> dict[str, Any]:
         wall = time.perf_counter() - (self.t_plan or self.t0)
-        plan_wall = (self.t_stop - self.t_plan) if self.t_plan else 0.0
+        t_search = self.t_search or self.t_plan
+        plan_wall = (self.t_stop - t_search) if t_search else 0.0
         per: dict[str, Any] = {}
         for r in self.robots:
             f = self.finals.get(r)
@@ -476,6 +496,8 @@ class Broker:
             "cycles": sum(s.get("cycles", 0) for s in per.values()),
             "wall_s": round(wall, 3),
             "planning_s": round(plan_wall, 3),
+            "startup_s": round((self.t_search or self.t_stop) - self.t_plan, 3)
+            if self.t_plan else None,
             "stage1_s": round(self.dec.elapsed_s, 4) if self.dec else None,
             "end": self.end_reason,
             "messages": elites_out,

@@ -19,7 +19,7 @@ def _planning_args(p: argparse.ArgumentParser, *, default_time: float | None) ->
     p.add_argument("--seed", type=int, default=1, help="the coalition's seed (robot i gets "
                    "SeedSequence(seed).spawn(n)[i], as in `mrplan plan`)")
     p.add_argument("--time-limit", type=float, default=default_time,
-                   help="seconds of planning, from the mission's publication")
+                   help="seconds of search, from when every robot has started (default 10)")
     p.add_argument("--stall", type=float, default=None, metavar="S",
                    help="also end planning after S seconds without a better coalition best")
     p.add_argument("--iterations", type=int, default=None,
@@ -72,6 +72,13 @@ def add_commands(sub: Any) -> None:
                        connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)")
     p.set_defaults(func=_robot)
 
+    p = sub.add_parser("router", help="a Zenoh router for robots on several hosts (no zenohd "
+                       "needed)")
+    p.add_argument("--seconds", type=float, default=None, help="stop after this long")
+    add_transport_args(p, listen_help="listen here (default tcp/0.0.0.0:7447)",
+                       connect_help="connect to another router")
+    p.set_defaults(func=_router)
+
     p = sub.add_parser("result", help="read the plan (or the status) of a running broker")
     p.add_argument("mission_id")
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for a reply")
@@ -84,6 +91,16 @@ def add_commands(sub: Any) -> None:
     p.set_defaults(func=_result)
 
 
+def _timestamps() -> None:
+    """Children's logs get wall-clock times (the launcher's own output stays terse)."""
+    import logging
+
+    fmt = logging.Formatter("%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s",
+                            "%H:%M:%S")
+    for h in logging.getLogger().handlers:
+        h.setFormatter(fmt)
+
+
 def _run(args: argparse.Namespace) -> int:
     from .launcher import cmd_run
 
@@ -93,13 +110,45 @@ def _run(args: argparse.Namespace) -> int:
 def _broker(args: argparse.Namespace) -> int:
     from .broker import cmd_broker
 
+    _timestamps()
     return cmd_broker(args)
 
 
 def _robot(args: argparse.Namespace) -> int:
     from .robot import cmd_robot
 
+    _timestamps()
     return cmd_robot(args)
+
+
+def _router(args: argparse.Namespace) -> int:
+    """A session in router mode routes between peers and clients: all a multi-host team needs."""
+    import logging
+
+    import zenoh
+
+    from transport.config import make_config, settings_from_args
+
+    from .runtime import terminate_on_sigterm
+
+    try:
+        settings = settings_from_args(args, default_listen=["tcp/0.0.0.0:7447"])
+    except ValueError as exc:
+        print(f"mrplan router: {exc}", file=sys.stderr)
+        return 2
+    settings.mode = "router"
+    _timestamps()
+    terminate_on_sigterm()
+    session = zenoh.open(make_config(settings))
+    logging.getLogger("mrplan.router").info("READY router zid %s listen %s connect %s",
+                                             session.zid(), settings.listen, settings.connect)
+    t_end = None if args.seconds is None else time.monotonic() + args.seconds
+    try:
+        while t_end is None or time.monotonic() < t_end:
+            time.sleep(0.2)
+    finally:
+        session.close()
+    return 0
 
 
 def _result(args: argparse.Namespace) -> int:
