@@ -128,6 +128,8 @@ class Launcher:
         self.applied: set[str] = set()
         self._last_counts: tuple[float, int, int] | None = None
         self._rate = (0.0, 0.0)
+        self._last_body = ""
+        self._last_line_t = 0.0
 
     # ------------------------------------------------------------------ children
 
@@ -298,6 +300,11 @@ class Launcher:
         if self.tty:
             sys.stderr.write("\r\033[K" + line[: max(os.get_terminal_size(2).columns - 1, 40)])
         else:
+            # in a log: a line when something changed, else one every 10 s
+            body = line.split("]", 1)[-1]
+            if body == self._last_body and now - self._last_line_t < 10.0:
+                return
+            self._last_body, self._last_line_t = body, now
             sys.stderr.write(line + "\n")
         sys.stderr.flush()
 
