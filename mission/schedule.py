@@ -58,7 +58,7 @@ def _travel(r, i, j, loc_xy, dist, speed):  # type: ignore[no-untyped-def]
     return math.inf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _hpush(ht, hv, size, t, v):  # type: ignore[no-untyped-def]
     """Push (t, v) on a binary min-heap kept in ht/hv; ties by v, so the order is fixed."""
     i = size
@@ -74,7 +74,7 @@ def _hpush(ht, hv, size, t, v):  # type: ignore[no-untyped-def]
     return size + 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _hpop(ht, hv, size):  # type: ignore[no-untyped-def]
     t = ht[0]
     v = hv[0]
@@ -311,8 +311,6 @@ def _schedule(  # type: ignore[no-untyped-def]
         return status, math.inf, math.inf
     # in-degrees over the chosen sub-graph: route predecessor + chosen precedence preds
     n_res = res_cap.shape[0]
-    head = 0
-    tail = 0
     hs = 0
     for r in range(n_r):
         for k in range(route_ptr[r], route_ptr[r + 1]):
@@ -323,14 +321,10 @@ def _schedule(  # type: ignore[no-untyped-def]
                     d += 1
             indeg[a] = d
             if d == 0:
-                if n_res == 0:
-                    queue[tail] = a
-                    tail += 1
-                else:
-                    t0 = _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc,
-                                   pred_ptr, pred_idx, mark, robot_of, pos_of, out_finish,
-                                   out_travel)
-                    hs = _hpush(heap_t, heap_v, hs, t0, a)
+                t0 = _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc,
+                               pred_ptr, pred_idx, mark, robot_of, pos_of, out_finish,
+                               out_travel)
+                hs = _hpush(heap_t, heap_v, hs, t0, a)
     for i in range(n_res):
         occ[i] = 0
         peak[i] = 0
@@ -338,39 +332,29 @@ def _schedule(  # type: ignore[no-untyped-def]
     nb = 0
     done = 0
     total_cost = 0.0
-    while True:
-        if n_res == 0:
-            if head >= tail:
+    while hs > 0:
+        t, a, hs = _hpop(heap_t, heap_v, hs)
+        # give back what was released up to t
+        while rs > 0 and rel_t[0] <= t:
+            _, v, rs = _hpop(rel_t, rel_v, rs)
+            occ[v >> 20] -= v & 0xFFFFF
+        fits = True
+        for e in range(claim_ptr[a], claim_ptr[a + 1]):
+            if occ[claim_res[e]] + claim_amt[e] > res_cap[claim_res[e]]:
+                fits = False
                 break
-            a = queue[head]
-            head += 1
-            t = _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc,
-                          pred_ptr, pred_idx, mark, robot_of, pos_of, out_finish, out_travel)
-        else:
-            if hs == 0:
-                break
-            t, a, hs = _hpop(heap_t, heap_v, hs)
-            # give back what was released up to t
-            while rs > 0 and rel_t[0] <= t:
-                _, v, rs = _hpop(rel_t, rel_v, rs)
-                occ[v >> 20] -= v & 0xFFFFF
-            fits = True
-            for e in range(claim_ptr[a], claim_ptr[a + 1]):
-                if occ[claim_res[e]] + claim_amt[e] > res_cap[claim_res[e]]:
-                    fits = False
-                    break
-            if not fits:
-                if rs > 0:
-                    hs = _hpush(heap_t, heap_v, hs, rel_t[0], a)  # wait for the next release
-                else:
-                    blocked[nb] = a
-                    nb += 1
-                continue
-            for e in range(claim_ptr[a], claim_ptr[a + 1]):
-                j = claim_res[e]
-                occ[j] += claim_amt[e]
-                if occ[j] > peak[j]:
-                    peak[j] = occ[j]
+        if not fits:
+            if rs > 0:
+                hs = _hpush(heap_t, heap_v, hs, rel_t[0], a)  # wait for the next release
+            else:
+                blocked[nb] = a
+                nb += 1
+            continue
+        for e in range(claim_ptr[a], claim_ptr[a + 1]):
+            j = claim_res[e]
+            occ[j] += claim_amt[e]
+            if occ[j] > peak[j]:
+                peak[j] = occ[j]
         r = robot_of[a]
         k = pos_of[a]
         tr = out_travel[a]
@@ -383,39 +367,30 @@ def _schedule(  # type: ignore[no-untyped-def]
         out_cost[a] = c
         total_cost += c
         done += 1
-        if n_res > 0:
-            for e in range(release_ptr[a], release_ptr[a + 1]):
-                rs = _hpush(rel_t, rel_v, rs, f, (release_res[e] << 20) | release_amt[e])
-                # blocked claims get another chance when this release happens
-                for i in range(nb):
-                    hs = _hpush(heap_t, heap_v, hs, f, blocked[i])
-                nb = 0
+        for e in range(release_ptr[a], release_ptr[a + 1]):
+            rs = _hpush(rel_t, rel_v, rs, f, (release_res[e] << 20) | release_amt[e])
+            # blocked claims get another chance when this release happens
+            for i in range(nb):
+                hs = _hpush(heap_t, heap_v, hs, f, blocked[i])
+            nb = 0
         # release the route successor and the chosen precedence successors
         if k + 1 < route_ptr[r + 1]:
             b = route_act[k + 1]
             indeg[b] -= 1
             if indeg[b] == 0:
-                if n_res == 0:
-                    queue[tail] = b
-                    tail += 1
-                else:
-                    tb = _earliest(b, route_ptr, route_act, at, to, loc_xy, dist, speed,
-                                   start_loc, pred_ptr, pred_idx, mark, robot_of, pos_of,
-                                   out_finish, out_travel)
-                    hs = _hpush(heap_t, heap_v, hs, tb, b)
+                tb = _earliest(b, route_ptr, route_act, at, to, loc_xy, dist, speed,
+                               start_loc, pred_ptr, pred_idx, mark, robot_of, pos_of,
+                               out_finish, out_travel)
+                hs = _hpush(heap_t, heap_v, hs, tb, b)
         for e in range(succ_ptr[a], succ_ptr[a + 1]):
             b = succ_idx[e]
             if mark[b] != 0:
                 indeg[b] -= 1
                 if indeg[b] == 0:
-                    if n_res == 0:
-                        queue[tail] = b
-                        tail += 1
-                    else:
-                        tb = _earliest(b, route_ptr, route_act, at, to, loc_xy, dist, speed,
+                    tb = _earliest(b, route_ptr, route_act, at, to, loc_xy, dist, speed,
                                    start_loc, pred_ptr, pred_idx, mark, robot_of, pos_of,
                                    out_finish, out_travel)
-                        hs = _hpush(heap_t, heap_v, hs, tb, b)
+                    hs = _hpush(heap_t, heap_v, hs, tb, b)
     makespan = 0.0
     if done < n:
         status = 5 if nb > 0 else 1
