@@ -97,6 +97,8 @@ class Broker:
         self.present: set[str] = set()
         self.lost: set[str] = set()
         self.ignored_robots: set[str] = set()
+        #: robots whose token (re)appeared since the last look
+        self.arrivals: list[str] = []
         self.progress: dict[str, ProgressMsg] = {}
         self.finals: dict[str, FinalMsg] = {}
         self.acks: dict[str, AckMsg] = {}
@@ -206,9 +208,13 @@ class Broker:
                     elif rid not in self.present:
                         log.info("robot %s is present", rid)
                     self.present.add(rid)
+                    self.arrivals.append(rid)
                 elif rid in self.present and rid not in self.lost:
-                    log.warning("robot %s lost (its liveliness token is gone)", rid)
-                    self.lost.add(rid)
+                    if self.phase == "done":
+                        log.info("robot %s left", rid)
+                    else:
+                        log.warning("robot %s lost (its liveliness token is gone)", rid)
+                        self.lost.add(rid)
             for p in self.progress_box.drain():
                 if p.sender in self.robots:
                     self.progress[p.sender] = p
@@ -544,8 +550,15 @@ class Broker:
 
     def serve_forever(self) -> None:
         log.info("serving %s until interrupted", self.node.keys.result)
+        self.arrivals.clear()
         while True:
             self._poll()
+            if self.arrivals:
+                # a robot (re)started after the end: planning is over, it may leave
+                late, self.arrivals = self.arrivals, []
+                log.info("robot %s arrived after the end: told to stop", ", ".join(late))
+                self._control("stop", late, "planning is over")
+                self._control("done", late, "consensus reached")
             if self.parent.gone():
                 return
             time.sleep(0.1)

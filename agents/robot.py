@@ -96,6 +96,7 @@ class Robot:
         self._last_progress = 0.0
         self._broker_lost_at: float | None = None
         self.proposal_ok: bool | None = None
+        self._done_seen = False
         self.own_schedule: list[dict[str, Any]] = []
 
     # ------------------------------------------------------------------ set-up
@@ -304,13 +305,16 @@ class Robot:
         self.t_search_end = time.perf_counter()
 
     def _stop_requested(self) -> bool:
+        stop = False
         for m in self.control_box.drain():
             if m.sender != BROKER:
                 self.ignored += 1
                 continue
+            if m.command == "done":
+                self._done_seen = True
             if m.command == "stop" and (m.robots is None or self.rid in m.robots):
-                return True
-        return False
+                stop = True
+        return stop
 
     # ------------------------------------------------------------------ consensus
 
@@ -364,7 +368,7 @@ class Robot:
         """Answer the proposal (again, if the broker asks again) until the broker is done."""
         deadline = time.monotonic() + 120.0
         acked: int | None = None
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not self._done_seen:
             for p in self.proposal_box.drain():
                 if p.sender != BROKER:
                     self.ignored += 1
@@ -386,13 +390,14 @@ class Robot:
                 if m.command == "stop" and (m.robots is None or self.rid in m.robots):
                     self.send_final()  # the broker missed it
                 elif m.command == "done":
-                    return
+                    self._done_seen = True
             self._take_elites_quietly()
             self._check_alive()
             if self._broker_lost_at is not None and acked is not None:
                 return  # the broker finished and left
             time.sleep(0.02)
-        log.warning("no end of consensus from the broker within 120 s")
+        if not self._done_seen:
+            log.warning("no end of consensus from the broker within 120 s")
 
     def _take_elites_quietly(self) -> None:
         self.elites_box.drain()  # late messages: no longer useful
