@@ -298,3 +298,28 @@ def test_operators_are_pure():
 @pytest.mark.parametrize("op", [o.name for o in ops.OPERATORS])
 def test_every_operator_is_registered_once(op):
     assert ops.OPERATOR_NAMES.count(op) == 1
+
+
+def test_critical_path_follows_the_tight_chain():
+    # one robot: a0 at x=1, a1 at x=2 (1 s each, 1 m/s): start 1, 3; path = a1 <- a0
+    p, ctx = ctx_for(line_mission([1, 2]))
+    assert ops.critical_path(((0, 1),), ctx) == [1, 0]
+
+
+def test_critical_path_crosses_robots_through_precedence():
+    m = line_mission([0, 0, 5], robots=(("r1", [0.0, 0.0]), ("r2", [5.0, 0.0])),
+                     prec=[("a1", "a2")])
+    p, ctx = ctx_for(m)
+    # r1 does a0 then a1 (finish 2); r2 waits for a1, then does a2 (start 2, finish 3)
+    assert ops.critical_path(((0, 1), (2,)), ctx) == [2, 1, 0]
+
+
+def test_critical_rerouting_and_swap_improve_a_bad_plan():
+    m = line_mission([1, 2, 3, 4], robots=(("r1", [0.0, 0.0]), ("r2", [0.0, 0.0])))
+    p, ctx = ctx_for(m)
+    bad = ((3, 2, 1, 0), ())
+    mk_bad = ctx.evaluate(bad)[1]
+    out = ops.critical_rerouting(bad, ctx, rng(0))
+    assert out is not None and ctx.evaluate(out)[1] < mk_bad
+    sw = ops.critical_swap(((1, 0, 2, 3), ()), ctx, rng(0))
+    assert sw is not None and ctx.evaluate(sw)[1] < ctx.evaluate(((1, 0, 2, 3), ()))[1]

@@ -52,6 +52,8 @@ class CBMConfig:
     elite: int = 3
     archive: int = 50
     tournament: int = 2
+    #: share of the uniform choice mixed into the roulette (exploration floor)
+    explore: float = 0.05
 
     def __post_init__(self) -> None:
         if self.population < 2:
@@ -102,7 +104,8 @@ class CBMAgent:
                 continue
             row = INTENSIFICATION if op.kind == "intensification" else DIVERSIFICATION
             self.allowed[row, j] = 1.0
-        self.weights = self._normalise(self.allowed.copy())
+        #: learned, unnormalised: every allowed move starts at 1 and gains sigma on success
+        self._w = self.allowed.copy()
         self.population: list[Routes] = []
         self.objs: list[tuple[float, float]] = []
         self._fit: np.ndarray | None = None
@@ -121,6 +124,11 @@ class CBMAgent:
         self.initialised = False
 
     # ------------------------------------------------------------------ set-up
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The weight matrix W (state x operator), each row normalised to sum 1."""
+        return self._normalise(self._w)
 
     def _normalise(self, w: np.ndarray) -> np.ndarray:
         w = np.where(self.allowed > 0, np.maximum(w, 0.0), 0.0)
@@ -200,11 +208,15 @@ class CBMAgent:
     # ------------------------------------------------------------------ search
 
     def _roulette(self, state: int) -> int:
+        """Pick an operator with probability from W, mixed with a little of the uniform
+        choice (``explore``) so that no allowed move is ever starved."""
         w = self.weights[state]
-        total = w.sum()
-        if total <= 0:
+        allowed = self.allowed[state]
+        if allowed.sum() <= 0:
             return -1
-        return int(self.rng.choice(len(w), p=w / total))
+        eps = self.config.explore
+        p = (1 - eps) * w + eps * allowed / allowed.sum()
+        return int(self.rng.choice(len(p), p=p / p.sum()))
 
     def run_cycle(self) -> CycleReport:
         """One diversification step and the intensification that follows it."""
@@ -282,12 +294,10 @@ class CBMAgent:
         coal = self.best_score < coalition_before - 1e-12
         if own or coal:
             bonus = self.config.sigma1 * own + self.config.sigma2 * coal
-            w = self.weights.copy()
             for s, j in set(used):
-                w[s, j] += bonus
+                self._w[s, j] += bonus
                 if s == DIVERSIFICATION:
                     self.op_wins[s, j] += 1
-            self.weights = self._normalise(w)
         if coal:
             self.coalition_best = self.best_score
             self.outbox.append(self.message())
@@ -349,10 +359,10 @@ class CBMAgent:
         # believed
         if w is not None and peer_best < self.best_score + 1e-12:
             w = np.asarray(w, float)
-            if w.shape == self.weights.shape and np.isfinite(w).all() and (w >= 0).all():
-                self.weights = self._normalise(
-                    (1 - self.config.rho) * self.weights + self.config.rho * self._normalise(w)
-                )
+            if w.shape == self._w.shape and np.isfinite(w).all() and (w >= 0).all():
+                mixed = (1 - self.config.rho) * self.weights + self.config.rho * self._normalise(w)
+                # keep this agent's own scale of experience, take the other's proportions
+                self._w = self._normalise(mixed) * self._w.sum(axis=1, keepdims=True)
 
     def weights_table(self) -> dict[str, dict[str, float]]:
         return {

@@ -223,6 +223,77 @@ def single_action_rerouting(routes: Routes, ctx: Context, rng: Rng) -> Routes | 
     return None if out is None else freeze(out)
 
 
+def critical_path(routes: Routes, ctx: Context) -> list[int]:
+    """The actions of one critical path of the schedule (from the last to finish back to
+    the start): each starts exactly when its robot's previous action and travel end or when
+    a predecessor finishes. Moving one of these is what can shorten the makespan."""
+    st, mk, _ = ctx.evaluate(routes)
+    if st != OK or not any(routes):
+        return []
+    ev = ctx.evaluator
+    start, finish, travel = ev.start, ev.finish, ev.travel
+    where = {a: (r, k) for r, route in enumerate(routes) for k, a in enumerate(route)}
+    chosen = set(where)
+    cur = max(chosen, key=lambda a: (finish[a], -a))
+    path = [cur]
+    tol = 1e-6 * max(1.0, mk)
+    while True:
+        r, k = where[cur]
+        nxt = -1
+        if k > 0:
+            prev = routes[r][k - 1]
+            if abs(finish[prev] + travel[cur] - start[cur]) <= tol:
+                nxt = prev
+        if nxt < 0:
+            for p in ctx.problem.preds(cur):
+                p = int(p)
+                if p in chosen and abs(finish[p] - start[cur]) <= tol:
+                    nxt = p
+                    break
+        if nxt < 0 or nxt in path:
+            return path
+        path.append(nxt)
+        cur = nxt
+
+
+def critical_rerouting(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
+    """Remove an action of the critical path and reinsert it at its best feasible place."""
+    path = critical_path(routes, ctx)
+    if not path:
+        return None
+    a = int(path[rng.integers(len(path))])
+    out = insert_actions(remove(routes, {a}), [a], ctx, rng)
+    return None if out is None else freeze(out)
+
+
+def critical_swap(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
+    """Intensifier: swap two neighbours of one robot's route that are both on the critical
+    path (the job shop's N1 move), first improvement, while that improves."""
+    st, mk, c = ctx.evaluate(routes)
+    if st != OK:
+        return None
+    best = ctx.score(mk, c)
+    cur = routes
+    improved = False
+    for _ in range(50):
+        path = set(critical_path(cur, ctx))
+        moves = [(r, k) for r, route in enumerate(cur) for k in range(len(route) - 1)
+                 if route[k] in path and route[k + 1] in path]
+        found = False
+        for i in rng.permutation(len(moves)):
+            r, k = moves[int(i)]
+            route = list(cur[r])
+            route[k], route[k + 1] = route[k + 1], route[k]
+            trial = cur[:r] + (tuple(route),) + cur[r + 1 :]
+            st, mk2, c2 = ctx.evaluate(trial)
+            if st == OK and ctx.score(mk2, c2) < best - 1e-12:
+                best, cur, improved, found = ctx.score(mk2, c2), trial, True, True
+                break
+        if not found:
+            break
+    return cur if improved else None
+
+
 def chosen_child(ctx: Context, node: int, chosen: set[int]) -> list[int]:
     nd = ctx.problem.nodes[node]
     return [pos for pos, c in enumerate(nd.children)
@@ -413,8 +484,10 @@ OPERATORS: tuple[Operator, ...] = (
     Operator("inter_depot_swap", "diversification", inter_depot_swap),
     Operator("single_action_rerouting", "diversification", single_action_rerouting),
     Operator("xor_switch", "diversification", xor_switch),
+    Operator("critical_rerouting", "diversification", critical_rerouting),
     Operator("two_swap", "intensification", two_swap),
     Operator("one_move", "intensification", one_move),
     Operator("two_opt", "intensification", two_opt),
+    Operator("critical_swap", "intensification", critical_swap),
 )
 OPERATOR_NAMES = tuple(o.name for o in OPERATORS)
