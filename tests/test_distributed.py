@@ -229,6 +229,25 @@ def test_robots_of_another_mission_are_ignored(procs: Procs, session) -> None:  
     assert tokens(node, "mrplan/gh-b/robots/*") == {"ugv-1"}
 
 
+def test_robots_reach_the_broker_through_a_router(procs: Procs) -> None:
+    """The multi-host layout on one host: robots know only the router's endpoint."""
+    router = f"tcp/127.0.0.1:{free_port()}"
+    procs.start("router", "router", "--listen", router)
+    for rid in ("ugv-1", "mm-1", "arm-1"):
+        procs.start(rid, "robot", rid, "--mission-id", "gh-r", "--connect", router)
+    procs.start("broker", "broker", "greenhouse", "--setup", "4", "--mission-id", "gh-r",
+                "--iterations", "40", "--connect", router,
+                "--listen", f"tcp/127.0.0.1:{free_port()}", "--serve", "--no-pictures")
+    res = subprocess.run([sys.executable, "-m", "agents.cli", "result", "gh-r", "--connect",
+                          router, "--wait", "90"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr + procs.log("broker")
+    plan = json.loads(res.stdout)
+    assert check_plan(greenhouse_export(4), plan) == []
+    assert plan["stats"]["end"] == "every agent is done"
+    assert plan["stats"]["consensus"]["not_agreed"] == []
+
+
 def test_result_command_says_when_nobody_answers() -> None:
     ep = f"tcp/127.0.0.1:{free_port()}"
     res = subprocess.run([sys.executable, "-m", "agents.cli", "result", "nobody-1",
