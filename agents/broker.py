@@ -57,6 +57,7 @@ from .runtime import (
     BROKER,
     ParentWatch,
     alternatives_ids,
+    check_ids,
     evaluate_claim,
     terminate_on_sigterm,
     warm_up,
@@ -85,6 +86,7 @@ class Broker:
         self.problem = problem
         self.mid = make_mission_id(problem, args.mission_id)
         self.robots = list(problem.robot_ids)
+        check_ids(self.mid, self.robots)
         self.seed = int(args.seed)
         self.time_limit = args.time_limit
         self.settings = settings_from_args(args, default_listen=[DEFAULT_BROKER_ENDPOINT])

@@ -30,11 +30,11 @@ from pathlib import Path
 from typing import Any
 
 from mission.plan import mission_id as make_mission_id
-from transport.config import ZENOH_RUNTIME, SessionSettings
+from transport.config import ZENOH_RUNTIME, SessionSettings, settings_from_args
 from transport.faults import FaultPlan, parse_faults
 
 from .broker import load_problem
-from .runtime import terminate_on_sigterm
+from .runtime import check_ids, terminate_on_sigterm
 
 log = logging.getLogger("mrplan.run")
 
@@ -110,7 +110,9 @@ class Launcher:
         self.problem = load_problem(args)  # MissionError: exit 2 before anything starts
         self.mid = make_mission_id(self.problem, args.mission_id)
         self.robots = list(self.problem.robot_ids)
+        check_ids(self.mid, self.robots)
         self.faults: FaultPlan = parse_faults(args.faults, self.robots)
+        settings_from_args(args)  # bad endpoints or config file: a message, exit 2
         if args.listen:
             self.listen = list(args.listen)
         else:

@@ -53,6 +53,21 @@ def evaluate_claim(problem: Problem, ev: Evaluator, routes: Any) -> tuple[Routes
     return fr, mk, c
 
 
+def check_ids(mission_id: str, robot_ids: Sequence[str]) -> None:
+    """The mission id and robot ids must be usable as Zenoh key chunks (MissionError)."""
+    from mission.errors import Issue, MissionError
+    from transport.keys import check_chunk
+
+    issues: list[Issue] = []
+    for what, value in [("mission id", mission_id)] + [("robot id", r) for r in robot_ids]:
+        try:
+            check_chunk(value, what)
+        except ValueError as exc:
+            issues.append(Issue("--mission-id" if what == "mission id" else "robots", str(exc)))
+    if issues:
+        raise MissionError(issues)
+
+
 def alternatives_ids(problem: Problem, alternatives: Sequence[Any]) -> list[list[str]]:
     """Stage 1's root alternatives as sorted action ids (what the broker publishes)."""
     return [sorted(problem.action_ids[a] for a in alt.actions) for alt in alternatives]

@@ -259,12 +259,18 @@ def test_result_command_says_when_nobody_answers() -> None:
 
 
 def test_run_rejects_bad_input_before_starting(tmp_path: Path) -> None:
-    for args, words in ((["--faults", "explode:mm-1@3"], "unknown fault kind"),
-                        (["--faults", "kill:robot-9@3"], "not a robot of the mission"),
-                        (["--setup", "9"], "--setup")):
-        res = subprocess.run([sys.executable, "-m", "agents.cli", "run", "greenhouse", *args,
-                              "--logs", str(tmp_path / "logs")], cwd=ROOT, capture_output=True,
-                             text=True, timeout=60)
+    for cmd, args, words in (
+            ("run", ["--faults", "explode:mm-1@3"], "unknown fault kind"),
+            ("run", ["--faults", "kill:robot-9@3"], "not a robot of the mission"),
+            ("run", ["--setup", "9"], "--setup"),
+            ("run", ["--listen", "127.0.0.1:7447"], "not a Zenoh endpoint"),
+            ("run", ["--zenoh-config", str(tmp_path / "none.json5")], "no such file"),
+            ("broker", ["--setup", "9"], "--setup"),
+            ("broker", ["--robots", "ugv-1,robot-9"], "robot-9: not robots of the mission"),
+            ("broker", ["--connect", "nowhere"], "not a Zenoh endpoint")):
+        res = subprocess.run([sys.executable, "-m", "agents.cli", cmd, "greenhouse", *args,
+                              *(["--logs", str(tmp_path / "logs")] if cmd == "run" else [])],
+                             cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert res.returncode == 2, (args, res.stderr)
         assert words in res.stderr and "Traceback" not in res.stderr
         assert not (tmp_path / "logs").exists()

@@ -110,10 +110,22 @@ def config_summary(cfg: Any) -> dict[str, Any]:
 
 def settings_from_args(args: Any, *, default_listen: Sequence[str] = (),
                        default_connect: Sequence[str] = ()) -> SessionSettings:
-    """From argparse results with ``connect``, ``listen`` (lists) and ``zenoh_config``."""
+    """From argparse results with ``connect``, ``listen`` (lists) and ``zenoh_config``;
+    a MissionError (a ValueError) names every bad endpoint and a missing config file."""
+    from mission.errors import Issue, MissionError
+
     listen = list(getattr(args, "listen", None) or default_listen)
     connect = list(getattr(args, "connect", None) or default_connect)
-    for e in listen + connect:
-        check_endpoint(e)
-    return SessionSettings(listen=listen, connect=connect,
-                           config_file=getattr(args, "zenoh_config", None))
+    issues: list[Issue] = []
+    for opt, items in (("--listen", listen), ("--connect", connect)):
+        for e in items:
+            try:
+                check_endpoint(e)
+            except ValueError as exc:
+                issues.append(Issue(opt, str(exc)))
+    config_file = getattr(args, "zenoh_config", None)
+    if config_file and not os.path.isfile(config_file):
+        issues.append(Issue("--zenoh-config", f"no such file {config_file!r}"))
+    if issues:
+        raise MissionError(issues)
+    return SessionSettings(listen=listen, connect=connect, config_file=config_file)
