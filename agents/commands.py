@@ -69,7 +69,8 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
                    help="how long to wait for the mission")
     add_transport_args(p, listen_help="listen here (default tcp/127.0.0.1:0)",
-                       connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)")
+                       connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)",
+                       mode="peer")
     p.set_defaults(func=_robot)
 
     p = sub.add_parser("router", help="a Zenoh router for robots on several hosts (no zenohd "
@@ -86,8 +87,9 @@ def add_commands(sub: Any) -> None:
                    help="ask again until the plan is final, at most S seconds (exit 5 if not)")
     p.add_argument("--status", action="store_true", help="the status object, even when done")
     p.add_argument("--out", default=None, help="write JSON here instead of standard output")
-    add_transport_args(p, listen_help="listen here (default: nowhere)",
-                       connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)")
+    add_transport_args(p, listen_help="listen here (peer mode only)",
+                       connect_help="the broker's or a router's endpoint (default "
+                       "tcp/127.0.0.1:7447)", mode="client")
     p.set_defaults(func=_result)
 
 
@@ -165,10 +167,21 @@ def _result(args: argparse.Namespace) -> int:
         return 2
     from transport.node import Node
 
-    node = Node(settings, "result-cli", args.mission_id)
+    t_end = time.monotonic() + (args.wait or 0.0)
+    while True:
+        try:
+            # a client by default: no listener, no gossip, just a link to the broker or router
+            node = Node(settings, "result-cli", args.mission_id)
+            break
+        except Exception as exc:  # zenoh.ZError: nothing listens at the endpoint yet
+            if time.monotonic() >= t_end:
+                print(f"mrplan result: nobody answers at {', '.join(settings.connect)} "
+                      f"({str(exc).split(' at ')[0]}); is a broker for {args.mission_id!r} "
+                      "running, with --serve?", file=sys.stderr)
+                return 1
+            time.sleep(0.2)
     try:
         key = keys.status if args.status else keys.result
-        t_end = time.monotonic() + (args.wait or 0.0)
         # a fresh session may not have heard the broker's declarations yet: ask a few times
         t_first = time.monotonic() + max(args.timeout, 0.5)
         obj: Any = None

@@ -254,7 +254,7 @@ def test_result_command_says_when_nobody_answers() -> None:
                           "--connect", ep, "--timeout", "0.5"], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 1
-    assert "nobody answers mrplan/nobody-1/result" in res.stderr
+    assert "nobody answers" in res.stderr and ep in res.stderr
     assert "Traceback" not in res.stderr
 
 

@@ -128,4 +128,7 @@ def settings_from_args(args: Any, *, default_listen: Sequence[str] = (),
         issues.append(Issue("--zenoh-config", f"no such file {config_file!r}"))
     if issues:
         raise MissionError(issues)
-    return SessionSettings(listen=listen, connect=connect, config_file=config_file)
+    mode = getattr(args, "mode", None) or "peer"
+    if mode == "client":
+        listen = []  # a client listens nowhere
+    return SessionSettings(listen=listen, connect=connect, config_file=config_file, mode=mode)
