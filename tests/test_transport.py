@@ -383,3 +383,23 @@ def test_queryable_replies_on_its_key(pair) -> None:  # type: ignore[no-untyped-
     wild = _until(lambda: b.get("mrplan/greenhouse-4/*", timeout=2.0))
     assert (a.keys.result, b'{"status": "waiting"}') in wild
     assert b.get("mrplan/nobody/result", timeout=0.5) == []
+
+
+def test_settings_from_args_name_every_problem(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import argparse
+
+    from transport.config import settings_from_args
+
+    ns = argparse.Namespace(listen=["tcp/127.0.0.1:0"], connect=["tcp/127.0.0.1:7447"],
+                            zenoh_config=None, mode="client")
+    s = settings_from_args(ns)
+    assert s.mode == "client" and s.listen == [] and s.connect == ["tcp/127.0.0.1:7447"]
+    s = settings_from_args(argparse.Namespace(), default_listen=["tcp/127.0.0.1:0"])
+    assert s.mode == "peer" and s.listen == ["tcp/127.0.0.1:0"] and s.connect == []
+    bad = argparse.Namespace(listen=["nowhere"], connect=["127.0.0.1:1"],
+                             zenoh_config=str(tmp_path / "none.json5"))
+    with pytest.raises(MissionError) as exc:
+        settings_from_args(bad)
+    text = str(exc.value)
+    assert len(exc.value.issues) == 3
+    assert "--listen" in text and "--connect" in text and "--zenoh-config" in text
