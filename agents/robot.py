@@ -24,6 +24,7 @@ and ``idle_s``, plus process and main-thread CPU, so that Zenoh's own threads sh
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import sys
@@ -368,6 +369,7 @@ class Robot:
         """Answer the proposal (again, if the broker asks again) until the broker is done."""
         deadline = time.monotonic() + 120.0
         acked: int | None = None
+        next_ask = time.monotonic() + 1.0
         while time.monotonic() < deadline and not self._done_seen:
             for p in self.proposal_box.drain():
                 if p.sender != BROKER:
@@ -395,9 +397,22 @@ class Robot:
             self._check_alive()
             if self._broker_lost_at is not None and acked is not None:
                 return  # the broker finished and left
+            if acked is not None and time.monotonic() >= next_ask:
+                # "done" may have been lost (a drop fault): ask the broker's status
+                next_ask = time.monotonic() + 1.0
+                if self._broker_done():
+                    self._done_seen = True
             time.sleep(0.02)
         if not self._done_seen:
             log.warning("no end of consensus from the broker within 120 s")
+
+    def _broker_done(self) -> bool:
+        for _, payload in self.node.get(self.node.keys.status, timeout=0.5):
+            try:
+                return bool(json.loads(payload).get("status") == "done")
+            except (ValueError, AttributeError):
+                return False
+        return False
 
     def _take_elites_quietly(self) -> None:
         self.elites_box.drain()  # late messages: no longer useful

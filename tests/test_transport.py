@@ -281,8 +281,12 @@ def test_link_filter_delay_partition_corrupt() -> None:
     assert f.process("b", b"m1") == []
     clock.t = 0.5
     assert f.due() == []
+    assert f.process("b", b"c1", channel="control") == []
     clock.t = 1.0
-    assert f.due() == [("b", b"m1")]
+    assert f.due() == [("b", b"m1")]  # each channel gets its own back
+    assert f.due("control") == []
+    clock.t = 1.5
+    assert f.due("control") == [("b", b"c1")]
 
     clock = FakeClock()
     part = Partition((frozenset({"a"}), frozenset({"b"})), 1.0, 2.0)

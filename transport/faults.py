@@ -163,9 +163,9 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
 class LinkFilter:
     """Applies the link faults of a plan to what one process receives.
 
-    ``process(sender, payload)`` returns the (sender, payload) pairs to deliver now: the
-    message itself (maybe garbled), nothing (dropped, partitioned or delayed), plus any
-    delayed message whose time has come. Times count from :meth:`start` (planning start);
+    ``process(sender, payload, channel)`` returns the (sender, payload) pairs to deliver now:
+    the message itself (maybe garbled), nothing (dropped, partitioned or delayed), plus any
+    delayed message of that channel (one per subscriber) whose time has come. Times count from :meth:`start` (planning start);
     before it, nothing is filtered.
     """
 
@@ -176,7 +176,8 @@ class LinkFilter:
         self.rng = random.Random(seed)
         self.clock = clock
         self.t0: float | None = None
-        self._held: list[tuple[float, int, str, bytes]] = []
+        #: delayed messages per channel (each inbox drains its own)
+        self._held: dict[str, list[tuple[float, int, str, bytes]]] = {}
         self._n = itertools.count()
         self.dropped = 0
         self.delayed = 0
@@ -193,11 +194,11 @@ class LinkFilter:
     def elapsed(self) -> float | None:
         return None if self.t0 is None else self.clock() - self.t0
 
-    def process(self, sender: str, payload: bytes) -> list[tuple[str, bytes]]:
+    def process(self, sender: str, payload: bytes, channel: str = "") -> list[tuple[str, bytes]]:
         if not self.active:
             return [(sender, payload)]
         now = self.elapsed()
-        out = self.due()
+        out = self.due(channel)
         if now is None or sender == self.me:
             out.append((sender, payload))
             return out
@@ -212,17 +213,20 @@ class LinkFilter:
             payload = self._garble(payload)
             self.corrupted += 1
         if p.delay > 0:
-            heapq.heappush(self._held, (self.clock() + p.delay, next(self._n), sender, payload))
+            heapq.heappush(self._held.setdefault(channel, []),
+                           (self.clock() + p.delay, next(self._n), sender, payload))
             self.delayed += 1
             return out
         out.append((sender, payload))
         return out
 
-    def due(self) -> list[tuple[str, bytes]]:
+    def due(self, channel: str = "") -> list[tuple[str, bytes]]:
+        """Delayed messages of ``channel`` whose time has come."""
         out: list[tuple[str, bytes]] = []
+        held = self._held.get(channel)
         now = self.clock()
-        while self._held and self._held[0][0] <= now:
-            _, _, s, pl = heapq.heappop(self._held)
+        while held and held[0][0] <= now:
+            _, _, s, pl = heapq.heappop(held)
             out.append((s, pl))
         return out
 

@@ -77,11 +77,11 @@ class Inbox:
             node.traffic.msgs_in += 1
             node.traffic.bytes_in += len(payload)
             if self.filtered:
-                raw.extend(node.link_filter.process(sender, payload))
+                raw.extend(node.link_filter.process(sender, payload, self.key))
             else:
                 raw.append((sender, payload))
         if self.filtered and node.link_filter.active:
-            raw.extend(node.link_filter.due())
+            raw.extend(node.link_filter.due(self.key))
         for _sender, payload in raw:
             msg = node.codec.decode(payload, self.kinds)
             if msg is not None:
