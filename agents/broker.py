@@ -258,7 +258,12 @@ class Broker:
         from transport.node import Node
 
         self.warm_s = warm_up()
-        self.node = Node(self.settings, BROKER, self.mid)
+        try:
+            self.node = Node(self.settings, BROKER, self.mid)
+        except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
+            raise BrokerFailure(f"cannot open the Zenoh session (listen "
+                                f"{self.settings.listen}, connect {self.settings.connect}): "
+                                f"{str(exc).split(' at ')[0]}", EXIT_ROBOTS) from None
         k = self.node.keys
         self.watch = self.node.watch(k.robots)
         self.progress_box = self.node.inbox(k.progress("*"), ("progress",), size=1024,

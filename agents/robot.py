@@ -106,8 +106,12 @@ class Robot:
         from transport.node import Node
 
         self.warm_s = warm_up()
-        self.node = Node(self.settings, self.rid, self.mid,
-                         LinkFilter(self.rid, seed=0))
+        try:
+            self.node = Node(self.settings, self.rid, self.mid, LinkFilter(self.rid, seed=0))
+        except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
+            raise RobotFailure(f"cannot open the Zenoh session (listen {self.settings.listen}, "
+                               f"connect {self.settings.connect}): "
+                               f"{str(exc).split(' at ')[0]}", EXIT_LOST) from None
         k = self.node.keys
         self.mission_box = self.node.inbox(k.mission, ("mission",), size=4, filtered=False)
         self.control_box = self.node.inbox(k.control, ("control",), size=64)
