@@ -107,6 +107,47 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replan(args: argparse.Namespace) -> int:
+    """Plan what is left of a plan at ``--at`` seconds with the robots still alive."""
+    from mission.io import read_mission_data
+    from mission.problem import compile_mission
+    from mission.replan import merge, remaining_mission
+
+    problem = load_problem(args)
+    plan = read_mission_data(args.plan)
+    if not isinstance(plan, dict) or "schedules" not in plan:
+        raise MissionError([Issue(args.plan, "not a plan (no `schedules`)")])
+    dead = [r.strip() for r in (args.dead or "").split(",") if r.strip()]
+    unknown = [r for r in dead if r not in problem.robot_index]
+    if unknown:
+        raise MissionError([Issue("--dead", f"unknown robot {r!r} (robots: "
+                                  f"{', '.join(problem.robot_ids)})") for r in unknown])
+    alive = [r for r in problem.robot_ids if r not in dead]
+    mission, split = remaining_mission(problem, plan, args.at, alive)
+    revision = int(plan.get("revision", 0)) + 1
+    new_plan = None
+    if mission["tree"] is not None:
+        rest = compile_mission(mission, f"{problem.source} (left at {args.at:g} s)")
+        if args.solver == "greedy":
+            from mission.greedy import solve_greedy
+
+            result = solve_greedy(rest)
+        else:
+            from agents.search.solve import solve_cli
+
+            result = solve_cli(rest, args)
+        if not result.feasible:
+            log.error("no feasible plan for what is left (%s)", result.status)
+            return 3
+        result.seed = args.seed
+        new_plan = result.plan(args.mission_id)
+    merged = merge(problem, split, new_plan, revision)
+    merged.setdefault("mission_id", plan.get("mission_id"))
+    write_json(merged, args.out)
+    log.info("revision %d: %s", revision, summary_line(merged))
+    return 0
+
+
 def _add_mission_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("mission", help="mission file (JSON/YAML) or scenario name (greenhouse)")
     p.add_argument("--setup", type=int, default=None, help="scenario setup (greenhouse: 1-5)")
@@ -135,6 +176,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mu", type=int, default=10, help="stage 1: alternatives kept per task")
     p.add_argument("--k", type=int, default=5, help="stage 1: root alternatives handed on")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("replan", help="plan what is left of a plan with the robots alive")
+    _add_mission_args(p)
+    p.add_argument("--plan", required=True, help="the plan in force (JSON)")
+    p.add_argument("--at", type=float, required=True, help="seconds into the plan")
+    p.add_argument("--dead", default="", help="robots lost, comma-separated")
+    p.add_argument("--solver", choices=("cbm", "greedy"), default="cbm")
+    p.add_argument("--agents", type=int, default=3)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--time-limit", type=float, default=None)
+    p.add_argument("--iterations", type=int, default=None)
+    p.add_argument("--mu", type=int, default=10)
+    p.add_argument("--k", type=int, default=5)
+    p.set_defaults(func=cmd_replan)
 
     extra: Callable[[Any], None] | None
     try:

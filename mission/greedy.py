@@ -54,12 +54,30 @@ def topological_order(
     claims = np.diff(problem.claim_ptr) > 0 if resources else None
     needed: set[int] = set()
 
-    def key(a: int) -> tuple[int, float, int]:
+    def key(a: int) -> tuple[int, int, float, int]:
         cls = 1
+        claim = 0
         if claims is not None:
-            cls = 0 if a in needed else (2 if claims[a] else 1)
-        return (cls, -float(mean_d[a]), a)
+            claim = int(claims[a])
+            cls = 0 if a in needed else (2 if claim else 1)
+        return (cls, claim, -float(mean_d[a]), a)
 
+    if resources and problem.res_init.size and problem.res_init.any():
+        # units already held (after a replan): their releases come first
+        held = set(np.flatnonzero(problem.res_init).tolist())
+        for a in chosen:
+            rel = held.intersection(
+                problem.release_res[problem.release_ptr[a] : problem.release_ptr[a + 1]].tolist())
+            if not rel:
+                continue
+            # a release whose own task holds no claim of that location returns a held unit
+            # (a plant already in the workspace: its delivery is done)
+            parent = problem.nodes[int(problem.leaf_of[a])].parent
+            siblings = problem.nodes[parent].actions if parent >= 0 else []
+            if not any(rel.intersection(problem.claim_res[problem.claim_ptr[b] :
+                                                          problem.claim_ptr[b + 1]].tolist())
+                       for b in siblings if b in chosen):
+                needed |= _ancestors_in(problem, a, chosen) | {a}
     ready = [a for a in chosen if indeg[a] == 0]
     out: list[int] = []
     while ready:
@@ -98,7 +116,15 @@ def _release_ancestors(problem: Problem, claim: int, chosen: set[int]) -> set[in
                 if locs.intersection(rel.tolist()):
                     releases.append(s)
     out = set(releases)
-    stack = list(releases)
+    for r in releases:
+        out |= _ancestors_in(problem, r, chosen)
+    return out
+
+
+def _ancestors_in(problem: Problem, a: int, chosen: set[int]) -> set[int]:
+    """The chosen actions that must precede ``a`` (transitively, through chosen ones)."""
+    out: set[int] = set()
+    stack = [a]
     while stack:
         v = stack.pop()
         for p in problem.preds(v):

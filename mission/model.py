@@ -38,6 +38,8 @@ class Place(_Model):
 
     xy: Point
     capacity: Annotated[int, Field(ge=0)] | None = None
+    #: units already held when the plan starts (a replan: plants still in the workspace)
+    occupied: Annotated[int, Field(ge=0)] = 0
 
     @model_validator(mode="before")
     @classmethod
@@ -57,6 +59,8 @@ class Robot(_Model):
     power_w: FiniteNonNeg = 0.0
     #: the most load the robot carries at once (sum of its actions' `load` so far)
     payload: FiniteNonNeg | None = None
+    #: the robot is busy until then (s): a replan starts it where its last action left it
+    available_s: FiniteNonNeg = 0.0
 
 
 class Action(_Model):
@@ -72,6 +76,8 @@ class Action(_Model):
     release: dict[str, Annotated[int, Field(ge=0)]] = Field(default_factory=dict)
     #: load the robot picks up (positive) or drops (negative) with this action
     load: Annotated[float, Field(allow_inf_nan=False)] = 0.0
+    #: the action cannot start before this time (s): a release date, e.g. after a replan
+    earliest_s: FiniteNonNeg = 0.0
 
     @property
     def dest(self) -> LocRef:

@@ -144,6 +144,8 @@ def export_mission(problem: Problem) -> dict[str, Any]:
                 entry[field_name] = items
         if problem.load.size and problem.load[k] != 0:
             entry["load"] = float(problem.load[k])
+        if problem.earliest.size and problem.earliest[k] > 0:
+            entry["earliest_s"] = float(problem.earliest[k])
         actions.append(entry)
 
     def tree(i: int) -> dict[str, Any]:
@@ -161,6 +163,8 @@ def export_mission(problem: Problem) -> dict[str, Any]:
             entry["end"] = name(int(problem.end[r]))
         if rob.payload is not None:
             entry["payload"] = rob.payload
+        if rob.available_s > 0:
+            entry["available_s"] = rob.available_s
         robots.append(entry)
     prec = [
         [problem.action_ids[a], problem.action_ids[int(b)]]
@@ -190,6 +194,9 @@ def export_mission(problem: Problem) -> dict[str, Any]:
 
 def _place(name: str, x: float, y: float, problem: Problem) -> Any:
     if name in problem.res_names:
-        cap = int(problem.res_cap[problem.res_names.index(name)])
-        return {"xy": [float(x), float(y)], "capacity": cap}
+        i = problem.res_names.index(name)
+        out: dict[str, Any] = {"xy": [float(x), float(y)], "capacity": int(problem.res_cap[i])}
+        if problem.res_init.size and problem.res_init[i] > 0:
+            out["occupied"] = int(problem.res_init[i])
+        return out
     return [float(x), float(y)]

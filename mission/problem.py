@@ -84,6 +84,8 @@ class Problem:
     #: locations with a capacity, and their capacities
     res_names: list[str] = field(default_factory=list)
     res_cap: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    #: units already held there when the plan starts (after a replan)
+    res_init: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
     #: CSR per action: capacity units taken at its start / given back at its finish
     claim_ptr: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int32))
     claim_res: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
@@ -94,6 +96,9 @@ class Problem:
     #: load picked up (+) or dropped (-) per action; payload per robot (inf: no limit)
     load: np.ndarray = field(default_factory=lambda: np.zeros(0))
     payload: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: when each robot is free to start (s), and the earliest start of each action (s)
+    available: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    earliest: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def has_resources(self) -> bool:
@@ -169,6 +174,7 @@ def compile_mission(
     loc_index: dict[str, int] = {}
     res_names: list[str] = []
     res_cap: list[int] = []
+    res_init: list[int] = []
     for name, place in mf.locations.items():
         xy = place.xy
         loc_index[name] = len(loc_names)
@@ -177,6 +183,10 @@ def compile_mission(
         if place.capacity is not None:
             res_names.append(name)
             res_cap.append(int(place.capacity))
+            res_init.append(int(place.occupied))
+            if place.occupied > place.capacity:
+                ck.add(f"locations.{name}.occupied",
+                       f"{place.occupied} units held but the capacity is {place.capacity}")
     res_index = {n: i for i, n in enumerate(res_names)}
     inline: dict[tuple[float, float], int] = {}
 
@@ -279,6 +289,7 @@ def compile_mission(
     claims: list[list[tuple[int, int]]] = [[] for _ in range(n_a)]
     releases: list[list[tuple[int, int]]] = [[] for _ in range(n_a)]
     load = np.zeros(n_a)
+    earliest = np.zeros(n_a)
     placed_r: set[str] = set()
     for i, a in enumerate(mf.actions):
         if a.id in placed_r:
@@ -286,6 +297,7 @@ def compile_mission(
         placed_r.add(a.id)
         k = action_index[a.id]
         load[k] = a.load
+        earliest[k] = a.earliest_s
         for field_name, amounts, out in (("claim", a.claim, claims), ("release", a.release,
                                                                       releases)):
             for loc, amt in amounts.items():
@@ -466,6 +478,7 @@ def compile_mission(
         leaf_of=leaf_of,
         res_names=res_names,
         res_cap=np.array(res_cap, np.int32),
+        res_init=np.array(res_init, np.int32),
         claim_ptr=claim_ptr,
         claim_res=claim_res,
         claim_amt=claim_amt,
@@ -474,6 +487,8 @@ def compile_mission(
         release_amt=release_amt,
         load=load,
         payload=payload,
+        available=np.array([r.available_s for r in mf.robots], np.float64),
+        earliest=earliest,
     )
 
 

@@ -100,8 +100,9 @@ def _hpop(ht, hv, size):  # type: ignore[no-untyped-def]
 
 @njit(cache=True, inline="always")
 def _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc, pred_ptr,  # type: ignore[no-untyped-def]
-              pred_idx, mark, robot_of, pos_of, out_finish, out_travel):
-    """Earliest start of a ready action: robot free + travel, and every chosen pred done."""
+              pred_idx, mark, robot_of, pos_of, out_finish, out_travel, available, earliest):
+    """Earliest start of a ready action: robot free + travel, every chosen pred done, and
+    not before the action's own earliest start."""
     r = robot_of[a]
     k = pos_of[a]
     if k > route_ptr[r]:
@@ -109,11 +110,13 @@ def _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc, p
         free = out_finish[prev]
         loc = to[prev]
     else:
-        free = 0.0
+        free = available[r]
         loc = start_loc[r]
     tr = _travel(r, loc, at[a], loc_xy, dist, speed)
     out_travel[a] = tr
     t = free + tr
+    if earliest[a] > t:
+        t = earliest[a]
     for e in range(pred_ptr[a], pred_ptr[a + 1]):
         p = pred_idx[e]
         if mark[p] != 0 and out_finish[p] > t:
@@ -133,13 +136,13 @@ def schedule_kernel(route_ptr, route_act, P, S):  # type: ignore[no-untyped-def]
     if P[14].shape[0] == 0:
         return _schedule_plain(
             route_ptr, route_act, P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
-            P[10], P[11], P[12], P[13], P[21], P[22], S[0], S[1], S[2], S[3], S[4], S[5], S[6],
-            S[7], S[8], S[15],
+            P[10], P[11], P[12], P[13], P[21], P[22], P[23], P[24], S[0], S[1], S[2], S[3], S[4],
+            S[5], S[6], S[7], S[8], S[15],
         )
     return _schedule(
         route_ptr, route_act, P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
         P[10], P[11], P[12], P[13], P[14], P[15], P[16], P[17], P[18], P[19], P[20], P[21],
-        P[22], S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10], S[11], S[12],
+        P[22], P[23], P[24], P[25], S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10], S[11], S[12],
         S[13], S[14], S[15], S[16],
     )
 
@@ -147,7 +150,7 @@ def schedule_kernel(route_ptr, route_act, P, S):  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def _schedule_plain(  # type: ignore[no-untyped-def]
     route_ptr, route_act, dur, cost, at, to, loc_xy, dist, speed, power, start_loc, end_loc,
-    pred_ptr, pred_idx, succ_ptr, succ_idx, load, payload,
+    pred_ptr, pred_idx, succ_ptr, succ_idx, load, payload, available, earliest,
     mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
     load_peak,
 ):
@@ -204,12 +207,14 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
             free = out_finish[prev]
             loc = to[prev]
         else:
-            free = 0.0
+            free = available[r]
             loc = start_loc[r]
         tr = _travel(r, loc, at[a], loc_xy, dist, speed)
         if tr == math.inf:
             status = 3
         t = free + tr
+        if earliest[a] > t:
+            t = earliest[a]
         for e in range(pred_ptr[a], pred_ptr[a + 1]):
             p = pred_idx[e]
             if mark[p] != 0 and out_finish[p] > t:
@@ -246,7 +251,7 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
                 f = out_finish[last]
                 loc = to[last]
             else:
-                f = 0.0
+                f = available[r]
                 loc = start_loc[r]
             if end_loc[r] >= 0:
                 tr = _travel(r, loc, end_loc[r], loc_xy, dist, speed)
@@ -267,7 +272,7 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
 def _schedule(  # type: ignore[no-untyped-def]
     route_ptr, route_act, dur, cost, at, to, loc_xy, dist, speed, power, start_loc, end_loc,
     pred_ptr, pred_idx, succ_ptr, succ_idx, res_cap, claim_ptr, claim_res, claim_amt,
-    release_ptr, release_res, release_amt, load, payload,
+    release_ptr, release_res, release_amt, load, payload, available, earliest, res_init,
     mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
     heap_t, heap_v, rel_t, rel_v, occ, peak, load_peak, blocked,
 ):
@@ -323,11 +328,11 @@ def _schedule(  # type: ignore[no-untyped-def]
             if d == 0:
                 t0 = _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc,
                                pred_ptr, pred_idx, mark, robot_of, pos_of, out_finish,
-                               out_travel)
+                               out_travel, available, earliest)
                 hs = _hpush(heap_t, heap_v, hs, t0, a)
     for i in range(n_res):
-        occ[i] = 0
-        peak[i] = 0
+        occ[i] = res_init[i]
+        peak[i] = res_init[i]
     rs = 0
     nb = 0
     done = 0
@@ -380,7 +385,7 @@ def _schedule(  # type: ignore[no-untyped-def]
             if indeg[b] == 0:
                 tb = _earliest(b, route_ptr, route_act, at, to, loc_xy, dist, speed,
                                start_loc, pred_ptr, pred_idx, mark, robot_of, pos_of,
-                               out_finish, out_travel)
+                               out_finish, out_travel, available, earliest)
                 hs = _hpush(heap_t, heap_v, hs, tb, b)
         for e in range(succ_ptr[a], succ_ptr[a + 1]):
             b = succ_idx[e]
@@ -389,7 +394,7 @@ def _schedule(  # type: ignore[no-untyped-def]
                 if indeg[b] == 0:
                     tb = _earliest(b, route_ptr, route_act, at, to, loc_xy, dist, speed,
                                    start_loc, pred_ptr, pred_idx, mark, robot_of, pos_of,
-                                   out_finish, out_travel)
+                                   out_finish, out_travel, available, earliest)
                     hs = _hpush(heap_t, heap_v, hs, tb, b)
     makespan = 0.0
     if done < n:
@@ -403,7 +408,7 @@ def _schedule(  # type: ignore[no-untyped-def]
                 f = out_finish[last]
                 loc = to[last]
             else:
-                f = 0.0
+                f = available[r]
                 loc = start_loc[r]
             if end_loc[r] >= 0:
                 tr = _travel(r, loc, end_loc[r], loc_xy, dist, speed)
@@ -575,6 +580,9 @@ class Evaluator:
             p.release_ptr, p.release_res, p.release_amt,
             p.load if p.load.size else np.zeros(n_a),
             p.payload if p.payload.size else np.full(p.n_robots, np.inf),
+            p.available if p.available.size else np.zeros(p.n_robots),
+            p.earliest if p.earliest.size else np.zeros(n_a),
+            p.res_init if p.res_init.size == p.res_cap.size else np.zeros(p.res_cap.size, np.int32),
         )
         self.start = np.zeros(n_a)
         self.finish = np.zeros(n_a)
