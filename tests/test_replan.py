@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from validator import check_plan
 
 from agents.cli import main
 from mission.greedy import solve_greedy
@@ -12,7 +13,6 @@ from mission.plan import export_mission
 from mission.problem import compile_mission
 from mission.replan import merge, remaining_mission
 from scenarios.greenhouse import build_greenhouse
-from validator import check_plan
 
 
 @pytest.fixture(scope="module")
