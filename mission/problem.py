@@ -176,10 +176,10 @@ def compile_mission(
     res_cap: list[int] = []
     res_init: list[int] = []
     for name, place in mf.locations.items():
-        xy = place.xy
+        pt = place.xy
         loc_index[name] = len(loc_names)
         loc_names.append(name)
-        loc_xy.append((float(xy[0]), float(xy[1])))
+        loc_xy.append((float(pt[0]), float(pt[1])))
         if place.capacity is not None:
             res_names.append(name)
             res_cap.append(int(place.capacity))
@@ -418,7 +418,7 @@ def compile_mission(
     if nodes and not ck.issues:
         feasible = _feasible(nodes, capable)
         if not feasible[root]:
-            missing: list[str] = []
+            missing: list[int] = []
             _why_infeasible(nodes, root, feasible, missing)
             robots = ", ".join(f"{r.id} ({r.type})" for r in mf.robots)
             for k in missing:

@@ -154,13 +154,13 @@ def remaining_mission(problem: Problem, plan: dict[str, Any], at_s: float,
         for b_idx in problem.succs(a_idx):
             preds.setdefault(problem.action_ids[int(b_idx)], []).append(problem.action_ids[a_idx])
     actions = []
-    for a in data["actions"]:
-        if a["id"] not in remaining:
+    for entry in data["actions"]:
+        if entry["id"] not in remaining:
             continue
-        a = dict(a)
-        release = [finish[p] for p in preds.get(a["id"], []) if p in finish]
-        a["earliest_s"] = max([at_s, float(a.get("earliest_s", 0.0)), *release])
-        actions.append(a)
+        act = dict(entry)
+        release = [finish[p] for p in preds.get(act["id"], []) if p in finish]
+        act["earliest_s"] = max([at_s, float(act.get("earliest_s", 0.0)), *release])
+        actions.append(act)
     prec = [[problem.action_ids[a_idx], problem.action_ids[int(b_idx)]]
             for a_idx in range(problem.n_actions) for b_idx in problem.succs(a_idx)
             if problem.action_ids[a_idx] in remaining
@@ -169,10 +169,10 @@ def remaining_mission(problem: Problem, plan: dict[str, Any], at_s: float,
     locations = copy.deepcopy(data["locations"])
     held: dict[str, int] = {}
     for aid in kept:
-        act = mf.actions[_pos(mf, aid)]
-        for loc, n in act.claim.items():
+        model = mf.actions[_pos(mf, aid)]
+        for loc, n in model.claim.items():
             held[loc] = held.get(loc, 0) + n
-        for loc, n in act.release.items():
+        for loc, n in model.release.items():
             held[loc] = held.get(loc, 0) - n
     for loc, n in held.items():
         if n > 0 and isinstance(locations.get(loc), dict):

@@ -153,9 +153,9 @@ class CBMAgent:
                 order = None  # the plain greedy of each alternative first
             else:
                 order = self._random_order(alt.actions)
-            routes = greedy_insertion(self.problem, alt.actions, ev, order=order)
-            if routes is not None:
-                self._consider(freeze(routes))
+            built = greedy_insertion(self.problem, alt.actions, ev, order=order)
+            if built is not None:
+                self._consider(freeze(built))
         self.initialised = True
         log.debug("%s: population %d, best %.4f", self.name, len(self.population), self.best_score)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -461,7 +462,7 @@ Mutation = Callable[[Routes, Context, Rng], "Routes | None"]
 class Operator:
     name: str
     kind: str  # "crossover", "diversification" or "intensification"
-    fn: Callable[..., object]
+    fn: Callable[..., Any]
 
     def applicable(self, ctx: Context) -> bool:
         p = ctx.problem
