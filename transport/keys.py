@@ -17,6 +17,10 @@ key                      who puts   what
 ``final/<robot_id>``     robot      the robot's archive and stats, after "stop"
 ``acks/<robot_id>``      robot      acknowledgement of its own schedule in the proposal
 ``schedules/<robot_id>`` robot      its own schedule (queryable, with ``--serve``)
+``state/<robot_id>``     robot      what it holds: roster, elites, archive, last proposal
+                                    and plan (queryable: a restarted broker reads it)
+``plan``                 broker     the plan in force after consensus and every replan
+``faults``               launcher   a process fault it applied (kill, stop, cont)
 ======================== ========== ==================================================
 
 Nothing here imports zenoh: these are strings.
@@ -100,6 +104,17 @@ class Keys:
 
     def schedule(self, robot_id: str = "*") -> str:
         return self._k("schedules", robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    def state(self, robot_id: str = "*") -> str:
+        return self._k("state", robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    @property
+    def plan(self) -> str:
+        return self._k("plan")
+
+    @property
+    def faults(self) -> str:
+        return self._k("faults")
 
     @property
     def everything(self) -> str:

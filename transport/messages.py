@@ -38,6 +38,9 @@ class _Msg(BaseModel):
     seq: int = 0
     #: sender's wall clock (time.time()) when the message was made
     t: float = Field(default_factory=time.time)
+    #: the mission revision (roster) the message belongs to: 0 for the first roster, one
+    #: more every time the broker publishes a new roster (a robot lost, back or joining)
+    revision: int = 0
 
 
 class Elite(BaseModel):
@@ -144,12 +147,54 @@ class AckMsg(_Msg):
     reason: str = ""
 
 
+class PlanMsg(_Msg):
+    """Broker -> robots after consensus and after every replan: the plan in force (the
+    contract's JSON), for the robots to keep and hand back to a restarted broker."""
+
+    kind: Literal["plan"] = "plan"
+    plan_revision: int = 0
+    plan: dict[str, Any]
+
+
+class StateMsg(_Msg):
+    """Robot -> a (restarted) broker, on its ``state/<robot_id>`` queryable: what it holds."""
+
+    kind: Literal["state"] = "state"
+    phase: str
+    #: digest and roster of the mission revision it plans for (None: no mission yet)
+    digest: str | None = None
+    robots: list[str] = Field(default_factory=list)
+    elites: list[Elite] = Field(default_factory=list)
+    archive: list[Elite] = Field(default_factory=list)
+    #: seconds of search since the search started (the broker's time limit counts them)
+    search_s: float = 0.0
+    #: the last proposal it acknowledged (its last consensus), if any
+    proposal: ProposalMsg | None = None
+    #: the last plan the broker gave it (PlanMsg), if any
+    plan: dict[str, Any] | None = None
+    plan_revision: int = 0
+    stats: dict[str, Any] = Field(default_factory=dict)
+
+
+class FaultMsg(_Msg):
+    """Launcher -> broker: a process fault it applied, when (``t``) and to whom."""
+
+    kind: Literal["fault"] = "fault"
+    robot: str
+    #: kill, stop, cont
+    action: str
+    #: seconds after planning started, by the launcher's clock
+    at_s: float = 0.0
+
+
 Message = Annotated[
-    MissionMsg | ElitesMsg | ProgressMsg | ControlMsg | FinalMsg | ProposalMsg | AckMsg,
+    MissionMsg | ElitesMsg | ProgressMsg | ControlMsg | FinalMsg | ProposalMsg | AckMsg
+    | PlanMsg | StateMsg | FaultMsg,
     Field(discriminator="kind"),
 ]
 _ADAPTER: TypeAdapter[Any] = TypeAdapter(Message)
-KINDS = ("mission", "elites", "progress", "control", "final", "proposal", "ack")
+KINDS = ("mission", "elites", "progress", "control", "final", "proposal", "ack", "plan",
+         "state", "fault")
 
 
 class DecodeStats:
