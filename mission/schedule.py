@@ -518,6 +518,60 @@ def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W):  
     return best_r, best_p, best_mk, best_c
 
 
+SWAP, MOVE, REVERSE = 0, 1, 2
+
+
+@njit(cache=True)
+def route_move_kernel(route_ptr, route_act, r, kind, moves_i, moves_j, budget, w_mk, w_cost,  # type: ignore[no-untyped-def]
+                      best, P, S, cand_act):
+    """First improving move on robot r's route, in the order given (the caller shuffles).
+
+    A move (i, j) is a swap of positions i and j (``SWAP``), a move of the action at i to
+    position j (``MOVE``) or the reversal of positions i..j (``REVERSE``). Each candidate is
+    scheduled in full; deadlocking ones are skipped. Returns (move index or -1, score,
+    makespan, cost, candidates tried). Running the loop here instead of in Python saves the
+    flattening and call overhead of every candidate.
+    """
+    n = route_ptr[route_ptr.shape[0] - 1]
+    lo = route_ptr[r]
+    for k in range(n):
+        cand_act[k] = route_act[k]
+    tried = 0
+    for m in range(moves_i.shape[0]):
+        if tried >= budget:
+            break
+        i = lo + moves_i[m]
+        j = lo + moves_j[m]
+        if kind == 0:
+            cand_act[i], cand_act[j] = cand_act[j], cand_act[i]
+        elif kind == 1:
+            x = cand_act[i]
+            if j > i:
+                for k in range(i, j):
+                    cand_act[k] = cand_act[k + 1]
+            else:
+                for k in range(i, j, -1):
+                    cand_act[k] = cand_act[k - 1]
+            cand_act[j] = x
+        else:
+            a, b = i, j
+            while a < b:
+                cand_act[a], cand_act[b] = cand_act[b], cand_act[a]
+                a += 1
+                b -= 1
+        st, mk, c = schedule_kernel(route_ptr, cand_act[:n], P, S)
+        tried += 1
+        lo_k = min(i, j)
+        hi_k = max(i, j)
+        for k in range(lo_k, hi_k + 1):
+            cand_act[k] = route_act[k]
+        if st == 0:
+            sc = w_mk * mk + w_cost * c
+            if sc < best - 1e-12:
+                return m, sc, mk, c, tried
+    return -1, best, 0.0, 0.0, tried
+
+
 Routes = Sequence[Sequence[int]]
 
 
@@ -665,6 +719,21 @@ class Evaluator:
         r, p, mk, c = insertion_kernel(ptr, act, action, allowed, w_mk, w_c, self._P, self._S,
                                        self._I)
         return int(r), int(p), float(mk), float(c)
+
+    def first_route_move(
+        self, routes: Routes, robot: int, kind: int, moves: np.ndarray, best: float,
+        budget: int,
+    ) -> tuple[int, float, int]:
+        """First move of ``moves`` ((m, 2) array of (i, j)) on ``robot``'s route that scores
+        below ``best``: (move index or -1, its score, candidates tried)."""
+        ptr, act = self.flatten(routes)
+        w_mk, w_c = self.weights
+        m, sc, _, _, tried = route_move_kernel(
+            ptr, act, robot, kind, moves[:, 0].copy(), moves[:, 1].copy(), budget, w_mk, w_c,
+            best, self._P, self._S, self._I[5],
+        )
+        self.evaluations += int(tried)
+        return int(m), float(sc), int(tried)
 
     def score(self, makespan: float, cost: float) -> float:
         """The criteria-weighted scalar used to rank insertions (lower is better)."""

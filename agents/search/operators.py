@@ -20,7 +20,7 @@ import numpy as np
 from mission.decompose import Decomposition
 from mission.greedy import topological_order
 from mission.problem import Problem
-from mission.schedule import OK, Evaluator
+from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator
 
 Routes = tuple[tuple[int, ...], ...]
 Rng = np.random.Generator
@@ -378,11 +378,14 @@ def xor_switch(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
 # --------------------------------------------------------------------------- intensifiers
 
 
-def _local_search(
-    routes: Routes, ctx: Context, rng: Rng, moves: Callable[[int], list[tuple[int, int]]],
-    apply: Callable[[list[int], int, int], list[int]], budget: int = 400,
-) -> Routes | None:
-    """First-improvement descent on one random robot's route; None if nothing improves."""
+def _local_search(routes: Routes, ctx: Context, rng: Rng, kind: int,
+                  budget: int = 400) -> Routes | None:
+    """First-improvement descent on one random robot's route; None if nothing improves.
+
+    The candidates of each step are tried in a random order by the schedule builder's
+    ``first_route_move`` kernel; the descent goes on from every improvement until a step
+    finds none or ``budget`` candidates were tried.
+    """
     r = _pick_robot(routes, rng, 2)
     if r < 0:
         return None
@@ -393,33 +396,27 @@ def _local_search(
     cur = list(routes)
     improved = False
     tried = 0
-    again = True
-    while again and tried < budget:
-        again = False
-        cand_moves = moves(len(cur[r]))
-        for k in rng.permutation(len(cand_moves)):
-            i, j = cand_moves[int(k)]
-            route = apply(list(cur[r]), i, j)
-            trial = list(cur)
-            trial[r] = tuple(route)
-            tried += 1
-            st, mk, c = ctx.evaluate(trial)
-            if st == OK:
-                s = ctx.score(mk, c)
-                if s < best - 1e-12:
-                    best, cur, improved, again = s, trial, True, True
-                    break
-            if tried >= budget:
-                break
+    while tried < budget:
+        moves = _candidate_moves(len(cur[r]), kind)
+        moves = moves[rng.permutation(len(moves))]
+        m, score, n = ctx.evaluator.first_route_move(cur, r, kind, moves, best, budget - tried)
+        tried += n
+        if m < 0:
+            break
+        i, j = int(moves[m, 0]), int(moves[m, 1])
+        cur[r] = tuple(_APPLY[kind](list(cur[r]), i, j))
+        best, improved = score, True
     return freeze(cur) if improved else None
 
 
-def _pairs(n: int) -> list[tuple[int, int]]:
-    return [(i, j) for i in range(n) for j in range(i + 1, n)]
-
-
-def _moves(n: int) -> list[tuple[int, int]]:
-    return [(i, j) for i in range(n) for j in range(n) if i != j and j != i - 1]
+def _candidate_moves(n: int, kind: int) -> np.ndarray:
+    if kind == MOVE:
+        ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        mask = ii != jj
+    else:
+        ii, jj = np.triu_indices(n, k=1)
+        return np.stack([ii, jj], axis=1).astype(np.int32)
+    return np.stack([ii[mask], jj[mask]], axis=1).astype(np.int32)
 
 
 def _swap(route: list[int], i: int, j: int) -> list[int]:
@@ -428,8 +425,9 @@ def _swap(route: list[int], i: int, j: int) -> list[int]:
 
 
 def _one_move(route: list[int], i: int, j: int) -> list[int]:
+    """The action at position i moved to position j (the others shift)."""
     a = route.pop(i)
-    route.insert(j if j < i else j - 1 if j > i else j, a)
+    route.insert(j, a)
     return route
 
 
@@ -438,19 +436,22 @@ def _reverse(route: list[int], i: int, j: int) -> list[int]:
     return route
 
 
+_APPLY = {SWAP: _swap, MOVE: _one_move, REVERSE: _reverse}
+
+
 def two_swap(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """Intensifier: exchange two actions of one robot while that improves the plan."""
-    return _local_search(routes, ctx, rng, _pairs, _swap)
+    return _local_search(routes, ctx, rng, SWAP)
 
 
 def one_move(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """Intensifier: move one action elsewhere in its robot's route while that improves."""
-    return _local_search(routes, ctx, rng, _moves, _one_move)
+    return _local_search(routes, ctx, rng, MOVE)
 
 
 def two_opt(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """Intensifier: 2-opt (reverse the part between two positions) on one robot's route."""
-    return _local_search(routes, ctx, rng, _pairs, _reverse)
+    return _local_search(routes, ctx, rng, REVERSE)
 
 
 # --------------------------------------------------------------------------- registry
