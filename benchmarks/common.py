@@ -417,5 +417,31 @@ def write_results(results: dict[str, Any], order: Sequence[str]) -> None:
     RESULTS_MD.write_text(render_markdown(results, order), encoding="utf-8")
 
 
+def update_results(fresh: dict[str, Any], machine: dict[str, Any], command: str,
+                   keep_others: bool, order: Sequence[str], elapsed_s: float) -> dict[str, Any]:
+    """Merge the freshly run sections into the results files and rewrite both.
+
+    With ``keep_others`` (``--only``) the other sections are those in ``results.json`` *now*
+    (read under a lock on the directory, so that two ``--only`` runs at once keep each
+    other's sections); sections of benchmarks no longer registered are dropped."""
+    import fcntl
+
+    fd = os.open(HERE, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        sections: dict[str, Any] = {}
+        if keep_others:
+            sections = {n: s for n, s in load_results().get("sections", {}).items()
+                        if n in order}
+        sections.update(fresh)
+        results = {"machine": machine, "command": command, "sections": sections,
+                   "elapsed_s": round(elapsed_s, 2)}
+        write_results(results, order)
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+    return results
+
+
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)

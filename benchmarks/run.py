@@ -38,14 +38,13 @@ from .common import (  # noqa: E402
     Target,
     benchmark,
     load_average,
-    load_results,
     log,
     machine_info,
     median_time,
     rate,
     section_record,
     timed,
-    write_results,
+    update_results,
 )
 
 #: The robot team of every generated greenhouse (setup 4's types, two of each mobile kind).
@@ -198,12 +197,16 @@ def _compile_times() -> dict[str, Any]:
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="mrplan-numba-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, NUMBA_NUM_THREADS="1")
-        for label in ("cold", "cached"):
+        # the cached probe runs twice and keeps the faster: if mission/schedule.py changed
+        # under us between the probes, numba recompiles once and the second run is cached
+        for label in ("cold", "cached", "cached"):
             proc = subprocess.run([sys.executable, "-c", _COMPILE_SCRIPT], cwd=ROOT, env=env,
                                   capture_output=True, text=True, timeout=600, check=False)
             if proc.returncode != 0:
                 raise RuntimeError(f"compile-time probe failed: {proc.stderr.strip()[-800:]}")
-            out[label] = json.loads(proc.stdout.strip().splitlines()[-1])
+            got = json.loads(proc.stdout.strip().splitlines()[-1])
+            if label not in out or got["evaluate_first_s"] < out[label]["evaluate_first_s"]:
+                out[label] = got
     return out
 
 
@@ -547,10 +550,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # all-NaN rows (actions nobody present can do) make nanmean warn; not news here
     warnings.filterwarnings("ignore", "Mean of empty slice", RuntimeWarning)
     machine = machine_info()
-    previous = load_results() if args.only else {}
-    sections: dict[str, Any] = {
-        n: s for n, s in previous.get("sections", {}).items() if n in REGISTRY
-    }
+    fresh: dict[str, Any] = {}
 
     t_all = time.perf_counter()
     for name in names:
@@ -569,16 +569,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 targets=[Target("runs without error", f"{type(exc).__name__}: {exc}", False)],
             )
         dt = time.perf_counter() - t0
-        sections[name] = section_record(name, sec, ctx, machine, dt)
+        fresh[name] = section_record(name, sec, ctx, machine, dt)
         for t in sec.targets:
             log(f"  {t.word}: {t.what} — {t.value}  ({dt:.1f} s)")
     machine["load_avg_end"] = load_average()
-    results = {"machine": machine, "command": command(args.only), "sections": sections,
-               "elapsed_s": round(time.perf_counter() - t_all, 2)}
-    write_results(results, list(REGISTRY))
+    results = update_results(fresh, machine, command(args.only), bool(args.only),
+                             list(REGISTRY), time.perf_counter() - t_all)
     log(f"wrote benchmarks/RESULTS.md and benchmarks/results.json "
         f"({time.perf_counter() - t_all:.1f} s)")
-    missed = [t for s in sections.values() for t in s.get("targets", [])
+    missed = [t for s in results["sections"].values() for t in s.get("targets", [])
               if t.get("passed") is False]
     return 1 if (args.strict and missed) else 0
 
