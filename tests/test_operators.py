@@ -323,3 +323,23 @@ def test_critical_rerouting_and_swap_improve_a_bad_plan():
     assert out is not None and ctx.evaluate(out)[1] < mk_bad
     sw = ops.critical_swap(((1, 0, 2, 3), ()), ctx, rng(0))
     assert sw is not None and ctx.evaluate(sw)[1] < ctx.evaluate(((1, 0, 2, 3), ()))[1]
+
+
+def test_critical_blocks_group_consecutive_critical_actions():
+    p, ctx = ctx_for(line_mission([1, 2, 3]))
+    assert ops.critical_blocks(((0, 1, 2),), ctx) == [(0, 0, 2)]
+
+
+def test_critical_tabu_improves_a_job_shop():
+    from scenarios import resolve
+
+    m, src = resolve("jobshop:ft06")
+    p = compile_mission(m, src)
+    ctx = Context.build(p, Evaluator(p), decompose(p))
+    start = freeze(greedy_insertion(p, decompose(p).alternatives[0].actions, ctx.evaluator))
+    mk0 = ctx.evaluate(start)[1]
+    out = ops.critical_tabu(start, ctx, rng(0), steps=200)
+    assert out is not None
+    st, mk, _ = ctx.evaluate(out)
+    assert st == OK and mk < mk0 and mk >= 55  # ft06's optimum is 55
+    assert sorted(a for r in out for a in r) == sorted(a for r in start for a in r)

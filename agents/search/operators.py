@@ -295,6 +295,88 @@ def critical_swap(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     return cur if improved else None
 
 
+def critical_blocks(routes: Routes, ctx: Context) -> list[tuple[int, int, int]]:
+    """Blocks of the critical path: runs of consecutive critical actions on one robot, as
+    (robot, first position, last position)."""
+    path = critical_path(routes, ctx)[::-1]
+    where = {a: (r, k) for r, route in enumerate(routes) for k, a in enumerate(route)}
+    blocks: list[tuple[int, int, int]] = []
+    for a in path:
+        r, k = where[a]
+        if blocks and blocks[-1][0] == r and blocks[-1][2] == k - 1:
+            blocks[-1] = (r, blocks[-1][1], k)
+        else:
+            blocks.append((r, k, k))
+    return blocks
+
+
+def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
+                  tenure: int = 8, reassign: int = 2) -> Routes | None:
+    """Intensifier: a short tabu search in the job shop's N5 neighbourhood (swap the first
+    two or the last two actions of a critical block; a few critical actions that other robots
+    can do may also move to their best place there), taking the best non-tabu move even
+    when it is worse, so it walks off plateaus that a descent stops on; returns the best
+    plan seen if it beats the start."""
+    st, mk, c = ctx.evaluate(routes)
+    if st != OK:
+        return None
+    start_score = best_score = ctx.score(mk, c)
+    best: Routes = routes
+    cur = routes
+    tabu: dict[tuple[int, int], int] = {}
+    for step in range(steps):
+        moves: set[tuple[int, int]] = set()
+        for r, lo, hi in critical_blocks(cur, ctx):
+            if hi > lo:
+                moves.add((r, lo))
+                moves.add((r, hi - 1))
+        if not moves:
+            break
+        choice = None
+        # flexible actions on the path may also change robot (the flexible job shop's move)
+        path = [a for a in critical_path(cur, ctx)
+                if ctx.problem.capable[a].sum() > 1]
+        for a in (rng.choice(path, size=min(reassign, len(path)), replace=False)
+                  if path else []):
+            a = int(a)
+            src = next(i for i, route in enumerate(cur) if a in route)
+            others = [x for x in range(ctx.problem.n_robots)
+                      if x != src and ctx.problem.capable[a, x]]
+            base = remove(cur, {a})
+            r2, pos, mk2, c2 = ctx.evaluator.best_insertion(base, a, others)
+            if r2 < 0:
+                continue
+            base[r2].insert(pos, a)
+            sc = ctx.score(mk2, c2)
+            key = (a, -1 - r2)
+            if tabu.get(key, -1) >= step and sc >= best_score - 1e-12:
+                continue
+            if choice is None or sc < choice[0] - 1e-12:
+                choice = (sc, freeze(base), (a, -1 - src))
+        for r, k in sorted(moves):
+            pair = (min(cur[r][k], cur[r][k + 1]), max(cur[r][k], cur[r][k + 1]))
+            route = list(cur[r])
+            route[k], route[k + 1] = route[k + 1], route[k]
+            trial = cur[:r] + (tuple(route),) + cur[r + 1 :]
+            st, mk2, c2 = ctx.evaluate(trial)
+            if st != OK:
+                continue
+            sc = ctx.score(mk2, c2)
+            if tabu.get(pair, -1) >= step and sc >= best_score - 1e-12:
+                continue  # tabu, and not good enough to override
+            if choice is None or sc < choice[0] - 1e-12 or (
+                abs(sc - choice[0]) <= 1e-12 and rng.random() < 0.5
+            ):
+                choice = (sc, trial, pair)
+        if choice is None:
+            break
+        sc, cur, pair = choice
+        tabu[pair] = step + tenure
+        if sc < best_score - 1e-12:
+            best_score, best = sc, cur
+    return best if best_score < start_score - 1e-12 else None
+
+
 def chosen_child(ctx: Context, node: int, chosen: set[int]) -> list[int]:
     nd = ctx.problem.nodes[node]
     return [pos for pos, c in enumerate(nd.children)
@@ -491,5 +573,6 @@ OPERATORS: tuple[Operator, ...] = (
     Operator("one_move", "intensification", one_move),
     Operator("two_opt", "intensification", two_opt),
     Operator("critical_swap", "intensification", critical_swap),
+    Operator("critical_tabu", "intensification", critical_tabu),
 )
 OPERATOR_NAMES = tuple(o.name for o in OPERATORS)
