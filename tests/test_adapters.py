@@ -143,11 +143,12 @@ def test_best_known_values() -> None:
 
 
 def test_capacitated_cmdvrp_respects_vehicle_capacity() -> None:
+    from validator import check_plan
+
     from mission.greedy import solve_greedy
     from mission.plan import export_mission
     from mission.problem import compile_mission
     from scenarios import resolve
-    from validator import check_plan
 
     mission, _ = resolve("cmdvrp:p01:closed:cap")
     assert all(r["payload"] == 80 for r in mission["robots"])

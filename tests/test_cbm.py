@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from validator import check_plan
 
 from agents.search.cbm import DIVERSIFICATION, CBMAgent, CBMConfig, Message
 from agents.search.fitness import Archive, densities, fitness, pareto_ranks
@@ -16,7 +17,6 @@ from mission.greedy import solve_greedy
 from mission.plan import export_mission
 from mission.problem import compile_mission
 from scenarios.greenhouse import build_greenhouse
-from validator import check_plan
 
 
 @pytest.fixture(scope="module")

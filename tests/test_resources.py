@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from validator import check_plan
 
 from mission.errors import MissionError
 from mission.greedy import solve_greedy
@@ -12,7 +13,6 @@ from mission.plan import export_mission
 from mission.problem import compile_mission
 from mission.schedule import OK, OVERLOAD, RESOURCE_DEADLOCK, Evaluator
 from scenarios.greenhouse import build_greenhouse
-from validator import check_plan
 
 
 def holder_mission(capacity: int | None = 1, payload: float | None = None) -> dict:
