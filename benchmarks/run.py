@@ -513,6 +513,10 @@ def bench_greedy(ctx: Context) -> Section:
     )
 
 
+# --------------------------------------------------------------------------- CBM search
+
+from . import bench_cbm  # noqa: E402,F401  registers cbm_quality, cbm_vs_greedy, holders_cost
+
 # --------------------------------------------------------------------------- runner
 
 
