@@ -14,10 +14,13 @@ the file changed them from Zenoh's defaults.
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+log = logging.getLogger(__name__)
 
 #: the broker's default endpoint when nobody says otherwise (Zenoh's usual port)
 DEFAULT_BROKER_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -28,10 +31,16 @@ KEEP_ALIVE = 4
 ZENOH_DEFAULT_LEASE_MS = 10000
 ZENOH_DEFAULT_KEEP_ALIVE = 4
 AUTOCONNECT = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
-#: fewer Zenoh runtime threads (12-16 -> 8-9 per session, no loss measured); set in
-#: children's environment by the launcher unless ZENOH_RUNTIME is already set
+#: fewer Zenoh runtime threads (12-16 -> 11-12 per session, no loss measured); set in
+#: children's environment by the launcher unless ZENOH_RUNTIME is already set.
+#: Four app workers, not one: Zenoh sets SO_LINGER 10 s on its TCP links and closes an
+#: expired link inside a runtime worker, so a link whose peer vanished with data unsent (a
+#: pulled cable, tests/test_netns.py) blocks one worker for up to 10 s. With a single worker
+#: every other link of the process stalled with it: the broker lost all robots, not just the
+#: cut one. Each worker covers one link cut at the same moment (measured: 1 worker, 1 cut:
+#: stall; 2 workers, 1 cut: none; 2 workers, 2 cuts: stall; 4 workers, 2 cuts: none).
 ZENOH_RUNTIME = ("(rx:(handover:app),acc:(handover:app),net:(handover:app),tx:(handover:app),"
-                 "app:(worker_threads:1,max_blocking_threads:2))")
+                 "app:(worker_threads:4,max_blocking_threads:2))")
 
 
 @dataclass
@@ -81,6 +90,8 @@ def make_config(settings: SessionSettings) -> Any:
             keep["listen/endpoints"] = entries["listen/endpoints"]
         if settings.connect:
             keep["connect/endpoints"] = entries["connect/endpoints"]
+        if settings.mode != "peer":
+            keep["mode"] = settings.mode  # `mrplan router`, `--mode client`, `mrplan result`
         if _get(cfg, "transport/link/tx/lease") in (None, ZENOH_DEFAULT_LEASE_MS):
             keep["transport/link/tx/lease"] = LEASE_MS
         if _get(cfg, "transport/link/tx/keep_alive") in (None, ZENOH_DEFAULT_KEEP_ALIVE):
@@ -90,7 +101,74 @@ def make_config(settings: SessionSettings) -> Any:
         cfg = zenoh.Config()
     for key, value in entries.items():
         cfg.insert_json5(key, json.dumps(value))
+    if settings.config_file:
+        _check_security(cfg, settings.config_file)
     return cfg
+
+
+# --------------------------------------------------------------------------- security
+#
+# Who may take part is Zenoh's own business, set in the config file every process takes
+# (docs/security.md): TLS links (``tls/HOST:PORT`` endpoints; ``transport/link/tls``: the
+# CA that signs every member's certificate, this process's certificate and key for the
+# links it accepts and for those it opens, ``enable_mtls`` so that a listener accepts only
+# certificates signed by that CA) and user/password authentication
+# (``transport/auth/usrpwd``: this process's user and password, and the dictionary of the
+# users it admits). Nothing of it is mrplan's code: these helpers only read it back (for
+# logs and tests) and catch the mistakes that would silently weaken it.
+
+TLS_FILE_KEYS = ("root_ca_certificate", "listen_private_key", "listen_certificate",
+                 "connect_private_key", "connect_certificate")
+SECURE_PROTOCOLS = ("tls", "quic")
+
+
+def security_summary(cfg: Any) -> dict[str, Any]:
+    """What the session requires of its peers, read back from a ``zenoh.Config`` (no secret
+    is included): ``tls`` (a CA or a certificate is set), ``mtls``, ``verify_name``,
+    ``usrpwd`` (a user is set), ``dictionary`` (it admits users from a file), ``protocols``
+    (the whitelist, or None) and ``plain_endpoints`` (endpoints that are neither tls nor
+    quic)."""
+    tls = _get(cfg, "transport/link/tls") or {}
+    usr = _get(cfg, "transport/auth/usrpwd") or {}
+    mode = _get(cfg, "mode") or "peer"
+    endpoints = _endpoints(_get(cfg, "connect/endpoints"), mode)
+    if mode != "client":  # a client listens nowhere
+        endpoints = _endpoints(_get(cfg, "listen/endpoints"), mode) + endpoints
+    return {
+        "tls": any(tls.get(k) for k in TLS_FILE_KEYS),
+        "mtls": bool(tls.get("enable_mtls")),
+        "verify_name": tls.get("verify_name_on_connect") is not False,
+        "usrpwd": bool(usr.get("user")),
+        "dictionary": bool(usr.get("dictionary_file")),
+        "protocols": _get(cfg, "transport/link/protocols"),
+        "plain_endpoints": [e for e in endpoints
+                            if e.partition("/")[0] not in SECURE_PROTOCOLS],
+    }
+
+
+def _endpoints(value: Any, mode: str) -> list[str]:
+    """Endpoints are a list, or a map per mode ({"peer": [...], "router": [...]})."""
+    if isinstance(value, dict):
+        value = value.get(mode)
+    return [str(e) for e in value] if isinstance(value, list) else []
+
+
+def _check_security(cfg: Any, source: str) -> None:
+    """Missing certificate, key or dictionary files are named (FileNotFoundError) where
+    Zenoh would report only the first, when the session opens; TLS settings next to plain ``tcp/`` endpoints (links over
+    them are neither encrypted nor certificate-checked) are logged as a warning."""
+    tls = _get(cfg, "transport/link/tls") or {}
+    usr = _get(cfg, "transport/auth/usrpwd") or {}
+    paths = [(f"transport/link/tls/{k}", tls.get(k)) for k in TLS_FILE_KEYS]
+    paths.append(("transport/auth/usrpwd/dictionary_file", usr.get("dictionary_file")))
+    missing = [f"{key}: {path!r}" for key, path in paths
+               if isinstance(path, str) and path and not os.path.isfile(path)]
+    if missing:
+        raise FileNotFoundError(f"{source}: no such file for " + "; ".join(missing))
+    summary = security_summary(cfg)
+    if summary["tls"] and summary["plain_endpoints"]:
+        log.warning("%s sets TLS, but these endpoints are not tls/: %s (links over them are "
+                    "not encrypted)", source, ", ".join(summary["plain_endpoints"]))
 
 
 def _get(cfg: Any, key: str) -> Any:
