@@ -26,7 +26,8 @@ The model
   self-loop: the robot stays idle (with an ``end``, it still drives start->end). Arcs a->b
   where b is a direct predecessor of a are left out. A robot that never travels (the
   stationary arm) gets a ``NoOverlap`` of optional intervals instead (exact for it, and much
-  smaller); robots with a circuit get the same ``NoOverlap`` as a redundant constraint.
+  smaller). (A redundant ``NoOverlap`` on the circuit robots, ``redundant_no_overlap``, made
+  the search worse on the greenhouse and is off.)
 * **Precedence**: ``S[b] >= finish(a)`` enforced by ``done(a) and done(b)``: pairs whose two
   ends are not both chosen are ignored, as in the schedule builder.
 * **Location capacities** (``claim`` at an action's start, ``release`` at its finish):
@@ -45,7 +46,8 @@ The model
 * **Identical robots** (same capabilities, estimates, start, end, speed, power, payload): the
   j-th mandatory action they can do may only go to the first j+1 of them (valid symmetry
   breaking; the hint is renamed to match).
-* **Time** is in integer units of ``time_unit_s`` (1 ms). Durations and travels are rounded
+* **Time** is in integer units of ``time_unit_s`` (10 ms; 1 ms searched worse on the
+  greenhouse at 30 s, with the same bound up to the slack). Durations and travels are rounded
   UP, so the solver's times are feasible for the true problem and the rebuilt plan is never
   longer than the model says. The bound is lowered by the worst-case rounding slack so that
   it stays a valid bound of the true problem (``stats["bound_slack_s"]`` /
@@ -79,7 +81,7 @@ from .schedule import OK, Evaluator, Schedule
 try:  # the optional extra
     from ortools.sat.python import cp_model as _cp
 except ImportError as _exc:  # pragma: no cover - exercised only without the extra
-    _cp = None
+    _cp = None  # type: ignore[assignment]
     _IMPORT_ERROR: ImportError | None = _exc
 else:
     _IMPORT_ERROR = None
@@ -96,6 +98,8 @@ _OBJ_SCALE = 1e12
 #: values within this many units of an integer are that integer (float noise, not rounding)
 _SNAP = 1e-6
 _BIG = np.iinfo(np.int64).max // 4
+#: above this many circuit arcs CP-SAT is told to presolve lightly
+_LARGE_ARCS = 50_000
 
 Lit = Any  # True, False or a CP-SAT literal
 
@@ -194,7 +198,8 @@ class CpsatModel:
                 routes[r] = mine
             elif part.mode == "circuit":
                 succ = {u: v for u, v, lit in part.arcs if u != v and self._val(values, lit)}
-                node, route = succ.get(0, 0), []
+                node = succ.get(0, 0)
+                route: list[int] = []
                 while node != 0 and len(route) <= len(part.actions):
                     route.append(part.actions[node - 1])
                     node = succ.get(node, 0)
@@ -308,11 +313,11 @@ def _load_scale(loads: np.ndarray) -> int:
 def build_model(
     problem: Problem,
     hint_routes: Sequence[Sequence[int]] | None = None,
-    time_unit_s: float = 1e-3,
+    time_unit_s: float = 0.01,
     max_arcs: int = 300_000,
     neighbours: int = 24,
     symmetry_breaking: bool = True,
-    redundant_no_overlap: bool = True,
+    redundant_no_overlap: bool = False,
     load_cuts: bool = True,
 ) -> CpsatModel:
     """The CP-SAT model of ``problem`` (see the module doc), hinted with ``hint_routes``."""
@@ -605,18 +610,20 @@ def build_model(
         parts.append(part)
         power = float(p.power[r]) / 1000.0
         for a in acts:
-            c = float(p.cost[a, r])
+            kj = float(p.cost[a, r])
             if x[(a, r)] is TRUE:
-                cost_const += c
-            elif c:
-                cost_terms.append((x[(a, r)], c))
+                cost_const += kj
+            elif kj:
+                cost_terms.append((x[(a, r)], kj))
         if part.mode == "idle":
             if p.end[r] >= 0:
                 cost_const += float(end_trav_s[r][-1]) * power
                 mk_const = max(mk_const, int(end_trav[r][-1]))
             continue
-        ivs = [m.new_optional_fixed_size_interval_var(start[a], int(dur[a, r]), x[(a, r)],
-                                                      f"I[{a},{r}]") for a in acts]
+        ivs = []
+        if part.mode == "nooverlap" or redundant_no_overlap:
+            ivs = [m.new_optional_fixed_size_interval_var(start[a], int(dur[a, r]), x[(a, r)],
+                                                          f"I[{a},{r}]") for a in acts]
         if part.mode == "nooverlap":
             if len(ivs) > 1:
                 m.add_no_overlap(ivs)
@@ -639,9 +646,9 @@ def build_model(
                 keep[in_nb.ravel(), np.tile(np.arange(k), kk)] = True
             allowed = [set(np.flatnonzero(keep[i]).tolist()) for i in range(k)]
             for i, a in enumerate(acts):
-                b = hint_next.get((r, a))
-                if b is not None and b in pos:
-                    allowed[i].add(pos[b])
+                nxt = hint_next.get((r, a))
+                if nxt is not None and nxt in pos:
+                    allowed[i].add(pos[nxt])
         arcs: list[tuple[int, int, Any]] = []
         load: list[tuple[Any, int]] = []
 
@@ -1020,10 +1027,11 @@ def solve_cpsat(
     workers: int = 2,
     hint_routes: Sequence[Sequence[int]] | None = None,
     log_progress: bool = False,
-    time_unit_s: float = 1e-3,
+    time_unit_s: float = 0.01,
     max_arcs: int = 300_000,
     use_hint: bool = True,
     parameters: dict[str, Any] | None = None,
+    fallback_to_hint: bool = True,
     **model_options: Any,
 ) -> Result:
     """Solve ``problem`` with CP-SAT in ``time_limit`` seconds of wall time (the greedy hint
@@ -1031,9 +1039,13 @@ def solve_cpsat(
 
     ``hint_routes`` (one action list per robot) replaces the greedy hint; ``use_hint=False``
     gives none. ``parameters`` sets further CP-SAT parameters by name
-    (``{"linearization_level": 2}``); ``model_options`` go to :func:`build_model`. ``status`` is "optimal" when CP-SAT proved it on an unpruned model, "feasible"
-    when there is a plan, "infeasible" when CP-SAT proved there is none, else "unknown"
-    (schedule None). ``stats`` holds ``wall_s``, ``cpsat_status``, ``branches``,
+    (``{"linearization_level": 2}``); ``model_options`` go to :func:`build_model`. When CP-SAT
+    finds no solution in time (a large mission, a loaded machine), the hint's own plan is
+    returned with ``stats["decode"] == "hint"``, unless ``fallback_to_hint=False``.
+
+    ``status`` is "optimal" when CP-SAT proved it on an unpruned model, "feasible" when there
+    is a plan, "infeasible" when CP-SAT proved there is none, else "unknown" (schedule None).
+    ``stats`` holds ``wall_s``, ``cpsat_status``, ``branches``,
     ``conflicts``, the bound (``bound_makespan_s`` for makespan-only criteria, else
     ``bound_objective`` in the scalarised units of ``objective``, plus ``bound_cost_kj`` for
     cost-only criteria) and ``gap`` = (objective - bound) / objective.
@@ -1067,6 +1079,12 @@ def solve_cpsat(
     prm.max_time_in_seconds = max(0.05, float(time_limit) - build_s)
     prm.num_workers = max(1, int(workers))
     prm.random_seed = int(seed)
+    if cm.n_arcs > _LARGE_ARCS:
+        # a large model: CP-SAT's full presolve alone would take minutes (200 plants, 12
+        # robots: ~45 s on 2 cores), so it presolves once, without probing or symmetries
+        prm.max_presolve_iterations = 1
+        prm.cp_model_probing_level = 0
+        prm.symmetry_level = 0
     for key, value in (parameters or {}).items():
         setattr(prm, key, value)
     if log_progress:
@@ -1100,10 +1118,20 @@ def solve_cpsat(
         stats["hint_cost_kj"] = float(hint_sched.cost)
 
     if status not in (cp.OPTIMAL, cp.FEASIBLE):
-        res_status = "infeasible" if status == cp.INFEASIBLE and not cm.pruned else "unknown"
         stats["evaluations"] = ev.evaluations
-        return Result(problem, "cpsat", res_status, None, stats=stats, seed=seed,
-                      history=cb.history)
+        if status == cp.INFEASIBLE and hint_sched is not None:
+            log.error("cpsat: the model rejects a valid plan (a bug in the model)")
+        if hint_sched is None or not fallback_to_hint:
+            res_status = ("infeasible" if status == cp.INFEASIBLE and not cm.pruned
+                          else "unknown")
+            return Result(problem, "cpsat", res_status, None, stats=stats, seed=seed,
+                          history=cb.history)
+        # no solution of its own in time: hand back the plan it started from
+        stats["decode"] = "hint"
+        stats["objective"] = float(cm.objective_of(hint_sched.makespan, hint_sched.cost))
+        cb.history.append((wall, hint_sched.makespan, hint_sched.cost))
+        return Result(problem, "cpsat", "feasible", hint_sched, None,
+                      [(hint_sched.makespan, hint_sched.cost)], stats, seed, cb.history)
 
     cb.offer(np.asarray(solver.response_proto.solution, np.int64), wall, count=False)
     assert cb.best is not None
@@ -1134,3 +1162,15 @@ def solve_cpsat(
     res_status = "optimal" if status == cp.OPTIMAL and not cm.pruned else "feasible"
     return Result(problem, "cpsat", res_status, sched, None, [(sched.makespan, sched.cost)],
                   stats, seed, cb.history)
+
+
+if _cp is None:  # pragma: no cover - only without the extra
+    # `import mission.exact` works; `from mission.exact import solve_cpsat` (what the CLI
+    # does) and `mission.exact.solve_cpsat` raise the ImportError with the install hint.
+    _NEEDS_ORTOOLS = {"solve_cpsat": solve_cpsat, "build_model": build_model}
+    del solve_cpsat, build_model
+
+    def __getattr__(name: str) -> Any:
+        if name in _NEEDS_ORTOOLS:
+            raise ImportError(f"{INSTALL_HINT} ({_IMPORT_ERROR})")
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
