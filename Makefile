@@ -13,7 +13,7 @@ TIME_LIMIT ?= 20
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -e '.[dev,exact]'
 	touch $(STAMP)
 
 install: $(STAMP)
