@@ -632,9 +632,10 @@ class Broker:
         if plans:
             best_rev = max(s.plan_revision for s in plans)
             cands = [s for s in plans if s.plan_revision == best_rev]
-            counts = Counter(json.dumps(s.plan, sort_keys=True) for s in cands)
-            text, _ = counts.most_common(1)[0]
-            plan = json.loads(text)
+            texts = [json.dumps(s.plan, sort_keys=True) for s in cands]
+            text, _ = Counter(texts).most_common(1)[0]
+            plan = cands[texts.index(text)].plan
+            assert plan is not None
             self.plan_revision = best_rev
             self.restored["plan_revision"] = best_rev
             roster_p = plan.get("roster")
@@ -701,7 +702,7 @@ class Broker:
             live = self.live()
             if self.t_search is None:
                 started = all(r in self.progress and self.progress[r].phase != "waiting"
-                              for r in live)
+                              and self.progress[r].revision == self.revision for r in live)
                 if started or now - self.t_plan > START_GRACE_S:
                     self.t_search = self.t_improved = now
                     if self.time_limit is not None:
@@ -865,7 +866,7 @@ class Broker:
 
     def fault_stats(self) -> dict[str, Any]:
         """What the faults were and what they did: signals, detection, rosters, link counts."""
-        out: dict[str, Any] = {"spec": self.faults.spec or None}
+        out: dict[str, Any] = {"spec": self.faults.spec or None, "plan": self.faults.describe()}
         process: list[dict[str, Any]] = []
         for f in self.fault_events:
             item = {"robot": f["robot"], "action": f["action"], "at_s": round(f["at_s"], 3)}
@@ -1095,7 +1096,8 @@ class Broker:
                        "setup": self.plan.get("setup"), "solver": "cbm-distributed+replan",
                        "criteria": self.plan.get("criteria"), "stats": stats,
                        "roster": alive, "started_at": self.plan.get("started_at")})
-        merged = self._with_every_robot(merged)
+        merged = self._with_every_robot(tidy_merged(problem, merged))
+        info["makespan_s"], info["cost_kj"] = merged["makespan_s"], merged["cost_kj"]
         with self.lock:
             self.plan_revision += 1
             self.plan = merged
@@ -1193,6 +1195,46 @@ class Broker:
         from .cli import parse_criteria
 
         return parse_criteria(getattr(self.args, "criteria", None))
+
+
+def tidy_merged(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]:
+    """Make a merged plan true to itself: where ``merge`` dropped abandoned entries (done,
+    but in a branch that no longer counts) the next entry's travel is from the place before;
+    totals follow, and the remaining mission's resource report (which does not know the kept
+    part) goes."""
+    plan.pop("resources", None)
+    plan.pop("branches", None)
+    plan.pop("stage1", None)
+    makespan = 0.0
+    total = 0.0
+    for rid, entries in plan.get("schedules", {}).items():
+        if rid not in problem.robot_index:
+            continue
+        r = problem.robot_index[rid]
+        place = int(problem.start[r])
+        last = 0.0
+        for e in entries:
+            a = problem.action_index.get(e.get("action"))
+            if a is None:
+                continue
+            tr = problem.travel_time(r, place, int(problem.at[a]))
+            if math.isfinite(tr) and abs(tr - float(e.get("travel_s", tr))) > 1e-7:
+                e["travel_s"] = round(tr, 9)
+                e["cost_kj"] = round(float(problem.cost[a, r]) + tr * float(problem.power[r])
+                                     / 1000.0, 9)
+            total += float(e.get("cost_kj", 0.0))
+            last = max(last, float(e["finish_s"]))
+            place = int(problem.to[a])
+        if problem.end[r] >= 0:
+            tr = problem.travel_time(r, place, int(problem.end[r]))
+            if math.isfinite(tr):
+                last += tr
+                total += tr * float(problem.power[r]) / 1000.0
+        makespan = max(makespan, last)
+    plan["makespan_s"] = makespan
+    plan["cost_kj"] = total
+    plan["pareto_front"] = [{"makespan_s": makespan, "cost_kj": total}]
+    return plan
 
 
 def _replan_at(value: Any) -> float | None:

@@ -37,6 +37,12 @@ def _planning_args(p: argparse.ArgumentParser, *, default_time: float | None) ->
     p.add_argument("--ack-timeout", type=float, default=5.0, metavar="S",
                    help="how long the broker waits for archives, then for acknowledgements")
     p.add_argument("--no-pictures", action="store_true", help="do not draw PNGs next to --out")
+    p.add_argument("--replan-time", type=float, default=2.0, metavar="S",
+                   help="after a roster change, search at least S more seconds; after "
+                   "consensus (--serve), the broker's own search for what is left (0: greedy)")
+    p.add_argument("--replan-at", default="now", metavar="T|now",
+                   help="after consensus, replan as if the failure happened T seconds into "
+                   "the plan (default now: seconds since consensus, the plan's time origin)")
 
 
 def add_commands(sub: Any) -> None:

@@ -128,6 +128,7 @@ class Launcher:
         self.status: dict[str, Any] = {}
         self.progress: dict[str, Any] = {}
         self.applied: set[str] = set()
+        self.fault_log: list[dict[str, Any]] = []
         self._last_counts: tuple[float, int, int] | None = None
         self._rate = (0.0, 0.0)
         self._last_body = ""
@@ -172,6 +173,7 @@ class Launcher:
             cmd += ["--serve"]
         if a.no_pictures:
             cmd += ["--no-pictures"]
+        cmd += ["--replan-time", str(a.replan_time), "--replan-at", str(a.replan_at)]
         for e in self.listen:
             cmd += ["--listen", e]
         for e in self.extra_connect:
@@ -248,6 +250,7 @@ class Launcher:
                 c = self.children[k.robot]
                 c.killed = True
                 c.signal(signal.SIGKILL)
+                self._fault_done(k.robot, "kill", t)
                 self._say(f"fault: killed {k.robot} at {t:.1f} s")
         for s in self.faults.stops:
             tag = f"stop:{s.robot}@{s.start}"
@@ -256,12 +259,31 @@ class Launcher:
                 self.applied.add(tag)
                 c.stopped = True
                 c.signal(signal.SIGSTOP)
+                self._fault_done(s.robot, "stop", t)
                 self._say(f"fault: froze {s.robot} at {t:.1f} s")
             if tag in self.applied and tag + ":end" not in self.applied and t >= s.end:
                 self.applied.add(tag + ":end")
                 c.stopped = False
                 c.signal(signal.SIGCONT)
+                self._fault_done(s.robot, "cont", t)
                 self._say(f"fault: let {s.robot} go on at {t:.1f} s")
+
+    def _fault_done(self, robot: str, action: str, t: float) -> None:
+        """Tell the broker (it measures how long noticing took) and keep a log."""
+        from transport.messages import FaultMsg
+
+        msg = FaultMsg(sender="launcher", mission_id=self.mid, seq=self.node.next_seq(),
+                       robot=robot, action=action, at_s=round(t, 4))
+        self.fault_log.append({"robot": robot, "action": action, "at_s": round(t, 4),
+                               "wall": msg.t})
+        try:
+            self.node.publish(self.node.keys.faults, msg, block=True)
+        except Exception as exc:  # the broker measures nothing then; the fault stands
+            log.warning("could not tell the broker about the fault: %s", exc)
+        try:
+            (self.logs / "faults.json").write_text(json.dumps(self.fault_log, indent=1) + "\n")
+        except OSError:
+            pass
 
     def _say(self, text: str) -> None:
         if self.tty:
@@ -379,11 +401,35 @@ class Launcher:
                 ep = ", ".join(self.broker_eps)
                 self._say(f"serving {self.mid} on {ep}: mrplan result {self.mid} --connect "
                           f"{self.broker_eps[0]}   (Ctrl-C to stop)")
-                while broker.poll() is None:
-                    time.sleep(0.2)
+                self.serve_watch(plan)
             return 0
         finally:
             self.cleanup()
+
+    def serve_watch(self, plan: dict[str, Any]) -> None:
+        """While the broker serves: faults still due, and every new revision of the plan."""
+        from .cli import summary_line
+
+        broker = self.children["broker"]
+        rev = int(plan.get("revision", 0) or 0)
+        next_status = 0.0
+        while broker.poll() is None:
+            now = time.monotonic()
+            self._faults(now)
+            if now >= next_status:
+                next_status = now + 0.5
+                st = self._get_json(self.node.keys.status, timeout=0.5) or {}
+                if isinstance(st.get("revision"), int) and st["revision"] > rev and \
+                        st.get("status") == "done":
+                    new = self._get_json(self.node.keys.result, timeout=2.0)
+                    if new is not None and "schedules" in new:
+                        rev = int(new.get("revision", st["revision"]))
+                        info = (new.get("stats", {}).get("replans") or [{}])[-1]
+                        self._say(f"revision {rev}: {summary_line(new)}; replanned at "
+                                  f"{info.get('at_s', 0):.1f} s into the plan without "
+                                  f"{', '.join(info.get('dead', []))} in "
+                                  f"{info.get('replan_s', 0):.2f} s ({info.get('solver')})")
+            time.sleep(0.05)
 
     def report(self, plan: dict[str, Any]) -> None:
         from .cli import summary_line
@@ -399,6 +445,23 @@ class Launcher:
                  stats.get("agents", 0), stats.get("evaluations", 0),
                  stats.get("messages_total", 0), stats.get("messages", 0),
                  stats.get("bytes", 0) / 1000, stats.get("planning_s", 0), rates)
+        faults = stats.get("faults") or {}
+        for f in faults.get("process", []):
+            seen = f.get("detected_after_s")
+            log.info("fault %s %s at %.1f s: %s", f["action"], f["robot"], f["at_s"],
+                     f"noticed by the broker after {1000 * seen:.0f} ms" if seen is not None
+                     else "not noticed by the broker")
+        for r in faults.get("rosters", [])[1:]:
+            log.info("roster revision %d at %.1f s: %s (%s)%s", r["revision"], r["t_s"],
+                     ", ".join(r["robots"]), r["reason"],
+                     f"; {1000 * r['detect_to_roster_s']:.0f} ms after detection"
+                     if "detect_to_roster_s" in r else "")
+        if faults.get("spec") and any(faults.get("link", {}).get(n) for n in faults.get("link", {})):
+            counts = {n: c for n, c in faults["link"].items() if any(c.values())}
+            if counts:
+                log.info("link faults: %s", "; ".join(
+                    f"{n}: " + ", ".join(f"{v} {k}" for k, v in c.items() if v)
+                    for n, c in counts.items()))
         cons = stats.get("consensus", {})
         if cons.get("not_agreed"):
             log.warning("not agreed: %s", {r: cons["acks"][r] for r in cons["not_agreed"]})

@@ -2,7 +2,7 @@
 
 ``kill:ROBOT@T``, ``stop:ROBOT@T1-T2``, ``drop:P``, ``delay:S``, ``partition:A+B|C@T1-T2``,
 ``corrupt:P``, comma-separated; times are seconds after planning starts. :func:`parse_faults`
-checks a spec and names every bad item. Process faults (kill, stop) are the launcher's
+checks a spec and names every bad item (a partition's group may name ``broker`` too). Process faults (kill, stop) are the launcher's
 business; link faults (drop, delay, partition, corrupt) are applied by a :class:`LinkFilter`
 on the receiving side, keyed by the sender id that every message carries in its attachment.
 The filter is seeded and, with no faults, passes everything through untouched.
@@ -19,6 +19,9 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 from mission.errors import Issue, MissionError
+
+#: the broker's sender id: it may be named in a partition's group
+BROKER = "broker"
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,16 @@ class FaultPlan:
 
     def __bool__(self) -> bool:
         return bool(self.kills or self.stops or self.has_link_faults)
+
+    def describe(self) -> dict[str, object]:
+        """The plan as plain data (for a run's stats)."""
+        return {
+            "kill": [{"robot": k.robot, "at_s": k.at} for k in self.kills],
+            "stop": [{"robot": s.robot, "from_s": s.start, "to_s": s.end} for s in self.stops],
+            "partition": [{"groups": [sorted(g) for g in p.groups], "from_s": p.start,
+                           "to_s": p.end} for p in self.partitions],
+            "drop": self.drop, "delay": self.delay, "corrupt": self.corrupt,
+        }
 
 
 def _num(text: str, what: str, issues: list[Issue], item: str) -> float:
@@ -152,7 +165,11 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
                                 "stop, drop, delay, partition, corrupt)"))
     if robots is not None:
         known = set(robots)
-        for r in sorted(plan.robots - known):
+        named = {k.robot for k in plan.kills} | {s.robot for s in plan.stops}
+        for p in plan.partitions:
+            for g in p.groups:
+                named |= g - {BROKER}  # the broker may sit in a partition's group
+        for r in sorted(named - known):
             issues.append(Issue("--faults", f"{r!r} is not a robot of the mission "
                                 f"({', '.join(sorted(known))})"))
     if issues:
