@@ -8,6 +8,7 @@ optimizer its initial solutions and is the ``--solver greedy`` baseline.
 
 from __future__ import annotations
 
+import heapq
 import logging
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -78,20 +79,25 @@ def topological_order(
                                                           problem.claim_ptr[b + 1]].tolist())
                        for b in siblings if b in chosen):
                 needed |= _ancestors_in(problem, a, chosen) | {a}
-    ready = [a for a in chosen if indeg[a] == 0]
+    ready = [(key(a), a) for a in chosen if indeg[a] == 0]
+    heapq.heapify(ready)
     out: list[int] = []
     while ready:
-        ready.sort(key=key)
-        a = ready.pop(0)
+        _, a = heapq.heappop(ready)
         out.append(a)
         if claims is not None and claims[a]:
-            needed |= _release_ancestors(problem, a, chosen)
+            grown = _release_ancestors(problem, a, chosen) - needed
+            if grown:
+                needed |= grown
+                # keys of waiting actions may have dropped: rebuild the heap
+                ready = [(key(b), b) for _, b in ready]
+                heapq.heapify(ready)
         for s in problem.succs(a):
             s = int(s)
             if s in chosen:
                 indeg[s] -= 1
                 if indeg[s] == 0:
-                    ready.append(s)
+                    heapq.heappush(ready, (key(s), s))
     if len(out) != len(chosen):
         raise ValueError("precedence among the chosen actions has a cycle")
     return out
