@@ -1119,6 +1119,21 @@ class Broker:
         out["detection_s"] = now["detection_s"] or out.get("detection_s", {})
         return out
 
+    def linger(self, limit: float = 3.0) -> None:
+        """Before leaving: "done" again to robots still there ("done" may have been lost),
+        so that none is left waiting for a broker that is gone."""
+        t_end = time.perf_counter() + limit
+        last = time.perf_counter()
+        while time.perf_counter() < t_end:
+            self._poll()
+            still = [r for r in self.roster if r in self.present and r not in self.lost]
+            if not still:
+                return
+            if time.perf_counter() - last >= REPEAT_S:
+                self._control("done", still, "consensus reached")
+                last = time.perf_counter()
+            time.sleep(0.02)
+
     def serve_forever(self) -> None:
         log.info("serving %s until interrupted", self.node.keys.result)
         self.arrivals.clear()
@@ -1174,6 +1189,8 @@ class Broker:
                 self._write(self.plan, pictures=False)
             if self.args.serve:
                 self.serve_forever()
+            else:
+                self.linger()
             return EXIT_OK
         except BrokerFailure as exc:
             with self.lock:
