@@ -27,6 +27,20 @@ log = logging.getLogger(__name__)
 VERSION = 1
 #: default size limit of one message, checked before decoding
 MAX_BYTES = 4 * 1024 * 1024
+#: tighter limits per kind, far above what mrplan sends (greenhouse setup 4: elites about
+#: 1 kB, progress 350 B, final and proposal 10-20 kB, mission 40 kB) and checked before
+#: decoding when the receiver says which kinds it expects (every inbox does). Decoding is
+#: the expensive part of hostile input: 2 MB of tiny msgpack lists took 5 s to unpack and
+#: validate, 128 KiB takes about 0.25 s. Kinds not named here get the codec's ``max_bytes``.
+KIND_MAX_BYTES = {
+    "elites": 128 * 1024,
+    "progress": 64 * 1024,
+    "control": 64 * 1024,
+    "ack": 64 * 1024,
+    "fault": 64 * 1024,
+    "final": 1024 * 1024,
+    "proposal": 1024 * 1024,
+}
 
 
 class _Msg(BaseModel):
@@ -199,7 +213,12 @@ KINDS = ("mission", "elites", "progress", "control", "final", "proposal", "ack",
 
 class DecodeStats:
     """Why messages were dropped: ``too_large``, ``garbage``, ``version``, ``schema``,
-    ``other_mission``, ``unexpected_kind`` (and ``filtered`` by a link filter)."""
+    ``other_mission``, ``unexpected_kind`` (and ``filtered`` by a link filter).
+
+    Decoding is strict (tests/test_fuzz.py feeds it random and mutated bytes): the version
+    must be the integer 1, and every field must have its schema's type as msgpack carries it
+    (an integer where a float is expected is the only conversion); anything else is a
+    ``schema`` drop, never a coerced value."""
 
     def __init__(self) -> None:
         self.ok = 0
@@ -221,11 +240,19 @@ class Codec:
         self.max_bytes = max_bytes
         self.stats = DecodeStats()
 
+    def limit(self, kinds: tuple[str, ...] | None) -> int:
+        """The size limit of a message of one of ``kinds`` (any kind: ``max_bytes``)."""
+        if not kinds:
+            return self.max_bytes
+        return min(self.max_bytes, max(KIND_MAX_BYTES.get(k, self.max_bytes) for k in kinds))
+
     def encode(self, msg: BaseModel) -> bytes:
         data = msgpack.packb(msg.model_dump(mode="python"), use_bin_type=True)
-        if len(data) > self.max_bytes:
+        kind = getattr(msg, "kind", None)
+        limit = self.limit((kind,) if isinstance(kind, str) else None)
+        if len(data) > limit:
             raise ValueError(f"{type(msg).__name__} of {len(data)} bytes exceeds the "
-                             f"{self.max_bytes}-byte message limit")
+                             f"{limit}-byte message limit")
         return bytes(data)
 
     def _drop(self, why: str, detail: str = "") -> None:
@@ -234,7 +261,7 @@ class Codec:
 
     def decode(self, payload: bytes, kinds: tuple[str, ...] | None = None) -> Any:
         """The message, or None (counted) when it is unusable."""
-        if len(payload) > self.max_bytes:
+        if len(payload) > self.limit(kinds):
             self._drop("too_large", f"{len(payload)} bytes")
             return None
         try:
@@ -245,14 +272,21 @@ class Codec:
         if not isinstance(raw, dict):
             self._drop("garbage", "not a map")
             return None
-        if raw.get("v") != VERSION:
-            self._drop("version", f"v={raw.get('v')!r}")
+        v = raw.get("v")
+        if type(v) is not int or v != VERSION:  # not True, 1.0 or "1": the integer 1
+            self._drop("version", f"v={v!r}"[:100])
             return None
-        if kinds is not None and raw.get("kind") not in kinds:
-            self._drop("unexpected_kind", f"{raw.get('kind')!r}")
+        kind = raw.get("kind")
+        if kinds is not None and kind not in kinds:
+            self._drop("unexpected_kind", f"{kind!r}"[:100])
+            return None
+        if isinstance(kind, str) and len(payload) > self.limit((kind,)):
+            self._drop("too_large", f"{len(payload)} bytes for {kind!r}"[:100])
             return None
         try:
-            msg = _ADAPTER.validate_python(raw)
+            # strict: what a sender's encoder produces is taken as it is, nothing is guessed
+            # ("7" is not a sequence number, 3.5 not a count, b"x" not a name, 1 not True)
+            msg = _ADAPTER.validate_python(raw, strict=True)
         except ValidationError as exc:
             self._drop("schema", str(exc).splitlines()[0][:200])
             return None
