@@ -890,9 +890,9 @@ class Broker:
         out["resume_s"] = [r["resumed_s"] for r in self.rosters if "resumed_s" in r]
         link: dict[str, Any] = {BROKER: self.node.link_filter.stats()}
         for r in self.robots:
-            f = self.finals.get(r)
-            if f is not None and "link_filter" in f.stats:
-                link[r] = f.stats["link_filter"]
+            fin = self.finals.get(r)
+            if fin is not None and "link_filter" in fin.stats:
+                link[r] = fin.stats["link_filter"]
         out["link"] = link
         out["stale_messages"] = {BROKER: self.stale, **{
             r: self.finals[r].stats.get("stale", 0) for r in self.finals}}

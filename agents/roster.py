@@ -172,9 +172,9 @@ def quick_initialise(agent: CBMAgent, seeds: Sequence[Routes], target: int = 12)
         alt = alts[(agent._alt_offset + k) % len(alts)]
         order = None if k < len(alts) else agent._random_order(alt.actions)
         k += 1
-        routes = greedy_insertion(agent.problem, alt.actions, ev, order=order)
-        if routes is not None:
-            agent._consider(freeze(routes))
+        made = greedy_insertion(agent.problem, alt.actions, ev, order=order)
+        if made is not None:
+            agent._consider(freeze(made))
     agent.initialised = True
 
 

@@ -166,8 +166,8 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
     if robots is not None:
         known = set(robots)
         named = {k.robot for k in plan.kills} | {s.robot for s in plan.stops}
-        for p in plan.partitions:
-            for g in p.groups:
+        for part in plan.partitions:
+            for g in part.groups:
                 named |= g - {BROKER}  # the broker may sit in a partition's group
         for r in sorted(named - known):
             issues.append(Issue("--faults", f"{r!r} is not a robot of the mission "
