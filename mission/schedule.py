@@ -446,14 +446,15 @@ def _ancestors(x, pred_ptr, pred_idx, chosen, seen, stack):  # type: ignore[no-u
 
 
 @njit(cache=True)
-def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W):  # type: ignore[no-untyped-def]
+def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W, max_pos):  # type: ignore[no-untyped-def]
     """Best feasible place for action x (not in the routes) over the robots in ``allowed``.
 
     The positions tried on robot r lie in the feasibility window: after the last transitive
     predecessor of x on r and before its first transitive successor on r (over the chosen
     actions); a candidate that still deadlocks through other robots, or on a resource, is
     rejected by the schedule. Returns (robot, position in route, makespan, cost), robot -1
-    if none fits.
+    if none fits. With ``max_pos`` > 0 a window longer than that is sampled at an even
+    stride (its last place always tried), which keeps large missions tractable.
     """
     dur = P[0]
     pred_ptr, pred_idx, succ_ptr, succ_idx = P[10], P[11], P[12], P[13]
@@ -485,7 +486,13 @@ def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W):  
                 hi = k - lo_k
         if lo > hi:
             continue
-        for p in range(lo, hi + 1):
+        stride = 1
+        if max_pos > 0 and hi - lo + 1 > max_pos:
+            stride = (hi - lo + max_pos) // max_pos
+        n_try = (hi - lo) // stride + 1
+        for t in range(n_try):
+            # every place in order, or (sampled) from the window's end backwards
+            p = lo + t if stride == 1 else hi - t * stride
             # candidate routes: x inserted at position p of robot r
             for rr in range(n_r + 1):
                 cand_ptr[rr] = route_ptr[rr] + (1 if rr > r else 0)
@@ -664,6 +671,11 @@ class Evaluator:
         )
         self._all_robots = np.ones(p.n_robots, np.int8)
         self.evaluations = 0
+        #: insertion tries at most this many places per robot (0: all) once the routes hold
+        #: more than ``sample_above`` actions: trying every place of every route is cubic in
+        #: the plan's size
+        self.max_positions = 64
+        self.sample_above = 1000
         w_q, w_m, w_c = p.criteria
         if w_m + w_c <= 0:
             w_m = w_c = 0.5
@@ -711,13 +723,15 @@ class Evaluator:
             allowed = np.zeros(self.problem.n_robots, np.int8)
             allowed[list(robots)] = 1
         w_mk, w_c = self.weights
+        max_pos = self.max_positions if act.size > self.sample_above else 0
+        cap = max_pos or 1 << 30
         n_cand = sum(
-            len(r) + 1 for i, r in enumerate(routes)
+            min(len(r) + 1, cap) for i, r in enumerate(routes)
             if allowed[i] and self.problem.capable[action, i]
         )
         self.evaluations += n_cand
         r, p, mk, c = insertion_kernel(ptr, act, action, allowed, w_mk, w_c, self._P, self._S,
-                                       self._I)
+                                       self._I, max_pos)
         return int(r), int(p), float(mk), float(c)
 
     def first_route_move(

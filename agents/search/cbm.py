@@ -54,6 +54,8 @@ class CBMConfig:
     tournament: int = 2
     #: share of the uniform choice mixed into the roulette (exploration floor)
     explore: float = 0.05
+    #: above this many actions the population is filled by mutation, not by greedy builds
+    big: int = 1000
 
     def __post_init__(self) -> None:
         if self.population < 2:
@@ -149,6 +151,10 @@ class CBMAgent:
                 break
             alt = alts[(self._alt_offset + k) % len(alts)]
             k += 1
+            if k > len(alts) and self.population and self.problem.n_actions > self.config.big:
+                # a large mission: greedy builds are costly, vary the ones there are instead
+                self._fill_by_mutation()
+                break
             if k <= len(alts):
                 order = None  # the plain greedy of each alternative first
             else:
@@ -158,6 +164,18 @@ class CBMAgent:
                 self._consider(freeze(built))
         self.initialised = True
         log.debug("%s: population %d, best %.4f", self.name, len(self.population), self.best_score)
+
+    def _fill_by_mutation(self) -> None:
+        """Fill the population with cheap variations (segment reversals) of its members."""
+        from .operators import segment_reversal
+
+        tries = 0
+        while len(self.population) < self.config.population and tries < 20 * self.config.population:
+            tries += 1
+            base = self.population[int(self.rng.integers(len(self.population)))]
+            out = segment_reversal(base, self.ctx, self.rng)
+            if out is not None:
+                self._consider(out)
 
     def _random_order(self, actions: Sequence[int]) -> list[int]:
         """A random topological order: predecessors still come first."""
