@@ -98,8 +98,8 @@ _OBJ_SCALE = 1e12
 #: values within this many units of an integer are that integer (float noise, not rounding)
 _SNAP = 1e-6
 _BIG = np.iinfo(np.int64).max // 4
-#: above this many circuit arcs CP-SAT is told to presolve lightly
-_LARGE_ARCS = 50_000
+#: above this many circuit arcs CP-SAT is told to presolve lightly (the greenhouse has 3,362)
+_LARGE_ARCS = 10_000
 
 Lit = Any  # True, False or a CP-SAT literal
 
@@ -1080,8 +1080,9 @@ def solve_cpsat(
     prm.num_workers = max(1, int(workers))
     prm.random_seed = int(seed)
     if cm.n_arcs > _LARGE_ARCS:
-        # a large model: CP-SAT's full presolve alone would take minutes (200 plants, 12
-        # robots: ~45 s on 2 cores), so it presolves once, without probing or symmetries
+        # a large model: CP-SAT's full presolve alone takes most of a run (a generated
+        # greenhouse of 50 plants: 24 s; 200 plants and 12 robots: 45 s, on 2 busy cores), so
+        # it presolves once, without probing or symmetries (50 plants: first plan at 4 s)
         prm.max_presolve_iterations = 1
         prm.cp_model_probing_level = 0
         prm.symmetry_level = 0
