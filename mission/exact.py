@@ -48,8 +48,8 @@ The model
   breaking; the hint is renamed to match).
 * **Time** is in integer units of ``time_unit_s`` (10 ms; 1 ms searched worse on the
   greenhouse at 30 s, with the same bound up to the slack). Durations and travels are rounded
-  UP, so the solver's times are feasible for the true problem and the rebuilt plan is never
-  longer than the model says. The bound is lowered by the worst-case rounding slack so that
+  UP, so the solver's own times always make a valid plan of the true problem (and, without
+  capacities, the rebuilt plan is never longer than the model says). The bound is lowered by the worst-case rounding slack so that
   it stays a valid bound of the true problem (``stats["bound_slack_s"]`` /
   ``stats["bound_slack"]``).
 * **Size**: when the circuits would exceed ``max_arcs`` arcs, each robot keeps only the
@@ -58,7 +58,8 @@ The model
 
 The greedy plan (``solve_greedy``), or ``hint_routes``, is given to CP-SAT as a complete
 solution hint (its discrete choices and its times in model units), so the search always
-starts from a valid plan.
+starts from a valid plan; if CP-SAT has no solution of its own when time runs out (still
+presolving a large model), that plan is returned (``stats["decode"] == "hint"``).
 """
 
 from __future__ import annotations
