@@ -169,3 +169,14 @@ def test_mimetism_moves_weights_towards_a_better_agent(greenhouse):
     expected = (1 - rho) * w0 + rho * (target / target.sum(axis=1, keepdims=True))
     expected = expected / expected.sum(axis=1, keepdims=True)
     assert np.allclose(a.weights, expected)
+
+
+def test_a_valid_plan_with_lying_objectives_is_dropped_and_counted(greenhouse):
+    p = greenhouse[4]
+    a = _agent(p)
+    b = _agent(p, seed=1)
+    routes, mk, c = b.best
+    a.receive(Message("liar", 0.0, [(routes, mk * 0.5, c * 0.5)], None))
+    assert a.lies == 1 and a.accepted == 0
+    a.receive(Message("honest", 0.0, [(routes, mk, c)], None))
+    assert a.accepted == 1

@@ -463,34 +463,34 @@ def test_agent_drops_hostile_genotypes_and_lies(greenhouse: Any) -> None:
     @given(st.lists(hostile_genotypes(good, greenhouse.n_actions), min_size=1, max_size=4),
            st.floats(allow_nan=True, allow_infinity=True))
     def run(genotypes: list[Any], claimed: float) -> None:
-        before = (a.accepted, a.rejected)
+        before = (a.accepted, a.rejected, a.lies)
         w = a.weights.copy()
         best = a.best_score
-        # what they really are, as this agent computes it
-        true = [a.ctx.score(*_true(a, r)[1:]) for r in map(a.valid_genotype, genotypes)
-                if r is not None and _true(a, r)[0] == OK]
-        # every one claims to be perfect
+        # the valid ones among them, as this agent computes it
+        valid = [r for r in map(a.valid_genotype, genotypes)
+                 if r is not None and _true(a, r)[0] == OK]
+        # every one claims to be perfect: a lie even about a valid plan
         a.receive(Message("liar", -1e9, [(g, claimed, claimed) for g in genotypes],
                           np.full_like(w, 5.0)))
-        assert a.accepted - before[0] == len(true)
-        assert a.rejected - before[1] == len(genotypes) - len(true)
+        assert a.accepted == before[0]
+        assert a.rejected - before[1] == len(genotypes)
+        assert a.lies - before[2] == len(valid)
         _check_agent(a)
-        assert a.best_score == pytest.approx(min([best, *true]))
-        if not np.allclose(a.weights, w):  # imitated only a peer really better, re-evaluated
-            assert true and min(true) < best + 1e-9
+        assert a.best_score == best  # nothing adopted
+        assert np.allclose(a.weights, w)  # and nobody imitated
 
     run()
 
-    # the lie about a real plan: taken at its true objectives, never at the claim
-    liar = _agent(greenhouse, seed=2)
-    w = liar.weights.copy()
-    own, coalition = liar.best_score, liar.coalition_best
-    liar.receive(Message("liar", -1e9, [(good, 0.0, 0.0)], np.full_like(w, 5.0)))
-    _check_agent(liar)
-    assert liar.best_score == pytest.approx(min(own, true_score))
-    assert liar.coalition_best == pytest.approx(min(coalition, true_score))
-    if true_score >= own + 1e-9:
-        assert np.allclose(liar.weights, w)
+    # the lie about a real plan is dropped and counted; the truth about it is taken
+    peer = _agent(greenhouse, seed=2)
+    w = peer.weights.copy()
+    own, coalition = peer.best_score, peer.coalition_best
+    peer.receive(Message("liar", -1e9, [(good, 0.0, 0.0)], np.full_like(w, 5.0)))
+    _check_agent(peer)
+    assert peer.lies == 1 and peer.best_score == own and np.allclose(peer.weights, w)
+    peer.receive(Message("honest", true_score, [(good, mk, c)], None))
+    assert peer.best_score == pytest.approx(min(own, true_score))
+    assert peer.coalition_best == pytest.approx(min(coalition, true_score))
 
 
 def _mission_msg(problem: Any) -> Any:

@@ -120,6 +120,8 @@ class CBMAgent:
         self.outbox: list[Message] = []
         self.rejected = 0
         self.accepted = 0
+        #: peers' valid plans whose claimed objectives were not their true ones
+        self.lies = 0
         self.op_uses = np.zeros((2, len(self.ops)), np.int64)
         self.op_wins = np.zeros((2, len(self.ops)), np.int64)
         self._alt_offset = alternative_offset
@@ -368,6 +370,11 @@ class CBMAgent:
             if st != OK:
                 self.rejected += 1
                 continue
+            if not _claim_holds(item, mk, c):
+                # a valid plan sent with objectives it does not have: a liar is not adopted
+                self.lies += 1
+                self.rejected += 1
+                continue
             self.accepted += 1
             self._consider(routes, (mk, c))
             peer_best = min(peer_best, self.ctx.score(mk, c))
@@ -388,3 +395,13 @@ class CBMAgent:
                              for j, op in enumerate(self.ops) if self.allowed[s, j]}
             for s in (DIVERSIFICATION, INTENSIFICATION)
         }
+
+
+def _claim_holds(item: Any, makespan: float, cost: float) -> bool:
+    """Whether a peer's claimed (makespan, cost) are the ones its plan really has."""
+    try:
+        claimed = (float(item[1]), float(item[2]))
+    except (TypeError, ValueError, IndexError):
+        return False
+    return all(math.isfinite(x) and abs(x - y) <= 1e-6 * max(1.0, abs(y))
+               for x, y in zip(claimed, (makespan, cost)))
