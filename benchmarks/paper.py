@@ -438,6 +438,22 @@ def cache_section(name: str, record: dict[str, Any]) -> None:
         os.close(fd)
 
 
+def share_text(runs: dict[Any, Any], machine: dict[str, Any]) -> str:
+    shares = [r["cpu_share"] for (kind, _, _), r in runs.items()
+              if kind == "cbm" and r.get("cpu_share") is not None]
+    load = machine.get("load_avg") or [0.0]
+    text = (f"The CBM runs had {min(shares):.0%}-{max(shares):.0%} of a core (process CPU time "
+            "over wall time)")
+    if load[0] > (machine.get("usable_cpus") or 1):
+        text += (f": other work shared the machine (load average {load[0]:g} on "
+                 f"{machine.get('usable_cpus')} CPUs at the start), so a run searched for "
+                 "about that share of its time limit; the evaluation counts show how much "
+                 "search each got.")
+    else:
+        text += "."
+    return text
+
+
 def render(cmd: str, machine: dict[str, Any], limit: float, am_limit: float,
            args: argparse.Namespace, runs: dict[Any, Any], am: dict[str, Any],
            amg: dict[str, Any], bounds: dict[int, dict[str, Any]], rows: list[list[Any]],
@@ -476,6 +492,8 @@ def render(cmd: str, machine: dict[str, Any], limit: float, am_limit: float,
         f"{bounds[5]['mobile']['makespan_lb_s']:,.1f} s, {bounds[5]['mobile']['cost_lb_kj']:,.1f} "
         "kJ). With one mobile manipulator its cost is its driving and working time × 400 W, "
         "so the same plan serves setups 3, 4 and 5.",
+        "",
+        share_text(runs, machine),
         "",
         "## With the workspace's 4 holders (the default model)",
         "",
