@@ -186,9 +186,8 @@ class Robot:
             self.stale += 1
             return
         if self.rid not in msg.robots:
-            if cur is None:
-                raise RobotFailure(f"robot {self.rid} is not a robot of mission {self.mid} "
-                                   f"({', '.join(msg.robots)})")
+            # not in this roster: joining late (the broker takes it in with the next
+            # revision) or left out; a robot no roster ever has gives up at --wait-timeout
             with self.state_lock:
                 self.mission = msg
             self.phase = "benched"
@@ -415,6 +414,10 @@ class Robot:
                                        f"broker within {self.wait_timeout:g} s (connect: "
                                        f"{', '.join(self.settings.connect) or 'none'})",
                                        EXIT_LOST)
+            elif self.agent is None and now > deadline:
+                raise RobotFailure(f"robot {self.rid} is in no roster of mission {self.mid} "
+                                   f"within {self.wait_timeout:g} s (roster: "
+                                   f"{', '.join(self.mission.robots)})")
             agent = self.agent
             if self.phase in SEARCHING and agent is not None:
                 t0 = time.perf_counter()

@@ -147,12 +147,16 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
                 and "score" in r}
         losses = [100.0 * (r["score"] - free[r["seed"]]["score"]) / free[r["seed"]]["score"]
                   for r in ok if r["seed"] in free]
+        # makespan and cost of the run with the median score (one plan, not two medians)
+        mid = sorted(ok, key=lambda r: r["score"])[(len(ok) - 1) // 2] if ok else None
         rows.append({
             "setup": setup, "label": label, "runs": len(mine), "valid": sum(1 for r in ok if r["valid"]),
-            "makespan_s": _med([r["makespan_s"] for r in ok]),
-            "cost_kj": _med([r["cost_kj"] for r in ok]),
+            "makespan_s": None if mid is None else round(mid["makespan_s"], 1),
+            "cost_kj": None if mid is None else round(mid["cost_kj"], 2),
             "score": _med([r["score"] for r in ok]),
-            "loss_pct": _med(losses),
+            "scores": {r["seed"]: round(r["score"], 4) for r in ok},
+            "mean_score": round(statistics.fmean([r["score"] for r in ok]), 4) if ok else None,
+            "loss_pct": round(statistics.fmean(losses), 1) if losses else None,
             "tracebacks": sum(len(r.get("tracebacks", [])) for r in mine),
         })
     return {"detection_kill_s": _med(kill), "detection_freeze_s": _med(stop),
@@ -166,15 +170,19 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def markdown(summary: dict[str, Any], seeds: list[int], limit: float) -> str:
     lines = [f"Greenhouse, seeds {', '.join(map(str, seeds))}, time limit {limit:g} s, faults "
-             "at 5 s (medians over the seeds; loss = score against the fault-free run of the "
-             "same seed, lower score is better)", "",
-             "| setup | fault | valid | makespan (s) | cost (kJ) | score | loss |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "at 5 s. Score: `Evaluator.score` of the full mission, lower is better; per "
+             "seed, and its mean; makespan and cost of the median-score run; loss: mean over "
+             "the seeds of the score against the fault-free run of the same seed.", "",
+             "| setup | fault | valid | score per seed | mean score | makespan (s) | cost (kJ) "
+             "| loss |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in summary["rows"]:
         loss = "" if r["loss_pct"] is None else f"{r['loss_pct']:+.1f} %"
-        lines.append(f"| {r['setup']} | {r['label']} | {r['valid']}/{r['runs']} | "
-                     f"{r['makespan_s'] or 0:.1f} | {r['cost_kj'] or 0:.2f} | "
-                     f"{r['score'] or 0:.4f} | {loss} |")
+        per = " / ".join(f"{v:.3f}" for _, v in sorted(r["scores"].items()))
+        label = r["label"].replace("|", "\\|")
+        lines.append(f"| {r['setup']} | {label} | {r['valid']}/{r['runs']} | {per} | "
+                     f"{r['mean_score'] or 0:.3f} | {r['makespan_s'] or 0:.1f} | "
+                     f"{r['cost_kj'] or 0:.2f} | {loss} |")
     n = summary["n"]
 
     def ms(x: float | None) -> str:
@@ -201,13 +209,13 @@ def _register() -> None:
         limit = 10.0
         runs = measure(seeds, limit)
         s = summarise(runs)
-        cols = ["setup", "fault", "valid", "makespan (s)", "cost (kJ)", "score", "loss %"]
+        cols = ["setup", "fault", "valid", "makespan (s)", "cost (kJ)", "mean score", "loss %"]
         rows = [[r["setup"], r["label"], f"{r['valid']}/{r['runs']}", r["makespan_s"],
-                 r["cost_kj"], r["score"], r["loss_pct"]] for r in s["rows"]]
+                 r["cost_kj"], r["mean_score"], r["loss_pct"]] for r in s["rows"]]
         ok = all(r["valid"] == r["runs"] and not r["tracebacks"] for r in s["rows"])
         return Section(
             title="Faults", text=markdown(s, seeds, limit).split("\n\n")[0], columns=cols,
-            rows=rows, formats={"makespan (s)": ".1f", "cost (kJ)": ".2f", "score": ".4f",
+            rows=rows, formats={"makespan (s)": ".1f", "cost (kJ)": ".2f", "mean score": ".3f",
                                 "loss %": "+.1f"},
             targets=[Target("every faulty run ends with a valid plan, no traceback",
                             "yes" if ok else "no", ok),
@@ -227,7 +235,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="seed 1 only")
     ap.add_argument("--time-limit", type=float, default=10.0)
     ap.add_argument("--out", default=str(ROOT / "out" / "bench-faults.json"))
+    ap.add_argument("--from-json", default=None, metavar="F",
+                    help="summarise the runs of an earlier --out instead of running")
     args = ap.parse_args(argv)
+    if args.from_json:
+        old = json.loads(Path(args.from_json).read_text())
+        s = summarise(old["runs"])
+        print(markdown(s, old["seeds"], old["time_limit_s"]))
+        return 0
     seeds = [1] if args.quick else [int(x) for x in args.seeds.split(",")]
     runs = measure(seeds, args.time_limit, log=lambda s: print(s, file=sys.stderr, flush=True))
     s = summarise(runs)
