@@ -515,7 +515,11 @@ def bench_greedy(ctx: Context) -> Section:
 
 # --------------------------------------------------------------------------- CBM search
 
-from . import bench_cbm  # noqa: E402,F401  registers cbm_quality, cbm_vs_greedy, holders_cost
+from . import (  # noqa: E402  the modules register their sections on import
+    bench_cbm,  # noqa: F401  cbm_quality, cbm_vs_greedy, holders_cost
+    bench_exact,  # noqa: F401  greenhouse_vs_cpsat, jobshop, cmdvrp
+    bench_scale,  # noqa: F401  scaling, distributed_scaling
+)
 
 # --------------------------------------------------------------------------- runner
 

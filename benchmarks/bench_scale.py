@@ -1,0 +1,449 @@
+"""Scaling benchmarks (issue 5, item 4): generated greenhouses up to 500 plants and 16 robots,
+and the distributed runtime with 1, 2 and 4 robot processes.
+
+Sections (``python -m benchmarks.run --only scaling distributed_scaling``):
+
+- ``scaling``: per size a fresh process (``benchmarks.bench_exact --child``) that times the
+  compile, stage 1 and the greedy planner (the first valid plan), then runs the CBM
+  (3 agents) for a fixed wall time, reporting its progress (a run with no plan at the limit
+  is let run up to a cap, to measure when its first plan comes); the process's peak
+  resident memory (``VmHWM``) is the size's peak memory.
+- ``distributed_scaling``: ``mrplan run`` with 1, 2 and 4 robot processes on equal wall time,
+  and ``mrplan run`` against the one-process coalition (``mrplan plan --agents 3``) on
+  greenhouse setup 4.
+
+This module must not import ``benchmarks.run`` (which imports it; see ``bench_cbm``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from .bench_exact import (
+    WORKERS,
+    at,
+    cbm_hard,
+    generated_spec,
+    load_note,
+    pct,
+    run_jobs,
+    team,
+    team_text,
+)
+from .common import (
+    PLOTS,
+    ROOT,
+    Context,
+    Section,
+    Target,
+    benchmark,
+    load_average,
+    load_results,
+    log,
+    save_plot,
+)
+
+SIZES = ((50, 4), (100, 8), (200, 12), (500, 16))
+
+
+# =========================================================================== scaling
+
+
+@benchmark("scaling")
+def bench_scaling(ctx: Context) -> Section:
+    """First plan, quality against time, peak memory and stage 1 time on generated greenhouses."""
+    load0 = load_average()
+    limit = 5.0 if ctx.quick else 30.0
+    #: a run is killed this long after its start: past the limit only when it has no plan yet
+    #: (the population seeding does not look at the stop criterion)
+    cap = 30.0 if ctx.quick else 180.0
+    sizes = [s for s in SIZES if not ctx.quick or s[0] <= 200]
+    marks = sorted({t for t in (1.0, 5.0, 10.0, 30.0) if t <= limit})
+    jobs = []
+    for plants, robots in sizes:
+        spec = {**generated_spec(plants, team(robots), ctx.seed), "solver": "cbm",
+                "seconds": limit, "seed": ctx.seed, "agents": 3, "greedy_first": True}
+        jobs.append((f"scaling {plants} plants / {robots} robots", spec,
+                     max(cbm_hard(limit), cap)))
+    # the largest first, so that the two slots stay busy
+    order = sorted(range(len(jobs)), key=lambda i: -sizes[i][0])
+    done = run_jobs([jobs[i] for i in order])
+    recs: list[dict[str, Any]] = [{}] * len(jobs)
+    for i, r in zip(order, done):
+        recs[i] = r
+    rows: list[list[Any]] = []
+    data: list[dict[str, Any]] = []
+    for (plants, robots), r in zip(sizes, recs):
+        hist = r.get("history") or []
+        first = hist[0][0] if hist else None
+        g_score = r.get("greedy_score")
+        row: list[Any] = [plants, robots, team_text(team(robots)), r.get("n_actions"),
+                          r.get("n_nodes"), r.get("compile_s"), r.get("stage1_s"),
+                          r.get("greedy_s"), r.get("greedy_cpu_s"), g_score, first]
+        scores = {}
+        for t in marks:
+            h = at(hist, t)
+            scores[f"{t:g}"] = None if h is None else h[3]
+            row.append(None if h is None else h[3])
+        end = hist[-1][3] if hist else None
+        row += [end, hist[-1][0] if hist else None, pct(end, g_score), r.get("evaluations"),
+                r.get("rss_peak_mb"), r.get("base_rss_mb"),
+                f"killed at {cap:g} s" if r.get("killed") else "ended"]
+        rows.append(row)
+        data.append({"plants": plants, "robots": robots, "team": team(robots),
+                     "actions": r.get("n_actions"), "nodes": r.get("n_nodes"),
+                     "compile_s": r.get("compile_s"), "stage1_s": r.get("stage1_s"),
+                     "greedy_s": r.get("greedy_s"), "greedy_cpu_s": r.get("greedy_cpu_s"),
+                     "greedy_score": g_score, "greedy_makespan_s": r.get("greedy_makespan_s"),
+                     "greedy_cost_kj": r.get("greedy_cost_kj"), "cbm_first_plan_s": first,
+                     "cbm_score_at": scores, "cbm_end_score": end,
+                     "cbm_vs_greedy_pct": pct(end, g_score), "evaluations": r.get("evaluations"),
+                     "rss_peak_mb": r.get("rss_peak_mb"), "base_rss_mb": r.get("base_rss_mb"),
+                     "rss_after_greedy_mb": r.get("rss_after_greedy_mb"),
+                     "killed": bool(r.get("killed")), "status": r.get("status"),
+                     "history": [[round(x, 6) for x in h] for h in hist[:400]],
+                     "wall_s": r.get("wall_s")})
+    cols = ["plants", "robots", "team", "actions", "tree nodes", "compile (s)", "stage 1 (s)",
+            "greedy: first plan (s)", "greedy CPU (s)", "greedy score", "CBM first plan (s)"]
+    fm = {"compile (s)": ".2f", "stage 1 (s)": ".3f", "greedy: first plan (s)": ".2f",
+          "greedy CPU (s)": ".2f", "greedy score": ".4f", "CBM first plan (s)": ".1f",
+          "CBM vs greedy (%)": "+.1f", "peak RSS (MB)": ".0f", "RSS after imports (MB)": ".0f"}
+    for t in marks:
+        cols.append(f"CBM score @{t:g} s")
+        fm[f"CBM score @{t:g} s"] = ".4f"
+    cols += ["CBM last score", "at (s)", "CBM vs greedy (%)", "evaluations", "peak RSS (MB)",
+             "RSS after imports (MB)", "CBM run"]
+    fm.update({"CBM last score": ".4f", "at (s)": ".1f"})
+    no_plan = [d for d in data if d["cbm_first_plan_s"] is None]
+    text = (
+        "Generated greenhouses (`generate_greenhouse(plants, ceil(plants / 4), team, "
+        f"seed={ctx.seed})`, 7 actions and 10 tree nodes per plant; teams half UGVs, a third "
+        "mobile manipulators, the rest stationary arms). One fresh process per size, **two at "
+        "a time on the 2 cores** (single-threaded): it compiles the mission, times stage 1 "
+        "(`decompose(problem, mu=10, k=5)`) and the greedy planner (`solve_greedy`, stage 1 "
+        "plus greedy insertion of each root alternative: the time to the first valid plan), "
+        f"then runs the CBM (`solve`, 3 agents) for {limit:g} s of wall time"
+        + (" (`--quick`: 5 s and sizes up to 200 plants; the full run is 30 s up to 500)"
+           if ctx.quick else "")
+        + f". The CBM's stop criterion says {limit:g} s, but the seeding of its populations "
+        "does not look at it: a run without a plan by then ends at its first plan (after one "
+        f"more cycle), or is killed {cap:g} s after its start. *CBM first plan*: seconds from "
+        "the start of the CBM run (compile, stage 1 and seeding three populations of 50) to "
+        "the coalition's first plan; *score*: "
+        "`Evaluator.score` of the coalition's best (0.5/0.5 weights; lower is better) at that "
+        "time; *CBM last score*: its best when the run ended (*at*: when that plan was found); "
+        "*CBM vs greedy*: that score against the greedy plan's. *stage 1*: median of 3 runs. "
+        "*peak RSS*: the "
+        "process's peak resident memory over the whole size (imports, greedy and CBM; "
+        "`VmHWM`); *RSS after imports*: the same right after the imports, so the difference "
+        f"is the mission's. *CBM run*: `killed` when it had no plan after {cap:g} s."
+    )
+    notes = [load_note(load0)]
+    late = [d for d in data if d["cbm_first_plan_s"] is not None
+            and d["cbm_first_plan_s"] > limit]
+    if no_plan or late:
+        notes.append(
+            "The CBM's first plan comes only once all three agents have seeded their "
+            "populations of 50: up to 1,000 actions by greedy insertion of a root alternative "
+            "per member (50 greedy builds per agent), above that 5 greedy builds and mutations "
+            "of them. "
+            + (f"It came after the {limit:g}-s limit on "
+               + ", ".join(f"{d['plants']} plants ({d['cbm_first_plan_s']:.0f} s)" for d in late)
+               + ". " if late else "")
+            + (f"No plan within {cap:g} s on " + ", ".join(f"{d['plants']} plants"
+                                                         for d in no_plan) + "." if no_plan
+               else "")
+            + " The greedy planner's plan (its own column) is the first valid plan there is.")
+    sec = Section(
+        title="Scaling on generated greenhouses",
+        text=text, columns=cols, rows=rows, formats=fm,
+        targets=[],
+        data={"time_limit_s": limit, "marks_s": marks, "seed": ctx.seed, "sizes": data},
+        notes=notes,
+    )
+    _scaling_plot(sec, data, limit, cap)
+    sec.data["cap_s"] = cap
+    return sec
+
+
+def _scaling_plot(sec: Section, data: list[dict[str, Any]], limit: float, cap: float
+                  ) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.2), dpi=110,
+                                  gridspec_kw={"width_ratios": [1.6, 1]})
+    colours = ["#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f"]
+    for d, col in zip(data, colours):
+        lab = f"{d['plants']} plants, {d['robots']} robots"
+        h = d["history"]
+        if h:
+            ts = [x[0] for x in h] + [max(limit, d.get("wall_s") or 0.0, h[-1][0])]
+            ys = [x[3] for x in h] + [h[-1][3]]
+            ax.step(ts, ys, where="post", color=col, label=f"{lab}: CBM")
+            ax.plot(ts[:1], ys[:1], "o", ms=4, color=col)
+        else:
+            ax.plot([], [], color=col, label=f"{lab}: CBM (no plan in {cap:g} s)")
+        if d.get("greedy_score") is not None:
+            ax.axhline(d["greedy_score"], color=col, ls=":", lw=1.0)
+    ax.plot([], [], color="#555", ls=":", label="greedy plan (dotted, same colour)")
+    right = max([limit] + [max(d["history"][-1][0], d.get("wall_s") or 0.0)
+                           for d in data if d["history"]])
+    ax.set_xlim(0, right * 1.05)
+    if right > limit:
+        ax.axvline(limit, color="#999", lw=0.8, ls="--")
+    ax.set_xlabel("seconds from the start of the CBM run (dashed: the limit)")
+    ax.set_ylabel("score (lower is better)")
+    ax.grid(color="#e6e6e6", lw=0.6)
+    ax.legend(fontsize=7.5, frameon=False)
+    ax.set_title("Quality against time (3 agents, one thread)", fontsize=10)
+    pts = [(d["nodes"], d["stage1_s"]) for d in data if d.get("nodes") and d.get("stage1_s")]
+    if pts:
+        ax2.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color="#4e79a7",
+                 label="stage 1")
+        gp = [(d["nodes"], d["greedy_s"]) for d in data if d.get("nodes") and d.get("greedy_s")]
+        ax2.plot([p[0] for p in gp], [p[1] for p in gp], "s--", color="#f28e2b",
+                 label="greedy: first plan (stage 1 + insertion)")
+        ax2.set_xscale("log")
+        ax2.set_yscale("log")
+    ax2.set_xlabel("task-tree nodes")
+    ax2.set_ylabel("seconds")
+    ax2.grid(color="#e6e6e6", lw=0.6, which="both")
+    ax2.legend(fontsize=8, frameon=False)
+    ax2.set_title("Stage 1 and first plan against tree size", fontsize=10)
+    save_plot(fig, PLOTS / "scaling.png", sec)
+
+
+# =========================================================================== distributed
+
+#: robot processes -> team of the generated 20-plant greenhouse they plan
+DIST_TEAMS = {1: {"mobile_manipulator": 1}, 2: {"mobile_manipulator": 2},
+              4: {"ugv": 1, "mobile_manipulator": 2, "stationary_manipulator": 1}}
+DIST_PLANTS = 20
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "agents.cli", *args]
+
+
+def _run_cli(argv: list[str], out: Path, timeout: float) -> tuple[dict[str, Any] | None, float, str]:
+    """Run an ``mrplan`` command; (plan dict or None, wall seconds, stderr tail)."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    t = time.perf_counter()
+    try:
+        proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=timeout, check=False)
+        tail = (proc.stderr or "").strip()[-1200:]
+        rc = proc.returncode
+    except subprocess.TimeoutExpired as exc:
+        tail = f"timed out after {timeout:g} s: {str(exc.stderr or '')[-600:]}"
+        rc = -1
+    wall = time.perf_counter() - t
+    if rc != 0 or not out.exists():
+        log(f"  {' '.join(argv[3:6])}: failed (rc {rc}): {tail[-400:]}")
+        return None, wall, tail
+    return json.loads(out.read_text(encoding="utf-8")), wall, tail
+
+
+def _score(mission: dict[str, Any] | str, setup: int | None, mk: float, c: float) -> float:
+    from mission.problem import compile_mission
+    from mission.schedule import Evaluator
+
+    if isinstance(mission, str):
+        from scenarios import resolve
+
+        mission, _ = resolve(mission, setup)
+    return Evaluator(compile_mission(mission)).score(mk, c)
+
+
+def _dist_record(label: str, kind: str, plan: dict[str, Any] | None, wall: float,
+                 mission: dict[str, Any] | str, setup: int | None, seed: int, limit: float,
+                 processes: int, team_s: str) -> dict[str, Any]:
+    rec: dict[str, Any] = {"run": label, "mode": kind, "processes": processes, "team": team_s,
+                           "seed": seed, "time_limit_s": limit, "command_wall_s": round(wall, 2),
+                           "ok": plan is not None}
+    if plan is None:
+        return rec
+    st = plan.get("stats") or {}
+    mk, c = float(plan["makespan_s"]), float(plan["cost_kj"])
+    rec.update(makespan_s=mk, cost_kj=c, score=_score(mission, setup, mk, c),
+               evaluations=st.get("evaluations"), wall_s=st.get("wall_s"),
+               planning_s=st.get("planning_s"), startup_s=st.get("startup_s"),
+               messages_total=st.get("messages_total"), bytes=st.get("bytes"),
+               elites=st.get("messages"), end=st.get("end"))
+    search_s = st.get("planning_s") or st.get("wall_s")
+    if st.get("evaluations") and search_s:
+        rec["evaluations_per_s"] = st["evaluations"] / search_s
+    per = st.get("per_robot") or {}
+    if per:
+        keep = ("msgs_out_per_s", "bytes_out_per_s", "msgs_in_per_s", "bytes_in_per_s",
+                "messaging_cpu_share", "messaging_share", "process_cpu_s", "search_s",
+                "transport_s", "receive_s", "zenoh_threads_cpu_s", "evaluations", "iterations")
+        rec["per_robot"] = {r: {k: v.get(k) for k in keep} for r, v in per.items()}
+
+        def span(key: str, scale: float = 1.0) -> tuple[float, float, float] | None:
+            xs = [float(v[key]) * scale for v in per.values() if v.get(key) is not None]
+            return (sum(xs) / len(xs), min(xs), max(xs)) if xs else None
+
+        rec["msgs_out_per_s"] = span("msgs_out_per_s")
+        rec["kb_out_per_s"] = span("bytes_out_per_s", 1e-3)
+        rec["msgs_in_per_s"] = span("msgs_in_per_s")
+        rec["kb_in_per_s"] = span("bytes_in_per_s", 1e-3)
+        rec["messaging_cpu_share"] = span("messaging_cpu_share")
+        cpu = [float(v["process_cpu_s"]) for v in per.values() if v.get("process_cpu_s")]
+        if cpu and search_s:
+            rec["robot_cpu_share"] = sum(cpu) / len(cpu) / search_s
+    return rec
+
+
+def _span_text(s: Any, spec: str, pct_: bool = False) -> str | None:
+    if not s:
+        return None
+    k = 100.0 if pct_ else 1.0
+    mean, lo, hi = (x * k for x in s)
+    unit = " %" if pct_ else ""
+    if abs(hi - lo) < 10 ** -6:
+        return f"{format(mean, spec)}{unit}"
+    return f"{format(mean, spec)}{unit} ({format(lo, spec)}–{format(hi, spec)})"
+
+
+@benchmark("distributed_scaling")
+def bench_distributed_scaling(ctx: Context) -> Section:
+    """`mrplan run` with 1, 2 and 4 robot processes; distributed against one process on setup 4."""
+    title = "Distributed runtime: 1, 2 and 4 robot processes"
+    if ctx.quick:
+        prev = (load_results().get("sections") or {}).get("distributed_scaling") or {}
+        if prev and not prev.get("quick") and prev.get("rows"):
+            ran = prev.get("ran") or {}
+            return Section(
+                title=title,
+                text=(prev.get("text") or "") + f"\n\n*`--quick` does not run the distributed "
+                     f"runtime: these numbers are from the last full run "
+                     f"(`{prev.get('command')}`, {ran.get('date')}, `{ran.get('commit')}`).*",
+                columns=prev.get("columns") or [], rows=prev.get("rows") or [],
+                formats=prev.get("formats") or {},
+                targets=[Target(t["what"], t["value"], t["passed"])
+                         for t in prev.get("targets") or []],
+                data={**(prev.get("data") or {}), "reused_from": ran},
+                plots=list(prev.get("plots") or []), notes=list(prev.get("notes") or []))
+        return Section(title=title, text="Not run with `--quick` (about 3 minutes of "
+                       "`mrplan run`; `python -m benchmarks.run --only distributed_scaling`).")
+    load0 = load_average()
+    limit = 20.0
+    seeds = (ctx.seed, ctx.seed + 1)
+    from scenarios.greenhouse import generate_greenhouse
+
+    recs: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="mrplan-bench-dist-") as tmp:
+        tmpd = Path(tmp)
+        # 1, 2, 4 robot processes, one at a time (each run uses both cores)
+        for n, robots in DIST_TEAMS.items():
+            mission = generate_greenhouse(DIST_PLANTS, 5, robots, ctx.seed)
+            mission["name"] = f"bench-dist-{n}"
+            mf = tmpd / f"mission-{n}.json"
+            mf.write_text(json.dumps(mission), encoding="utf-8")
+            out = tmpd / f"run-{n}.json"
+            log(f"  mrplan run, {n} robot process(es)")
+            plan, wall, _ = _run_cli(_cli("run", str(mf), "--time-limit", f"{limit:g}", "--seed",
+                                          str(ctx.seed), "--out", str(out), "--no-pictures",
+                                          "--logs", str(tmpd / f"logs-{n}")), out, limit + 180)
+            recs.append(_dist_record(f"generated {DIST_PLANTS} plants", "mrplan run", plan, wall,
+                                     mission, None, ctx.seed, limit, n, team_text(robots)))
+        # setup 4: distributed (one at a time) ...
+        for s in seeds:
+            out = tmpd / f"gh4-run-{s}.json"
+            log(f"  mrplan run greenhouse --setup 4, seed {s}")
+            plan, wall, _ = _run_cli(_cli("run", "greenhouse", "--setup", "4", "--time-limit",
+                                          f"{limit:g}", "--seed", str(s), "--out", str(out),
+                                          "--no-pictures", "--logs", str(tmpd / f"logs-gh4-{s}")),
+                                     out, limit + 180)
+            recs.append(_dist_record("greenhouse setup 4", "mrplan run", plan, wall, "greenhouse",
+                                     4, s, limit, 3, "1 ugv + 1 mm + 1 arm"))
+
+        # ... and the one-process coalition, two at a time (each one thread)
+        def plan_one(s: int) -> dict[str, Any]:
+            out = tmpd / f"gh4-plan-{s}.json"
+            plan, wall, _ = _run_cli(_cli("plan", "greenhouse", "--setup", "4", "--agents", "3",
+                                          "--time-limit", f"{limit:g}", "--seed", str(s),
+                                          "--out", str(out)), out, limit + 180)
+            return _dist_record("greenhouse setup 4", "mrplan plan --agents 3", plan, wall,
+                                "greenhouse", 4, s, limit, 0, "1 ugv + 1 mm + 1 arm")
+
+        log("  mrplan plan greenhouse --setup 4 --agents 3, two seeds side by side")
+        with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+            recs += list(pool.map(plan_one, seeds))
+
+    rows = []
+    for r in recs:
+        procs = str(r["processes"]) if r["processes"] else "none (one process, 3 agents)"
+        rows.append([r["run"], r["mode"], procs, r["team"], r["seed"],
+                     r.get("makespan_s"), r.get("cost_kj"), r.get("score"), r.get("evaluations"),
+                     r.get("evaluations_per_s"), _span_text(r.get("msgs_out_per_s"), ".2f"),
+                     _span_text(r.get("kb_out_per_s"), ".2f"),
+                     _span_text(r.get("msgs_in_per_s"), ".2f"),
+                     _span_text(r.get("kb_in_per_s"), ".2f"),
+                     _span_text(r.get("messaging_cpu_share"), ".1f", True),
+                     r.get("robot_cpu_share"), r.get("command_wall_s")])
+    dist4 = [r for r in recs if r["run"] == "greenhouse setup 4" and r["mode"] == "mrplan run"
+             and r.get("score") is not None]
+    one4 = [r for r in recs if r["mode"].startswith("mrplan plan") and r.get("score") is not None]
+    notes = []
+    if dist4 and one4:
+        md, mo = (sum(r["score"] for r in dist4) / len(dist4),
+                  sum(r["score"] for r in one4) / len(one4))
+        wins = sum(1 for a in dist4 for b in one4 if a["seed"] == b["seed"]
+                   and a["score"] < b["score"])
+        notes.append(
+            f"Setup 4, {limit:g} s: distributed mean score {md:.4f} against the one-process "
+            f"coalition's {mo:.4f} ({pct(md, mo):+.1f} %); better on {wins} of "
+            f"{min(len(dist4), len(one4))} seed(s). The docs' 5-seed runs show the spread "
+            "between seeds is of the same size, so one or two seeds do not rank them.")
+    notes += [
+        "**2 cores**: the 1-, 2- and 4-process runs put N robot processes, the broker and the "
+        "launcher on 2 cores, so 4 robot processes get about half a core each; the "
+        "one-process coalition runs its 3 agents in turn on one thread (two such runs side "
+        "by side). *robot CPU share*: a robot process's CPU time over the planning time, "
+        "mean over the robots.",
+        load_note(load0),
+    ]
+    text = (
+        f"`mrplan run MISSION --time-limit {limit:g} --seed S --out F --no-pictures` (one OS "
+        "process per robot, Zenoh on loopback, the broker ending planning and reaching "
+        "consensus) on generated 20-plant greenhouses "
+        f"(`generate_greenhouse({DIST_PLANTS}, 5, team, seed={ctx.seed})`) whose teams have "
+        "1, 2 and 4 robots, so 1, 2 and 4 robot processes (the mission grows its team with "
+        "the processes, so their qualities are of different missions); then greenhouse "
+        f"setup 4 (3 robots) with `mrplan run` against `mrplan plan --agents 3` (one process, "
+        f"3 agents) at the same `--time-limit {limit:g}` (both count from the end of "
+        f"initialisation), seeds {', '.join(map(str, seeds))}. Every distributed run is run "
+        "alone; the two one-process runs side by side. Per-robot figures are from the plan's "
+        "`stats.per_robot`: mean (min–max) over the robots; *msg/s*, *kB/s* out and in; "
+        "*messaging CPU*: `messaging_cpu_share` = (Zenoh threads' CPU + transport calls) / "
+        "the process's CPU. *evaluations/s*: all agents' evaluations over the planning time. "
+        "*command wall*: the whole command (start-up, planning, consensus, shutdown). "
+        "*score*: `Evaluator.score` (0.5/0.5; lower is better)."
+    )
+    return Section(
+        title=title, text=text,
+        columns=["mission", "mode", "robot processes", "team", "seed", "makespan (s)",
+                 "cost (kJ)", "score", "evaluations", "evaluations/s", "msg/s out per robot",
+                 "kB/s out per robot", "msg/s in per robot", "kB/s in per robot",
+                 "messaging CPU", "robot CPU share", "command wall (s)"],
+        rows=rows,
+        formats={"makespan (s)": ".1f", "cost (kJ)": ".2f", "score": ".4f",
+                 "evaluations/s": ",.0f", "robot CPU share": ".0%", "command wall (s)": ".1f"},
+        data={"time_limit_s": limit, "seeds": list(seeds), "plants": DIST_PLANTS,
+              "teams": {str(k): v for k, v in DIST_TEAMS.items()}, "runs": recs},
+        notes=notes,
+    )
+
