@@ -554,9 +554,9 @@ class Broker:
                 out.append(m)
         return out
 
-    def wait_robots(self) -> list[StateMsg]:
+    def wait_robots(self, states: bool = True) -> list[StateMsg]:
         """Until every robot is present (fresh start: []), or robots that already plan this
-        mission answer (a restart: their states)."""
+        mission answer (a restart: their states; not asked with ``states=False``)."""
         timeout = float(self.args.wait_timeout)
         deadline = time.perf_counter() + timeout
         next_q = 0.0
@@ -570,10 +570,11 @@ class Broker:
                 n_present, last_arrival = len(self.present), now
             if now >= next_q:
                 last_q = now
-                states = self._states()
-                useful = [s for s in states if s.digest and s.phase not in ("waiting", "error")]
-                if useful:
-                    return useful
+                if states:
+                    useful = [s for s in self._states()
+                              if s.digest and s.phase not in ("waiting", "error")]
+                    if useful:
+                        return useful
                 next_q = time.perf_counter() + 0.5
             if all(r in self.present for r in self.robots) and \
                     now - last_arrival >= STATE_SETTLE_S and last_q - last_arrival >= STATE_SETTLE_S:
@@ -621,6 +622,8 @@ class Broker:
             good.append(s)
         if not good:
             return False
+        self._await_tokens(in_base_order(self.robots, max(good, key=lambda s: s.revision).robots),
+                           {s.sender for s in states})
         plans = [s for s in good if isinstance(s.plan, dict) and "schedules" in s.plan]
         top = max(good, key=lambda s: s.revision)
         roster = in_base_order(self.robots, top.robots)
@@ -653,6 +656,7 @@ class Broker:
             log.warning("restarted: the robots %s hold plan revision %d of %s: serving it again",
                         ", ".join(self.restored["from"]), best_rev, self.mid)
             self._control("done", None, "consensus reached (restored)")
+            self._lose_absent(self.roster)
             return True
         # a search in progress: its roster, revision, elites and archives
         for s in good:
@@ -682,12 +686,29 @@ class Broker:
                     ", ".join(self.roster), searched,
                     "none" if self.best is None else f"{self.best[1]:.1f} s / {self.best[2]:.2f} kJ")
         self.publish_mission()
-        self.roster_dirty = True  # robots of the roster that are not there are lost
-        for r in self.roster:
-            if r not in self.present:
-                self.lost.add(r)
-                self.present.add(r)
+        self._lose_absent(self.roster)
         return False
+
+    def _await_tokens(self, robots: list[str], answered: set[str], grace: float = 1.0) -> None:
+        """A restart: the robots that answered are there; the others get ``grace`` seconds
+        for their tokens to show."""
+        with self.lock:
+            self.present |= {r for r in answered if r in self.robots}
+        t_end = time.perf_counter() + grace
+        while any(r not in self.present for r in robots) and time.perf_counter() < t_end:
+            self._poll()
+            time.sleep(0.02)
+
+    def _lose_absent(self, robots: list[str]) -> None:
+        """Robots of the restored roster that are not there died while no broker watched."""
+        for r in robots:
+            if r not in self.present:
+                log.warning("robot %s of the restored roster is not there: lost", r)
+                self.present.add(r)
+                self.lost.add(r)
+                self.events.append({"robot": r, "event": "lost", "t_s": self._t(),
+                                    "wall": time.time(), "phase": self.phase})
+                self.roster_dirty = True
 
     # ------------------------------------------------------------------ planning
 
@@ -1166,7 +1187,9 @@ class Broker:
             states = self.wait_robots()
             done = self.restore(states) if states else False
             if not done:
-                if not states or self.restored is None:
+                if self.restored is None:
+                    if states:  # nothing to restore from: a fresh start with everyone
+                        self.wait_robots(states=False)
                     self.start_planning()
                 while True:
                     try:
