@@ -555,9 +555,9 @@ def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
     assert codec.stats.dropped == {"garbage": 2, "other_mission": 1}
     assert a.best_score == best and np.allclose(a.weights, w)
     _check_agent(a)
-    # the same plan with a lie about its objectives: taken at what this robot computes
+    # the same plan with a lie about its objectives: dropped and counted as a lie
     robot.elites_box.payloads = [elites("mm-1", good, claim=0.0)]
     robot._take_elites()
-    assert a.accepted == acc0 + 1
+    assert a.accepted == acc0 and a.lies == 1
     _check_agent(a)
-    assert a.coalition_best > -1e9
+    assert a.coalition_best > -1e9 and a.best_score == best
