@@ -394,8 +394,8 @@ class Broker:
             dec = decompose(problem, mu=self.args.mu, k=self.args.k)
         except MissionError as err:
             first = str(err).splitlines()
-            why = (f"robots {', '.join(robots) or 'none'} cannot complete the mission: "
-                   f"{first[1].strip() if len(first) > 1 else first[0]}")
+            detail = (first[1] if len(first) > 1 else first[0]).strip().lstrip("- ")
+            why = f"robots {', '.join(robots) or 'none'} cannot complete the mission: {detail}"
             self._block(why)
             return False
         if not dec.alternatives:
