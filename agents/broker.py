@@ -1238,43 +1238,13 @@ class Broker:
 
 
 def tidy_merged(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]:
-    """Make a merged plan true to itself: where ``merge`` dropped abandoned entries (done,
-    but in a branch that no longer counts) the next entry's travel is from the place before;
-    totals follow, and the remaining mission's resource report (which does not know the kept
-    part) goes."""
-    plan.pop("resources", None)
-    plan.pop("branches", None)
-    plan.pop("stage1", None)
-    makespan = 0.0
-    total = 0.0
-    for rid, entries in plan.get("schedules", {}).items():
-        if rid not in problem.robot_index:
-            continue
-        r = problem.robot_index[rid]
-        place = int(problem.start[r])
-        last = 0.0
-        for e in entries:
-            a = problem.action_index.get(e.get("action"))
-            if a is None:
-                continue
-            tr = problem.travel_time(r, place, int(problem.at[a]))
-            if math.isfinite(tr) and abs(tr - float(e.get("travel_s", tr))) > 1e-7:
-                e["travel_s"] = round(tr, 9)
-                e["cost_kj"] = round(float(problem.cost[a, r]) + tr * float(problem.power[r])
-                                     / 1000.0, 9)
-            total += float(e.get("cost_kj", 0.0))
-            last = max(last, float(e["finish_s"]))
-            place = int(problem.to[a])
-        if problem.end[r] >= 0:
-            tr = problem.travel_time(r, place, int(problem.end[r]))
-            if math.isfinite(tr):
-                last += tr
-                total += tr * float(problem.power[r]) / 1000.0
-        makespan = max(makespan, last)
-    plan["makespan_s"] = makespan
-    plan["cost_kj"] = total
-    plan["pareto_front"] = [{"makespan_s": makespan, "cost_kj": total}]
-    return plan
+    """A merged plan made true to itself (``mission.replan.retotal``; reports of the
+    remaining mission dropped)."""
+    from mission.replan import retotal
+
+    for key in ("resources", "branches", "stage1"):
+        plan.pop(key, None)
+    return retotal(problem, plan)
 
 
 def _replan_at(value: Any) -> float | None:

@@ -21,6 +21,7 @@ the mission becomes a smaller mission of its own (:func:`remaining_mission`):
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -198,6 +199,9 @@ def merge(problem: Problem, sp: Split, new_plan: dict[str, Any] | None,
     if new_plan is not None:
         cost += float(new_plan["cost_kj"])
     base = dict(new_plan) if new_plan is not None else {}
+    # the remaining mission's reports do not know the kept part
+    for key in ("resources", "branches", "stage1"):
+        base.pop(key, None)
     base.update({
         "mission": problem.name,
         "makespan_s": makespan,
@@ -209,7 +213,43 @@ def merge(problem: Problem, sp: Split, new_plan: dict[str, Any] | None,
                    "lost": sp.lost, "abandoned": sp.abandoned},
     })
     base["pareto_front"] = [{"makespan_s": makespan, "cost_kj": cost}]
-    return base
+    return retotal(problem, base) if sp.abandoned else base
+
+
+def retotal(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]:
+    """Make a merged plan true to itself where abandoned entries were dropped: the next
+    entry's travel is from the place before (never longer than the way through the dropped
+    one, so it still fits), and makespan and cost follow."""
+    makespan = 0.0
+    total = 0.0
+    for rid, entries in plan.get("schedules", {}).items():
+        if rid not in problem.robot_index:
+            continue
+        r = problem.robot_index[rid]
+        place = int(problem.start[r])
+        last = 0.0
+        for e in entries:
+            a = problem.action_index.get(e.get("action"))
+            if a is None:
+                continue
+            tr = problem.travel_time(r, place, int(problem.at[a]))
+            if math.isfinite(tr) and abs(tr - float(e.get("travel_s", tr))) > 1e-7:
+                e["travel_s"] = round(tr, 9)
+                e["cost_kj"] = round(float(problem.cost[a, r]) + tr * float(problem.power[r])
+                                     / 1000.0, 9)
+            total += float(e.get("cost_kj", 0.0))
+            last = max(last, float(e["finish_s"]))
+            place = int(problem.to[a])
+        if problem.end[r] >= 0:
+            tr = problem.travel_time(r, place, int(problem.end[r]))
+            if math.isfinite(tr):
+                last += tr
+                total += tr * float(problem.power[r]) / 1000.0
+        makespan = max(makespan, last)
+    plan["makespan_s"] = makespan
+    plan["cost_kj"] = total
+    plan["pareto_front"] = [{"makespan_s": makespan, "cost_kj": total}]
+    return plan
 
 
 def _pos(mf: Any, aid: str) -> int:

@@ -78,3 +78,23 @@ def test_replan_command(tmp_path, setup4):
     bad = main(["replan", "greenhouse", "--plan", str(plan_path), "--at", "400",
                 "--dead", "nobody"])
     assert bad == 2
+
+
+def test_a_branch_the_survivors_cannot_finish_is_abandoned_and_the_plan_stays_valid():
+    p = compile_mission(build_greenhouse(5))
+    plan = solve_greedy(p).plan()
+    mm = plan["schedules"]["mm-1"]
+    # the mobile manipulator dies after one side of a plant and before the other
+    done: dict[str, float] = {}
+    t = None
+    for e in mm:
+        plant = e["action"][e["action"].index("("):]
+        if plant in done and t is None:
+            t = (done[plant] + e["start_s"]) / 2
+        done.setdefault(plant, e["finish_s"])
+    assert t is not None
+    mission, split = remaining_mission(p, plan, t, ["ugv-1", "arm-1"])
+    assert split.abandoned  # the half-tended plant
+    merged = merge(p, split, solve_greedy(compile_mission(mission)).plan(), revision=1)
+    assert check_plan(export_mission(p), merged) == []
+    assert not set(split.abandoned) & set(merged["actions"])
