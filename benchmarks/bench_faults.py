@@ -205,7 +205,7 @@ def _register() -> None:
     @benchmark("faults")
     def bench_faults(ctx: Context) -> Section:
         """Faults: detection, replan time, quality under each fault kind (mrplan run)."""
-        seeds = [ctx.seed] if ctx.quick else [1, 2, 3]
+        seeds = [ctx.seed] if ctx.quick else [1, 2]
         limit = 10.0
         runs = measure(seeds, limit)
         s = summarise(runs)

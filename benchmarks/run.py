@@ -518,6 +518,7 @@ def bench_greedy(ctx: Context) -> Section:
 from . import (  # noqa: E402  the modules register their sections on import
     bench_cbm,  # noqa: F401  cbm_quality, cbm_vs_greedy, holders_cost
     bench_exact,  # noqa: F401  greenhouse_vs_cpsat, jobshop, cmdvrp
+    bench_faults,  # noqa: F401  faults
     bench_scale,  # noqa: F401  scaling, distributed_scaling
 )
 
