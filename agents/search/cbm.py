@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -55,7 +56,7 @@ class CBMConfig:
     #: share of the uniform choice mixed into the roulette (exploration floor)
     explore: float = 0.05
     #: above this many actions the population is filled by mutation, not by greedy builds
-    big: int = 1000
+    big: int = 400
 
     def __post_init__(self) -> None:
         if self.population < 2:
@@ -145,7 +146,8 @@ class CBMAgent:
         alts = self.decomposition.alternatives
         for routes in seeds:
             self._consider(freeze(routes))
-        k = 0
+        # given seeds stand for the plain greedy builds of the alternatives
+        k = len(alts) if seeds else 0
         attempts = 0
         while len(self.population) < self.config.population and attempts < 4 * self.config.population:
             attempts += 1
@@ -238,8 +240,9 @@ class CBMAgent:
         p = (1 - eps) * w + eps * allowed / allowed.sum()
         return int(self.rng.choice(len(p), p=p / p.sum()))
 
-    def run_cycle(self) -> CycleReport:
-        """One diversification step and the intensification that follows it."""
+    def run_cycle(self, deadline: float | None = None) -> CycleReport:
+        """One diversification step and the intensification that follows it; the
+        intensification stops early at ``deadline`` (``time.perf_counter()`` seconds)."""
         if not self.initialised:
             self.initialise()
         if not self.population:
@@ -288,6 +291,8 @@ class CBMAgent:
         # intensification
         fails = 0
         while fails < self.config.intensify_fail:
+            if deadline is not None and time.perf_counter() >= deadline:
+                break
             j = self._roulette(INTENSIFICATION)
             if j < 0:
                 break

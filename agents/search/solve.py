@@ -15,6 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mission.decompose import Alternative, Decomposition, decompose
+from mission.greedy import greedy_insertion
 from mission.problem import Problem
 from mission.result import Result
 from mission.schedule import Evaluator, Schedule
@@ -73,6 +74,26 @@ class Coalition:
         return sum(a.ctx.evaluator.evaluations for a in self.agents)
 
 
+def deadline_of(stop: StoppingCriterion) -> float | None:
+    """When a time limit among the criteria runs out (perf_counter seconds), if known."""
+    if isinstance(stop, MaxRuntime):
+        return None if stop.t0 is None else stop.t0 + stop.seconds
+    if isinstance(stop, AnyOf):
+        times = [t for t in (deadline_of(c) for c in stop.criteria) if t is not None]
+        return min(times) if times else None
+    return None
+
+
+def start_clock(stop: StoppingCriterion, now: float | None = None) -> None:
+    """Start every time limit among the criteria now, so that it covers the whole solve."""
+    now = time.perf_counter() if now is None else now
+    if isinstance(stop, MaxRuntime) and stop.t0 is None:
+        stop.t0 = now
+    elif isinstance(stop, AnyOf):
+        for c in stop.criteria:
+            start_clock(c, now)
+
+
 def default_stop(time_limit: float | None, iterations: int | None) -> StoppingCriterion:
     crit: list[StoppingCriterion] = []
     if iterations is not None:
@@ -97,15 +118,23 @@ def solve(
 ) -> Result:
     """Plan ``problem``: stage 1 (mu, k), then the coalition until ``stop`` says so.
 
-    ``stop`` is asked once per operator application (iteration) with the coalition's best.
+    ``stop`` is asked once per operator application (iteration) with the coalition's best;
+    a time limit in it counts from this call (stage 1 and seeding included), and the
+    agents' intensification stops at it. The greedy build of each root alternative is made
+    once and seeds every agent.
     """
     t0 = time.perf_counter()
+    start_clock(stop, t0)
     dec = decomposition or decompose(problem, mu=mu, k=k)
     if not dec.alternatives:
         return Result(problem, "cbm", "infeasible", None, stats={"wall_s": 0.0}, seed=seed)
     coal = Coalition(problem, dec, agents, seed, config)
+    # the greedy build of each alternative, made once and given to every agent
+    ev = coal.agents[0].ctx.evaluator
+    seeds = [r for r in (greedy_insertion(problem, alt.actions, ev) for alt in dec.alternatives)
+             if r is not None]
     for a in coal.agents:
-        a.initialise()
+        a.initialise(seeds)
     history: list[tuple[float, float, float]] = []
     best_seen = coal.best_score
 
@@ -125,7 +154,7 @@ def solve(
     while not done:
         rounds += 1
         for agent in coal.agents:
-            rep = agent.run_cycle()
+            rep = agent.run_cycle(deadline_of(stop))
             for _ in range(max(rep.iterations, 1)):
                 if stop(coal.best_score):
                     done = True
