@@ -532,6 +532,16 @@ def bench_greenhouse_vs_cpsat(ctx: Context) -> Section:
         "`tests/validator.py` on CBM / CP-SAT plans."
     )
     notes = [load_note(load0)]
+    for d in data:
+        st = d["cpsat"].get("stats") or {}
+        hm, hc = st.get("hint_makespan_s"), st.get("hint_cost_kj")
+        if (hm is not None and d["cpsat"].get("makespan_s") is not None
+                and abs(d["cpsat"]["makespan_s"] - hm) < 1e-6
+                and abs(d["cpsat"]["cost_kj"] - hc) < 1e-6):
+            notes.append(f"{d['case']}: CP-SAT's plan is its greedy hint; it found nothing "
+                         f"better in {d['time_limit_s']:g} s"
+                         + (" (the model was pruned to the nearest arcs, so no bound either)"
+                            if st.get("pruned") else "") + ".")
     killed = [d["case"] for d in data if d["cbm"].get("killed")]
     if killed:
         notes.append(
@@ -772,8 +782,12 @@ def bench_jobshop(ctx: Context) -> Section:
     )
     notes = [load_note(load0)]
     if mean_gap is not None:
-        notes.append(f"Brandimarte mean gap: CBM {mean_gap:.2f} %, CP-SAT {fnum(cp_mean, '.2f')} % "
-                     f"(same {limit:g} s, one worker, beside another run).")
+        notes.append(
+            f"Brandimarte mean gap: CBM {mean_gap:.2f} %, CP-SAT {fnum(cp_mean, '.2f')} % (same "
+            f"{limit:g} s). The 1.9 % of the data README is plain OR-Tools CP-SAT on a "
+            "dedicated flexible-job-shop model; here it is `mission.exact`'s general mission "
+            "model with `workers=1`, which also leaves out CP-SAT's parallel portfolio "
+            "(LNS workers among others), beside another run.")
     return Section(
         title="Job shops: CBM and CP-SAT against the optima",
         text=text,

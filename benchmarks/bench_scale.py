@@ -66,7 +66,7 @@ def bench_scaling(ctx: Context) -> Section:
     #: (the population seeding does not look at the stop criterion)
     cap = 30.0 if ctx.quick else 180.0
     sizes = [s for s in SIZES if not ctx.quick or s[0] <= 200]
-    marks = sorted({t for t in (1.0, 5.0, 10.0, 30.0) if t <= limit})
+    marks = sorted({t for t in (5.0, 10.0, 30.0) if t <= limit})
     jobs = []
     for plants, robots in sizes:
         spec = {**generated_spec(plants, team(robots), ctx.seed), "solver": "cbm",
@@ -157,9 +157,9 @@ def bench_scaling(ctx: Context) -> Section:
             "of them. "
             + (f"It came after the {limit:g}-s limit on "
                + ", ".join(f"{d['plants']} plants ({d['cbm_first_plan_s']:.0f} s)" for d in late)
-               + ". " if late else "")
-            + (f"No plan within {cap:g} s on " + ", ".join(f"{d['plants']} plants"
-                                                         for d in no_plan) + "." if no_plan
+               + "." if late else "")
+            + (f" No plan within {cap:g} s on " + ", ".join(f"{d['plants']} plants"
+                                                          for d in no_plan) + "." if no_plan
                else "")
             + " The greedy planner's plan (its own column) is the first valid plan there is.")
     sec = Section(
@@ -216,6 +216,8 @@ def _scaling_plot(sec: Section, data: list[dict[str, Any]], limit: float, cap: f
                  label="greedy: first plan (stage 1 + insertion)")
         ax2.set_xscale("log")
         ax2.set_yscale("log")
+        ax2.set_xticks([p[0] for p in pts], [f"{p[0]:,}" for p in pts])
+        ax2.minorticks_off()
     ax2.set_xlabel("task-tree nodes")
     ax2.set_ylabel("seconds")
     ax2.grid(color="#e6e6e6", lw=0.6, which="both")
