@@ -205,16 +205,28 @@ def _register() -> None:
     @benchmark("faults")
     def bench_faults(ctx: Context) -> Section:
         """Faults: detection, replan time, quality under each fault kind (mrplan run)."""
-        seeds = [ctx.seed] if ctx.quick else [1, 2]
         limit = 10.0
-        runs = measure(seeds, limit)
+        reused = ""
+        if ctx.quick and SAVED.is_file():
+            # the quick run reuses the last full measurement (like holders_cost reuses make
+            # paper's runs): 45 mrplan runs do not fit in QUICK's five minutes
+            old = json.loads(SAVED.read_text())
+            seeds, limit, runs = old["seeds"], old["time_limit_s"], old["runs"]
+            reused = (f" Reused from `{SAVED.relative_to(ROOT)}` (the last full run, "
+                      "`python -m benchmarks.bench_faults --out benchmarks/faults-runs.json`).")
+        else:
+            seeds = [ctx.seed] if ctx.quick else [1, 2]
+            runs = measure(seeds, limit)
+            SAVED.write_text(json.dumps({"seeds": seeds, "time_limit_s": limit, "runs": runs},
+                                        indent=1) + "\n")
         s = summarise(runs)
         cols = ["setup", "fault", "valid", "makespan (s)", "cost (kJ)", "mean score", "loss %"]
         rows = [[r["setup"], r["label"], f"{r['valid']}/{r['runs']}", r["makespan_s"],
                  r["cost_kj"], r["mean_score"], r["loss_pct"]] for r in s["rows"]]
         ok = all(r["valid"] == r["runs"] and not r["tracebacks"] for r in s["rows"])
         return Section(
-            title="Faults", text=markdown(s, seeds, limit).split("\n\n")[0], columns=cols,
+            title="Faults", text=markdown(s, seeds, limit).split("\n\n")[0] + reused,
+            columns=cols,
             rows=rows, formats={"makespan (s)": ".1f", "cost (kJ)": ".2f", "mean score": ".3f",
                                 "loss %": "+.1f"},
             targets=[Target("every faulty run ends with a valid plan, no traceback",
@@ -225,6 +237,8 @@ def _register() -> None:
             data={"summary": {k: v for k, v in s.items() if k != "rows"}, "runs": runs},
             notes=[markdown(s, seeds, limit).split("\n\n")[1]])
 
+
+SAVED = ROOT / "benchmarks" / "faults-runs.json"
 
 _register()
 
