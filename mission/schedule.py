@@ -156,7 +156,12 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
 ):
     """The schedule without location capacities: actions in a topological order (Kahn) of
     route order plus precedence; each starts when its robot is free and has travelled and
-    its chosen predecessors are done."""
+    its chosen predecessors are done.
+
+    It repeats the bookkeeping of the event-driven ``_schedule`` on purpose: one kernel for
+    both paths was measured 3-5x slower on missions without capacities (numba compiles the
+    merged loop far worse), and this is the hottest loop of the product.
+    """
     n_r = route_ptr.shape[0] - 1
     n = route_ptr[n_r]
     status = 0
