@@ -827,10 +827,12 @@ def bench_cmdvrp(ctx: Context) -> Section:
                                  "seconds": limit, "seed": ctx.seed, "agents": 3},
              cbm_hard(limit)) for i in insts]
     uncap_s = 10.0
+    uncap_col = f"uncapacitated travel ({uncap_s:g}-s run)"
     if not ctx.quick:
+        # reference runs: let one without a plan at 10 s run on to its first plan (40 s at most)
         jobs += [(f"cmdvrp {i} uncap", {"name": f"cmdvrp:{i}:closed", "solver": "cbm",
                                         "seconds": uncap_s, "seed": ctx.seed, "agents": 3},
-                  cbm_hard(uncap_s)) for i in insts]
+                  max(cbm_hard(uncap_s), 40.0)) for i in insts]
     recs = run_jobs(jobs)
     cap = recs[:len(insts)]
     uncap: list[dict[str, Any] | None] = list(recs[len(insts):]) or [None] * len(insts)
@@ -864,10 +866,10 @@ def bench_cmdvrp(ctx: Context) -> Section:
         fm[f"travel @{t:g} s"] = ".2f"
         fm[f"makespan @{t:g} s"] = ".1f"
     cols += ["end: travel", "end: makespan", "best known", "gap (%)",
-             f"uncapacitated travel @{uncap_s:g} s", "evaluations/s", "evaluations/CPU-s",
+             uncap_col, "evaluations/s", "evaluations/CPU-s",
              "wall (s)", "valid cap / uncap"]
     fm.update({"end: travel": ".2f", "end: makespan": ".1f", "best known": ".2f",
-               "gap (%)": "+.2f", f"uncapacitated travel @{uncap_s:g} s": ".2f",
+               "gap (%)": "+.2f", uncap_col: ".2f",
                "evaluations/s": ",.0f", "evaluations/CPU-s": ",.0f", "wall (s)": ".1f"})
     p01 = data[0]
     text = (
@@ -885,7 +887,8 @@ def bench_cmdvrp(ctx: Context) -> Section:
         f"({', '.join(f'{k} {v}' for k, v in BEST_KNOWN.items())}); for p01+prec it is the "
         "value without precedence, a lower reference. *uncapacitated*: the same instance "
         "without the capacity (`cmdvrp:pNN:closed`), "
-        + ("not run in `--quick`." if ctx.quick else "one 10-s run each, for reference only.")
+        + ("not run in `--quick`." if ctx.quick else "one 10-s run each, for reference only "
+           "(a run without a plan at 10 s ends at its first plan, or is killed at 40 s).")
         + " *evaluations/s*: the CBM's full schedule evaluations (all three agents, one "
         "thread) over its wall time; per CPU-second: over the process's CPU time."
     )

@@ -151,10 +151,9 @@ def bench_scaling(ctx: Context) -> Section:
             and d["cbm_first_plan_s"] > limit]
     if no_plan or late:
         notes.append(
-            "The CBM's first plan comes only once all three agents have seeded their "
-            "populations of 50: up to 1,000 actions by greedy insertion of a root alternative "
-            "per member (50 greedy builds per agent), above that 5 greedy builds and mutations "
-            "of them. "
+            "The CBM's first plan comes once every agent has seeded its population (stage 1, "
+            "greedy builds of the root alternatives, variations of them); the stop criterion "
+            "is not asked before that. "
             + (f"It came after the {limit:g}-s limit on "
                + ", ".join(f"{d['plants']} plants ({d['cbm_first_plan_s']:.0f} s)" for d in late)
                + "." if late else "")
