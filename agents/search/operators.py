@@ -492,13 +492,13 @@ def _local_search(routes: Routes, ctx: Context, rng: Rng, kind: int,
 
 
 def _candidate_moves(n: int, kind: int) -> np.ndarray:
+    """(i, j) pairs: i < j for swaps and reversals, every i != j for moves."""
     if kind == MOVE:
-        ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-        mask = ii != jj
-    else:
-        ii, jj = np.triu_indices(n, k=1)
-        return np.stack([ii, jj], axis=1).astype(np.int32)
-    return np.stack([ii[mask], jj[mask]], axis=1).astype(np.int32)
+        grid_i, grid_j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        mask = grid_i != grid_j
+        return np.stack([grid_i[mask], grid_j[mask]], axis=1).astype(np.int32)
+    ii, jj = np.triu_indices(n, k=1)
+    return np.stack([ii, jj], axis=1).astype(np.int32)
 
 
 def _swap(route: list[int], i: int, j: int) -> list[int]:
