@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from procutil import kill_groups
 from validator import check_plan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,23 +53,7 @@ class Procs:
         return (self.tmp / f"{name}.log").read_text(errors="replace")
 
     def kill_all(self) -> None:
-        pids = [p.pid for p in self.procs]
-        for f in self.pid_files:
-            try:
-                pids += list(json.loads(f.read_text()).values())
-            except (OSError, ValueError):
-                pass
-        for pid in pids:
-            for sig in (signal.SIGCONT, signal.SIGKILL):
-                try:
-                    os.killpg(pid, sig)
-                except (ProcessLookupError, PermissionError):
-                    pass
-        for p in self.procs:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                pass
+        kill_groups(self.procs, self.pid_files)
 
 
 @pytest.fixture

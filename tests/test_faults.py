@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from procutil import kill_groups
 from validator import check_plan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,23 +65,7 @@ class Procs:
             self.procs[name].wait(timeout=10)
 
     def kill_all(self) -> None:
-        pids = [p.pid for p in self.all]
-        for f in self.pid_files:
-            try:
-                pids += list(json.loads(f.read_text()).values())
-            except (OSError, ValueError):
-                pass
-        for pid in pids:
-            for sig in (signal.SIGCONT, signal.SIGKILL):
-                try:
-                    os.killpg(pid, sig)
-                except (ProcessLookupError, PermissionError):
-                    pass
-        for p in self.all:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                pass
+        kill_groups(self.all, self.pid_files)
 
 
 @pytest.fixture

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from procutil import kill_groups
 from validator import check_plan
 
 from transport.config import ZENOH_RUNTIME
@@ -113,17 +114,7 @@ class Lan:
         _ip("-n", self.switch, "link", "set", self.hosts[name][2], "down")
 
     def close(self) -> None:
-        for p in self.procs:  # our children, by process group (ip exec()s into python)
-            for sig in (signal.SIGCONT, signal.SIGKILL):
-                try:
-                    os.killpg(p.pid, sig)
-                except (ProcessLookupError, PermissionError):
-                    pass
-        for p in self.procs:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                pass
+        kill_groups(self.procs)  # our children, by process group (ip exec()s into python)
         for ns in reversed(self.namespaces):
             # anything still running in a namespace of ours was started by this test
             res = _ip("netns", "pids", ns, check=False)

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -36,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from procutil import kill_groups
 from validator import check_plan
 
 from transport.config import SessionSettings, make_config, security_summary
@@ -295,17 +295,7 @@ class Procs:
                          for f in sorted(self.tmp.glob("*.log")))
 
     def kill_all(self) -> None:
-        for p in self.procs:
-            for sig in (signal.SIGCONT, signal.SIGKILL):
-                try:
-                    os.killpg(p.pid, sig)
-                except (ProcessLookupError, PermissionError):
-                    pass
-        for p in self.procs:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                pass
+        kill_groups(self.procs)
 
 
 @pytest.fixture
