@@ -8,7 +8,7 @@ FAULTS ?=
 SEED ?= 1
 TIME_LIMIT ?= 20
 
-.PHONY: install test run-greenhouse bench paper lint typecheck clean
+.PHONY: install test test-fast run-greenhouse bench paper lint typecheck clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -19,7 +19,11 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q tests/unit tests/integration
+
+# the unit tests only (no process spawned, no Zenoh session): about a minute
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q tests/unit
 
 run-greenhouse: $(STAMP)
 	$(BIN)/mrplan run greenhouse --setup $(SETUP) --seed $(SEED) --time-limit $(TIME_LIMIT) $(if $(FAULTS),--faults '$(FAULTS)',) --out out/greenhouse/setup-$(SETUP)/plan.json
@@ -31,7 +35,7 @@ paper: $(STAMP)
 	$(BIN)/python -m benchmarks.paper
 
 lint: $(STAMP)
-	$(BIN)/ruff check agents mission transport scenarios tests benchmarks
+	$(BIN)/ruff check mrplan agents mission transport scenarios tests benchmarks
 	$(BIN)/mypy
 
 clean:

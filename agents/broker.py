@@ -1051,7 +1051,7 @@ class Broker:
         (``mission.replan``) and serve the merged plan as the next revision."""
         from agents.search.solve import solve
         from agents.search.stop import MaxRuntime
-        from mission.greedy import solve_greedy
+        from agents.search.greedy import solve_greedy
         from mission.problem import compile_mission
         from mission.replan import merge, remaining_mission
 
@@ -1232,7 +1232,7 @@ class Broker:
 
     @property
     def criteria_override(self) -> dict[str, float] | None:
-        from .cli import parse_criteria
+        from mrplan.cli import parse_criteria
 
         return parse_criteria(getattr(self.args, "criteria", None))
 
@@ -1293,7 +1293,7 @@ def load_problem(args: argparse.Namespace) -> Problem:
     """The mission (errors as for `mrplan plan`), restricted to ``--robots`` if given."""
     from mission.errors import Issue, MissionError
 
-    from .cli import load_problem as load
+    from mrplan.cli import load_problem as load
 
     problem = load(args)
     if getattr(args, "robots", None):
@@ -1303,7 +1303,7 @@ def load_problem(args: argparse.Namespace) -> Problem:
             raise MissionError([Issue("--robots", f"{', '.join(unknown)}: not robots of the "
                                       f"mission ({', '.join(problem.robot_ids)})")])
         # as Problem.with_robots, keeping a --criteria override
-        from .cli import parse_criteria
+        from mrplan.cli import parse_criteria
 
         problem = roster_problem(problem, wanted, parse_criteria(args.criteria))
     return problem

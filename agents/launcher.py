@@ -151,7 +151,7 @@ class Launcher:
 
     def broker_cmd(self) -> list[str]:
         a = self.args
-        cmd = [sys.executable, "-m", "agents.cli", "broker", a.mission,
+        cmd = [sys.executable, "-m", "mrplan", "broker", a.mission,
                "--mission-id", self.mid, "--seed", str(a.seed), "--out", str(self.out),
                "--mu", str(a.mu), "--k", str(a.k), "--wait-timeout", str(a.wait_timeout),
                "--ack-timeout", str(a.ack_timeout)]
@@ -181,7 +181,7 @@ class Launcher:
         return cmd + self._common()
 
     def robot_cmd(self, rid: str) -> list[str]:
-        cmd = [sys.executable, "-m", "agents.cli", "robot", rid, "--mission-id", self.mid,
+        cmd = [sys.executable, "-m", "mrplan", "robot", rid, "--mission-id", self.mid,
                "--wait-timeout", str(max(self.args.wait_timeout, 30.0) + 30.0)]
         for e in self.broker_eps + self.extra_connect:
             cmd += ["--connect", e]
@@ -408,7 +408,7 @@ class Launcher:
 
     def serve_watch(self, plan: dict[str, Any]) -> None:
         """While the broker serves: faults still due, and every new revision of the plan."""
-        from .cli import summary_line
+        from mrplan.cli import summary_line
 
         broker = self.children["broker"]
         rev = int(plan.get("revision", 0) or 0)
@@ -432,7 +432,7 @@ class Launcher:
             time.sleep(0.05)
 
     def report(self, plan: dict[str, Any]) -> None:
-        from .cli import summary_line
+        from mrplan.cli import summary_line
 
         stats = plan.get("stats", {})
         log.info("%s", summary_line(plan))

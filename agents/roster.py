@@ -115,7 +115,7 @@ def repair_routes(old: Problem, routes: Sequence[Sequence[int]], ctx: Context,
         if got is None:
             # no feasible place for some (a location's capacity, say): keep the choices of
             # branches, plan them afresh
-            from mission.greedy import greedy_insertion
+            from agents.search.greedy import greedy_insertion
 
             got = greedy_insertion(new, sorted(chosen), ctx.evaluator)
             if got is None:
@@ -159,7 +159,7 @@ def quick_initialise(agent: CBMAgent, seeds: Sequence[Routes], target: int = 12)
     """Seeds, then the greedy plan of each stage 1 alternative, then greedy plans in random
     orders until ``target`` plans: the population grows to its full size while searching
     (a rebuild costs a tenth of a full ``initialise``)."""
-    from mission.greedy import greedy_insertion
+    from agents.search.greedy import greedy_insertion
 
     ev = agent.ctx.evaluator
     for routes in seeds:

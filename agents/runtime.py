@@ -89,7 +89,7 @@ _WARM = {
 def warm_up() -> float:
     """Load (or compile) the schedule kernels on a two-action mission, before the clock runs."""
     t0 = time.perf_counter()
-    from mission.greedy import greedy_insertion
+    from agents.search.greedy import greedy_insertion
     from mission.problem import compile_mission
 
     p = compile_mission(dict(_WARM), "warm-up")

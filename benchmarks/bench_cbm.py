@@ -205,7 +205,7 @@ def run_cbm(setup: int, holders: bool, seconds: float, agents: int, seed: int,
 
 def run_greedy(setup: int, holders: bool, all_mobile: bool = False
                ) -> tuple[dict[str, Any], Any, dict[str, Any] | None]:
-    from mission.greedy import solve_greedy
+    from agents.search.greedy import solve_greedy
     from mission.problem import compile_mission
 
     key = ("greedy", setup, holders, all_mobile)
@@ -489,7 +489,7 @@ def holders_section(pairs: list[dict[str, Any]], source: str, provenance: str,
             "A likely cause is the seeding: the populations start from greedy insertions in "
             "a topological order that brings a group's plants in, works them and takes them "
             "back before the next group only when the workspace has a capacity "
-            "(`mission.greedy.topological_order`); the greedy planner's own plans are "
+            "(`agents.search.greedy.topological_order`); the greedy planner's own plans are "
             "dearer without the rule too.")
     if None not in valid:
         notes.append(f"Independent validator: {sum(bool(v) for v in valid)}/{len(valid)} "

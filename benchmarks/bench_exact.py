@@ -4,7 +4,7 @@
 Sections (``python -m benchmarks.run --only greenhouse_vs_cpsat jobshop cmdvrp``):
 
 - ``greenhouse_vs_cpsat``: per greenhouse setup 1-5 and on one generated greenhouse, the CBM
-  (3 agents) against CP-SAT (``mission.exact.solve_cpsat``, one worker) at equal wall time;
+  (3 agents) against CP-SAT (``agents.search.exact.solve_cpsat``, one worker) at equal wall time;
 - ``jobshop``: ft06, la01, ft10 and Brandimarte's mk01-mk10, CBM and CP-SAT against the
   optimum / best known makespan;
 - ``cmdvrp``: Cordeau's p01-p05 (capacitated, closed routes) and p01 with the authors'
@@ -148,7 +148,7 @@ def _child(spec: dict[str, Any]) -> None:
     if spec.get("greedy_first"):
         # scaling: compile, stage 1 and the greedy planner timed on their own first
         from mission.decompose import decompose
-        from mission.greedy import solve_greedy
+        from agents.search.greedy import solve_greedy
 
         t = time.perf_counter()
         problem = compile_mission(mission)
@@ -210,7 +210,7 @@ def _child(spec: dict[str, Any]) -> None:
                    stopped_at_target=bool(target_score is not None and res.feasible
                                           and ev.score(res.makespan, res.cost) <= target_score))
     elif solver == "cpsat":
-        from mission.exact import solve_cpsat
+        from agents.search.exact import solve_cpsat
 
         res = solve_cpsat(problem, time_limit=seconds, seed=seed, workers=1)
         history = [(t, mk, c) for t, mk, c in res.history]
@@ -406,7 +406,7 @@ def cpsat_bound(rec: dict[str, Any], mode: str) -> float | None:
 
 def cpsat_available() -> bool:
     try:
-        from mission.exact import available
+        from agents.search.exact import available
     except ImportError:
         return False
     return bool(available())
@@ -785,7 +785,7 @@ def bench_jobshop(ctx: Context) -> Section:
         notes.append(
             f"Brandimarte mean gap: CBM {mean_gap:.2f} %, CP-SAT {fnum(cp_mean, '.2f')} % (same "
             f"{limit:g} s). The 1.9 % of the data README is plain OR-Tools CP-SAT on a "
-            "dedicated flexible-job-shop model; here it is `mission.exact`'s general mission "
+            "dedicated flexible-job-shop model; here it is `agents.search.exact`'s general mission "
             "model with `workers=1`, which also leaves out CP-SAT's parallel portfolio "
             "(LNS workers among others), beside another run.")
     return Section(

@@ -72,7 +72,7 @@ def run_one(setup: int, faults: str, extra: list[str], seed: int, limit: float,
     from scenarios import resolve
 
     out, logs = tmp / "plan.json", tmp / "logs"
-    cmd = [sys.executable, "-m", "agents.cli", "run", "greenhouse", "--setup", str(setup),
+    cmd = [sys.executable, "-m", "mrplan", "run", "greenhouse", "--setup", str(setup),
            "--seed", str(seed), "--time-limit", str(limit), "--no-pictures",
            "--listen", f"tcp/127.0.0.1:{_free_port()}", "--out", str(out), "--logs", str(logs),
            *extra]

@@ -234,7 +234,7 @@ DIST_PLANTS = 20
 
 
 def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "agents.cli", *args]
+    return [sys.executable, "-m", "mrplan", *args]
 
 
 def _run_cli(argv: list[str], out: Path, timeout: float) -> tuple[dict[str, Any] | None, float, str]:

@@ -474,7 +474,7 @@ def render(cmd: str, machine: dict[str, Any], limit: float, am_limit: float,
         f"the reconstructed geometry and durations of its README), each planned by the CBM "
         f"(`agents.search.solve`, {args.agents} agents, seed {args.seed}, {limit:g} s per run; "
         "the time limit covers the whole solve: stage 1, seeding the populations, the search) "
-        "and by the greedy insertion planner (`mission.greedy.solve_greedy`), in two models:",
+        "and by the greedy insertion planner (`agents.search.greedy.solve_greedy`), in two models:",
         "",
         "- **with holders** (`build_greenhouse(N)`, the default): the workspace has 4 holders, "
         "so at most 4 plants may be there at once (a holder is taken when the UGV picks a plant "

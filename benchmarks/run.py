@@ -102,10 +102,10 @@ def random_action_set(problem: Any, rng: np.random.Generator) -> list[int]:
 
 def random_order(problem: Any, actions: Sequence[int], rng: np.random.Generator) -> list[int]:
     """A random topological order of ``actions`` under the precedence: the planner's own
-    (``mission.greedy.topological_order`` with an rng, which with location capacities places
+    (``agents.search.greedy.topological_order`` with an rng, which with location capacities places
     what releases an open claim before new claims), else plain Kahn with random ties."""
     try:
-        from mission.greedy import topological_order
+        from agents.search.greedy import topological_order
 
         return list(topological_order(problem, actions, rng=rng))  # type: ignore[call-arg]
     except TypeError:  # an older planner without the rng argument
@@ -213,7 +213,7 @@ def _compile_times() -> dict[str, Any]:
 @benchmark("schedule_builder")
 def bench_schedule_builder(ctx: Context) -> Section:
     """Schedule builder throughput: Evaluator.evaluate and best_insertion per second."""
-    from mission.greedy import solve_greedy
+    from agents.search.greedy import solve_greedy
     from mission.problem import compile_mission
     from mission.schedule import OK, Evaluator
     from scenarios.greenhouse import build_greenhouse
@@ -446,7 +446,7 @@ def _load_validator() -> Any | None:
 @benchmark("greedy")
 def bench_greedy(ctx: Context) -> Section:
     """The greedy insertion planner on the greenhouse setups 1-5."""
-    from mission.greedy import solve_greedy
+    from agents.search.greedy import solve_greedy
     from mission.problem import compile_mission
     from scenarios.greenhouse import back_of_envelope, build_greenhouse, load_greenhouse_data
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from mission.check import completes_tree
 from mission.decompose import Decomposition
-from mission.greedy import greedy_insertion, topological_order
+from agents.search.greedy import greedy_insertion, topological_order
 from mission.problem import Problem
 from mission.schedule import OK, Evaluator
 

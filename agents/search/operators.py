@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from mission.decompose import Decomposition
-from mission.greedy import topological_order
+from agents.search.greedy import topological_order
 from mission.problem import Problem
 from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator
 

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from validator import check_plan
 
-from agents.cli import main
+from mrplan.cli import main
 
-ROOT = Path(__file__).resolve().parent.parent
-DATA = Path(__file__).resolve().parent / "data"
+ROOT = Path(__file__).resolve().parents[2]
+DATA = Path(__file__).resolve().parents[1] / "data"
 TINY = str(DATA / "tiny.yaml")
 
 
@@ -144,7 +144,7 @@ def test_usage_errors_exit_non_zero(capsys: pytest.CaptureFixture[str]) -> None:
 def test_in_a_separate_process(tmp_path: Path) -> None:
     """The real entry point: JSON on stdout, a valid plan; bad input: status 2, no traceback."""
     exe = Path(sys.executable).parent / "mrplan"
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "agents.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "mrplan"]
 
     def mrplan(*argv: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run([*cmd, *argv], cwd=ROOT, capture_output=True, text=True,

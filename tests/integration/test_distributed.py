@@ -22,7 +22,7 @@ import pytest
 from procutil import kill_groups
 from validator import check_plan
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def free_port() -> int:
@@ -42,7 +42,7 @@ class Procs:
     def start(self, name: str, *args: str) -> subprocess.Popen[str]:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
-        p = subprocess.Popen([sys.executable, "-m", "agents.cli", *args], cwd=ROOT, env=env,
+        p = subprocess.Popen([sys.executable, "-m", "mrplan", *args], cwd=ROOT, env=env,
                              stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                              start_new_session=True, text=True)
         log.close()
@@ -153,7 +153,7 @@ def test_run_broker_and_three_robots_plan_over_zenoh(procs: Procs, session, tmp_
         assert r["msgs_out_per_s"] > 0 and r["bytes_out_per_s"] > 0
         assert r["iterations"] > 0 and 0 <= r["messaging_cpu_share"] < 1
     # the same plan from `mrplan result`, a separate process
-    res = subprocess.run([sys.executable, "-m", "agents.cli", "result", "greenhouse-4",
+    res = subprocess.run([sys.executable, "-m", "mrplan", "result", "greenhouse-4",
                           "--connect", ep], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["makespan_s"] == plan["makespan_s"]
@@ -223,7 +223,7 @@ def test_robots_reach_the_broker_through_a_router(procs: Procs) -> None:
     procs.start("broker", "broker", "greenhouse", "--setup", "4", "--mission-id", "gh-r",
                 "--iterations", "40", "--connect", router,
                 "--listen", f"tcp/127.0.0.1:{free_port()}", "--serve", "--no-pictures")
-    res = subprocess.run([sys.executable, "-m", "agents.cli", "result", "gh-r", "--connect",
+    res = subprocess.run([sys.executable, "-m", "mrplan", "result", "gh-r", "--connect",
                           router, "--wait", "90"], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 0, res.stderr + procs.log("broker")
@@ -235,7 +235,7 @@ def test_robots_reach_the_broker_through_a_router(procs: Procs) -> None:
 
 def test_result_command_says_when_nobody_answers() -> None:
     ep = f"tcp/127.0.0.1:{free_port()}"
-    res = subprocess.run([sys.executable, "-m", "agents.cli", "result", "nobody-1",
+    res = subprocess.run([sys.executable, "-m", "mrplan", "result", "nobody-1",
                           "--connect", ep, "--timeout", "0.5"], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 1
@@ -253,7 +253,7 @@ def test_run_rejects_bad_input_before_starting(tmp_path: Path) -> None:
             ("broker", ["--setup", "9"], "--setup"),
             ("broker", ["--robots", "ugv-1,robot-9"], "robot-9: not robots of the mission"),
             ("broker", ["--connect", "nowhere"], "not a Zenoh endpoint")):
-        res = subprocess.run([sys.executable, "-m", "agents.cli", cmd, "greenhouse", *args,
+        res = subprocess.run([sys.executable, "-m", "mrplan", cmd, "greenhouse", *args,
                               *(["--logs", str(tmp_path / "logs")] if cmd == "run" else [])],
                              cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert res.returncode == 2, (args, res.stderr)

@@ -11,7 +11,7 @@ from agents.search import operators as ops
 from agents.search.operators import Context, freeze
 from mission.check import completes_tree
 from mission.decompose import decompose
-from mission.greedy import greedy_insertion
+from agents.search.greedy import greedy_insertion
 from mission.problem import compile_mission
 from mission.schedule import OK, Evaluator
 

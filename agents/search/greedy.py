@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .problem import Problem
-from .schedule import Evaluator
+from mission.problem import Problem
+from mission.schedule import Evaluator
 
 if TYPE_CHECKING:
-    from .result import Result
+    from mission.result import Result
 
 log = logging.getLogger(__name__)
 
@@ -164,8 +164,8 @@ def solve_greedy(problem: Problem, mu: int = 10, k: int = 5) -> Result:
     """Stage 1, then greedy insertion of each of its ``k`` best alternatives; the best wins."""
     import time
 
-    from .decompose import decompose
-    from .result import Result
+    from mission.decompose import decompose
+    from mission.result import Result
 
     t0 = time.perf_counter()
     dec = decompose(problem, mu=mu, k=k)

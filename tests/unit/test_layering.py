@@ -9,7 +9,7 @@ import sys
 def test_mission_and_search_import_without_zenoh():
     code = (
         "import sys\n"
-        "import mission.problem, mission.decompose, mission.schedule, mission.greedy\n"
+        "import mission.problem, mission.decompose, mission.schedule, agents.search.greedy\n"
         "import mission.plan, mission.replan, mission.plots\n"
         "import agents.search, agents.search.solve, agents.search.cbm\n"
         "import scenarios, scenarios.greenhouse\n"

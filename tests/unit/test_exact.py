@@ -1,10 +1,10 @@
-"""The exact baseline (`mission.exact.solve_cpsat`, OR-Tools CP-SAT, the `exact` extra).
+"""The exact baseline (`agents.search.exact.solve_cpsat`, OR-Tools CP-SAT, the `exact` extra).
 
 Tiny missions with optima worked out by hand: an XOR that the optimum resolves one way for
 makespan and the other way for cost, a precedence across robots, a robot with an `end`, an OR,
 a location capacity (paired holds and the reservoir fallback) and a payload. Every plan goes
 through the independent validator. Greenhouse setup 5 in 10 s returns a valid plan. The tests
-that need OR-Tools are skipped without it; `import mission.exact` works either way.
+that need OR-Tools are skipped without it; `import agents.search.exact` works either way.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 from validator import check_plan
 
-import mission.exact as exact
+import agents.search.exact as exact
 from mission.plan import export_mission
 from mission.problem import Problem, compile_mission
 from mission.result import Result
@@ -229,7 +229,7 @@ def test_payload_forces_pick_drop_alternation(ortools: Any) -> None:
 @pytest.mark.parametrize("setup", [1, 4])
 def test_greenhouse_model_admits_the_greedy_plan(ortools: Any, setup: int) -> None:
     """The model is not over-constrained: fixed to the greedy plan, it has a solution."""
-    from mission.greedy import solve_greedy
+    from agents.search.greedy import solve_greedy
     from scenarios.greenhouse import build_greenhouse
 
     p = compile_mission(build_greenhouse(setup))
@@ -258,7 +258,7 @@ def test_greenhouse_setup5_in_10s(ortools: Any) -> None:
 
 
 def test_cli_plan_with_cpsat(ortools: Any, tmp_path: Path) -> None:
-    from agents.cli import main
+    from mrplan.cli import main
 
     out = tmp_path / "plan.json"
     assert main(["plan", "greenhouse", "--setup", "2", "--solver", "cpsat", "--time-limit", "3",

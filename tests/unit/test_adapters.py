@@ -12,14 +12,14 @@ from validator import check_plan
 from agents.search.solve import solve
 from agents.search.stop import MaxIterations
 from mission.errors import MissionError
-from mission.greedy import solve_greedy
+from agents.search.greedy import solve_greedy
 from mission.plan import export_mission
 from mission.problem import compile_mission
 from scenarios import cmdvrp as vrp
 from scenarios import jobshop as js
 from scenarios import resolve
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 MK = [f"mk{i:02d}" for i in range(1, 11)]
 CLASSIC = ["ft06", "la01", "ft10"]
 CORDEAU = ["p01", "p02", "p03", "p04", "p05"]
@@ -145,7 +145,7 @@ def test_best_known_values() -> None:
 def test_capacitated_cmdvrp_respects_vehicle_capacity() -> None:
     from validator import check_plan
 
-    from mission.greedy import solve_greedy
+    from agents.search.greedy import solve_greedy
     from mission.plan import export_mission
     from mission.problem import compile_mission
     from scenarios import resolve

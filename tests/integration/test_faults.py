@@ -24,7 +24,7 @@ import pytest
 from procutil import kill_groups
 from validator import check_plan
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 #: generous: a loaded 2-core box takes 2-3 s to start a robot and compile its mission
 RUN_TIMEOUT = 120
@@ -49,7 +49,7 @@ class Procs:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         env.pop("MRPLAN_PARENT_PID", None)
         with open(self.tmp / f"{name}.log", "a") as log:
-            p = subprocess.Popen([PY, "-m", "agents.cli", *args], cwd=ROOT, env=env,
+            p = subprocess.Popen([PY, "-m", "mrplan", *args], cwd=ROOT, env=env,
                                  stdout=log, stderr=subprocess.STDOUT,
                                  stdin=subprocess.DEVNULL, start_new_session=True, text=True)
         self.procs[name] = p
@@ -376,7 +376,7 @@ def test_merged_plan_with_abandoned_actions_is_valid() -> None:
     """``mission.replan.merge`` drops abandoned entries; the broker's tidy-up makes the
     travel after them and the totals true again."""
     from agents.broker import tidy_merged
-    from mission.greedy import solve_greedy
+    from agents.search.greedy import solve_greedy
     from mission.problem import compile_mission
     from mission.replan import merge, remaining_mission
     from scenarios import resolve

@@ -1,6 +1,6 @@
 """The distributed commands of ``mrplan``: ``run``, ``broker``, ``robot`` and ``result``.
 
-``agents.cli`` calls :func:`add_commands`; every module that opens a Zenoh session is imported
+``mrplan.cli`` calls :func:`add_commands`; every module that opens a Zenoh session is imported
 only when its command runs (``mrplan plan`` never loads zenoh).
 """
 
@@ -12,7 +12,7 @@ import sys
 import time
 from typing import Any
 
-from .runtime import add_transport_args
+from agents.runtime import add_transport_args
 
 
 def _planning_args(p: argparse.ArgumentParser, *, default_time: float | None) -> None:
@@ -110,20 +110,20 @@ def _timestamps() -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .launcher import cmd_run
+    from agents.launcher import cmd_run
 
     return cmd_run(args)
 
 
 def _broker(args: argparse.Namespace) -> int:
-    from .broker import cmd_broker
+    from agents.broker import cmd_broker
 
     _timestamps()
     return cmd_broker(args)
 
 
 def _robot(args: argparse.Namespace) -> int:
-    from .robot import cmd_robot
+    from agents.robot import cmd_robot
 
     _timestamps()
     return cmd_robot(args)
@@ -137,7 +137,7 @@ def _router(args: argparse.Namespace) -> int:
 
     from transport.config import make_config, settings_from_args
 
-    from .runtime import terminate_on_sigterm
+    from agents.runtime import terminate_on_sigterm
 
     try:
         settings = settings_from_args(args, default_listen=["tcp/0.0.0.0:7447"])

@@ -727,9 +727,9 @@ def test_resources_peak_load():
 def test_greenhouse_export_and_plan_with_holders(tmp_path):
     """`mrplan export` / `mrplan plan` of greenhouse setup 4 (its workspace has holders):
     valid, resources reported; the same plan breaks a tighter workspace."""
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     exe = Path(sys.executable).parent / "mrplan"
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "agents.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "mrplan"]
     e, p = tmp_path / "e4.json", tmp_path / "p4.json"
     for argv in (["export", "greenhouse", "--setup", "4", "--out", str(e)],
                  ["plan", "greenhouse", "--setup", "4", "--iterations", "300", "--out", str(p)]):

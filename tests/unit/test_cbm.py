@@ -13,7 +13,7 @@ from agents.search.fitness import Archive, densities, fitness, pareto_ranks
 from agents.search.solve import solve
 from agents.search.stop import AnyOf, MaxIterations, MaxRuntime, NoImprovement
 from mission.decompose import decompose
-from mission.greedy import solve_greedy
+from agents.search.greedy import solve_greedy
 from mission.plan import export_mission
 from mission.problem import compile_mission
 from scenarios.greenhouse import build_greenhouse

@@ -7,8 +7,8 @@ import json
 import pytest
 from validator import check_plan
 
-from agents.cli import main
-from mission.greedy import solve_greedy
+from mrplan.cli import main
+from agents.search.greedy import solve_greedy
 from mission.plan import export_mission
 from mission.problem import compile_mission
 from mission.replan import merge, remaining_mission

@@ -41,7 +41,7 @@ from validator import check_plan
 from transport.config import SessionSettings, make_config, security_summary
 from transport.messages import Codec, ControlMsg, ProgressMsg
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MID = "gh-sec"
 INTRUDERS = ("plain", "no-cert", "rogue-ca", "no-password", "wrong-password")
 
@@ -283,7 +283,7 @@ class Procs:
     def start(self, name: str, *args: str) -> subprocess.Popen[str]:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
-        p = subprocess.Popen([sys.executable, "-m", "agents.cli", *args], cwd=ROOT, env=env,
+        p = subprocess.Popen([sys.executable, "-m", "mrplan", *args], cwd=ROOT, env=env,
                              stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                              start_new_session=True, text=True)
         log.close()

@@ -81,7 +81,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_plan(args: argparse.Namespace) -> int:
     problem = load_problem(args)
     if args.solver == "greedy":
-        from mission.greedy import solve_greedy
+        from agents.search.greedy import solve_greedy
 
         result = solve_greedy(problem, mu=args.mu, k=args.k)
     elif args.solver == "cbm":
@@ -90,7 +90,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         result = solve_cli(problem, args)
     elif args.solver == "cpsat":
         try:
-            from mission.exact import solve_cpsat
+            from agents.search.exact import solve_cpsat
         except ImportError as exc:
             raise MissionError([Issue("--solver cpsat", f"needs the exact extra: "
                                       f"pip install '.[exact]' ({exc})")]) from None
@@ -129,7 +129,7 @@ def cmd_replan(args: argparse.Namespace) -> int:
     if mission["tree"] is not None:
         rest = compile_mission(mission, f"{problem.source} (left at {args.at:g} s)")
         if args.solver == "greedy":
-            from mission.greedy import solve_greedy
+            from agents.search.greedy import solve_greedy
 
             result = solve_greedy(rest)
         else:
@@ -193,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     extra: Callable[[Any], None] | None
     try:
-        from agents.commands import add_commands as extra
+        from mrplan.commands import add_commands as extra
     except ImportError:  # the distributed commands are optional at import time
         extra = None
     if extra is not None:

@@ -6,7 +6,7 @@ namespace of its own too (the "switch"), so nothing is added to this machine's o
 namespace: no interface, no address, no route. The addresses (10.213.7.0/24) exist only
 inside those namespaces and there is no default route: nothing can leave them.
 
-The processes are started with ``ip netns exec HOST python -m agents.cli ...`` and talk
+The processes are started with ``ip netns exec HOST python -m mrplan ...`` and talk
 plain Zenoh over the namespaces' addresses, exactly as on separate machines. In the middle of
 planning one robot's switch port is set down (``ip link set pN down``: the cable pulled at
 the switch, both ends lose the carrier): the real partition, not the link-fault filter. The
@@ -37,7 +37,7 @@ from validator import check_plan
 
 from transport.config import ZENOH_RUNTIME
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SUBNET = "10.213.7"  # private, and only inside the test's own namespaces
 BROKER_PORT = 7447
 ROBOTS = ("ugv-1", "mm-1", "arm-1")  # greenhouse setup 4
@@ -94,7 +94,7 @@ class Lan:
         # the runtime `mrplan run` gives its children: a cut link must not stall a process
         env.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
         log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
-        p = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "agents.cli",
+        p = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "mrplan",
                               *args], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL, start_new_session=True, text=True)
         log.close()

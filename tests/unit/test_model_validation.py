@@ -20,7 +20,7 @@ from mission.io import dump_mission, load_mission, parse_mission, read_mission_d
 from mission.plan import export_mission
 from mission.problem import Problem, compile_mission
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 SRC = "tiny.yaml"
 
 #: A small valid mission: a mobile UGV and a speed-0 arm at ws, two AND tasks of two actions.
@@ -420,7 +420,7 @@ def test_criteria_all_zero_in_the_file() -> None:
 
 
 def test_cli_criteria_parser() -> None:
-    from agents.cli import parse_criteria
+    from mrplan.cli import parse_criteria
 
     assert parse_criteria("makespan=1,cost=0") == {"makespan": 1.0, "cost": 0.0}
     assert parse_criteria(None) is None

@@ -34,7 +34,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from mission import plots  # noqa: E402
 from mission.problem import compile_mission  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def est(d: float, c: float) -> dict:
@@ -97,7 +97,7 @@ def tiny():
 @pytest.fixture(scope="module")
 def greenhouse():
     """Setup 4 and a greedy plan of it (fast, deterministic)."""
-    from mission.greedy import solve_greedy
+    from agents.search.greedy import solve_greedy
     from scenarios.greenhouse import build_greenhouse
 
     problem = compile_mission(build_greenhouse(4), "greenhouse(setup 4)")

@@ -75,9 +75,9 @@ from typing import Any
 
 import numpy as np
 
-from .problem import Problem
-from .result import Result
-from .schedule import OK, Evaluator, Schedule
+from mission.problem import Problem
+from mission.result import Result
+from mission.schedule import OK, Evaluator, Schedule
 
 try:  # the optional extra
     from ortools.sat.python import cp_model as _cp
@@ -1058,7 +1058,7 @@ def solve_cpsat(
     ev = Evaluator(problem)
     hint_src = None
     if use_hint and hint_routes is None:
-        from .greedy import solve_greedy
+        from agents.search.greedy import solve_greedy
 
         g = solve_greedy(problem)
         if g.schedule is not None:
@@ -1167,8 +1167,8 @@ def solve_cpsat(
 
 
 if _cp is None:  # pragma: no cover - only without the extra
-    # `import mission.exact` works; `from mission.exact import solve_cpsat` (what the CLI
-    # does) and `mission.exact.solve_cpsat` raise the ImportError with the install hint.
+    # `import agents.search.exact` works; `from agents.search.exact import solve_cpsat` (what the CLI
+    # does) and `agents.search.exact.solve_cpsat` raise the ImportError with the install hint.
     _NEEDS_ORTOOLS = {"solve_cpsat": solve_cpsat, "build_model": build_model}
     del solve_cpsat, build_model
 

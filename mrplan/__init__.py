@@ -1,0 +1,1 @@
+"""mrplan: distributed mission planning for heterogeneous robot teams (public API)."""
