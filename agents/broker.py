@@ -1049,9 +1049,9 @@ class Broker:
     def replan_after(self, dead: list[str]) -> None:
         """A robot of the plan in force is lost: plan what is left with the survivors
         (``mission.replan``) and serve the merged plan as the next revision."""
+        from agents.search.greedy import solve_greedy
         from agents.search.solve import solve
         from agents.search.stop import MaxRuntime
-        from agents.search.greedy import solve_greedy
         from mission.problem import compile_mission
         from mission.replan import merge, remaining_mission
 
@@ -1292,7 +1292,6 @@ def _pictures_by_hand(plots: Any, problem: Problem, plan: dict[str, Any], out_di
 def load_problem(args: argparse.Namespace) -> Problem:
     """The mission (errors as for `mrplan plan`), restricted to ``--robots`` if given."""
     from mission.errors import Issue, MissionError
-
     from mrplan.cli import load_problem as load
 
     problem = load(args)

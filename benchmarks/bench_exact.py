@@ -147,8 +147,8 @@ def _child(spec: dict[str, Any]) -> None:
 
     if spec.get("greedy_first"):
         # scaling: compile, stage 1 and the greedy planner timed on their own first
-        from mission.decompose import decompose
         from agents.search.greedy import solve_greedy
+        from mission.decompose import decompose
 
         t = time.perf_counter()
         problem = compile_mission(mission)

@@ -135,9 +135,8 @@ def _router(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from transport.config import make_config, settings_from_args
-
     from agents.runtime import terminate_on_sigterm
+    from transport.config import make_config, settings_from_args
 
     try:
         settings = settings_from_args(args, default_listen=["tcp/0.0.0.0:7447"])

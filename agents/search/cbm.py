@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from agents.search.greedy import greedy_insertion, topological_order
 from mission.check import completes_tree
 from mission.decompose import Decomposition
-from agents.search.greedy import greedy_insertion, topological_order
 from mission.problem import Problem
 from mission.schedule import OK, Evaluator
 

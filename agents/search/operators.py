@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from mission.decompose import Decomposition
 from agents.search.greedy import topological_order
+from mission.decompose import Decomposition
 from mission.problem import Problem
 from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator
 

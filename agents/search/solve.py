@@ -14,8 +14,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mission.decompose import Alternative, Decomposition, decompose
 from agents.search.greedy import greedy_insertion
+from mission.decompose import Alternative, Decomposition, decompose
 from mission.problem import Problem
 from mission.result import Result
 from mission.schedule import Evaluator, Schedule

@@ -9,10 +9,10 @@ from typing import Any
 import pytest
 from validator import check_plan
 
+from agents.search.greedy import solve_greedy
 from agents.search.solve import solve
 from agents.search.stop import MaxIterations
 from mission.errors import MissionError
-from agents.search.greedy import solve_greedy
 from mission.plan import export_mission
 from mission.problem import compile_mission
 from scenarios import cmdvrp as vrp

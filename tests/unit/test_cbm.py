@@ -10,10 +10,10 @@ from validator import check_plan
 
 from agents.search.cbm import DIVERSIFICATION, CBMAgent, CBMConfig, Message
 from agents.search.fitness import Archive, densities, fitness, pareto_ranks
+from agents.search.greedy import solve_greedy
 from agents.search.solve import solve
 from agents.search.stop import AnyOf, MaxIterations, MaxRuntime, NoImprovement
 from mission.decompose import decompose
-from agents.search.greedy import solve_greedy
 from mission.plan import export_mission
 from mission.problem import compile_mission
 from scenarios.greenhouse import build_greenhouse

@@ -8,10 +8,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agents.search import operators as ops
+from agents.search.greedy import greedy_insertion
 from agents.search.operators import Context, freeze
 from mission.check import completes_tree
 from mission.decompose import decompose
-from agents.search.greedy import greedy_insertion
 from mission.problem import compile_mission
 from mission.schedule import OK, Evaluator
 

@@ -7,11 +7,11 @@ import json
 import pytest
 from validator import check_plan
 
-from mrplan.cli import main
 from agents.search.greedy import solve_greedy
 from mission.plan import export_mission
 from mission.problem import compile_mission
 from mission.replan import merge, remaining_mission
+from mrplan.cli import main
 from scenarios.greenhouse import build_greenhouse
 
 

@@ -7,8 +7,8 @@ import time
 import pytest
 from validator import check_plan
 
-from mission.errors import MissionError
 from agents.search.greedy import solve_greedy
+from mission.errors import MissionError
 from mission.plan import export_mission
 from mission.problem import compile_mission
 from mission.schedule import OK, OVERLOAD, RESOURCE_DEADLOCK, Evaluator
