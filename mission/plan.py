@@ -1,14 +1,242 @@
-"""Plans in the contract's JSON, and the expanded mission for `mrplan export`."""
+"""The plan of the contract as a typed object (:class:`Plan`), and the expanded mission.
+
+A plan crosses every layer (solvers, broker, robots, replanning, plots, CLI) as a
+:class:`Plan`; JSON exists only at the edges:
+
+- read:  ``Plan.model_validate(json_dict)`` (or :meth:`Plan.read` for a file, which reports
+  bad input as a :class:`~mission.errors.MissionError` naming the field);
+- write: ``plan.to_json()`` gives exactly the dict the contract's plan JSON holds (the same
+  keys as always: optional parts such as ``resources``, ``stage1``, ``revision`` or
+  ``replan`` are left out while unset), ``plan.dumps()`` the text (``indent=1``);
+- schema: ``Plan.model_json_schema()`` (``mrplan schema plan``).
+
+Build one from a schedule with :func:`build_plan`; ``plan_dict`` is the same as JSON, kept
+for the code that still passes dicts around. ``Result.plan()`` returns a :class:`Plan` once
+the broker is converted (until then the JSON dict): ``Plan.from_json(result.plan(mid))``
+gives a :class:`Plan` either way (a :class:`Plan` passes through unchanged). Robots' entries are
+:class:`ScheduledAction` (``plan.schedules[robot_id]``, in time order); ``plan.stats`` is a
+:class:`Stats` with the common counters typed and every solver's own figures kept as extra
+fields (``plan.stats.model_extra``, or ``getattr``).
+"""
 
 from __future__ import annotations
 
+import json
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    SerializerFunctionWrapHandler,
+    ValidationError,
+    ValidatorFunctionWrapHandler,
+    model_serializer,
+    model_validator,
+)
 
 from .decompose import Alternative
+from .errors import Issue, MissionError
 from .problem import Problem
 from .schedule import Schedule
+
+__all__ = [
+    "FrontPoint", "HistoryPoint", "Plan", "ReplanRecord", "Resources", "ScheduledAction",
+    "Stage1", "Stats", "build_plan", "export_mission", "plan_dict",
+]
+
+
+class _Part(BaseModel):
+    """A part of a plan: unknown keys are kept (and written back), never dropped."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class ScheduledAction(_Part):
+    """One action on one robot's timeline (seconds from the plan's start, kJ)."""
+
+    action: str = Field(description="action id")
+    start_s: float = Field(description="when the robot starts the action")
+    finish_s: float = Field(description="when it is done")
+    travel_s: float = Field(default=0.0, description="the drive to the action's place before it")
+    cost_kj: float = Field(default=0.0, description="energy of the action and of that drive")
+
+
+class FrontPoint(_Part):
+    makespan_s: float
+    cost_kj: float
+
+
+class HistoryPoint(_Part):
+    """The chosen plan as the search improved it (seconds since planning began)."""
+
+    t_s: float
+    makespan_s: float
+    cost_kj: float
+
+
+class Resources(_Part):
+    """Peaks against limits: units held at each location, load carried by each robot."""
+
+    peak_occupancy: dict[str, int] = Field(default_factory=dict)
+    capacity: dict[str, int] = Field(default_factory=dict)
+    peak_load: dict[str, float] = Field(default_factory=dict)
+    payload: dict[str, float] = Field(default_factory=dict)
+
+
+class Stage1(_Part):
+    """The stage 1 alternative the plan's actions are (the root's task decomposition)."""
+
+    node: str
+    actions: int
+    quality: float
+    duration_s: float
+    cost_kj: float
+    score: float
+
+
+class ReplanRecord(_Part):
+    """How a replanned plan came about: what was kept, lost and abandoned at ``at_s``."""
+
+    at_s: float
+    alive: list[str]
+    kept: list[str] = Field(default_factory=list)
+    lost: list[str] = Field(default_factory=list)
+    abandoned: list[str] = Field(default_factory=list)
+
+
+class Stats(_Part):
+    """What the search did. The common counters are typed; each solver adds its own
+    figures (CP-SAT's bounds, the broker's messages and faults...) as extra fields.
+    Only the fields a solver set are written."""
+
+    agents: int | None = None
+    evaluations: int | None = None
+    iterations: int | None = None
+    wall_s: float | None = None
+    stage1_s: float | None = None
+    replans: list[dict[str, Any]] | None = None
+    faults: dict[str, Any] | None = None
+    per_robot: dict[str, dict[str, Any]] | None = None
+
+    _order: tuple[str, ...] = PrivateAttr(default=())
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _remember_order(cls, data: Any, handler: ValidatorFunctionWrapHandler) -> Stats:
+        stats: Stats = handler(data)
+        if isinstance(data, dict):
+            stats._order = tuple(data)
+        return stats
+
+    @model_serializer(mode="wrap")
+    def _only_set(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """The fields set, in the solver's order (the JSON as the solver wrote it)."""
+        out: dict[str, Any] = handler(self)
+        declared = type(self).model_fields
+        keep = [k for k in out if k not in declared or k in self.model_fields_set]
+        rank = {k: i for i, k in enumerate(self._order)}
+        keep.sort(key=lambda k: rank.get(k, len(rank)))
+        return {k: out[k] for k in keep}
+
+
+#: parts of a plan that only some plans have: left out of the JSON while None
+_OPTIONAL = ("mission_id", "branches", "resources", "stage1", "history", "revision", "roster",
+             "started_at", "replan")
+
+
+class Plan(_Part):
+    """A plan of the contract: who does what when, its totals, and how it was found."""
+
+    mission: str = Field(description="the mission's name")
+    mission_id: str | None = Field(default=None, description="name[-setup], the key space's id")
+    setup: int | None = Field(default=None, description="the scenario's setup, if any")
+    seed: int | None = None
+    solver: str = ""
+    status: str = "ok"
+    criteria: dict[str, float] = Field(default_factory=dict,
+                                       description="weights: makespan, cost, quality")
+    makespan_s: float
+    cost_kj: float
+    actions: list[str] = Field(default_factory=list, description="chosen action ids, sorted")
+    schedules: dict[str, list[ScheduledAction]] = Field(
+        description="robot id -> its actions in time order")
+    branches: dict[str, list[str]] | None = Field(
+        default=None, description="choice task id -> the children the plan goes through")
+    pareto_front: list[FrontPoint] = Field(default_factory=list)
+    stats: Stats = Field(default_factory=Stats)
+    resources: Resources | None = None
+    stage1: Stage1 | None = None
+    history: list[HistoryPoint] | None = None
+    revision: int | None = Field(default=None, description="0 at consensus, +1 per replan")
+    roster: list[str] | None = Field(default=None, description="the robots the plan was made for")
+    started_at: float | None = Field(default=None, description="wall clock (Unix s) of time 0")
+    replan: ReplanRecord | None = None
+
+    @model_serializer(mode="wrap")
+    def _drop_unset_parts(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        out: dict[str, Any] = handler(self)
+        for key in _OPTIONAL:
+            if out.get(key, 0) is None:
+                del out[key]
+        return out
+
+    # ------------------------------------------------------------------ the edges
+
+    def to_json(self) -> dict[str, Any]:
+        """The contract's plan JSON as a dict (``json.dumps`` it, or use :meth:`dumps`)."""
+        out: dict[str, Any] = self.model_dump(mode="python")
+        return out
+
+    def dumps(self, indent: int | None = 1) -> str:
+        return json.dumps(self.to_json(), indent=indent)
+
+    @classmethod
+    def from_json(cls, data: Any, source: str = "plan") -> Plan:
+        """Validate a plan dict; every problem named (``source: schedules.r1[2].start_s``)."""
+        if isinstance(data, cls):
+            return data
+        if not isinstance(data, dict):
+            raise MissionError([Issue(source, "a plan is a JSON object")])
+        try:
+            return cls.model_validate(data)
+        except ValidationError as err:
+            from .io import issues_from_validation
+
+            raise MissionError(issues_from_validation(err, data, source)) from None
+
+    @classmethod
+    def read(cls, path: str | Path) -> Plan:
+        """A plan file (JSON), or a :class:`MissionError` naming the file and field."""
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise MissionError([Issue(str(p), f"cannot read: {exc.strerror or exc}")]) from None
+        except ValueError as exc:
+            raise MissionError([Issue(str(p), f"not JSON: {exc}")]) from None
+        return cls.from_json(data, str(p))
+
+    # ------------------------------------------------------------------ reading it
+
+    def entries(self) -> Iterator[tuple[str, ScheduledAction]]:
+        """(robot id, entry) for every scheduled action."""
+        for rid, entries in self.schedules.items():
+            for e in entries:
+                yield rid, e
+
+    def label(self) -> str:
+        return self.mission_id or self.mission or "plan"
+
+    def summary(self) -> str:
+        """One line: mission id, makespan, cost, actions per robot."""
+        per = ", ".join(f"{r}: {len(s)}" for r, s in self.schedules.items())
+        return (f"{self.mission_id}: makespan {self.makespan_s:.1f} s, cost "
+                f"{self.cost_kj:.2f} kJ, {len(self.actions)} actions ({per})")
 
 
 def mission_id(problem: Problem, override: str | None = None) -> str:
@@ -40,7 +268,7 @@ def chosen_branches(problem: Problem, actions: list[int]) -> dict[str, list[str]
     return out
 
 
-def plan_dict(
+def build_plan(
     problem: Problem,
     schedule: Schedule,
     *,
@@ -50,53 +278,47 @@ def plan_dict(
     stats: dict[str, Any] | None = None,
     mission_id_override: str | None = None,
     alternative: Alternative | None = None,
-) -> dict[str, Any]:
+) -> Plan:
+    """The plan of a feasible schedule (every robot of the problem in ``schedules``)."""
     if not schedule.feasible:
         raise ValueError(f"cannot write an infeasible schedule: {schedule.reason}")
     actions = [a for r in schedule.routes for a in r]
-    schedules: dict[str, list[dict[str, Any]]] = {}
-    for r, rid in enumerate(problem.robot_ids):
-        schedules[rid] = [
-            {
-                "action": problem.action_ids[e.action],
-                "start_s": round(e.start, 9),
-                "finish_s": round(e.finish, 9),
-                "travel_s": round(e.travel, 9),
-                "cost_kj": round(e.cost, 9),
-            }
-            for e in schedule.entries(r)
-        ]
-    front = pareto_front if pareto_front is not None else [(schedule.makespan, schedule.cost)]
-    plan: dict[str, Any] = {
-        "mission": problem.name,
-        "mission_id": mission_id(problem, mission_id_override),
-        "setup": problem.mission.setup,
-        "seed": seed,
-        "solver": solver,
-        "status": "ok",
-        "criteria": criteria_dict(problem),
-        "makespan_s": schedule.makespan,
-        "cost_kj": schedule.cost,
-        "actions": sorted(problem.action_ids[a] for a in actions),
-        "schedules": schedules,
-        "branches": chosen_branches(problem, actions),
-        "pareto_front": [{"makespan_s": m, "cost_kj": c} for m, c in sorted(front)],
-        "stats": dict(stats or {}),
+    schedules = {
+        rid: [ScheduledAction(action=problem.action_ids[e.action], start_s=round(e.start, 9),
+                              finish_s=round(e.finish, 9), travel_s=round(e.travel, 9),
+                              cost_kj=round(e.cost, 9))
+              for e in schedule.entries(r)]
+        for r, rid in enumerate(problem.robot_ids)
     }
+    front = pareto_front if pareto_front is not None else [(schedule.makespan, schedule.cost)]
+    plan = Plan(
+        mission=problem.name, mission_id=mission_id(problem, mission_id_override),
+        setup=problem.mission.setup, seed=seed, solver=solver, status="ok",
+        criteria=criteria_dict(problem), makespan_s=schedule.makespan, cost_kj=schedule.cost,
+        actions=sorted(problem.action_ids[a] for a in actions), schedules=schedules,
+        branches=chosen_branches(problem, actions),
+        pareto_front=[FrontPoint(makespan_s=m, cost_kj=c) for m, c in sorted(front)],
+        stats=Stats.model_validate(dict(stats or {})),
+    )
     if problem.has_resources or (problem.payload.size and np.isfinite(problem.payload).any()):
-        plan["resources"] = {
-            "peak_occupancy": {n: int(v) for n, v in zip(problem.res_names,
-                                                          schedule.peak_occupancy.tolist())},
-            "capacity": {n: int(c) for n, c in zip(problem.res_names, problem.res_cap.tolist())},
-            "peak_load": {rid: float(v) for rid, v in zip(problem.robot_ids,
-                                                          schedule.peak_load.tolist())},
-            "payload": {rid: float(v) for rid, v in zip(problem.robot_ids,
-                                                        problem.payload.tolist())
-                        if np.isfinite(v)},
-        }
+        plan.resources = Resources(
+            peak_occupancy={n: int(v) for n, v in zip(problem.res_names,
+                                                      schedule.peak_occupancy.tolist())},
+            capacity={n: int(c) for n, c in zip(problem.res_names, problem.res_cap.tolist())},
+            peak_load={rid: float(v) for rid, v in zip(problem.robot_ids,
+                                                       schedule.peak_load.tolist())},
+            payload={rid: float(v) for rid, v in zip(problem.robot_ids,
+                                                     problem.payload.tolist())
+                     if np.isfinite(v)},
+        )
     if alternative is not None:
-        plan["stage1"] = alternative.describe(problem)
+        plan.stage1 = Stage1.model_validate(alternative.describe(problem))
     return plan
+
+
+def plan_dict(problem: Problem, schedule: Schedule, **options: Any) -> dict[str, Any]:
+    """:func:`build_plan` as the contract's JSON dict (for code not yet on :class:`Plan`)."""
+    return build_plan(problem, schedule, **options).to_json()
 
 
 def export_mission(problem: Problem) -> dict[str, Any]:

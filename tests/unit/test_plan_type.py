@@ -1,0 +1,115 @@
+"""The typed plan (mission.plan.Plan): the contract's JSON in, the same JSON out, a schema."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from agents.search.greedy import solve_greedy
+from agents.search.solve import solve
+from agents.search.stop import MaxIterations
+from mission.errors import MissionError
+from mission.plan import Plan, ScheduledAction, Stats, build_plan, plan_dict
+from mission.problem import compile_mission
+from scenarios import resolve
+
+SHIPPED = (
+    [("greenhouse", s) for s in range(1, 6)]
+    + [(f"jobshop:{n}", None) for n in ("ft06", "ft10", "la01")]
+    + [(f"fjsp:mk{i:02d}", None) for i in range(1, 11)]
+    + [(f"cmdvrp:p0{i}", None) for i in range(1, 6)]
+    + [("cmdvrp:p01+prec", None), ("cmdvrp:p01:closed", None),
+       (str(Path(__file__).parents[1] / "data" / "tiny.yaml"), None)]
+)
+
+
+def _json_plan(name: str, setup: int | None) -> dict:
+    data, source = resolve(name, setup)
+    result = solve_greedy(compile_mission(data, source))
+    assert result.feasible
+    plan = result.plan()
+    # as written to a file: json text, read back
+    return json.loads(json.dumps(plan if isinstance(plan, dict) else plan.to_json(), indent=1))
+
+
+@pytest.mark.parametrize(("name", "setup"), SHIPPED)
+def test_every_shipped_scenario_round_trips_and_validates(name, setup):
+    written = _json_plan(name, setup)
+    plan = Plan.model_validate(written)
+    assert plan.to_json() == written
+    assert json.loads(plan.dumps()) == written
+    # every key written is a property of the schema, every required one is written
+    schema = Plan.model_json_schema()
+    assert set(written) <= set(schema["properties"])
+    assert set(schema["required"]) <= set(written)
+
+
+def test_text_is_byte_identical_to_the_dict_json():
+    written = _json_plan("greenhouse", 4)
+    assert Plan.model_validate(written).dumps() == json.dumps(written, indent=1)
+
+
+def test_cbm_plan_keeps_the_solver_stats():
+    data, source = resolve("greenhouse", 5)
+    problem = compile_mission(data, source)
+    result = solve(problem, MaxIterations(50), seed=3, agents=2)
+    written = result.plan() if isinstance(result.plan(), dict) else result.plan().to_json()
+    written = json.loads(json.dumps(written))
+    plan = Plan.model_validate(written)
+    assert plan.stats.agents == 2 and plan.stats.model_extra is not None
+    assert "weights" in plan.stats.model_extra and "rounds" in plan.stats.model_extra
+    assert plan.dumps() == json.dumps(written, indent=1)  # the solver's key order too
+
+
+def test_optional_parts_are_left_out_until_set():
+    data, source = resolve(str(Path(__file__).parents[1] / "data" / "tiny.yaml"))
+    problem = compile_mission(data, source)
+    sched = solve_greedy(problem).schedule
+    assert sched is not None
+    plan = build_plan(problem, sched, seed=1, solver="greedy")
+    out = plan.to_json()
+    for key in ("revision", "roster", "history", "replan", "started_at"):
+        assert key not in out
+    assert out["setup"] is None and out["seed"] == 1  # always written, null or not
+    assert out == plan_dict(problem, sched, seed=1, solver="greedy")
+    result = solve_greedy(problem)
+    typed = Plan.from_json(result.plan())  # a dict today, a Plan after the switch
+    assert typed.stage1 is not None and typed.stage1.node == problem.nodes[problem.root].id
+    plan.revision = 0
+    plan.roster = list(problem.robot_ids)
+    out = plan.to_json()
+    assert out["revision"] == 0 and out["roster"] == list(problem.robot_ids)
+    # unset common stats are not written; set ones are, None included
+    assert Stats(agents=1).model_dump() == {"agents": 1}
+    assert Stats.model_validate({"stage1_s": None, "x": 2}).model_dump() == \
+        {"stage1_s": None, "x": 2}
+
+
+def test_typed_access():
+    plan = Plan.model_validate(_json_plan("greenhouse", 4))
+    rid, entry = next(plan.entries())
+    assert isinstance(entry, ScheduledAction) and rid in plan.schedules
+    assert entry.finish_s >= entry.start_s
+    assert plan.summary().startswith("greenhouse-4: makespan ")
+
+
+def test_bad_plans_name_the_field(tmp_path):
+    written = _json_plan("greenhouse", 4)
+    rid = next(iter(written["schedules"]))
+    written["schedules"][rid][1]["start_s"] = "soon"
+    del written["makespan_s"]
+    with pytest.raises(MissionError) as err:
+        Plan.from_json(written, "p.json")
+    text = str(err.value)
+    assert f"p.json: schedules.{rid}[1](" in text and ").start_s: " in text
+    assert "p.json: makespan_s: Field required" in text
+    with pytest.raises(MissionError, match="a plan is a JSON object"):
+        Plan.from_json([1, 2], "p.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{nope")
+    with pytest.raises(MissionError, match="not JSON"):
+        Plan.read(bad)
+    with pytest.raises(MissionError, match="cannot read"):
+        Plan.read(tmp_path / "missing.json")
