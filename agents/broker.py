@@ -50,7 +50,6 @@ Faults (docs/distributed.md, "Faults"):
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -67,7 +66,7 @@ from mission.plan import mission_id as make_mission_id
 from mission.problem import Problem
 from mission.result import Result
 from mission.schedule import OK, Evaluator
-from transport.config import DEFAULT_BROKER_ENDPOINT, settings_from_args
+from transport.config import DEFAULT_BROKER_ENDPOINT
 from transport.faults import FaultPlan, LinkFilter, parse_faults
 from transport.messages import (
     AckMsg,
@@ -84,6 +83,7 @@ from transport.messages import (
     mission_digest,
 )
 
+from .config import BrokerConfig
 from .roster import in_base_order, roster_mission, roster_problem
 from .runtime import (
     BROKER,
@@ -119,20 +119,21 @@ class RosterChanged(Exception):
 
 
 class Broker:
-    def __init__(self, args: argparse.Namespace, problem: Problem) -> None:
-        self.args = args
+    def __init__(self, config: BrokerConfig, problem: Problem) -> None:
+        self.config = config
+        pc = config.planning
         self.base = problem
         self.problem = problem
-        self.mid = make_mission_id(problem, args.mission_id)
+        self.mid = make_mission_id(problem, config.mission_id)
         self.base_robots = list(problem.robot_ids)
         self.robots = self.base_robots  # every robot of the mission (the roster's superset)
         check_ids(self.mid, self.robots)
-        self.seed = int(args.seed)
-        self.time_limit = args.time_limit
-        self.replan_time = float(getattr(args, "replan_time", 2.0) or 0.0)
-        self.replan_at = _replan_at(getattr(args, "replan_at", None))
-        self.settings = settings_from_args(args, default_listen=[DEFAULT_BROKER_ENDPOINT])
-        self.faults: FaultPlan = parse_faults(args.faults, self.robots)
+        self.seed = pc.seed
+        self.time_limit = pc.time_limit
+        self.replan_time = pc.replan_time
+        self.replan_at = pc.replan_at
+        self.settings = config.transport.settings(default_listen=[DEFAULT_BROKER_ENDPOINT])
+        self.faults: FaultPlan = parse_faults(pc.faults, self.robots)
         self.ev = Evaluator(problem)
         self.parent = ParentWatch()
         self.lock = threading.Lock()
@@ -340,7 +341,7 @@ class Broker:
             if self.phase in ("done", "replanning", "failed"):
                 # after consensus a robot without --serve leaves: not a failure
                 f, p = self.finals.get(rid), self.progress.get(rid)
-                if (rid not in self.roster or not self.args.serve
+                if (rid not in self.roster or not self.config.planning.serve
                         or (p is not None and p.phase == "leaving")
                         or (f is not None and f.stats.get("serve") is False)):
                     log.info("robot %s left", rid)
@@ -391,7 +392,7 @@ class Broker:
         t0 = time.perf_counter()
         try:
             problem = roster_problem(self.base, robots, self.criteria_override)
-            dec = decompose(problem, mu=self.args.mu, k=self.args.k)
+            dec = decompose(problem, mu=self.config.planning.mu, k=self.config.planning.k)
         except MissionError as err:
             first = str(err).splitlines()
             detail = (first[1] if len(first) > 1 else first[0]).strip().lstrip("- ")
@@ -410,10 +411,10 @@ class Broker:
             sender=BROKER, mission_id=self.mid, seq=self.node.next_seq(), revision=rev,
             mission=data, source=self.base.source, criteria_override=override,
             digest=mission_digest(data, override), robots=list(robots), seed=self.seed,
-            mu=self.args.mu, k=self.args.k,
+            mu=self.config.planning.mu, k=self.config.planning.k,
             alternatives=alternatives_ids(problem, dec.alternatives),
-            time_limit=self.time_limit, iterations=self.args.iterations,
-            faults=self.args.faults or None,
+            time_limit=self.time_limit, iterations=self.config.planning.iterations,
+            faults=self.config.planning.faults or None,
         )
         with self.lock:
             self.problem, self.dec, self.ev = problem, dec, Evaluator(problem)
@@ -437,7 +438,7 @@ class Broker:
     def _block(self, why: str) -> None:
         if self.blocked != why:
             log.error("%s: waiting up to %g s for a robot to come back", why,
-                      float(self.args.wait_timeout))
+                      self.config.planning.wait_timeout)
         self.blocked = why
         if self.blocked_since is None:
             self.blocked_since = time.perf_counter()
@@ -557,7 +558,7 @@ class Broker:
     def wait_robots(self, states: bool = True) -> list[StateMsg]:
         """Until every robot is present (fresh start: []), or robots that already plan this
         mission answer (a restart: their states; not asked with ``states=False``)."""
-        timeout = float(self.args.wait_timeout)
+        timeout = self.config.planning.wait_timeout
         deadline = time.perf_counter() + timeout
         next_q = 0.0
         last_arrival = time.perf_counter()
@@ -713,7 +714,7 @@ class Broker:
     # ------------------------------------------------------------------ planning
 
     def plan_until_done(self) -> str:
-        stall = self.args.stall
+        stall = self.config.planning.stall
         while True:
             self._poll()
             if self.roster_dirty:
@@ -739,7 +740,7 @@ class Broker:
                 raise BrokerFailure("every robot was lost", EXIT_ROBOTS)
             if self.blocked:
                 assert self.blocked_since is not None
-                if now - self.blocked_since > float(self.args.wait_timeout):
+                if now - self.blocked_since > self.config.planning.wait_timeout:
                     raise BrokerFailure(self.blocked, EXIT_ROBOTS)
                 self._tick()
                 continue
@@ -782,7 +783,7 @@ class Broker:
         self.t_stop = time.perf_counter()
         log.info("planning ends: %s", reason)
         self.end_reason = reason
-        deadline = self.t_stop + float(self.args.ack_timeout)
+        deadline = self.t_stop + self.config.planning.ack_timeout
         last = 0.0
         while True:
             self._consensus_poll()
@@ -793,7 +794,7 @@ class Broker:
             now = time.perf_counter()
             if now > deadline:
                 log.warning("no archive from %s within %g s: going on without", waiting,
-                            self.args.ack_timeout)
+                            self.config.planning.ack_timeout)
                 return
             if now - last >= REPEAT_S:
                 self._control("stop", waiting, reason)
@@ -842,7 +843,7 @@ class Broker:
 
     def collect_acks(self, proposal: ProposalMsg) -> dict[str, Any]:
         t0 = time.perf_counter()
-        deadline = t0 + float(self.args.ack_timeout)
+        deadline = t0 + self.config.planning.ack_timeout
         last = 0.0
         with self.lock:
             self.acks.clear()
@@ -1033,12 +1034,12 @@ class Broker:
                                   plan=self.plan), block=True)
 
     def _write(self, plan: dict[str, Any], pictures: bool = True) -> None:
-        if self.args.out:
-            path = Path(self.args.out)
+        if self.config.out:
+            path = Path(self.config.out)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(plan, indent=1) + "\n", encoding="utf-8")
             log.info("wrote %s", path)
-            if pictures and not self.args.no_pictures:
+            if pictures and self.config.planning.pictures:
                 write_pictures(self.base, plan, path.parent)
         else:
             sys.stdout.write(json.dumps(plan, indent=1) + "\n")
@@ -1085,8 +1086,8 @@ class Broker:
                 if self.replan_time > 0:
                     solver = "cbm"
                     result = solve(rest, MaxRuntime(self.replan_time), seed=self.seed,
-                                   agents=max(1, min(3, len(alive))), mu=self.args.mu,
-                                   k=self.args.k)
+                                   agents=max(1, min(3, len(alive))), mu=self.config.planning.mu,
+                                   k=self.config.planning.k)
                 if result is None or not result.feasible:
                     solver = "greedy"
                     result = solve_greedy(rest)
@@ -1207,10 +1208,10 @@ class Broker:
                 consensus["at"] = round(time.time(), 3)
                 stats = self.build_stats(extra, consensus)
                 self.finish(sched, archive, stats)
-            elif not self.args.serve:
+            elif not self.config.planning.serve:
                 assert self.plan is not None
                 self._write(self.plan, pictures=False)
-            if self.args.serve:
+            if self.config.planning.serve:
                 self.serve_forever()
             else:
                 self.linger()
@@ -1220,7 +1221,7 @@ class Broker:
                 self.phase = "failed"
                 self.error = str(exc)
             print(f"mrplan broker: {exc}", file=sys.stderr)
-            if self.args.serve and self.node is not None and exc.code != EXIT_MISSION:
+            if self.config.planning.serve and self.node is not None and exc.code != EXIT_MISSION:
                 try:
                     self.serve_forever()
                 except KeyboardInterrupt:
@@ -1232,9 +1233,7 @@ class Broker:
 
     @property
     def criteria_override(self) -> dict[str, float] | None:
-        from mrplan.cli import parse_criteria
-
-        return parse_criteria(getattr(self.args, "criteria", None))
+        return self.config.source.criteria
 
 
 def tidy_merged(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]:
@@ -1245,12 +1244,6 @@ def tidy_merged(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]:
     for key in ("resources", "branches", "stage1"):
         plan.pop(key, None)
     return retotal(problem, plan)
-
-
-def _replan_at(value: Any) -> float | None:
-    if value is None or value == "now":
-        return None
-    return float(value)
 
 
 def write_pictures(problem: Problem, plan: dict[str, Any], out_dir: Path) -> list[Path]:
@@ -1289,31 +1282,10 @@ def _pictures_by_hand(plots: Any, problem: Problem, plan: dict[str, Any], out_di
     return out
 
 
-def load_problem(args: argparse.Namespace) -> Problem:
-    """The mission (errors as for `mrplan plan`), restricted to ``--robots`` if given."""
-    from mission.errors import Issue, MissionError
-    from mrplan.cli import load_problem as load
-
-    problem = load(args)
-    if getattr(args, "robots", None):
-        wanted = [r.strip() for r in args.robots.split(",") if r.strip()]
-        unknown = [r for r in wanted if r not in problem.robot_ids]
-        if unknown:
-            raise MissionError([Issue("--robots", f"{', '.join(unknown)}: not robots of the "
-                                      f"mission ({', '.join(problem.robot_ids)})")])
-        # as Problem.with_robots, keeping a --criteria override
-        from mrplan.cli import parse_criteria
-
-        problem = roster_problem(problem, wanted, parse_criteria(args.criteria))
-    return problem
+def cmd_broker(config: BrokerConfig) -> int:
+    problem = config.source.load()  # MissionError -> message, exit 2 (cli.main)
+    parse_faults(config.planning.faults, problem.robot_ids)
+    return Broker(config, problem).run()
 
 
-def cmd_broker(args: argparse.Namespace) -> int:
-    problem = load_problem(args)  # MissionError -> message, exit 2 (cli.main)
-    if args.faults:
-        parse_faults(args.faults, problem.robot_ids)
-    _replan_at(getattr(args, "replan_at", None))
-    return Broker(args, problem).run()
-
-
-__all__ = ["Broker", "BrokerFailure", "OK", "cmd_broker", "load_problem", "write_pictures"]
+__all__ = ["Broker", "BrokerFailure", "OK", "cmd_broker", "write_pictures"]

@@ -17,7 +17,6 @@ with the mission and are applied in their receive path.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import os
@@ -30,10 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from mission.plan import mission_id as make_mission_id
-from transport.config import ZENOH_RUNTIME, SessionSettings, settings_from_args
+from transport.config import ZENOH_RUNTIME, SessionSettings
 from transport.faults import FaultPlan, parse_faults
 
-from .broker import load_problem
+from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .runtime import check_ids, terminate_on_sigterm
 
 log = logging.getLogger("mrplan.run")
@@ -105,22 +104,22 @@ class Child:
 
 
 class Launcher:
-    def __init__(self, args: argparse.Namespace) -> None:
-        self.args = args
-        self.problem = load_problem(args)  # MissionError: exit 2 before anything starts
-        self.mid = make_mission_id(self.problem, args.mission_id)
+    def __init__(self, config: RunConfig) -> None:
+        self.config = config
+        self.problem = config.source.load()  # MissionError: exit 2 before anything starts
+        self.mid = make_mission_id(self.problem, config.mission_id)
         self.robots = list(self.problem.robot_ids)
         check_ids(self.mid, self.robots)
-        self.faults: FaultPlan = parse_faults(args.faults, self.robots)
-        settings_from_args(args)  # bad endpoints or config file: a message, exit 2
-        if args.listen:
-            self.listen = list(args.listen)
+        self.faults: FaultPlan = parse_faults(config.planning.faults, self.robots)
+        config.transport.settings()  # bad endpoints or config file: a message, exit 2
+        if config.transport.listen:
+            self.listen = list(config.transport.listen)
         else:
             self.listen = [f"tcp/127.0.0.1:{free_port()}"]
         self.broker_eps = [reachable(e) for e in self.listen]
-        self.extra_connect = list(args.connect or [])
-        self.logs = Path(args.logs) if args.logs else Path("out") / self.mid / "logs"
-        self.out = Path(args.out) if args.out else Path("out") / self.mid / "plan.json"
+        self.extra_connect = list(config.transport.connect)
+        self.logs = Path(config.logs) if config.logs else Path("out") / self.mid / "logs"
+        self.out = Path(config.out) if config.out else Path("out") / self.mid / "plan.json"
         self.children: dict[str, Child] = {}
         self.node: Any = None
         self.tty = sys.stderr.isatty()
@@ -143,53 +142,27 @@ class Launcher:
         env.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
         return env
 
-    def _common(self) -> list[str]:
-        out: list[str] = []
-        if self.args.zenoh_config:
-            out += ["--zenoh-config", self.args.zenoh_config]
-        return out
+    def broker_config(self) -> BrokerConfig:
+        c = self.config
+        return BrokerConfig(c.source, c.planning,
+                            TransportConfig(tuple(self.listen), tuple(self.extra_connect),
+                                            c.transport.zenoh_config),
+                            mission_id=self.mid, out=str(self.out))
+
+    def robot_config(self, rid: str) -> RobotConfig:
+        loopback = all(e.split("/", 1)[-1].startswith("127.") for e in self.listen)
+        transport = TransportConfig(("tcp/127.0.0.1:0" if loopback else "tcp/0.0.0.0:0",),
+                                    tuple(self.broker_eps + self.extra_connect),
+                                    self.config.transport.zenoh_config)
+        return RobotConfig(rid, self.mid, serve=self.config.planning.serve,
+                           wait_timeout=max(self.config.planning.wait_timeout, 30.0) + 30.0,
+                           transport=transport)
 
     def broker_cmd(self) -> list[str]:
-        a = self.args
-        cmd = [sys.executable, "-m", "mrplan", "broker", a.mission,
-               "--mission-id", self.mid, "--seed", str(a.seed), "--out", str(self.out),
-               "--mu", str(a.mu), "--k", str(a.k), "--wait-timeout", str(a.wait_timeout),
-               "--ack-timeout", str(a.ack_timeout)]
-        if a.setup is not None:
-            cmd += ["--setup", str(a.setup)]
-        if a.criteria:
-            cmd += ["--criteria", a.criteria]
-        if a.time_limit is not None:
-            cmd += ["--time-limit", str(a.time_limit)]
-        if a.stall is not None:
-            cmd += ["--stall", str(a.stall)]
-        if a.iterations is not None:
-            cmd += ["--iterations", str(a.iterations)]
-        if a.robots:
-            cmd += ["--robots", a.robots]
-        if a.faults:
-            cmd += ["--faults", a.faults]
-        if a.serve:
-            cmd += ["--serve"]
-        if a.no_pictures:
-            cmd += ["--no-pictures"]
-        cmd += ["--replan-time", str(a.replan_time), "--replan-at", str(a.replan_at)]
-        for e in self.listen:
-            cmd += ["--listen", e]
-        for e in self.extra_connect:
-            cmd += ["--connect", e]
-        return cmd + self._common()
+        return [sys.executable, "-m", "mrplan", *self.broker_config().to_argv()]
 
     def robot_cmd(self, rid: str) -> list[str]:
-        cmd = [sys.executable, "-m", "mrplan", "robot", rid, "--mission-id", self.mid,
-               "--wait-timeout", str(max(self.args.wait_timeout, 30.0) + 30.0)]
-        for e in self.broker_eps + self.extra_connect:
-            cmd += ["--connect", e]
-        loopback = all(e.split("/", 1)[-1].startswith("127.") for e in self.listen)
-        cmd += ["--listen", "tcp/127.0.0.1:0" if loopback else "tcp/0.0.0.0:0"]
-        if self.args.serve:
-            cmd += ["--serve"]
-        return cmd + self._common()
+        return [sys.executable, "-m", "mrplan", *self.robot_config(rid).to_argv()]
 
     def start(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)
@@ -210,7 +183,7 @@ class Launcher:
         # the robots whose zid says that they should make the link
         settings = SessionSettings(listen=["tcp/127.0.0.1:0"],
                                    connect=self.broker_eps + self.extra_connect,
-                                   config_file=self.args.zenoh_config)
+                                   config_file=self.config.transport.zenoh_config)
         self.node = Node(settings, "launcher", self.mid)
         self.progress_box = self.node.inbox(self.node.keys.progress("*"), ("progress",),
                                             size=1024, filtered=False)
@@ -219,7 +192,7 @@ class Launcher:
         robots = [c for n, c in self.children.items() if n != "broker"]
         deadline = time.monotonic() + 3.0
         while any(c.poll() is None for c in robots) and time.monotonic() < deadline \
-                and not self.args.serve:
+                and not self.config.planning.serve:
             time.sleep(0.05)  # robots leave on their own once the broker says "done"
         for c in self.children.values():
             c.stop(grace=3.0)
@@ -360,7 +333,7 @@ class Launcher:
                     self._say(f"{name} exited with status {rc}:\n{c.tail(6)}")
             if broker.poll() is not None:
                 break
-            if self.args.serve and self.status.get("status") in ("done", "failed"):
+            if self.config.planning.serve and self.status.get("status") in ("done", "failed"):
                 if self.status["status"] == "done":
                     plan = self._get_json(self.node.keys.result, timeout=2.0)
                     if plan is not None and "schedules" in plan:
@@ -397,7 +370,7 @@ class Launcher:
                     print(f"mrplan run: the broker wrote no plan ({exc})", file=sys.stderr)
                     return 1
             self.report(plan)
-            if self.args.serve:
+            if self.config.planning.serve:
                 ep = ", ".join(self.broker_eps)
                 self._say(f"serving {self.mid} on {ep}: mrplan result {self.mid} --connect "
                           f"{self.broker_eps[0]}   (Ctrl-C to stop)")
@@ -408,7 +381,7 @@ class Launcher:
 
     def serve_watch(self, plan: dict[str, Any]) -> None:
         """While the broker serves: faults still due, and every new revision of the plan."""
-        from mrplan.cli import summary_line
+        from .report import summary_line
 
         broker = self.children["broker"]
         rev = int(plan.get("revision", 0) or 0)
@@ -432,7 +405,7 @@ class Launcher:
             time.sleep(0.05)
 
     def report(self, plan: dict[str, Any]) -> None:
-        from mrplan.cli import summary_line
+        from .report import summary_line
 
         stats = plan.get("stats", {})
         log.info("%s", summary_line(plan))
@@ -465,12 +438,12 @@ class Launcher:
         cons = stats.get("consensus", {})
         if cons.get("not_agreed"):
             log.warning("not agreed: %s", {r: cons["acks"][r] for r in cons["not_agreed"]})
-        if self.args.out:
+        if self.config.out:
             log.info("wrote %s (logs in %s)", self.out, self.logs)
         else:
             sys.stdout.write(json.dumps(plan, indent=1) + "\n")
             sys.stdout.flush()
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    return Launcher(args).run()
+def cmd_run(config: RunConfig) -> int:
+    return Launcher(config).run()

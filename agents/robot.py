@@ -37,7 +37,6 @@ and ``idle_s``, plus process and main-thread CPU, so that Zenoh's own threads sh
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -52,7 +51,7 @@ from mission.decompose import decompose
 from mission.errors import MissionError
 from mission.problem import Problem, compile_mission
 from mission.schedule import OK
-from transport.config import DEFAULT_BROKER_ENDPOINT, DEFAULT_PEER_LISTEN, settings_from_args
+from transport.config import DEFAULT_BROKER_ENDPOINT, DEFAULT_PEER_LISTEN
 from transport.faults import LinkFilter, parse_faults
 from transport.keys import check_chunk
 from transport.messages import (
@@ -67,6 +66,7 @@ from transport.messages import (
     mission_digest,
 )
 
+from .config import RobotConfig
 from .roster import carried_seeds, quick_initialise
 from .runtime import (
     BROKER,
@@ -94,14 +94,14 @@ class RobotFailure(Exception):
 
 
 class Robot:
-    def __init__(self, args: argparse.Namespace) -> None:
-        self.rid = check_chunk(args.robot_id, "robot id")
-        self.mid = check_chunk(args.mission_id, "mission id")
-        self.args = args
-        self.serve = bool(args.serve)
-        self.wait_timeout = float(args.wait_timeout)
-        self.settings = settings_from_args(args, default_listen=[DEFAULT_PEER_LISTEN],
-                                           default_connect=[DEFAULT_BROKER_ENDPOINT])
+    def __init__(self, config: RobotConfig) -> None:
+        self.rid = check_chunk(config.robot_id, "robot id")
+        self.mid = check_chunk(config.mission_id, "mission id")
+        self.config = config
+        self.serve = config.serve
+        self.wait_timeout = config.wait_timeout
+        self.settings = config.transport.settings(default_listen=[DEFAULT_PEER_LISTEN],
+                                                  default_connect=[DEFAULT_BROKER_ENDPOINT])
         self.parent = ParentWatch()
         self.node: Any = None
         self.agent: CBMAgent | None = None
@@ -217,7 +217,7 @@ class Robot:
             raise RobotFailure(f"stage 1 differs from the broker's: {len(mine)} alternatives "
                                f"here, {len(msg.alternatives)} there, or other action sets")
         index = msg.robots.index(self.rid)
-        seed = msg.seed if self.args.seed is None else int(self.args.seed)
+        seed = msg.seed if self.config.seed is None else self.config.seed
         if msg.revision == 0:
             seq = np.random.SeedSequence(seed).spawn(len(msg.robots))[index]
         else:
@@ -677,9 +677,9 @@ class _Leave(Exception):
     """No broker for too long, with a consensus in hand: leave quietly."""
 
 
-def cmd_robot(args: argparse.Namespace) -> int:
+def cmd_robot(config: RobotConfig) -> int:
     try:
-        robot = Robot(args)
+        robot = Robot(config)
     except ValueError as exc:
         print(f"mrplan robot: {exc}", file=sys.stderr)
         return EXIT_MISSION

@@ -5,7 +5,6 @@ Nothing here imports zenoh.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import signal
@@ -144,20 +143,3 @@ def thread_count() -> int:
         return len(os.listdir("/proc/self/task"))
     except OSError:
         return threading.active_count()
-
-
-# --------------------------------------------------------------------------- arguments
-
-
-def add_transport_args(p: argparse.ArgumentParser, *, listen_help: str, connect_help: str,
-                       mode: str | None = None) -> None:
-    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help=connect_help + " (repeatable), e.g. tcp/10.0.0.5:7447")
-    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help=listen_help + " (repeatable)")
-    p.add_argument("--zenoh-config", default=None, metavar="FILE",
-                   help="a Zenoh config file (JSON5) to start from; --listen/--connect win")
-    if mode:
-        p.add_argument("--mode", choices=("peer", "client"), default=mode,
-                       help=f"Zenoh mode (default {mode}; client: through a router or peer "
-                       "given with --connect, no listening, no gossip)")

@@ -8,45 +8,22 @@ import logging
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from agents.report import summary_line
 from mission.errors import Issue, MissionError
+from transport.errors import TransportError
+
+from .args import mission_args, mission_source, search_args
+
+if TYPE_CHECKING:
+    from mission.problem import Problem
 
 log = logging.getLogger("mrplan")
 
 
-def parse_criteria(text: str | None) -> dict[str, float] | None:
-    """``makespan=1,cost=0`` -> {"makespan": 1.0, "cost": 0.0}; every bad item is named."""
-    if not text:
-        return None
-    out: dict[str, float] = {}
-    problems: list[Issue] = []
-    for item in text.split(","):
-        key, sep, val = item.partition("=")
-        key = key.strip()
-        if not sep or key not in ("makespan", "cost", "quality"):
-            problems.append(Issue("--criteria", f"{item!r}: expected makespan=W, cost=W or quality=W"))
-            continue
-        try:
-            w = float(val)
-        except ValueError:
-            problems.append(Issue("--criteria", f"{item!r}: {val!r} is not a number"))
-            continue
-        if not (w >= 0 and w != float("inf")):
-            problems.append(Issue("--criteria", f"{item!r}: weights are finite and >= 0"))
-            continue
-        out[key] = w
-    if problems:
-        raise MissionError(problems)
-    return out  # merged with the file's weights and checked by compile_mission
-
-
-def load_problem(args: argparse.Namespace):  # type: ignore[no-untyped-def]
-    from mission.problem import compile_mission
-    from scenarios import resolve
-
-    data, source = resolve(args.mission, getattr(args, "setup", None))
-    return compile_mission(data, source, parse_criteria(getattr(args, "criteria", None)))
+def load_problem(args: argparse.Namespace) -> Problem:
+    return mission_source(args).load()
 
 
 def write_json(obj: Any, out: str | None) -> None:
@@ -58,13 +35,6 @@ def write_json(obj: Any, out: str | None) -> None:
         log.info("wrote %s", path)
     else:
         sys.stdout.write(text + "\n")
-
-
-def summary_line(plan: dict[str, Any]) -> str:
-    n_by = {r: len(s) for r, s in plan["schedules"].items()}
-    return (f"{plan.get('mission_id')}: makespan {plan['makespan_s']:.1f} s, cost "
-            f"{plan['cost_kj']:.2f} kJ, {len(plan['actions'])} actions "
-            f"({', '.join(f'{r}: {n}' for r, n in n_by.items())})")
 
 
 # --------------------------------------------------------------------------- commands
@@ -85,9 +55,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
         result = solve_greedy(problem, mu=args.mu, k=args.k)
     elif args.solver == "cbm":
-        from agents.search.solve import solve_cli
-
-        result = solve_cli(problem, args)
+        result = _solve_cbm(problem, args)
     elif args.solver == "cpsat":
         try:
             from agents.search.exact import solve_cpsat
@@ -133,9 +101,7 @@ def cmd_replan(args: argparse.Namespace) -> int:
 
             result = solve_greedy(rest)
         else:
-            from agents.search.solve import solve_cli
-
-            result = solve_cli(rest, args)
+            result = _solve_cbm(rest, args)
         if not result.feasible:
             log.error("no feasible plan for what is left (%s)", result.status)
             return 3
@@ -148,12 +114,12 @@ def cmd_replan(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_mission_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("mission", help="mission file (JSON/YAML) or scenario name (greenhouse)")
-    p.add_argument("--setup", type=int, default=None, help="scenario setup (greenhouse: 1-5)")
-    p.add_argument("--criteria", default=None, help="override weights: makespan=W,cost=W")
-    p.add_argument("--out", default=None, help="write JSON here instead of standard output")
-    p.add_argument("--mission-id", default=None, help="mission id (default: name[-setup])")
+def _solve_cbm(problem: Problem, args: argparse.Namespace) -> Any:
+    """``--solver cbm``: time limit and/or iterations from the command line."""
+    from agents.search.solve import default_stop, solve
+
+    return solve(problem, default_stop(args.time_limit, args.iterations), seed=args.seed,
+                 agents=args.agents, mu=args.mu, k=args.k)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -163,32 +129,22 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("export", help="write the expanded mission file")
-    _add_mission_args(p)
+    mission_args(p)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("plan", help="plan in one process, no network")
-    _add_mission_args(p)
+    mission_args(p)
     p.add_argument("--solver", choices=("cbm", "greedy", "cpsat"), default="cbm")
-    p.add_argument("--agents", type=int, default=3)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--time-limit", type=float, default=None)
-    p.add_argument("--iterations", type=int, default=None)
-    p.add_argument("--mu", type=int, default=10, help="stage 1: alternatives kept per task")
-    p.add_argument("--k", type=int, default=5, help="stage 1: root alternatives handed on")
+    search_args(p, default_time=None)
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("replan", help="plan what is left of a plan with the robots alive")
-    _add_mission_args(p)
+    mission_args(p)
     p.add_argument("--plan", required=True, help="the plan in force (JSON)")
     p.add_argument("--at", type=float, required=True, help="seconds into the plan")
     p.add_argument("--dead", default="", help="robots lost, comma-separated")
     p.add_argument("--solver", choices=("cbm", "greedy"), default="cbm")
-    p.add_argument("--agents", type=int, default=3)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--time-limit", type=float, default=None)
-    p.add_argument("--iterations", type=int, default=None)
-    p.add_argument("--mu", type=int, default=10)
-    p.add_argument("--k", type=int, default=5)
+    search_args(p, default_time=None)
     p.set_defaults(func=cmd_replan)
 
     extra: Callable[[Any], None] | None
@@ -209,7 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         stream=sys.stderr)
     try:
         return int(args.func(args) or 0)
-    except MissionError as err:
+    except (MissionError, TransportError) as err:
         print(str(err), file=sys.stderr)
         return 2
     except KeyboardInterrupt:

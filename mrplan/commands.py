@@ -12,56 +12,32 @@ import sys
 import time
 from typing import Any
 
-from agents.runtime import add_transport_args
-
-
-def _planning_args(p: argparse.ArgumentParser, *, default_time: float | None) -> None:
-    p.add_argument("--seed", type=int, default=1, help="the coalition's seed (robot i gets "
-                   "SeedSequence(seed).spawn(n)[i], as in `mrplan plan`)")
-    p.add_argument("--time-limit", type=float, default=default_time,
-                   help="seconds of search, from when every robot has started (default 10)")
-    p.add_argument("--stall", type=float, default=None, metavar="S",
-                   help="also end planning after S seconds without a better coalition best")
-    p.add_argument("--iterations", type=int, default=None,
-                   help="per-agent iteration budget; planning ends when every agent used it")
-    p.add_argument("--mu", type=int, default=10, help="stage 1: alternatives kept per task")
-    p.add_argument("--k", type=int, default=5, help="stage 1: root alternatives handed on")
-    p.add_argument("--robots", default=None, help="plan for these robots only: ugv-1,mm-1")
-    p.add_argument("--faults", default=None, metavar="SPEC",
-                   help="kill:ROBOT@T, stop:ROBOT@T1-T2, drop:P, delay:S, "
-                   "partition:A+B|C@T1-T2, corrupt:P (comma-separated)")
-    p.add_argument("--serve", action="store_true",
-                   help="keep serving the result until interrupted")
-    p.add_argument("--wait-timeout", type=float, default=60.0, metavar="S",
-                   help="how long the broker waits for every robot's token")
-    p.add_argument("--ack-timeout", type=float, default=5.0, metavar="S",
-                   help="how long the broker waits for archives, then for acknowledgements")
-    p.add_argument("--no-pictures", action="store_true", help="do not draw PNGs next to --out")
-    p.add_argument("--replan-time", type=float, default=2.0, metavar="S",
-                   help="after a roster change, search at least S more seconds; after "
-                   "consensus (--serve), the broker's own search for what is left (0: greedy)")
-    p.add_argument("--replan-at", default="now", metavar="T|now",
-                   help="after consensus, replan as if the failure happened T seconds into "
-                   "the plan (default now: seconds since consensus, the plan's time origin)")
+from .args import (
+    broker_config,
+    mission_args,
+    planning_args,
+    robot_config,
+    run_config,
+    transport_args,
+    transport_config,
+)
 
 
 def add_commands(sub: Any) -> None:
-    from .cli import _add_mission_args
-
     p = sub.add_parser("run", help="broker + one robot process each, on Zenoh",
                        description="Start the broker and one OS process per robot on Zenoh, "
                        "show progress, end with the plan.")
-    _add_mission_args(p)
-    _planning_args(p, default_time=10.0)
-    add_transport_args(p, listen_help="the broker's endpoint (default: 127.0.0.1, a free port)",
+    mission_args(p)
+    planning_args(p)
+    transport_args(p, listen_help="the broker's endpoint (default: 127.0.0.1, a free port)",
                        connect_help="also connect every process to this endpoint (a router)")
     p.add_argument("--logs", default=None, help="log directory (default out/<mission_id>/logs)")
     p.set_defaults(func=_run)
 
     p = sub.add_parser("broker", help="the mission broker (stage 1, end of planning, consensus)")
-    _add_mission_args(p)
-    _planning_args(p, default_time=10.0)
-    add_transport_args(p, listen_help="listen here (default tcp/127.0.0.1:7447)",
+    mission_args(p)
+    planning_args(p)
+    transport_args(p, listen_help="listen here (default tcp/127.0.0.1:7447)",
                        connect_help="connect to this endpoint")
     p.set_defaults(func=_broker)
 
@@ -74,7 +50,7 @@ def add_commands(sub: Any) -> None:
                    help="after consensus, keep the token and serve my schedule")
     p.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
                    help="how long to wait for the mission")
-    add_transport_args(p, listen_help="listen here (default tcp/127.0.0.1:0)",
+    transport_args(p, listen_help="listen here (default tcp/127.0.0.1:0)",
                        connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)",
                        mode="peer")
     p.set_defaults(func=_robot)
@@ -82,7 +58,7 @@ def add_commands(sub: Any) -> None:
     p = sub.add_parser("router", help="a Zenoh router for robots on several hosts (no zenohd "
                        "needed)")
     p.add_argument("--seconds", type=float, default=None, help="stop after this long")
-    add_transport_args(p, listen_help="listen here (default tcp/0.0.0.0:7447)",
+    transport_args(p, listen_help="listen here (default tcp/0.0.0.0:7447)",
                        connect_help="connect to another router")
     p.set_defaults(func=_router)
 
@@ -93,7 +69,7 @@ def add_commands(sub: Any) -> None:
                    help="ask again until the plan is final, at most S seconds (exit 5 if not)")
     p.add_argument("--status", action="store_true", help="the status object, even when done")
     p.add_argument("--out", default=None, help="write JSON here instead of standard output")
-    add_transport_args(p, listen_help="listen here (peer mode only)",
+    transport_args(p, listen_help="listen here (peer mode only)",
                        connect_help="the broker's or a router's endpoint (default "
                        "tcp/127.0.0.1:7447)", mode="client")
     p.set_defaults(func=_result)
@@ -112,21 +88,23 @@ def _timestamps() -> None:
 def _run(args: argparse.Namespace) -> int:
     from agents.launcher import cmd_run
 
-    return cmd_run(args)
+    return cmd_run(run_config(args))
 
 
 def _broker(args: argparse.Namespace) -> int:
     from agents.broker import cmd_broker
 
+    config = broker_config(args)
     _timestamps()
-    return cmd_broker(args)
+    return cmd_broker(config)
 
 
 def _robot(args: argparse.Namespace) -> int:
     from agents.robot import cmd_robot
 
+    config = robot_config(args)
     _timestamps()
-    return cmd_robot(args)
+    return cmd_robot(config)
 
 
 def _router(args: argparse.Namespace) -> int:
@@ -136,10 +114,10 @@ def _router(args: argparse.Namespace) -> int:
     import zenoh
 
     from agents.runtime import terminate_on_sigterm
-    from transport.config import make_config, settings_from_args
+    from transport.config import make_config
 
     try:
-        settings = settings_from_args(args, default_listen=["tcp/0.0.0.0:7447"])
+        settings = transport_config(args).settings(default_listen=["tcp/0.0.0.0:7447"])
     except ValueError as exc:
         print(f"mrplan router: {exc}", file=sys.stderr)
         return 2
@@ -159,14 +137,15 @@ def _router(args: argparse.Namespace) -> int:
 
 
 def _result(args: argparse.Namespace) -> int:
-    from transport.config import DEFAULT_BROKER_ENDPOINT, settings_from_args
+    from transport.config import DEFAULT_BROKER_ENDPOINT
     from transport.keys import Keys
 
     from .cli import write_json
 
     try:
         keys = Keys(args.mission_id)
-        settings = settings_from_args(args, default_connect=[DEFAULT_BROKER_ENDPOINT])
+        settings = transport_config(args, mode=args.mode).settings(
+            default_connect=[DEFAULT_BROKER_ENDPOINT])
     except ValueError as exc:
         print(f"mrplan result: {exc}", file=sys.stderr)
         return 2

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from .errors import Issue, TransportError
+
 log = logging.getLogger(__name__)
 
 #: the broker's default endpoint when nobody says otherwise (Zenoh's usual port)
@@ -186,14 +188,14 @@ def config_summary(cfg: Any) -> dict[str, Any]:
     return {k: _get(cfg, k) for k in keys}
 
 
-def settings_from_args(args: Any, *, default_listen: Sequence[str] = (),
-                       default_connect: Sequence[str] = ()) -> SessionSettings:
-    """From argparse results with ``connect``, ``listen`` (lists) and ``zenoh_config``;
-    a MissionError (a ValueError) names every bad endpoint and a missing config file."""
-    from mission.errors import Issue, MissionError
-
-    listen = list(getattr(args, "listen", None) or default_listen)
-    connect = list(getattr(args, "connect", None) or default_connect)
+def session_settings(listen: Sequence[str] = (), connect: Sequence[str] = (),
+                     config_file: str | None = None, mode: str = "peer", *,
+                     default_listen: Sequence[str] = (),
+                     default_connect: Sequence[str] = ()) -> SessionSettings:
+    """Checked settings (a TransportError names every bad endpoint and a missing config
+    file); empty ``listen``/``connect`` take the defaults; a client listens nowhere."""
+    listen = list(listen or default_listen)
+    connect = list(connect or default_connect)
     issues: list[Issue] = []
     for opt, items in (("--listen", listen), ("--connect", connect)):
         for e in items:
@@ -201,12 +203,11 @@ def settings_from_args(args: Any, *, default_listen: Sequence[str] = (),
                 check_endpoint(e)
             except ValueError as exc:
                 issues.append(Issue(opt, str(exc)))
-    config_file = getattr(args, "zenoh_config", None)
     if config_file and not os.path.isfile(config_file):
         issues.append(Issue("--zenoh-config", f"no such file {config_file!r}"))
     if issues:
-        raise MissionError(issues)
-    mode = getattr(args, "mode", None) or "peer"
+        raise TransportError(issues)
+    mode = mode or "peer"
     if mode == "client":
         listen = []  # a client listens nowhere
     return SessionSettings(listen=listen, connect=connect, config_file=config_file, mode=mode)

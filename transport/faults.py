@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
-from mission.errors import Issue, MissionError
+from .errors import Issue, TransportError
 
 #: the broker's sender id: it may be named in a partition's group
 BROKER = "broker"
@@ -173,7 +173,7 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
             issues.append(Issue("--faults", f"{r!r} is not a robot of the mission "
                                 f"({', '.join(sorted(known))})"))
     if issues:
-        raise MissionError(issues)
+        raise TransportError(issues)
     return plan
 
 

@@ -7,7 +7,6 @@ iteration limit (no time limit) the same plan comes out every run.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import time
 from collections.abc import Callable
@@ -197,9 +196,3 @@ def _matching_alternative(dec: Decomposition, actions: list[int]) -> Alternative
         if alt.actions == actions:
             return alt
     return None
-
-
-def solve_cli(problem: Problem, args: argparse.Namespace) -> Result:
-    """`mrplan plan --solver cbm`: time limit and/or iterations from the command line."""
-    stop = default_stop(args.time_limit, args.iterations)
-    return solve(problem, stop, seed=args.seed, agents=args.agents, mu=args.mu, k=args.k)

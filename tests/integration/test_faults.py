@@ -293,15 +293,15 @@ def test_broker_killed_and_restarted_then_a_robot_lost_after_consensus(procs, tm
 
 
 def test_faults_grammar_allows_the_broker_in_a_partition() -> None:
-    from mission.errors import MissionError
+    from transport.errors import TransportError
     from transport.faults import parse_faults
 
     plan = parse_faults("partition:broker+ugv-1|mm-1@1-2,drop:0.1", ["ugv-1", "mm-1"])
     assert plan.partitions[0].separates("broker", "mm-1")
     assert plan.describe()["drop"] == 0.1
-    with pytest.raises(MissionError, match="robot-9"):
+    with pytest.raises(TransportError, match="robot-9"):
         parse_faults("kill:robot-9@1", ["ugv-1"])
-    with pytest.raises(MissionError, match="broker"):
+    with pytest.raises(TransportError, match="broker"):
         parse_faults("kill:broker@1", ["ugv-1"])
 
 

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mission.errors import MissionError
 from transport.config import LEASE_MS, SessionSettings, check_endpoint, make_config
+from transport.errors import TransportError
 from transport.faults import FaultPlan, LinkFilter, Partition, parse_faults
 from transport.keys import Keys, check_chunk
 from transport.messages import (
@@ -236,13 +236,13 @@ def test_fault_grammar() -> None:
     ("drop:0.1,,delay:1", "empty item"),
 ])
 def test_bad_fault_specs_name_the_problem(spec: str, words: str) -> None:
-    with pytest.raises(MissionError) as exc:
+    with pytest.raises(TransportError) as exc:
         parse_faults(spec, ["ugv-1", "mm-1", "arm-1"])
     assert words in str(exc.value)
 
 
 def test_bad_fault_specs_name_every_problem() -> None:
-    with pytest.raises(MissionError) as exc:
+    with pytest.raises(TransportError) as exc:
         parse_faults("drop:2,kill:x@1,bogus:1", ["a"])
     assert len(exc.value.issues) == 3
 
@@ -389,21 +389,15 @@ def test_queryable_replies_on_its_key(pair) -> None:  # type: ignore[no-untyped-
     assert b.get("mrplan/nobody/result", timeout=0.5) == []
 
 
-def test_settings_from_args_name_every_problem(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    import argparse
+def test_session_settings_name_every_problem(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from transport.config import session_settings
 
-    from transport.config import settings_from_args
-
-    ns = argparse.Namespace(listen=["tcp/127.0.0.1:0"], connect=["tcp/127.0.0.1:7447"],
-                            zenoh_config=None, mode="client")
-    s = settings_from_args(ns)
+    s = session_settings(["tcp/127.0.0.1:0"], ["tcp/127.0.0.1:7447"], None, "client")
     assert s.mode == "client" and s.listen == [] and s.connect == ["tcp/127.0.0.1:7447"]
-    s = settings_from_args(argparse.Namespace(), default_listen=["tcp/127.0.0.1:0"])
+    s = session_settings(default_listen=["tcp/127.0.0.1:0"])
     assert s.mode == "peer" and s.listen == ["tcp/127.0.0.1:0"] and s.connect == []
-    bad = argparse.Namespace(listen=["nowhere"], connect=["127.0.0.1:1"],
-                             zenoh_config=str(tmp_path / "none.json5"))
-    with pytest.raises(MissionError) as exc:
-        settings_from_args(bad)
+    with pytest.raises(TransportError) as exc:
+        session_settings(["nowhere"], ["127.0.0.1:1"], str(tmp_path / "none.json5"))
     text = str(exc.value)
     assert len(exc.value.issues) == 3
     assert "--listen" in text and "--connect" in text and "--zenoh-config" in text

@@ -516,9 +516,11 @@ class _Inbox:
 def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
     """Bytes -> the robot's inbox codec -> ``Robot._take_elites`` -> its agent."""
     from agents.robot import Robot
+    from mrplan.args import robot_config
     from mrplan.cli import build_parser
 
-    robot = Robot(build_parser().parse_args(["robot", "ugv-1", "--mission-id", MID]))
+    robot = Robot(robot_config(build_parser().parse_args(["robot", "ugv-1", "--mission-id",
+                                                          MID])))
     robot.mission = _mission_msg(greenhouse)
     robot.agent = _agent(greenhouse)
     robot.phase = "searching"

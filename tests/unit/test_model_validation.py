@@ -420,7 +420,7 @@ def test_criteria_all_zero_in_the_file() -> None:
 
 
 def test_cli_criteria_parser() -> None:
-    from mrplan.cli import parse_criteria
+    from mission.criteria import parse_criteria
 
     assert parse_criteria("makespan=1,cost=0") == {"makespan": 1.0, "cost": 0.0}
     assert parse_criteria(None) is None

@@ -1,0 +1,193 @@
+"""Typed configuration of the distributed processes: what the broker, a robot and the
+launcher are given.
+
+The command line (``mrplan/``) builds these from argparse; nothing in ``agents/`` reads an
+``argparse.Namespace``. A process that starts another (the launcher starting the broker and
+the robots as ``python -m mrplan broker|robot ...``) hands its configuration on with
+``to_argv()``: one new option is one field here, its flag in ``mrplan/args.py`` and its line
+in ``to_argv``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from mission.criteria import format_criteria
+from transport.config import SessionSettings, session_settings
+
+if TYPE_CHECKING:
+    from mission.problem import Problem
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+@dataclass(frozen=True)
+class TransportConfig:
+    """A process's Zenoh endpoints and config file (``--listen``, ``--connect``, ...)."""
+
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    zenoh_config: str | None = None
+    mode: str = "peer"
+
+    def settings(self, *, default_listen: Sequence[str] = (),
+                 default_connect: Sequence[str] = ()) -> SessionSettings:
+        """Checked session settings (TransportError names every bad endpoint)."""
+        return session_settings(self.listen, self.connect, self.zenoh_config, self.mode,
+                                default_listen=default_listen, default_connect=default_connect)
+
+    def to_argv(self) -> list[str]:
+        out: list[str] = []
+        for e in self.listen:
+            out += ["--listen", e]
+        for e in self.connect:
+            out += ["--connect", e]
+        if self.zenoh_config:
+            out += ["--zenoh-config", self.zenoh_config]
+        if self.mode != "peer":
+            out += ["--mode", self.mode]
+        return out
+
+
+@dataclass(frozen=True)
+class MissionSource:
+    """Which mission: a file or scenario name, its setup, a criteria override and the robots
+    to plan for (None: all)."""
+
+    mission: str
+    setup: int | None = None
+    criteria: dict[str, float] | None = None
+    robots: tuple[str, ...] | None = None
+
+    def load(self) -> Problem:
+        """The compiled mission (MissionError: every problem, with its place), restricted to
+        ``robots`` if given (keeping the criteria override)."""
+        from mission.errors import Issue, MissionError
+        from mission.problem import compile_mission
+        from scenarios import resolve
+
+        from .roster import roster_problem
+
+        data, source = resolve(self.mission, self.setup)
+        problem = compile_mission(data, source, self.criteria)
+        if self.robots:
+            unknown = [r for r in self.robots if r not in problem.robot_ids]
+            if unknown:
+                raise MissionError([Issue("--robots", f"{', '.join(unknown)}: not robots of the "
+                                          f"mission ({', '.join(problem.robot_ids)})")])
+            problem = roster_problem(problem, list(self.robots), self.criteria)
+        return problem
+
+    def to_argv(self) -> list[str]:
+        out = [self.mission]
+        if self.setup is not None:
+            out += ["--setup", str(self.setup)]
+        if self.criteria:
+            out += ["--criteria", format_criteria(self.criteria)]
+        if self.robots:
+            out += ["--robots", ",".join(self.robots)]
+        return out
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    """How the broker runs the distributed search and what it does after it."""
+
+    seed: int = 1
+    #: seconds of search from when every robot has started (None: no limit)
+    time_limit: float | None = 10.0
+    #: also end after this long without a better coalition best
+    stall: float | None = None
+    #: per-agent iteration budget
+    iterations: int | None = None
+    mu: int = 10
+    k: int = 5
+    #: the ``--faults`` spec (checked by ``transport.faults.parse_faults``)
+    faults: str | None = None
+    #: keep serving the result (and replan after a loss) until interrupted
+    serve: bool = False
+    wait_timeout: float = 60.0
+    ack_timeout: float = 5.0
+    pictures: bool = True
+    replan_time: float = 2.0
+    #: after consensus, replan as if the failure happened this far into the plan (None: now)
+    replan_at: float | None = None
+
+    def to_argv(self) -> list[str]:
+        out = ["--seed", str(self.seed), "--mu", str(self.mu), "--k", str(self.k),
+               "--wait-timeout", _num(self.wait_timeout), "--ack-timeout", _num(self.ack_timeout)]
+        if self.time_limit is not None:
+            out += ["--time-limit", _num(self.time_limit)]
+        if self.stall is not None:
+            out += ["--stall", _num(self.stall)]
+        if self.iterations is not None:
+            out += ["--iterations", str(self.iterations)]
+        if self.faults:
+            out += ["--faults", self.faults]
+        if self.serve:
+            out += ["--serve"]
+        if not self.pictures:
+            out += ["--no-pictures"]
+        out += ["--replan-time", _num(self.replan_time), "--replan-at",
+                "now" if self.replan_at is None else _num(self.replan_at)]
+        return out
+
+
+@dataclass(frozen=True)
+class BrokerConfig:
+    """``mrplan broker``: the mission, how to plan it, where to listen, where to write."""
+
+    source: MissionSource
+    planning: PlanningConfig = field(default_factory=PlanningConfig)
+    transport: TransportConfig = field(default_factory=TransportConfig)
+    mission_id: str | None = None
+    #: the plan's file (pictures beside it); None: standard output
+    out: str | None = None
+
+    def to_argv(self) -> list[str]:
+        out = ["broker", *self.source.to_argv()]
+        if self.mission_id:
+            out += ["--mission-id", self.mission_id]
+        if self.out:
+            out += ["--out", self.out]
+        return out + self.planning.to_argv() + self.transport.to_argv()
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """``mrplan robot``: who I am, which mission to join, how to reach the broker."""
+
+    robot_id: str
+    mission_id: str
+    #: overrides the broker's seed
+    seed: int | None = None
+    serve: bool = False
+    wait_timeout: float = 120.0
+    transport: TransportConfig = field(default_factory=TransportConfig)
+
+    def to_argv(self) -> list[str]:
+        out = ["robot", self.robot_id, "--mission-id", self.mission_id,
+               "--wait-timeout", _num(self.wait_timeout)]
+        if self.seed is not None:
+            out += ["--seed", str(self.seed)]
+        if self.serve:
+            out += ["--serve"]
+        return out + self.transport.to_argv()
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """``mrplan run``: a broker and one process per robot on this host."""
+
+    source: MissionSource
+    planning: PlanningConfig = field(default_factory=PlanningConfig)
+    #: the broker's endpoints (``listen``; default a free loopback port) and a router
+    #: every process also connects to (``connect``)
+    transport: TransportConfig = field(default_factory=TransportConfig)
+    mission_id: str | None = None
+    out: str | None = None
+    logs: str | None = None
