@@ -18,7 +18,6 @@ under ``python -m benchmarks.run`` and a second copy would register its sections
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import time
 from collections.abc import Sequence
@@ -26,22 +25,22 @@ from typing import Any
 
 from .common import (
     PLOTS,
-    ROOT,
     Context,
     Section,
     Target,
     benchmark,
     load_results,
     log,
+    robots_text,
     save_plot,
+    validator,
 )
+from .records import at
 
 SETUPS = (1, 2, 3, 4, 5)
 #: the paper's findings quoted in the tables
 PAPER_SLOWER = 0.57  # setup 1 takes 57 % longer than setup 2
 PAPER_COSTLIER = 16.0  # setup 2 costs 16 times setup 1
-
-_SHORT = {"ugv": "ugv", "mobile_manipulator": "mm", "stationary_manipulator": "arm"}
 
 
 # --------------------------------------------------------------------------- helpers
@@ -59,37 +58,9 @@ class Deadline:
         return time.perf_counter() - self.t0 >= self.seconds
 
 
-def robots_text(mission: dict[str, Any]) -> str:
-    count: dict[str, int] = {}
-    for r in mission["robots"]:
-        count[r["type"]] = count.get(r["type"], 0) + 1
-    return " + ".join(f"{n} {_SHORT.get(t, t)}" for t, n in count.items())
-
-
 def weights_text(mission: dict[str, Any]) -> str:
     c = mission["criteria"]
     return f"{c['makespan']:g}/{c['cost']:g}"
-
-
-_VALIDATOR: Any = None
-
-
-def validator() -> Any | None:
-    """``tests/validator.py`` (independent of the product code), or None outside a checkout."""
-    global _VALIDATOR
-    if _VALIDATOR is None:
-        path = ROOT / "tests" / "validator.py"
-        if not path.exists():
-            _VALIDATOR = False
-        else:
-            spec = importlib.util.spec_from_file_location("mrplan_bench_cbm_validator", path)
-            if spec is None or spec.loader is None:
-                _VALIDATOR = False
-            else:
-                mod = importlib.util.module_from_spec(spec)
-                spec.loader.exec_module(mod)
-                _VALIDATOR = mod
-    return _VALIDATOR or None
 
 
 def greenhouse(setup: int, holders: bool = True, all_mobile: bool = False) -> dict[str, Any]:
@@ -131,20 +102,15 @@ def ws_peak(problem: Any, plan: dict[str, Any]) -> int:
 
 def quality_at(history: Sequence[Sequence[float]], t: float) -> tuple[float, float] | None:
     """(makespan, cost) of the last history entry at or before ``t`` seconds."""
-    best = None
-    for h in history:
-        if h[0] <= t + 1e-9:
-            best = (float(h[1]), float(h[2]))
-        else:
-            break
-    return best
+    h = at(history, t)
+    return None if h is None else (float(h[1]), float(h[2]))
 
 
 def summarise(mission: dict[str, Any], problem: Any, res: Any, wall: float, cpu: float
               ) -> dict[str, Any]:
     """The numbers of one run that the tables show (json-ready)."""
     rec: dict[str, Any] = {
-        "setup": mission.get("setup"), "robots": robots_text(mission),
+        "setup": mission.get("setup"), "robots": robots_text(mission["robots"]),
         "criteria": weights_text(mission), "solver": res.solver, "feasible": res.feasible,
         "wall_s": round(wall, 3), "cpu_share": round(cpu / wall, 3) if wall > 0 else None,
         "evaluations": res.stats.get("evaluations"), "iterations": res.stats.get("iterations"),

@@ -14,7 +14,6 @@ minimises, lower is better), so that plans of smaller teams compare on one scale
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import socket
 import statistics
@@ -24,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from .common import validator
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,16 +55,6 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _validator() -> Any | None:
-    path = ROOT / "tests" / "validator.py"
-    spec = importlib.util.spec_from_file_location("mrplan_faults_validator", path)
-    if spec is None or spec.loader is None:
-        return None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def run_one(setup: int, faults: str, extra: list[str], seed: int, limit: float,
             tmp: Path) -> dict[str, Any]:
     from mission.plan import export_mission
@@ -92,7 +83,7 @@ def run_one(setup: int, faults: str, extra: list[str], seed: int, limit: float,
     data, source = resolve("greenhouse", setup)
     base = compile_mission(data, source)
     ev = Evaluator(base)
-    val = _validator()
+    val = validator()
     rec.update({
         "makespan_s": plan["makespan_s"], "cost_kj": plan["cost_kj"],
         "score": ev.score(plan["makespan_s"], plan["cost_kj"]),

@@ -99,6 +99,51 @@ def save_plot(fig: Any, path: Path, section: Section) -> None:
     section.plots.append(str(path.relative_to(HERE)))
 
 
+#: short names of the robot types, for table cells ("2 ugv + 1 mm + 1 arm")
+SHORT_TYPES = {"ugv": "ugv", "mobile_manipulator": "mm", "stationary_manipulator": "arm"}
+
+
+def robots_text(robots: Sequence[dict[str, Any]]) -> str:
+    """A team in a table cell: ``"2 ugv + 1 mm"`` from a mission's robot list, in first-seen
+    order of the types."""
+    count: dict[str, int] = {}
+    for r in robots:
+        count[r["type"]] = count.get(r["type"], 0) + 1
+    return " + ".join(f"{n} {SHORT_TYPES.get(t, t)}" for t, n in count.items())
+
+
+_VALIDATOR: Any = None
+
+
+def validator() -> Any | None:
+    """``tests/validator.py`` (independent of the product code), or None outside a checkout.
+
+    Loaded from its file (the tests directory is no package); its own modules beside it are
+    found through ``tests/`` on ``sys.path``, where pytest's conftest puts it for the tests.
+    Loaded once per process."""
+    global _VALIDATOR
+    if _VALIDATOR is None:
+        _VALIDATOR = _load_validator() or False
+    return _VALIDATOR or None
+
+
+def _load_validator() -> Any | None:
+    import importlib.util
+
+    tests = ROOT / "tests"
+    path = tests / "validator.py"
+    if not path.exists():
+        return None
+    if str(tests) not in sys.path:
+        sys.path.append(str(tests))
+    spec = importlib.util.spec_from_file_location("mrplan_bench_validator", path)
+    if spec is None or spec.loader is None:
+        return None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 BenchFn = Callable[[Context], Section]
 
 

@@ -95,6 +95,16 @@ def findings(runs: dict[Any, Any], am: dict[str, Any], bounds: dict[int, dict[st
     """The paper's findings against both models: table rows, the raw verdicts, the text."""
     lb_am = bounds[5]["mobile"]["makespan_lb_s"]
     work = mm_work_s()
+    verdict, cells = _verdicts(runs, am, lb_am, work)
+    rows = _finding_rows(verdict, cells, am, lb_am)
+    text = _sizes_text(verdict, bounds) + _splits_text(verdict, am, lb_am, work)
+    return rows, verdict, text
+
+
+def _verdicts(runs: dict[Any, Any], am: dict[str, Any], lb_am: float, work: float
+              ) -> tuple[dict[str, Any], dict[str, list[str]]]:
+    """Per model ("with" / "without" holders) the raw verdict on each finding, and the
+    table cells that show it."""
     verdict: dict[str, Any] = {}
     cells: dict[str, list[str]] = {k: [] for k in ("f1", "f2", "f3", "f4", "f5")}
     for holders in (True, False):
@@ -128,43 +138,54 @@ def findings(runs: dict[Any, Any], am: dict[str, Any], bounds: dict[int, dict[st
         cells["f4"].append(f"{st4} stationary, {mo4} mobile")
         cells["f5"].append(f"{mk5:,.1f} s with {c[5]['stationary']} stationary, "
                            f"{c[5]['mobile']} mobile")
+    return verdict, cells
 
-    def both(flag: str) -> bool:
-        return bool(verdict["with"][flag] and verdict["without"][flag])
 
-    def word(flag: str, size: str | None = None) -> str:
-        if not (verdict["with"][flag] or verdict["without"][flag]):
-            return "not reproduced"
-        if not both(flag):
-            return "reproduced in one model only"
-        if size is None:
-            return "reproduced"
-        if verdict["with"][size] and verdict["without"][size]:
-            return "reproduced"
-        return "direction reproduced, size not"
+def _both(verdict: dict[str, Any], flag: str) -> bool:
+    return bool(verdict["with"][flag] and verdict["without"][flag])
 
-    rows = [
+
+def _word(verdict: dict[str, Any], flag: str, size: str | None = None) -> str:
+    if not (verdict["with"][flag] or verdict["without"][flag]):
+        return "not reproduced"
+    if not _both(verdict, flag):
+        return "reproduced in one model only"
+    if size is None:
+        return "reproduced"
+    if verdict["with"][size] and verdict["without"][size]:
+        return "reproduced"
+    return "direction reproduced, size not"
+
+
+def _finding_rows(verdict: dict[str, Any], cells: dict[str, list[str]], am: dict[str, Any],
+                  lb_am: float) -> list[list[Any]]:
+    return [
         ["1. setup 1 (arm + 2 UGVs) slower than setup 2 (2 mobile manipulators)", "+57 %",
-         *cells["f1"], word("setup1_slower", "setup1_slower_size")],
+         *cells["f1"], _word(verdict, "setup1_slower", "setup1_slower_size")],
         ["2. setup 1 far cheaper: setup 2 costs n × setup 1", "16×", *cells["f2"],
-         word("setup2_costlier", "setup2_costlier_size")],
+         _word(verdict, "setup2_costlier", "setup2_costlier_size")],
         ["3. setup 3 (cost only): every plant through the stationary branch", "20 of 20",
-         *cells["f3"], word("setup3_all_stationary")],
+         *cells["f3"], _word(verdict, "setup3_all_stationary")],
         ["4. setup 4 (50-50): balances the two branches", "both used", *cells["f4"],
-         word("setup4_balanced")],
+         _word(verdict, "setup4_balanced")],
         [f"5. setup 5 (makespan only): the paper leaves every plant to the mobile manipulator; "
          f"mrplan must beat any all-mobile plan (≥ {lb_am:,.1f} s; best found "
          f"{am.get('makespan_s', float('nan')):,.1f} s)", "all mobile", *cells["f5"],
-         "mrplan does better" if both("setup5_beats_all_mobile") else
+         "mrplan does better" if _both(verdict, "setup5_beats_all_mobile") else
          ("better in one model only" if (verdict["with"]["setup5_beats_all_mobile"]
                                          or verdict["without"]["setup5_beats_all_mobile"])
           else "not better")],
     ]
 
+
+
+def _sizes_text(verdict: dict[str, Any], bounds: dict[int, dict[str, Any]]) -> list[str]:
+    """Findings 1 and 2: why the sizes differ from the paper's."""
     b1, b2 = bounds[1]["stationary"], bounds[2]["mobile"]
     text = []
     w, wo = verdict["with"], verdict["without"]
-    if both("setup1_slower") and not (w["setup1_slower_size"] and wo["setup1_slower_size"]):
+
+    if _both(verdict, "setup1_slower") and not (w["setup1_slower_size"] and wo["setup1_slower_size"]):
         text.append(
             f"**Findings 1 and 2, the size.** Setup 1 is slower and far cheaper, as in the "
             f"paper, but {w['setup1_slower_pct']:+.0f} % (with holders) and "
@@ -182,7 +203,7 @@ def findings(runs: dict[Any, Any], am: dict[str, Any], bounds: dict[int, dict[st
             "bound; the "
             "paper's +57 % needs its batch to speed the arm up by an amount it does not state."
         )
-    if both("setup2_costlier"):
+    if _both(verdict, "setup2_costlier"):
         size = ("matches the paper's 16× within a factor 1.5"
                 if w["setup2_costlier_size"] and wo["setup2_costlier_size"] else
                 "differs from the paper's 16×")
@@ -194,7 +215,16 @@ def findings(runs: dict[Any, Any], am: dict[str, Any], bounds: dict[int, dict[st
             "setup-1 plan dearer than its bound (empty UGV drives out and back) brings the "
             "ratio down."
         )
-    if not both("setup3_all_stationary"):
+    return text
+
+
+def _splits_text(verdict: dict[str, Any], am: dict[str, Any], lb_am: float, work: float
+                 ) -> list[str]:
+    """Findings 3 to 5: the plants' split between the branches and setup 5's makespan."""
+    text = []
+    w, wo = verdict["with"], verdict["without"]
+
+    if not _both(verdict, "setup3_all_stationary"):
         text.append(
             f"**Finding 3 not fully reproduced**: setup 3's plan sends {w['setup3_stationary']} "
             f"(with holders) and {wo['setup3_stationary']} (without) of 20 plants through the "
@@ -202,7 +232,7 @@ def findings(runs: dict[Any, Any], am: dict[str, Any], bounds: dict[int, dict[st
             "every plant (0.9-1.9 kJ against 8-40 kJ), so an all-stationary plan is the "
             "cost optimum; a run that ends with a mobile plant had not yet found it."
         )
-    if not both("setup4_balanced"):
+    if not _both(verdict, "setup4_balanced"):
         text.append(
             f"**Finding 4 not reproduced in both models**: setup 4 takes "
             f"{w['setup4_split'][0]}/{w['setup4_split'][1]} (with holders) and "
@@ -234,9 +264,9 @@ def findings(runs: dict[Any, Any], am: dict[str, Any], bounds: dict[int, dict[st
         f"without ({wo['setup5_split'][0]} to the arm)"
         + (": " + ("better than any all-mobile plan in both models, and below the mobile "
                    "manipulator's own work on all plants."
-                   if both("setup5_beats_all_mobile") and both("setup5_below_mm_work")
+                   if _both(verdict, "setup5_beats_all_mobile") and _both(verdict, "setup5_below_mm_work")
                    else "not better than every all-mobile plan in both models.")))
-    return rows, verdict, text
+    return text
 
 
 # --------------------------------------------------------------------------- pictures

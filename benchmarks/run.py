@@ -16,12 +16,8 @@ import os
 os.environ["NUMBA_NUM_THREADS"] = "1"  # before anything imports numba
 
 import argparse  # noqa: E402
-import importlib.util  # noqa: E402
-import json  # noqa: E402
 import math  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
-import tempfile  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
 import warnings  # noqa: E402
@@ -32,7 +28,6 @@ import numpy as np  # noqa: E402
 
 from .common import (  # noqa: E402
     REGISTRY,
-    ROOT,
     Context,
     Section,
     Target,
@@ -42,10 +37,13 @@ from .common import (  # noqa: E402
     machine_info,
     median_time,
     rate,
+    robots_text,
     section_record,
     timed,
     update_results,
+    validator,
 )
+from .genotypes import compile_times, perturbed, valid_pool  # noqa: E402
 
 #: The robot team of every generated greenhouse (setup 4's types, two of each mobile kind).
 GEN_ROBOTS = {"ugv": 2, "mobile_manipulator": 2, "stationary_manipulator": 1}
@@ -59,170 +57,16 @@ def generated(plants: int, seed: int = 1) -> dict[str, Any]:
     return generate_greenhouse(plants, math.ceil(plants / PLANTS_PER_GROUP), GEN_ROBOTS, seed)
 
 
-def robots_text(mission: dict[str, Any]) -> str:
-    short = {"ugv": "ugv", "mobile_manipulator": "mm", "stationary_manipulator": "arm"}
-    count: dict[str, int] = {}
-    for r in mission["robots"]:
-        count[r["type"]] = count.get(r["type"], 0) + 1
-    return " + ".join(f"{n} {short.get(t, t)}" for t, n in count.items())
-
-
-# --------------------------------------------------------------------------- genotypes
-
-
-def random_action_set(problem: Any, rng: np.random.Generator) -> list[int]:
-    """A random valid choice of the tree: every task takes a random allowed number of its
-    doable children (XOR: one at random), leaves give their action."""
-    nodes = problem.nodes
-    doable = [False] * len(nodes)
-    for node in reversed(nodes):  # children follow their parent in build order
-        if node.is_leaf:
-            doable[node.index] = bool(problem.capable[node.action].any())
-        else:
-            n = len(node.children)
-            k = sum(doable[c] for c in node.children)
-            doable[node.index] = k >= node.qaf.min_children(n) and node.qaf.max_children(n) >= 1
-    out: list[int] = []
-    stack = [problem.root]
-    while stack:
-        node = nodes[stack.pop()]
-        if node.is_leaf:
-            out.append(node.action)
-            continue
-        n = len(node.children)
-        ok = [c for c in node.children if doable[c]]
-        lo, hi = node.qaf.min_children(n), min(node.qaf.max_children(n), len(ok))
-        take = int(rng.integers(max(lo, 1), hi + 1)) if hi > max(lo, 1) else max(lo, 1)
-        if take >= len(ok):
-            stack.extend(ok)
-        else:
-            stack.extend(int(c) for c in rng.choice(ok, size=take, replace=False))
-    return out
-
-
-def random_order(problem: Any, actions: Sequence[int], rng: np.random.Generator) -> list[int]:
-    """A random topological order of ``actions`` under the precedence: the planner's own
-    (``agents.search.greedy.topological_order`` with an rng, which with location capacities places
-    what releases an open claim before new claims), else plain Kahn with random ties."""
-    try:
-        from agents.search.greedy import topological_order
-
-        return list(topological_order(problem, actions, rng=rng))  # type: ignore[call-arg]
-    except TypeError:  # an older planner without the rng argument
-        pass
-    chosen = set(actions)
-    indeg = {a: sum(1 for p in problem.preds(a) if int(p) in chosen) for a in chosen}
-    ready = [a for a in actions if indeg[a] == 0]
-    out: list[int] = []
-    while ready:
-        i = int(rng.integers(len(ready)))
-        ready[i], ready[-1] = ready[-1], ready[i]
-        a = ready.pop()
-        out.append(a)
-        for s in problem.succs(a):
-            s = int(s)
-            if s in chosen:
-                indeg[s] -= 1
-                if indeg[s] == 0:
-                    ready.append(s)
-    return out
-
-
-def random_genotype(problem: Any, actions: Sequence[int], rng: np.random.Generator
-                    ) -> list[list[int]]:
-    """Routes of ``actions``: a random capable robot each, every route following one random
-    topological order of the precedence (so robot orders and precedence cannot cycle)."""
-    routes: list[list[int]] = [[] for _ in problem.robot_ids]
-    for a in random_order(problem, actions, rng):
-        robots = problem.capable_robots(a)
-        routes[int(robots[rng.integers(len(robots))])].append(a)
-    return routes
-
-
-def valid_pool(problem: Any, ev: Any, n: int, rng: np.random.Generator
-               ) -> tuple[list[list[list[int]]], float]:
-    """``n`` random genotypes that evaluate OK (random branches, robots and order; a draw
-    that still fails, e.g. on a location capacity, is redrawn); and the share of draws kept."""
-    from mission.schedule import OK
-
-    pool: list[list[list[int]]] = []
-    draws = 0
-    while len(pool) < n and draws < 50 * n:
-        g = random_genotype(problem, random_action_set(problem, rng), rng)
-        draws += 1
-        if ev.evaluate(g)[0] == OK:
-            pool.append(g)
-    if not pool:
-        raise RuntimeError(f"no valid random genotype in {draws} draws")
-    return pool, len(pool) / draws
-
-
-def perturbed(problem: Any, routes: Sequence[Sequence[int]], rng: np.random.Generator,
-              moves: int) -> list[list[int]]:
-    """``routes`` after ``moves`` random moves (an action to a random position of a random
-    capable robot), as a search operator would propose them; may deadlock."""
-    out = [list(r) for r in routes]
-    for _ in range(moves):
-        nonempty = [i for i, r in enumerate(out) if r]
-        r = nonempty[int(rng.integers(len(nonempty)))]
-        a = out[r].pop(int(rng.integers(len(out[r]))))
-        robots = problem.capable_robots(a)
-        t = int(robots[rng.integers(len(robots))])
-        out[t].insert(int(rng.integers(len(out[t]) + 1)), a)
-    return out
-
-
-_COMPILE_SCRIPT = r"""
-import json, time
-t0 = time.perf_counter()
-from mission.problem import compile_mission
-from mission.schedule import Evaluator
-from scenarios.greenhouse import build_greenhouse
-t1 = time.perf_counter()
-p = compile_mission(build_greenhouse(4))
-ev = Evaluator(p)
-a = next(a for a in range(p.n_actions)
-         if p.pred_ptr[a] == p.pred_ptr[a + 1] and p.capable[a].any())
-routes = [[] for _ in p.robot_ids]
-t2 = time.perf_counter(); ev.evaluate(routes); t3 = time.perf_counter()
-ev.best_insertion(routes, a); t4 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "evaluate_first_s": t3 - t2,
-                  "best_insertion_first_s": t4 - t3}))
-"""
-
-
-def _compile_times() -> dict[str, Any]:
-    """First-call times of the kernels in fresh processes: with an empty numba cache (the
-    one-off compile) and again with that cache filled (what every later start pays)."""
-    out: dict[str, Any] = {}
-    with tempfile.TemporaryDirectory(prefix="mrplan-numba-") as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache, NUMBA_NUM_THREADS="1")
-        # the cached probe runs twice and keeps the faster: if mission/schedule.py changed
-        # under us between the probes, numba recompiles once and the second run is cached
-        for label in ("cold", "cached", "cached"):
-            proc = subprocess.run([sys.executable, "-c", _COMPILE_SCRIPT], cwd=ROOT, env=env,
-                                  capture_output=True, text=True, timeout=600, check=False)
-            if proc.returncode != 0:
-                raise RuntimeError(f"compile-time probe failed: {proc.stderr.strip()[-800:]}")
-            got = json.loads(proc.stdout.strip().splitlines()[-1])
-            if label not in out or got["evaluate_first_s"] < out[label]["evaluate_first_s"]:
-                out[label] = got
-    return out
-
-
 @benchmark("schedule_builder")
 def bench_schedule_builder(ctx: Context) -> Section:
     """Schedule builder throughput: Evaluator.evaluate and best_insertion per second."""
-    from agents.search.greedy import solve_greedy
-    from mission.problem import compile_mission
-    from mission.schedule import OK, Evaluator
     from scenarios.greenhouse import build_greenhouse
 
     main_s = 2.0
     other_s = 0.5 if ctx.quick else 2.0
     rng = np.random.default_rng(ctx.seed)
     log("  compile-time probe (two fresh processes)")
-    compile_t = _compile_times()
+    compile_t = compile_times()
 
     cases: list[tuple[str, dict[str, Any], float]] = [
         (f"setup {s}", build_greenhouse(s), main_s if s == 4 else other_s) for s in (4, 1, 2, 5)
@@ -233,87 +77,120 @@ def bench_schedule_builder(ctx: Context) -> Section:
     data: dict[str, Any] = {"compile": compile_t, "cases": []}
     in_process_first: dict[str, float] = {}
     for label, mission, seconds in cases:
-        problem = compile_mission(mission)
-        ev = Evaluator(problem)
-        if not in_process_first:
-            a0 = next(a for a in range(problem.n_actions)
-                      if problem.pred_ptr[a] == problem.pred_ptr[a + 1] and problem.capable[a].any())
-            empty: list[list[int]] = [[] for _ in problem.robot_ids]
-            in_process_first["evaluate_s"], _ = timed(lambda ev=ev, e=empty: ev.evaluate(e))
-            in_process_first["best_insertion_s"], _ = timed(
-                lambda ev=ev, e=empty, a=a0: ev.best_insertion(e, a))
-        log(f"  {label}: greedy plan")
-        greedy_s, res = timed(lambda p=problem: solve_greedy(p))
-        if not res.feasible:
-            raise RuntimeError(f"{label}: the greedy planner found no plan")
-        base = [list(r) for r in res.schedule.routes]
-        n_pool = 32 if problem.n_actions > 500 else 128
-        valid, kept = valid_pool(problem, ev, n_pool, rng)
-        capacities = bool(getattr(problem, "has_resources", False))
-        perturbed_pool = [perturbed(problem, base, rng, int(rng.integers(1, 4)))
-                          for _ in range(n_pool)]
-        workloads: list[tuple[str, list[list[list[int]]]]] = [
-            ("evaluate: random valid genotypes", valid),
-            ("evaluate: greedy plan, 1-3 random moves", perturbed_pool),
-        ]
-        if label == "setup 4":
-            workloads.insert(0, ("evaluate: the greedy plan itself", [base]))
-        n_plants = sum(1 for c in mission["tree"]["children"])
-        for name, pool in workloads:
-            statuses = [ev.evaluate(g)[0] for g in pool]  # warm-up, and the OK share
-            ok_share = sum(1 for s in statuses if s == OK) / len(pool)
-            size = float(np.mean([sum(len(r) for r in g) for g in pool]))
-            k = len(pool)
-            calls, dt, cpu = rate(lambda i, ev=ev, pool=pool, k=k: ev.evaluate(pool[i % k]),
-                                  seconds)
-            rows.append([label, n_plants, len(problem.robot_ids), capacities, name, size,
-                         calls / dt, calls / dt * ok_share, ok_share, 1e6 * dt / calls,
-                         cpu / dt, None])
-            data["cases"].append({
-                "problem": label, "plants": n_plants, "actions": problem.n_actions,
-                "robots": problem.n_robots, "capacities": capacities, "workload": name,
-                "genotypes": k, "valid_draw_share": kept if pool is valid else None,
-                "mean_actions": size, "calls": calls, "seconds": dt,
-                "cpu_seconds": cpu, "cpu_share": cpu / dt, "per_s": calls / dt,
-                "per_cpu_s": calls / cpu, "ok_share": ok_share, "ok_per_s": calls / dt * ok_share,
-                "ok_per_cpu_s": calls / cpu * ok_share,
-            })
-        # best_insertion: put a removed action of the greedy plan back
-        ins_pool: list[tuple[list[list[int]], int]] = []
-        for _ in range(n_pool):
-            routes = [list(r) for r in base]
-            nonempty = [i for i, r in enumerate(routes) if r]
-            r = nonempty[int(rng.integers(len(nonempty)))]
-            a = routes[r].pop(int(rng.integers(len(routes[r]))))
-            ins_pool.append((routes, a))
-        found = [ev.best_insertion(rt, a)[0] >= 0 for rt, a in ins_pool]
-        k = len(ins_pool)
-        e0 = ev.evaluations
-        calls, dt, cpu = rate(
-            lambda i, ev=ev, pool=ins_pool, k=k: ev.best_insertion(*pool[i % k]), seconds,
-            batch=8)
-        cand = (ev.evaluations - e0) / calls
-        ok_share = sum(found) / k
-        size = float(np.mean([sum(len(r) for r in rt) for rt, _ in ins_pool]))
-        rows.append([label, n_plants, len(problem.robot_ids), capacities,
-                     "best_insertion (one action back)", size, calls / dt,
-                     calls / dt * ok_share, ok_share, 1e6 * dt / calls, cpu / dt, cand])
-        data["cases"].append({
-            "problem": label, "plants": n_plants, "actions": problem.n_actions,
-            "robots": problem.n_robots, "capacities": capacities,
-            "workload": "best_insertion", "genotypes": k,
-            "mean_actions": size, "calls": calls, "seconds": dt, "cpu_seconds": cpu,
-            "cpu_share": cpu / dt, "per_s": calls / dt, "per_cpu_s": calls / cpu,
-            "ok_share": ok_share, "ok_per_s": calls / dt * ok_share,
-            "ok_per_cpu_s": calls / cpu * ok_share,
-            "candidates_per_call": cand, "greedy_s": greedy_s,
-        })
+        _time_case(label, mission, seconds, rng, rows, data["cases"], in_process_first)
     data["in_process_first_call"] = in_process_first
 
     main = next(c for c in data["cases"] if c["problem"] == "setup 4"
                 and c["workload"] == "evaluate: random valid genotypes")
-    cold, cached = compile_t["cold"], compile_t["cached"]
-    text = (
+    return Section(
+        title="Schedule builder throughput",
+        text=_schedule_text(main_s, other_s),
+        columns=["problem", "plants", "robots", "capacities", "workload", "actions/genotype", "calls/s",
+                 "OK calls/s", "OK share", "µs/call", "CPU share", "candidates/call"],
+        rows=rows,
+        formats={"calls/s": ",.0f", "OK calls/s": ",.0f", "OK share": ".0%", "CPU share": ".0%",
+                 "µs/call": ".1f", "actions/genotype": ".0f", "candidates/call": ".0f"},
+        targets=[Target(
+            ">= 20,000 full evaluations/s on one core (per CPU-second of the process), "
+            "setup 4, random valid genotypes",
+            f"{main['ok_per_cpu_s']:,.0f} per CPU-second ({main['ok_per_s']:,.0f}/s by the "
+            f"wall clock, CPU share {main['cpu_share']:.0%})", main["ok_per_cpu_s"] >= 20000)],
+        data=data,
+        notes=_schedule_notes(ctx, compile_t, in_process_first, data["cases"]),
+    )
+
+
+def _rates(calls: int, dt: float, cpu: float, ok_share: float) -> dict[str, float]:
+    """A timed workload's rates: per second of wall and of CPU time, all calls and OK ones."""
+    return {"calls": calls, "seconds": dt, "cpu_seconds": cpu, "cpu_share": cpu / dt,
+            "per_s": calls / dt, "per_cpu_s": calls / cpu, "ok_share": ok_share,
+            "ok_per_s": calls / dt * ok_share, "ok_per_cpu_s": calls / cpu * ok_share}
+
+
+def _time_case(label: str, mission: dict[str, Any], seconds: float, rng: np.random.Generator,
+               rows: list[list[Any]], cases: list[dict[str, Any]],
+               in_process_first: dict[str, float]) -> None:
+    """Time one problem's workloads: ``evaluate`` on its genotype pools, then
+    ``best_insertion``; a row and a record each. The first problem also times the first call
+    of each kernel in this process (``in_process_first``)."""
+    from agents.search.greedy import solve_greedy
+    from mission.problem import compile_mission
+    from mission.schedule import OK, Evaluator
+
+    problem = compile_mission(mission)
+    ev = Evaluator(problem)
+    if not in_process_first:
+        a0 = next(a for a in range(problem.n_actions)
+                  if problem.pred_ptr[a] == problem.pred_ptr[a + 1] and problem.capable[a].any())
+        empty: list[list[int]] = [[] for _ in problem.robot_ids]
+        in_process_first["evaluate_s"], _ = timed(lambda ev=ev, e=empty: ev.evaluate(e))
+        in_process_first["best_insertion_s"], _ = timed(
+            lambda ev=ev, e=empty, a=a0: ev.best_insertion(e, a))
+    log(f"  {label}: greedy plan")
+    greedy_s, res = timed(lambda p=problem: solve_greedy(p))
+    if not res.feasible:
+        raise RuntimeError(f"{label}: the greedy planner found no plan")
+    base = [list(r) for r in res.schedule.routes]
+    n_pool = 32 if problem.n_actions > 500 else 128
+    valid, kept = valid_pool(problem, ev, n_pool, rng)
+    capacities = bool(getattr(problem, "has_resources", False))
+    perturbed_pool = [perturbed(problem, base, rng, int(rng.integers(1, 4)))
+                      for _ in range(n_pool)]
+    workloads: list[tuple[str, list[list[list[int]]]]] = [
+        ("evaluate: random valid genotypes", valid),
+        ("evaluate: greedy plan, 1-3 random moves", perturbed_pool),
+    ]
+    if label == "setup 4":
+        workloads.insert(0, ("evaluate: the greedy plan itself", [base]))
+    n_plants = sum(1 for c in mission["tree"]["children"])
+    head = {"problem": label, "plants": n_plants, "actions": problem.n_actions,
+            "robots": problem.n_robots, "capacities": capacities}
+    row_head = [label, n_plants, len(problem.robot_ids), capacities]
+    for name, pool in workloads:
+        statuses = [ev.evaluate(g)[0] for g in pool]  # warm-up, and the OK share
+        ok_share = sum(1 for s in statuses if s == OK) / len(pool)
+        size = float(np.mean([sum(len(r) for r in g) for g in pool]))
+        k = len(pool)
+        calls, dt, cpu = rate(lambda i, ev=ev, pool=pool, k=k: ev.evaluate(pool[i % k]),
+                              seconds)
+        rows.append([*row_head, name, size, calls / dt, calls / dt * ok_share, ok_share, 1e6 * dt / calls,
+                     cpu / dt, None])
+        cases.append({**head, "workload": name, "genotypes": k,
+                      "valid_draw_share": kept if pool is valid else None,
+                      "mean_actions": size, **_rates(calls, dt, cpu, ok_share)})
+    _time_insertion(ev, base, n_pool, seconds, rng, rows, cases, head, row_head, greedy_s)
+
+
+def _time_insertion(ev: Any, base: list[list[int]], n_pool: int, seconds: float,
+                    rng: np.random.Generator, rows: list[list[Any]],
+                    cases: list[dict[str, Any]], head: dict[str, Any], row_head: list[Any],
+                    greedy_s: float) -> None:
+    """best_insertion: put a removed action of the greedy plan back."""
+    ins_pool: list[tuple[list[list[int]], int]] = []
+    for _ in range(n_pool):
+        routes = [list(r) for r in base]
+        nonempty = [i for i, r in enumerate(routes) if r]
+        r = nonempty[int(rng.integers(len(nonempty)))]
+        a = routes[r].pop(int(rng.integers(len(routes[r]))))
+        ins_pool.append((routes, a))
+    found = [ev.best_insertion(rt, a)[0] >= 0 for rt, a in ins_pool]
+    k = len(ins_pool)
+    e0 = ev.evaluations
+    calls, dt, cpu = rate(
+        lambda i, ev=ev, pool=ins_pool, k=k: ev.best_insertion(*pool[i % k]), seconds,
+        batch=8)
+    cand = (ev.evaluations - e0) / calls
+    ok_share = sum(found) / k
+    size = float(np.mean([sum(len(r) for r in rt) for rt, _ in ins_pool]))
+    rows.append([*row_head, "best_insertion (one action back)", size, calls / dt,
+                 calls / dt * ok_share, ok_share, 1e6 * dt / calls, cpu / dt, cand])
+    cases.append({**head, "workload": "best_insertion", "genotypes": k, "mean_actions": size,
+                  **_rates(calls, dt, cpu, ok_share), "candidates_per_call": cand,
+                  "greedy_s": greedy_s})
+
+
+def _schedule_text(main_s: float, other_s: float) -> str:
+    return (
         "Full evaluations per second of `Evaluator.evaluate(routes)` (flattening the routes "
         "plus the numba schedule kernel, one thread), on genotypes of realistic plans: "
         "*random valid* = a random branch per plant, a random capable robot per action and "
@@ -335,7 +212,14 @@ def bench_schedule_builder(ctx: Context) -> Section:
         "over that wall time (below 100%: other work shared the core). The target is checked "
         "on the rate per CPU-second, which is the wall-clock rate on an unshared core."
     )
-    notes = [
+
+
+def _schedule_notes(ctx: Context, compile_t: dict[str, Any], in_process_first: dict[str, float],
+                    cases: list[dict[str, Any]]) -> list[str]:
+    """The kernels' first-call times (compile, cache, this process), the generated mission
+    and the share of random draws kept."""
+    cold, cached = compile_t["cold"], compile_t["cached"]
+    return [
         f"One-off numba compile, fresh process with an empty cache: evaluate "
         f"{cold['evaluate_first_s']:.2f} s, best_insertion {cold['best_insertion_first_s']:.2f} s "
         f"more. With the cache filled (every later start): {cached['evaluate_first_s']:.3f} s "
@@ -343,25 +227,9 @@ def bench_schedule_builder(ctx: Context) -> Section:
         f"{in_process_first['evaluate_s']:.3f} s and {in_process_first['best_insertion_s']:.3f} s.",
         f"Generated 200 plants: `generate_greenhouse(200, 50, {GEN_ROBOTS}, seed={ctx.seed})`.",
         "Share of random draws that evaluated OK (and were kept): " + ", ".join(
-            f"{c['problem']} {c['valid_draw_share']:.0%}" for c in data["cases"]
+            f"{c['problem']} {c['valid_draw_share']:.0%}" for c in cases
             if c.get("valid_draw_share") is not None) + ".",
     ]
-    return Section(
-        title="Schedule builder throughput",
-        text=text,
-        columns=["problem", "plants", "robots", "capacities", "workload", "actions/genotype", "calls/s",
-                 "OK calls/s", "OK share", "µs/call", "CPU share", "candidates/call"],
-        rows=rows,
-        formats={"calls/s": ",.0f", "OK calls/s": ",.0f", "OK share": ".0%", "CPU share": ".0%",
-                 "µs/call": ".1f", "actions/genotype": ".0f", "candidates/call": ".0f"},
-        targets=[Target(
-            ">= 20,000 full evaluations/s on one core (per CPU-second of the process), "
-            "setup 4, random valid genotypes",
-            f"{main['ok_per_cpu_s']:,.0f} per CPU-second ({main['ok_per_s']:,.0f}/s by the "
-            f"wall clock, CPU share {main['cpu_share']:.0%})", main["ok_per_cpu_s"] >= 20000)],
-        data=data,
-        notes=notes,
-    )
 
 
 # --------------------------------------------------------------------------- stage 1
@@ -431,18 +299,6 @@ def bench_decomposition(ctx: Context) -> Section:
 # --------------------------------------------------------------------------- greedy
 
 
-def _load_validator() -> Any | None:
-    path = ROOT / "tests" / "validator.py"
-    if not path.exists():
-        return None
-    spec = importlib.util.spec_from_file_location("mrplan_bench_validator", path)
-    if spec is None or spec.loader is None:
-        return None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @benchmark("greedy")
 def bench_greedy(ctx: Context) -> Section:
     """The greedy insertion planner on the greenhouse setups 1-5."""
@@ -450,7 +306,7 @@ def bench_greedy(ctx: Context) -> Section:
     from mission.problem import compile_mission
     from scenarios.greenhouse import back_of_envelope, build_greenhouse, load_greenhouse_data
 
-    validator = _load_validator()
+    check = validator()
     setups = {int(s["id"]): s for s in load_greenhouse_data()["setups"]}
     solve_greedy(compile_mission(build_greenhouse(4)))  # warm-up: numba cache load
     rows: list[list[Any]] = []
@@ -461,7 +317,7 @@ def bench_greedy(ctx: Context) -> Section:
         med, all_s, res = median_time(lambda p=problem: solve_greedy(p))
         m_w, c_w = mission["criteria"]["makespan"], mission["criteria"]["cost"]
         if not res.feasible:
-            rows.append([s, setups[s].get("class"), robots_text(mission), f"{m_w:g}/{c_w:g}",
+            rows.append([s, setups[s].get("class"), robots_text(mission["robots"]), f"{m_w:g}/{c_w:g}",
                          None, None, None, None, None, None, med, False])
             data.append({"setup": s, "feasible": False, "wall_s": med})
             continue
@@ -471,11 +327,11 @@ def bench_greedy(ctx: Context) -> Section:
             for kid in kids:
                 kind = kid.split("(", 1)[0]
                 per_branch[kind] = per_branch.get(kind, 0) + 1
-        violations = validator.check_plan(mission, plan) if validator else None
+        violations = check.check_plan(mission, plan) if check else None
         bounds = back_of_envelope(mission)
         pure = [k for k in ("stationary", "mobile") if per_branch.get(k, 0) == bounds["plants"]]
         lb = bounds[pure[0]]["makespan_lb_s"] if pure else None
-        rows.append([s, setups[s].get("class"), robots_text(mission), f"{m_w:g}/{c_w:g}",
+        rows.append([s, setups[s].get("class"), robots_text(mission["robots"]), f"{m_w:g}/{c_w:g}",
                      res.makespan, lb, res.cost, per_branch.get("stationary", 0),
                      per_branch.get("mobile", 0), res.stats.get("evaluations"), med,
                      None if violations is None else not violations])
@@ -506,9 +362,9 @@ def bench_greedy(ctx: Context) -> Section:
                  "wall (s)": ".3f"},
         targets=[Target(
             "every setup gets a plan that the independent validator accepts",
-            "validator unavailable" if validator is None else
+            "validator unavailable" if check is None else
             ("5/5 valid" if all_valid else f"{5 - n_bad}/5 valid"),
-            None if validator is None else all_valid)],
+            None if check is None else all_valid)],
         data={"setups": data},
     )
 
@@ -517,7 +373,8 @@ def bench_greedy(ctx: Context) -> Section:
 
 from . import (  # noqa: E402  the modules register their sections on import
     bench_cbm,  # noqa: F401  cbm_quality, cbm_vs_greedy, holders_cost
-    bench_exact,  # noqa: F401  greenhouse_vs_cpsat, jobshop, cmdvrp
+    bench_exact,  # noqa: F401  greenhouse_vs_cpsat
+    bench_exact_shops,  # noqa: F401  jobshop, cmdvrp
     bench_faults,  # noqa: F401  faults
     bench_scale,  # noqa: F401  scaling, distributed_scaling
 )
