@@ -10,6 +10,7 @@ in ``to_argv``.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -62,10 +63,13 @@ class MissionSource:
     setup: int | None = None
     criteria: dict[str, float] | None = None
     robots: tuple[str, ...] | None = None
+    #: warnings about the mission are errors (``--strict``)
+    strict: bool = False
 
     def load(self) -> Problem:
         """The compiled mission (MissionError: every problem, with its place), restricted to
-        ``robots`` if given (keeping the criteria override)."""
+        ``robots`` if given (keeping the criteria override). Its warnings go to standard
+        error, or are the errors with ``strict``."""
         from mission.errors import Issue, MissionError
         from mission.problem import compile_mission
         from scenarios import resolve
@@ -80,6 +84,11 @@ class MissionSource:
                 raise MissionError([Issue("--robots", f"{', '.join(unknown)}: not robots of the "
                                           f"mission ({', '.join(problem.robot_ids)})")])
             problem = roster_problem(problem, list(self.robots), self.criteria)
+        if problem.warnings and self.strict:
+            raise MissionError([Issue(w.where, f"{w.message} (an error with --strict)")
+                                for w in problem.warnings], source)
+        for w in problem.warnings:
+            print(f"warning: {w}", file=sys.stderr)
         return problem
 
     def to_argv(self) -> list[str]:
@@ -90,6 +99,8 @@ class MissionSource:
             out += ["--criteria", format_criteria(self.criteria)]
         if self.robots:
             out += ["--robots", ",".join(self.robots)]
+        if self.strict:
+            out += ["--strict"]
         return out
 
 

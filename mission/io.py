@@ -1,16 +1,24 @@
-"""Reading mission files (JSON or YAML) into models, with every problem named."""
+"""Reading mission files (JSON or YAML) into models, with every problem named.
+
+Unknown keys are errors with a "did you mean" suggestion; when the schema fails, the parts
+that did parse are still returned (:func:`parse_partial`) so that the whole-mission checks
+report their problems in the same pass.
+"""
 
 from __future__ import annotations
 
+import difflib
 import json
+import types
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Union, get_args, get_origin
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .errors import Issue, MissionError
-from .model import MissionFile
+from .model import Criteria, MissionFile
 
 
 def _format_loc(loc: tuple[Any, ...], data: Any) -> str:
@@ -35,18 +43,168 @@ def _format_loc(loc: tuple[Any, ...], data: Any) -> str:
     return "".join(parts)
 
 
+def _model_class(tp: Any) -> Any:
+    """``tp`` without Annotated / Optional wrappers (the first model or container of a union)."""
+    while True:
+        origin = get_origin(tp)
+        if origin is Annotated:
+            tp = get_args(tp)[0]
+        elif origin is Union or origin is types.UnionType:
+            args = [a for a in get_args(tp) if a is not type(None)]
+            pick = [a for a in args if _is_model(_model_class(a))
+                    or get_origin(_model_class(a)) in (list, dict)]
+            if not pick:
+                return tp
+            tp = pick[0]
+        else:
+            return tp
+
+
+def _is_model(tp: Any) -> bool:
+    return isinstance(tp, type) and issubclass(tp, BaseModel)
+
+
+def fields_at(loc: tuple[Any, ...], root: type[BaseModel] = MissionFile) -> list[str]:
+    """The field names of the model found at ``loc`` in a mission (empty if none is)."""
+    tp: Any = root
+    for item in loc:
+        tp = _model_class(tp)
+        if _is_model(tp):
+            info = tp.model_fields.get(item) if isinstance(item, str) else None
+            if info is None:
+                return []
+            tp = info.annotation
+        elif get_origin(tp) is list:
+            tp = get_args(tp)[0]
+        elif get_origin(tp) is dict:
+            tp = get_args(tp)[1]
+        else:
+            return []
+    tp = _model_class(tp)
+    return list(tp.model_fields) if _is_model(tp) else []
+
+
+def did_you_mean(key: str, known: list[str]) -> str | None:
+    close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def _unknown_key(loc: tuple[Any, ...]) -> tuple[str, str | None]:
+    """The message for an unknown key at ``loc``, and the field it was probably meant as."""
+    key = str(loc[-1])
+    known = fields_at(loc[:-1])
+    best = did_you_mean(key, known)
+    if best is not None:
+        return f"unknown field {key!r}; did you mean {best!r}?", best
+    return f"unknown field {key!r} (known: {', '.join(known) or 'none'})", None
+
+
 def issues_from_validation(err: ValidationError, data: Any, source: str) -> list[Issue]:
+    """Every schema problem once, named by file and field path; an unknown key names the field
+    it probably misspells, and that field's own "Field required" is then left out."""
+    errors = err.errors()
+    meant: set[tuple[Any, ...]] = set()
+    unknown: dict[int, str] = {}
+    for i, e in enumerate(errors):
+        loc = tuple(e.get("loc", ()))
+        if e.get("type") == "extra_forbidden" and loc:
+            unknown[i], best = _unknown_key(loc)
+            if best is not None:
+                meant.add(loc[:-1] + (best,))
     seen: set[tuple[str, str]] = set()
     out: list[Issue] = []
-    for e in err.errors():
-        where = _format_loc(tuple(e.get("loc", ())), data)
-        msg = str(e.get("msg", "invalid"))
+    for i, e in enumerate(errors):
+        loc = tuple(e.get("loc", ()))
+        if e.get("type") == "missing" and loc in meant:
+            continue
+        where = _format_loc(loc, data)
+        msg = unknown.get(i) or str(e.get("msg", "invalid"))
         key = (where, msg)
         if key in seen:
             continue
         seen.add(key)
         out.append(Issue(f"{source}: {where}" if source else where, msg))
     return out
+
+
+@dataclass
+class Broken:
+    """Ids of the parts that failed the schema: references to them are not reported again."""
+
+    robots: set[str] = field(default_factory=set)
+    actions: set[str] = field(default_factory=set)
+    locations: set[str] = field(default_factory=set)
+    #: the tree did not parse: its names are unknown, so task references are not checked
+    tree: bool = False
+    #: where the robots, actions and precedence pairs that did parse sit in the file's lists
+    positions: dict[str, list[int]] = field(default_factory=dict)
+
+
+def _ident(item: Any) -> str | None:
+    ident = item.get("id") if isinstance(item, dict) else None
+    return ident if isinstance(ident, str) else None
+
+
+def _valid(tp: Any, value: Any) -> tuple[bool, Any]:
+    try:
+        return True, TypeAdapter(tp).validate_python(value)
+    except ValidationError:
+        return False, None
+
+
+def _partial(data: dict[str, Any]) -> tuple[MissionFile, Broken]:
+    """The parts of a mission that pass the schema on their own, and the ids of the others."""
+    broken = Broken()
+    parts: dict[str, Any] = {"name": data.get("name") if isinstance(data.get("name"), str)
+                             else "?", "criteria": Criteria()}
+    fields = MissionFile.model_fields
+    for key, sink in (("robots", broken.robots), ("actions", broken.actions)):
+        items: list[Any] = data[key] if isinstance(data.get(key), list) else []
+        elem = get_args(fields[key].annotation)[0]
+        parts[key] = []
+        broken.positions[key] = []
+        for pos, item in enumerate(items):
+            ok, value = _valid(elem, item)
+            if ok:
+                parts[key].append(value)
+                broken.positions[key].append(pos)
+            elif _ident(item) is not None:
+                sink.add(str(_ident(item)))
+    places: dict[Any, Any] = data["locations"] if isinstance(data.get("locations"), dict) else {}
+    parts["locations"] = {}
+    for name, raw in places.items():
+        ok, value = _valid(get_args(fields["locations"].annotation)[1], raw)
+        if ok:
+            parts["locations"][name] = value
+        else:
+            broken.locations.add(str(name))
+    pairs: list[Any] = data["precedence"] if isinstance(data.get("precedence"), list) else []
+    checked = [(pos, *_valid(tuple[str, str], pair)) for pos, pair in enumerate(pairs)]
+    parts["precedence"] = [v for _, ok, v in checked if ok]
+    broken.positions["precedence"] = [pos for pos, ok, _ in checked if ok]
+    for key in ("tree", "criteria", "travel"):
+        if key in data:
+            ok, value = _valid(fields[key].annotation, data[key])
+            if ok:
+                parts[key] = value
+    broken.tree = "tree" not in parts
+    parts.setdefault("tree", None)
+    return MissionFile.model_construct(**parts), broken
+
+
+def parse_partial(data: Any, source: str = "") -> tuple[MissionFile, list[Issue], Broken]:
+    """The mission, its schema problems (none if it is valid) and what failed to parse.
+
+    A mission with schema problems comes back as the parts that did parse (a model built
+    without validation: check it, never plan it)."""
+    if not isinstance(data, dict):
+        raise MissionError([Issue(source, "a mission file holds a mapping at its top level")])
+    try:
+        return MissionFile.model_validate(data), [], Broken()
+    except ValidationError as err:
+        issues = issues_from_validation(err, data, source)
+    mf, broken = _partial(data)
+    return mf, issues, broken
 
 
 def parse_mission(data: Any, source: str = "") -> MissionFile:

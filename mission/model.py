@@ -1,8 +1,9 @@
 """The mission file (contract: JSON or YAML) as pydantic models.
 
-Field-level checks (types, finiteness, signs) live here so that pydantic reports every
-field error at once; checks that need the whole mission (ids, cycles, capability) live
-in :mod:`mission.validate`.
+Field-level checks (types, finiteness, signs, unknown keys) live here so that pydantic
+reports every field error at once; checks that need the whole mission (ids, references,
+cycles, capability) live in :mod:`mission.compiler`, run by
+:func:`mission.problem.compile_mission`. ``docs/mission-format.md`` describes every field.
 """
 
 from __future__ import annotations
@@ -18,9 +19,14 @@ Point = tuple[Coord, Coord]
 LocRef = Union[str, Point]
 
 
+#: Free data for the user's own tools: kept in the model, never read by the planner.
+Meta = dict[str, Any]
+
+
 class _Model(BaseModel):
-    # Extra fields are welcome (contract); they are kept so that export round-trips them.
-    model_config = ConfigDict(extra="allow", allow_inf_nan=False, populate_by_name=True)
+    # An unknown key is an error (a misspelt `precedence` would silently change the plan);
+    # free data goes under `meta`.
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
 
 
 class Estimate(_Model):
@@ -61,6 +67,7 @@ class Robot(_Model):
     payload: FiniteNonNeg | None = None
     #: the robot is busy until then (s): a replan starts it where its last action left it
     available_s: FiniteNonNeg = 0.0
+    meta: Meta | None = None
 
 
 class Action(_Model):
@@ -78,6 +85,7 @@ class Action(_Model):
     load: Annotated[float, Field(allow_inf_nan=False)] = 0.0
     #: the action cannot start before this time (s): a release date, e.g. after a replan
     earliest_s: FiniteNonNeg = 0.0
+    meta: Meta | None = None
 
     @property
     def dest(self) -> LocRef:
@@ -162,6 +170,11 @@ class MissionFile(_Model):
     precedence: list[tuple[str, str]] = Field(default_factory=list)
     travel: Travel | None = None
     setup: int | None = None
+    #: free text: where the mission comes from, what it models
+    notes: str | None = None
+    #: the best known objective values (``makespan_s``, ``cost_kj``), for comparison only
+    best_known: dict[str, float | bool] | None = None
+    meta: Meta | None = None
 
     @field_validator("robots")
     @classmethod

@@ -29,6 +29,9 @@ def mission_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--criteria", default=None, help="override weights: makespan=W,cost=W")
     p.add_argument("--out", default=None, help="write JSON here instead of standard output")
     p.add_argument("--mission-id", default=None, help="mission id (default: name[-setup])")
+    p.add_argument("--strict", action="store_true",
+                   help="treat warnings about the mission (a branch that can never be chosen) "
+                   "as errors: exit 2")
 
 
 def search_args(p: argparse.ArgumentParser, *, default_time: float | None,
@@ -95,7 +98,8 @@ def mission_source(args: argparse.Namespace, *, robots: str | None = None) -> Mi
     """The mission of ``mission_args``; ``robots``: the ``--robots`` text, if the command
     has it."""
     wanted = tuple(r.strip() for r in robots.split(",") if r.strip()) if robots else None
-    return MissionSource(args.mission, args.setup, parse_criteria(args.criteria), wanted)
+    return MissionSource(args.mission, args.setup, parse_criteria(args.criteria), wanted,
+                         strict=args.strict)
 
 
 def transport_config(args: argparse.Namespace, *, mode: str = "peer") -> TransportConfig:

@@ -14,9 +14,9 @@
   before succ starts, possibly on different vehicles).
 
 mrplan has no load capacity (nor route-duration limit) yet: these missions run
-**uncapacitated**; the demands and capacities are kept as extra fields (``demand`` on the
-actions, ``capacity`` and ``max_route_duration`` on the robots) and the mission's
-``notes`` says so. The criteria are total travel only (``cost: 1, makespan: 0``), the
+**uncapacitated** unless asked (``:cap``); the demands and capacities are kept as free data
+(``meta.demand`` on the actions, ``meta.capacity`` and ``meta.max_route_duration`` on the
+robots) and the mission's ``notes`` says so. The criteria are total travel only (``cost: 1, makespan: 0``), the
 usual MDVRP objective.
 """
 
@@ -45,8 +45,8 @@ CAPACITATED_NOTE = (
 
 UNCAPACITATED_NOTE = (
     "mrplan has no load capacity or route-duration limit yet: this C-MDVRP instance runs "
-    "uncapacitated (demands and capacities are kept as the extra fields `demand` and "
-    "`capacity` but not enforced), so its totals are not comparable to the capacitated "
+    "uncapacitated (demands and capacities are kept as free data, `meta.demand` and "
+    "`meta.capacity`, but not enforced), so its totals are not comparable to the capacitated "
     "best known values. Speed 1 and power 1000 W make cost_kj equal the distance travelled."
 )
 
@@ -190,12 +190,13 @@ def mdvrp_mission(
         for v in range(inst.vehicles_per_depot):
             rid = f"d{k + 1}-v{v + 1}"
             ids.append(rid)
+            meta: dict[str, Any] = {"capacity": _num(cap)}
+            if d_max > 0:
+                meta["max_route_duration"] = _num(d_max)
             r: dict[str, Any] = {"id": rid, "type": "vehicle", "start": loc,
-                                 "speed_mps": 1, "power_w": 1000, "capacity": _num(cap)}
+                                 "speed_mps": 1, "power_w": 1000, "meta": meta}
             if capacitated:
                 r["payload"] = _num(cap)
-            if d_max > 0:
-                r["max_route_duration"] = _num(d_max)
             if closed:
                 r["end"] = loc
             robots.append(r)
@@ -210,7 +211,8 @@ def mdvrp_mission(
             by = {"vehicle": est}
         else:
             by = {rid: dict(est) for k in c.depots for rid in by_depot[k]}
-        act = {"id": loc, "at": loc, "by": by, "demand": _num(c.demand)}
+        act: dict[str, Any] = {"id": loc, "at": loc, "by": by,
+                               "meta": {"demand": _num(c.demand)}}
         if capacitated:
             act["load"] = _num(c.demand)
         actions.append(act)

@@ -241,10 +241,10 @@ def generate_greenhouse(
         workspace_xy=ws,
         start_xy=starts,
     )
-    mission["generator"] = {
+    mission["meta"] = {"generator": {
         "plants": plants, "groups": groups, "seed": seed,
         "tables": n_tables, "grid": [cols, rows],
-    }
+    }}
     log.debug("generated %s: %d tables on a %dx%d grid", mission["name"], n_tables, cols, rows)
     return mission
 

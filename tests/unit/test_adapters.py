@@ -214,7 +214,7 @@ def test_tiny_cmdvrp_mission() -> None:
     acts = {a["id"]: a for a in m["actions"]}
     assert acts["c1"]["by"] == {"vehicle": {"duration_s": 1, "cost_kj": 0}}
     assert set(acts["c3"]["by"]) == {"d2-v1", "d2-v2"}
-    assert acts["c2"]["demand"] == 5
+    assert acts["c2"]["meta"]["demand"] == 5
     assert m["precedence"] == [["c1", "c2"], ["c4", "c3"]]
     assert "uncapacitated" in m["notes"]
     assert m["criteria"] == {"makespan": 0, "cost": 1}
@@ -257,7 +257,7 @@ def test_p01_shape_and_precedence() -> None:
     assert len(m["actions"]) == 50
     assert len([k for k in m["locations"] if k.startswith("depot-")]) == 4
     assert len(m["robots"]) == 16
-    assert all(r["end"] == r["start"] and r["capacity"] == 80 for r in m["robots"])
+    assert all(r["end"] == r["start"] and r["meta"]["capacity"] == 80 for r in m["robots"])
     assert m["precedence"] == [["c12", "c33"], ["c21", "c13"], ["c15", "c17"]]
     assert m["best_known"]["cost_kj"] == 576.87
     problem = compile_mission(m, "p01+prec")

@@ -313,7 +313,7 @@ def test_generator_shape() -> None:
 
 def test_generator_like_the_real_one_at_20_plants() -> None:
     m = generate_greenhouse(20, 5, ALL_TYPES, seed=1)
-    assert m["generator"]["tables"] == 8 and m["generator"]["grid"] == [4, 2]
+    assert m["meta"]["generator"]["tables"] == 8 and m["meta"]["generator"]["grid"] == [4, 2]
     assert m["locations"]["ws"] == [-2.0, 2.75]
     data = load_greenhouse_data()
     for t in ROBOT_TYPES:
@@ -326,7 +326,7 @@ def test_generator_is_deterministic_per_seed() -> None:
     b = generate_greenhouse(50, 13, ALL_TYPES, seed=42)
     c = generate_greenhouse(50, 13, ALL_TYPES, seed=43)
     assert a == b
-    strip = ("name", "generator")
+    strip = ("name", "meta")
     a2 = {k: v for k, v in a.items() if k not in strip}
     c2 = {k: v for k, v in c.items() if k not in strip}
     assert a2 != c2

@@ -178,14 +178,24 @@ def test_action_nobody_present_can_do_in_an_and_tree() -> None:
 
 def test_speed_zero_robot_that_would_have_to_move_to_an_action() -> None:
     m = mission()
-    m["actions"][1]["at"] = "depot"  # only arm-1 (speed 0, at ws) can do b1
-    one_issue(m, "b1", "'arm-1'", "speed 0")
+    m["actions"][1]["at"] = "depot"  # only arm-1 (speed 0, at ws) is listed for b1
+    # arm-1 cannot reach the depot: it is not able to do b1, and nobody else is (issue 11)
+    texts = issues_of(m)
+    text = find(texts, "b1", "no robot present can do it")
+    assert "arm-1 has speed 0 at ws and cannot reach depot" in text
+    find(texts, "cannot complete")
 
 
 def test_speed_zero_robot_moved_by_an_action() -> None:
     m = mission()
-    m["actions"][2]["to"] = "depot"  # arm-1 can do a2, and a2 leaves it at the depot
-    one_issue(m, "a2", "'arm-1'", "speed 0")
+    m["actions"][2]["to"] = "depot"  # arm-1 is listed for a2, and a2 would move it
+    # arm-1 is simply not able to do a2; the UGV is (issue 11: no longer an error)
+    p = compile_mission(m, SRC)
+    a2 = p.action_index["a2"]
+    assert not p.capable[a2, p.robot_index["arm-1"]]
+    assert math.isnan(p.duration[a2, p.robot_index["arm-1"]])
+    assert p.capable[a2, p.robot_index["ugv-1"]]
+    assert p.warnings == []
 
 
 def test_speed_zero_robot_with_an_end_elsewhere() -> None:
