@@ -8,7 +8,9 @@ from typing import Any
 from mission.errors import Issue, MissionError
 from mission.io import read_mission_data
 
-SCENARIOS = ("greenhouse", "jobshop:NAME", "fjsp:NAME", "cmdvrp:NAME[+prec][:closed]")
+#: every scenario form; NAME is a shipped instance, FILE any file in that format
+SCENARIOS = ("greenhouse", "jobshop:NAME|FILE[#INSTANCE]", "fjsp:NAME|FILE",
+             "cmdvrp:NAME|FILE[+prec][:closed|:open][:cap]")
 
 
 def resolve(mission: str, setup: int | None = None) -> tuple[dict[str, Any], str]:

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .parsing import count, instance_path, numbers, plain
+
 DATA = Path(__file__).resolve().parent / "data" / "cmdvrp"
 PRECEDENCE_DIR = DATA / "precedence"
 
@@ -72,28 +74,15 @@ class MDVRPInstance:
     limits: list[tuple[float, float]]
 
 
-def _nums(line: str, where: str) -> list[float]:
-    try:
-        return [float(t) for t in line.split()]
-    except ValueError:
-        raise ValueError(f"{where}: not all numbers: {line.strip()!r}") from None
-
-
-def _count(v: float, where: str) -> int:
-    if v != int(v) or v < 0:
-        raise ValueError(f"{where}: expected a non-negative integer, got {v:g}")
-    return int(v)
-
-
 def parse_cordeau(text: str, name: str = "cmdvrp") -> MDVRPInstance:
     """Parse a Cordeau MDVRP file (type 2)."""
     lines = [ln for ln in text.splitlines() if ln.strip()]
     if not lines:
         raise ValueError(f"{name}: empty file")
-    head = _nums(lines[0], f"{name} line 1")
+    head = numbers(lines[0], f"{name} line 1")
     if len(head) < 4:
         raise ValueError(f"{name} line 1: expected `type m n t`")
-    typ, m, n, t = (_count(v, f"{name} line 1") for v in head[:4])
+    typ, m, n, t = (count(v, f"{name} line 1") for v in head[:4])
     if typ != 2:
         raise ValueError(f"{name}: problem type {typ}, only type 2 (MDVRP) is supported")
     if t < 1 or m < 1:
@@ -104,7 +93,7 @@ def parse_cordeau(text: str, name: str = "cmdvrp") -> MDVRPInstance:
                          f"found {len(lines)}")
     limits = []
     for k in range(t):
-        v = _nums(lines[1 + k], f"{name} line {2 + k}")
+        v = numbers(lines[1 + k], f"{name} line {2 + k}")
         if len(v) < 2:
             raise ValueError(f"{name} line {2 + k}: expected `D Q`")
         limits.append((v[0], v[1]))
@@ -113,17 +102,17 @@ def parse_cordeau(text: str, name: str = "cmdvrp") -> MDVRPInstance:
     full_mask = (1 << t) - 1
     for i in range(n):
         where = f"{name} customer line {i + 1}"
-        v = _nums(lines[1 + t + i], where)
+        v = numbers(lines[1 + t + i], where)
         if len(v) < 7:
             raise ValueError(f"{where}: expected `i x y d q f a list`")
-        cid = _count(v[0], where)
+        cid = count(v[0], where)
         if cid in seen:
             raise ValueError(f"{where}: duplicate customer id {cid}")
         seen.add(cid)
-        freq, n_comb = _count(v[5], where), _count(v[6], where)
+        freq, n_comb = count(v[5], where), count(v[6], where)
         if freq not in (0, 1):
             raise ValueError(f"{where}: visit frequency {freq}; only single visits are supported")
-        combos = [_count(c, where) for c in v[7:7 + n_comb]]
+        combos = [count(c, where) for c in v[7:7 + n_comb]]
         if len(combos) < n_comb:
             raise ValueError(f"{where}: {n_comb} visit combinations announced, {len(combos)} given")
         mask = 0
@@ -139,7 +128,7 @@ def parse_cordeau(text: str, name: str = "cmdvrp") -> MDVRPInstance:
     depots: list[tuple[float, float]] = []
     for k in range(t):
         where = f"{name} depot line {k + 1}"
-        v = _nums(lines[1 + t + n + k], where)
+        v = numbers(lines[1 + t + n + k], where)
         if len(v) < 3:
             raise ValueError(f"{where}: expected `i x y ...`")
         depots.append((v[1], v[2]))
@@ -156,17 +145,13 @@ def parse_precedence(text: str, name: str = "precedence") -> list[tuple[int, int
         if not ln.strip():
             continue
         where = f"{name} line {i + 1}"
-        v = _nums(ln, where)
+        v = numbers(ln, where)
         if len(v) not in (2, 4):
             raise ValueError(f"{where}: expected `pred succ [offset_start offset_end]`")
         if len(v) == 4 and (v[2] != 0 or v[3] != 0):
             raise ValueError(f"{where}: time offsets are not supported (only 0 0)")
-        pairs.append((_count(v[0], where), _count(v[1], where)))
+        pairs.append((count(v[0], where), count(v[1], where)))
     return pairs
-
-
-def _num(v: float) -> float | int:
-    return int(v) if v == int(v) else v
 
 
 def mdvrp_mission(
@@ -184,19 +169,19 @@ def mdvrp_mission(
     by_depot: list[list[str]] = []
     for k, (x, y) in enumerate(inst.depots):
         loc = f"depot-{k + 1}"
-        locations[loc] = [_num(x), _num(y)]
+        locations[loc] = [plain(x), plain(y)]
         ids = []
         d_max, cap = inst.limits[k]
         for v in range(inst.vehicles_per_depot):
             rid = f"d{k + 1}-v{v + 1}"
             ids.append(rid)
-            meta: dict[str, Any] = {"capacity": _num(cap)}
+            meta: dict[str, Any] = {"capacity": plain(cap)}
             if d_max > 0:
-                meta["max_route_duration"] = _num(d_max)
+                meta["max_route_duration"] = plain(d_max)
             r: dict[str, Any] = {"id": rid, "type": "vehicle", "start": loc,
                                  "speed_mps": 1, "power_w": 1000, "meta": meta}
             if capacitated:
-                r["payload"] = _num(cap)
+                r["payload"] = plain(cap)
             if closed:
                 r["end"] = loc
             robots.append(r)
@@ -205,16 +190,16 @@ def mdvrp_mission(
     all_depots = list(range(len(inst.depots)))
     for c in inst.customers:
         loc = f"c{c.id}"
-        locations[loc] = [_num(c.x), _num(c.y)]
-        est = {"duration_s": _num(c.service), "cost_kj": 0}
+        locations[loc] = [plain(c.x), plain(c.y)]
+        est = {"duration_s": plain(c.service), "cost_kj": 0}
         if c.depots == all_depots:
             by = {"vehicle": est}
         else:
             by = {rid: dict(est) for k in c.depots for rid in by_depot[k]}
         act: dict[str, Any] = {"id": loc, "at": loc, "by": by,
-                               "meta": {"demand": _num(c.demand)}}
+                               "meta": {"demand": plain(c.demand)}}
         if capacitated:
-            act["load"] = _num(c.demand)
+            act["load"] = plain(c.demand)
         actions.append(act)
     known = {c.id for c in inst.customers}
     prec = []
@@ -253,30 +238,19 @@ def best_known(name: str | Path) -> float | None:
     return BEST_KNOWN.get(Path(str(name)).name.lower())
 
 
-def _path(name_or_path: str | Path, folder: Path) -> Path:
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    cand = folder / str(name_or_path).lower()
-    if cand.is_file():
-        return cand
-    shipped = ", ".join(sorted(q.name for q in folder.iterdir() if q.is_file()))
-    raise ValueError(f"{name_or_path!r}: no such file, and not a shipped instance ({shipped})")
-
-
 def load_cmdvrp(
     path: str | Path, precedence_path: str | Path | None = None, closed: bool = True,
     capacitated: bool = False,
 ) -> dict[str, Any]:
     """The mission of a Cordeau MDVRP file (or a shipped name, ``p01``); uncapacitated
     unless ``capacitated``."""
-    p = _path(path, DATA)
+    p = instance_path(path, DATA)
     inst = parse_cordeau(p.read_text(), p.name)
     prec = None
     if precedence_path is not None:
         q = Path(precedence_path)
         if not q.is_file():
-            q = _path(q.name if q.suffix else f"{q.name}.txt", PRECEDENCE_DIR)
+            q = instance_path(q.name if q.suffix else f"{q.name}.txt", PRECEDENCE_DIR)
         prec = parse_precedence(q.read_text(), q.name)
     return mdvrp_mission(inst, prec, closed, best_known(p.name), capacitated)
 

@@ -14,7 +14,14 @@ Formats read (see ``scenarios/data/README.md``):
   shipped here; :func:`parse_fjsp` tells them apart (see ``base``).
 * classic job shop (OR-Library): ``jobs machines``, then one line per job with ``machines``
   pairs ``machine duration`` (machines from 0), in the job's order. Lines before the
-  header that are not two integers (names, ``+++``, ``#`` comments) are skipped.
+  header that are not integers (names, ``+++``, ``#`` comments) are skipped; a file of
+  several instances (OR-Library's ``jobshop1.txt``) gives its first, or the one named
+  ``instance NAME`` with ``PATH#NAME``.
+* classic job shop (Taillard): a header whose first two integers are ``jobs machines``
+  (Taillard's own files add seeds and bounds, after a ``Nb of jobs, ...`` line), then
+  ``jobs`` rows of processing times and ``jobs`` rows of machines (numbered from 1; a
+  machine 0 means the file counts from 0), each block optionally after a label line
+  (``processing times :``, ``machines :``).
 
 Action ids are ``j<job>.o<op>``, task ids ``j<job>``, robot ids ``m<machine>``, all
 counted from 0 and machines as numbered in the file (a 1-based file is shifted to 0).
@@ -25,6 +32,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from .parsing import content_lines, count, instance_path, numbers, plain
 
 DATA = Path(__file__).resolve().parent / "data"
 FJSP_DIR = DATA / "fjsp" / "brandimarte"
@@ -59,61 +68,40 @@ class ShopInstance:
         return sum(len(j) for j in self.jobs)
 
 
-def _numbers(text: str, where: str) -> list[float]:
-    out: list[float] = []
-    for tok in text.split():
-        try:
-            v = float(tok)
-        except ValueError:
-            raise ValueError(f"{where}: {tok!r} is not a number") from None
-        out.append(v)
-    return out
-
-
-def _int(v: float, where: str) -> int:
-    if v != int(v) or v < 0:
-        raise ValueError(f"{where}: expected a non-negative integer, got {v:g}")
-    return int(v)
-
-
-def _content_lines(text: str) -> list[str]:
-    return [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-
-
 def parse_fjsp(text: str, name: str = "fjsp", base: int | None = None) -> ShopInstance:
     """Parse the flexible job-shop text format.
 
     ``base`` is the number of the first machine: 0 or 1; None guesses it (0 if a machine 0
     appears, else 1, the FJSPLIB convention).
     """
-    lines = _content_lines(text)
+    lines = content_lines(text)
     if not lines:
         raise ValueError(f"{name}: empty file")
-    head = _numbers(lines[0], f"{name} line 1")
+    head = numbers(lines[0], f"{name} line 1")
     if len(head) < 2:
         raise ValueError(f"{name} line 1: expected `jobs machines [average]`")
-    n_jobs, n_mach = _int(head[0], f"{name} line 1"), _int(head[1], f"{name} line 1")
+    n_jobs, n_mach = count(head[0], f"{name} line 1"), count(head[1], f"{name} line 1")
     if len(lines) - 1 < n_jobs:
         raise ValueError(f"{name}: {n_jobs} jobs announced, {len(lines) - 1} job lines found")
     raw: list[list[list[tuple[int, float]]]] = []
     for j in range(n_jobs):
         where = f"{name} line {j + 2} (job {j})"
-        nums = _numbers(lines[j + 1], where)
+        nums = numbers(lines[j + 1], where)
         if not nums:
             raise ValueError(f"{where}: empty")
-        n_ops = _int(nums[0], where)
+        n_ops = count(nums[0], where)
         pos = 1
         ops: list[list[tuple[int, float]]] = []
         for o in range(n_ops):
             if pos >= len(nums):
                 raise ValueError(f"{where}: operation {o} is missing")
-            k = _int(nums[pos], where)
+            k = count(nums[pos], where)
             pos += 1
             if k == 0:
                 raise ValueError(f"{where}: operation {o} has no machine")
             if pos + 2 * k > len(nums):
                 raise ValueError(f"{where}: operation {o} lists fewer than {k} machines")
-            alts = [(_int(nums[pos + 2 * i], where), nums[pos + 2 * i + 1]) for i in range(k)]
+            alts = [(count(nums[pos + 2 * i], where), nums[pos + 2 * i + 1]) for i in range(k)]
             pos += 2 * k
             for _, d in alts:
                 if d < 0:
@@ -145,30 +133,41 @@ def parse_fjsp(text: str, name: str = "fjsp", base: int | None = None) -> ShopIn
     return ShopInstance(name, n_mach, jobs)
 
 
-def parse_jobshop(text: str, name: str = "jobshop") -> ShopInstance:
-    """Parse a classic job shop in OR-Library format (machines numbered from 0)."""
+def parse_jobshop(text: str, name: str = "jobshop", instance: str | None = None) -> ShopInstance:
+    """Parse a classic job shop: OR-Library pairs or Taillard's two blocks (module doc).
+
+    ``instance`` picks the instance after an ``instance NAME`` line of a file of several."""
     lines = [ln for ln in text.splitlines() if ln.strip()]
+    if instance is not None:
+        at = [i for i, ln in enumerate(lines) if ln.split() == ["instance", instance]]
+        if not at:
+            raise ValueError(f"{name}: no `instance {instance}` line")
+        lines = lines[at[0] + 1:]
     start = None
     for i, ln in enumerate(lines):
         toks = ln.split()
-        if len(toks) == 2 and all(t.isdigit() for t in toks):
+        if len(toks) >= 2 and all(t.isdigit() for t in toks):
             start = i
             break
     if start is None:
         raise ValueError(f"{name}: no `jobs machines` header line")
-    n_jobs, n_mach = (int(t) for t in lines[start].split())
-    body = [ln for ln in lines[start + 1:] if not ln.lstrip().startswith("#")]
+    n_jobs, n_mach = (int(t) for t in lines[start].split()[:2])
+    rest = [ln for ln in lines[start + 1:] if not ln.lstrip().startswith("#")]
+    body = [ln for ln in rest if not any(c.isalpha() for c in ln)]
+    labelled = any("times" in ln.lower() for ln in rest[:1])
+    if labelled or (body and len(body[0].split()) == n_mach):
+        return _taillard(body, n_jobs, n_mach, name)
     if len(body) < n_jobs:
         raise ValueError(f"{name}: {n_jobs} jobs announced, {len(body)} job lines found")
     jobs: list[list[list[tuple[int, float]]]] = []
     for j in range(n_jobs):
         where = f"{name} job {j}"
-        nums = _numbers(body[j], where)
+        nums = numbers(body[j], where)
         if len(nums) != 2 * n_mach:
             raise ValueError(f"{where}: expected {2 * n_mach} numbers, got {len(nums)}")
         ops = []
         for o in range(n_mach):
-            m, d = _int(nums[2 * o], where), nums[2 * o + 1]
+            m, d = count(nums[2 * o], where), nums[2 * o + 1]
             if m >= n_mach:
                 raise ValueError(f"{where}: machine {m} outside 0..{n_mach - 1}")
             if d < 0:
@@ -178,8 +177,33 @@ def parse_jobshop(text: str, name: str = "jobshop") -> ShopInstance:
     return ShopInstance(name, n_mach, jobs)
 
 
-def _num(d: float) -> float | int:
-    return int(d) if d == int(d) else d
+def _taillard(rows: list[str], n_jobs: int, n_mach: int, name: str) -> ShopInstance:
+    """Taillard's layout: ``n_jobs`` rows of times, then ``n_jobs`` rows of machines."""
+    if len(rows) < 2 * n_jobs:
+        raise ValueError(f"{name}: Taillard layout: {2 * n_jobs} rows expected ({n_jobs} of "
+                         f"times, {n_jobs} of machines), {len(rows)} found")
+    times, machines = [], []
+    for j in range(n_jobs):
+        for block, row, what in ((times, j, "times"), (machines, n_jobs + j, "machines")):
+            nums = numbers(rows[row], f"{name} {what} of job {j}")
+            if len(nums) != n_mach:
+                raise ValueError(f"{name} {what} of job {j}: expected {n_mach} numbers, "
+                                 f"got {len(nums)}")
+            block.append(nums)
+    used = [count(m, f"{name} machines") for row in machines for m in row]
+    base = 0 if 0 in used else 1
+    jobs: list[list[list[tuple[int, float]]]] = []
+    for j in range(n_jobs):
+        ops = []
+        for o, (m, d) in enumerate(zip(machines[j], times[j])):
+            if not base <= m <= n_mach - 1 + base:
+                raise ValueError(f"{name} job {j}: machine {m:g} outside "
+                                 f"{base}..{n_mach - 1 + base}")
+            if d < 0:
+                raise ValueError(f"{name} job {j}: operation {o} has a negative duration")
+            ops.append([(int(m) - base, d)])
+        jobs.append(ops)
+    return ShopInstance(name, n_mach, jobs)
 
 
 def shop_mission(inst: ShopInstance, best: float | None = None, kind: str = "fjsp") -> dict[str, Any]:
@@ -197,7 +221,7 @@ def shop_mission(inst: ShopInstance, best: float | None = None, kind: str = "fjs
             actions.append({
                 "id": aid,
                 "at": LOCATION,
-                "by": {f"m{m}": {"duration_s": _num(d), "cost_kj": 0} for m, d in alts},
+                "by": {f"m{m}": {"duration_s": plain(d), "cost_kj": 0} for m, d in alts},
             })
         precedence.extend([a, b] for a, b in zip(ids, ids[1:]))
         if ids:
@@ -211,7 +235,7 @@ def shop_mission(inst: ShopInstance, best: float | None = None, kind: str = "fjs
         f"{inst.n_operations} operations, {inst.n_machines} machines "
         f"({len(used)} used); each machine a robot that never moves, each job an AND task "
         "whose operations are chained by precedence; makespan is the objective"
-        + (f"; best known makespan {_num(best)}" if best is not None else "")
+        + (f"; best known makespan {plain(best)}" if best is not None else "")
     )
     mission: dict[str, Any] = {
         "name": f"{kind}-{inst.name}",
@@ -224,21 +248,8 @@ def shop_mission(inst: ShopInstance, best: float | None = None, kind: str = "fjs
         "notes": notes,
     }
     if best is not None:
-        mission["best_known"] = {"makespan_s": _num(best)}
+        mission["best_known"] = {"makespan_s": plain(best)}
     return mission
-
-
-def _instance_path(name_or_path: str | Path, folder: Path, names: dict[str, int]) -> Path:
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    key = str(name_or_path).lower()
-    cand = folder / f"{key}.txt"
-    if cand.is_file():
-        return cand
-    raise ValueError(
-        f"{name_or_path!r}: no such file, and not a shipped instance ({', '.join(sorted(names))})"
-    )
 
 
 def best_known(name: str | Path) -> int | None:
@@ -250,17 +261,24 @@ def best_known(name: str | Path) -> int | None:
 
 
 def load_fjsp(path: str | Path, base: int | None = None) -> dict[str, Any]:
-    """The mission of a flexible job-shop file, or of a shipped instance name (``mk01``)."""
-    p = _instance_path(path, FJSP_DIR, BRANDIMARTE_BEST)
+    """The mission of a flexible job-shop file (``.fjs``, any name), or of a shipped
+    instance name (``mk01``)."""
+    p = instance_path(path, FJSP_DIR, ".txt")
     inst = parse_fjsp(p.read_text(), p.stem, base)
     return shop_mission(inst, best_known(p.stem), "fjsp")
 
 
 def load_jobshop(name_or_path: str | Path) -> tuple[dict[str, Any], int | None]:
-    """(mission, optimum) of a classic job shop: a shipped name (``ft06``) or an OR-Library file."""
-    p = _instance_path(name_or_path, JOBSHOP_DIR, JOBSHOP_OPTIMA)
-    inst = parse_jobshop(p.read_text(), p.stem)
-    opt = best_known(p.stem)
+    """(mission, optimum) of a classic job shop: a shipped name (``ft06``), an OR-Library or
+    Taillard file, or ``FILE#NAME`` for one instance of a file of several."""
+    text = str(name_or_path)
+    instance = None
+    if "#" in text and not Path(text).is_file():
+        text, _, instance = text.rpartition("#")
+    p = instance_path(text, JOBSHOP_DIR, ".txt")
+    name = instance or p.stem
+    inst = parse_jobshop(p.read_text(), name, instance)
+    opt = best_known(name)
     return shop_mission(inst, opt, "jobshop"), opt
 
 

@@ -1,7 +1,7 @@
 """The paper's greenhouse use case as mission dicts, and a generator of greenhouses of any size.
 
-The mission format is the contract's mission file (``/CONTRACT.md``: robots, locations, tree,
-actions, criteria, precedence), given here as plain Python dicts so that the same builder serves
+The mission format is mrplan's mission file (``docs/mission-format.md``: robots, locations,
+tree, actions, criteria, precedence), given here as plain Python dicts so that the same builder serves
 the shipped scenario (``build_greenhouse``) and the synthetic ones (``generate_greenhouse``).
 Every modelling choice is written down in ``README.md`` next to this file.
 """
@@ -17,6 +17,8 @@ from importlib import resources
 from typing import Any
 
 import numpy as np
+
+from ..parsing import whole
 
 __all__ = [
     "ROBOT_TYPES",
@@ -182,8 +184,8 @@ def generate_greenhouse(
     types, speeds, powers and per-plant template. Deterministic for a given seed."""
     data = load_greenhouse_data() if data is None else data
     holders = int(data["workspace"].get("holders", 4))
-    _check_int("plants", plants, 1)
-    _check_int("groups", groups, 1)
+    whole("plants", plants, 1)
+    whole("groups", groups, 1)
     if groups > plants:
         raise ValueError(f"groups ({groups}) must not exceed plants ({plants}): no empty groups")
     if math.ceil(plants / groups) > holders:
@@ -263,7 +265,42 @@ def build_mission(
     the template's actions, in-plant chains and in-group batch synchronisation. With
     ``holders``, the workspace has that capacity: a delivery claims a holder when it starts
     and the return gives it back when it finishes."""
-    types = data["robot_types"]
+    _check_team(robots, plants)
+    locations: dict[str, Any] = {
+        WORKSPACE: list(workspace_xy) if holders is None
+        else {"xy": list(workspace_xy), "capacity": int(holders)}
+    }
+    for t in ROBOT_TYPES:
+        locations[START_LOCATION[t]] = list(start_xy[t])
+    actions: list[dict[str, Any]] = []
+    children: list[dict[str, Any]] = []
+    precedence: list[list[str]] = []
+    members: dict[str, list[str]] = {}
+    make = _PlantActions(data, workspace_xy, holders)
+    for p in plants:
+        x = p.id
+        locations[f"slot_{x}"] = list(p.xy)
+        locations[f"left_{x}"] = list(p.left_xy)
+        locations[f"right_{x}"] = list(p.right_xy)
+        plant_actions, subtree, chain = make(p)
+        actions += plant_actions
+        children.append(subtree)
+        precedence += chain
+        members.setdefault(p.group, []).append(x)
+    for g, xs in members.items():
+        precedence += _batch_pairs(g, xs)
+    return {
+        "name": name,
+        "robots": _team(robots, data["robot_types"]),
+        "locations": locations,
+        "tree": {"id": "mission", "q": "AND", "children": children},
+        "actions": actions,
+        "criteria": {"makespan": float(criteria["makespan"]), "cost": float(criteria["cost"])},
+        "precedence": precedence,
+    }
+
+
+def _check_team(robots: Mapping[str, int], plants: Sequence[Plant]) -> None:
     unknown = sorted(set(robots) - set(ROBOT_TYPES))
     if unknown:
         raise ValueError(f"unknown robot type(s) {', '.join(unknown)}; known: "
@@ -277,83 +314,68 @@ def build_mission(
     if len(set(ids)) != len(ids):
         raise ValueError("two plants share a slot id")
 
-    robot_list: list[dict[str, Any]] = []
-    for t in ROBOT_TYPES:
-        for k in range(1, int(robots.get(t, 0)) + 1):
-            robot_list.append({
-                "id": robot_id(t, k),
-                "type": t,
-                "start": START_LOCATION[t],
-                "speed_mps": float(types[t]["speed_mps"]),
-                "power_w": float(types[t]["power_w"]),
-            })
 
-    locations: dict[str, Any] = {
-        WORKSPACE: list(workspace_xy) if holders is None
-        else {"xy": list(workspace_xy), "capacity": int(holders)}
-    }
-    for t in ROBOT_TYPES:
-        locations[START_LOCATION[t]] = list(start_xy[t])
+def _team(robots: Mapping[str, int], types: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The robots, type by type in ROBOT_TYPES order (``ugv-1``, ``ugv-2``, ``mm-1``...)."""
+    return [
+        {
+            "id": robot_id(t, k),
+            "type": t,
+            "start": START_LOCATION[t],
+            "speed_mps": float(types[t]["speed_mps"]),
+            "power_w": float(types[t]["power_w"]),
+        }
+        for t in ROBOT_TYPES
+        for k in range(1, int(robots.get(t, 0)) + 1)
+    ]
 
-    unit = float(data["unit_operation_s"])
-    ugv_speed = float(types["ugv"]["speed_mps"])
-    power = {t: float(types[t]["power_w"]) for t in ROBOT_TYPES}
 
-    def est(robot_type: str, duration: float) -> dict[str, dict[str, float]]:
+class _PlantActions:
+    """One plant's seven actions, its XOR subtree (stationary or mobile tending) and the
+    stationary branch's chain."""
+
+    def __init__(self, data: Mapping[str, Any], workspace_xy: tuple[float, float],
+                 holders: int | None) -> None:
+        types = data["robot_types"]
+        self.unit = float(data["unit_operation_s"])
+        self.ugv_speed = float(types["ugv"]["speed_mps"])
+        self.power = {t: float(types[t]["power_w"]) for t in ROBOT_TYPES}
+        self.workspace_xy = workspace_xy
+        self.claim = {"claim": {WORKSPACE: 1}} if holders is not None else {}
+        self.release = {"release": {WORKSPACE: 1}} if holders is not None else {}
+
+    def est(self, robot_type: str, duration: float) -> dict[str, dict[str, float]]:
         d = round(duration, _DURATION_DIGITS)
-        return {robot_type: {"duration_s": d, "cost_kj": round(d * power[robot_type] / 1000.0,
-                                                                 _COST_DIGITS)}}
+        return {robot_type: {"duration_s": d, "cost_kj": round(
+            d * self.power[robot_type] / 1000.0, _COST_DIGITS)}}
 
-    actions: list[dict[str, Any]] = []
-    children: list[dict[str, Any]] = []
-    precedence: list[list[str]] = []
-    members: dict[str, list[str]] = {}
-    for p in plants:
-        x, g = p.id, p.group
+    def __call__(self, p: Plant) -> tuple[list[dict[str, Any]], dict[str, Any], list[list[str]]]:
+        x, g, unit, est = p.id, p.group, self.unit, self.est
         slot, left, right = f"slot_{x}", f"left_{x}", f"right_{x}"
-        locations[slot] = list(p.xy)
-        locations[left] = list(p.left_xy)
-        locations[right] = list(p.right_xy)
-        carry = HANDLING_S + math.dist(p.xy, workspace_xy) / ugv_speed
+        carry = HANDLING_S + math.dist(p.xy, self.workspace_xy) / self.ugv_speed
         o, prep, op, ready, back = _stationary_ids(g, x)
         lft, rgt = f"l_{g}({x})", f"r_{g}({x})"
         arm = "stationary_manipulator"
         mm = "mobile_manipulator"
-        claim = {"claim": {WORKSPACE: 1}} if holders is not None else {}
-        release = {"release": {WORKSPACE: 1}} if holders is not None else {}
-        actions += [
+        actions = [
             {"id": o, "at": slot, "to": WORKSPACE, "quality": 1.0, "by": est("ugv", carry),
-             **claim},
+             **self.claim},
             {"id": prep, "at": WORKSPACE, "quality": 1.0, "by": est(arm, PREP_S)},
             {"id": op, "at": WORKSPACE, "quality": 1.0,
              "by": est(arm, (p.left_ops + p.right_ops) * unit)},
             {"id": ready, "at": WORKSPACE, "quality": 1.0, "by": est(arm, READY_S)},
             {"id": back, "at": WORKSPACE, "to": slot, "quality": 1.0, "by": est("ugv", carry),
-             **release},
+             **self.release},
             {"id": lft, "at": left, "quality": 1.0, "by": est(mm, p.left_ops * unit)},
             {"id": rgt, "at": right, "quality": 1.0, "by": est(mm, p.right_ops * unit)},
         ]
-        children.append({"id": f"plant({x})", "q": "XOR", "children": [
+        subtree = {"id": f"plant({x})", "q": "XOR", "children": [
             {"id": f"stationary({x})", "q": "AND",
              "children": [{"action": a} for a in (o, prep, op, ready, back)]},
             {"id": f"mobile({x})", "q": "AND",
              "children": [{"action": lft}, {"action": rgt}]},
-        ]})
-        precedence += [[o, prep], [prep, op], [op, ready], [ready, back]]
-        members.setdefault(g, []).append(x)
-
-    for g, xs in members.items():
-        precedence += _batch_pairs(g, xs)
-
-    return {
-        "name": name,
-        "robots": robot_list,
-        "locations": locations,
-        "tree": {"id": "mission", "q": "AND", "children": children},
-        "actions": actions,
-        "criteria": {"makespan": float(criteria["makespan"]), "cost": float(criteria["cost"])},
-        "precedence": precedence,
-    }
+        ]}
+        return actions, subtree, [[o, prep], [prep, op], [op, ready], [ready, back]]
 
 
 def back_of_envelope(mission: Mapping[str, Any],
@@ -468,6 +490,3 @@ def _point(xy: Any) -> tuple[float, float]:
     return float(xy[0]), float(xy[1])
 
 
-def _check_int(what: str, value: Any, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{what} must be a whole number >= {low}, got {value!r}")
