@@ -182,7 +182,8 @@ def _taillard(rows: list[str], n_jobs: int, n_mach: int, name: str) -> ShopInsta
     if len(rows) < 2 * n_jobs:
         raise ValueError(f"{name}: Taillard layout: {2 * n_jobs} rows expected ({n_jobs} of "
                          f"times, {n_jobs} of machines), {len(rows)} found")
-    times, machines = [], []
+    times: list[list[float]] = []
+    machines: list[list[float]] = []
     for j in range(n_jobs):
         for block, row, what in ((times, j, "times"), (machines, n_jobs + j, "machines")):
             nums = numbers(rows[row], f"{name} {what} of job {j}")
