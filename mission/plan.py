@@ -211,15 +211,10 @@ class Plan(_Part):
 
     @classmethod
     def read(cls, path: str | Path) -> Plan:
-        """A plan file (JSON), or a :class:`MissionError` naming the file and field."""
-        p = Path(path)
-        try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise MissionError([Issue(str(p), f"cannot read: {exc.strerror or exc}")]) from None
-        except ValueError as exc:
-            raise MissionError([Issue(str(p), f"not JSON: {exc}")]) from None
-        return cls.from_json(data, str(p))
+        """A plan file (JSON, or YAML), or a :class:`MissionError` naming file and field."""
+        from .io import read_mission_data
+
+        return cls.from_json(read_mission_data(path), str(path))
 
     # ------------------------------------------------------------------ reading it
 

@@ -16,16 +16,20 @@ the mission becomes a smaller mission of its own (:func:`remaining_mission`):
   abandoned (its kept actions are reported, not counted) and the choice is open again.
 
 :func:`merge` puts the kept entries and the new plan together into one plan of the contract.
+Everything here works on :class:`~mission.plan.Plan` objects. (Transition: a plan given as a
+JSON dict, as ``agents/broker.py`` still does, gets its merged plan back as a dict too.)
 """
 
 from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, overload
 
 from .errors import Issue, MissionError
+from .plan import FrontPoint, Plan, ReplanRecord, ScheduledAction
 from .problem import Problem
 
 _EPS = 1e-9
@@ -38,218 +42,285 @@ class Split:
     at_s: float
     alive: list[str]
     #: robot id -> entries kept (finished, or started by a live robot)
-    kept: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    kept: dict[str, list[ScheduledAction]] = field(default_factory=dict)
     #: action ids of those entries
     kept_actions: set[str] = field(default_factory=set)
     #: actions a dead robot had started but not finished (to be done again)
     lost: list[str] = field(default_factory=list)
     #: kept actions in branches the survivors cannot complete (done, but no longer counted)
     abandoned: list[str] = field(default_factory=list)
+    #: the plan split (its mission id, seed, criteria... carry over when nothing is left)
+    plan: Plan | None = None
+    #: transition: the plan came as a JSON dict, and merge answers with one
+    as_json: bool = False
 
 
-def split_plan(problem: Problem, plan: dict[str, Any], at_s: float, alive: list[str]) -> Split:
+def split_plan(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
+               alive: list[str]) -> Split:
     unknown = [r for r in alive if r not in problem.robot_index]
     if unknown:
         raise MissionError([Issue("--alive", f"unknown robot {r!r}") for r in unknown])
-    sp = Split(at_s, list(alive))
-    for rid, entries in plan.get("schedules", {}).items():
+    typed = Plan.from_json(plan)
+    sp = Split(at_s, list(alive), plan=typed, as_json=not isinstance(plan, Plan))
+    for rid, entries in typed.schedules.items():
         keep = []
         for e in entries:
-            started = e["start_s"] <= at_s + _EPS
-            finished = e["finish_s"] <= at_s + _EPS
+            started = e.start_s <= at_s + _EPS
+            finished = e.finish_s <= at_s + _EPS
             if finished or (started and rid in alive):
-                keep.append(dict(e))
+                keep.append(e.model_copy())
             elif started:
-                sp.lost.append(e["action"])
+                sp.lost.append(e.action)
         sp.kept[rid] = keep
-        sp.kept_actions.update(e["action"] for e in keep)
+        sp.kept_actions.update(e.action for e in keep)
     return sp
 
 
-def remaining_mission(problem: Problem, plan: dict[str, Any], at_s: float,
+def remaining_mission(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
                       alive: list[str]) -> tuple[dict[str, Any], Split]:
-    """The mission left at ``at_s`` for the robots ``alive``, and the split it came from."""
+    """The mission left at ``at_s`` for the robots ``alive`` (a mission dict, ``tree`` None
+    when nothing is left), and the split it came from."""
     sp = split_plan(problem, plan, at_s, alive)
-    mf = problem.mission
-    data = mf.model_dump(mode="json", exclude_none=True)
-    kept = sp.kept_actions
-    able = {a.id for a in mf.actions
-            if any(problem.capable[problem.action_index[a.id], problem.robot_index[r]]
-                   for r in alive)}
+    data = problem.mission.model_dump(mode="json", exclude_none=True)
+    tree = _tree_left(problem, sp, data["tree"])
+    remaining = set(_leaves(tree)) if tree is not None else set()
+    out = {**data,
+           "robots": _robots_left(problem, sp, data["robots"]),
+           "actions": _actions_left(problem, sp, data["actions"], remaining),
+           "precedence": _precedence_left(problem, remaining),
+           "locations": _locations_left(problem, sp, data["locations"]),
+           "tree": tree}
+    return out, sp
 
-    def can_finish(node: dict[str, Any]) -> bool:
+
+# --------------------------------------------------------------------------- the tree
+
+
+def _leaves(node: dict[str, Any] | None) -> list[str]:
+    if node is None:
+        return []
+    if "action" in node:
+        return [node["action"]]
+    return [a for c in node["children"] for a in _leaves(c)]
+
+
+class _Pruner:
+    """What is left of the task tree, given the actions kept and those the survivors can do."""
+
+    def __init__(self, kept: set[str], able: set[str], abandoned: list[str]) -> None:
+        self.kept = kept
+        self.able = able
+        self.abandoned = abandoned
+
+    def can_finish(self, node: dict[str, Any]) -> bool:
         """Whether the survivors can complete what is left of this subtree."""
         if "action" in node:
-            return node["action"] in kept or node["action"] in able
-        kids = node["children"]
-        q = node["q"].upper()
-        oks = [can_finish(c) for c in kids]
-        if q in ("AND", "SEQ"):
-            return all(oks)
-        return any(oks)
+            return node["action"] in self.kept or node["action"] in self.able
+        oks = [self.can_finish(c) for c in node["children"]]
+        return all(oks) if node["q"].upper() in ("AND", "SEQ") else any(oks)
 
-    def touched(node: dict[str, Any]) -> bool:
+    def touched(self, node: dict[str, Any]) -> bool:
         if "action" in node:
-            return node["action"] in kept
-        return any(touched(c) for c in node["children"])
+            return node["action"] in self.kept
+        return any(self.touched(c) for c in node["children"])
 
-    def leaves(node: dict[str, Any]) -> list[str]:
-        if "action" in node:
-            return [node["action"]]
-        return [a for c in node["children"] for a in leaves(c)]
-
-    def prune(node: dict[str, Any]) -> dict[str, Any] | None:
+    def prune(self, node: dict[str, Any]) -> dict[str, Any] | None:
         """What is left to do of a subtree; None when it is complete already."""
         if "action" in node:
-            return None if node["action"] in kept else node
-        q = node["q"].upper()
+            return None if node["action"] in self.kept else node
         kids = node["children"]
-        if q in ("AND", "SEQ"):
-            rest = [r for r in (prune(c) for c in kids) if r is not None]
+        if node["q"].upper() in ("AND", "SEQ"):
+            rest = [r for r in (self.prune(c) for c in kids) if r is not None]
             return None if not rest else {**node, "children": rest}
         # a choice: touched branches are committed unless the survivors cannot finish them
-        committed = [c for c in kids if touched(c)]
+        committed = [c for c in kids if self.touched(c)]
         for c in committed:
-            if not can_finish(c):
-                sp.abandoned.extend(a for a in leaves(c) if a in kept)
-        committed = [c for c in committed if can_finish(c)]
+            if not self.can_finish(c):
+                self.abandoned.extend(a for a in _leaves(c) if a in self.kept)
+        committed = [c for c in committed if self.can_finish(c)]
         if committed:
-            rest = [r for r in (prune(c) for c in committed) if r is not None]
+            rest = [r for r in (self.prune(c) for c in committed) if r is not None]
             if not rest:
                 return None
             return {"id": node["id"], "q": "AND", "children": rest}
-        return {**node, "children": [c for c in kids if not touched(c)] or kids}
+        return {**node, "children": [c for c in kids if not self.touched(c)] or kids}
 
-    tree = prune(data["tree"])
-    # abandoned actions are not counted: drop them from what is kept
-    if sp.abandoned:
-        gone = set(sp.abandoned)
-        for rid in sp.kept:
-            sp.kept[rid] = [e for e in sp.kept[rid] if e["action"] not in gone]
-        sp.kept_actions -= gone
-        kept = sp.kept_actions
-        tree = prune(data["tree"])
-    remaining = set(leaves(tree)) if tree is not None else set()
 
-    finish = {e["action"]: e["finish_s"] for es in sp.kept.values() for e in es}
-    # robots: where and when each live robot is free
-    robots = []
-    for r in data["robots"]:
-        if r["id"] not in alive:
+def _tree_left(problem: Problem, sp: Split, tree: dict[str, Any]) -> dict[str, Any] | None:
+    """The tree still to do; abandoned actions are dropped from what ``sp`` keeps."""
+    able = {a.id for a in problem.mission.actions
+            if any(problem.capable[problem.action_index[a.id], problem.robot_index[r]]
+                   for r in sp.alive)}
+    left = _Pruner(sp.kept_actions, able, sp.abandoned).prune(tree)
+    if not sp.abandoned:
+        return left
+    # abandoned actions are not counted: drop them from what is kept, and prune again
+    gone = set(sp.abandoned)
+    for rid in sp.kept:
+        sp.kept[rid] = [e for e in sp.kept[rid] if e.action not in gone]
+    sp.kept_actions -= gone
+    return _Pruner(sp.kept_actions, able, []).prune(tree)
+
+
+# --------------------------------------------------------------------------- the rest
+
+
+def _robots_left(problem: Problem, sp: Split, robots: list[dict[str, Any]]
+                 ) -> list[dict[str, Any]]:
+    """The live robots, each where and when it is free."""
+    mf = problem.mission
+    out = []
+    for r in robots:
+        if r["id"] not in sp.alive:
             continue
         r = dict(r)
         entries = sp.kept.get(r["id"], [])
         if entries:
             last = entries[-1]
-            a = mf.actions[_pos(mf, last["action"])]
-            r["start"] = a.to if a.to is not None else a.at
-            if isinstance(r["start"], tuple):
-                r["start"] = list(r["start"])
-            r["available_s"] = max(at_s, float(last["finish_s"]))
+            a = mf.actions[_pos(mf, last.action)]
+            start = a.to if a.to is not None else a.at
+            r["start"] = list(start) if isinstance(start, tuple) else start
+            r["available_s"] = max(sp.at_s, float(last.finish_s))
         else:
-            r["available_s"] = max(at_s, float(r.get("available_s", 0.0)))
-        robots.append(r)
-    # actions: remaining ones, not before their kept predecessors finish
+            r["available_s"] = max(sp.at_s, float(r.get("available_s", 0.0)))
+        out.append(r)
+    return out
+
+
+def _actions_left(problem: Problem, sp: Split, actions: list[dict[str, Any]],
+                  remaining: set[str]) -> list[dict[str, Any]]:
+    """The remaining actions, none before its kept predecessors finish."""
+    finish = {e.action: e.finish_s for es in sp.kept.values() for e in es}
     preds: dict[str, list[str]] = {}
     for a_idx in range(problem.n_actions):
         for b_idx in problem.succs(a_idx):
             preds.setdefault(problem.action_ids[int(b_idx)], []).append(problem.action_ids[a_idx])
-    actions = []
-    for entry in data["actions"]:
+    out = []
+    for entry in actions:
         if entry["id"] not in remaining:
             continue
         act = dict(entry)
         release = [finish[p] for p in preds.get(act["id"], []) if p in finish]
-        act["earliest_s"] = max([at_s, float(act.get("earliest_s", 0.0)), *release])
-        actions.append(act)
-    prec = [[problem.action_ids[a_idx], problem.action_ids[int(b_idx)]]
-            for a_idx in range(problem.n_actions) for b_idx in problem.succs(a_idx)
-            if problem.action_ids[a_idx] in remaining
-            and problem.action_ids[int(b_idx)] in remaining]
-    # locations: what kept claims still hold
-    locations = copy.deepcopy(data["locations"])
+        act["earliest_s"] = max([sp.at_s, float(act.get("earliest_s", 0.0)), *release])
+        out.append(act)
+    return out
+
+
+def _precedence_left(problem: Problem, remaining: set[str]) -> list[list[str]]:
+    ids = problem.action_ids
+    return [[ids[a], ids[int(b)]] for a in range(problem.n_actions) for b in problem.succs(a)
+            if ids[a] in remaining and ids[int(b)] in remaining]
+
+
+def _locations_left(problem: Problem, sp: Split, locations: dict[str, Any]) -> dict[str, Any]:
+    """The locations, each holding what kept claims took and kept releases did not return."""
+    mf = problem.mission
+    out = copy.deepcopy(locations)
     held: dict[str, int] = {}
-    for aid in kept:
+    for aid in sp.kept_actions:
         model = mf.actions[_pos(mf, aid)]
         for loc, n in model.claim.items():
             held[loc] = held.get(loc, 0) + n
         for loc, n in model.release.items():
             held[loc] = held.get(loc, 0) - n
     for loc, n in held.items():
-        if n > 0 and isinstance(locations.get(loc), dict):
-            locations[loc]["occupied"] = int(locations[loc].get("occupied", 0)) + n
-    out = {**data, "robots": robots, "actions": actions, "precedence": prec,
-           "locations": locations, "tree": tree}
-    return out, sp
+        if n > 0 and isinstance(out.get(loc), dict):
+            out[loc]["occupied"] = int(out[loc].get("occupied", 0)) + n
+    return out
 
 
-def merge(problem: Problem, sp: Split, new_plan: dict[str, Any] | None,
-          revision: int) -> dict[str, Any]:
-    """One plan: the kept entries, then each live robot's new entries."""
-    schedules: dict[str, list[dict[str, Any]]] = {}
+# --------------------------------------------------------------------------- merging
+
+
+@overload
+def merge(problem: Problem, sp: Split, new_plan: Plan | None,  # type: ignore[overload-overlap]
+          revision: int) -> Plan: ...
+@overload
+def merge(problem: Problem, sp: Split, new_plan: Mapping[str, Any] | None,
+          revision: int) -> dict[str, Any]: ...
+def merge(problem: Problem, sp: Split, new_plan: Plan | Mapping[str, Any] | None,
+          revision: int) -> Plan | dict[str, Any]:
+    """One plan: the kept entries, then each live robot's new entries. Without a new plan
+    (nothing was left), the mission id, seed, criteria... are the split plan's."""
+    new = None if new_plan is None else Plan.from_json(new_plan)
+    schedules: dict[str, list[ScheduledAction]] = {}
     for rid in problem.robot_ids:
         schedules[rid] = list(sp.kept.get(rid, []))
-        if new_plan is not None:
-            schedules[rid] += new_plan["schedules"].get(rid, [])
+        if new is not None:
+            schedules[rid] += new.schedules.get(rid, [])
     entries = [e for es in schedules.values() for e in es]
-    makespan = max((e["finish_s"] for e in entries), default=0.0)
-    if new_plan is not None:
-        makespan = max(makespan, float(new_plan["makespan_s"]))
-    cost = sum(e["cost_kj"] for es in sp.kept.values() for e in es)
-    if new_plan is not None:
-        cost += float(new_plan["cost_kj"])
-    base = dict(new_plan) if new_plan is not None else {}
+    makespan = max((e.finish_s for e in entries), default=0.0)
+    cost = sum(e.cost_kj for es in sp.kept.values() for e in es)
+    if new is not None:
+        makespan = max(makespan, float(new.makespan_s))
+        cost += float(new.cost_kj)
+    base = new if new is not None else sp.plan
     # the remaining mission's reports do not know the kept part
-    for key in ("resources", "branches", "stage1"):
-        base.pop(key, None)
-    base.update({
-        "mission": problem.name,
-        "makespan_s": makespan,
-        "cost_kj": cost,
-        "actions": sorted(e["action"] for e in entries),
-        "schedules": schedules,
-        "revision": revision,
-        "replan": {"at_s": sp.at_s, "alive": sp.alive, "kept": sorted(sp.kept_actions),
-                   "lost": sp.lost, "abandoned": sp.abandoned},
-    })
-    base["pareto_front"] = [{"makespan_s": makespan, "cost_kj": cost}]
-    return retotal(problem, base) if sp.abandoned else base
+    out = (base or Plan(mission=problem.name, makespan_s=0.0, cost_kj=0.0, schedules={})
+           ).model_copy(update={"branches": None, "resources": None, "stage1": None})
+    out.mission = problem.name
+    out.makespan_s, out.cost_kj = makespan, cost
+    out.actions = sorted(e.action for e in entries)
+    out.schedules = schedules
+    out.revision = revision
+    out.replan = ReplanRecord(at_s=sp.at_s, alive=sp.alive, kept=sorted(sp.kept_actions),
+                              lost=sp.lost, abandoned=sp.abandoned)
+    out.pareto_front = [FrontPoint(makespan_s=makespan, cost_kj=cost)]
+    if sp.abandoned:
+        out = retotal(problem, out)
+    return out.to_json() if sp.as_json else out
 
 
-def retotal(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]:
+@overload
+def retotal(problem: Problem, plan: Plan) -> Plan: ...
+@overload
+def retotal(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]: ...
+def retotal(problem: Problem, plan: Plan | dict[str, Any]) -> Plan | dict[str, Any]:
     """Make a merged plan true to itself where abandoned entries were dropped: the next
     entry's travel is from the place before (never longer than the way through the dropped
-    one, so it still fits), and makespan and cost follow."""
+    one, so it still fits), and makespan and cost follow. (A dict comes back as a dict.)"""
+    if not isinstance(plan, Plan):
+        out = retotal(problem, Plan.from_json(plan))
+        plan.clear()
+        plan.update(out.to_json())
+        return plan
     makespan = 0.0
     total = 0.0
-    for rid, entries in plan.get("schedules", {}).items():
+    for rid, entries in plan.schedules.items():
         if rid not in problem.robot_index:
             continue
-        r = problem.robot_index[rid]
-        place = int(problem.start[r])
-        last = 0.0
-        for e in entries:
-            a = problem.action_index.get(e.get("action"))
-            if a is None:
-                continue
-            tr = problem.travel_time(r, place, int(problem.at[a]))
-            if math.isfinite(tr) and abs(tr - float(e.get("travel_s", tr))) > 1e-7:
-                e["travel_s"] = round(tr, 9)
-                e["cost_kj"] = round(float(problem.cost[a, r]) + tr * float(problem.power[r])
-                                     / 1000.0, 9)
-            total += float(e.get("cost_kj", 0.0))
-            last = max(last, float(e["finish_s"]))
-            place = int(problem.to[a])
-        if problem.end[r] >= 0:
-            tr = problem.travel_time(r, place, int(problem.end[r]))
-            if math.isfinite(tr):
-                last += tr
-                total += tr * float(problem.power[r]) / 1000.0
+        last, total = _retotal_robot(problem, problem.robot_index[rid], entries, total)
         makespan = max(makespan, last)
-    plan["makespan_s"] = makespan
-    plan["cost_kj"] = total
-    plan["pareto_front"] = [{"makespan_s": makespan, "cost_kj": total}]
+    plan.makespan_s = makespan
+    plan.cost_kj = total
+    plan.pareto_front = [FrontPoint(makespan_s=makespan, cost_kj=total)]
     return plan
+
+
+def _retotal_robot(problem: Problem, r: int, entries: list[ScheduledAction], total: float
+                   ) -> tuple[float, float]:
+    """Travel and cost of one robot's entries made true (in place); its finish, and
+    ``total`` with its cost added (in the order the sum always had)."""
+    place = int(problem.start[r])
+    last = 0.0
+    for e in entries:
+        a = problem.action_index.get(e.action)
+        if a is None:
+            continue
+        tr = problem.travel_time(r, place, int(problem.at[a]))
+        if math.isfinite(tr) and abs(tr - float(e.travel_s)) > 1e-7:
+            e.travel_s = round(tr, 9)
+            e.cost_kj = round(float(problem.cost[a, r]) + tr * float(problem.power[r])
+                              / 1000.0, 9)
+        total += float(e.cost_kj)
+        last = max(last, float(e.finish_s))
+        place = int(problem.to[a])
+    if problem.end[r] >= 0:
+        tr = problem.travel_time(r, place, int(problem.end[r]))
+        if math.isfinite(tr):
+            last += tr
+            total += tr * float(problem.power[r]) / 1000.0
+    return last, total
 
 
 def _pos(mf: Any, aid: str) -> int:

@@ -77,40 +77,30 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_replan(args: argparse.Namespace) -> int:
     """Plan what is left of a plan at ``--at`` seconds with the robots still alive."""
-    from mission.io import read_mission_data
-    from mission.problem import compile_mission
-    from mission.replan import merge, remaining_mission
+    from agents.search.replan import ReplanFailed, replan
+    from agents.search.solve import default_stop
+    from mission.criteria import parse_criteria
+    from mission.plan import Plan
 
     problem = load_problem(args)
-    plan = read_mission_data(args.plan)
-    if not isinstance(plan, dict) or "schedules" not in plan:
-        raise MissionError([Issue(args.plan, "not a plan (no `schedules`)")])
+    plan = Plan.read(args.plan)
     dead = [r.strip() for r in (args.dead or "").split(",") if r.strip()]
     unknown = [r for r in dead if r not in problem.robot_index]
     if unknown:
         raise MissionError([Issue("--dead", f"unknown robot {r!r} (robots: "
                                   f"{', '.join(problem.robot_ids)})") for r in unknown])
     alive = [r for r in problem.robot_ids if r not in dead]
-    mission, split = remaining_mission(problem, plan, args.at, alive)
-    revision = int(plan.get("revision", 0)) + 1
-    new_plan = None
-    if mission["tree"] is not None:
-        rest = compile_mission(mission, f"{problem.source} (left at {args.at:g} s)")
-        if args.solver == "greedy":
-            from agents.search.greedy import solve_greedy
-
-            result = solve_greedy(rest)
-        else:
-            result = _solve_cbm(rest, args)
-        if not result.feasible:
-            log.error("no feasible plan for what is left (%s)", result.status)
-            return 3
-        result.seed = args.seed
-        new_plan = result.plan(args.mission_id)
-    merged = merge(problem, split, new_plan, revision)
-    merged.setdefault("mission_id", plan.get("mission_id"))
-    write_json(merged, args.out)
-    log.info("revision %d: %s", revision, summary_line(merged))
+    try:
+        merged, info = replan(
+            problem, plan, args.at, alive, solver=args.solver,
+            stop=default_stop(args.time_limit, args.iterations), seed=args.seed,
+            agents=args.agents, mu=args.mu, k=args.k,
+            criteria=parse_criteria(args.criteria), fallback=False, mission_id=args.mission_id)
+    except ReplanFailed as exc:
+        log.error("%s", exc.reason)
+        return 3
+    write_json(merged.to_json(), args.out)
+    log.info("revision %d: %s", info.revision, merged.summary())
     return 0
 
 

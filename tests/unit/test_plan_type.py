@@ -109,7 +109,7 @@ def test_bad_plans_name_the_field(tmp_path):
         Plan.from_json([1, 2], "p.json")
     bad = tmp_path / "bad.json"
     bad.write_text("{nope")
-    with pytest.raises(MissionError, match="not JSON"):
+    with pytest.raises(MissionError, match="not valid JSON"):
         Plan.read(bad)
     with pytest.raises(MissionError, match="cannot read"):
         Plan.read(tmp_path / "missing.json")

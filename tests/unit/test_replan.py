@@ -98,3 +98,51 @@ def test_a_branch_the_survivors_cannot_finish_is_abandoned_and_the_plan_stays_va
     merged = merge(p, split, solve_greedy(compile_mission(mission)).plan(), revision=1)
     assert check_plan(export_mission(p), merged) == []
     assert not set(split.abandoned) & set(merged["actions"])
+
+
+# --------------------------------------------------------------------------- the pipeline
+
+
+def test_the_pipeline_on_a_typed_plan(setup4):
+    from agents.search.replan import replan
+    from agents.search.stop import MaxIterations
+    from mission.plan import Plan
+
+    p, plan = setup4
+    typed = Plan.from_json(plan)
+    typed.revision = 2
+    merged, info = replan(p, typed, 400.0, ["ugv-1", "arm-1"], stop=MaxIterations(30), seed=4,
+                          agents=2)
+    assert isinstance(merged, Plan)
+    assert merged.revision == 3 == info.revision
+    assert merged.mission_id == "greenhouse-4"
+    assert merged.replan is not None and merged.replan.alive == ["ugv-1", "arm-1"]
+    assert check_plan(export_mission(p), merged.to_json()) == []
+    assert info.solver == "cbm" and info.makespan_s == merged.makespan_s
+    d = info.as_dict()
+    assert d["kept"] == len(info.split.kept_actions) and d["at_s"] == 400.0
+    # the same seed gives the same plan
+    again, _ = replan(p, plan, 400.0, ["ugv-1", "arm-1"], stop=MaxIterations(30), seed=4,
+                      agents=2, revision=3)
+    assert again.to_json()["schedules"] == merged.to_json()["schedules"]
+
+
+def test_the_pipeline_with_nobody_left_fails_with_a_reason(setup4):
+    from agents.search.replan import ReplanFailed, replan
+
+    p, plan = setup4
+    with pytest.raises(ReplanFailed, match="nobody is left"):
+        replan(p, plan, 100.0, [], solver="greedy")
+    # once everything is done, nobody needs to be alive
+    done, info = replan(p, plan, 1e9, [], solver="greedy")
+    assert info.solver == "none" and done.actions == plan["actions"]
+    assert done.mission_id == plan["mission_id"] and done.criteria == plan["criteria"]
+
+
+def test_replan_command_bad_plan_file_names_it(tmp_path, capsys):
+    bad = tmp_path / "plan.json"
+    bad.write_text(json.dumps({"mission": "greenhouse", "schedules": {"ugv-1": [{}]}}))
+    rc = main(["replan", "greenhouse", "--plan", str(bad), "--at", "1", "--solver", "greedy"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert f"{bad}: makespan_s" in err and f"{bad}: schedules.ugv-1[0].action" in err

@@ -1,0 +1,127 @@
+"""The replan pipeline, written once: what is left -> compile -> solve -> merge.
+
+``mrplan replan`` and the broker (a robot lost after consensus) both call :func:`replan`:
+
+    plan, info = replan(problem, plan, at_s=400.0, alive=["ugv-1", "arm-1"],
+                        stop=MaxRuntime(2.0), seed=1)
+
+``problem`` is the mission the plan was made for (every robot it names), ``plan`` the plan in
+force (a :class:`~mission.plan.Plan`, or its JSON dict). The answer is the merged plan
+(revision ``plan.revision + 1`` unless given) and a :class:`ReplanInfo`. When the survivors
+cannot complete what is left, :class:`ReplanFailed` says why; a remaining mission that does
+not compile raises the :class:`~mission.errors.MissionError` of ``compile_mission``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from mission.plan import Plan
+from mission.problem import Problem, compile_mission
+from mission.replan import Split, merge, remaining_mission
+from mission.result import Result
+
+from .stop import StoppingCriterion
+
+log = logging.getLogger(__name__)
+
+
+class ReplanFailed(RuntimeError):
+    """The survivors cannot complete what is left (nobody alive, or no feasible plan)."""
+
+    def __init__(self, reason: str, status: str = "infeasible") -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.status = status
+
+
+@dataclass
+class ReplanInfo:
+    """What a replan did (the broker's ``stats.replans`` entries are :meth:`as_dict`)."""
+
+    revision: int
+    at_s: float
+    alive: list[str]
+    #: "cbm", "greedy", or "none" when nothing was left to plan
+    solver: str
+    replan_s: float
+    makespan_s: float
+    cost_kj: float
+    split: Split = field(repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"revision": self.revision, "alive": list(self.alive),
+                "at_s": round(self.at_s, 3), "solver": self.solver,
+                "replan_s": round(self.replan_s, 3), "kept": len(self.split.kept_actions),
+                "lost_actions": list(self.split.lost),
+                "abandoned": list(self.split.abandoned),
+                "makespan_s": self.makespan_s, "cost_kj": self.cost_kj}
+
+
+def replan(
+    problem: Problem,
+    plan: Plan | Mapping[str, Any],
+    at_s: float,
+    alive: list[str],
+    *,
+    solver: str = "cbm",
+    stop: StoppingCriterion | None = None,
+    seed: int | None = 1,
+    agents: int = 3,
+    mu: int = 10,
+    k: int = 5,
+    criteria: dict[str, float] | None = None,
+    fallback: bool = True,
+    revision: int | None = None,
+    mission_id: str | None = None,
+) -> tuple[Plan, ReplanInfo]:
+    """Plan what is left of ``plan`` at ``at_s`` with the robots ``alive`` and merge it.
+
+    ``solver``: ``"cbm"`` (stopped by ``stop``; default: 10 s or 200 idle iterations) or
+    ``"greedy"``; ``fallback``: try the greedy build when the CBM finds nothing feasible.
+    ``criteria`` overrides the mission's weights for the remaining mission, as
+    ``compile_mission`` does. ``mission_id``: the merged plan's (default: the plan's).
+    """
+    t0 = time.perf_counter()
+    typed = Plan.from_json(plan)
+    mission, split = remaining_mission(problem, typed, at_s, alive)
+    used = "none"
+    new_plan: Plan | None = None
+    if mission["tree"] is not None:
+        if not alive:
+            raise ReplanFailed("nobody is left to do what is left")
+        rest = compile_mission(mission, f"{problem.source} (left at {at_s:g} s)", criteria)
+        used, result = _solve_rest(rest, solver, stop, seed, agents, mu, k, fallback)
+        if not result.feasible:
+            raise ReplanFailed(f"no feasible plan for what is left ({result.status})",
+                               result.status)
+        result.seed = seed
+        new_plan = Plan.from_json(result.plan(mission_id))
+    rev = (typed.revision or 0) + 1 if revision is None else revision
+    merged = merge(problem, split, new_plan, rev)
+    merged.mission_id = mission_id or merged.mission_id or typed.mission_id
+    info = ReplanInfo(rev, at_s, list(alive), used, time.perf_counter() - t0,
+                      merged.makespan_s, merged.cost_kj, split)
+    log.info("replanned at %.1f s for %s: %s (%s, %.2f s)", at_s, ", ".join(alive),
+             merged.summary(), used, info.replan_s)
+    return merged, info
+
+
+def _solve_rest(rest: Problem, solver: str, stop: StoppingCriterion | None, seed: int | None,
+                agents: int, mu: int, k: int, fallback: bool) -> tuple[str, Result]:
+    """(solver used, result) for the remaining mission."""
+    from .greedy import solve_greedy
+    from .solve import default_stop, solve
+
+    if solver not in ("cbm", "greedy"):
+        raise ValueError(f"replan solver must be 'cbm' or 'greedy', got {solver!r}")
+    if solver == "cbm":
+        result = solve(rest, stop if stop is not None else default_stop(None, None),
+                       seed=1 if seed is None else seed, agents=max(1, agents), mu=mu, k=k)
+        if result.feasible or not fallback:
+            return "cbm", result
+    return "greedy", solve_greedy(rest)
