@@ -2,7 +2,10 @@
 
 Written from the rules in the contract ("Plan" section) only.  It deliberately imports
 nothing from the product packages (``mission``, ``agents``, ``transport``) so that the
-product's schedule builder is checked by code that does not share its logic.
+product's schedule builder is checked by code that does not share its logic.  Its parts
+sit beside it: ``validator_mission.py`` reads the mission, ``validator_resources.py``
+checks capacities, loads and the plan's ``resources`` report; this module checks the rest
+(the robots' lists, the totals, the task tree, precedence).
 
 Public API::
 
@@ -87,13 +90,16 @@ Resources (issue 6):
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["check_plan", "assert_valid_plan"]
+try:
+    from validator_mission import Action, Node, Robot, fmt, fmt_xy, is_num, short, sorted_ids
+    from validator_resources import ResourceChecks
+except ImportError:  # tests/ imported as a package
+    from .validator_mission import Action, Node, Robot, fmt, fmt_xy, is_num, short, sorted_ids
+    from .validator_resources import ResourceChecks
 
-_QS = ("AND", "XOR", "OR")
-_PLAN_KEYS = ("makespan_s", "cost_kj", "actions", "schedules")
+__all__ = ["check_plan", "assert_valid_plan"]
 
 
 def check_plan(mission: dict, plan: dict, tol: float = 1e-6) -> list[str]:
@@ -113,338 +119,38 @@ def assert_valid_plan(mission: dict, plan: dict, tol: float = 1e-6) -> None:
         )
 
 
-# --------------------------------------------------------------------------------------
-# helpers
+_PLAN_KEYS = ("makespan_s", "cost_kj", "actions", "schedules")
 
 
-def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+class _Walk:
+    """What the walk along the robots' lists gathers for the checks after it."""
+
+    def __init__(self) -> None:
+        self.occurrences: dict[str, list[str]] = {}
+        self.times: dict[str, tuple[float, float]] = {}  # action -> (start, finish), first seen
+        self.totals_ok = True
+        self.expected_makespan = 0.0
+        self.makespan_who = "no entries"
+        self.entries_cost = 0.0
+        self.return_cost = 0.0
+        self.returns: list[str] = []
 
 
-def _as_count(v: Any) -> int | None:
-    """An integer >= 0 (an integral float is read as one), else None."""
-    if isinstance(v, bool):
-        return None
-    if isinstance(v, int):
-        return v if v >= 0 else None
-    if isinstance(v, float) and math.isfinite(v) and v.is_integer() and v >= 0:
-        return int(v)
-    return None
+class _Cursor:
+    """Where one robot is along its list: its place and the previous entry."""
+
+    def __init__(self, place: tuple[float, float] | None) -> None:
+        self.place = place
+        self.prev_finish = 0.0
+        self.prev_start: float | None = None
+        self.prev_label = "its start at time 0"
+        self.done = 0.0
 
 
-def _short(v: Any, limit: int = 60) -> str:
-    r = repr(v)
-    return r if len(r) <= limit else r[: limit - 3] + "..."
-
-
-def _fmt(v: Any) -> str:
-    if _is_num(v):
-        return f"{float(v):.6g}"
-    return _short(v)
-
-
-def _fmt_xy(p: tuple[float, float]) -> str:
-    return f"({p[0]:.6g}, {p[1]:.6g})"
-
-
-class _Node:
-    __slots__ = ("label", "q", "children", "action", "actions")
-
-    def __init__(self, label: str, q: str | None, action: str | None) -> None:
-        self.label = label
-        self.q = q
-        self.action = action
-        self.children: list[_Node] = []
-        self.actions: frozenset[str] = frozenset()
-
-
-class _Robot:
-    __slots__ = ("id", "type", "start", "end", "has_end", "speed", "power", "payload")
-
-    def __init__(self, rid: str) -> None:
-        self.id = rid
-        self.type: str | None = None
-        self.start: tuple[float, float] | None = None
-        self.end: tuple[float, float] | None = None
-        self.has_end = False
-        self.speed: float | None = None
-        self.power: float | None = None
-        self.payload: float | None = None
-
-
-class _Action:
-    __slots__ = ("id", "at", "to", "by", "claim", "release", "load")
-
-    def __init__(self, aid: str) -> None:
-        self.id = aid
-        self.at: tuple[float, float] | None = None
-        self.to: tuple[float, float] | None = None
-        self.by: dict = {}
-        self.claim: dict[str, int] = {}
-        self.release: dict[str, int] = {}
-        self.load = 0.0
-
-
-class _Checker:
+class _Checker(ResourceChecks):
     def __init__(self, mission: Any, plan: Any, tol: float) -> None:
-        self.mission = mission if isinstance(mission, dict) else {}
+        super().__init__(mission, tol)
         self.plan = plan
-        self.tol = float(tol)
-        self.out: list[str] = []
-        self.mission_ok = isinstance(mission, dict)
-        self.locations: dict[str, tuple[float, float]] = {}
-        self.capacity: dict[str, int] = {}
-        self.robots: dict[str, _Robot] = {}
-        self.actions: dict[str, _Action] = {}
-        self.root: _Node | None = None
-        self.nodes: dict[str, _Node] = {}
-        self.prec: list[tuple[str, str, frozenset[str], frozenset[str]]] = []
-
-    # ---- tolerance ------------------------------------------------------------------
-    def close(self, a: float, b: float) -> bool:
-        return abs(a - b) <= self.tol * (1.0 + max(abs(a), abs(b)))
-
-    def le(self, a: float, b: float) -> bool:
-        return a <= b + self.tol * (1.0 + max(abs(a), abs(b)))
-
-    def err(self, msg: str) -> None:
-        self.out.append(msg)
-
-    def merr(self, msg: str) -> None:
-        self.out.append(f"mission: {msg}")
-
-    # ---- mission parsing --------------------------------------------------------------
-    def _items(self, key: str) -> list[tuple[str, dict]]:
-        raw = self.mission.get(key)
-        items: list[tuple[str, dict]] = []
-        if isinstance(raw, dict):
-            for k, v in raw.items():
-                if isinstance(v, dict):
-                    items.append((str(v.get("id", k)), v))
-                else:
-                    self.merr(f"{key}[{k!r}] is not an object")
-        elif isinstance(raw, list):
-            for i, v in enumerate(raw):
-                if isinstance(v, dict) and isinstance(v.get("id"), str):
-                    items.append((v["id"], v))
-                else:
-                    self.merr(f"{key}[{i}] is not an object with a string 'id'")
-        else:
-            self.merr(f"'{key}' is missing or not a list")
-        seen: set[str] = set()
-        for ident, _ in items:
-            if ident in seen:
-                self.merr(f"{key}: duplicate id {ident!r}")
-            seen.add(ident)
-        return items
-
-    def _xy(self, v: Any) -> tuple[float, float] | None:
-        if (
-            isinstance(v, (list, tuple))
-            and len(v) == 2
-            and all(_is_num(c) and math.isfinite(c) for c in v)
-        ):
-            return (float(v[0]), float(v[1]))
-        return None
-
-    def _loc(self, v: Any, where: str) -> tuple[float, float] | None:
-        if isinstance(v, str):
-            if v in self.locations:
-                return self.locations[v]
-            self.merr(f"{where}: unknown location {v!r}")
-            return None
-        p = self._xy(v["xy"] if isinstance(v, dict) and "xy" in v else v)
-        if p is None:
-            self.merr(f"{where}: {_short(v)} is neither a location name nor [x, y]")
-        return p
-
-    def parse_mission(self) -> None:
-        if not self.mission_ok:
-            self.merr("the mission is not an object")
-        locs = self.mission.get("locations", {})
-        if isinstance(locs, dict):
-            for name, v in locs.items():
-                cap: Any = None
-                if isinstance(v, dict):
-                    cap = v.get("capacity")
-                    p = self._xy(v.get("xy"))
-                    if p is None:
-                        self.merr(
-                            f"location {name!r}: 'xy' is {_short(v.get('xy'))}, not [x, y] "
-                            f"with finite numbers"
-                        )
-                        continue
-                else:
-                    p = self._xy(v)
-                    if p is None:
-                        self.merr(
-                            f"location {name!r}: {_short(v)} is not [x, y] with finite "
-                            f"numbers (nor {{xy, capacity}})"
-                        )
-                        continue
-                self.locations[str(name)] = p
-                if cap is not None:
-                    n = _as_count(cap)
-                    if n is None:
-                        self.merr(
-                            f"location {name!r}: capacity {_short(cap)} is not an integer >= 0"
-                        )
-                    else:
-                        self.capacity[str(name)] = n
-        else:
-            self.merr("'locations' is not a mapping")
-
-        for rid, spec in self._items("robots"):
-            r = _Robot(rid)
-            where = f"robot {rid!r}"
-            t = spec.get("type")
-            r.type = t if isinstance(t, str) else None
-            if "start" in spec:
-                r.start = self._loc(spec["start"], f"{where} start")
-            else:
-                self.merr(f"{where}: no 'start'")
-            if spec.get("end") is not None:
-                r.has_end = True
-                r.end = self._loc(spec["end"], f"{where} end")
-            for key, attr in (("speed_mps", "speed"), ("power_w", "power")):
-                v = spec.get(key)
-                if _is_num(v) and math.isfinite(v) and v >= 0:
-                    setattr(r, attr, float(v))
-                else:
-                    self.merr(f"{where}: '{key}' is {_short(v)}, not a finite number >= 0")
-            pl = spec.get("payload")
-            if pl is not None:
-                if _is_num(pl) and math.isfinite(pl) and pl >= 0:
-                    r.payload = float(pl)
-                else:
-                    self.merr(f"{where}: 'payload' is {_short(pl)}, not a finite number >= 0")
-            self.robots.setdefault(rid, r)
-
-        for aid, spec in self._items("actions"):
-            a = _Action(aid)
-            where = f"action {aid!r}"
-            if "at" in spec:
-                a.at = self._loc(spec["at"], f"{where} at")
-            else:
-                self.merr(f"{where}: no 'at'")
-            a.to = self._loc(spec["to"], f"{where} to") if spec.get("to") is not None else a.at
-            by = spec.get("by")
-            if isinstance(by, dict):
-                a.by = by
-            else:
-                self.merr(f"{where}: 'by' is not a mapping")
-            for key in ("claim", "release"):
-                raw = spec.get(key)
-                if raw is None:
-                    continue
-                if not isinstance(raw, dict):
-                    self.merr(f"{where}: '{key}' is {_short(raw)}, not a mapping location -> units")
-                    continue
-                amounts: dict[str, int] = {}
-                for loc, amt in raw.items():
-                    n = _as_count(amt)
-                    if n is None:
-                        self.merr(f"{where} {key}: {loc!r}: {_short(amt)} is not an integer >= 0")
-                    elif loc not in self.locations:
-                        self.merr(f"{where} {key}: unknown location {loc!r}")
-                    elif loc not in self.capacity:
-                        self.merr(f"{where} {key}: location {loc!r} has no capacity")
-                    elif n > 0:
-                        amounts[str(loc)] = n
-                setattr(a, key, amounts)
-            ld = spec.get("load")
-            if ld is not None:
-                if _is_num(ld) and math.isfinite(ld):
-                    a.load = float(ld)
-                else:
-                    self.merr(f"{where}: 'load' is {_short(ld)}, not a finite number")
-            self.actions.setdefault(aid, a)
-
-        tree = self.mission.get("tree")
-        if tree is None:
-            self.merr("no 'tree'")
-        else:
-            self.root = self._node(tree, "tree", 0)
-
-        prec = self.mission.get("precedence") or []
-        if not isinstance(prec, list):
-            self.merr("'precedence' is not a list")
-            prec = []
-        for i, pair in enumerate(prec):
-            where = f"precedence[{i}]"
-            if not (
-                isinstance(pair, (list, tuple))
-                and len(pair) == 2
-                and all(isinstance(x, str) for x in pair)
-            ):
-                self.merr(f"{where}: {_short(pair)} is not a pair of ids")
-                continue
-            a, b = pair
-            sa, sb = self._expand(a, where), self._expand(b, where)
-            if sa is None or sb is None:
-                continue
-            if a == b:
-                self.merr(f"{where}: [{a}, {b}] is a self-loop")
-                continue
-            if sa & sb:
-                self.merr(
-                    f"{where}: [{a}, {b}]: both sides contain {', '.join(sorted(sa & sb))}"
-                )
-                continue
-            self.prec.append((a, b, sa, sb))
-
-    def _node(self, raw: Any, where: str, depth: int) -> _Node | None:
-        if depth > 500:
-            self.merr(f"{where}: tree too deep")
-            return None
-        if isinstance(raw, str):
-            raw = {"action": raw}
-        if not isinstance(raw, dict):
-            self.merr(f"{where}: tree node {_short(raw)} is not an object")
-            return None
-        if "action" in raw and not raw.get("children"):
-            aid = raw["action"]
-            if not isinstance(aid, str):
-                self.merr(f"{where}: leaf action {_short(aid)} is not a string")
-                return None
-            if aid not in self.actions:
-                self.merr(f"{where}: leaf names unknown action {aid!r}")
-            n = _Node(aid, None, aid)
-            n.actions = frozenset([aid])
-            return n
-        label = raw.get("id")
-        label = label if isinstance(label, str) else where
-        q = raw.get("q")
-        qn = q.upper() if isinstance(q, str) else None
-        if qn not in _QS:
-            self.merr(f"tree node {label!r}: q {q!r} is not one of AND, XOR, OR (read as AND)")
-            qn = "AND"
-        n = _Node(label, qn, None)
-        kids = raw.get("children", [])
-        if not isinstance(kids, list):
-            self.merr(f"tree node {label!r}: 'children' is not a list")
-            kids = []
-        acts: set[str] = set()
-        for j, k in enumerate(kids):
-            c = self._node(k, f"{label}.children[{j}]", depth + 1)
-            if c is not None:
-                n.children.append(c)
-                acts |= c.actions
-        n.actions = frozenset(acts)
-        if isinstance(raw.get("id"), str):
-            if label in self.nodes:
-                self.merr(f"tree: duplicate task id {label!r}")
-            else:
-                self.nodes[label] = n
-        return n
-
-    def _expand(self, ident: str, where: str) -> frozenset[str] | None:
-        if ident in self.actions:
-            return frozenset([ident])
-        if ident in self.nodes:
-            return self.nodes[ident].actions
-        self.merr(f"{where}: {ident!r} is neither an action nor a task")
-        return None
 
     # ---- plan numbers ----------------------------------------------------------------
     def num(self, container: dict, key: str, where: str) -> float | None:
@@ -452,37 +158,15 @@ class _Checker:
             self.err(f"{where}: missing '{key}'")
             return None
         v = container[key]
-        if not _is_num(v):
-            self.err(f"{where}: '{key}' is {_short(v)}, not a number")
+        if not is_num(v):
+            self.err(f"{where}: '{key}' is {short(v)}, not a number")
             return None
         if not math.isfinite(v):
-            self.err(f"{where}: '{key}' is {_short(v)}, not finite")
+            self.err(f"{where}: '{key}' is {short(v)}, not finite")
             return None
         if v < 0 and not self.le(0.0, float(v)):
-            self.err(f"{where}: '{key}' is {_fmt(v)}, negative")
+            self.err(f"{where}: '{key}' is {fmt(v)}, negative")
         return float(v)
-
-    def estimate(self, action: _Action, robot: _Robot) -> dict | None:
-        if robot.id in action.by:
-            est = action.by[robot.id]
-        elif robot.type is not None and robot.type in action.by:
-            est = action.by[robot.type]
-        else:
-            return None
-        return est if isinstance(est, dict) else {}
-
-    def travel(
-        self, robot: _Robot, a: tuple[float, float], b: tuple[float, float]
-    ) -> tuple[float, float | None]:
-        """(distance, time); time None when the robot cannot make the move."""
-        d = math.hypot(b[0] - a[0], b[1] - a[1])
-        if d <= self.tol:
-            return d, 0.0
-        if robot.speed is None:
-            return d, None
-        if robot.speed <= 0:
-            return d, None
-        return d, d / robot.speed
 
     # ---- main -----------------------------------------------------------------------------
     def run(self) -> list[str]:
@@ -497,7 +181,31 @@ class _Checker:
 
         makespan = self.num(plan, "makespan_s", "plan") if "makespan_s" in plan else None
         total_cost = self.num(plan, "cost_kj", "plan") if "cost_kj" in plan else None
+        listed = self._listed(plan)
+        schedules = plan.get("schedules", {})
+        if not isinstance(schedules, dict):
+            self.err("plan: 'schedules' is not a mapping of robot id -> list")
+            schedules = {}
 
+        walk = _Walk()
+        robot_ids = list(schedules.keys()) + [r for r in self.robots if r not in schedules]
+        for rid in robot_ids:
+            self._walk_robot(rid, schedules.get(rid, []), walk)
+        self._check_totals(makespan, total_cost, walk)
+        self._check_once(listed, walk.occurrences)
+
+        chosen = set(listed) | set(walk.occurrences)
+        self.check_tree(chosen)
+        self.check_precedence(chosen, walk.times)
+        occ_peaks, overflowed = self.check_capacity(chosen, walk.times)
+        load_peaks, overloaded = self.check_loads(schedules, robot_ids)
+        if "resources" in plan:
+            self.check_resources(plan["resources"], occ_peaks, overflowed, load_peaks,
+                                 overloaded)
+        return self.out
+
+    def _listed(self, plan: dict) -> list[str]:
+        """The plan's ``actions``: the ids, each one at most once."""
         listed: list[str] = []
         raw_actions = plan.get("actions", [])
         if not isinstance(raw_actions, list):
@@ -507,210 +215,220 @@ class _Checker:
             if isinstance(a, str):
                 listed.append(a)
             else:
-                self.err(f"plan: actions[{i}] is {_short(a)}, not an action id")
+                self.err(f"plan: actions[{i}] is {short(a)}, not an action id")
         counts: dict[str, int] = {}
         for a in listed:
             counts[a] = counts.get(a, 0) + 1
         for a, c in counts.items():
             if c > 1:
                 self.err(f"plan: action {a!r} appears {c} times in 'actions'")
+        return listed
 
-        schedules = plan.get("schedules", {})
-        if not isinstance(schedules, dict):
-            self.err("plan: 'schedules' is not a mapping of robot id -> list")
-            schedules = {}
+    # ---- one robot's list -------------------------------------------------------------------
+    def _walk_robot(self, rid: str, lst: Any, walk: _Walk) -> None:
+        robot = self.robots.get(rid)
+        if robot is None:
+            self.err(f"robot {rid!r}: not a robot of the mission")
+        if not isinstance(lst, list):
+            self.err(f"robot {rid!r}: schedule is not a list")
+            walk.totals_ok = False
+            return
+        cur = _Cursor(place=robot.start if robot is not None else None)
+        for i, entry in enumerate(lst):
+            self._entry(rid, robot, i, entry, cur, walk)
+        if robot is not None and robot.has_end:
+            self._return_to_end(rid, robot, bool(lst), cur, walk)
+        if cur.done > walk.expected_makespan or walk.makespan_who == "no entries":
+            walk.expected_makespan = max(walk.expected_makespan, cur.done)
+            walk.makespan_who = f"robot {rid!r}" + (
+                " including its travel to its end"
+                if robot is not None and robot.has_end
+                else ""
+            )
 
-        occurrences: dict[str, list[str]] = {}
-        times: dict[str, tuple[float, float]] = {}  # action -> (start, finish), first seen
-        totals_ok = True
-        expected_makespan = 0.0
-        makespan_who = "no entries"
-        entries_cost = 0.0
-        return_cost = 0.0
-        returns: list[str] = []
+    def _entry(self, rid: str, robot: Robot | None, i: int, entry: Any, cur: _Cursor,
+               walk: _Walk) -> None:
+        where = f"robot {rid!r} entry {i}"
+        if not isinstance(entry, dict):
+            self.err(f"{where}: not an object")
+            cur.place = None
+            walk.totals_ok = False
+            return
+        aid = entry.get("action")
+        if not isinstance(aid, str):
+            self.err(f"{where}: 'action' is {short(aid)}, not an action id")
+            cur.place = None
+            walk.totals_ok = False
+            return
+        where = f"robot {rid!r} entry {i} (action {aid!r})"
+        walk.occurrences.setdefault(aid, []).append(f"robot {rid!r} entry {i}")
+        start = self.num(entry, "start_s", where)
+        finish = self.num(entry, "finish_s", where)
+        travel_s = self.num(entry, "travel_s", where)
+        cost = self.num(entry, "cost_kj", where)
+        if start is not None and finish is not None and aid not in walk.times:
+            walk.times[aid] = (start, finish)
+        if cost is None:
+            walk.totals_ok = False
+        else:
+            walk.entries_cost += cost
+        if finish is None:
+            walk.totals_ok = False
+        else:
+            cur.done = max(cur.done, finish)
 
-        robot_ids = list(schedules.keys()) + [r for r in self.robots if r not in schedules]
-        for rid in robot_ids:
-            lst = schedules.get(rid, [])
-            robot = self.robots.get(rid)
-            if robot is None:
-                self.err(f"robot {rid!r}: not a robot of the mission")
-            if not isinstance(lst, list):
-                self.err(f"robot {rid!r}: schedule is not a list")
-                totals_ok = False
-                continue
-            place = robot.start if robot is not None else None
-            prev_finish = 0.0
-            prev_start: float | None = None
-            prev_label = "its start at time 0"
-            done = 0.0
-            for i, entry in enumerate(lst):
-                where = f"robot {rid!r} entry {i}"
-                if not isinstance(entry, dict):
-                    self.err(f"{where}: not an object")
-                    place = None
-                    totals_ok = False
-                    continue
-                aid = entry.get("action")
-                if not isinstance(aid, str):
-                    self.err(f"{where}: 'action' is {_short(aid)}, not an action id")
-                    place = None
-                    totals_ok = False
-                    continue
-                where = f"robot {rid!r} entry {i} (action {aid!r})"
-                occurrences.setdefault(aid, []).append(f"robot {rid!r} entry {i}")
-                start = self.num(entry, "start_s", where)
-                finish = self.num(entry, "finish_s", where)
-                travel_s = self.num(entry, "travel_s", where)
-                cost = self.num(entry, "cost_kj", where)
-                if start is not None and finish is not None and aid not in times:
-                    times[aid] = (start, finish)
-                if cost is None:
-                    totals_ok = False
-                else:
-                    entries_cost += cost
-                if finish is None:
-                    totals_ok = False
-                else:
-                    done = max(done, finish)
+        action = self.actions.get(aid)
+        est = None
+        if action is None:
+            self.err(f"{where}: unknown action (not in the mission)")
+        elif robot is not None:
+            est = self.estimate(action, robot)
+            if est is None:
+                self.err(
+                    f"{where}: robot {rid!r} (type {robot.type!r}) is not able to do "
+                    f"action {aid!r} (its 'by' has {sorted(action.by)})"
+                )
+        overlap = self._check_order(where, i, start, cur)
+        true_t = self._check_travel(where, rid, robot, action, start, travel_s, overlap, cur)
+        if est is not None and robot is not None:
+            self._check_estimate(where, rid, aid, robot, est, (start, finish, cost),
+                                 true_t if true_t is not None else travel_s)
 
-                action = self.actions.get(aid)
-                est = None
-                if action is None:
-                    self.err(f"{where}: unknown action (not in the mission)")
-                elif robot is not None:
-                    est = self.estimate(action, robot)
-                    if est is None:
-                        self.err(
-                            f"{where}: robot {rid!r} (type {robot.type!r}) is not able to do "
-                            f"action {aid!r} (its 'by' has {sorted(action.by)})"
-                        )
+        cur.place = action.to if action is not None else None
+        if finish is not None:
+            cur.prev_finish = finish
+        if start is not None:
+            cur.prev_start = start
+        cur.prev_label = f"entry {i} (action {aid!r})"
 
-                # order and overlap
-                overlap = False
-                if start is not None:
-                    if prev_start is not None and start < prev_start and not self.le(
-                        prev_start, start
-                    ):
-                        self.err(
-                            f"{where}: start_s {_fmt(start)} is before the previous entry's "
-                            f"start_s {_fmt(prev_start)} (list not in start order)"
-                        )
-                    if i > 0 and not self.le(prev_finish, start):
-                        overlap = True
-                        self.err(
-                            f"{where}: overlaps {prev_label}: starts at {_fmt(start)} before "
-                            f"it finishes at {_fmt(prev_finish)}"
-                        )
+    def _check_order(self, where: str, i: int, start: float | None, cur: _Cursor) -> bool:
+        """Start order and overlap with the previous entry; True if they overlap."""
+        overlap = False
+        if start is not None:
+            prev_start = cur.prev_start
+            if prev_start is not None and start < prev_start and not self.le(
+                prev_start, start
+            ):
+                self.err(
+                    f"{where}: start_s {fmt(start)} is before the previous entry's "
+                    f"start_s {fmt(prev_start)} (list not in start order)"
+                )
+            if i > 0 and not self.le(cur.prev_finish, start):
+                overlap = True
+                self.err(
+                    f"{where}: overlaps {cur.prev_label}: starts at {fmt(start)} before "
+                    f"it finishes at {fmt(cur.prev_finish)}"
+                )
+        return overlap
 
-                # travel
-                true_t: float | None = None
-                if robot is not None and action is not None and place is not None and action.at is not None:
-                    dist, true_t = self.travel(robot, place, action.at)
-                    if true_t is None:
-                        if robot.speed is not None:
-                            self.err(
-                                f"{where}: robot {rid!r} has speed 0 and may not move, but "
-                                f"would have to travel {_fmt(dist)} m from {_fmt_xy(place)} "
-                                f"to {_fmt_xy(action.at)}"
-                            )
-                    else:
-                        if travel_s is not None and not self.close(travel_s, true_t):
-                            self.err(
-                                f"{where}: travel_s {_fmt(travel_s)} != {_fmt(true_t)} "
-                                f"(distance {_fmt(dist)} m from {_fmt_xy(place)} to "
-                                f"{_fmt_xy(action.at)} at {_fmt(robot.speed)} m/s)"
-                            )
-                        if start is not None and not overlap:
-                            ready = prev_finish + true_t
-                            if not self.le(ready, start):
-                                self.err(
-                                    f"{where}: travel does not fit before start_s: "
-                                    f"{prev_label} ends at {_fmt(prev_finish)}, plus travel "
-                                    f"{_fmt(true_t)} s = {_fmt(ready)} > start_s {_fmt(start)}"
-                                )
+    def _check_travel(self, where: str, rid: str, robot: Robot | None, action: Action | None,
+                      start: float | None, travel_s: float | None, overlap: bool,
+                      cur: _Cursor) -> float | None:
+        """The travel to the action: possible, as reported, and fitting before its start.
+        Returns the true travel time (None when it cannot be known)."""
+        place = cur.place
+        if robot is None or action is None or place is None or action.at is None:
+            return None
+        dist, true_t = self.travel(robot, place, action.at)
+        if true_t is None:
+            if robot.speed is not None:
+                self.err(
+                    f"{where}: robot {rid!r} has speed 0 and may not move, but "
+                    f"would have to travel {fmt(dist)} m from {fmt_xy(place)} "
+                    f"to {fmt_xy(action.at)}"
+                )
+            return None
+        if travel_s is not None and not self.close(travel_s, true_t):
+            self.err(
+                f"{where}: travel_s {fmt(travel_s)} != {fmt(true_t)} "
+                f"(distance {fmt(dist)} m from {fmt_xy(place)} to "
+                f"{fmt_xy(action.at)} at {fmt(robot.speed)} m/s)"
+            )
+        if start is not None and not overlap:
+            ready = cur.prev_finish + true_t
+            if not self.le(ready, start):
+                self.err(
+                    f"{where}: travel does not fit before start_s: "
+                    f"{cur.prev_label} ends at {fmt(cur.prev_finish)}, plus travel "
+                    f"{fmt(true_t)} s = {fmt(ready)} > start_s {fmt(start)}"
+                )
+        return true_t
 
-                # duration and cost
-                if est is not None and robot is not None:
-                    dur = est.get("duration_s")
-                    if not (_is_num(dur) and math.isfinite(dur) and dur >= 0):
-                        self.merr(f"action {aid!r} for robot {rid!r}: duration_s is {dur!r}")
-                    elif start is not None and finish is not None:
-                        if not self.close(finish - start, float(dur)):
-                            self.err(
-                                f"{where}: lasts {_fmt(finish - start)} s (finish_s "
-                                f"{_fmt(finish)} - start_s {_fmt(start)}), but its duration "
-                                f"for robot {rid!r} is {_fmt(dur)} s"
-                            )
-                    acost = est.get("cost_kj")
-                    if not (_is_num(acost) and math.isfinite(acost)):
-                        self.merr(f"action {aid!r} for robot {rid!r}: cost_kj is {acost!r}")
-                    elif cost is not None and robot.power is not None:
-                        t_used = true_t if true_t is not None else travel_s
-                        if t_used is not None:
-                            want = float(acost) + t_used * robot.power / 1000.0
-                            if not self.close(cost, want):
-                                self.err(
-                                    f"{where}: cost_kj {_fmt(cost)} != {_fmt(want)} (action "
-                                    f"cost {_fmt(acost)} + travel {_fmt(t_used)} s x "
-                                    f"{_fmt(robot.power)} W / 1000)"
-                                )
-
-                place = action.to if action is not None else None
-                if finish is not None:
-                    prev_finish = finish
-                if start is not None:
-                    prev_start = start
-                prev_label = f"entry {i} (action {aid!r})"
-
-            # return to end
-            if robot is not None and robot.has_end:
-                if robot.end is None or place is None or robot.power is None:
-                    totals_ok = False
-                else:
-                    dist, ret_t = self.travel(robot, place, robot.end)
-                    if ret_t is None:
-                        totals_ok = False
-                        if robot.speed is not None:
-                            self.err(
-                                f"robot {rid!r}: has speed 0 and may not move, but its end "
-                                f"{_fmt_xy(robot.end)} is {_fmt(dist)} m from its last place "
-                                f"{_fmt_xy(place)}"
-                            )
-                    else:
-                        last = prev_finish if lst else 0.0
-                        done = max(done, last + ret_t)
-                        rc = ret_t * robot.power / 1000.0
-                        return_cost += rc
-                        if ret_t > 0:
-                            returns.append(
-                                f"robot {rid!r} returns to its end at {_fmt(last + ret_t)} "
-                                f"(travel {_fmt(ret_t)} s, {_fmt(rc)} kJ)"
-                            )
-            if done > expected_makespan or makespan_who == "no entries":
-                expected_makespan = max(expected_makespan, done)
-                makespan_who = f"robot {rid!r}" + (
-                    " including its travel to its end"
-                    if robot is not None and robot.has_end
-                    else ""
+    def _check_estimate(self, where: str, rid: str, aid: str, robot: Robot, est: dict,
+                        numbers: tuple[float | None, float | None, float | None],
+                        t_used: float | None) -> None:
+        """The entry's length and cost against the robot's estimate (cost plus travel)."""
+        start, finish, cost = numbers
+        dur = est.get("duration_s")
+        if not (is_num(dur) and math.isfinite(dur) and dur >= 0):
+            self.merr(f"action {aid!r} for robot {rid!r}: duration_s is {dur!r}")
+        elif start is not None and finish is not None:
+            if not self.close(finish - start, float(dur)):
+                self.err(
+                    f"{where}: lasts {fmt(finish - start)} s (finish_s "
+                    f"{fmt(finish)} - start_s {fmt(start)}), but its duration "
+                    f"for robot {rid!r} is {fmt(dur)} s"
+                )
+        acost = est.get("cost_kj")
+        if not (is_num(acost) and math.isfinite(acost)):
+            self.merr(f"action {aid!r} for robot {rid!r}: cost_kj is {acost!r}")
+        elif cost is not None and robot.power is not None and t_used is not None:
+            want = float(acost) + t_used * robot.power / 1000.0
+            if not self.close(cost, want):
+                self.err(
+                    f"{where}: cost_kj {fmt(cost)} != {fmt(want)} (action "
+                    f"cost {fmt(acost)} + travel {fmt(t_used)} s x "
+                    f"{fmt(robot.power)} W / 1000)"
                 )
 
-        # totals
-        if totals_ok and makespan is not None and not self.close(makespan, expected_makespan):
+    def _return_to_end(self, rid: str, robot: Robot, has_entries: bool, cur: _Cursor,
+                       walk: _Walk) -> None:
+        """The travel from the robot's last place to its end, after its last entry."""
+        place = cur.place
+        if robot.end is None or place is None or robot.power is None:
+            walk.totals_ok = False
+            return
+        dist, ret_t = self.travel(robot, place, robot.end)
+        if ret_t is None:
+            walk.totals_ok = False
+            if robot.speed is not None:
+                self.err(
+                    f"robot {rid!r}: has speed 0 and may not move, but its end "
+                    f"{fmt_xy(robot.end)} is {fmt(dist)} m from its last place "
+                    f"{fmt_xy(place)}"
+                )
+            return
+        last = cur.prev_finish if has_entries else 0.0
+        cur.done = max(cur.done, last + ret_t)
+        rc = ret_t * robot.power / 1000.0
+        walk.return_cost += rc
+        if ret_t > 0:
+            walk.returns.append(
+                f"robot {rid!r} returns to its end at {fmt(last + ret_t)} "
+                f"(travel {fmt(ret_t)} s, {fmt(rc)} kJ)"
+            )
+
+    # ---- the plan's totals and its list of actions ---------------------------------------
+    def _check_totals(self, makespan: float | None, total_cost: float | None,
+                      walk: _Walk) -> None:
+        returns = walk.returns
+        if (walk.totals_ok and makespan is not None
+                and not self.close(makespan, walk.expected_makespan)):
             self.err(
-                f"plan: makespan_s {_fmt(makespan)} != true maximum finish "
-                f"{_fmt(expected_makespan)} ({makespan_who})"
+                f"plan: makespan_s {fmt(makespan)} != true maximum finish "
+                f"{fmt(walk.expected_makespan)} ({walk.makespan_who})"
                 + (f"; with end travel: {'; '.join(returns)}" if returns else "")
             )
-        want_cost = entries_cost + return_cost
-        if totals_ok and total_cost is not None and not self.close(total_cost, want_cost):
+        want_cost = walk.entries_cost + walk.return_cost
+        if walk.totals_ok and total_cost is not None and not self.close(total_cost, want_cost):
             self.err(
-                f"plan: cost_kj {_fmt(total_cost)} != true sum {_fmt(want_cost)} (entries "
-                f"{_fmt(entries_cost)} + end travel {_fmt(return_cost)})"
+                f"plan: cost_kj {fmt(total_cost)} != true sum {fmt(want_cost)} (entries "
+                f"{fmt(walk.entries_cost)} + end travel {fmt(walk.return_cost)})"
                 + (f"; {'; '.join(returns)}" if returns else "")
             )
 
-        # exactly once, and listed
+    def _check_once(self, listed: list[str], occurrences: dict[str, list[str]]) -> None:
+        """Every action scheduled exactly once, and listed in ``actions``."""
         listed_set = set(listed)
         for aid in listed:
             if aid not in occurrences:
@@ -724,16 +442,6 @@ class _Checker:
             if aid not in listed_set:
                 self.err(f"action {aid!r}: scheduled ({places[0]}) but not in plan 'actions'")
 
-        chosen = listed_set | set(occurrences)
-        self.check_tree(chosen)
-        self.check_precedence(chosen, times)
-        occ_peaks, overflowed = self.check_capacity(chosen, times)
-        load_peaks, overloaded = self.check_loads(schedules, robot_ids)
-        if "resources" in plan:
-            self.check_resources(plan["resources"], occ_peaks, overflowed, load_peaks,
-                                 overloaded)
-        return self.out
-
     # ---- task tree ------------------------------------------------------------------------
     def check_tree(self, chosen: set[str]) -> None:
         root = self.root
@@ -745,10 +453,10 @@ class _Checker:
             return
         memo: dict[int, bool] = {}
 
-        def touched(n: _Node) -> bool:
+        def touched(n: Node) -> bool:
             return not n.actions.isdisjoint(chosen)
 
-        def complete(n: _Node) -> bool:
+        def complete(n: Node) -> bool:
             k = id(n)
             if k in memo:
                 return memo[k]
@@ -767,10 +475,10 @@ class _Checker:
             memo[k] = r
             return r
 
-        def names(n: _Node) -> str:
+        def names(n: Node) -> str:
             return ", ".join(repr(a) for a in sorted(n.actions & chosen))
 
-        def require(n: _Node, path: list[str]) -> None:
+        def require(n: Node, path: list[str]) -> None:
             here = path + [n.label if n.q is None else f"{n.label}({n.q})"]
             p = " > ".join(here)
             if n.action is not None:
@@ -815,260 +523,13 @@ class _Checker:
     # ---- precedence ----------------------------------------------------------------------
     def check_precedence(self, chosen: set[str], times: dict[str, tuple[float, float]]) -> None:
         for pa, pb, sa, sb in self.prec:
-            for a in _sorted(sa & chosen):
-                for b in _sorted(sb & chosen):
+            for a in sorted_ids(sa & chosen):
+                for b in sorted_ids(sb & chosen):
                     if a not in times or b not in times:
                         continue
                     fa, sb_ = times[a][1], times[b][0]
                     if not self.le(fa, sb_):
                         self.err(
-                            f"precedence [{pa}, {pb}]: action {a!r} finishes at {_fmt(fa)} "
-                            f"after action {b!r} starts at {_fmt(sb_)}"
+                            f"precedence [{pa}, {pb}]: action {a!r} finishes at {fmt(fa)} "
+                            f"after action {b!r} starts at {fmt(sb_)}"
                         )
-
-    # ---- location capacity -----------------------------------------------------------------
-    def check_capacity(
-        self, chosen: set[str], times: dict[str, tuple[float, float]]
-    ) -> tuple[dict[str, int], set[str]]:
-        """Sweep each capacity's occupancy timeline; returns (true peaks, overflowed locations)."""
-        peaks: dict[str, int] = {}
-        overflowed: set[str] = set()
-        for loc, cap in self.capacity.items():
-            # (time, order, delta, action): order 0 release, 1 claim, 2 own release of a
-            # zero-length action that claims the same place
-            events: list[tuple[float, int, int, str]] = []
-            for aid in sorted(chosen):
-                a = self.actions.get(aid)
-                if a is None or aid not in times:
-                    continue
-                start, finish = times[aid]
-                if loc in a.claim:
-                    events.append((start, 1, a.claim[loc], aid))
-                if loc in a.release:
-                    own = loc in a.claim and self.close(start, finish)
-                    events.append((finish, 2 if own else 0, -a.release[loc], aid))
-            events.sort(key=lambda e: (e[0], e[1], e[3]))
-            # group events at the same instant (within the tolerance), then order within
-            ordered: list[tuple[float, int, int, str]] = []
-            group: list[tuple[float, int, int, str]] = []
-            for ev in events:
-                if group and not self.close(group[0][0], ev[0]):
-                    ordered += sorted(group, key=lambda e: (e[1], e[0], e[3]))
-                    group = []
-                group.append(ev)
-            ordered += sorted(group, key=lambda e: (e[1], e[0], e[3]))
-
-            occ = 0
-            peak = 0
-            first: str | None = None
-            more = 0
-            claims_so_far: list[str] = []
-            releases_so_far: list[str] = []
-            for t, _order, delta, aid in ordered:
-                occ += delta
-                if delta > 0:
-                    claims_so_far.append(f"{aid!r} +{delta} at {_fmt(t)}")
-                else:
-                    releases_so_far.append(f"{aid!r} -{-delta} at {_fmt(t)}")
-                peak = max(peak, occ)
-                if delta > 0 and occ > cap:
-                    if first is None:
-                        first = (
-                            f"location {loc!r}: occupancy {occ} exceeds its capacity {cap} "
-                            f"at t={_fmt(t)}, when action {aid!r} claims {delta} at its "
-                            f"start (claimed so far: {_few(claims_so_far)}; released so "
-                            f"far: {_few(releases_so_far)})"
-                        )
-                    else:
-                        more += 1
-            peaks[loc] = peak
-            if first is not None:
-                overflowed.add(loc)
-                self.err(
-                    first
-                    + (f"; {more} later claim(s) also overfill it" if more else "")
-                    + f"; peak occupancy {peak}"
-                )
-        return peaks, overflowed
-
-    # ---- robot load --------------------------------------------------------------------------
-    def check_loads(
-        self, schedules: dict, robot_ids: list[str]
-    ) -> tuple[dict[str, float], set[str]]:
-        """Running load along each robot's list; returns (true peaks, overloaded robots)."""
-        peaks: dict[str, float] = {}
-        overloaded: set[str] = set()
-        for rid in robot_ids:
-            lst = schedules.get(rid, [])
-            if not isinstance(lst, list):
-                continue
-            robot = self.robots.get(rid)
-            payload = robot.payload if robot is not None else None
-            carried = 0.0
-            peak = 0.0
-            over = under = False
-            for i, entry in enumerate(lst):
-                if not isinstance(entry, dict):
-                    continue
-                aid = entry.get("action")
-                a = self.actions.get(aid) if isinstance(aid, str) else None
-                if a is None or a.load == 0:
-                    continue
-                carried += a.load
-                peak = max(peak, carried)
-                where = f"robot {rid!r} entry {i} (action {aid!r})"
-                if payload is not None and not over and not self.le(carried, payload):
-                    over = True
-                    overloaded.add(rid)
-                    self.err(
-                        f"{where}: load {_fmt(a.load)} brings the robot's running load to "
-                        f"{_fmt(carried)}, above its payload {_fmt(payload)}"
-                    )
-                if not under and not self.le(0.0, carried):
-                    under = True
-                    self.err(
-                        f"{where}: load {_fmt(a.load)} brings the robot's running load to "
-                        f"{_fmt(carried)}, below 0 (drops more than it carries)"
-                    )
-            peaks[rid] = peak
-        return peaks, overloaded
-
-    # ---- the plan's resources report -------------------------------------------------------
-    def check_resources(
-        self,
-        res: Any,
-        occ_peaks: dict[str, int],
-        overflowed: set[str],
-        load_peaks: dict[str, float],
-        overloaded: set[str],
-    ) -> None:
-        if not isinstance(res, dict):
-            self.err(f"plan: 'resources' is {_short(res)}, not an object")
-            return
-
-        def table(key: str) -> dict | None:
-            v = res.get(key)
-            if v is None:
-                return None
-            if not isinstance(v, dict):
-                self.err(f"plan: resources.{key} is {_short(v)}, not a mapping")
-                return None
-            return v
-
-        def number(key: str, name: str, v: Any) -> float | None:
-            if not (_is_num(v) and math.isfinite(v)):
-                self.err(f"plan: resources.{key}[{name!r}] is {_short(v)}, not a finite number")
-                return None
-            return float(v)
-
-        # locations
-        peak_occ = table("peak_occupancy")
-        caps = table("capacity")
-        said_cap: dict[str, float] = {}
-        if caps is not None:
-            for loc, v in caps.items():
-                n = number("capacity", loc, v)
-                if n is None:
-                    continue
-                said_cap[loc] = n
-                if loc not in self.locations:
-                    self.err(f"plan: resources.capacity names unknown location {loc!r}")
-                elif loc not in self.capacity:
-                    self.err(
-                        f"plan: resources.capacity[{loc!r}] is {_fmt(n)}, but the mission "
-                        f"gives location {loc!r} no capacity"
-                    )
-                elif not self.close(n, self.capacity[loc]):
-                    self.err(
-                        f"plan: resources.capacity[{loc!r}] is {_fmt(n)}, but the mission's "
-                        f"capacity of {loc!r} is {self.capacity[loc]}"
-                    )
-        if peak_occ is not None:
-            for loc in self.capacity:
-                if loc not in peak_occ:
-                    self.err(
-                        f"plan: resources.peak_occupancy has no entry for location {loc!r} "
-                        f"(capacity {self.capacity[loc]}, true peak {occ_peaks.get(loc, 0)})"
-                    )
-            for loc, v in peak_occ.items():
-                n = number("peak_occupancy", loc, v)
-                if n is None:
-                    continue
-                if loc not in self.locations:
-                    self.err(f"plan: resources.peak_occupancy names unknown location {loc!r}")
-                    continue
-                true = occ_peaks.get(loc, 0)
-                if not self.close(n, true):
-                    self.err(
-                        f"plan: resources.peak_occupancy[{loc!r}] is {_fmt(n)}, but the true "
-                        f"peak occupancy of {loc!r} is {true}"
-                    )
-                limit = said_cap.get(loc, self.capacity.get(loc))
-                if limit is not None and loc not in overflowed and not self.le(n, limit):
-                    self.err(
-                        f"plan: resources.peak_occupancy[{loc!r}] {_fmt(n)} exceeds the "
-                        f"capacity {_fmt(limit)}"
-                    )
-
-        # robots
-        peak_load = table("peak_load")
-        pays = table("payload")
-        said_pay: dict[str, float] = {}
-        if pays is not None:
-            for rid, v in pays.items():
-                n = number("payload", rid, v)
-                if n is None:
-                    continue
-                said_pay[rid] = n
-                robot = self.robots.get(rid)
-                if robot is None:
-                    self.err(f"plan: resources.payload names unknown robot {rid!r}")
-                elif robot.payload is None:
-                    self.err(
-                        f"plan: resources.payload[{rid!r}] is {_fmt(n)}, but the mission "
-                        f"gives robot {rid!r} no payload"
-                    )
-                elif not self.close(n, robot.payload):
-                    self.err(
-                        f"plan: resources.payload[{rid!r}] is {_fmt(n)}, but the mission's "
-                        f"payload of robot {rid!r} is {_fmt(robot.payload)}"
-                    )
-        if peak_load is not None:
-            for rid, robot in self.robots.items():
-                if robot.payload is not None and rid not in peak_load:
-                    self.err(
-                        f"plan: resources.peak_load has no entry for robot {rid!r} (payload "
-                        f"{_fmt(robot.payload)}, true peak load {_fmt(load_peaks.get(rid, 0.0))})"
-                    )
-            for rid, v in peak_load.items():
-                n = number("peak_load", rid, v)
-                if n is None:
-                    continue
-                robot = self.robots.get(rid)
-                if robot is None:
-                    self.err(f"plan: resources.peak_load names unknown robot {rid!r}")
-                    continue
-                true_l = load_peaks.get(rid, 0.0)
-                if not self.close(n, true_l):
-                    self.err(
-                        f"plan: resources.peak_load[{rid!r}] is {_fmt(n)}, but the true "
-                        f"peak load of robot {rid!r} is {_fmt(true_l)}"
-                    )
-                limit_l = said_pay.get(rid, robot.payload)
-                if limit_l is not None and rid not in overloaded and not self.le(n, limit_l):
-                    self.err(
-                        f"plan: resources.peak_load[{rid!r}] {_fmt(n)} exceeds the payload "
-                        f"{_fmt(limit_l)}"
-                    )
-
-
-def _few(items: list[str], limit: int = 8) -> str:
-    if not items:
-        return "none"
-    if len(items) <= limit:
-        return ", ".join(items)
-    return f"... {len(items) - limit} more, " + ", ".join(items[-limit:])
-
-
-def _sorted(s: Iterable[str]) -> list[str]:
-    return sorted(s)

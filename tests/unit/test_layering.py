@@ -22,7 +22,7 @@ PACKAGES = ("mrplan", "agents", "mission", "transport", "scenarios")
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 # where the size limits apply: the packages, the benchmarks and the test suite's validator
-SIZED = (*PACKAGES, "benchmarks", "tests/validator.py")
+SIZED = (*PACKAGES, "benchmarks", "tests/validator*.py")
 KERNEL_DECORATORS = {"njit", "jit"}
 
 
@@ -230,7 +230,7 @@ def sized_files() -> list[Path]:
     files: list[Path] = []
     for entry in SIZED:
         path = ROOT / entry
-        files.extend(sorted(path.rglob("*.py")) if path.is_dir() else [path])
+        files.extend(sorted(path.rglob("*.py")) if path.is_dir() else sorted(ROOT.glob(entry)))
     return files
 
 
@@ -301,15 +301,14 @@ PENDING_CYCLES = pytest.mark.xfail(strict=False, reason=(
     "issue 10 under way: agents.broker -> mrplan.cli -> mrplan.commands -> agents.broker"))
 PENDING_MODULES = pytest.mark.xfail(strict=False, reason=(
     "issue 10 under way: agents/broker.py 1319, agents/search/exact.py 1178, "
-    "tests/validator.py 1074, mission/plots.py 901, "
+    "mission/plots.py 901, "
     "mission/schedule.py 776, agents/robot.py 686, mission/problem.py 634"))
 PENDING_FUNCTIONS = pytest.mark.xfail(strict=False, reason=(
     "issue 10 under way: exact.build_model 448, problem.compile_mission 331, plots.plot_tree 211, "
     "plots.plot_gantt 137, exact.solve_cpsat 143, replan.remaining_mission 115, "
     "greenhouse.build_mission 105, decompose.decompose 93, plan.export_mission 91, "
     "cbm.run_cycle 87, broker.replan_after 85; benchmarks/bench_scale.py (bench_scaling 113, "
-    "bench_distributed_scaling 128); tests/validator.py (parse_mission 134, run 248, "
-    "check_resources 126)"))
+    "bench_distributed_scaling 128)"))
 PENDING_MRPLAN = pytest.mark.xfail(strict=False, reason=(
     "issue 10 under way: agents.broker and agents.launcher import mrplan.cli"))
 
