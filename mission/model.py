@@ -32,20 +32,23 @@ class _Model(BaseModel):
 class Estimate(_Model):
     """What one robot (or robot type) needs for an action."""
 
-    duration_s: FiniteNonNeg
-    cost_kj: FiniteNonNeg = 0.0
+    duration_s: FiniteNonNeg = Field(description="seconds the action takes this robot")
+    cost_kj: FiniteNonNeg = Field(0.0, description="energy the action takes this robot (kJ)")
     #: Optional per-robot quality; defaults to the action's quality.
-    quality: FiniteNonNeg | None = None
+    quality: FiniteNonNeg | None = Field(
+        None, description="quality when this robot does it (default: the action's quality)")
 
 
 class Place(_Model):
     """A named location with a capacity: at most ``capacity`` units held there at once
     (the greenhouse workspace's four holders)."""
 
-    xy: Point
-    capacity: Annotated[int, Field(ge=0)] | None = None
+    xy: Point = Field(description="coordinates [x, y] in metres")
+    capacity: Annotated[int, Field(ge=0)] | None = Field(
+        None, description="at most this many units held here at once (claim/release)")
     #: units already held when the plan starts (a replan: plants still in the workspace)
-    occupied: Annotated[int, Field(ge=0)] = 0
+    occupied: Annotated[int, Field(ge=0)] = Field(
+        0, description="units already held when the plan starts")
 
     @model_validator(mode="before")
     @classmethod
@@ -57,35 +60,45 @@ class Place(_Model):
 
 
 class Robot(_Model):
-    id: str = Field(min_length=1)
-    type: str = Field(min_length=1)
-    start: LocRef
-    end: LocRef | None = None
-    speed_mps: FiniteNonNeg = 0.0
-    power_w: FiniteNonNeg = 0.0
+    """One robot: where it starts, how fast it drives and how much power it draws."""
+
+    id: str = Field(min_length=1, description="unique robot id")
+    type: str = Field(min_length=1, description="robot type, the key of actions' `by`")
+    start: LocRef = Field(description="where it starts: a location name or [x, y]")
+    end: LocRef | None = Field(None, description="where it must end (default: anywhere)")
+    speed_mps: FiniteNonNeg = Field(0.0, description="m/s; 0: never moves")
+    power_w: FiniteNonNeg = Field(0.0, description="W drawn while driving (travel cost)")
     #: the most load the robot carries at once (sum of its actions' `load` so far)
-    payload: FiniteNonNeg | None = None
+    payload: FiniteNonNeg | None = Field(
+        None, description="the most load carried at once (default: no limit)")
     #: the robot is busy until then (s): a replan starts it where its last action left it
-    available_s: FiniteNonNeg = 0.0
-    meta: Meta | None = None
+    available_s: FiniteNonNeg = Field(0.0, description="seconds until the robot is free")
+    meta: Meta | None = Field(None, description="free data, never read by the planner")
 
 
 class Action(_Model):
-    id: str = Field(min_length=1)
-    at: LocRef
-    to: LocRef | None = None
-    quality: FiniteNonNeg = 1.0
+    """One thing to do, at one place, by the robots listed in ``by``."""
+
+    id: str = Field(min_length=1, description="unique action id (a leaf of the tree)")
+    at: LocRef = Field(description="where it starts: a location name or [x, y]")
+    to: LocRef | None = Field(None, description="where it leaves the robot (default: at)")
+    quality: FiniteNonNeg = Field(1.0, description="quality when done (QAFs add it up)")
     #: robot type or robot id -> estimates; a robot id entry wins over its type's.
-    by: dict[str, Estimate] = Field(default_factory=dict)
+    by: dict[str, Estimate] = Field(
+        default_factory=dict,
+        description="robot type or robot id -> its estimate; an id entry wins over its type's")
     #: units of a location's capacity taken when the action starts (a plant put in a holder)
-    claim: dict[str, Annotated[int, Field(ge=0)]] = Field(default_factory=dict)
+    claim: dict[str, Annotated[int, Field(ge=0)]] = Field(
+        default_factory=dict, description="location -> units of its capacity taken at start")
     #: units of a location's capacity given back when the action finishes
-    release: dict[str, Annotated[int, Field(ge=0)]] = Field(default_factory=dict)
+    release: dict[str, Annotated[int, Field(ge=0)]] = Field(
+        default_factory=dict, description="location -> units given back at finish")
     #: load the robot picks up (positive) or drops (negative) with this action
-    load: Annotated[float, Field(allow_inf_nan=False)] = 0.0
+    load: Annotated[float, Field(allow_inf_nan=False)] = Field(
+        0.0, description="load picked up (+) or dropped (-), against the robot's payload")
     #: the action cannot start before this time (s): a release date, e.g. after a replan
-    earliest_s: FiniteNonNeg = 0.0
-    meta: Meta | None = None
+    earliest_s: FiniteNonNeg = Field(0.0, description="cannot start before this time (s)")
+    meta: Meta | None = Field(None, description="free data, never read by the planner")
 
     @property
     def dest(self) -> LocRef:
@@ -95,10 +108,12 @@ class Action(_Model):
 class TreeNode(_Model):
     """A task node (``id``, ``q``, ``children``) or a leaf naming an action (``action``)."""
 
-    id: str | None = None
-    q: str | None = None
-    children: list[TreeNode] | None = None
-    action: str | None = None
+    id: str | None = Field(None, description="task id (task nodes)")
+    q: str | None = Field(None, description="quality accumulation function: AND, SEQ, OR, "
+                          "XOR, ... (task nodes)")
+    children: list[TreeNode] | None = Field(
+        None, description="sub-tasks and leaves; a bare string is a leaf (task nodes)")
+    action: str | None = Field(None, description="the action of a leaf")
 
     @model_validator(mode="before")
     @classmethod
@@ -137,9 +152,9 @@ class TreeNode(_Model):
 class Criteria(_Model):
     """Importance weights; normalised to sum 1 where they are used."""
 
-    makespan: FiniteNonNeg = 0.5
-    cost: FiniteNonNeg = 0.5
-    quality: FiniteNonNeg = 0.0
+    makespan: FiniteNonNeg = Field(0.5, description="weight of the plan's makespan")
+    cost: FiniteNonNeg = Field(0.5, description="weight of the plan's energy")
+    quality: FiniteNonNeg = Field(0.0, description="weight of the plan's quality")
 
     @model_validator(mode="after")
     def _not_all_zero(self) -> Criteria:
@@ -156,25 +171,35 @@ class Criteria(_Model):
 class Travel(_Model):
     """Another travel model than euclidean distance / speed: explicit distances in metres."""
 
-    distances: dict[str, dict[str, FiniteNonNeg]] = Field(default_factory=dict)
-    symmetric: bool = True
+    distances: dict[str, dict[str, FiniteNonNeg]] = Field(
+        default_factory=dict, description="location -> location -> metres (others: euclidean)")
+    symmetric: bool = Field(True, description="a distance given one way holds both ways")
 
 
 class MissionFile(_Model):
-    name: str = Field(min_length=1)
-    robots: list[Robot]
-    locations: dict[str, Place] = Field(default_factory=dict)
-    tree: TreeNode
-    actions: list[Action]
-    criteria: Criteria = Field(default_factory=Criteria)
-    precedence: list[tuple[str, str]] = Field(default_factory=list)
-    travel: Travel | None = None
-    setup: int | None = None
+    """A mission: the robots, the places, the task tree and its actions, what matters."""
+
+    #: an editor's schema link in a JSON file (``"$schema": "mission.schema.json"``)
+    json_schema: str | None = Field(None, alias="$schema", exclude=True,
+                                    description="the JSON Schema of this file, for editors")
+    name: str = Field(min_length=1, description="the mission's name (the plan's `mission`)")
+    robots: list[Robot] = Field(description="the team")
+    locations: dict[str, Place] = Field(
+        default_factory=dict, description="name -> [x, y], or {xy, capacity, occupied}")
+    tree: TreeNode = Field(description="the task tree; its leaves are the actions")
+    actions: list[Action] = Field(description="every leaf's action")
+    criteria: Criteria = Field(default_factory=Criteria, description="importance weights")
+    precedence: list[tuple[str, str]] = Field(
+        default_factory=list,
+        description="[before, after] pairs of task or action ids: before finishes first")
+    travel: Travel | None = Field(None, description="explicit distances instead of euclidean")
+    setup: int | None = Field(None, description="a scenario's setup (the mission id's -N)")
     #: free text: where the mission comes from, what it models
-    notes: str | None = None
+    notes: str | None = Field(None, description="free text: where the mission comes from")
     #: the best known objective values (``makespan_s``, ``cost_kj``), for comparison only
-    best_known: dict[str, float | bool] | None = None
-    meta: Meta | None = None
+    best_known: dict[str, float | bool] | None = Field(
+        None, description="best known makespan_s / cost_kj, for comparison only")
+    meta: Meta | None = Field(None, description="free data, never read by the planner")
 
     @field_validator("robots")
     @classmethod
@@ -192,3 +217,21 @@ class MissionFile(_Model):
 
 
 TreeNode.model_rebuild()
+
+
+def mission_schema() -> dict[str, Any]:
+    """The mission file's JSON Schema (``mrplan schema mission``), for editors: pydantic's,
+    with the two shorthands the reader accepts (a bare string as a tree leaf, a bare
+    [x, y] as a location); every reference to a node or a place takes either form."""
+    schema = MissionFile.model_json_schema()
+    defs = schema["$defs"]
+    for name, short in (
+        ("TreeNode", {"type": "string", "description": "a leaf: the action's id"}),
+        ("Place", {**defs["Place"]["properties"]["xy"],
+                   "description": "a location without a capacity: [x, y] in metres"}),
+    ):
+        defs[f"{name}Object"] = defs.pop(name)
+        defs[name] = {"anyOf": [short, {"$ref": f"#/$defs/{name}Object"}]}
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "mrplan mission"
+    return schema

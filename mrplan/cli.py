@@ -75,6 +75,20 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_schema(args: argparse.Namespace) -> int:
+    """The JSON Schema of a mission file or of a plan, for editors (docs/mission-format.md)."""
+    if args.kind == "plan":
+        from mission.plan import Plan
+
+        schema = Plan.model_json_schema()
+    else:
+        from mission.model import mission_schema
+
+        schema = mission_schema()
+    write_json(schema, args.out)
+    return 0
+
+
 def cmd_replan(args: argparse.Namespace) -> int:
     """Plan what is left of a plan at ``--at`` seconds with the robots still alive."""
     from agents.search.replan import ReplanFailed, replan
@@ -136,6 +150,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=("cbm", "greedy"), default="cbm")
     search_args(p, default_time=None)
     p.set_defaults(func=cmd_replan)
+
+    p = sub.add_parser("schema", help="print the JSON Schema of a mission file or a plan",
+                       description="Print the JSON Schema that the mission files (or the plans) "
+                       "follow, for editors: see docs/mission-format.md.")
+    p.add_argument("kind", nargs="?", choices=("mission", "plan"), default="mission",
+                   help="which schema (default: mission)")
+    p.add_argument("--out", default=None, help="write it here instead of standard output")
+    p.set_defaults(func=cmd_schema)
 
     extra: Callable[[Any], None] | None
     try:
