@@ -33,10 +33,9 @@ class Estimate(_Model):
     """What one robot (or robot type) needs for an action."""
 
     duration_s: FiniteNonNeg = Field(description="seconds the action takes this robot")
-    cost_kj: FiniteNonNeg = Field(0.0, description="energy the action takes this robot (kJ)")
+    cost_kj: FiniteNonNeg = Field(default=0.0, description="energy the action takes this robot (kJ)")
     #: Optional per-robot quality; defaults to the action's quality.
-    quality: FiniteNonNeg | None = Field(
-        None, description="quality when this robot does it (default: the action's quality)")
+    quality: FiniteNonNeg | None = Field(default=None, description="quality when this robot does it (default: the action's quality)")
 
 
 class Place(_Model):
@@ -44,11 +43,9 @@ class Place(_Model):
     (the greenhouse workspace's four holders)."""
 
     xy: Point = Field(description="coordinates [x, y] in metres")
-    capacity: Annotated[int, Field(ge=0)] | None = Field(
-        None, description="at most this many units held here at once (claim/release)")
+    capacity: Annotated[int, Field(ge=0)] | None = Field(default=None, description="at most this many units held here at once (claim/release)")
     #: units already held when the plan starts (a replan: plants still in the workspace)
-    occupied: Annotated[int, Field(ge=0)] = Field(
-        0, description="units already held when the plan starts")
+    occupied: Annotated[int, Field(ge=0)] = Field(default=0, description="units already held when the plan starts")
 
     @model_validator(mode="before")
     @classmethod
@@ -65,15 +62,14 @@ class Robot(_Model):
     id: str = Field(min_length=1, description="unique robot id")
     type: str = Field(min_length=1, description="robot type, the key of actions' `by`")
     start: LocRef = Field(description="where it starts: a location name or [x, y]")
-    end: LocRef | None = Field(None, description="where it must end (default: anywhere)")
-    speed_mps: FiniteNonNeg = Field(0.0, description="m/s; 0: never moves")
-    power_w: FiniteNonNeg = Field(0.0, description="W drawn while driving (travel cost)")
+    end: LocRef | None = Field(default=None, description="where it must end (default: anywhere)")
+    speed_mps: FiniteNonNeg = Field(default=0.0, description="m/s; 0: never moves")
+    power_w: FiniteNonNeg = Field(default=0.0, description="W drawn while driving (travel cost)")
     #: the most load the robot carries at once (sum of its actions' `load` so far)
-    payload: FiniteNonNeg | None = Field(
-        None, description="the most load carried at once (default: no limit)")
+    payload: FiniteNonNeg | None = Field(default=None, description="the most load carried at once (default: no limit)")
     #: the robot is busy until then (s): a replan starts it where its last action left it
-    available_s: FiniteNonNeg = Field(0.0, description="seconds until the robot is free")
-    meta: Meta | None = Field(None, description="free data, never read by the planner")
+    available_s: FiniteNonNeg = Field(default=0.0, description="seconds until the robot is free")
+    meta: Meta | None = Field(default=None, description="free data, never read by the planner")
 
 
 class Action(_Model):
@@ -81,8 +77,8 @@ class Action(_Model):
 
     id: str = Field(min_length=1, description="unique action id (a leaf of the tree)")
     at: LocRef = Field(description="where it starts: a location name or [x, y]")
-    to: LocRef | None = Field(None, description="where it leaves the robot (default: at)")
-    quality: FiniteNonNeg = Field(1.0, description="quality when done (QAFs add it up)")
+    to: LocRef | None = Field(default=None, description="where it leaves the robot (default: at)")
+    quality: FiniteNonNeg = Field(default=1.0, description="quality when done (QAFs add it up)")
     #: robot type or robot id -> estimates; a robot id entry wins over its type's.
     by: dict[str, Estimate] = Field(
         default_factory=dict,
@@ -94,11 +90,10 @@ class Action(_Model):
     release: dict[str, Annotated[int, Field(ge=0)]] = Field(
         default_factory=dict, description="location -> units given back at finish")
     #: load the robot picks up (positive) or drops (negative) with this action
-    load: Annotated[float, Field(allow_inf_nan=False)] = Field(
-        0.0, description="load picked up (+) or dropped (-), against the robot's payload")
+    load: Annotated[float, Field(allow_inf_nan=False)] = Field(default=0.0, description="load picked up (+) or dropped (-), against the robot's payload")
     #: the action cannot start before this time (s): a release date, e.g. after a replan
-    earliest_s: FiniteNonNeg = Field(0.0, description="cannot start before this time (s)")
-    meta: Meta | None = Field(None, description="free data, never read by the planner")
+    earliest_s: FiniteNonNeg = Field(default=0.0, description="cannot start before this time (s)")
+    meta: Meta | None = Field(default=None, description="free data, never read by the planner")
 
     @property
     def dest(self) -> LocRef:
@@ -108,12 +103,11 @@ class Action(_Model):
 class TreeNode(_Model):
     """A task node (``id``, ``q``, ``children``) or a leaf naming an action (``action``)."""
 
-    id: str | None = Field(None, description="task id (task nodes)")
-    q: str | None = Field(None, description="quality accumulation function: AND, SEQ, OR, "
+    id: str | None = Field(default=None, description="task id (task nodes)")
+    q: str | None = Field(default=None, description="quality accumulation function: AND, SEQ, OR, "
                           "XOR, ... (task nodes)")
-    children: list[TreeNode] | None = Field(
-        None, description="sub-tasks and leaves; a bare string is a leaf (task nodes)")
-    action: str | None = Field(None, description="the action of a leaf")
+    children: list[TreeNode] | None = Field(default=None, description="sub-tasks and leaves; a bare string is a leaf (task nodes)")
+    action: str | None = Field(default=None, description="the action of a leaf")
 
     @model_validator(mode="before")
     @classmethod
@@ -152,9 +146,9 @@ class TreeNode(_Model):
 class Criteria(_Model):
     """Importance weights; normalised to sum 1 where they are used."""
 
-    makespan: FiniteNonNeg = Field(0.5, description="weight of the plan's makespan")
-    cost: FiniteNonNeg = Field(0.5, description="weight of the plan's energy")
-    quality: FiniteNonNeg = Field(0.0, description="weight of the plan's quality")
+    makespan: FiniteNonNeg = Field(default=0.5, description="weight of the plan's makespan")
+    cost: FiniteNonNeg = Field(default=0.5, description="weight of the plan's energy")
+    quality: FiniteNonNeg = Field(default=0.0, description="weight of the plan's quality")
 
     @model_validator(mode="after")
     def _not_all_zero(self) -> Criteria:
@@ -173,14 +167,14 @@ class Travel(_Model):
 
     distances: dict[str, dict[str, FiniteNonNeg]] = Field(
         default_factory=dict, description="location -> location -> metres (others: euclidean)")
-    symmetric: bool = Field(True, description="a distance given one way holds both ways")
+    symmetric: bool = Field(default=True, description="a distance given one way holds both ways")
 
 
 class MissionFile(_Model):
     """A mission: the robots, the places, the task tree and its actions, what matters."""
 
     #: an editor's schema link in a JSON file (``"$schema": "mission.schema.json"``)
-    json_schema: str | None = Field(None, alias="$schema", exclude=True,
+    json_schema: str | None = Field(default=None, alias="$schema", exclude=True,
                                     description="the JSON Schema of this file, for editors")
     name: str = Field(min_length=1, description="the mission's name (the plan's `mission`)")
     robots: list[Robot] = Field(description="the team")
@@ -192,14 +186,13 @@ class MissionFile(_Model):
     precedence: list[tuple[str, str]] = Field(
         default_factory=list,
         description="[before, after] pairs of task or action ids: before finishes first")
-    travel: Travel | None = Field(None, description="explicit distances instead of euclidean")
-    setup: int | None = Field(None, description="a scenario's setup (the mission id's -N)")
+    travel: Travel | None = Field(default=None, description="explicit distances instead of euclidean")
+    setup: int | None = Field(default=None, description="a scenario's setup (the mission id's -N)")
     #: free text: where the mission comes from, what it models
-    notes: str | None = Field(None, description="free text: where the mission comes from")
+    notes: str | None = Field(default=None, description="free text: where the mission comes from")
     #: the best known objective values (``makespan_s``, ``cost_kj``), for comparison only
-    best_known: dict[str, float | bool] | None = Field(
-        None, description="best known makespan_s / cost_kj, for comparison only")
-    meta: Meta | None = Field(None, description="free data, never read by the planner")
+    best_known: dict[str, float | bool] | None = Field(default=None, description="best known makespan_s / cost_kj, for comparison only")
+    meta: Meta | None = Field(default=None, description="free data, never read by the planner")
 
     @field_validator("robots")
     @classmethod
