@@ -33,9 +33,11 @@ class Estimate(_Model):
     """What one robot (or robot type) needs for an action."""
 
     duration_s: FiniteNonNeg = Field(description="seconds the action takes this robot")
-    cost_kj: FiniteNonNeg = Field(default=0.0, description="energy the action takes this robot (kJ)")
+    cost_kj: FiniteNonNeg = Field(
+        default=0.0, description="energy the action takes this robot (kJ)")
     #: Optional per-robot quality; defaults to the action's quality.
-    quality: FiniteNonNeg | None = Field(default=None, description="quality when this robot does it (default: the action's quality)")
+    quality: FiniteNonNeg | None = Field(
+        default=None, description="quality when this robot does it (default: the action's)")
 
 
 class Place(_Model):
@@ -43,9 +45,11 @@ class Place(_Model):
     (the greenhouse workspace's four holders)."""
 
     xy: Point = Field(description="coordinates [x, y] in metres")
-    capacity: Annotated[int, Field(ge=0)] | None = Field(default=None, description="at most this many units held here at once (claim/release)")
+    capacity: Annotated[int, Field(ge=0)] | None = Field(
+        default=None, description="at most this many units held here at once (claim/release)")
     #: units already held when the plan starts (a replan: plants still in the workspace)
-    occupied: Annotated[int, Field(ge=0)] = Field(default=0, description="units already held when the plan starts")
+    occupied: Annotated[int, Field(ge=0)] = Field(
+        default=0, description="units already held when the plan starts")
 
     @model_validator(mode="before")
     @classmethod
@@ -66,7 +70,8 @@ class Robot(_Model):
     speed_mps: FiniteNonNeg = Field(default=0.0, description="m/s; 0: never moves")
     power_w: FiniteNonNeg = Field(default=0.0, description="W drawn while driving (travel cost)")
     #: the most load the robot carries at once (sum of its actions' `load` so far)
-    payload: FiniteNonNeg | None = Field(default=None, description="the most load carried at once (default: no limit)")
+    payload: FiniteNonNeg | None = Field(
+        default=None, description="the most load carried at once (default: no limit)")
     #: the robot is busy until then (s): a replan starts it where its last action left it
     available_s: FiniteNonNeg = Field(default=0.0, description="seconds until the robot is free")
     meta: Meta | None = Field(default=None, description="free data, never read by the planner")
@@ -90,7 +95,8 @@ class Action(_Model):
     release: dict[str, Annotated[int, Field(ge=0)]] = Field(
         default_factory=dict, description="location -> units given back at finish")
     #: load the robot picks up (positive) or drops (negative) with this action
-    load: Annotated[float, Field(allow_inf_nan=False)] = Field(default=0.0, description="load picked up (+) or dropped (-), against the robot's payload")
+    load: Annotated[float, Field(allow_inf_nan=False)] = Field(
+        default=0.0, description="load picked up (+) or dropped (-), against the robot's payload")
     #: the action cannot start before this time (s): a release date, e.g. after a replan
     earliest_s: FiniteNonNeg = Field(default=0.0, description="cannot start before this time (s)")
     meta: Meta | None = Field(default=None, description="free data, never read by the planner")
@@ -106,7 +112,8 @@ class TreeNode(_Model):
     id: str | None = Field(default=None, description="task id (task nodes)")
     q: str | None = Field(default=None, description="quality accumulation function: AND, SEQ, OR, "
                           "XOR, ... (task nodes)")
-    children: list[TreeNode] | None = Field(default=None, description="sub-tasks and leaves; a bare string is a leaf (task nodes)")
+    children: list[TreeNode] | None = Field(
+        default=None, description="sub-tasks and leaves; a bare string is a leaf (task nodes)")
     action: str | None = Field(default=None, description="the action of a leaf")
 
     @model_validator(mode="before")
@@ -186,12 +193,14 @@ class MissionFile(_Model):
     precedence: list[tuple[str, str]] = Field(
         default_factory=list,
         description="[before, after] pairs of task or action ids: before finishes first")
-    travel: Travel | None = Field(default=None, description="explicit distances instead of euclidean")
+    travel: Travel | None = Field(
+        default=None, description="explicit distances instead of euclidean")
     setup: int | None = Field(default=None, description="a scenario's setup (the mission id's -N)")
     #: free text: where the mission comes from, what it models
     notes: str | None = Field(default=None, description="free text: where the mission comes from")
     #: the best known objective values (``makespan_s``, ``cost_kj``), for comparison only
-    best_known: dict[str, float | bool] | None = Field(default=None, description="best known makespan_s / cost_kj, for comparison only")
+    best_known: dict[str, float | bool] | None = Field(
+        default=None, description="best known makespan_s / cost_kj, for comparison only")
     meta: Meta | None = Field(default=None, description="free data, never read by the planner")
 
     @field_validator("robots")
