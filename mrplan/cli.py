@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agents.report import summary_line
@@ -15,6 +13,7 @@ from mission.errors import Issue, MissionError
 from transport.errors import TransportError
 
 from .args import mission_args, mission_source, search_args
+from .output import write_json
 
 if TYPE_CHECKING:
     from mission.problem import Problem
@@ -24,17 +23,6 @@ log = logging.getLogger("mrplan")
 
 def load_problem(args: argparse.Namespace) -> Problem:
     return mission_source(args).load()
-
-
-def write_json(obj: Any, out: str | None) -> None:
-    text = json.dumps(obj, indent=1)
-    if out:
-        path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text + "\n", encoding="utf-8")
-        log.info("wrote %s", path)
-    else:
-        sys.stdout.write(text + "\n")
 
 
 # --------------------------------------------------------------------------- commands

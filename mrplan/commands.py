@@ -140,7 +140,7 @@ def _result(args: argparse.Namespace) -> int:
     from transport.config import DEFAULT_BROKER_ENDPOINT
     from transport.keys import Keys
 
-    from .cli import write_json
+    from .output import write_json
 
     try:
         keys = Keys(args.mission_id)

@@ -1,0 +1,161 @@
+"""Phase ``consensus``: "stop", the robots' archives, the merged archive and the pick
+(exactly as the one-process coalition: ``agents.search.solve._result``), the proposal, and
+every live robot's acknowledgement of its own schedule.
+
+A roster change during consensus sends everyone back to planning (:class:`RosterChanged`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+from mission.schedule import Schedule
+from transport.messages import EntryMsg, ProposalMsg
+
+from ..runtime import BROKER, evaluate_claim
+from ..search.fitness import Archive
+from .publish import control
+from .receive import poll
+from .rosters import reroster
+from .state import (
+    EXIT_INFEASIBLE,
+    REPEAT_S,
+    BrokerFailure,
+    BrokerState,
+    Phase,
+    RosterChanged,
+)
+
+log = logging.getLogger("mrplan.broker")
+
+
+def _consensus_poll(b: BrokerState) -> None:
+    poll(b)
+    if (b.rs.dirty and reroster(b)) or b.rs.blocked:
+        b.set_phase(Phase.PLANNING)
+        raise RosterChanged()
+
+
+def _not_failed(b: BrokerState, r: str) -> bool:
+    p = b.heard.progress.get(r)
+    return p is None or p.phase != "error"
+
+
+def collect_finals(b: BrokerState, reason: str) -> None:
+    """"stop" (repeated) until every live robot sent its archive, or ``--ack-timeout``."""
+    b.set_phase(Phase.CONSENSUS)
+    b.clock.t_stop = time.perf_counter()
+    log.info("planning ends: %s", reason)
+    b.clock.end_reason = reason
+    deadline = b.clock.t_stop + b.planning.ack_timeout
+    last = 0.0
+    while True:
+        _consensus_poll(b)
+        waiting = [r for r in b.live() if r not in b.heard.finals and _not_failed(b, r)]
+        if not waiting:
+            return
+        now = time.perf_counter()
+        if now > deadline:
+            log.warning("no archive from %s within %g s: going on without", waiting,
+                        b.planning.ack_timeout)
+            return
+        if now - last >= REPEAT_S:
+            control(b, "stop", waiting, reason)
+            last = now
+        b.tick()
+
+
+def merge(b: BrokerState) -> tuple[Archive, dict[str, Any]]:
+    """The merged archive, as ``solve._result``: a 100-plan archive fed in robot order
+    (every archive re-evaluated here); robots without an archive add their last elites."""
+    archive = Archive(size=100)
+    rejected = 0
+    rs, heard = b.rs, b.heard
+    for r in rs.roster:
+        if r in heard.finals:
+            items: list[Any] = [(e.routes, e.makespan, e.cost) for e in heard.finals[r].archive]
+        else:
+            items = heard.last_elites.get(r, [])
+        for routes, _mk, _c in items:
+            got = evaluate_claim(rs.problem, rs.ev, routes)
+            if got is None:
+                rejected += 1
+                continue
+            archive.add(*got)
+    if b.best.claim is not None:
+        archive.add(*b.best.claim)
+    return archive, {"archive_rejected": rejected,
+                     "archives_from": [r for r in rs.roster if r in heard.finals],
+                     "elites_from": [r for r in rs.roster if r not in heard.finals
+                                     and r in heard.last_elites]}
+
+
+def propose(b: BrokerState, archive: Archive) -> tuple[Schedule, ProposalMsg]:
+    """The plan picked by the criteria, as a proposal with every robot's schedule."""
+    rs = b.rs
+    pick = archive.pick(rs.ev.weights)
+    if pick is None:
+        raise BrokerFailure("no feasible plan was found", EXIT_INFEASIBLE)
+    sched = rs.ev.schedule(pick.routes)
+    p = rs.problem
+    schedules = {
+        rid: [EntryMsg(action=p.action_ids[e.action], start_s=e.start, finish_s=e.finish)
+              for e in sched.entries(r)]
+        for r, rid in enumerate(p.robot_ids)
+    }
+    msg = ProposalMsg(sender=BROKER, mission_id=b.mid, seq=b.net.next_seq(),
+                      revision=rs.revision, digest=rs.digest,
+                      routes=[list(r) for r in pick.routes],
+                      makespan=sched.makespan, cost=sched.cost, schedules=schedules)
+    return sched, msg
+
+
+def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any]:
+    """The proposal (repeated) until every live robot settled, or ``--ack-timeout``: an
+    ok counts at once, a rejection when it comes twice (a garbled proposal or ack is
+    answered again). What each robot answered."""
+    t0 = time.perf_counter()
+    deadline = t0 + b.planning.ack_timeout
+    last = 0.0
+    heard = b.heard
+    with b.lock:
+        heard.acks.clear()
+        heard.ack_count.clear()
+    while True:
+        _consensus_poll(b)
+        settled = {r for r, a in heard.acks.items() if a.proposal_seq == proposal.seq
+                   and (a.ok or heard.ack_count[r] >= 2)}
+        waiting = [r for r in b.live() if r not in settled and _not_failed(b, r)]
+        now = time.perf_counter()
+        if not waiting or now > deadline:
+            break
+        if now - last >= REPEAT_S:
+            b.net.publish(b.net.keys.proposal, proposal, block=True)
+            last = now
+        b.tick()
+    acks = _answers(b, proposal)
+    missing = [r for r in b.rs.roster if acks[r] != "ok"]
+    if missing:
+        log.warning("consensus without %s: %s", missing, {r: acks[r] for r in missing})
+    else:
+        log.info("every robot of the roster acknowledged its schedule (%.3f s)",
+                 time.perf_counter() - t0)
+    return {"acks": acks, "agreed": [r for r, v in acks.items() if v == "ok"],
+            "not_agreed": missing, "consensus_s": round(time.perf_counter() - t0, 4)}
+
+
+def _answers(b: BrokerState, proposal: ProposalMsg) -> dict[str, str]:
+    acks: dict[str, str] = {}
+    for r in b.robots:
+        a = b.heard.acks.get(r)
+        if r not in b.rs.roster:
+            acks[r] = "lost" if r in b.team.lost else "not in the roster"
+        elif a is not None and a.proposal_seq == proposal.seq:
+            acks[r] = "ok" if a.ok else f"rejected: {a.reason}"
+        elif r in b.team.lost:
+            acks[r] = "lost"
+        else:
+            acks[r] = "missing"
+    return acks

@@ -1,0 +1,95 @@
+"""The broker's run: its phases in order, and what ends it.
+
+``waiting`` -> ``planning`` -> ``consensus`` -> ``done`` (-> ``replanning`` -> ``done`` ...
+with ``--serve``), or ``failed``; a restarted broker may go from ``waiting`` straight to
+``planning`` or ``done`` (``restore``). Each phase lives in its module; this one strings them
+together.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from typing import Any
+
+from mission.problem import Problem
+from transport.faults import parse_faults
+
+from ..config import BrokerConfig
+from ..runtime import terminate_on_sigterm
+from .consensus import collect_acks, collect_finals, merge, propose
+from .planning import plan_until_done
+from .restore import restore
+from .serving import finish, linger, serve_forever, write
+from .state import EXIT_MISSION, EXIT_OK, BrokerFailure, BrokerState, Phase, RosterChanged
+from .stats import build_stats
+from .waiting import open_session, start_planning, wait_robots
+
+log = logging.getLogger("mrplan.broker")
+
+
+class Broker:
+    """``mrplan broker``: one mission's broker (see ``agents.broker`` for the phases)."""
+
+    def __init__(self, config: BrokerConfig, problem: Problem) -> None:
+        self.state = BrokerState(config, problem)
+
+    def run(self) -> int:
+        b = self.state
+        terminate_on_sigterm()
+        try:
+            open_session(b)
+            states = wait_robots(b)
+            done = restore(b, states) if states else False
+            if not done:
+                if b.served.restored is None:
+                    if states:  # nothing to restore from: a fresh start with everyone
+                        wait_robots(b, states=False)
+                    start_planning(b)
+                self._plan(b)
+            elif not b.planning.serve:
+                assert b.served.plan is not None
+                write(b, b.served.plan, pictures=False)
+            if b.planning.serve:
+                serve_forever(b)
+            else:
+                linger(b)
+            return EXIT_OK
+        except BrokerFailure as exc:
+            with b.lock:
+                b.phase = Phase.FAILED
+                b.error = str(exc)
+            print(f"mrplan broker: {exc}", file=sys.stderr)
+            if b.planning.serve and b.node is not None and exc.code != EXIT_MISSION:
+                try:
+                    serve_forever(b)
+                except KeyboardInterrupt:
+                    pass
+            return exc.code
+        finally:
+            if b.node is not None:
+                b.node.close()
+
+    @staticmethod
+    def _plan(b: BrokerState) -> None:
+        """Planning and consensus (again after a roster change during consensus)."""
+        while True:
+            try:
+                reason = plan_until_done(b)
+                collect_finals(b, reason)
+                archive, extra = merge(b)
+                sched, proposal = propose(b, archive)
+                consensus: dict[str, Any] = collect_acks(b, proposal)
+            except RosterChanged:
+                log.warning("the roster changed during consensus: planning again")
+                continue
+            break
+        consensus["at"] = round(time.time(), 3)
+        finish(b, sched, archive, build_stats(b, extra, consensus))
+
+
+def cmd_broker(config: BrokerConfig) -> int:
+    problem = config.source.load()  # MissionError -> message, exit 2 (cli.main)
+    parse_faults(config.planning.faults, problem.robot_ids)
+    return Broker(config, problem).run()

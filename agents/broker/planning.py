@@ -1,0 +1,84 @@
+"""Phase ``planning``: the robots search; the broker re-evaluates every elite it hears
+(``receive``), follows roster changes (``rosters``) and decides when planning ends."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from .receive import poll
+from .rosters import check_resumed, reroster
+from .state import EXIT_MISSION, EXIT_ROBOTS, START_GRACE_S, BrokerFailure, BrokerState
+
+log = logging.getLogger("mrplan.broker")
+
+
+def plan_until_done(b: BrokerState) -> str:
+    """Until the time limit, ``--stall`` seconds without a better best, or every agent is
+    done; the reason planning ends. BrokerFailure when every robot is lost, or the
+    survivors stay blocked for ``--wait-timeout``."""
+    while True:
+        poll(b)
+        if b.rs.dirty:
+            reroster(b)
+        now = time.perf_counter()
+        if b.clock.t_search is None and not _search_started(b, now):
+            b.tick()
+            continue
+        check_resumed(b, now)
+        live = b.live()
+        if not live:
+            raise BrokerFailure("every robot was lost", EXIT_ROBOTS)
+        if b.rs.blocked:
+            assert b.rs.blocked_since is not None
+            if now - b.rs.blocked_since > b.planning.wait_timeout:
+                raise BrokerFailure(b.rs.blocked, EXIT_ROBOTS)
+            b.tick()
+            continue
+        if not b.rs.resumed:
+            b.tick()
+            continue
+        reason = _end_reason(b, now, live)
+        if reason:
+            return reason
+        b.tick()
+
+
+def _search_started(b: BrokerState, now: float) -> bool:
+    """Every live robot searches this revision (or START_GRACE_S passed): the clock of the
+    time limit starts."""
+    clock, progress = b.clock, b.heard.progress
+    assert clock.t_plan is not None
+    live = b.live()
+    started = all(r in progress and progress[r].phase != "waiting"
+                  and progress[r].revision == b.rs.revision for r in live)
+    if not (started or now - clock.t_plan > START_GRACE_S):
+        return False
+    clock.t_search = clock.t_improved = now
+    if b.planning.time_limit is not None:
+        clock.deadline = now + b.planning.time_limit
+    b.rs.resumed = True
+    log.info("search started on %d robots %.2f s after the mission's publication",
+             len(live), now - clock.t_plan)
+    return True
+
+
+def _end_reason(b: BrokerState, now: float, live: list[str]) -> str:
+    clock, pc = b.clock, b.planning
+    if clock.deadline is not None and now >= clock.deadline:
+        assert clock.t_search is not None
+        return f"time limit {pc.time_limit:g} s" + (
+            "" if len(b.rs.history) <= 1 and not b.served.restored else
+            f" (ended at {now - clock.t_search:.1f} s)")
+    if pc.stall is not None and clock.t_improved is not None and \
+            now - clock.t_improved >= pc.stall:
+        return f"no better plan for {pc.stall:g} s"
+    progress = b.heard.progress
+    phases = [progress[r].phase if r in progress and progress[r].revision == b.rs.revision
+              else "" for r in live]
+    if all(ph in ("done", "error") for ph in phases):
+        if all(ph == "error" for ph in phases):
+            errs = {r: progress[r].error for r in live}
+            raise BrokerFailure(f"every robot failed: {errs}", EXIT_MISSION)
+        return "every agent is done"
+    return ""

@@ -1,0 +1,133 @@
+"""Rosters: the robots taking part, and a new revision of the mission when they change.
+
+A robot whose token goes is dropped, one whose token comes back (or joins late) is taken
+back in: the broker compiles the mission for the new roster (``agents.roster``), runs stage
+1 on it again and publishes it with ``revision`` + 1. When the survivors cannot complete the
+mission the broker is *blocked* and waits ``--wait-timeout`` seconds for a robot to return.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from mission.decompose import decompose
+from mission.errors import MissionError
+from mission.schedule import Evaluator
+from transport.messages import MissionMsg, mission_digest
+
+from ..roster import in_base_order, roster_mission, roster_problem
+from ..runtime import BROKER, alternatives_ids
+from .publish import publish_mission
+from .state import START_GRACE_S, BrokerState
+
+log = logging.getLogger("mrplan.broker")
+
+
+def set_roster(b: BrokerState, robots: list[str], reason: str,
+               revision: int | None = None) -> bool:
+    """Compile the mission for ``robots`` and make it the current revision (not yet
+    published). False (and ``blocked`` says why) when they cannot complete it."""
+    t0 = time.perf_counter()
+    pc = b.planning
+    try:
+        problem = roster_problem(b.base, robots, b.criteria)
+        dec = decompose(problem, mu=pc.mu, k=pc.k)
+    except MissionError as err:
+        detail = str(err.issues[0]) if err.issues else str(err)
+        block(b, f"robots {', '.join(robots) or 'none'} cannot complete the mission: {detail}")
+        return False
+    if not dec.alternatives:
+        block(b, f"stage 1 found no way to complete the mission with {', '.join(robots)}")
+        return False
+    data = roster_mission(b.base, robots)
+    rs = b.rs
+    rev = rs.revision + 1 if revision is None else revision
+    if not rs.history and revision is None:
+        rev = 0
+    msg = MissionMsg(
+        sender=BROKER, mission_id=b.mid, seq=b.net.next_seq(), revision=rev,
+        mission=data, source=b.base.source, criteria_override=b.criteria,
+        digest=mission_digest(data, b.criteria), robots=list(robots), seed=b.seed,
+        mu=pc.mu, k=pc.k, alternatives=alternatives_ids(problem, dec.alternatives),
+        time_limit=pc.time_limit, iterations=pc.iterations, faults=pc.faults or None,
+    )
+    with b.lock:
+        rs.problem, rs.dec, rs.ev = problem, dec, Evaluator(problem)
+        rs.roster, rs.revision, rs.mission_msg = list(robots), rev, msg
+        rs.digest = msg.digest
+        rs.mission_bytes = b.net.encode(msg)
+        b.best.reset()
+        b.heard.clear_revision()
+        rs.blocked = None
+        rs.blocked_since = None
+    rs.history.append({"revision": rev, "robots": list(robots), "reason": reason,
+                       "t_s": b.t(), "wall": time.time(),
+                       "compile_s": round(time.perf_counter() - t0, 4),
+                       "stage1_s": round(dec.elapsed_s, 4),
+                       "alternatives": len(dec.alternatives)})
+    return True
+
+
+def block(b: BrokerState, why: str) -> None:
+    if b.rs.blocked != why:
+        log.error("%s: waiting up to %g s for a robot to come back", why,
+                  b.planning.wait_timeout)
+    b.rs.blocked = why
+    if b.rs.blocked_since is None:
+        b.rs.blocked_since = time.perf_counter()
+
+
+def reroster(b: BrokerState) -> bool:
+    """A new roster if the live robots differ from it; True when one was published."""
+    rs = b.rs
+    rs.dirty = False
+    live = in_base_order(b.robots, {r for r in b.team.present if r not in b.team.lost})
+    if live == rs.roster:
+        if rs.blocked:
+            log.warning("the roster is whole again: %s", ", ".join(live))
+            rs.blocked = rs.blocked_since = None
+        return False
+    if not live:
+        return False
+    gone = [r for r in rs.roster if r not in live]
+    new = [r for r in live if r not in rs.roster]
+    reason = "; ".join(x for x in (f"lost {', '.join(gone)}" if gone else "",
+                                   f"back {', '.join(new)}" if new else "") if x)
+    if not set_roster(b, live, reason):
+        return False
+    publish_mission(b)
+    entry = rs.history[-1]
+    detect = [e["wall"] for e in b.team.events if e["robot"] in gone + new
+              and e["event"] in ("lost", "back", "joined")]
+    if detect:
+        entry["detect_to_roster_s"] = round(entry["wall"] - max(detect), 4)
+    rs.resumed = False
+    b.clock.t_improved = time.perf_counter()
+    log.warning("revision %d of the mission: roster %s (%s); stage 1: %d alternatives",
+                rs.revision, ", ".join(live), reason, entry["alternatives"])
+    return True
+
+
+def check_resumed(b: BrokerState, now: float) -> None:
+    """When every robot of a new roster searches it: it gets at least --replan-time."""
+    rs = b.rs
+    if rs.resumed:
+        return
+    live = b.live()
+    entry = rs.history[-1]
+    progress = b.heard.progress
+    if time.time() - entry["wall"] > START_GRACE_S:
+        rs.resumed = True
+        log.warning("revision %d: %s did not resume within %g s: going on", rs.revision,
+                    [r for r in live if r not in progress
+                     or progress[r].revision != rs.revision], START_GRACE_S)
+        return
+    if all(r in progress and progress[r].revision == rs.revision
+           and progress[r].phase in ("searching", "done", "error") for r in live):
+        rs.resumed = True
+        entry["resumed_s"] = round(time.time() - entry["wall"], 4)
+        if b.clock.deadline is not None:
+            b.clock.deadline = max(b.clock.deadline, now + b.planning.replan_time)
+        log.info("revision %d: every robot searches again (%.3f s after the roster)",
+                 rs.revision, entry["resumed_s"])

@@ -1,0 +1,207 @@
+"""Phases ``done`` and ``replanning``: the plan served on ``result``, written and sent to
+the robots; with ``--serve``, a robot of the plan that is lost makes the broker plan what is
+left with the survivors (``mission.replan``) and serve the merged plan as the next
+revision."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from typing import Any
+
+from mission.errors import MissionError
+from mission.problem import Problem
+from mission.result import Result
+from mission.schedule import Schedule
+
+from ..search.fitness import Archive
+from ..search.solve import _matching_alternative
+from .output import tidy_merged, with_every_robot, write_plan
+from .publish import control, send_plan
+from .receive import poll
+from .state import REPEAT_S, BrokerState, Phase
+from .stats import post_faults
+
+log = logging.getLogger("mrplan.broker")
+
+
+class ReplanFailed(Exception):
+    """The survivors cannot complete what is left of the plan (the reason)."""
+
+
+def write(b: BrokerState, plan: dict[str, Any], pictures: bool = True) -> None:
+    write_plan(b.base, plan, b.config.out, pictures and b.planning.pictures)
+
+
+def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, Any]) -> None:
+    """Consensus reached: the plan (revision 0) served, sent, announced and written."""
+    rs = b.rs
+    actions = sorted(a for r in sched.routes for a in r)
+    alt = _matching_alternative(rs.dec, actions) if rs.dec else None
+    result = Result(rs.problem, "cbm-distributed", "feasible", sched, alt,
+                    archive.front(), stats, b.seed, b.best.history)
+    plan = with_every_robot(b.robots, result.plan(b.mid))
+    plan["history"] = [{"t_s": round(t, 3), "makespan_s": m, "cost_kj": c}
+                       for t, m, c in b.best.history]
+    plan["revision"] = 0
+    plan["roster"] = list(rs.roster)
+    b.served.t_consensus_wall = time.time()
+    plan["started_at"] = round(b.served.t_consensus_wall, 3)
+    with b.lock:
+        b.served.plan = plan
+        b.served.plan_bytes = json.dumps(plan, indent=1).encode()
+        b.phase = Phase.DONE
+    log.info("phase: done (serving the plan on %s)", b.net.keys.result)
+    send_plan(b)
+    control(b, "done", None, "consensus reached")
+    write(b, plan)
+    log.info("%s: makespan %.1f s, cost %.2f kJ, %d agents, %d evaluations, %d messages",
+             b.mid, plan["makespan_s"], plan["cost_kj"], stats["agents"],
+             stats["evaluations"], stats["messages_total"])
+
+
+def linger(b: BrokerState, limit: float = 3.0) -> None:
+    """Before leaving: "done" again to robots still there ("done" may have been lost),
+    so that none is left waiting for a broker that is gone."""
+    t_end = time.perf_counter() + limit
+    last = time.perf_counter()
+    while time.perf_counter() < t_end:
+        poll(b)
+        still = [r for r in b.rs.roster if r in b.team.present and r not in b.team.lost]
+        if not still:
+            return
+        if time.perf_counter() - last >= REPEAT_S:
+            control(b, "done", still, "consensus reached")
+            last = time.perf_counter()
+        time.sleep(0.02)
+
+
+def serve_forever(b: BrokerState) -> None:
+    """Serve until interrupted (or the launcher is gone); replan after each loss."""
+    log.info("serving %s until interrupted", b.net.keys.result)
+    b.team.arrivals.clear()
+    handled: set[str] = set(b.team.lost)
+    while True:
+        poll(b)
+        if b.team.arrivals:
+            # a robot (re)started after the end: planning is over, it may leave
+            late, b.team.arrivals = b.team.arrivals, []
+            late = [r for r in late if r not in (b.served.plan or {}).get("roster", [])]
+            if late:
+                log.info("robot %s arrived after the end: told it is over", ", ".join(late))
+                control(b, "done", late, "consensus reached")
+        if b.served.plan is not None and b.phase == Phase.DONE:
+            in_plan = set(b.served.plan.get("roster") or b.rs.roster)
+            dead = sorted(r for r in b.team.lost if r in in_plan and r not in handled)
+            if dead:
+                handled.update(dead)
+                replan_after(b, dead)
+        if b.parent.gone():
+            return
+        time.sleep(0.05)
+
+
+def replan_after(b: BrokerState, dead: list[str]) -> None:
+    """A robot of the plan in force is lost: plan what is left with the survivors
+    (``mission.replan``) and serve the merged plan as the next revision."""
+    assert b.served.plan is not None
+    t0 = time.perf_counter()
+    detect = max((e["wall"] for e in b.team.events if e["robot"] in dead
+                  and e["event"] == "lost"), default=time.time())
+    problem = b.rs.problem  # the roster's mission: every robot the plan may name
+    alive = [r for r in problem.robot_ids if r not in b.team.lost]
+    at_s = b.planning.replan_at if b.planning.replan_at is not None else \
+        max(time.time() - (b.served.t_consensus_wall or time.time()), 0.0)
+    info: dict[str, Any] = {"revision": b.served.revision + 1, "dead": sorted(dead),
+                            "alive": alive, "at_s": round(at_s, 3)}
+    with b.lock:
+        b.phase = Phase.REPLANNING
+    log.warning("robot %s lost after consensus: replanning what is left at %.1f s for %s",
+                ", ".join(dead), at_s, ", ".join(alive) or "nobody")
+    try:
+        merged, split, solver = _replan(b, problem, at_s, alive)
+    except ReplanFailed as exc:
+        info["error"] = f"the survivors cannot complete what is left: {exc}"
+        log.error("replan failed: %s; still serving revision %d", info["error"],
+                  b.served.revision)
+        b.served.replans.append(info)
+        with b.lock:
+            b.phase = Phase.DONE
+        return
+    info.update({"solver": solver, "replan_s": round(time.perf_counter() - t0, 3),
+                 "detect_to_plan_s": round(time.time() - detect, 3),
+                 "kept": len(split.kept_actions), "lost_actions": list(split.lost),
+                 "abandoned": list(split.abandoned),
+                 "makespan_s": merged["makespan_s"], "cost_kj": merged["cost_kj"]})
+    merged = _complete(b, problem, merged, info, alive)
+    info["makespan_s"], info["cost_kj"] = merged["makespan_s"], merged["cost_kj"]
+    with b.lock:
+        b.served.revision += 1
+        b.served.plan = merged
+        b.served.plan_bytes = json.dumps(merged, indent=1).encode()
+        b.served.replans.append(info)
+        b.phase = Phase.DONE
+    send_plan(b)
+    write(b, merged, pictures=False)
+    log.warning("revision %d: makespan %.1f s, cost %.2f kJ (%s, %.2f s); %d actions kept, "
+                "%d lost, %d abandoned", b.served.revision, merged["makespan_s"],
+                merged["cost_kj"], solver, info["replan_s"], info["kept"],
+                len(split.lost), len(split.abandoned))
+
+
+def _replan(b: BrokerState, problem: Problem, at_s: float,
+            alive: list[str]) -> tuple[dict[str, Any], Any, str]:
+    """What is left at ``at_s``, planned for ``alive`` and merged with what is kept:
+    (merged plan, the split, the solver). ReplanFailed when it cannot be done."""
+    from agents.search.greedy import solve_greedy
+    from agents.search.solve import solve
+    from agents.search.stop import MaxRuntime
+    from mission.problem import compile_mission
+    from mission.replan import merge, remaining_mission
+
+    assert b.served.plan is not None
+    if not alive:
+        raise ReplanFailed("nothing feasible")
+    plan_in = dict(b.served.plan)
+    plan_in["schedules"] = {r: s for r, s in b.served.plan["schedules"].items()
+                            if r in problem.robot_index}
+    try:
+        mission, split = remaining_mission(problem, plan_in, at_s, alive)
+        new_plan = None
+        solver = "none"
+        if mission["tree"] is not None:
+            rest = compile_mission(mission, f"{problem.source} (left at {at_s:g} s)", b.criteria)
+            result = None
+            if b.planning.replan_time > 0:
+                solver = "cbm"
+                result = solve(rest, MaxRuntime(b.planning.replan_time), seed=b.seed,
+                               agents=max(1, min(3, len(alive))), mu=b.planning.mu,
+                               k=b.planning.k)
+            if result is None or not result.feasible:
+                solver = "greedy"
+                result = solve_greedy(rest)
+            if not result.feasible:
+                raise ReplanFailed("nothing feasible")
+            result.seed = b.seed
+            new_plan = result.plan(b.mid)
+        merged = merge(problem, split, new_plan, b.served.revision + 1)
+    except MissionError as err:
+        raise ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible") from None
+    return merged, split, solver
+
+
+def _complete(b: BrokerState, problem: Problem, merged: dict[str, Any],
+              info: dict[str, Any], alive: list[str]) -> dict[str, Any]:
+    """The merged plan with the run's fields, stats (replans, faults) and every robot."""
+    assert b.served.plan is not None
+    old = b.served.plan
+    stats = dict(old.get("stats", {}))
+    stats["replans"] = [*stats.get("replans", []), info]
+    stats["faults"] = post_faults(b, stats.get("faults"))
+    merged.update({"mission_id": b.mid, "seed": b.seed,
+                   "setup": old.get("setup"), "solver": "cbm-distributed+replan",
+                   "criteria": old.get("criteria"), "stats": stats,
+                   "roster": alive, "started_at": old.get("started_at")})
+    return with_every_robot(b.robots, tidy_merged(problem, merged))
+

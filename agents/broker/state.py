@@ -1,0 +1,249 @@
+"""What the broker knows, in small typed parts, and its phase.
+
+:class:`BrokerState` is handed to every phase function (``waiting``, ``planning``,
+``consensus``, ``serving``): its parts say who is there (:class:`Team`), what the robots
+said (:class:`Heard`), the coalition best (:class:`Best`), the clocks (:class:`Clock`), the
+roster in force (:class:`RosterState`) and the plan served (:class:`Served`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import TYPE_CHECKING, Any
+
+from mission.decompose import Decomposition
+from mission.plan import mission_id as make_mission_id
+from mission.problem import Problem
+from mission.schedule import Evaluator
+from transport.config import DEFAULT_BROKER_ENDPOINT
+from transport.faults import FaultPlan, parse_faults
+from transport.messages import AckMsg, FinalMsg, MissionMsg, ProgressMsg
+
+from ..config import BrokerConfig
+from ..runtime import ParentWatch, check_ids
+
+if TYPE_CHECKING:
+    from transport.node import Node
+
+    from .receive import Inboxes
+
+EXIT_OK, EXIT_MISSION, EXIT_INFEASIBLE, EXIT_ROBOTS = 0, 2, 3, 4
+#: everything the broker needs an answer to is sent again this often
+REPEAT_S = 0.5
+#: the time limit counts from when every robot has started its search, or from this long
+#: after the mission's publication if some robot never reports
+START_GRACE_S = 30.0
+#: a restarted broker waits this long after the last robot token for their states
+STATE_SETTLE_S = 0.3
+
+#: a re-evaluated genotype: (routes, makespan, cost)
+Claim = tuple[Any, float, float]
+
+
+class Phase(StrEnum):
+    """The broker's phase: the ``status`` of its status object (the same strings)."""
+
+    WAITING = "waiting"
+    PLANNING = "planning"
+    CONSENSUS = "consensus"
+    DONE = "done"
+    REPLANNING = "replanning"
+    FAILED = "failed"
+
+
+#: phases in which the roster may change
+SEARCH_PHASES = (Phase.PLANNING, Phase.CONSENSUS)
+
+
+class BrokerFailure(Exception):
+    """The broker cannot go on: the message for the user and the exit status."""
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class RosterChanged(Exception):
+    """A new roster was published during consensus: back to planning."""
+
+
+@dataclass
+class Team:
+    """Who holds a liveliness token, who was lost, and what happened when."""
+
+    present: set[str] = field(default_factory=set)
+    lost: set[str] = field(default_factory=set)
+    #: tokens of robots that are not the mission's
+    ignored: set[str] = field(default_factory=set)
+    #: robots whose token (re)appeared since the last look
+    arrivals: list[str] = field(default_factory=list)
+    #: liveliness events: {"robot", "event" (lost/back/joined), "t_s", "wall", ...}
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass
+class Heard:
+    """What the robots said during this revision (cleared with each new roster)."""
+
+    progress: dict[str, ProgressMsg] = field(default_factory=dict)
+    finals: dict[str, FinalMsg] = field(default_factory=dict)
+    acks: dict[str, AckMsg] = field(default_factory=dict)
+    #: how often each robot sent its current acknowledgement
+    ack_count: Counter[str] = field(default_factory=Counter)
+    last_elites: dict[str, list[Claim]] = field(default_factory=dict)
+    elites_rejected: int = 0
+    #: messages of another revision, dropped
+    stale: int = 0
+    #: the launcher's reports of the process faults it applied
+    fault_events: list[dict[str, Any]] = field(default_factory=list)
+
+    def clear_revision(self) -> None:
+        self.last_elites.clear()
+        self.finals.clear()
+        self.acks.clear()
+        self.ack_count.clear()
+
+
+@dataclass
+class Best:
+    """The coalition best, re-evaluated here, and when it improved."""
+
+    claim: Claim | None = None
+    score: float = math.inf
+    sender: str | None = None
+    #: (seconds since the search started, makespan, cost) at each improvement
+    history: list[tuple[float, float, float]] = field(default_factory=list)
+
+    def reset(self) -> None:
+        self.claim, self.score, self.sender = None, math.inf, None
+
+
+@dataclass
+class Clock:
+    """perf_counter times of the run."""
+
+    t0: float = field(default_factory=time.perf_counter)
+    #: the mission's publication
+    t_plan: float | None = None
+    t_improved: float | None = None
+    #: when every robot had started its search: the time limit counts from here
+    t_search: float | None = None
+    #: when planning ended
+    t_stop: float = 0.0
+    deadline: float | None = None
+    end_reason: str = ""
+
+    def __post_init__(self) -> None:
+        self.t_stop = self.t0
+
+
+@dataclass
+class RosterState:
+    """The revision of the mission in force: its roster, compiled mission and message."""
+
+    problem: Problem
+    ev: Evaluator
+    roster: list[str]
+    dec: Decomposition | None = None
+    revision: int = 0
+    mission_msg: MissionMsg | None = None
+    mission_bytes: bytes | None = None
+    digest: str = ""
+    #: a token came or went: a new roster is due
+    dirty: bool = False
+    #: why the live robots cannot complete the mission, and since when
+    blocked: str | None = None
+    blocked_since: float | None = None
+    #: every roster so far: {"revision", "robots", "reason", "t_s", "wall", ...}
+    history: list[dict[str, Any]] = field(default_factory=list)
+    #: every robot of a new roster searches it again
+    resumed: bool = True
+    last_mission_put: float = 0.0
+
+
+@dataclass
+class Served:
+    """The plan in force (after consensus) and what happened to it."""
+
+    plan: dict[str, Any] | None = None
+    plan_bytes: bytes | None = None
+    revision: int = 0
+    #: wall time of consensus: the plan's time origin
+    t_consensus_wall: float | None = None
+    replans: list[dict[str, Any]] = field(default_factory=list)
+    #: what a restarted broker took over from the robots
+    restored: dict[str, Any] | None = None
+
+
+class BrokerState:
+    """The broker's configuration, session and state, shared by its phase functions."""
+
+    def __init__(self, config: BrokerConfig, problem: Problem) -> None:
+        self.config = config
+        self.planning = config.planning
+        self.base = problem
+        self.mid = make_mission_id(problem, config.mission_id)
+        #: every robot of the mission (the roster's superset), in the mission's order
+        self.robots = list(problem.robot_ids)
+        check_ids(self.mid, self.robots)
+        self.settings = config.transport.settings(default_listen=[DEFAULT_BROKER_ENDPOINT])
+        self.faults: FaultPlan = parse_faults(config.planning.faults, self.robots)
+        self.parent = ParentWatch()
+        self.lock = threading.Lock()
+        self.phase = Phase.WAITING
+        self.error: str | None = None
+        self.node: Node | None = None
+        self.inboxes: Inboxes | None = None
+        self.team = Team()
+        self.heard = Heard()
+        self.best = Best()
+        self.clock = Clock()
+        self.rs = RosterState(problem, Evaluator(problem), list(self.robots))
+        self.served = Served()
+
+    @property
+    def seed(self) -> int:
+        return self.planning.seed
+
+    @property
+    def criteria(self) -> dict[str, float] | None:
+        """The command line's criteria override (kept for every roster's mission)."""
+        return self.config.source.criteria
+
+    @property
+    def net(self) -> Node:
+        """The open session (after ``waiting.open_session``)."""
+        assert self.node is not None
+        return self.node
+
+    @property
+    def box(self) -> Inboxes:
+        assert self.inboxes is not None
+        return self.inboxes
+
+    def live(self) -> list[str]:
+        """Robots of the roster that are present and not lost."""
+        return [r for r in self.rs.roster if r in self.team.present and r not in self.team.lost]
+
+    def set_phase(self, phase: Phase) -> None:
+        import logging
+
+        with self.lock:
+            self.phase = phase
+        logging.getLogger("mrplan.broker").info("phase: %s", phase)
+
+    def t(self) -> float:
+        """Seconds since planning started (the faults' clock), 0 before."""
+        t_plan = self.clock.t_plan
+        return round(time.perf_counter() - t_plan, 4) if t_plan is not None else 0.0
+
+    def tick(self) -> None:
+        """Between two looks at the inboxes; ends the broker whose launcher died."""
+        if self.parent.gone():
+            raise BrokerFailure("the launcher is gone", EXIT_ROBOTS)
+        time.sleep(0.02)

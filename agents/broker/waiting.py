@@ -1,0 +1,97 @@
+"""Phase ``waiting``: open the session, wait for every robot's token (or, after a broker
+restart, for the robots' states), then stage 1 and the mission's publication."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from transport.faults import LinkFilter
+from transport.messages import StateMsg
+
+from ..runtime import BROKER, warm_up
+from .publish import publish_mission
+from .receive import ask_states, open_inboxes, poll
+from .rosters import set_roster
+from .state import EXIT_INFEASIBLE, EXIT_ROBOTS, STATE_SETTLE_S, BrokerFailure, BrokerState, Phase
+from .status import answer_mission, answer_result, answer_status
+
+log = logging.getLogger("mrplan.broker")
+
+
+def open_session(b: BrokerState) -> None:
+    """The Zenoh session, the inboxes, the three queryables and the broker's token."""
+    from transport.node import Node
+
+    warm_up()
+    seed = b.seed * 1000 + 999
+    try:
+        b.node = Node(b.settings, BROKER, b.mid, LinkFilter(BROKER, b.faults, seed=seed))
+    except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
+        raise BrokerFailure(f"cannot open the Zenoh session (listen {b.settings.listen}, "
+                            f"connect {b.settings.connect}): {str(exc).split(' at ')[0]}",
+                            EXIT_ROBOTS) from None
+    node = b.node
+    k = node.keys
+    b.inboxes = open_inboxes(b)
+    node.queryable(k.result, lambda: answer_result(b))
+    node.queryable(k.status, lambda: answer_status(b))
+    node.queryable(k.mission, lambda: answer_mission(b))
+    node.token(k.broker)
+    log.info("READY broker mission %s robots %s listen %s connect %s zid %s",
+             b.mid, ",".join(b.robots), b.settings.listen, b.settings.connect, node.zid)
+
+
+def wait_robots(b: BrokerState, states: bool = True) -> list[StateMsg]:
+    """Until every robot is present (fresh start: []), or robots that already plan this
+    mission answer (a restart: their states; not asked with ``states=False``)."""
+    timeout = b.planning.wait_timeout
+    deadline = time.perf_counter() + timeout
+    next_q = 0.0
+    last_arrival = time.perf_counter()
+    last_q = 0.0
+    n_present = 0
+    while True:
+        poll(b)
+        now = time.perf_counter()
+        if len(b.team.present) != n_present:
+            n_present, last_arrival = len(b.team.present), now
+        if now >= next_q:
+            last_q = now
+            if states:
+                useful = [s for s in ask_states(b)
+                          if s.digest and s.phase not in ("waiting", "error")]
+                if useful:
+                    return useful
+            next_q = time.perf_counter() + 0.5
+        if all(r in b.team.present for r in b.robots) and \
+                now - last_arrival >= STATE_SETTLE_S and last_q - last_arrival >= STATE_SETTLE_S:
+            log.info("all %d robots present after %.2f s", len(b.robots),
+                     time.perf_counter() - b.clock.t0)
+            return []
+        if now > deadline:
+            missing = [r for r in b.robots if r not in b.team.present]
+            raise BrokerFailure(
+                f"mission {b.mid}: robot{'s' if len(missing) > 1 else ''} "
+                f"{', '.join(missing)} did not show up within {timeout:g} s (present: "
+                f"{', '.join(sorted(b.team.present)) or 'none'})", EXIT_ROBOTS)
+        b.tick()
+
+
+def start_planning(b: BrokerState) -> None:
+    """Stage 1 for the whole team and the mission's publication: phase ``planning``."""
+    if not set_roster(b, list(b.robots), "start"):
+        raise BrokerFailure(b.rs.blocked or "stage 1 found no way to complete the mission",
+                            EXIT_INFEASIBLE)
+    dec = b.rs.dec
+    assert dec is not None
+    with b.lock:
+        b.phase = Phase.PLANNING
+        b.clock.t_plan = time.perf_counter()
+        b.clock.t_improved = b.clock.t_plan
+    b.rs.history[-1]["t_s"] = 0.0
+    b.net.link_filter.start()
+    publish_mission(b)
+    log.info("stage 1: %d alternatives in %.3f s; mission published (%d bytes); planning "
+             "for %s", len(dec.alternatives), dec.elapsed_s, len(b.rs.mission_bytes or b""),
+             f"{b.planning.time_limit:g} s" if b.planning.time_limit is not None else "ever")
