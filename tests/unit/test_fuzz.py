@@ -12,7 +12,7 @@ At the agent level, a peer's genotype that breaks precedence (or is no plan at a
 rejected and counted, and one that lies about its objectives is taken, if at all, at what
 this agent computes for it: the lie reaches neither the agent's best, nor the coalition
 best it believes, nor its weights. The same is checked from bytes through the robot's
-own receive path (``Robot._take_elites``, fed by a stand-in for its Zenoh inbox).
+own receive path (``agents.robot.receive.take_elites``, fed by a stand-in for its Zenoh inbox).
 """
 
 from __future__ import annotations
@@ -514,8 +514,9 @@ class _Inbox:
 
 
 def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
-    """Bytes -> the robot's inbox codec -> ``Robot._take_elites`` -> its agent."""
-    from agents.robot import Robot
+    """Bytes -> the robot's inbox codec -> ``agents.robot.receive.take_elites`` -> its agent."""
+    from agents.robot import Robot, RobotPhase
+    from agents.robot.receive import take_elites
     from mrplan.args import robot_config
     from mrplan.cli import build_parser
 
@@ -523,7 +524,7 @@ def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
                                                           MID])))
     robot.mission = _mission_msg(greenhouse)
     robot.agent = _agent(greenhouse)
-    robot.phase = "searching"
+    robot.phase = RobotPhase.SEARCHING
     codec = Codec(MID)
     robot.elites_box = _Inbox(codec, ("elites",))
     a = robot.agent
@@ -551,7 +552,7 @@ def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
         Codec("other").encode(M.ElitesMsg(sender="mm-1", mission_id="other", best_score=0,
                                           elites=[])),     # another mission
     ]
-    robot._take_elites()
+    take_elites(robot)
     assert a.rejected - rej0 == 2 and a.accepted == acc0
     assert robot.ignored == 2
     assert codec.stats.dropped == {"garbage": 2, "other_mission": 1}
@@ -559,7 +560,7 @@ def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
     _check_agent(a)
     # the same plan with a lie about its objectives: dropped and counted as a lie
     robot.elites_box.payloads = [elites("mm-1", good, claim=0.0)]
-    robot._take_elites()
+    take_elites(robot)
     assert a.accepted == acc0 and a.lies == 1
     _check_agent(a)
     assert a.coalition_best > -1e9 and a.best_score == best

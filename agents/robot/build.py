@@ -1,0 +1,105 @@
+"""A robot's agent for a revision of the mission: compiled here, stage 1 checked against
+the broker's, seeded per robot index (a rebuild carries its elites over, ``agents.roster``)."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mission.decompose import decompose
+from mission.errors import MissionError
+from mission.problem import compile_mission
+from transport.faults import LinkFilter, parse_faults
+from transport.messages import (
+    MissionMsg,
+    mission_digest,
+)
+
+from ..roster import carried_seeds, quick_initialise
+from ..runtime import (
+    alternatives_ids,
+)
+from ..search.cbm import CBMAgent, CBMConfig
+from .phase import (
+    RobotFailure,
+    RobotPhase,
+)
+from .report import progress
+
+if TYPE_CHECKING:
+    from .main import Robot
+
+log = logging.getLogger("mrplan.robot")
+
+
+def build(r: Robot, msg: MissionMsg) -> None:
+    """Compile the mission of ``msg``, check stage 1 against the broker's, make the agent."""
+    t0 = time.perf_counter()
+    first = r.agent is None
+    if first:
+        r.t_mission = t0
+    if mission_digest(msg.mission, msg.criteria_override) != msg.digest:
+        raise RobotFailure("the mission's digest does not match its content")
+    try:
+        problem = compile_mission(msg.mission, msg.source or r.mid, msg.criteria_override)
+    except MissionError as err:
+        raise RobotFailure(f"the broker's mission does not compile here: {err}") from None
+    if problem.robot_ids != msg.robots:
+        raise RobotFailure(f"robots differ: here {problem.robot_ids}, broker {msg.robots}")
+    dec = decompose(problem, mu=msg.mu, k=msg.k)
+    mine = alternatives_ids(problem, dec.alternatives)
+    if mine != msg.alternatives:
+        raise RobotFailure(f"stage 1 differs from the broker's: {len(mine)} alternatives "
+                           f"here, {len(msg.alternatives)} there, or other action sets")
+    index = msg.robots.index(r.rid)
+    seed = msg.seed if r.config.seed is None else r.config.seed
+    if msg.revision == 0:
+        seq = np.random.SeedSequence(seed).spawn(len(msg.robots))[index]
+    else:
+        seq = np.random.SeedSequence([seed, msg.revision]).spawn(len(msg.robots))[index]
+    config = CBMConfig(**msg.config) if msg.config else CBMConfig()
+    rng = np.random.default_rng(seq)
+    agent = CBMAgent(r.rid, problem, dec, rng, config, alternative_offset=index)
+    if msg.faults and not r.node.link_filter.active:
+        plan = parse_faults(msg.faults, None)
+        r.node.link_filter = LinkFilter(r.rid, plan, seed=msg.seed * 1000 + index)
+    if r.node.link_filter.t0 is None:
+        r.node.link_filter.start()
+    old = r.agent
+    seeds = []
+    if old is None:
+        agent.initialise()
+    else:
+        seeds = carried_seeds(old, agent.ctx, rng)
+        quick_initialise(agent, seeds)
+    with r.state_lock:
+        if old is not None:
+            for key, v in (("iterations", old.iterations), ("cycles", old.cycles),
+                           ("evaluations", old.ctx.evaluator.evaluations),
+                           ("accepted", old.accepted), ("rejected", old.rejected)):
+                r.totals[key] += int(v)
+        r.agent, r.problem, r.mission = agent, problem, msg
+        r.proposal_ok = None
+        r.acked_seq = None
+    took = time.perf_counter() - t0
+    if first:
+        log.info("mission %s: %d actions, %d robots, %d alternatives; index %d, seed %d; "
+                 "ready in %.2f s", r.mid, problem.n_actions, problem.n_robots,
+                 len(dec.alternatives), index, seed, took)
+    else:
+        r.rebuilds.append({"revision": msg.revision, "robots": list(msg.robots),
+                              "seeds": len(seeds), "rebuild_s": round(took, 4),
+                              "best_score": None if not math.isfinite(agent.best_score)
+                              else round(agent.best_score, 6)})
+        log.warning("revision %d (roster %s): agent rebuilt in %.3f s from %d repaired "
+                    "elites and greedy seeds; best %s", msg.revision, ", ".join(msg.robots),
+                    took, len(seeds), None if agent.best is None else
+                    f"{agent.best[1]:.1f} s / {agent.best[2]:.2f} kJ")
+    r.phase = RobotPhase.SEARCHING
+    if not r.t_search0:
+        r.t_search0 = time.perf_counter()
+    progress(r, force=True)

@@ -1,0 +1,209 @@
+"""A robot's process: its session, its loop, and serving its schedule.
+
+``receive`` takes every message in, ``build`` makes the agent for a revision of the
+mission, ``report`` sends what the robot says about itself; this module holds the robot's
+state and strings the loop together.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+import time
+from typing import Any
+
+from mission.problem import Problem
+from transport.config import DEFAULT_BROKER_ENDPOINT, DEFAULT_PEER_LISTEN
+from transport.faults import LinkFilter
+from transport.keys import check_chunk
+from transport.messages import MissionMsg, ProposalMsg
+
+from ..config import RobotConfig
+from ..runtime import ParentWatch, terminate_on_sigterm, warm_up
+from ..search.cbm import CBMAgent
+from .phase import EXIT_LOST, EXIT_MISSION, EXIT_OK, SEARCHING, Leave, RobotFailure, RobotPhase
+from .receive import ask_broker, check_alive, controls, on_mission, plans, proposals, take_elites
+from .report import answer_state, progress, publish_elites
+
+log = logging.getLogger("mrplan.robot")
+
+
+class Robot:
+    """``mrplan robot ROBOT_ID``: one robot's CBM agent, gossiping over Zenoh."""
+
+    def __init__(self, config: RobotConfig) -> None:
+        self.rid = check_chunk(config.robot_id, "robot id")
+        self.mid = check_chunk(config.mission_id, "mission id")
+        self.config = config
+        self.serve = config.serve
+        self.wait_timeout = config.wait_timeout
+        self.settings = config.transport.settings(default_listen=[DEFAULT_PEER_LISTEN],
+                                                  default_connect=[DEFAULT_BROKER_ENDPOINT])
+        self.parent = ParentWatch()
+        self.node: Any = None
+        self.agent: CBMAgent | None = None
+        self.problem: Problem | None = None
+        self.mission: MissionMsg | None = None
+        self.phase: RobotPhase = RobotPhase.WAITING
+        self.search_s = self.receive_s = self.idle_s = 0.0
+        self.t_mission = 0.0
+        self.t_search0 = 0.0
+        self.t_search_end = 0.0
+        self.ignored = 0
+        #: messages of another revision of the mission, and missions whose digest is wrong
+        self.stale = 0
+        self.bad_missions = 0
+        self.error: str | None = None
+        self.last_progress = 0.0
+        self.broker_lost_at: float | None = None
+        self.proposal_ok: bool | None = None
+        #: the last proposal acknowledged (the last consensus) and the plan in force
+        self.proposal: ProposalMsg | None = None
+        self.plan: dict[str, Any] | None = None
+        self.plan_revision = -1
+        self.done_seen = False
+        self.acked_seq: int | None = None
+        self.next_ask = 0.0
+        self.own_schedule: list[dict[str, Any]] = []
+        #: counters of the agents replaced by a rebuild
+        self.totals = {"iterations": 0, "cycles": 0, "evaluations": 0, "accepted": 0,
+                       "rejected": 0}
+        self.rebuilds: list[dict[str, Any]] = []
+        self.state_lock = threading.Lock()
+        self._serving = False
+
+    @property
+    def revision(self) -> int:
+        return self.mission.revision if self.mission is not None else 0
+
+    def open(self) -> None:
+        from transport.node import Node
+
+        self.warm_s = warm_up()
+        try:
+            self.node = Node(self.settings, self.rid, self.mid, LinkFilter(self.rid, seed=0))
+        except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
+            raise RobotFailure(f"cannot open the Zenoh session (listen {self.settings.listen}, "
+                               f"connect {self.settings.connect}): "
+                               f"{str(exc).split(' at ')[0]}", EXIT_LOST) from None
+        k = self.node.keys
+        self.mission_box = self.node.inbox(k.mission, ("mission",), size=8)
+        self.control_box = self.node.inbox(k.control, ("control",), size=64)
+        self.proposal_box = self.node.inbox(k.proposal, ("proposal",), size=16)
+        self.plan_box = self.node.inbox(k.plan, ("plan",), size=8)
+        self.elites_box = self.node.inbox(k.elites("*"), ("elites",), size=512)
+        self.broker_watch = self.node.watch(k.broker)
+        self.node.queryable(k.state(self.rid), lambda: answer_state(self))
+        self.node.token(k.robot(self.rid))
+        log.info("READY robot %s mission %s zid %s listen %s connect %s (kernels %.2f s)",
+                 self.rid, self.mid, self.node.zid, self.settings.listen,
+                 self.settings.connect, self.warm_s)
+
+    def loop(self) -> None:
+        """Everything until the broker says "done" (or, with --serve, until interrupted)."""
+        k = self.node.keys
+        deadline = time.monotonic() + self.wait_timeout
+        next_get = 0.0
+        while True:
+            check_alive(self)
+            for m in self.mission_box.drain():
+                on_mission(self, m)
+            now = time.monotonic()
+            if self.mission is None:
+                if now >= next_get:
+                    m = self.node.get_message(k.mission, ("mission",), timeout=1.0)
+                    if m is not None:
+                        on_mission(self, m)
+                    next_get = time.monotonic() + 0.5
+                if self.mission is None and now > deadline:
+                    raise RobotFailure(f"robot {self.rid}: no mission {self.mid!r} from a "
+                                       f"broker within {self.wait_timeout:g} s (connect: "
+                                       f"{', '.join(self.settings.connect) or 'none'})",
+                                       EXIT_LOST)
+            elif self.agent is None and now > deadline:
+                raise RobotFailure(f"robot {self.rid} is in no roster of mission {self.mid} "
+                                   f"within {self.wait_timeout:g} s (roster: "
+                                   f"{', '.join(self.mission.robots)})")
+            agent = self.agent
+            if self.phase in SEARCHING and agent is not None:
+                t0 = time.perf_counter()
+                with self.state_lock:
+                    agent.run_cycle()
+                self.search_s += time.perf_counter() - t0
+                budget = self.mission.iterations if self.mission is not None else None
+                if budget is not None and agent.iterations >= budget:
+                    self.phase = RobotPhase.DONE
+                    log.info("iteration budget %d used", budget)
+                    progress(self, force=True)
+                out, agent.outbox = agent.outbox, []
+                if out:
+                    publish_elites(self, out[-1])  # the newest supersedes older ones
+            else:
+                t0 = time.perf_counter()
+                time.sleep(0.01 if self.mission is not None else 0.05)
+                self.idle_s += time.perf_counter() - t0
+                if agent is not None:
+                    agent.outbox = []
+            take_elites(self)
+            controls(self)
+            proposals(self)
+            plans(self)
+            if self.done_seen:
+                if not self.serve:
+                    self.phase = RobotPhase.LEAVING
+                    progress(self, force=True)
+                    return
+                if not self._serving:
+                    self._start_serving()
+            ask_broker(self)
+            progress(self)
+
+    def _start_serving(self) -> None:
+        from transport.node import json_bytes
+
+        self._serving = True
+        self.phase = RobotPhase.SERVING
+        if self.t_search_end == 0.0:
+            self.t_search_end = time.perf_counter()
+
+        def answer() -> bytes:
+            return json_bytes({"robot": self.rid, "mission_id": self.mid,
+                               "acknowledged": self.proposal_ok,
+                               "plan_revision": max(self.plan_revision, 0),
+                               "schedule": self.own_schedule})
+
+        self.node.queryable(self.node.keys.schedule(self.rid), answer)
+        progress(self, force=True)
+        log.info("serving my schedule on %s until interrupted", self.node.keys.schedule(self.rid))
+
+    def run(self) -> int:
+        terminate_on_sigterm()
+        try:
+            self.open()
+            self.loop()
+            return EXIT_OK
+        except Leave:
+            return EXIT_OK
+        except RobotFailure as exc:
+            self.error = str(exc)
+            self.phase = RobotPhase.ERROR
+            print(f"mrplan robot {self.rid}: {exc}", file=sys.stderr)
+            if self.node is not None:
+                try:
+                    progress(self, force=True)
+                except Exception:
+                    pass
+            return exc.code
+        finally:
+            if self.node is not None:
+                self.node.close()
+
+
+def cmd_robot(config: RobotConfig) -> int:
+    try:
+        robot = Robot(config)
+    except ValueError as exc:
+        print(f"mrplan robot: {exc}", file=sys.stderr)
+        return EXIT_MISSION
+    return robot.run()

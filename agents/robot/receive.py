@@ -1,0 +1,257 @@
+"""Everything a robot takes in: the broker's mission, control, proposals and plans, peers'
+elites, the broker's token and status.
+
+This is the one place where a robot takes messages in. Nothing received is trusted: a
+broker-only kind from another sender is ignored (``ignored``), a message of another
+revision is counted (``stale``) and dropped, a mission whose digest does not match its
+content is dropped (``bad_missions``), peers' genotypes are re-evaluated by the agent
+(``CBMAgent.receive``) and a proposal is checked against this robot's own schedule.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from mission.schedule import OK
+from transport.messages import (
+    AckMsg,
+    MissionMsg,
+    ProposalMsg,
+    mission_digest,
+)
+
+from ..runtime import (
+    BROKER,
+)
+from ..search.cbm import Message
+from .build import build
+from .phase import (
+    EXIT_LOST,
+    SEARCHING,
+    Leave,
+    RobotFailure,
+    RobotPhase,
+)
+from .report import progress, send_final
+
+if TYPE_CHECKING:
+    from .main import Robot
+
+log = logging.getLogger("mrplan.robot")
+
+
+def check_alive(r: Robot) -> None:
+    if r.parent.gone():
+        raise RobotFailure("the launcher is gone", EXIT_LOST)
+    for _key, alive in r.broker_watch.drain():
+        if alive:
+            if r.broker_lost_at is not None:
+                log.warning("the broker is back after %.2f s",
+                            time.monotonic() - r.broker_lost_at)
+            r.broker_lost_at = None
+        elif r.broker_lost_at is None:
+            r.broker_lost_at = time.monotonic()
+            log.warning("the broker's token is gone (phase %s): %s", r.phase,
+                        "going on" if r.phase != RobotPhase.SERVING else "serving still")
+            if r.phase in (RobotPhase.FINAL, RobotPhase.ACKED, RobotPhase.REJECTED) and r.agent is not None:
+                # keep searching (and the last consensus) until a broker comes back
+                r.phase = RobotPhase.SEARCHING
+    if r.broker_lost_at is not None and r.phase != RobotPhase.SERVING:
+        gone = time.monotonic() - r.broker_lost_at
+        if gone > r.wait_timeout:
+            if r.proposal is not None and r.proposal_ok:
+                log.warning("no broker for %.0f s: leaving with my last consensus", gone)
+                raise Leave()
+            raise RobotFailure(f"the broker has been gone for {gone:.0f} s", EXIT_LOST)
+
+
+def on_mission(r: Robot, msg: MissionMsg) -> None:
+    if msg.sender != BROKER:
+        r.ignored += 1
+        return
+    if mission_digest(msg.mission, msg.criteria_override) != msg.digest:
+        r.bad_missions += 1  # garbled in flight, or not a broker of ours
+        log.debug("a mission whose digest does not match its content: ignored")
+        return
+    cur = r.mission
+    if cur is not None:
+        if msg.revision < cur.revision:
+            r.stale += 1
+            return
+        if msg.revision == cur.revision and msg.digest == cur.digest:
+            return  # a repeat, or a restarted broker going on where the last one was
+    if r.phase == RobotPhase.SERVING:
+        r.stale += 1
+        return
+    if r.rid not in msg.robots:
+        # not in this roster: joining late (the broker takes it in with the next
+        # revision) or left out; a robot no roster ever has gives up at --wait-timeout
+        with r.state_lock:
+            r.mission = msg
+        r.phase = RobotPhase.BENCHED
+        log.warning("revision %d of the mission leaves me out (roster %s): waiting",
+                    msg.revision, ", ".join(msg.robots))
+        progress(r, force=True)
+        return
+    build(r, msg)
+
+
+def take_elites(r: Robot) -> None:
+    msgs = r.elites_box.drain()
+    if r.agent is None or r.mission is None or r.phase not in SEARCHING:
+        return
+    for m in msgs:
+        if m.sender == r.rid or m.sender not in r.mission.robots:
+            r.ignored += 1
+            continue
+        if m.revision != r.revision:
+            r.stale += 1
+            continue
+        t0 = time.perf_counter()
+        elites = [(e.routes, e.makespan, e.cost) for e in m.elites]
+        weights = None if m.weights is None else np.asarray(m.weights, float)
+        with r.state_lock:
+            r.agent.receive(Message(m.sender, m.best_score, elites, weights))
+        r.receive_s += time.perf_counter() - t0
+
+
+def controls(r: Robot) -> None:
+    for m in r.control_box.drain():
+        if m.sender != BROKER:
+            r.ignored += 1
+            continue
+        if m.robots is not None and r.rid not in m.robots:
+            continue
+        if m.command == "done":
+            if not r.done_seen:
+                log.info("the broker is done (%s)", m.reason or "consensus")
+            r.done_seen = True
+        elif m.command == "stop":
+            if m.revision != r.revision or r.agent is None or \
+                    r.phase in (RobotPhase.BENCHED, RobotPhase.SERVING, RobotPhase.WAITING):
+                r.stale += 1
+                continue
+            send_final(r)  # again, if the broker missed it
+
+
+def proposals(r: Robot) -> None:
+    for p in r.proposal_box.drain():
+        if p.sender != BROKER:
+            r.ignored += 1
+            continue
+        if r.agent is None or p.revision != r.revision or r.phase in (
+                RobotPhase.BENCHED, RobotPhase.SERVING, RobotPhase.WAITING):
+            r.stale += 1
+            continue
+        ok, reason = check_proposal(r, p)
+        if r.acked_seq != p.seq:
+            log.info("proposal %d (revision %d): %s (%s)", p.seq, p.revision,
+                     "ack" if ok else "REJECT", reason)
+        r.acked_seq = p.seq
+        r.proposal_ok = ok
+        if ok:
+            with r.state_lock:
+                r.proposal = p
+        if r.t_search_end == 0.0 or r.phase in SEARCHING:
+            r.t_search_end = time.perf_counter()
+        r.phase = RobotPhase.ACKED if ok else RobotPhase.REJECTED
+        r.next_ask = time.monotonic() + 1.0
+        r.node.publish(r.node.keys.ack(r.rid),
+                          AckMsg(sender=r.rid, mission_id=r.mid,
+                                 seq=r.node.next_seq(), revision=r.revision,
+                                 proposal_seq=p.seq, ok=ok, reason=reason), block=True)
+        progress(r, force=True)
+
+
+def check_proposal(r: Robot, p: ProposalMsg) -> tuple[bool, str]:
+    agent, msg = r.agent, r.mission
+    assert agent is not None and msg is not None
+    if p.digest != msg.digest:
+        return False, "the proposal is for another version of the mission"
+    routes = agent.valid_genotype(p.routes)
+    if routes is None:
+        return False, "the proposal's routes are not a plan of this mission"
+    ev = agent.ctx.evaluator
+    sched = ev.schedule(routes)
+    if sched.status != OK:
+        return False, f"the proposal's routes do not schedule here: {sched.reason}"
+    tol = 1e-6
+    if abs(sched.makespan - p.makespan) > tol * (1 + abs(p.makespan)) or \
+            abs(sched.cost - p.cost) > tol * (1 + abs(p.cost)):
+        return False, (f"objectives differ: here {sched.makespan:.6f} s / "
+                       f"{sched.cost:.6f} kJ, proposed {p.makespan:.6f} / {p.cost:.6f}")
+    ri = agent.problem.robot_ids.index(r.rid)
+    mine: list[dict[str, Any]] = [{"action": agent.problem.action_ids[e.action],
+                                   "start_s": e.start, "finish_s": e.finish}
+                                  for e in sched.entries(ri)]
+    theirs = p.schedules.get(r.rid)
+    if theirs is None:
+        return False, "the proposal has no schedule for me"
+    if [e["action"] for e in mine] != [e.action for e in theirs]:
+        return False, "my actions or their order differ from the proposal"
+    for a, b in zip(mine, theirs):
+        if abs(a["start_s"] - b.start_s) > tol * (1 + abs(b.start_s)) or \
+                abs(a["finish_s"] - b.finish_s) > tol * (1 + abs(b.finish_s)):
+            return False, f"times of {a['action']} differ from mine"
+    r.own_schedule = mine
+    return True, f"{len(mine)} actions, finish {max((e['finish_s'] for e in mine), default=0):.1f} s"
+
+
+def plans(r: Robot) -> None:
+    for m in r.plan_box.drain():
+        if m.sender != BROKER:
+            r.ignored += 1
+            continue
+        keep_plan(r, m.plan, m.plan_revision)
+
+
+def keep_plan(r: Robot, plan: Any, revision: int) -> None:
+    if not isinstance(plan, dict) or not isinstance(plan.get("schedules"), dict):
+        return
+    if revision <= r.plan_revision:
+        return
+    with r.state_lock:
+        r.plan, r.plan_revision = plan, revision
+        mine = plan["schedules"].get(r.rid)
+        if isinstance(mine, list):
+            r.own_schedule = [e for e in mine if isinstance(e, dict)]
+    log.info("plan revision %d kept (%d actions for me)", revision, len(r.own_schedule))
+
+
+def ask_broker(r: Robot) -> None:
+    """When "done" or a plan may have been lost (link faults), ask the broker's status."""
+    now = time.monotonic()
+    if now < r.next_ask or r.broker_lost_at is not None:
+        return
+    if r.phase in (RobotPhase.ACKED, RobotPhase.REJECTED) and not r.done_seen:
+        r.next_ask = now + 1.0
+        st = broker_status(r)
+        if st.get("status") == "done":
+            r.done_seen = True
+    elif r.serve and r.done_seen:
+        r.next_ask = now + 2.0
+        st = broker_status(r)
+        rev = st.get("revision")
+        if st.get("status") == "done" and isinstance(rev, int) and rev > r.plan_revision:
+            for _, payload in r.node.get(r.node.keys.result, timeout=1.0):
+                try:
+                    plan = json.loads(payload)
+                except ValueError:
+                    continue
+                if isinstance(plan, dict):
+                    keep_plan(r, plan, int(plan.get("revision", rev) or 0))
+
+
+def broker_status(r: Robot) -> dict[str, Any]:
+    for _, payload in r.node.get(r.node.keys.status, timeout=0.5):
+        try:
+            obj = json.loads(payload)
+        except ValueError:
+            return {}
+        return obj if isinstance(obj, dict) else {}
+    return {}

@@ -1,0 +1,168 @@
+"""Everything a robot sends about itself: progress, elites, its final archive and stats,
+and its ``state`` for a restarted broker."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from transport.messages import (
+    Elite,
+    ElitesMsg,
+    FinalMsg,
+    ProgressMsg,
+    StateMsg,
+)
+
+from ..runtime import (
+    cpu_times,
+    thread_count,
+)
+from ..search.cbm import Message
+from .phase import (
+    PROGRESS_HZ,
+    SEARCHING,
+    RobotPhase,
+)
+
+if TYPE_CHECKING:
+    from .main import Robot
+
+log = logging.getLogger("mrplan.robot")
+
+
+def counter(r: Robot, name: str) -> int:
+    a = r.agent
+    now = 0
+    if a is not None:
+        now = a.ctx.evaluator.evaluations if name == "evaluations" else getattr(a, name)
+    return int(r.totals[name] + now)
+
+
+def stats(r: Robot) -> dict[str, Any]:
+    tr = r.node.traffic
+    end = r.t_search_end or time.perf_counter()
+    search_wall = max(end - r.t_search0, 1e-9) if r.t_search0 else 0.0
+    out: dict[str, Any] = {
+        "robot": r.rid,
+        "phase": str(r.phase),
+        "revision": r.revision,
+        "serve": r.serve,
+        "iterations": counter(r, "iterations"),
+        "cycles": counter(r, "cycles"),
+        "evaluations": counter(r, "evaluations"),
+        "accepted": counter(r, "accepted"),
+        "rejected": counter(r, "rejected"),
+        "search_s": round(r.search_s, 4),
+        "receive_s": round(r.receive_s, 4),
+        "transport_s": round(r.node.busy_s, 4),
+        "idle_s": round(r.idle_s, 4),
+        "search_wall_s": round(search_wall, 4),
+        "kernels_s": round(r.warm_s, 3),
+        "ignored": r.ignored,
+        "stale": r.stale,
+        "bad_missions": r.bad_missions,
+        "rebuilds": list(r.rebuilds),
+        "decode": r.node.codec.stats.as_dict(),
+        "link_filter": r.node.link_filter.stats(),
+        "threads": thread_count(),
+        **{k: round(v, 4) for k, v in cpu_times().items()},
+        **tr.as_dict(),
+    }
+    if search_wall:
+        out["msgs_out_per_s"] = round(tr.msgs_out / search_wall, 3)
+        out["bytes_out_per_s"] = round(tr.bytes_out / search_wall, 1)
+        out["msgs_in_per_s"] = round(tr.msgs_in / search_wall, 3)
+        out["bytes_in_per_s"] = round(tr.bytes_in / search_wall, 1)
+    if r.agent is not None:
+        out["weights"] = r.agent.weights_table()
+    return out
+
+
+def progress(r: Robot, force: bool = False) -> None:
+    now = time.perf_counter()
+    if not force and now - r.last_progress < 1.0 / PROGRESS_HZ:
+        return
+    r.last_progress = now
+    a = r.agent
+    best = a.best if a is not None and r.phase != RobotPhase.BENCHED else None
+    tr = r.node.traffic
+    msg = ProgressMsg(
+        sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
+        revision=r.revision, phase=str(r.phase),
+        best_makespan=None if best is None else best[1],
+        best_cost=None if best is None else best[2],
+        best_score=None if best is None or a is None or not math.isfinite(a.best_score)
+        else a.best_score,
+        iterations=counter(r, "iterations"), cycles=counter(r, "cycles"),
+        evaluations=counter(r, "evaluations"),
+        accepted=counter(r, "accepted"), rejected=counter(r, "rejected"),
+        msgs_in=tr.msgs_in, msgs_out=tr.msgs_out, bytes_in=tr.bytes_in,
+        bytes_out=tr.bytes_out, dropped=r.node.codec.stats.total_dropped,
+        elapsed_s=(now - r.t_mission) if r.t_mission else 0.0,
+        search_s=r.search_s, transport_s=r.node.busy_s, receive_s=r.receive_s,
+        error=r.error,
+    )
+    r.node.publish(r.node.keys.progress(r.rid), msg)
+
+
+def publish_elites(r: Robot, msg: Message) -> None:
+    assert r.mission is not None
+    out = ElitesMsg(
+        sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
+        revision=r.revision, best_score=float(msg.best_score),
+        elites=[Elite(routes=[list(rt) for rt in routes], makespan=mk, cost=c)
+                for routes, mk, c in msg.elites],
+        weights=None if msg.weights is None else np.asarray(msg.weights).tolist(),
+    )
+    r.node.publish(r.node.keys.elites(r.rid), out)
+
+
+def send_final(r: Robot) -> None:
+    agent = r.agent
+    assert agent is not None
+    with r.state_lock:
+        archive = [Elite(routes=[list(rt) for rt in e.routes], makespan=e.makespan,
+                         cost=e.cost) for e in agent.archive.entries]
+    if r.phase in SEARCHING or r.phase == RobotPhase.DONE:
+        r.t_search_end = time.perf_counter()
+    if r.phase not in (RobotPhase.ACKED, RobotPhase.REJECTED):
+        r.phase = RobotPhase.FINAL
+    msg = FinalMsg(sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
+                   revision=r.revision, archive=archive, stats=stats(r))
+    r.node.publish(r.node.keys.final(r.rid), msg, block=True)
+    progress(r, force=True)
+    log.info("search over (revision %d): best %s after %d iterations, %d evaluations; "
+             "archive %d sent", r.revision,
+             None if agent.best is None else f"{agent.best[1]:.1f} s / {agent.best[2]:.2f} kJ",
+             counter(r, "iterations"), counter(r, "evaluations"), len(archive))
+
+
+def answer_state(r: Robot) -> bytes:
+    """The ``state/<robot_id>`` queryable: what a restarted broker needs."""
+    with r.state_lock:
+        a, m = r.agent, r.mission
+        elites: list[Elite] = []
+        archive: list[Elite] = []
+        if a is not None and r.phase != RobotPhase.BENCHED:
+            elites = [Elite(routes=[list(rt) for rt in routes], makespan=mk, cost=c)
+                      for routes, mk, c in a.elites(5)]
+            archive = [Elite(routes=[list(rt) for rt in e.routes], makespan=e.makespan,
+                             cost=e.cost) for e in a.archive.entries]
+        search_s = (time.perf_counter() - r.t_search0) if r.t_search0 else 0.0
+        msg = StateMsg(
+            sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
+            revision=r.revision, phase=str(r.phase),
+            digest=None if m is None else m.digest,
+            robots=[] if m is None else list(m.robots),
+            elites=elites, archive=archive, search_s=search_s,
+            proposal=r.proposal if r.proposal_ok else None,
+            plan=r.plan, plan_revision=max(r.plan_revision, 0),
+            stats={"iterations": counter(r, "iterations"),
+                   "evaluations": counter(r, "evaluations")},
+        )
+    return r.node.encode(msg)
