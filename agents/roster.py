@@ -1,10 +1,10 @@
 """Rosters: the mission for the robots still taking part, and genotypes carried over to it.
 
 When a robot is lost (or comes back, or joins) the broker publishes a new *revision* of the
-mission: the same mission for the robots of the new roster (:func:`roster_problem`, as
-``Problem.with_robots`` but keeping a criteria override). Action indices do not change with
-the roster (the actions are the mission's); robot indices do, so genotypes move over by
-robot id.
+mission: the same mission for the robots of the new roster (:func:`roster_problem`: the
+one place a mission is restricted to some of its robots, keeping a criteria override).
+Action indices do not change with the roster (the actions are the mission's); robot
+indices do, so genotypes move over by robot id.
 
 A robot rebuilds its agent for the new roster and seeds it with its own elites repaired for
 the survivors (:func:`repair_routes`): the dead robots' routes are dropped and their actions
@@ -18,7 +18,6 @@ as high up the tree as needed. Greedy seeds of the new alternatives complete the
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -176,7 +175,3 @@ def quick_initialise(agent: CBMAgent, seeds: Sequence[Routes], target: int = 12)
         if made is not None:
             agent._consider(freeze(made))
     agent.initialised = True
-
-
-def score_of(agent: CBMAgent | None) -> float:
-    return math.inf if agent is None else float(agent.best_score)

@@ -13,37 +13,17 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from mission.check import completes_tree
+from mission.check import valid_genotype
 from mission.problem import Problem
-from mission.schedule import OK, Evaluator
+from mission.schedule import OK, Evaluator, Routes
 
 log = logging.getLogger(__name__)
 
 BROKER = "broker"
 
-Routes = tuple[tuple[int, ...], ...]
-
-
-def freeze_routes(problem: Problem, routes: Any) -> Routes | None:
-    """A peer's genotype if well-formed (one route per robot, known actions, each once) and
-    completing the task tree; else None. (The broker's version of ``valid_genotype``.)"""
-    try:
-        if len(routes) != problem.n_robots:
-            return None
-        fr = tuple(tuple(int(a) for a in r) for r in routes)
-    except (TypeError, ValueError):
-        return None
-    acts = [a for r in fr for a in r]
-    if any(a < 0 or a >= problem.n_actions for a in acts) or len(set(acts)) != len(acts):
-        return None
-    if not completes_tree(problem, acts):
-        return None
-    return fr
-
-
 def evaluate_claim(problem: Problem, ev: Evaluator, routes: Any) -> tuple[Routes, float, float] | None:
     """Re-evaluate a claimed genotype: (routes, makespan, cost) or None if it is not a plan."""
-    fr = freeze_routes(problem, routes)
+    fr = valid_genotype(problem, routes)
     if fr is None:
         return None
     st, mk, c = ev.evaluate(fr)

@@ -1,10 +1,31 @@
-"""Checks of a decomposition against the tree, shared by the search and the broker."""
+"""Checks of genotypes and decompositions against the tree, shared by the search, the
+robots and the broker."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import Any
 
 from .problem import Problem
+from .schedule import Routes
+
+
+def valid_genotype(problem: Problem, routes: Any) -> Routes | None:
+    """A genotype received from anyone, if well-formed (one route per robot, known actions,
+    each once) and completing the task tree; else None. Whether it schedules is the
+    evaluator's business."""
+    try:
+        if len(routes) != problem.n_robots:
+            return None
+        fr = tuple(tuple(int(a) for a in r) for r in routes)
+    except (TypeError, ValueError):
+        return None
+    acts = [a for r in fr for a in r]
+    if any(a < 0 or a >= problem.n_actions for a in acts) or len(set(acts)) != len(acts):
+        return None
+    if not completes_tree(problem, acts):
+        return None
+    return fr
 
 
 def completes_tree(problem: Problem, actions: Iterable[int]) -> bool:

@@ -125,13 +125,6 @@ class Problem:
     def capable_robots(self, a: int) -> np.ndarray:
         return np.flatnonzero(self.capable[a])
 
-    def with_robots(self, robot_ids: list[str]) -> Problem:
-        """The same mission for a subset of its robots (a robot died), re-validated."""
-        keep = set(robot_ids)
-        data = self.mission.model_dump(mode="json", exclude_none=True)
-        data["robots"] = [r for r in data["robots"] if r["id"] in keep]
-        return compile_mission(data, self.source)
-
 
 # --------------------------------------------------------------------------- compile
 

@@ -584,7 +584,10 @@ def route_move_kernel(route_ptr, route_act, r, kind, moves_i, moves_j, budget, w
     return -1, best, 0.0, 0.0, tried
 
 
-Routes = Sequence[Sequence[int]]
+#: a genotype: one route per robot (the robot's actions, in order), frozen so that it hashes
+Routes = tuple[tuple[int, ...], ...]
+#: what the evaluator takes: any routes, frozen or not
+RouteLists = Sequence[Sequence[int]]
 
 
 @dataclass
@@ -688,7 +691,7 @@ class Evaluator:
         # a tiny weight on each objective breaks ties towards the cheaper / faster plan
         self.weights = ((w_m + 1e-6) / m_ref, (w_c + 1e-6) / c_ref)
 
-    def flatten(self, routes: Routes) -> tuple[np.ndarray, np.ndarray]:
+    def flatten(self, routes: RouteLists) -> tuple[np.ndarray, np.ndarray]:
         ptr = np.zeros(len(routes) + 1, np.int32)
         ptr[1:] = np.cumsum([len(r) for r in routes])
         act = np.fromiter((a for r in routes for a in r), np.int32, count=int(ptr[-1]))
@@ -699,7 +702,7 @@ class Evaluator:
         st, mk, c = schedule_kernel(ptr, act, self._P, self._S)
         return int(st), float(mk), float(c)
 
-    def evaluate(self, routes: Routes) -> tuple[int, float, float]:
+    def evaluate(self, routes: RouteLists) -> tuple[int, float, float]:
         """(status, makespan, cost) of a genotype; status OK (0) when it is a valid order."""
         if len(routes) != self.problem.n_robots:
             raise ValueError(f"{len(routes)} routes for {self.problem.n_robots} robots")
@@ -708,7 +711,7 @@ class Evaluator:
             return DUPLICATE, math.inf, math.inf
         return self._run(ptr, act)
 
-    def schedule(self, routes: Routes) -> Schedule:
+    def schedule(self, routes: RouteLists) -> Schedule:
         st, mk, c = self.evaluate(routes)
         n_res = self.problem.res_cap.size
         return Schedule(
@@ -718,7 +721,7 @@ class Evaluator:
         )
 
     def best_insertion(
-        self, routes: Routes, action: int, robots: Sequence[int] | None = None
+        self, routes: RouteLists, action: int, robots: Sequence[int] | None = None
     ) -> tuple[int, int, float, float]:
         """Best feasible (robot, position, makespan, cost) for ``action``; robot -1 if none."""
         ptr, act = self.flatten(routes)
@@ -740,7 +743,7 @@ class Evaluator:
         return int(r), int(p), float(mk), float(c)
 
     def first_route_move(
-        self, routes: Routes, robot: int, kind: int, moves: np.ndarray, best: float,
+        self, routes: RouteLists, robot: int, kind: int, moves: np.ndarray, best: float,
         budget: int,
     ) -> tuple[int, float, int]:
         """First move of ``moves`` ((m, 2) array of (i, j)) on ``robot``'s route that scores

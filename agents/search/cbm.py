@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from agents.search.greedy import greedy_insertion, topological_order
-from mission.check import completes_tree
+from mission.check import valid_genotype
 from mission.decompose import Decomposition
 from mission.problem import Problem
 from mission.schedule import OK, Evaluator
@@ -349,19 +349,7 @@ class CBMAgent:
 
     def valid_genotype(self, routes: Any) -> Routes | None:
         """A peer's genotype, if it is well-formed and completes the tree; else None."""
-        p = self.problem
-        try:
-            if len(routes) != p.n_robots:
-                return None
-            fr = freeze(routes)
-        except (TypeError, ValueError):
-            return None
-        acts = [a for r in fr for a in r]
-        if any(a < 0 or a >= p.n_actions for a in acts) or len(set(acts)) != len(acts):
-            return None
-        if not completes_tree(p, acts):
-            return None
-        return fr
+        return valid_genotype(self.problem, routes)
 
     def receive(self, msg: Message) -> None:
         """Take a peer's elites (re-evaluated, never trusted) and imitate better weights."""

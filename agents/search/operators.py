@@ -20,9 +20,8 @@ import numpy as np
 from agents.search.greedy import topological_order
 from mission.decompose import Decomposition
 from mission.problem import Problem
-from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator
+from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator, Routes
 
-Routes = tuple[tuple[int, ...], ...]
 Rng = np.random.Generator
 
 
