@@ -154,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
         extra = None
     if extra is not None:
         extra(sub)
+    from mrplan.keys_cmd import add_keys_command
+
+    add_keys_command(sub)
     return parser
 
 
