@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from mission.plots.common import Style
+
 from ..parsing import whole
 
 __all__ = [
@@ -37,6 +39,7 @@ __all__ = [
     "build_mission",
     "generate_greenhouse",
     "back_of_envelope",
+    "PLOT_STYLE",
 ]
 
 log = logging.getLogger(__name__)
@@ -57,6 +60,20 @@ START_LOCATION: dict[str, str] = {
     "mobile_manipulator": "mm_start",
     "stationary_manipulator": "arm_start",
 }
+#: The greenhouse's pictures: action kinds by id (label, pattern, colour) in legend order, and
+#: plants at the workspace. Every mission built here carries it under ``meta.plot``.
+PLOT_STYLE = Style(
+    kinds=(
+        ("UGV carry out (o_)", r"^o_[A-Z]+\(", "#1f77b4"),
+        ("UGV carry back (i_)", r"^i_[A-Z]+\(", "#7fb8e6"),
+        ("arm prep", r"^[A-Z]+_prep\(", "#fdb863"),
+        ("arm operate", r"^[A-Z]+\(", "#e66101"),
+        ("arm ready", r"^[A-Z]+_ready\(", "#8c2d04"),
+        ("mobile left (l_)", r"^l_[A-Z]+\(", "#1a9641"),
+        ("mobile right (r_)", r"^r_[A-Z]+\(", "#a6d96a"),
+    ),
+    item="plants",
+)
 #: Location name of the workspace (the stationary arm and its four holders).
 WORKSPACE = "ws"
 
@@ -243,10 +260,10 @@ def generate_greenhouse(
         workspace_xy=ws,
         start_xy=starts,
     )
-    mission["meta"] = {"generator": {
+    mission["meta"]["generator"] = {
         "plants": plants, "groups": groups, "seed": seed,
         "tables": n_tables, "grid": [cols, rows],
-    }}
+    }
     log.debug("generated %s: %d tables on a %dx%d grid", mission["name"], n_tables, cols, rows)
     return mission
 
@@ -297,6 +314,7 @@ def build_mission(
         "actions": actions,
         "criteria": {"makespan": float(criteria["makespan"]), "cost": float(criteria["cost"])},
         "precedence": precedence,
+        "meta": {"plot": PLOT_STYLE.to_meta()},
     }
 
 

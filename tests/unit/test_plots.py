@@ -316,3 +316,68 @@ def test_save_all_tiny(tiny, tmp_path):
     paths = plots.save_all(no_ws, TINY_PLAN, tmp_path / "no-ws")
     assert [p.name for p in paths] == ["gantt.png", "front.png", "tree.png"]
     assert all(p.stat().st_size > 5_000 for p in paths)
+
+
+# --------------------------------------------------------------------------- typed plan, style
+
+
+def test_every_function_takes_the_typed_plan(greenhouse):
+    from mission.plan import Plan
+
+    problem, plan = greenhouse
+    typed = Plan.from_json(plan)
+    for ax in (plots.plot_gantt(problem, typed, new_ax()), plots.plot_front(typed, new_ax()),
+               plots.plot_tree(problem, typed, new_ax()),
+               plots.plot_occupancy(problem, typed, "ws", new_ax())):
+        assert isinstance(ax, Axes)
+    assert plots.occupancy(problem, typed, "ws") == plots.occupancy(problem, plan, "ws")
+
+
+def test_a_style_passed_in_colours_by_kind(tiny):
+    style = plots.Style(kinds=(("moves", r"^(fetch|take)", "#111111"),
+                               ("work", r"^(weld|scan)", "#eeeeee")), item="parts")
+    kinds, colours = plots.action_kinds(tiny, TINY_PLAN, style=style)
+    assert kinds["fetch"] == "moves" and kinds["weld-mobile"] == "work"
+    assert colours == {"moves": "#111111", "work": "#eeeeee"}
+    ax = plots.plot_gantt(tiny, TINY_PLAN, new_ax(), style=style)
+    assert "moves" in [t.get_text() for t in ax.get_legend().get_texts()]
+    # or once for every picture of the mission, under meta.plot
+    data = {**TINY, "meta": {"plot": style.to_meta()}}
+    assert plots.action_kinds(compile_mission(data, "styled"), TINY_PLAN)[1] == colours
+    ax = plots.plot_occupancy(compile_mission(data, "styled"), TINY_PLAN, "ws", new_ax())
+    assert "parts at ws" in ax.get_title()
+
+
+def test_the_greenhouse_style_comes_from_its_scenario_not_from_the_plots():
+    text = "\n".join(p.read_text() for p in (ROOT / "mission" / "plots").glob("*.py"))
+    assert "scenarios" not in text and "arm operate" not in text and r"^o_" not in text
+
+
+def test_occupancy_for_every_location_with_a_capacity(tiny, tmp_path):
+    data = json.loads(json.dumps(TINY))
+    data["locations"]["ws"] = {"xy": [4, 0], "capacity": 1}
+    data["locations"]["field"] = {"xy": [4, 3], "capacity": 2, "occupied": 1}
+    for a in data["actions"]:
+        if a["id"] == "fetch":
+            a["claim"] = {"ws": 1}
+        if a["id"] == "take-away":
+            a["release"] = {"ws": 1}
+    problem = compile_mission(data, "capacities")
+    assert plots.capacity_locations(problem) == ["ws", "field"]
+    # claimed when fetch starts, given back when take-away finishes
+    assert plots.held(problem, TINY_PLAN, "ws") == [(0.0, 1), (22.0, 0)]
+    assert plots.held(problem, TINY_PLAN, "field") == [(0.0, 1)]
+    with pytest.raises(ValueError, match="no capacity"):
+        plots.held(problem, TINY_PLAN, "depot")
+    ax = plots.plot_occupancy(problem, TINY_PLAN, "ws", new_ax())
+    assert "capacity 1" in [t.get_text() for t in ax.get_legend().get_texts()]
+    paths = plots.save_all(problem, TINY_PLAN, tmp_path)
+    assert [p.name for p in paths][-1] == "occupancy.png"
+    w, h = _png_size(paths[-1])
+    assert h > 0.6 * w  # two panels, one above the other
+
+
+def test_write_pictures_never_raises(tiny, tmp_path):
+    assert [p.name for p in plots.write_pictures(tiny, TINY_PLAN, tmp_path)] == \
+        ["gantt.png", "front.png", "tree.png", "occupancy.png"]
+    assert plots.write_pictures(tiny, {"schedules": "nonsense"}, tmp_path / "x") == []
