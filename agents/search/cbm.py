@@ -33,7 +33,7 @@ from mission.problem import Problem
 from mission.schedule import OK, Evaluator
 
 from .fitness import Archive, fitness
-from .operators import OPERATORS, Context, Routes, freeze
+from .operators import OPERATORS, Context, Operator, Routes, freeze
 
 log = logging.getLogger(__name__)
 
@@ -250,45 +250,64 @@ class CBMAgent:
         used: list[tuple[int, int]] = []
         own_before = self.best_score
         coalition_before = min(self.coalition_best, own_before)
-        it = 0
-        # diversification
-        current: Routes | None = None
-        for _ in range(5):  # a few tries: an operator may have nothing valid to offer
+        current = self._diversify(used)
+        st, mk, c = self.ctx.evaluate(current)
+        objs = (mk, c)
+        cur_score = self.ctx.score(mk, c) if st == OK else math.inf
+        current, cur_score, objs = self._intensify(current, cur_score, objs, deadline, used)
+        if math.isfinite(cur_score):
+            self._consider(current, objs)
+        self.iterations += len(used)
+        self.cycles += 1
+        own = self.best_score < own_before - 1e-12
+        coal = self.best_score < coalition_before - 1e-12
+        self._reinforce(used, own, coal)
+        return CycleReport(len(used), own, coal, self.best_score)
+
+    def _diversify(self, used: list[tuple[int, int]]) -> Routes:
+        """The diversification step: a crossover or mutation picked by roulette (a few tries:
+        an operator may have nothing valid to offer); each try is appended to ``used``."""
+        for _ in range(5):
             j = self._roulette(DIVERSIFICATION)
             if j < 0:
                 break
             op = self.ops[j]
-            it += 1
             used.append((DIVERSIFICATION, j))
             self.op_uses[DIVERSIFICATION, j] += 1
             if op.kind == "crossover":
-                if len(self.population) < 2:
-                    continue
-                a, b = self._tournament(), self._tournament()
-                kids = op.fn(self.population[a], self.population[b], self.ctx, self.rng)
-                if kids is None:
-                    continue
-                scored = []
-                for kid in kids:
-                    st, mk, c = self.ctx.evaluate(kid)
-                    if st == OK:
-                        scored.append((self.ctx.score(mk, c), kid, (mk, c)))
-                if not scored:
-                    continue
-                scored.sort(key=lambda x: x[0])
-                for _, kid, objs in scored[1:]:
-                    self._consider(kid, objs)
-                current = scored[0][1]
+                current = self._crossover(op)
             else:
-                base = self.population[self._tournament()]
-                current = op.fn(base, self.ctx, self.rng)
+                current = op.fn(self.population[self._tournament()], self.ctx, self.rng)
             if current is not None:
-                break
-        if current is None:
-            current = self.population[self._tournament()]
-        st, mk, c = self.ctx.evaluate(current)
-        cur_score = self.ctx.score(mk, c) if st == OK else math.inf
-        # intensification
+                return current
+        return self.population[self._tournament()]
+
+    def _crossover(self, op: Operator) -> Routes | None:
+        """Two parents by tournament; the best valid child is returned, the others offered."""
+        if len(self.population) < 2:
+            return None
+        a, b = self._tournament(), self._tournament()
+        kids = op.fn(self.population[a], self.population[b], self.ctx, self.rng)
+        if kids is None:
+            return None
+        scored = []
+        for kid in kids:
+            st, mk, c = self.ctx.evaluate(kid)
+            if st == OK:
+                scored.append((self.ctx.score(mk, c), kid, (mk, c)))
+        if not scored:
+            return None
+        scored.sort(key=lambda x: x[0])
+        for _, kid, objs in scored[1:]:
+            self._consider(kid, objs)
+        return scored[0][1]
+
+    def _intensify(
+        self, current: Routes, cur_score: float, objs: tuple[float, float],
+        deadline: float | None, used: list[tuple[int, int]],
+    ) -> tuple[Routes, float, tuple[float, float]]:
+        """Local searches by roulette until ``intensify_fail`` in a row fail to improve (or
+        ``deadline``); each application is appended to ``used``."""
         fails = 0
         while fails < self.config.intensify_fail:
             if deadline is not None and time.perf_counter() >= deadline:
@@ -296,7 +315,6 @@ class CBMAgent:
             j = self._roulette(INTENSIFICATION)
             if j < 0:
                 break
-            it += 1
             used.append((INTENSIFICATION, j))
             self.op_uses[INTENSIFICATION, j] += 1
             new = self.ops[j].fn(current, self.ctx, self.rng)
@@ -306,17 +324,15 @@ class CBMAgent:
             st, mk2, c2 = self.ctx.evaluate(new)
             s2 = self.ctx.score(mk2, c2) if st == OK else math.inf
             if s2 < cur_score - 1e-12:
-                current, cur_score, mk, c = new, s2, mk2, c2
+                current, cur_score, objs = new, s2, (mk2, c2)
                 self.op_wins[INTENSIFICATION, j] += 1
                 fails = 0
             else:
                 fails += 1
-        if math.isfinite(cur_score):
-            self._consider(current, (mk, c))
-        self.iterations += it
-        self.cycles += 1
-        own = self.best_score < own_before - 1e-12
-        coal = self.best_score < coalition_before - 1e-12
+        return current, cur_score, objs
+
+    def _reinforce(self, used: list[tuple[int, int]], own: bool, coal: bool) -> None:
+        """Reward every (state, operator) of the cycle; share when the coalition's best fell."""
         if own or coal:
             bonus = self.config.sigma1 * own + self.config.sigma2 * coal
             for s, j in set(used):
@@ -326,7 +342,6 @@ class CBMAgent:
         if coal:
             self.coalition_best = self.best_score
             self.outbox.append(self.message())
-        return CycleReport(it, own, coal, self.best_score)
 
     # ------------------------------------------------------------------ sharing
 
