@@ -71,13 +71,11 @@ class MissionSource:
         ``robots`` if given (keeping the criteria override). Its warnings go to standard
         error, or are the errors with ``strict``."""
         from mission.errors import Issue, MissionError
-        from mission.problem import compile_mission
-        from scenarios import resolve
+        from scenarios import load
 
         from .roster import roster_problem
 
-        data, source = resolve(self.mission, self.setup)
-        problem = compile_mission(data, source, self.criteria)
+        problem = load(self.mission, self.setup, self.criteria)
         if self.robots:
             unknown = [r for r in self.robots if r not in problem.robot_ids]
             if unknown:

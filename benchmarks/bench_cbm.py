@@ -156,7 +156,7 @@ def run_cbm(setup: int, holders: bool, seconds: float, agents: int, seed: int,
     stop = Deadline(seconds)  # made before stage 1: the limit covers the whole solve
     c0 = time.process_time()
     problem = compile_mission(mission)
-    res = solve(problem, stop, seed=seed, agents=agents)
+    res = solve(problem, stop=stop, seed=seed, agents=agents)
     wall = time.perf_counter() - stop.t0
     rec = summarise(mission, problem, res, wall, time.process_time() - c0)
     rec.update(holders=holders, all_mobile=all_mobile, time_limit_s=seconds, seed=seed)

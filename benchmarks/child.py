@@ -232,7 +232,7 @@ def _run_cbm(problem: Any, ev: Any, spec: dict[str, Any], rec: dict[str, Any], t
     def progress(t: float, mk: float, c: float) -> None:
         _emit(ev="progress", t=t + offset, mk=mk, c=c, score=ev.score(mk, c))
 
-    res = solve(problem, stop, seed=int(spec.get("seed", 1)), agents=int(spec.get("agents", 3)),
+    res = solve(problem, stop=stop, seed=int(spec.get("seed", 1)), agents=int(spec.get("agents", 3)),
                 on_progress=progress)
     history = [(t + offset, mk, c) for t, mk, c in res.history]
     rec.update(evaluations=res.stats.get("evaluations"),

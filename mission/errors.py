@@ -27,3 +27,13 @@ class MissionError(ValueError):
         lines = [f"{head}{n} problem{'s' if n != 1 else ''} in the mission:"]
         lines += [f"  - {i}" for i in self.issues]
         super().__init__("\n".join(lines))
+
+
+class OptionError(ValueError):
+    """A bad solver option (``agents=0``, a time limit <= 0): ``option`` names the keyword, so
+    that the command line can name its flag instead."""
+
+    def __init__(self, option: str, message: str) -> None:
+        super().__init__(f"{option}: {message}")
+        self.option = option
+        self.message = message

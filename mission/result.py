@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 from .decompose import Alternative
@@ -11,12 +12,32 @@ from .problem import Problem
 from .schedule import Schedule
 
 
+class SolveStatus(str, Enum):
+    """How a solve ended (after PyJobShop's ``SolveStatus``); equal to its string value, which
+    is what JSON carries."""
+
+    #: a plan, proved best (the exact solver only)
+    OPTIMAL = "optimal"
+    #: a valid plan, not proved best
+    FEASIBLE = "feasible"
+    #: no plan exists (proved by the exact solver), or none was found
+    INFEASIBLE = "infeasible"
+    #: the exact solver ran out of time before it found a plan or proved there is none
+    UNKNOWN = "unknown"
+
+    def __str__(self) -> str:
+        return str(self.value)
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self.value), spec)
+
+
 @dataclass
 class Result:
     problem: Problem
     solver: str
-    #: "feasible" (a valid plan), "infeasible" (none found), "optimal" (proved, exact solvers)
-    status: str
+    #: a :class:`SolveStatus`; a string given here is converted to it
+    status: SolveStatus | str
     schedule: Schedule | None
     alternative: Alternative | None = None
     front: list[tuple[float, float]] = field(default_factory=list)
@@ -24,6 +45,9 @@ class Result:
     seed: int | None = None
     #: quality-against-time trace: (seconds, makespan, cost) of the chosen plan as it improved
     history: list[tuple[float, float, float]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.status = SolveStatus(self.status)
 
     @property
     def feasible(self) -> bool:

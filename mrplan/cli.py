@@ -9,14 +9,16 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from agents.report import summary_line
-from mission.errors import Issue, MissionError
+from mission.errors import Issue, MissionError, OptionError
 from transport.errors import TransportError
 
 from .args import mission_args, mission_source, search_args
 from .output import write_json
 
 if TYPE_CHECKING:
+    from agents.search.stop import StoppingCriterion
     from mission.problem import Problem
+    from mission.result import Result
 
 log = logging.getLogger("mrplan")
 
@@ -36,27 +38,40 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_plan(args: argparse.Namespace) -> int:
-    problem = load_problem(args)
-    if args.solver == "greedy":
-        from agents.search.greedy import solve_greedy
+def search_stop(args: argparse.Namespace) -> StoppingCriterion | None:
+    """The stopping criteria of ``--time-limit`` and ``--iterations``, every search flag
+    checked whichever solver uses it (OptionError: exit 2 naming the flag)."""
+    from agents.search.solve import stop_after, validate
 
-        result = solve_greedy(problem, mu=args.mu, k=args.k)
-    elif args.solver == "cbm":
-        result = _solve_cbm(problem, args)
-    elif args.solver == "cpsat":
+    stop = stop_after(args.time_limit, args.iterations)
+    validate("cbm", stop, args.seed, {"agents": args.agents, "mu": args.mu, "k": args.k})
+    return stop
+
+
+def solve_args(problem: Problem, args: argparse.Namespace) -> Result:
+    """``mrplan.solve`` with the flags' solver, stopping criteria and options."""
+    from agents.search.solve import stop_after
+    from mrplan import solve
+
+    stop = search_stop(args)
+    if args.solver == "greedy":
+        return solve(problem, "greedy", seed=args.seed, mu=args.mu, k=args.k)
+    if args.solver == "cpsat":  # a time limit only (30 s without one)
         try:
-            from agents.search.exact import solve_cpsat
+            return solve(problem, "cpsat", stop=stop_after(args.time_limit), seed=args.seed)
         except ImportError as exc:
             raise MissionError([Issue("--solver cpsat", f"needs the exact extra: "
                                       f"pip install '.[exact]' ({exc})")]) from None
-        result = solve_cpsat(problem, time_limit=args.time_limit or 30.0, seed=args.seed)
-    else:  # argparse guards this
-        raise MissionError([Issue("--solver", f"unknown solver {args.solver!r}")])
+    return solve(problem, "cbm", stop=stop, seed=args.seed, agents=args.agents, mu=args.mu,
+                 k=args.k)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    problem = load_problem(args)
+    result = solve_args(problem, args)
     if not result.feasible:
         log.error("no feasible plan found (%s)", result.status)
         return 3
-    result.seed = args.seed
     plan = result.plan(args.mission_id)
     write_json(plan, args.out)
     log.info("%s", summary_line(plan))
@@ -80,7 +95,6 @@ def cmd_schema(args: argparse.Namespace) -> int:
 def cmd_replan(args: argparse.Namespace) -> int:
     """Plan what is left of a plan at ``--at`` seconds with the robots still alive."""
     from agents.search.replan import ReplanFailed, replan
-    from agents.search.solve import default_stop
     from mission.criteria import parse_criteria
     from mission.plan import Plan
 
@@ -95,7 +109,7 @@ def cmd_replan(args: argparse.Namespace) -> int:
     try:
         merged, info = replan(
             problem, plan, args.at, alive, solver=args.solver,
-            stop=default_stop(args.time_limit, args.iterations), seed=args.seed,
+            stop=search_stop(args), seed=args.seed,
             agents=args.agents, mu=args.mu, k=args.k,
             criteria=parse_criteria(args.criteria), fallback=False, mission_id=args.mission_id)
     except ReplanFailed as exc:
@@ -104,14 +118,6 @@ def cmd_replan(args: argparse.Namespace) -> int:
     write_json(merged.to_json(), args.out)
     log.info("revision %d: %s", info.revision, merged.summary())
     return 0
-
-
-def _solve_cbm(problem: Problem, args: argparse.Namespace) -> Any:
-    """``--solver cbm``: time limit and/or iterations from the command line."""
-    from agents.search.solve import default_stop, solve
-
-    return solve(problem, default_stop(args.time_limit, args.iterations), seed=args.seed,
-                 agents=args.agents, mu=args.mu, k=args.k)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -170,6 +176,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (MissionError, TransportError) as err:
         print(str(err), file=sys.stderr)
+        return 2
+    except OptionError as err:  # a bad flag value: name the flag
+        print(f"mrplan {args.command}: --{err.option.replace('_', '-')}: {err.message}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -16,7 +16,7 @@ Phases (the ``status`` of the status object served on ``result`` and ``status``)
                iteration budget.
 ``consensus``  "stop" is published; each live robot answers with its archive; the archives are
                merged and the plan picked exactly as the one-process coalition does
-               (``agents.search.solve._result``: a 100-plan archive fed in robot order, then
+               (``agents.search.coalition._result``: a 100-plan archive fed in robot order, then
                ``pick`` by the criteria); the proposal is published and every live robot
                acknowledges its own schedule (``--ack-timeout``: then the broker goes on with
                those that did and records who did not).

@@ -1,5 +1,5 @@
 """Phase ``consensus``: "stop", the robots' archives, the merged archive and the pick
-(exactly as the one-process coalition: ``agents.search.solve._result``), the proposal, and
+(exactly as the one-process coalition: ``agents.search.coalition._result``), the proposal, and
 every live robot's acknowledgement of its own schedule.
 
 A roster change during consensus sends everyone back to planning (:class:`RosterChanged`).

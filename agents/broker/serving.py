@@ -16,7 +16,7 @@ from mission.result import Result
 from mission.schedule import Schedule
 
 from ..search.fitness import Archive
-from ..search.solve import _matching_alternative
+from ..search.coalition import matching_alternative
 from .output import tidy_merged, with_every_robot, write_plan
 from .publish import control, send_plan
 from .receive import poll
@@ -38,7 +38,7 @@ def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, A
     """Consensus reached: the plan (revision 0) served, sent, announced and written."""
     rs = b.rs
     actions = sorted(a for r in sched.routes for a in r)
-    alt = _matching_alternative(rs.dec, actions) if rs.dec else None
+    alt = matching_alternative(rs.dec, actions) if rs.dec else None
     result = Result(rs.problem, "cbm-distributed", "feasible", sched, alt,
                     archive.front(), stats, b.seed, b.best.history)
     plan = with_every_robot(b.robots, result.plan(b.mid))
@@ -175,7 +175,7 @@ def _replan(b: BrokerState, problem: Problem, at_s: float,
             result = None
             if b.planning.replan_time > 0:
                 solver = "cbm"
-                result = solve(rest, MaxRuntime(b.planning.replan_time), seed=b.seed,
+                result = solve(rest, stop=MaxRuntime(b.planning.replan_time), seed=b.seed,
                                agents=max(1, min(3, len(alive))), mu=b.planning.mu,
                                k=b.planning.k)
             if result is None or not result.feasible:

@@ -1,10 +1,12 @@
-"""Stage 2: the Coalition-Based Metaheuristic, free of any network code."""
+"""Stage 2 and every solver (greedy, CBM, CP-SAT) behind one ``solve``, free of network code."""
 
 from .cbm import CBMAgent, CBMConfig, Message
-from .solve import Coalition, solve
+from .coalition import Coalition, solve_cbm
+from .solve import SOLVERS, solve, stop_after
 from .stop import AnyOf, MaxIterations, MaxRuntime, NoImprovement, StoppingCriterion
 
 __all__ = [
+    "SOLVERS",
     "AnyOf",
     "CBMAgent",
     "CBMConfig",
@@ -15,4 +17,6 @@ __all__ = [
     "NoImprovement",
     "StoppingCriterion",
     "solve",
+    "solve_cbm",
+    "stop_after",
 ]

@@ -114,14 +114,13 @@ def replan(
 def _solve_rest(rest: Problem, solver: str, stop: StoppingCriterion | None, seed: int | None,
                 agents: int, mu: int, k: int, fallback: bool) -> tuple[str, Result]:
     """(solver used, result) for the remaining mission."""
-    from .greedy import solve_greedy
-    from .solve import default_stop, solve
+    from .solve import solve
 
     if solver not in ("cbm", "greedy"):
         raise ValueError(f"replan solver must be 'cbm' or 'greedy', got {solver!r}")
     if solver == "cbm":
-        result = solve(rest, stop if stop is not None else default_stop(None, None),
-                       seed=1 if seed is None else seed, agents=max(1, agents), mu=mu, k=k)
+        result = solve(rest, "cbm", stop=stop, seed=1 if seed is None else seed,
+                       agents=max(1, agents), mu=mu, k=k)
         if result.feasible or not fallback:
             return "cbm", result
-    return "greedy", solve_greedy(rest)
+    return "greedy", solve(rest, "greedy")

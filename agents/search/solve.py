@@ -1,198 +1,142 @@
-"""``solve(problem, stop, seed)``: stage 1, then a coalition of CBM agents in one process.
+"""``solve(problem, solver, stop, seed, **options)``: every solver behind one call shape.
 
-The agents take turns, one cycle each per round, and exchange their messages by direct
-calls after every round; the receivers re-evaluate every solution. With a seed and an
-iteration limit (no time limit) the same plan comes out every run.
+* ``"cbm"``: stage 1, then a coalition of CBM agents in this process
+  (:func:`agents.search.coalition.solve_cbm`). ``stop`` is asked once per operator
+  application; by default 10 s or 200 applications without a better plan. Options:
+  ``agents`` (3), ``mu`` (10), ``k`` (5), ``config`` (:class:`CBMConfig`), ``decomposition``,
+  ``on_progress``.
+* ``"greedy"``: stage 1, then greedy insertion of its best alternatives
+  (:func:`agents.search.greedy.solve_greedy`); it ends on its own and ignores ``stop``.
+  Options: ``mu``, ``k``.
+* ``"cpsat"``: the whole mission as one CP-SAT model (:func:`agents.search.exact.solve_cpsat`,
+  the ``exact`` extra). It stops on the time limit in ``stop`` (30 s without one) and needs
+  one if ``stop`` is given. Options: those of ``solve_cpsat`` (``workers``, ``hint_routes``,
+  ``use_hint``, ``parameters``, ...).
+
+Bad options raise :class:`~mission.errors.OptionError` (a ``ValueError``) naming the option.
+Stopping criteria keep state (counts, a clock): give each call fresh ones.
 """
 
 from __future__ import annotations
 
 import logging
-import time
-from collections.abc import Callable
+import numbers
+from typing import Any
 
-import numpy as np
-
-from agents.search.greedy import greedy_insertion
-from mission.decompose import Alternative, Decomposition, decompose
+from mission.errors import OptionError
 from mission.problem import Problem
 from mission.result import Result
-from mission.schedule import Evaluator, Schedule
 
-from .cbm import CBMAgent, CBMConfig
-from .fitness import Archive
+from .coalition import Coalition, solve_cbm
 from .stop import AnyOf, MaxIterations, MaxRuntime, NoImprovement, StoppingCriterion
+from .stop import time_limit as time_limit_of
 
 log = logging.getLogger(__name__)
 
+SOLVERS = ("cbm", "greedy", "cpsat")
 
-class Coalition:
-    """N agents in one process; what the distributed runtime does over Zenoh, by calls."""
+#: the exact solver's time limit when ``stop`` gives none (as ``mrplan plan`` has it)
+CPSAT_DEFAULT_TIME_S = 30.0
 
-    def __init__(
-        self,
-        problem: Problem,
-        decomposition: Decomposition,
-        n_agents: int,
-        seed: int,
-        config: CBMConfig | None = None,
-    ) -> None:
-        if n_agents < 1:
-            raise ValueError("a coalition needs at least one agent")
-        self.problem = problem
-        self.decomposition = decomposition
-        seqs = np.random.SeedSequence(seed).spawn(n_agents)
-        self.agents = [
-            CBMAgent(f"agent-{i}", problem, decomposition, np.random.default_rng(s), config,
-                     alternative_offset=i)
-            for i, s in enumerate(seqs)
-        ]
-        self.messages = 0
+_CBM_OPTIONS = frozenset({"agents", "mu", "k", "config", "decomposition", "on_progress"})
+_GREEDY_OPTIONS = frozenset({"mu", "k"})
+_CPSAT_OPTIONS = frozenset({
+    "workers", "hint_routes", "log_progress", "time_unit_s", "max_arcs", "use_hint",
+    "parameters", "fallback_to_hint", "neighbours", "symmetry_breaking",
+    "redundant_no_overlap", "load_cuts",
+})
+#: options that are whole numbers with a least value
+_AT_LEAST = {"agents": 1, "mu": 1, "k": 1, "workers": 1, "max_arcs": 1, "neighbours": 1}
 
-    def exchange(self) -> None:
-        for agent in self.agents:
-            out, agent.outbox = agent.outbox, []
-            for msg in out:
-                for other in self.agents:
-                    if other is not agent:
-                        other.receive(msg)
-                        self.messages += 1
-
-    @property
-    def best_score(self) -> float:
-        return min(a.best_score for a in self.agents)
-
-    def archive(self) -> Archive:
-        merged = Archive(size=100)
-        for a in self.agents:
-            for e in a.archive.entries:
-                merged.add(e.routes, e.makespan, e.cost)
-        return merged
-
-    def evaluations(self) -> int:
-        return sum(a.ctx.evaluator.evaluations for a in self.agents)
-
-
-def deadline_of(stop: StoppingCriterion) -> float | None:
-    """When a time limit among the criteria runs out (perf_counter seconds), if known."""
-    if isinstance(stop, MaxRuntime):
-        return None if stop.t0 is None else stop.t0 + stop.seconds
-    if isinstance(stop, AnyOf):
-        times = [t for t in (deadline_of(c) for c in stop.criteria) if t is not None]
-        return min(times) if times else None
-    return None
-
-
-def start_clock(stop: StoppingCriterion, now: float | None = None) -> None:
-    """Start every time limit among the criteria now, so that it covers the whole solve."""
-    now = time.perf_counter() if now is None else now
-    if isinstance(stop, MaxRuntime) and stop.t0 is None:
-        stop.t0 = now
-    elif isinstance(stop, AnyOf):
-        for c in stop.criteria:
-            start_clock(c, now)
-
-
-def default_stop(time_limit: float | None, iterations: int | None) -> StoppingCriterion:
-    crit: list[StoppingCriterion] = []
-    if iterations is not None:
-        crit.append(MaxIterations(iterations))
-    if time_limit is not None:
-        crit.append(MaxRuntime(time_limit))
-    if not crit:
-        crit = [MaxRuntime(10.0), NoImprovement(200)]
-    return crit[0] if len(crit) == 1 else AnyOf(*crit)
+__all__ = ["SOLVERS", "Coalition", "solve", "stop_after", "validate"]
 
 
 def solve(
     problem: Problem,
-    stop: StoppingCriterion,
+    solver: str = "cbm",
+    stop: StoppingCriterion | None = None,
     seed: int = 1,
-    agents: int = 3,
-    config: CBMConfig | None = None,
-    mu: int = 10,
-    k: int = 5,
-    decomposition: Decomposition | None = None,
-    on_progress: Callable[[float, float, float], None] | None = None,
+    **options: Any,
 ) -> Result:
-    """Plan ``problem``: stage 1 (mu, k), then the coalition until ``stop`` says so.
+    """Plan ``problem`` with ``solver`` until ``stop`` says so; see the module doc."""
+    validate(solver, stop, seed, options)
+    result: Result
+    if solver == "cbm":
+        crit = stop if stop is not None else AnyOf(MaxRuntime(10.0), NoImprovement(200))
+        result = solve_cbm(problem, crit, seed=int(seed), **options)
+    elif solver == "greedy":
+        from .greedy import solve_greedy
 
-    ``stop`` is asked once per operator application (iteration) with the coalition's best;
-    a time limit in it counts from this call (stage 1 and seeding included), and the
-    agents' intensification stops at it. The greedy build of each root alternative is made
-    once and seeds every agent.
-    """
-    t0 = time.perf_counter()
-    start_clock(stop, t0)
-    dec = decomposition or decompose(problem, mu=mu, k=k)
-    if not dec.alternatives:
-        return Result(problem, "cbm", "infeasible", None, stats={"wall_s": 0.0}, seed=seed)
-    coal = Coalition(problem, dec, agents, seed, config)
-    # the greedy build of each alternative, made once and given to every agent
-    ev = coal.agents[0].ctx.evaluator
-    seeds = [r for r in (greedy_insertion(problem, alt.actions, ev) for alt in dec.alternatives)
-             if r is not None]
-    for a in coal.agents:
-        a.initialise(seeds)
-    history: list[tuple[float, float, float]] = []
-    best_seen = coal.best_score
+        result = solve_greedy(problem, **options)
+    else:
+        from . import exact
 
-    def note() -> None:
-        nonlocal best_seen
-        if coal.best_score < best_seen - 1e-12 or not history:
-            best_seen = coal.best_score
-            a = min(coal.agents, key=lambda x: x.best_score)
-            if a.best is not None:
-                history.append((time.perf_counter() - t0, a.best[1], a.best[2]))
-                if on_progress is not None:
-                    on_progress(*history[-1])
-
-    note()
-    done = False
-    rounds = 0
-    while not done:
-        rounds += 1
-        for agent in coal.agents:
-            rep = agent.run_cycle(deadline_of(stop))
-            for _ in range(max(rep.iterations, 1)):
-                if stop(coal.best_score):
-                    done = True
-                    break
-            if done:
-                break
-        coal.exchange()
-        note()
-    return _result(problem, dec, coal, seed, time.perf_counter() - t0, history, rounds)
+        limit = CPSAT_DEFAULT_TIME_S if stop is None else time_limit_of(stop)
+        assert limit is not None  # validate() checked it
+        result = exact.solve_cpsat(problem, time_limit=limit, seed=int(seed), **options)
+    result.seed = int(seed)
+    return result
 
 
-def _result(
-    problem: Problem, dec: Decomposition, coal: Coalition, seed: int, wall: float,
-    history: list[tuple[float, float, float]], rounds: int,
-) -> Result:
-    ev = Evaluator(problem)
-    archive = coal.archive()
-    pick = archive.pick(ev.weights)
-    stats = {
-        "agents": len(coal.agents),
-        "evaluations": coal.evaluations(),
-        "iterations": sum(a.iterations for a in coal.agents),
-        "cycles": sum(a.cycles for a in coal.agents),
-        "rounds": rounds,
-        "messages": coal.messages,
-        "wall_s": round(wall, 3),
-        "stage1_s": round(dec.elapsed_s, 4),
-        "weights": {a.name: a.weights_table() for a in coal.agents},
-    }
-    if pick is None:
-        return Result(problem, "cbm", "infeasible", None, stats=stats, seed=seed)
-    sched: Schedule = ev.schedule(pick.routes)
-    actions = sorted(a for r in pick.routes for a in r)
-    alt = _matching_alternative(dec, actions)
-    return Result(problem, "cbm", "feasible", sched, alt, archive.front(), stats, seed, history)
+def validate(
+    solver: str, stop: StoppingCriterion | None, seed: int, options: dict[str, Any]
+) -> None:
+    """Raise :class:`OptionError` naming the first bad argument of :func:`solve`."""
+    known = {"cbm": _CBM_OPTIONS, "greedy": _GREEDY_OPTIONS, "cpsat": _CPSAT_OPTIONS}
+    if solver not in known:
+        raise OptionError("solver", f"unknown solver {solver!r} (solvers: {', '.join(SOLVERS)})")
+    unknown = sorted(set(options) - known[solver])
+    if unknown:
+        raise OptionError(unknown[0], f"not an option of the {solver} solver (options: "
+                          f"{', '.join(sorted(known[solver]))})")
+    _check_whole("seed", seed, 0)
+    for name, least in _AT_LEAST.items():
+        if name in options:
+            _check_whole(name, options[name], least)
+    _check_stop(solver, stop)
+    progress = options.get("on_progress")
+    if progress is not None and not callable(progress):
+        raise OptionError("on_progress", "a function of (seconds, makespan, cost)")
 
 
-def _matching_alternative(dec: Decomposition, actions: list[int]) -> Alternative | None:
-    for alt in dec.alternatives:
-        if alt.actions == actions:
-            return alt
-    return None
+def _check_whole(name: str, value: Any, least: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+        raise OptionError(name, f"a whole number >= {least}, not {value!r}")
+
+
+def _check_stop(solver: str, stop: StoppingCriterion | None) -> None:
+    if stop is None:
+        return
+    if not isinstance(stop, StoppingCriterion):
+        raise OptionError("stop", f"a stopping criterion (MaxRuntime, MaxIterations, "
+                          f"NoImprovement, AnyOf), not {stop!r}")
+    for crit in _criteria(stop):
+        if isinstance(crit, MaxRuntime) and not crit.seconds > 0:
+            raise OptionError("time_limit", f"must be > 0 seconds, not {crit.seconds!r}")
+    if solver == "cpsat" and time_limit_of(stop) is None:
+        raise OptionError("stop", "the cpsat solver stops on a time limit: give MaxRuntime(s) "
+                          "(alone or in AnyOf)")
+
+
+def _criteria(stop: StoppingCriterion) -> list[StoppingCriterion]:
+    if isinstance(stop, AnyOf):
+        return [c for inner in stop.criteria for c in _criteria(inner)]
+    return [stop]
+
+
+def stop_after(
+    time_limit: float | None = None, iterations: int | None = None
+) -> StoppingCriterion | None:
+    """The criteria of a time limit and/or an iteration budget (None if neither is given);
+    a bad value raises :class:`OptionError` naming ``time_limit`` or ``iterations``."""
+    crit: list[StoppingCriterion] = []
+    if iterations is not None:
+        _check_whole("iterations", iterations, 0)
+        crit.append(MaxIterations(int(iterations)))
+    if time_limit is not None:
+        if not time_limit > 0:
+            raise OptionError("time_limit", f"must be > 0 seconds, not {time_limit!r}")
+        crit.append(MaxRuntime(time_limit))
+    if not crit:
+        return None
+    return crit[0] if len(crit) == 1 else AnyOf(*crit)

@@ -49,6 +49,8 @@ class NoImprovement:
     """Stop after ``n`` calls in a row without a better best score."""
 
     def __init__(self, n: int) -> None:
+        if n < 0:
+            raise ValueError("calls without improvement must be >= 0")
         self.n = n
         self.best = float("inf")
         self.since = 0
@@ -70,3 +72,36 @@ class AnyOf:
 
     def __call__(self, best_score: float) -> bool:
         return any([c(best_score) for c in self.criteria])
+
+
+# --------------------------------------------------------------------------- reading criteria
+
+
+def time_limit(stop: StoppingCriterion) -> float | None:
+    """The shortest time limit among the criteria (seconds), if there is one."""
+    if isinstance(stop, MaxRuntime):
+        return stop.seconds
+    if isinstance(stop, AnyOf):
+        limits = [t for t in (time_limit(c) for c in stop.criteria) if t is not None]
+        return min(limits) if limits else None
+    return None
+
+
+def deadline_of(stop: StoppingCriterion) -> float | None:
+    """When a time limit among the criteria runs out (perf_counter seconds), if known."""
+    if isinstance(stop, MaxRuntime):
+        return None if stop.t0 is None else stop.t0 + stop.seconds
+    if isinstance(stop, AnyOf):
+        times = [t for t in (deadline_of(c) for c in stop.criteria) if t is not None]
+        return min(times) if times else None
+    return None
+
+
+def start_clock(stop: StoppingCriterion, now: float | None = None) -> None:
+    """Start every time limit among the criteria now, so that it covers the whole solve."""
+    now = time.perf_counter() if now is None else now
+    if isinstance(stop, MaxRuntime) and stop.t0 is None:
+        stop.t0 = now
+    elif isinstance(stop, AnyOf):
+        for c in stop.criteria:
+            start_clock(c, now)

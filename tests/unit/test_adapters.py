@@ -72,7 +72,7 @@ def test_tiny_fjsp_mission_and_plans() -> None:
     assert [c["id"] for c in m["tree"]["children"]] == ["j0", "j1"]
     problem, plan = greedy_plan(m, "tiny")
     assert plan["makespan_s"] >= 8  # the optimum, worked out by hand
-    best = solve(problem, MaxIterations(300), seed=1, agents=1)
+    best = solve(problem, stop=MaxIterations(300), seed=1, agents=1)
     assert best.makespan == pytest.approx(8)
     assert check_plan(export_mission(problem), best.plan()) == []
 

@@ -71,12 +71,12 @@ def test_stopping_criteria():
 
 def test_same_seed_same_plan(greenhouse):
     p = greenhouse[4]
-    plans = [solve(p, MaxIterations(400), seed=7, agents=2).plan() for _ in range(2)]
+    plans = [solve(p, stop=MaxIterations(400), seed=7, agents=2).plan() for _ in range(2)]
     for plan in plans:
         for key in ("wall_s", "stage1_s"):
             plan["stats"].pop(key)
     assert json.dumps(plans[0], sort_keys=True) == json.dumps(plans[1], sort_keys=True)
-    other = solve(p, MaxIterations(400), seed=8, agents=2).plan()
+    other = solve(p, stop=MaxIterations(400), seed=8, agents=2).plan()
     assert other["schedules"] != plans[0]["schedules"]
 
 
@@ -88,7 +88,7 @@ def _plants_stationary(plan):
 @pytest.mark.parametrize("setup", [3, 4, 5])
 def test_cbm_plans_are_valid_and_beat_greedy(greenhouse, setup):
     p = greenhouse[setup]
-    cbm = solve(p, MaxIterations(1500), seed=1, agents=3)
+    cbm = solve(p, stop=MaxIterations(1500), seed=1, agents=3)
     greedy = solve_greedy(p)
     plan = cbm.plan()
     assert check_plan(export_mission(p), plan) == []

@@ -1,0 +1,171 @@
+"""``solve_cbm(problem, stop, seed)``: stage 1, then a coalition of CBM agents in one process.
+
+What ``solve(problem, "cbm", ...)`` (:mod:`agents.search.solve`) runs.
+
+The agents take turns, one cycle each per round, and exchange their messages by direct
+calls after every round; the receivers re-evaluate every solution. With a seed and an
+iteration limit (no time limit) the same plan comes out every run.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from agents.search.greedy import greedy_insertion
+from mission.decompose import Alternative, Decomposition, decompose
+from mission.problem import Problem
+from mission.result import Result, SolveStatus
+from mission.schedule import Evaluator, Schedule
+
+from .cbm import CBMAgent, CBMConfig
+from .fitness import Archive
+from .stop import StoppingCriterion, deadline_of, start_clock
+
+log = logging.getLogger(__name__)
+
+
+class Coalition:
+    """N agents in one process; what the distributed runtime does over Zenoh, by calls."""
+
+    def __init__(
+        self,
+        problem: Problem,
+        decomposition: Decomposition,
+        n_agents: int,
+        seed: int,
+        config: CBMConfig | None = None,
+    ) -> None:
+        if n_agents < 1:
+            raise ValueError("a coalition needs at least one agent")
+        self.problem = problem
+        self.decomposition = decomposition
+        seqs = np.random.SeedSequence(seed).spawn(n_agents)
+        self.agents = [
+            CBMAgent(f"agent-{i}", problem, decomposition, np.random.default_rng(s), config,
+                     alternative_offset=i)
+            for i, s in enumerate(seqs)
+        ]
+        self.messages = 0
+
+    def exchange(self) -> None:
+        for agent in self.agents:
+            out, agent.outbox = agent.outbox, []
+            for msg in out:
+                for other in self.agents:
+                    if other is not agent:
+                        other.receive(msg)
+                        self.messages += 1
+
+    @property
+    def best_score(self) -> float:
+        return min(a.best_score for a in self.agents)
+
+    def archive(self) -> Archive:
+        merged = Archive(size=100)
+        for a in self.agents:
+            for e in a.archive.entries:
+                merged.add(e.routes, e.makespan, e.cost)
+        return merged
+
+    def evaluations(self) -> int:
+        return sum(a.ctx.evaluator.evaluations for a in self.agents)
+
+
+def solve_cbm(
+    problem: Problem,
+    stop: StoppingCriterion,
+    seed: int = 1,
+    agents: int = 3,
+    config: CBMConfig | None = None,
+    mu: int = 10,
+    k: int = 5,
+    decomposition: Decomposition | None = None,
+    on_progress: Callable[[float, float, float], None] | None = None,
+) -> Result:
+    """Plan ``problem``: stage 1 (mu, k), then the coalition until ``stop`` says so.
+
+    ``stop`` is asked once per operator application (iteration) with the coalition's best;
+    a time limit in it counts from this call (stage 1 and seeding included), and the
+    agents' intensification stops at it. The greedy build of each root alternative is made
+    once and seeds every agent.
+    """
+    t0 = time.perf_counter()
+    start_clock(stop, t0)
+    dec = decomposition or decompose(problem, mu=mu, k=k)
+    if not dec.alternatives:
+        return Result(problem, "cbm", SolveStatus.INFEASIBLE, None, stats={"wall_s": 0.0}, seed=seed)
+    coal = Coalition(problem, dec, agents, seed, config)
+    # the greedy build of each alternative, made once and given to every agent
+    ev = coal.agents[0].ctx.evaluator
+    seeds = [r for r in (greedy_insertion(problem, alt.actions, ev) for alt in dec.alternatives)
+             if r is not None]
+    for a in coal.agents:
+        a.initialise(seeds)
+    history: list[tuple[float, float, float]] = []
+    best_seen = coal.best_score
+
+    def note() -> None:
+        nonlocal best_seen
+        if coal.best_score < best_seen - 1e-12 or not history:
+            best_seen = coal.best_score
+            a = min(coal.agents, key=lambda x: x.best_score)
+            if a.best is not None:
+                history.append((time.perf_counter() - t0, a.best[1], a.best[2]))
+                if on_progress is not None:
+                    on_progress(*history[-1])
+
+    note()
+    done = False
+    rounds = 0
+    while not done:
+        rounds += 1
+        for agent in coal.agents:
+            rep = agent.run_cycle(deadline_of(stop))
+            for _ in range(max(rep.iterations, 1)):
+                if stop(coal.best_score):
+                    done = True
+                    break
+            if done:
+                break
+        coal.exchange()
+        note()
+    return _result(problem, dec, coal, seed, time.perf_counter() - t0, history, rounds)
+
+
+def _result(
+    problem: Problem, dec: Decomposition, coal: Coalition, seed: int, wall: float,
+    history: list[tuple[float, float, float]], rounds: int,
+) -> Result:
+    ev = Evaluator(problem)
+    archive = coal.archive()
+    pick = archive.pick(ev.weights)
+    stats = {
+        "agents": len(coal.agents),
+        "evaluations": coal.evaluations(),
+        "iterations": sum(a.iterations for a in coal.agents),
+        "cycles": sum(a.cycles for a in coal.agents),
+        "rounds": rounds,
+        "messages": coal.messages,
+        "wall_s": round(wall, 3),
+        "stage1_s": round(dec.elapsed_s, 4),
+        "weights": {a.name: a.weights_table() for a in coal.agents},
+    }
+    if pick is None:
+        return Result(problem, "cbm", SolveStatus.INFEASIBLE, None, stats=stats, seed=seed)
+    sched: Schedule = ev.schedule(pick.routes)
+    actions = sorted(a for r in pick.routes for a in r)
+    alt = matching_alternative(dec, actions)
+    return Result(problem, "cbm", SolveStatus.FEASIBLE, sched, alt, archive.front(), stats, seed, history)
+
+
+def matching_alternative(dec: Decomposition, actions: list[int]) -> Alternative | None:
+    """Stage 1's alternative made of exactly ``actions`` (the plan's branches), if any."""
+    for alt in dec.alternatives:
+        if alt.actions == actions:
+            return alt
+    return None
+
