@@ -33,6 +33,7 @@ if TYPE_CHECKING:
         StoppingCriterion,
     )
     from mission.errors import MissionError, OptionError
+    from mission.plan import Plan, ScheduledAction
     from mission.plots import plot_front, plot_gantt, plot_occupancy, plot_tree, save_all
     from mission.result import Result, SolveStatus
     from scenarios import load as load_mission
@@ -44,6 +45,8 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "SOLVERS": ("agents.search.solve", "SOLVERS"),
     "Result": ("mission.result", "Result"),
     "SolveStatus": ("mission.result", "SolveStatus"),
+    "Plan": ("mission.plan", "Plan"),
+    "ScheduledAction": ("mission.plan", "ScheduledAction"),
     "MissionError": ("mission.errors", "MissionError"),
     "OptionError": ("mission.errors", "OptionError"),
     "StoppingCriterion": ("agents.search.stop", "StoppingCriterion"),
@@ -66,7 +69,9 @@ __all__ = [
     "MissionError",
     "NoImprovement",
     "OptionError",
+    "Plan",
     "Result",
+    "ScheduledAction",
     "SolveStatus",
     "StoppingCriterion",
     "__version__",

@@ -157,6 +157,8 @@ def test_the_facade_exports_what_it_lists_and_a_version() -> None:
     for name in mrplan.__all__:
         assert getattr(mrplan, name) is not None, name
     assert set(mrplan.SOLVERS) == {"cbm", "greedy", "cpsat"}
+    plan = mrplan.solve(mrplan.load_mission(TINY), "greedy").plan()
+    assert mrplan.Plan.model_validate(plan).makespan_s == plan["makespan_s"]
     with pytest.raises(AttributeError):
         mrplan.no_such_thing  # noqa: B018
 
