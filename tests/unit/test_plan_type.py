@@ -54,7 +54,7 @@ def test_text_is_byte_identical_to_the_dict_json():
 def test_cbm_plan_keeps_the_solver_stats():
     data, source = resolve("greenhouse", 5)
     problem = compile_mission(data, source)
-    result = solve(problem, MaxIterations(50), seed=3, agents=2)
+    result = solve(problem, stop=MaxIterations(50), seed=3, agents=2)
     written = result.plan() if isinstance(result.plan(), dict) else result.plan().to_json()
     written = json.loads(json.dumps(written))
     plan = Plan.model_validate(written)
