@@ -84,7 +84,7 @@ class MissionSource:
             problem = roster_problem(problem, list(self.robots), self.criteria)
         if problem.warnings and self.strict:
             raise MissionError([Issue(w.where, f"{w.message} (an error with --strict)")
-                                for w in problem.warnings], source)
+                                for w in problem.warnings], problem.source)
         for w in problem.warnings:
             print(f"warning: {w}", file=sys.stderr)
         return problem
