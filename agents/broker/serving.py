@@ -15,8 +15,8 @@ from mission.problem import Problem
 from mission.result import Result
 from mission.schedule import Schedule
 
-from ..search.fitness import Archive
 from ..search.coalition import matching_alternative
+from ..search.fitness import Archive
 from .output import tidy_merged, with_every_robot, write_plan
 from .publish import control, send_plan
 from .receive import poll
