@@ -35,7 +35,7 @@ from .common import (
     save_plot,
     validator,
 )
-from .records import at
+from .records import at, mark_columns
 
 SETUPS = (1, 2, 3, 4, 5)
 #: the paper's findings quoted in the tables
@@ -235,12 +235,8 @@ def bench_cbm_quality(ctx: Context) -> Section:
             data.append({**{k: v for k, v in rec.items() if k != "front"},
                          "at": {k: (None if q is None else {"makespan_s": q[0], "cost_kj": q[1]})
                                 for k, q in at.items()}})
-    cols = ["setup", "robots", "weights m/c", "agents"]
-    fm: dict[str, str] = {}
-    for t in marks:
-        cols += [f"makespan @{t:g} s", f"cost @{t:g} s"]
-        fm[f"makespan @{t:g} s"] = ".1f"
-        fm[f"cost @{t:g} s"] = ".2f"
+    mark_cols, fm = mark_columns(marks, ("makespan", ".1f"), ("cost", ".2f"))
+    cols = ["setup", "robots", "weights m/c", "agents", *mark_cols]
     cols += ["end: makespan (s)", "end: cost (kJ)", "stationary/mobile", "first plan at (s)",
              "evaluations", "evaluations/s", "evaluations/CPU-s", "wall (s)", "CPU share",
              "valid"]

@@ -23,7 +23,18 @@ from typing import Any
 
 from .child import WORKERS, cbm_hard, cpsat_hard, run_jobs, run_logged
 from .common import PLOTS, Context, Section, Target, benchmark, load_average, save_plot
-from .records import at, at_limit, cpsat_available, fnum, load_note, pct, slim, step, valid_pair
+from .records import (
+    at,
+    at_limit,
+    cpsat_available,
+    fnum,
+    load_note,
+    mark_columns,
+    pct,
+    slim,
+    step,
+    valid_pair,
+)
 
 # =========================================================================== job shops
 
@@ -287,12 +298,8 @@ def _vrp_rows(insts: list[str], cap: list[dict[str, Any]], uncap: list[dict[str,
 
 
 def _vrp_columns(marks: list[float]) -> tuple[list[str], dict[str, str]]:
-    cols = ["instance"]
-    fm: dict[str, str] = {}
-    for t in marks:
-        cols += [f"travel @{t:g} s", f"makespan @{t:g} s"]
-        fm[f"travel @{t:g} s"] = ".2f"
-        fm[f"makespan @{t:g} s"] = ".1f"
+    mark_cols, fm = mark_columns(marks, ("travel", ".2f"), ("makespan", ".1f"))
+    cols = ["instance", *mark_cols]
     cols += ["end: travel", "end: makespan", "best known", "gap (%)",
              UNCAP_COL, "evaluations/s", "evaluations/CPU-s",
              "wall (s)", "valid cap / uncap"]

@@ -48,30 +48,11 @@ def random_action_set(problem: Any, rng: np.random.Generator) -> list[int]:
 
 def random_order(problem: Any, actions: Sequence[int], rng: np.random.Generator) -> list[int]:
     """A random topological order of ``actions`` under the precedence: the planner's own
-    (``agents.search.greedy.topological_order`` with an rng, which with location capacities places
-    what releases an open claim before new claims), else plain Kahn with random ties."""
-    try:
-        from agents.search.greedy import topological_order
+    (``agents.search.greedy.topological_order`` with an rng, which with location capacities
+    places what releases an open claim before new claims)."""
+    from agents.search.greedy import topological_order
 
-        return list(topological_order(problem, actions, rng=rng))  # type: ignore[call-arg]
-    except TypeError:  # an older planner without the rng argument
-        pass
-    chosen = set(actions)
-    indeg = {a: sum(1 for p in problem.preds(a) if int(p) in chosen) for a in chosen}
-    ready = [a for a in actions if indeg[a] == 0]
-    out: list[int] = []
-    while ready:
-        i = int(rng.integers(len(ready)))
-        ready[i], ready[-1] = ready[-1], ready[i]
-        a = ready.pop()
-        out.append(a)
-        for s in problem.succs(a):
-            s = int(s)
-            if s in chosen:
-                indeg[s] -= 1
-                if indeg[s] == 0:
-                    ready.append(s)
-    return out
+    return list(topological_order(problem, actions, rng=rng))
 
 
 def random_genotype(problem: Any, actions: Sequence[int], rng: np.random.Generator

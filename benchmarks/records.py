@@ -74,6 +74,19 @@ def mode_text(mode: str) -> str:
             "weighted": "score"}.get(mode, mode)
 
 
+def mark_columns(marks: Sequence[float], *columns: tuple[str, str]
+                 ) -> tuple[list[str], dict[str, str]]:
+    """The columns of values read at time marks: ``"<name> @<t> s"`` for every mark and every
+    ``(name, format)``, and their formats."""
+    cols: list[str] = []
+    fm: dict[str, str] = {}
+    for t in marks:
+        for name, spec in columns:
+            cols.append(f"{name} @{t:g} s")
+            fm[f"{name} @{t:g} s"] = spec
+    return cols, fm
+
+
 def valid_pair(a: dict[str, Any], b: dict[str, Any]) -> str:
     """The validator's verdict on two runs' plans, as one cell: ``"yes / NO"``."""
     def w(r: dict[str, Any]) -> str:
