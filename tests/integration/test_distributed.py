@@ -10,50 +10,17 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from procutil import kill_groups
+from procutil import Procs, free_port, wait_until
 from validator import check_plan
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Procs:
-    """Children started in new sessions; everything they started is killed at teardown."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.tmp = tmp
-        self.procs: list[subprocess.Popen[str]] = []
-        self.pid_files: list[Path] = []
-
-    def start(self, name: str, *args: str) -> subprocess.Popen[str]:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
-        p = subprocess.Popen([sys.executable, "-m", "mrplan", *args], cwd=ROOT, env=env,
-                             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             start_new_session=True, text=True)
-        log.close()
-        self.procs.append(p)
-        return p
-
-    def log(self, name: str) -> str:
-        return (self.tmp / f"{name}.log").read_text(errors="replace")
-
-    def kill_all(self) -> None:
-        kill_groups(self.procs, self.pid_files)
 
 
 @pytest.fixture
@@ -85,17 +52,7 @@ def session(procs: Procs) -> Iterator[Callable[[str], Any]]:
 
 
 def until(fn: Callable[[], Any], timeout: float, what: str, procs: Procs | None = None) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = fn()
-        if got:
-            return got
-        time.sleep(0.05)
-    logs = ""
-    if procs is not None:
-        logs = "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}"
-                         for f in sorted(procs.tmp.rglob("*.log")))
-    raise AssertionError(f"timed out waiting for {what}\n{logs}")
+    return wait_until(fn, timeout, what, procs.logs if procs is not None else None)
 
 
 def tokens(node: Any, keyexpr: str) -> set[str]:

@@ -11,29 +11,21 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from procutil import kill_groups
+from procutil import free_port, greenhouse_export, kill_groups, wait_until
 from validator import check_plan
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 #: generous: a loaded 2-core box takes 2-3 s to start a robot and compile its mission
 RUN_TIMEOUT = 120
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Procs:
@@ -94,22 +86,7 @@ def assert_clean_logs(tmp: Path) -> None:
 
 
 def until(fn: Callable[[], Any], timeout: float, what: str, tmp: Path) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = fn()
-        if got:
-            return got
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}\n{logs_text(tmp)}")
-
-
-def export(setup: int) -> dict[str, Any]:
-    from mission.plan import export_mission
-    from mission.problem import compile_mission
-    from scenarios import resolve
-
-    data, source = resolve("greenhouse", setup)
-    return export_mission(compile_mission(data, source))
+    return wait_until(fn, timeout, what, lambda: logs_text(tmp), poll=0.1)
 
 
 def run(procs: Procs, tmp: Path, setup: int, faults: str, time_limit: float = 6,
@@ -141,7 +118,7 @@ def test_kill_of_the_mobile_manipulator_mid_planning_switches_every_plant(procs,
     """Setup 5 (makespan only) plans every plant through the mobile manipulator; SIGKILL it
     while planning: the survivors' plan sends every plant through the stationary branch."""
     plan = run(procs, tmp_path, 5, "kill:mm-1@4")
-    assert check_plan(export(5), plan) == []
+    assert check_plan(greenhouse_export(5), plan) == []
     assert plan["schedules"]["mm-1"] == []
     assert not [a for a in plan["actions"] if a.startswith(("l_", "r_"))]
     assert all(b[0].startswith("stationary") for b in plan["branches"].values())
@@ -158,7 +135,7 @@ def test_kill_of_the_mobile_manipulator_mid_planning_switches_every_plant(procs,
 def test_freeze_mid_planning_is_noticed_within_the_lease(procs, tmp_path):  # type: ignore[no-untyped-def]
     """SIGSTOP, never continued: noticed when the 1 s lease runs out; the plan leaves it out."""
     plan = run(procs, tmp_path, 4, "stop:ugv-1@3-1000")
-    assert check_plan(export(4), plan) == []
+    assert check_plan(greenhouse_export(4), plan) == []
     assert plan["schedules"]["ugv-1"] == []
     stop = plan["stats"]["faults"]["process"][0]
     assert stop["action"] == "stop" and stop["robot"] == "ugv-1"
@@ -170,7 +147,7 @@ def test_freeze_mid_planning_is_noticed_within_the_lease(procs, tmp_path):  # ty
 
 def test_a_frozen_robot_that_wakes_up_is_taken_back(procs, tmp_path):  # type: ignore[no-untyped-def]
     plan = run(procs, tmp_path, 4, "stop:mm-1@2-4", 7)
-    assert check_plan(export(4), plan) == []
+    assert check_plan(greenhouse_export(4), plan) == []
     f = plan["stats"]["faults"]
     assert [p["action"] for p in f["process"]] == ["stop", "cont"]
     assert all("detected_after_s" in p for p in f["process"])
@@ -187,7 +164,7 @@ def test_a_frozen_robot_that_wakes_up_is_taken_back(procs, tmp_path):  # type: i
 
 def test_lossy_garbling_partitioned_links_still_end_with_a_plan(procs, tmp_path):  # type: ignore[no-untyped-def]
     plan = run(procs, tmp_path, 4, "drop:0.3,corrupt:0.05,partition:ugv-1|mm-1+arm-1@1-5")
-    assert check_plan(export(4), plan) == []
+    assert check_plan(greenhouse_export(4), plan) == []
     st = plan["stats"]
     link = st["faults"]["link"]
     assert link["broker"]["dropped"] > 0  # the broker's receive path is filtered too
@@ -245,7 +222,7 @@ def test_broker_killed_and_restarted_then_a_robot_lost_after_consensus(procs, tm
             return p if p and "schedules" in p else None
 
         first = until(plan, 90, "the restarted broker's plan", tmp_path)
-        assert check_plan(export(4), first) == []
+        assert check_plan(greenhouse_export(4), first) == []
         restored = first["stats"]["faults"]["restored"]
         assert sorted(restored["from"]) == ["arm-1", "mm-1", "ugv-1"]
         assert restored["searched_s"] > 1.0 and restored["best"] is not None
@@ -270,7 +247,7 @@ def test_broker_killed_and_restarted_then_a_robot_lost_after_consensus(procs, tm
             return p if p and p.get("revision") == 1 else None
 
         new = until(revised, 60, "revision 1 of the plan", tmp_path)
-        assert check_plan(export(4), new) == []
+        assert check_plan(greenhouse_export(4), new) == []
         assert new["roster"] == ["ugv-1", "mm-1"]
         assert all(e["start_s"] <= 300 for e in new["schedules"]["arm-1"])
         for rid, entries in first["schedules"].items():
@@ -389,6 +366,6 @@ def test_merged_plan_with_abandoned_actions_is_valid() -> None:
         mission, split = remaining_mission(p, plan, at, ["mm-1", "arm-1"])
         new = solve_greedy(compile_mission(mission)).plan() if mission["tree"] else None
         merged = tidy_merged(p, merge(p, split, new, 1))
-        assert check_plan(export(4), merged) == [], at
+        assert check_plan(greenhouse_export(4), merged) == [], at
         found = found or bool(split.abandoned)
     assert found  # the case that needs the tidy-up came up

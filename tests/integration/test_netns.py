@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from procutil import kill_groups
+from procutil import greenhouse_export, kill_groups, wait_until
 from validator import check_plan
 
 from transport.config import ZENOH_RUNTIME
@@ -156,22 +156,7 @@ def lan(tmp_path: Path) -> Iterator[Lan]:
 
 
 def _wait_for(fn: Any, timeout: float, what: str, net: Lan) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = fn()
-        if got:
-            return got
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}\n{net.logs()}")
-
-
-def _greenhouse(setup: int) -> dict[str, Any]:
-    from mission.plan import export_mission
-    from mission.problem import compile_mission
-    from scenarios import resolve
-
-    data, source = resolve("greenhouse", setup)
-    return export_mission(compile_mission(data, source))
+    return wait_until(fn, timeout, what, net.logs)
 
 
 def test_hosts_in_namespaces_plan_and_survive_a_pulled_cable(lan: Lan, tmp_path: Path) -> None:
@@ -205,7 +190,7 @@ def test_hosts_in_namespaces_plan_and_survive_a_pulled_cable(lan: Lan, tmp_path:
         raise AssertionError(f"the broker hangs after the partition\n{lan.logs()}") from None
     assert code == 0, lan.logs()
     plan = json.loads(out.read_text())
-    assert check_plan(_greenhouse(4), plan) == []
+    assert check_plan(greenhouse_export(4), plan) == []
     st = plan["stats"]
     assert CUT in st["lost"], st.get("lost")
     survivors = [r for r in ROBOTS if r != CUT]

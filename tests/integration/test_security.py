@@ -26,16 +26,14 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from procutil import kill_groups
+from procutil import Procs, free_port, wait_until
 from validator import check_plan
 
 from transport.config import SessionSettings, make_config, security_summary
@@ -44,12 +42,6 @@ from transport.messages import Codec, ControlMsg, ProgressMsg
 ROOT = Path(__file__).resolve().parents[2]
 MID = "gh-sec"
 INTRUDERS = ("plain", "no-cert", "rogue-ca", "no-password", "wrong-password")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 # --------------------------------------------------------------------------- certificates
@@ -275,29 +267,6 @@ def test_only_members_read_and_write_the_mission_keys(pki: Pki) -> None:
 # --------------------------------------------------------------------------- processes
 
 
-class Procs:
-    def __init__(self, tmp: Path) -> None:
-        self.tmp = tmp
-        self.procs: list[subprocess.Popen[str]] = []
-
-    def start(self, name: str, *args: str) -> subprocess.Popen[str]:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
-        p = subprocess.Popen([sys.executable, "-m", "mrplan", *args], cwd=ROOT, env=env,
-                             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             start_new_session=True, text=True)
-        log.close()
-        self.procs.append(p)
-        return p
-
-    def logs(self) -> str:
-        return "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}"
-                         for f in sorted(self.tmp.glob("*.log")))
-
-    def kill_all(self) -> None:
-        kill_groups(self.procs)
-
-
 @pytest.fixture
 def procs(tmp_path: Path) -> Iterator[Procs]:
     ps = Procs(tmp_path)
@@ -308,13 +277,7 @@ def procs(tmp_path: Path) -> Iterator[Procs]:
 
 
 def _until(fn: Callable[[], Any], timeout: float, what: str, procs: Procs) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = fn()
-        if got:
-            return got
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}\n{procs.logs()}")
+    return wait_until(fn, timeout, what, procs.logs, poll=0.1)
 
 
 def _status(node: Any) -> dict[str, Any] | None:

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import socket
-import time
 
 import msgpack
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from procutil import free_port, wait_until
 
 from transport.config import LEASE_MS, SessionSettings, check_endpoint, make_config
 from transport.errors import TransportError
@@ -31,12 +30,6 @@ from transport.messages import (
 )
 
 MID = "greenhouse-4"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 # --------------------------------------------------------------------------- keys
@@ -323,13 +316,7 @@ def pair():  # type: ignore[no-untyped-def]
 
 
 def _until(fn, timeout: float = 10.0):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = fn()
-        if got:
-            return got
-        time.sleep(0.01)
-    raise AssertionError("timed out")
+    return wait_until(fn, timeout, poll=0.01)
 
 
 def test_nodes_exchange_messages_and_drop_strangers(pair) -> None:  # type: ignore[no-untyped-def]
