@@ -302,11 +302,11 @@ PENDING_CYCLES = pytest.mark.xfail(strict=False, reason=(
 PENDING_MODULES = pytest.mark.xfail(strict=False, reason=(
     "issue 10 under way: agents/broker.py 1319, agents/search/exact.py 1178, "
     "mission/plots.py 901, "
-    "mission/schedule.py 776, agents/robot.py 686, mission/problem.py 634"))
+    "mission/schedule.py 776, agents/robot.py 686"))
 PENDING_FUNCTIONS = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: exact.build_model 448, problem.compile_mission 331, plots.plot_tree 211, "
+    "issue 10 under way: exact.build_model 448, plots.plot_tree 211, "
     "plots.plot_gantt 137, exact.solve_cpsat 143, replan.remaining_mission 115, "
-    "greenhouse.build_mission 105, decompose.decompose 93, plan.export_mission 91, "
+    "decompose.decompose 93, plan.export_mission 91, "
     "cbm.run_cycle 87, broker.replan_after 85; benchmarks/bench_scale.py (bench_scaling 113, "
     "bench_distributed_scaling 128)"))
 PENDING_MRPLAN = pytest.mark.xfail(strict=False, reason=(
