@@ -113,15 +113,38 @@ def check_completable(mf: MissionFile, tree: Tree, acts: Actions, ck: Checker) -
                    f"no robot present can do it ({_who(mf, acts, k)}; robots: {robots})")
         ck.add(f"tree({nodes[tree.root].id})", "the robots present cannot complete the mission")
         return
+    _warn_dead_branches(mf, tree, feasible, acts, ck)
+
+
+def _warn_dead_branches(mf: MissionFile, tree: Tree, feasible: list[bool], acts: Actions,
+                        ck: Checker) -> None:
+    """One warning per branch that can never be chosen; branches dead for the same reason
+    (the same robots listed, none present: a scenario without a robot type) in one."""
+    nodes, capable = tree.nodes, acts.capable
+    groups: dict[str, list[tuple[Node, list[int]]]] = {}
     for node in nodes:
         if node.parent >= 0 and not feasible[node.index] and feasible[node.parent]:
-            parent = nodes[node.parent]
-            assert parent.qaf is not None
             nobody = [k for k in node.actions if not capable[k].any()]
-            ck.warn(f"tree({parent.id})",
-                    f"branch {node.id!r} of {parent.qaf.name} task {parent.id!r} can never be "
-                    "chosen: no robot present can do "
-                    + "; ".join(f"{acts.ids[k]} ({_who(mf, acts, k)})" for k in nobody))
+            key = ", ".join(sorted({b for k in nobody for b in mf.actions[acts.pos[k]].by}))
+            groups.setdefault(key, []).append((node, nobody))
+    for key, dead in groups.items():
+        if len(dead) == 1 or any(k for _, ks in dead for k in ks if _unreachable(acts, k)):
+            for node, nobody in dead:
+                parent = nodes[node.parent]
+                assert parent.qaf is not None
+                ck.warn(f"tree({parent.id})",
+                        f"branch {node.id!r} of {parent.qaf.name} task {parent.id!r} can never "
+                        "be chosen: no robot present can do "
+                        + "; ".join(f"{acts.ids[k]} ({_who(mf, acts, k)})" for k in nobody))
+            continue
+        names = [node.id for node, _ in dead]
+        shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+        ck.warn("tree", f"{len(dead)} branches can never be chosen ({shown}): no robot present "
+                f"can do their actions (by: {key or 'nobody'})")
+
+
+def _unreachable(acts: Actions, k: int) -> bool:
+    return any(a == k for a, _ in acts.unreachable)
 
 
 def _who(mf: MissionFile, acts: Actions, k: int) -> str:

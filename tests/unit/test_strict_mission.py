@@ -199,3 +199,12 @@ def test_cli_reports_a_typo_with_exit_2(tmp_path: Path,
     m["precedance"] = m.pop("precedence")
     assert main(["plan", write(tmp_path, m), "--solver", "greedy"]) == 2
     assert "did you mean 'precedence'?" in capsys.readouterr().err
+
+
+def test_branches_dead_for_one_reason_are_one_warning() -> None:
+    from scenarios.greenhouse import build_greenhouse
+
+    # setup 1 has no mobile manipulator: each of the 20 plants' mobile branch is dead
+    (w,) = compile_mission(build_greenhouse(1), "greenhouse-1").warnings
+    assert "20 branches can never be chosen" in str(w) and "mobile_manipulator" in str(w)
+    assert compile_mission(build_greenhouse(4), "greenhouse-4").warnings == []
