@@ -210,6 +210,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "agents.search": ("mission",),
     "transport": (),
     "scenarios": ("mission",),
+    "agents": ("mission", "agents.search", "transport", "scenarios"),
 }
 
 
@@ -295,39 +296,27 @@ def test_a_kernel_is_recognised_by_its_decorator():
 
 # ---- the rules ----------------------------------------------------------------------------------
 
-# Marks for the rules main breaks while the restructuring of issue 10 is under way: the lead
-# removes them when it has landed. strict=False: a rule that already holds passes as XPASS.
-PENDING_CYCLES = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: agents.broker -> mrplan.cli -> mrplan.commands -> agents.broker"))
+# Marks for the rules main still breaks while the restructuring of issue 10 is under way: the
+# lead removes them when it has landed. strict=False: a rule that already holds passes as XPASS.
 PENDING_MODULES = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: agents/broker.py 1319, agents/search/exact.py 1178, "
-    "mission/plots.py 901, "
-    "mission/schedule.py 776, agents/robot.py 686"))
+    "issue 10 under way: agents/search/exact.py 1178, mission/schedule.py 779"))
 PENDING_FUNCTIONS = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: exact.build_model 448, plots.plot_tree 211, "
-    "plots.plot_gantt 137, exact.solve_cpsat 143, replan.remaining_mission 115, "
-    "decompose.decompose 93, plan.export_mission 91, "
-    "cbm.run_cycle 87, broker.replan_after 85; benchmarks/bench_scale.py (bench_scaling 113, "
-    "bench_distributed_scaling 128)"))
-PENDING_MRPLAN = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: agents.broker and agents.launcher import mrplan.cli"))
+    "issue 10 under way: exact.build_model 448, exact.solve_cpsat 143, decompose.decompose 93, "
+    "plan.export_mission 91, bench_scale.bench_scaling 113, "
+    "bench_scale.bench_distributed_scaling 128"))
 
 
-def _pending(reason: str) -> pytest.MarkDecorator:
-    return pytest.mark.xfail(strict=False, reason=f"issue 10 under way: {reason}")
-
-
-@PENDING_CYCLES
 def test_no_import_cycle():
     cycles = find_cycles()
     assert not cycles, _report("import cycles", [" -> ".join(c) for c in cycles])
 
 
 @pytest.mark.parametrize("layer", [
-    pytest.param("mission", marks=_pending("mission.plots imports scenarios.greenhouse")),
+    "mission",
     "agents.search",
-    pytest.param("transport", marks=_pending("transport.config and .faults import mission.errors")),
+    "transport",
     "scenarios",
+    "agents",
 ])
 def test_layer_imports_only_what_it_may(layer: str):
     offences = layer_offences(layer)
@@ -335,7 +324,6 @@ def test_layer_imports_only_what_it_may(layer: str):
     assert not offences, _report(f"imports by {layer} (may import {allowed})", offences)
 
 
-@PENDING_MRPLAN
 def test_nothing_but_mrplan_imports_mrplan():
     offences = mrplan_importers()
     assert not offences, _report("imports of the mrplan facade from below it", offences)
