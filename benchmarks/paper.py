@@ -185,7 +185,8 @@ def _sizes_text(verdict: dict[str, Any], bounds: dict[int, dict[str, Any]]) -> l
     text = []
     w, wo = verdict["with"], verdict["without"]
 
-    if _both(verdict, "setup1_slower") and not (w["setup1_slower_size"] and wo["setup1_slower_size"]):
+    if (_both(verdict, "setup1_slower")
+            and not (w["setup1_slower_size"] and wo["setup1_slower_size"])):
         text.append(
             f"**Findings 1 and 2, the size.** Setup 1 is slower and far cheaper, as in the "
             f"paper, but {w['setup1_slower_pct']:+.0f} % (with holders) and "
@@ -264,7 +265,8 @@ def _splits_text(verdict: dict[str, Any], am: dict[str, Any], lb_am: float, work
         f"without ({wo['setup5_split'][0]} to the arm)"
         + (": " + ("better than any all-mobile plan in both models, and below the mobile "
                    "manipulator's own work on all plants."
-                   if _both(verdict, "setup5_beats_all_mobile") and _both(verdict, "setup5_below_mm_work")
+                   if _both(verdict, "setup5_beats_all_mobile")
+                   and _both(verdict, "setup5_below_mm_work")
                    else "not better than every all-mobile plan in both models.")))
     return text
 

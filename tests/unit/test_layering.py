@@ -112,7 +112,8 @@ def project_imports() -> tuple[Import, ...]:
 
 
 def _where(imp: Import) -> str:
-    return f"{imp.source} imports {imp.target} ({project_modules()[imp.source].relative_to(ROOT)}:{imp.line})"
+    path = project_modules()[imp.source].relative_to(ROOT)
+    return f"{imp.source} imports {imp.target} ({path}:{imp.line})"
 
 
 def find_cycles() -> list[list[str]]:
