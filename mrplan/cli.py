@@ -8,7 +8,6 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
-from agents.report import summary_line
 from mission.errors import Issue, MissionError, OptionError
 from transport.errors import TransportError
 
@@ -67,14 +66,21 @@ def solve_args(problem: Problem, args: argparse.Namespace) -> Result:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    from mission.plan import Plan
+
+    from .pictures import draw, pictures_dir
+
     problem = load_problem(args)
+    pictures = pictures_dir(args.pictures, "--pictures") if args.pictures else None
     result = solve_args(problem, args)
     if not result.feasible:
         log.error("no feasible plan found (%s)", result.status)
         return 3
-    plan = result.plan(args.mission_id)
-    write_json(plan, args.out)
-    log.info("%s", summary_line(plan))
+    plan = Plan.from_json(result.plan(args.mission_id))
+    write_json(plan.to_json(), args.out)
+    log.info("%s", plan.summary())
+    if pictures is not None:
+        draw(problem, plan, pictures)
     return 0
 
 
@@ -134,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     mission_args(p)
     p.add_argument("--solver", choices=("cbm", "greedy", "cpsat"), default="cbm")
     search_args(p, default_time=None)
+    p.add_argument("--pictures", default=None, metavar="DIR",
+                   help="also draw the plan into DIR (gantt, front, tree, occupancy PNGs)")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("replan", help="plan what is left of a plan with the robots alive")
@@ -161,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     if extra is not None:
         extra(sub)
     from mrplan.keys_cmd import add_keys_command
+    from mrplan.pictures import add_plot_command
+
+    add_plot_command(sub)
 
     add_keys_command(sub)
     return parser
