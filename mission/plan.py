@@ -1,4 +1,5 @@
-"""The plan of the contract as a typed object (:class:`Plan`), and the expanded mission.
+"""The plan of the contract as a typed object (:class:`Plan`); the expanded mission of
+``mrplan export`` is :mod:`mission.export` (``export_mission`` is re-exported here).
 
 A plan crosses every layer (solvers, broker, robots, replanning, plots, CLI) as a
 :class:`Plan`; JSON exists only at the edges:
@@ -41,6 +42,7 @@ from pydantic import (
 
 from .decompose import Alternative
 from .errors import Issue, MissionError
+from .export import export_mission
 from .problem import Problem
 from .schedule import Schedule
 
@@ -314,106 +316,3 @@ def build_plan(
 def plan_dict(problem: Problem, schedule: Schedule, **options: Any) -> dict[str, Any]:
     """:func:`build_plan` as the contract's JSON dict (for code not yet on :class:`Plan`)."""
     return build_plan(problem, schedule, **options).to_json()
-
-
-def export_mission(problem: Problem) -> dict[str, Any]:
-    """The mission expanded: `by` per robot id, every location named, action-level precedence."""
-    mf = problem.mission
-    names = problem.loc_names
-    # the file's own names come first; inline [x, y] points after them get a fresh name
-    n_named = len(mf.locations)
-    taken = set(names[:n_named])
-    out_names: list[str] = []
-    for i, n in enumerate(names):
-        if i >= n_named:
-            n = f"loc{i}"
-            while n in taken:
-                n += "_"
-            taken.add(n)
-        out_names.append(n)
-
-    def name(i: int) -> str:
-        return out_names[i]
-
-    actions = []
-    for k, aid in enumerate(problem.action_ids):
-        a = next(x for x in mf.actions if x.id == aid)
-        by = {}
-        for r, rid in enumerate(problem.robot_ids):
-            if problem.capable[k, r]:
-                by[rid] = {
-                    "duration_s": float(problem.duration[k, r]),
-                    "cost_kj": float(problem.cost[k, r]),
-                }
-                if problem.quality[k, r] != a.quality:
-                    by[rid]["quality"] = float(problem.quality[k, r])
-        entry: dict[str, Any] = {"id": aid, "at": name(int(problem.at[k]))}
-        if problem.to[k] != problem.at[k]:
-            entry["to"] = name(int(problem.to[k]))
-        entry["quality"] = a.quality
-        entry["by"] = by
-        for field_name, ptr, res, amt in (
-            ("claim", problem.claim_ptr, problem.claim_res, problem.claim_amt),
-            ("release", problem.release_ptr, problem.release_res, problem.release_amt),
-        ):
-            items = {problem.res_names[int(res[e])]: int(amt[e]) for e in range(ptr[k], ptr[k + 1])}
-            if items:
-                entry[field_name] = items
-        if problem.load.size and problem.load[k] != 0:
-            entry["load"] = float(problem.load[k])
-        if problem.earliest.size and problem.earliest[k] > 0:
-            entry["earliest_s"] = float(problem.earliest[k])
-        actions.append(entry)
-
-    def tree(i: int) -> dict[str, Any]:
-        node = problem.nodes[i]
-        if node.is_leaf:
-            return {"action": node.id}
-        assert node.qaf is not None
-        return {"id": node.id, "q": node.qaf.name, "children": [tree(c) for c in node.children]}
-
-    robots = []
-    for r, rob in enumerate(mf.robots):
-        entry = {"id": rob.id, "type": rob.type, "start": name(int(problem.start[r])),
-                 "speed_mps": rob.speed_mps, "power_w": rob.power_w}
-        if problem.end[r] >= 0:
-            entry["end"] = name(int(problem.end[r]))
-        if rob.payload is not None:
-            entry["payload"] = rob.payload
-        if rob.available_s > 0:
-            entry["available_s"] = rob.available_s
-        robots.append(entry)
-    prec = [
-        [problem.action_ids[a], problem.action_ids[int(b)]]
-        for a in range(problem.n_actions)
-        for b in problem.succs(a)
-    ]
-    q, m, c = problem.criteria
-    out: dict[str, Any] = {
-        "name": mf.name,
-        "robots": robots,
-        "locations": {n: _place(n, x, y, problem) for n, (x, y) in
-                      zip(out_names, problem.loc_xy.tolist())},
-        "tree": tree(problem.root),
-        "actions": actions,
-        "criteria": {"makespan": m, "cost": c, "quality": q},
-        "precedence": prec,
-    }
-    if mf.setup is not None:
-        out["setup"] = mf.setup
-    if problem.dist.size:
-        out["travel"] = {"distances": {
-            name(i): {name(j): float(problem.dist[i, j]) for j in range(len(names)) if i != j}
-            for i in range(len(names))
-        }, "symmetric": False}
-    return out
-
-
-def _place(name: str, x: float, y: float, problem: Problem) -> Any:
-    if name in problem.res_names:
-        i = problem.res_names.index(name)
-        out: dict[str, Any] = {"xy": [float(x), float(y)], "capacity": int(problem.res_cap[i])}
-        if problem.res_init.size and problem.res_init[i] > 0:
-            out["occupied"] = int(problem.res_init[i])
-        return out
-    return [float(x), float(y)]

@@ -103,6 +103,23 @@ def test_free_data_goes_under_meta() -> None:
     assert p.mission.actions[0].meta == {"demand": 3}
 
 
+def test_export_keeps_free_data() -> None:
+    from mission.export import export_mission
+
+    m = mission()
+    m["meta"] = {"owner": "me"}
+    m["robots"][0]["meta"] = {"serial": 7}
+    m["actions"][0]["meta"] = {"demand": 3}
+    m["notes"] = "a note"
+    m["best_known"] = {"makespan_s": 12}
+    out = json.loads(json.dumps(export_mission(compile_mission(m, SRC))))
+    assert (out["meta"], out["notes"], out["best_known"]) == ({"owner": "me"}, "a note",
+                                                              {"makespan_s": 12})
+    assert out["robots"][0]["meta"] == {"serial": 7} and "meta" not in out["robots"][1]
+    assert out["actions"][0]["meta"] == {"demand": 3}
+    assert export_mission(compile_mission(out, "again")) == out
+
+
 # --------------------------------------------------------------------------- one pass
 
 
