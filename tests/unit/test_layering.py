@@ -303,7 +303,7 @@ PENDING_MODULES = pytest.mark.xfail(strict=False, reason=(
     "issue 10 under way: agents/search/exact.py 1178, mission/schedule.py 779"))
 PENDING_FUNCTIONS = pytest.mark.xfail(strict=False, reason=(
     "issue 10 under way: exact.build_model 448, exact.solve_cpsat 143, decompose.decompose 93, "
-    "plan.export_mission 91, bench_scale.bench_scaling 113, "
+    "bench_scale.bench_scaling 113, "
     "bench_scale.bench_distributed_scaling 128"))
 
 
