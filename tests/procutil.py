@@ -52,23 +52,37 @@ def greenhouse_export(setup: int) -> dict[str, Any]:
 
 class Procs:
     """``python -m mrplan`` children of one test, each in a new session with its log in
-    ``tmp/<name>.log``; everything they started is killed at teardown (``kill_all``)."""
+    ``tmp/<name>.log`` (a restarted name appends to it); everything they started is killed
+    at teardown (``kill_all``)."""
 
     def __init__(self, tmp: Path) -> None:
         self.tmp = tmp
         self.procs: list[subprocess.Popen[str]] = []
+        #: the last child started under each name
+        self.by_name: dict[str, subprocess.Popen[str]] = {}
         #: files of pids the children started (the launcher's pids.json), killed too
         self.pid_files: list[Path] = []
 
     def start(self, name: str, *args: str) -> subprocess.Popen[str]:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
-        p = subprocess.Popen([sys.executable, "-m", "mrplan", *args], cwd=ROOT, env=env,
-                             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             start_new_session=True, text=True)
-        log.close()
+        env.pop("MRPLAN_PARENT_PID", None)  # a child of the test, not of an mrplan process
+        with open(self.tmp / f"{name}.log", "a") as log:
+            p = subprocess.Popen([sys.executable, "-m", "mrplan", *args], cwd=ROOT, env=env,
+                                 stdout=log, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL, start_new_session=True, text=True)
         self.procs.append(p)
+        self.by_name[name] = p
         return p
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        """Signal the process group of the child last started as ``name``; a SIGKILL is
+        waited for."""
+        try:
+            os.killpg(self.by_name[name].pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+        if sig == signal.SIGKILL:
+            self.by_name[name].wait(timeout=10)
 
     def log(self, name: str) -> str:
         return (self.tmp / f"{name}.log").read_text(errors="replace")

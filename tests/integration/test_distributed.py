@@ -24,15 +24,6 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
-    ps = Procs(tmp_path)
-    try:
-        yield ps
-    finally:
-        ps.kill_all()
-
-
-@pytest.fixture
 def session(procs: Procs) -> Iterator[Callable[[str], Any]]:
     """A Zenoh session of the test itself, opened after the children it watches started."""
     opened: list[Any] = []

@@ -9,64 +9,21 @@ No log may hold a traceback. The unit tests at the end need no network.
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from procutil import free_port, greenhouse_export, kill_groups, wait_until
+from procutil import Procs, free_port, greenhouse_export, wait_until
 from validator import check_plan
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 #: generous: a loaded 2-core box takes 2-3 s to start a robot and compile its mission
 RUN_TIMEOUT = 120
-
-
-class Procs:
-    """Children in new sessions; their groups (and the launcher's children) die at teardown."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.tmp = tmp
-        self.procs: dict[str, subprocess.Popen[str]] = {}
-        self.pid_files: list[Path] = []
-        self.all: list[subprocess.Popen[str]] = []
-
-    def start(self, name: str, *args: str) -> subprocess.Popen[str]:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        env.pop("MRPLAN_PARENT_PID", None)
-        with open(self.tmp / f"{name}.log", "a") as log:
-            p = subprocess.Popen([PY, "-m", "mrplan", *args], cwd=ROOT, env=env,
-                                 stdout=log, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL, start_new_session=True, text=True)
-        self.procs[name] = p
-        self.all.append(p)
-        return p
-
-    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
-        try:
-            os.killpg(self.procs[name].pid, sig)
-        except (ProcessLookupError, PermissionError):
-            pass
-        if sig == signal.SIGKILL:
-            self.procs[name].wait(timeout=10)
-
-    def kill_all(self) -> None:
-        kill_groups(self.all, self.pid_files)
-
-
-@pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
-    ps = Procs(tmp_path)
-    try:
-        yield ps
-    finally:
-        ps.kill_all()
 
 
 def logs_text(tmp: Path) -> str:

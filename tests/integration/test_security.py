@@ -28,7 +28,7 @@ import os
 import shutil
 import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -265,15 +265,6 @@ def test_only_members_read_and_write_the_mission_keys(pki: Pki) -> None:
 
 
 # --------------------------------------------------------------------------- processes
-
-
-@pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
-    ps = Procs(tmp_path)
-    try:
-        yield ps
-    finally:
-        ps.kill_all()
 
 
 def _until(fn: Callable[[], Any], timeout: float, what: str, procs: Procs) -> Any:
