@@ -11,10 +11,10 @@ A plan crosses every layer (solvers, broker, robots, replanning, plots, CLI) as 
   ``replan`` are left out while unset), ``plan.dumps()`` the text (``indent=1``);
 - schema: ``Plan.model_json_schema()`` (``mrplan schema plan``).
 
-Build one from a schedule with :func:`build_plan`; ``plan_dict`` is the same as JSON, kept
-for the code that still passes dicts around. ``Result.plan()`` returns a :class:`Plan` once
-the broker is converted (until then the JSON dict): ``Plan.from_json(result.plan(mid))``
-gives a :class:`Plan` either way (a :class:`Plan` passes through unchanged). Robots' entries are
+Build one from a schedule with :func:`build_plan`, or from a solver's answer with
+``Result.to_plan()``; ``plan_dict`` and ``Result.plan()`` give the same as JSON, for the
+code that still passes dicts around (``Plan.from_json`` of either gives the :class:`Plan`;
+a :class:`Plan` passes through it unchanged). Robots' entries are
 :class:`ScheduledAction` (``plan.schedules[robot_id]``, in time order); ``plan.stats`` is a
 :class:`Stats` with the common counters typed and every solver's own figures kept as extra
 fields (``plan.stats.model_extra``, or ``getattr``).

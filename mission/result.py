@@ -7,7 +7,7 @@ from enum import Enum
 from typing import Any
 
 from .decompose import Alternative
-from .plan import plan_dict
+from .plan import Plan, build_plan
 from .problem import Problem
 from .schedule import Schedule
 
@@ -61,11 +61,16 @@ class Result:
     def cost(self) -> float:
         return self.schedule.cost if self.schedule is not None else float("inf")
 
-    def plan(self, mission_id: str | None = None) -> dict[str, Any]:
+    def to_plan(self, mission_id: str | None = None) -> Plan:
+        """The best plan as a typed :class:`~mission.plan.Plan` (ValueError if none)."""
         if self.schedule is None:
             raise ValueError("no feasible plan was found")
-        return plan_dict(
+        return build_plan(
             self.problem, self.schedule, seed=self.seed, solver=self.solver,
             pareto_front=self.front or None, stats=self.stats,
             mission_id_override=mission_id, alternative=self.alternative,
         )
+
+    def plan(self, mission_id: str | None = None) -> dict[str, Any]:
+        """The best plan as the contract's JSON dict (``to_plan().to_json()``)."""
+        return self.to_plan(mission_id).to_json()

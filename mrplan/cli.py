@@ -66,7 +66,6 @@ def solve_args(problem: Problem, args: argparse.Namespace) -> Result:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from mission.plan import Plan
 
     from .pictures import draw, pictures_dir
 
@@ -76,7 +75,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if not result.feasible:
         log.error("no feasible plan found (%s)", result.status)
         return 3
-    plan = Plan.from_json(result.plan(args.mission_id))
+    plan = result.to_plan(args.mission_id)
     write_json(plan.to_json(), args.out)
     log.info("%s", plan.summary())
     if pictures is not None:

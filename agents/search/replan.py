@@ -100,7 +100,7 @@ def replan(
             raise ReplanFailed(f"no feasible plan for what is left ({result.status})",
                                result.status)
         result.seed = seed
-        new_plan = Plan.from_json(result.plan(mission_id))
+        new_plan = result.to_plan(mission_id)
     rev = (typed.revision or 0) + 1 if revision is None else revision
     merged = merge(problem, split, new_plan, rev)
     merged.mission_id = mission_id or merged.mission_id or typed.mission_id

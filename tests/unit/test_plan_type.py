@@ -113,3 +113,15 @@ def test_bad_plans_name_the_field(tmp_path):
         Plan.read(bad)
     with pytest.raises(MissionError, match="cannot read"):
         Plan.read(tmp_path / "missing.json")
+
+
+def test_result_gives_the_typed_plan_and_its_json():
+    data, source = resolve("greenhouse", 2)
+    result = solve_greedy(compile_mission(data, source))
+    typed = result.to_plan("gh")
+    assert isinstance(typed, Plan) and typed.mission_id == "gh"
+    as_json = result.plan("gh")
+    as_json["stats"].pop("wall_s"), as_json["stats"].pop("stage1_s")
+    again = typed.to_json()
+    again["stats"].pop("wall_s"), again["stats"].pop("stage1_s")
+    assert again == as_json
