@@ -17,17 +17,89 @@ from agents.config import (
     TransportConfig,
 )
 from mission.criteria import parse_criteria
-from mission.errors import Issue, MissionError
+from mission.errors import MissionError
+
+#: the mission argument's help: every form ``scenarios.resolve`` reads
+MISSION_HELP = (
+    "the mission: a mission file (JSON or YAML, docs/mission-format.md), or a scenario: "
+    "greenhouse (with --setup 1..5), jobshop:NAME|PATH[#INSTANCE] (a shipped instance such "
+    "as ft06, or a Taillard / OR-Library file), fjsp:NAME|PATH (a .fjs file), "
+    "cmdvrp:NAME|PATH[+prec][:closed|:open][:cap] (a Cordeau file)")
+
+# --------------------------------------------------------------------------- checked values
+#
+# argparse calls these on the text of a flag; an ArgumentTypeError becomes "argument
+# --time-limit: ..." and exit 2, before anything else runs.
+
+
+def _number(text: str, kind: type[float] | type[int]) -> float:
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not {'a whole number' if kind is int else 'a number'}") from None
+    if value != value or value in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """Seconds that must be > 0 (``--time-limit``, ``--stall``, the timeouts)."""
+    value = _number(text, float)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, not {text}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """Seconds that may be 0 (``--at``, ``--replan-time``, ``result --wait``)."""
+    value = _number(text, float)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, not {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """Counts that must be >= 1 (``--agents``, ``--iterations``, ``--mu``, ``--k``)."""
+    value = int(_number(text, int))
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, not {text}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """``--seed``: a whole number >= 0 (numpy's SeedSequence takes no negative seed)."""
+    value = int(_number(text, int))
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, not {text}")
+    return value
+
+
+def criteria_text(text: str) -> str:
+    """``--criteria``: checked here so that a bad weight names the flag (the text is kept:
+    ``mission_source`` parses it again into the weights)."""
+    try:
+        parse_criteria(text)
+    except MissionError as err:
+        raise argparse.ArgumentTypeError(
+            "; ".join(i.message for i in err.issues)) from None
+    return text
+
 
 # --------------------------------------------------------------------------- groups
 
 
 def mission_args(p: argparse.ArgumentParser) -> None:
     """The mission, its setup and criteria override, the output and the mission id."""
-    p.add_argument("mission", help="mission file (JSON/YAML) or scenario name (greenhouse)")
-    p.add_argument("--setup", type=int, default=None, help="scenario setup (greenhouse: 1-5)")
-    p.add_argument("--criteria", default=None, help="override weights: makespan=W,cost=W")
-    p.add_argument("--out", default=None, help="write JSON here instead of standard output")
+    p.add_argument("mission", help=MISSION_HELP)
+    p.add_argument("--setup", type=int, default=None,
+                   help="the scenario's setup (greenhouse: 1..5, default 4)")
+    p.add_argument("--criteria", type=criteria_text, default=None, metavar="K=W,...",
+                   help="override the mission's weights: makespan=W,cost=W,quality=W "
+                   "(default: the mission file's)")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="write the JSON here (its directory is made) instead of standard "
+                   "output; checked before anything starts")
     p.add_argument("--mission-id", default=None, help="mission id (default: name[-setup])")
     p.add_argument("--strict", action="store_true",
                    help="treat warnings about the mission (a branch that can never be chosen) "
@@ -39,41 +111,49 @@ def search_args(p: argparse.ArgumentParser, *, default_time: float | None,
     """The search's seed, budget and stage 1 parameters (``plan``, ``replan``, ``run``,
     ``broker``); ``--agents`` only where one process runs the coalition."""
     if agents:
-        p.add_argument("--agents", type=int, default=3, help="CBM agents in the coalition")
-    p.add_argument("--seed", type=int, default=1, help="the coalition's seed (agent i gets "
-                   "SeedSequence(seed).spawn(n)[i], in one process as over the network)")
-    p.add_argument("--time-limit", type=float, default=default_time,
-                   help=time_help + ("" if default_time is None else
-                                     f" (default {default_time:g})"))
-    p.add_argument("--iterations", type=int, default=None,
-                   help="per-agent iteration budget; planning ends when every agent used it")
-    p.add_argument("--mu", type=int, default=10, help="stage 1: alternatives kept per task")
-    p.add_argument("--k", type=int, default=5, help="stage 1: root alternatives handed on")
+        p.add_argument("--agents", type=positive_int, default=3,
+                       help="CBM agents in the coalition")
+    p.add_argument("--seed", type=non_negative_int, default=1, help="the coalition's seed "
+                   "(agent i gets SeedSequence(seed).spawn(n)[i], in one process as over the "
+                   "network)")
+    p.add_argument("--time-limit", type=positive_float, default=default_time, metavar="S",
+                   help=time_help + ("" if default_time is not None else
+                                     " (default: 10 s or 200 iterations without a better "
+                                     "plan for cbm, 30 s for cpsat)"))
+    p.add_argument("--iterations", type=positive_int, default=None, metavar="N",
+                   help="per-agent iteration budget; planning ends when every agent used it "
+                   "(default: no budget)")
+    p.add_argument("--mu", type=positive_int, default=10,
+                   help="stage 1: alternatives kept per task")
+    p.add_argument("--k", type=positive_int, default=5,
+                   help="stage 1: root alternatives handed on")
 
 
 def planning_args(p: argparse.ArgumentParser) -> None:
     """What the broker does besides searching (``run`` and ``broker``)."""
     search_args(p, default_time=10.0, agents=False,
                 time_help="seconds of search, from when every robot has started")
-    p.add_argument("--stall", type=float, default=None, metavar="S",
-                   help="also end planning after S seconds without a better coalition best")
-    p.add_argument("--robots", default=None, help="plan for these robots only: ugv-1,mm-1")
+    p.add_argument("--stall", type=positive_float, default=None, metavar="S",
+                   help="also end planning after S seconds without a better coalition best "
+                   "(default: no such end)")
+    p.add_argument("--robots", default=None, metavar="ID,...",
+                   help="plan for these robots only, e.g. ugv-1,mm-1 (default: all)")
     p.add_argument("--faults", default=None, metavar="SPEC",
                    help="kill:ROBOT@T, stop:ROBOT@T1-T2, drop:P, delay:S, "
-                   "partition:A+B|C@T1-T2, corrupt:P (comma-separated)")
+                   "partition:A+B|C@T1-T2, corrupt:P (comma-separated; default: none)")
     p.add_argument("--serve", action="store_true",
                    help="keep serving the result until interrupted")
-    p.add_argument("--wait-timeout", type=float, default=60.0, metavar="S",
+    p.add_argument("--wait-timeout", type=positive_float, default=60.0, metavar="S",
                    help="how long the broker waits for every robot's token")
-    p.add_argument("--ack-timeout", type=float, default=5.0, metavar="S",
+    p.add_argument("--ack-timeout", type=positive_float, default=5.0, metavar="S",
                    help="how long the broker waits for archives, then for acknowledgements")
     p.add_argument("--no-pictures", action="store_true", help="do not draw PNGs next to --out")
-    p.add_argument("--replan-time", type=float, default=2.0, metavar="S",
+    p.add_argument("--replan-time", type=non_negative_float, default=2.0, metavar="S",
                    help="after a roster change, search at least S more seconds; after "
                    "consensus (--serve), the broker's own search for what is left (0: greedy)")
-    p.add_argument("--replan-at", default="now", metavar="T|now",
+    p.add_argument("--replan-at", type=replan_at, default="now", metavar="T|now",
                    help="after consensus, replan as if the failure happened T seconds into "
-                   "the plan (default now: seconds since consensus, the plan's time origin)")
+                   "the plan (now: seconds since consensus, the plan's time origin)")
 
 
 def transport_args(p: argparse.ArgumentParser, *, listen_help: str, connect_help: str,
@@ -84,11 +164,12 @@ def transport_args(p: argparse.ArgumentParser, *, listen_help: str, connect_help
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                    help=listen_help + " (repeatable)")
     p.add_argument("--zenoh-config", default=None, metavar="FILE",
-                   help="a Zenoh config file (JSON5) to start from; --listen/--connect win")
+                   help="a Zenoh config file (JSON5) to start from; --listen/--connect win "
+                   "(default: $ZENOH_CONFIG if set, else none)")
     if mode:
         p.add_argument("--mode", choices=("peer", "client"), default=mode,
-                       help=f"Zenoh mode (default {mode}; client: through a router or peer "
-                       "given with --connect, no listening, no gossip)")
+                       help="Zenoh mode (client: through a router or peer given with "
+                       "--connect, no listening, no gossip)")
 
 
 # --------------------------------------------------------------------------- configs
@@ -108,13 +189,19 @@ def transport_config(args: argparse.Namespace, *, mode: str = "peer") -> Transpo
                            args.zenoh_config, mode)
 
 
+def replan_at(text: str) -> str:
+    """``--replan-at``: ``now`` or seconds >= 0 (kept as text; see :func:`_replan_at`)."""
+    if text != "now":
+        try:
+            non_negative_float(text)
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected seconds >= 0 or now "
+                                             f"({exc})") from None
+    return text
+
+
 def _replan_at(text: str) -> float | None:
-    if text == "now":
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise MissionError([Issue("--replan-at", f"{text!r}: expected seconds or now")]) from None
+    return None if text == "now" else float(text)
 
 
 def planning_config(args: argparse.Namespace) -> PlanningConfig:

@@ -11,8 +11,20 @@ from typing import TYPE_CHECKING, Any
 from mission.errors import Issue, MissionError, OptionError
 from transport.errors import TransportError
 
-from .args import mission_args, mission_source, search_args
-from .output import write_json
+from .args import mission_args, mission_source, non_negative_float, search_args
+from .conventions import (
+    EXIT_NOT_WRITTEN,
+    BadFlag,
+    HelpFormatter,
+    add_common,
+    check_out,
+    debug,
+    exit_epilog,
+    finish_parser,
+    log_level,
+    package_version,
+)
+from .output import NotWritten, write_json
 
 if TYPE_CHECKING:
     from agents.search.stop import StoppingCriterion
@@ -126,10 +138,11 @@ def cmd_replan(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mrplan", description=__doc__)
-    parser.add_argument("-v", "--verbose", action="count", default=0)
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(prog="mrplan", description=__doc__, epilog=exit_epilog(),
+                                     formatter_class=HelpFormatter)
+    parser.add_argument("--version", action="version", version=f"mrplan {package_version()}")
+    add_common(parser, top=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("export", help="write the expanded mission file")
     mission_args(p)
@@ -137,7 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="plan in one process, no network")
     mission_args(p)
-    p.add_argument("--solver", choices=("cbm", "greedy", "cpsat"), default="cbm")
+    p.add_argument("--solver", choices=("cbm", "greedy", "cpsat"), default="cbm",
+                   help="cbm: the coalition of CBM agents; greedy: stage 1 and greedy "
+                   "insertion; cpsat: one CP-SAT model (the exact extra)")
     search_args(p, default_time=None)
     p.add_argument("--pictures", default=None, metavar="DIR",
                    help="also draw the plan into DIR (gantt, front, tree, occupancy PNGs)")
@@ -145,10 +160,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("replan", help="plan what is left of a plan with the robots alive")
     mission_args(p)
-    p.add_argument("--plan", required=True, help="the plan in force (JSON)")
-    p.add_argument("--at", type=float, required=True, help="seconds into the plan")
-    p.add_argument("--dead", default="", help="robots lost, comma-separated")
-    p.add_argument("--solver", choices=("cbm", "greedy"), default="cbm")
+    p.add_argument("--plan", required=True, metavar="FILE", help="the plan in force (JSON)")
+    p.add_argument("--at", type=non_negative_float, required=True, metavar="S",
+                   help="seconds into the plan")
+    p.add_argument("--dead", default="", metavar="ID,...",
+                   help="robots lost, comma-separated (default: none)")
+    p.add_argument("--solver", choices=("cbm", "greedy"), default="cbm",
+                   help="cbm: the coalition of CBM agents; greedy: greedy insertion")
     search_args(p, default_time=None)
     p.set_defaults(func=cmd_replan)
 
@@ -157,7 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "follow, for editors: see docs/mission-format.md.")
     p.add_argument("kind", nargs="?", choices=("mission", "plan"), default="mission",
                    help="which schema (default: mission)")
-    p.add_argument("--out", default=None, help="write it here instead of standard output")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="write it here instead of standard output")
     p.set_defaults(func=cmd_schema)
 
     extra: Callable[[Any], None] | None
@@ -173,16 +192,22 @@ def build_parser() -> argparse.ArgumentParser:
     add_plot_command(sub)
 
     add_keys_command(sub)
+    finish_parser(parser)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command's exit status (see the epilog); usage errors and --help give theirs too,
+    rather than raising SystemExit."""
     parser = build_parser()
-    args = parser.parse_args(argv)
-    level = logging.WARNING - 10 * min(args.verbose + 1, 2)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage errors (2, the flag named), --help, --version (0)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    logging.basicConfig(level=log_level(args), format="%(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
     try:
+        check_out(getattr(args, "out", None))  # before the search, not after it
         return int(args.func(args) or 0)
     except (MissionError, TransportError) as err:
         print(str(err), file=sys.stderr)
@@ -191,11 +216,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"mrplan {args.command}: --{err.option.replace('_', '-')}: {err.message}",
               file=sys.stderr)
         return 2
+    except BadFlag as err:
+        print(f"mrplan {args.command}: {err}", file=sys.stderr)
+        return 2
+    except NotWritten:  # said on stderr, the JSON on stdout
+        return EXIT_NOT_WRITTEN
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # a message, not a traceback, unless --debug
-        if args.debug:
+        if debug(args):
             raise
         print(f"mrplan: internal error: {type(exc).__name__}: {exc} (run with --debug for "
               "the traceback)", file=sys.stderr)

@@ -15,12 +15,16 @@ from typing import Any
 from .args import (
     broker_config,
     mission_args,
+    non_negative_float,
+    non_negative_int,
     planning_args,
+    positive_float,
     robot_config,
     run_config,
     transport_args,
     transport_config,
 )
+from .conventions import EXIT_NOBODY, EXIT_NOT_FINAL
 
 
 def add_commands(sub: Any) -> None:
@@ -31,7 +35,8 @@ def add_commands(sub: Any) -> None:
     planning_args(p)
     transport_args(p, listen_help="the broker's endpoint (default: 127.0.0.1, a free port)",
                        connect_help="also connect every process to this endpoint (a router)")
-    p.add_argument("--logs", default=None, help="log directory (default out/<mission_id>/logs)")
+    p.add_argument("--logs", default=None, metavar="DIR",
+                   help="log directory (default: out/<mission_id>/logs)")
     p.set_defaults(func=_run)
 
     p = sub.add_parser("broker", help="the mission broker (stage 1, end of planning, consensus)")
@@ -42,13 +47,14 @@ def add_commands(sub: Any) -> None:
     p.set_defaults(func=_broker)
 
     p = sub.add_parser("robot", help="one robot's planning process")
-    p.add_argument("robot_id")
+    p.add_argument("robot_id", help="this robot's id in the mission (ugv-1)")
     p.add_argument("--mission-id", required=True, help="the mission to join (greenhouse-4)")
-    p.add_argument("--seed", type=int, default=None,
-                   help="override the broker's seed (robot i gets SeedSequence(seed).spawn(n)[i])")
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="override the broker's seed (robot i gets SeedSequence(seed).spawn(n)[i]; "
+                   "default: the broker's)")
     p.add_argument("--serve", action="store_true",
                    help="after consensus, keep the token and serve my schedule")
-    p.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
+    p.add_argument("--wait-timeout", type=positive_float, default=120.0, metavar="S",
                    help="how long to wait for the mission")
     transport_args(p, listen_help="listen here (default tcp/127.0.0.1:0)",
                        connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)",
@@ -57,18 +63,26 @@ def add_commands(sub: Any) -> None:
 
     p = sub.add_parser("router", help="a Zenoh router for robots on several hosts (no zenohd "
                        "needed)")
-    p.add_argument("--seconds", type=float, default=None, help="stop after this long")
+    p.add_argument("--seconds", type=positive_float, default=None, metavar="S",
+                   help="stop after this long (default: until interrupted)")
     transport_args(p, listen_help="listen here (default tcp/0.0.0.0:7447)",
                        connect_help="connect to another router")
     p.set_defaults(func=_router)
 
-    p = sub.add_parser("result", help="read the plan (or the status) of a running broker")
-    p.add_argument("mission_id")
-    p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for a reply")
-    p.add_argument("--wait", type=float, default=None, metavar="S",
-                   help="ask again until the plan is final, at most S seconds (exit 5 if not)")
-    p.add_argument("--status", action="store_true", help="the status object, even when done")
-    p.add_argument("--out", default=None, help="write JSON here instead of standard output")
+    p = sub.add_parser("result", help="read the plan (or the status) of a running broker",
+                       description="Ask a running broker for the mission's plan. Exit 0 with "
+                       "the final plan; exit 3 with the status object while it is not final "
+                       "(waiting, planning, consensus); exit 5 if nobody answers.")
+    p.add_argument("mission_id", help="the mission's id (greenhouse-4)")
+    p.add_argument("--timeout", type=positive_float, default=2.0, metavar="S",
+                   help="seconds to wait for a reply")
+    p.add_argument("--wait", type=non_negative_float, default=None, metavar="S",
+                   help="ask again until the plan is final, at most S seconds (exit 3 if "
+                   "not; default: ask once)")
+    p.add_argument("--status", action="store_true",
+                   help="the status object, even when done (exit 0 once done, else 3)")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="write the JSON here instead of standard output")
     transport_args(p, listen_help="listen here (peer mode only)",
                        connect_help="the broker's or a router's endpoint (default "
                        "tcp/127.0.0.1:7447)", mode="client")
@@ -162,7 +176,7 @@ def _result(args: argparse.Namespace) -> int:
                 print(f"mrplan result: nobody answers at {', '.join(settings.connect)} "
                       f"({str(exc).split(' at ')[0]}); is a broker for {args.mission_id!r} "
                       "running, with --serve?", file=sys.stderr)
-                return 1
+                return EXIT_NOBODY
             time.sleep(0.2)
     try:
         key = keys.status if args.status else keys.result
@@ -184,13 +198,19 @@ def _result(args: argparse.Namespace) -> int:
                 print(f"mrplan result: nobody answers {key} (connect: "
                       f"{', '.join(settings.connect)}); is a broker for {args.mission_id!r} "
                       "running, with --serve?", file=sys.stderr)
-                return 1
+                return EXIT_NOBODY
             time.sleep(0.1)
         write_json(obj, args.out)
-        if args.wait is not None and not args.status and "schedules" not in obj:
-            print(f"mrplan result: no plan within {args.wait:g} s (status "
-                  f"{obj.get('status')!r})", file=sys.stderr)
-            return 5
-        return 0
+        return _result_status(obj, args)
     finally:
         node.close()
+
+
+def _result_status(obj: Any, args: argparse.Namespace) -> int:
+    """0 with the final plan (or, with --status, once the broker is done); else 3."""
+    status = obj.get("status") if isinstance(obj, dict) else None
+    if (isinstance(obj, dict) and "schedules" in obj) or (args.status and status == "done"):
+        return 0
+    why = f"no plan within {args.wait:g} s" if args.wait is not None else "the plan is not final"
+    print(f"mrplan result: {why} (status {status!r})", file=sys.stderr)
+    return EXIT_NOT_FINAL

@@ -135,9 +135,7 @@ def test_unknown_scenario_and_setup(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_usage_errors_exit_non_zero(capsys: pytest.CaptureFixture[str]) -> None:
     for argv in ([], ["plan"], ["plan", TINY, "--solver", "magic"]):
-        with pytest.raises(SystemExit) as info:
-            main(argv)
-        assert info.value.code != 0
+        assert main(argv) == 2  # argparse's usage error, returned rather than raised
     capsys.readouterr()
 
 
