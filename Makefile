@@ -7,6 +7,10 @@ SETUP ?= 4
 FAULTS ?=
 SEED ?= 1
 TIME_LIMIT ?= 20
+# SERVE=1: the broker keeps serving the plan (until Ctrl-C) on 127.0.0.1:$(PORT), where
+# `mrplan result greenhouse-$(SETUP)` asks by default
+SERVE ?=
+PORT ?= 7447
 
 .PHONY: install test test-fast run-greenhouse bench paper lint typecheck clean
 
@@ -26,7 +30,7 @@ test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q tests/unit
 
 run-greenhouse: $(STAMP)
-	$(BIN)/mrplan run greenhouse --setup $(SETUP) --seed $(SEED) --time-limit $(TIME_LIMIT) $(if $(FAULTS),--faults '$(FAULTS)',) --out out/greenhouse/setup-$(SETUP)/plan.json
+	$(BIN)/mrplan run greenhouse --setup $(SETUP) --seed $(SEED) --time-limit $(TIME_LIMIT) $(if $(FAULTS),--faults '$(FAULTS)',) $(if $(SERVE),--serve --listen tcp/127.0.0.1:$(PORT),) --out out/greenhouse/setup-$(SETUP)/plan.json
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run $(if $(QUICK),--quick,)

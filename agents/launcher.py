@@ -174,6 +174,9 @@ class Launcher:
             {name: c.pid for name, c in self.children.items()}, indent=1) + "\n")
         log.info("%s: broker on %s, %d robot processes (%s); logs in %s", self.mid,
                  ", ".join(self.listen), len(self.robots), ", ".join(self.robots), self.logs)
+        if self.config.planning.serve:
+            log.info("from another terminal: mrplan result %s --status --connect %s (while "
+                     "planning), without --status for the plan", self.mid, self.broker_eps[0])
 
     def open(self) -> None:
         # only now: never open a Zenoh session before the children are started

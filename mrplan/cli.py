@@ -31,6 +31,8 @@ if TYPE_CHECKING:
     from mission.problem import Problem
     from mission.result import Result
 
+    from .progress import Progress
+
 log = logging.getLogger("mrplan")
 
 
@@ -59,9 +61,12 @@ def search_stop(args: argparse.Namespace) -> StoppingCriterion | None:
     return stop
 
 
-def solve_args(problem: Problem, args: argparse.Namespace) -> Result:
-    """``mrplan.solve`` with the flags' solver, stopping criteria and options."""
-    from agents.search.solve import stop_after
+def solve_args(problem: Problem, args: argparse.Namespace,
+               progress: Progress | None = None) -> Result:
+    """``mrplan.solve`` with the flags' solver, stopping criteria and options; ``progress``
+    (cbm) counts the iterations beside the criteria and hears of every better plan."""
+    from agents.search.solve import default_cbm_stop, stop_after
+    from agents.search.stop import AnyOf
     from mrplan import solve
 
     stop = search_stop(args)
@@ -73,17 +78,23 @@ def solve_args(problem: Problem, args: argparse.Namespace) -> Result:
         except ImportError as exc:
             raise MissionError([Issue("--solver cpsat", f"needs the exact extra: "
                                       f"pip install '.[exact]' ({exc})")]) from None
+    if progress is None:
+        return solve(problem, "cbm", stop=stop, seed=args.seed, agents=args.agents,
+                     mu=args.mu, k=args.k)
+    stop = AnyOf(stop if stop is not None else default_cbm_stop(), progress.ticker)
     return solve(problem, "cbm", stop=stop, seed=args.seed, agents=args.agents, mu=args.mu,
-                 k=args.k)
+                 k=args.k, on_progress=progress.on_progress)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
 
     from .pictures import draw, pictures_dir
+    from .progress import Progress
 
     problem = load_problem(args)
     pictures = pictures_dir(args.pictures, "--pictures") if args.pictures else None
-    result = solve_args(problem, args)
+    with Progress(enabled=args.progress) as progress:
+        result = solve_args(problem, args, progress)
     if not result.feasible:
         log.error("no feasible plan found (%s)", result.status)
         return 3
@@ -156,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     search_args(p, default_time=None)
     p.add_argument("--pictures", default=None, metavar="DIR",
                    help="also draw the plan into DIR (gantt, front, tree, occupancy PNGs)")
+    p.add_argument("--progress", action="store_true",
+                   help="a progress line per second on standard error even when it is not a "
+                   "terminal (on a terminal it is always shown)")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("replan", help="plan what is left of a plan with the robots alive")

@@ -62,7 +62,7 @@ def solve(
     validate(solver, stop, seed, options)
     result: Result
     if solver == "cbm":
-        crit = stop if stop is not None else AnyOf(MaxRuntime(10.0), NoImprovement(200))
+        crit = stop if stop is not None else default_cbm_stop()
         result = solve_cbm(problem, crit, seed=int(seed), **options)
     elif solver == "greedy":
         from .greedy import solve_greedy
@@ -122,6 +122,11 @@ def _criteria(stop: StoppingCriterion) -> list[StoppingCriterion]:
     if isinstance(stop, AnyOf):
         return [c for inner in stop.criteria for c in _criteria(inner)]
     return [stop]
+
+
+def default_cbm_stop() -> StoppingCriterion:
+    """The CBM's stop when none is given: 10 s or 200 iterations without a better plan."""
+    return AnyOf(MaxRuntime(10.0), NoImprovement(200))
 
 
 def stop_after(

@@ -186,7 +186,7 @@ def test_result_command_says_when_nobody_answers() -> None:
     res = subprocess.run([sys.executable, "-m", "mrplan", "result", "nobody-1",
                           "--connect", ep, "--timeout", "0.5"], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)
-    assert res.returncode == 1
+    assert res.returncode == 5  # the README's exit statuses
     assert "nobody answers" in res.stderr and ep in res.stderr
     assert "Traceback" not in res.stderr
 
