@@ -16,6 +16,7 @@ from .conventions import (
     EXIT_NOT_WRITTEN,
     BadFlag,
     HelpFormatter,
+    Parser,
     add_common,
     check_out,
     debug,
@@ -149,8 +150,8 @@ def cmd_replan(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mrplan", description=__doc__, epilog=exit_epilog(),
-                                     formatter_class=HelpFormatter)
+    parser = Parser(prog="mrplan", description=__doc__, epilog=exit_epilog(),
+                    formatter_class=HelpFormatter)
     parser.add_argument("--version", action="version", version=f"mrplan {package_version()}")
     add_common(parser, top=True)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

@@ -6,8 +6,10 @@ is checked before the work starts and never loses a finished plan.
 from __future__ import annotations
 
 import argparse
+import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+from typing import NoReturn
 
 #: every exit status of every command; the README's "Exit statuses" table says the same
 EXIT_STATUSES: tuple[tuple[int, str], ...] = (
@@ -60,6 +62,20 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         if isinstance(default, list | tuple):
             default = ",".join(map(str, default))
         return f"{text} (default: {default})"
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse's parser (and its subcommands', which take its class) with one format for a
+    bad flag value, the same as the checks after parsing: ``mrplan plan: --agents: ...``."""
+
+    def error(self, message: str) -> NoReturn:
+        import re
+
+        m = re.match(r"argument (\S+?): (.*)", message, re.S)
+        if m:
+            message = f"{m.group(1).split('/')[-1]}: {m.group(2)}"
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: {message}\n")
 
 
 def add_common(parser: argparse.ArgumentParser, *, top: bool) -> None:

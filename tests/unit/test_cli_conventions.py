@@ -120,7 +120,7 @@ def test_bad_flag_values_exit_2_naming_the_flag(
         pytest.skip("one agent per robot there")
     code, out, err = run(capsys, command, TINY, f"{flag}={value}")
     assert code == 2 and out == ""
-    assert f"argument {flag}:" in err and value in err
+    assert f"mrplan {command}: {flag}: " in err and value in err
     assert "internal error" not in err and "in the mission" not in err
 
 
@@ -136,7 +136,7 @@ def test_bad_flag_values_exit_2_naming_the_flag(
 ])
 def test_more_bad_values(capsys: pytest.CaptureFixture[str], argv: list[str], flag: str) -> None:
     code, _, err = run(capsys, *argv)
-    assert code == 2 and f"argument {flag}:" in err
+    assert code == 2 and f"mrplan {argv[0]}: {flag}: " in err
 
 
 def test_good_criteria_still_reach_the_mission(capsys: pytest.CaptureFixture[str]) -> None:
