@@ -36,6 +36,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("mrplan")
 
+#: the commands whose --out is a directory (checked by the command itself)
+OUT_IS_A_DIRECTORY = frozenset({"plot"})
+
 
 def load_problem(args: argparse.Namespace) -> Problem:
     return mission_source(args).load()
@@ -222,7 +225,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=log_level(args), format="%(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
     try:
-        check_out(getattr(args, "out", None))  # before the search, not after it
+        if args.command not in OUT_IS_A_DIRECTORY:
+            check_out(getattr(args, "out", None))  # before the search, not after it
         return int(args.func(args) or 0)
     except (MissionError, TransportError) as err:
         print(str(err), file=sys.stderr)

@@ -273,3 +273,13 @@ def test_plan_progress_lines(capsys: pytest.CaptureFixture[str]) -> None:
     assert len(lines) >= 2 and int(lines[-1][1]) > 0
     code, out, err = run(capsys, "plan", TINY, "--iterations", "20")
     assert code == 0 and " it\n" not in err  # not a terminal, not asked: silent
+
+
+def test_plot_out_is_a_directory_and_may_exist(capsys: pytest.CaptureFixture[str],
+                                               tmp_path: Path) -> None:
+    plan = tmp_path / "plan.json"
+    assert main(["plan", TINY, "--solver", "greedy", "--out", str(plan)]) == 0
+    (tmp_path / "pics").mkdir()
+    code, _, err = run(capsys, "plot", str(plan), "--mission", TINY, "--out",
+                       str(tmp_path / "pics"))
+    assert code == 0, err
