@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     )
     from mission.errors import MissionError, OptionError
     from mission.plan import Plan, ScheduledAction
-    from mission.plots import plot_front, plot_gantt, plot_occupancy, plot_tree, save_all
+    from mission.plots import Style, plot_front, plot_gantt, plot_occupancy, plot_tree, save_all
     from mission.result import Result, SolveStatus
     from scenarios import load as load_mission
 
@@ -59,6 +59,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "plot_tree": ("mission.plots", "plot_tree"),
     "plot_occupancy": ("mission.plots", "plot_occupancy"),
     "save_all": ("mission.plots", "save_all"),
+    "Style": ("mission.plots", "Style"),
 }
 
 __all__ = [
@@ -74,6 +75,7 @@ __all__ = [
     "ScheduledAction",
     "SolveStatus",
     "StoppingCriterion",
+    "Style",
     "__version__",
     "load_mission",
     "plot_front",

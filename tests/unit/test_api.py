@@ -172,3 +172,16 @@ def test_import_mrplan_is_light() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_the_readme_quick_start_runs(tmp_path: Path) -> None:
+    """The README's Python quick start, as written, on the tiny mission."""
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    quick = readme.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    code = quick.split("```python\n", 1)[1].split("```", 1)[0]
+    assert "import mrplan" in code and len(code.strip().splitlines()) <= 6
+    (tmp_path / "mission.yaml").write_text(TINY.read_text(encoding="utf-8"), encoding="utf-8")
+    out = subprocess.run([sys.executable, "-c", code.replace("MaxRuntime(10)", "MaxRuntime(2)")],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120, check=True)
+    status, makespan, cost = out.stdout.split()
+    assert status in ("feasible", "optimal") and float(makespan) > 0 and float(cost) > 0
