@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -128,22 +129,25 @@ def _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc, p
 def schedule_kernel(route_ptr, route_act, P, S):  # type: ignore[no-untyped-def]
     """Semi-active schedule of the routes; returns (status, makespan, total cost).
 
-    ``P`` holds the problem's arrays, ``S`` the scratch and output buffers (see
-    :class:`Evaluator`). ``mark`` must be all zero on entry and is all zero again on return.
-    Results for action a are in ``out_*[a]``. Problems without location capacities take the
-    plain (faster) path.
+    ``P`` holds the problem's arrays (:class:`ProblemArrays`), ``S`` the scratch and output
+    buffers (:class:`Scratch`). ``S.mark`` must be all zero on entry and is all zero again on
+    return. Results for action a are in ``S.start[a]`` etc. Problems without location
+    capacities take the plain (faster) path.
     """
-    if P[14].shape[0] == 0:
+    if P.res_cap.shape[0] == 0:
         return _schedule_plain(
-            route_ptr, route_act, P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
-            P[10], P[11], P[12], P[13], P[21], P[22], P[23], P[24], S[0], S[1], S[2], S[3], S[4],
-            S[5], S[6], S[7], S[8], S[15],
+            route_ptr, route_act, P.dur, P.cost, P.at, P.to, P.loc_xy, P.dist, P.speed, P.power,
+            P.start_loc, P.end_loc, P.pred_ptr, P.pred_idx, P.succ_ptr, P.succ_idx, P.load,
+            P.payload, P.available, P.earliest, S.mark, S.indeg, S.queue, S.robot_of, S.pos_of,
+            S.start, S.finish, S.travel, S.cost, S.load_peak,
         )
     return _schedule(
-        route_ptr, route_act, P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
-        P[10], P[11], P[12], P[13], P[14], P[15], P[16], P[17], P[18], P[19], P[20], P[21],
-        P[22], P[23], P[24], P[25], S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10], S[11], S[12],
-        S[13], S[14], S[15], S[16],
+        route_ptr, route_act, P.dur, P.cost, P.at, P.to, P.loc_xy, P.dist, P.speed, P.power,
+        P.start_loc, P.end_loc, P.pred_ptr, P.pred_idx, P.succ_ptr, P.succ_idx, P.res_cap,
+        P.claim_ptr, P.claim_res, P.claim_amt, P.release_ptr, P.release_res, P.release_amt,
+        P.load, P.payload, P.available, P.earliest, P.res_init, S.mark, S.indeg, S.queue,
+        S.robot_of, S.pos_of, S.start, S.finish, S.travel, S.cost, S.heap_t, S.heap_v,
+        S.rel_t, S.rel_v, S.occ, S.peak, S.load_peak, S.blocked,
     )
 
 
@@ -164,7 +168,7 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
     """
     n_r = route_ptr.shape[0] - 1
     n = route_ptr[n_r]
-    status = 0
+    status = OK
     # mark chosen actions, remember robot and position
     for r in range(n_r):
         carried = 0.0
@@ -172,18 +176,18 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
         for k in range(route_ptr[r], route_ptr[r + 1]):
             a = route_act[k]
             if mark[a] != 0:
-                status = 4
+                status = DUPLICATE
             mark[a] = 1
             robot_of[a] = r
             pos_of[a] = k
             if math.isnan(dur[a, r]):
-                status = 2
+                status = INCAPABLE
             carried += load[a]
             most = max(most, carried)
             if carried > payload[r] + 1e-9 or carried < -1e-9:
-                status = 6
+                status = OVERLOAD
         load_peak[r] = most
-    if status != 0:
+    if status != OK:
         for k in range(n):
             mark[route_act[k]] = 0
         return status, math.inf, math.inf
@@ -216,7 +220,7 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
             loc = start_loc[r]
         tr = _travel(r, loc, at[a], loc_xy, dist, speed)
         if tr == math.inf:
-            status = 3
+            status = UNREACHABLE
         t = free + tr
         if earliest[a] > t:
             t = earliest[a]
@@ -246,7 +250,7 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
                     tail += 1
     makespan = 0.0
     if head < n:
-        status = 1
+        status = DEADLOCK
     else:
         for r in range(n_r):
             lo = route_ptr[r]
@@ -261,16 +265,16 @@ def _schedule_plain(  # type: ignore[no-untyped-def]
             if end_loc[r] >= 0:
                 tr = _travel(r, loc, end_loc[r], loc_xy, dist, speed)
                 if tr == math.inf:
-                    status = 3
+                    status = UNREACHABLE
                 f += tr
                 total_cost += tr * power[r] / 1000.0
             if f > makespan:
                 makespan = f
     for k in range(n):
         mark[route_act[k]] = 0
-    if status != 0:
+    if status != OK:
         return status, math.inf, math.inf
-    return 0, makespan, total_cost
+    return OK, makespan, total_cost
 
 
 @njit(cache=True)
@@ -295,7 +299,7 @@ def _schedule(  # type: ignore[no-untyped-def]
     """
     n_r = route_ptr.shape[0] - 1
     n = route_ptr[n_r]
-    status = 0
+    status = OK
     # mark chosen actions, remember robot and position, check payload along each route
     for r in range(n_r):
         carried = 0.0
@@ -303,19 +307,19 @@ def _schedule(  # type: ignore[no-untyped-def]
         for k in range(route_ptr[r], route_ptr[r + 1]):
             a = route_act[k]
             if mark[a] != 0:
-                status = 4
+                status = DUPLICATE
             mark[a] = 1
             robot_of[a] = r
             pos_of[a] = k
             if math.isnan(dur[a, r]):
-                status = 2
+                status = INCAPABLE
             carried += load[a]
             if carried > most:
                 most = carried
             if carried > payload[r] + 1e-9 or carried < -1e-9:
-                status = 6
+                status = OVERLOAD
         load_peak[r] = most
-    if status != 0:
+    if status != OK:
         for k in range(n):
             mark[route_act[k]] = 0
         return status, math.inf, math.inf
@@ -369,7 +373,7 @@ def _schedule(  # type: ignore[no-untyped-def]
         k = pos_of[a]
         tr = out_travel[a]
         if tr == math.inf:
-            status = 3
+            status = UNREACHABLE
         out_start[a] = t
         f = t + dur[a, r]
         out_finish[a] = f
@@ -403,7 +407,7 @@ def _schedule(  # type: ignore[no-untyped-def]
                     hs = _hpush(heap_t, heap_v, hs, tb, b)
     makespan = 0.0
     if done < n:
-        status = 5 if nb > 0 else 1
+        status = RESOURCE_DEADLOCK if nb > 0 else DEADLOCK
     else:
         for r in range(n_r):
             lo = route_ptr[r]
@@ -418,16 +422,16 @@ def _schedule(  # type: ignore[no-untyped-def]
             if end_loc[r] >= 0:
                 tr = _travel(r, loc, end_loc[r], loc_xy, dist, speed)
                 if tr == math.inf:
-                    status = 3
+                    status = UNREACHABLE
                 f += tr
                 total_cost += tr * power[r] / 1000.0
             if f > makespan:
                 makespan = f
     for k in range(n):
         mark[route_act[k]] = 0
-    if status != 0:
+    if status != OK:
         return status, math.inf, math.inf
-    return 0, makespan, total_cost
+    return OK, makespan, total_cost
 
 
 @njit(cache=True)
@@ -461,9 +465,10 @@ def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W, ma
     if none fits. With ``max_pos`` > 0 a window longer than that is sampled at an even
     stride (its last place always tried), which keeps large missions tractable.
     """
-    dur = P[0]
-    pred_ptr, pred_idx, succ_ptr, succ_idx = P[10], P[11], P[12], P[13]
-    chosen, anc, desc, stack, cand_ptr, cand_act = W[0], W[1], W[2], W[3], W[4], W[5]
+    dur = P.dur
+    pred_ptr, pred_idx, succ_ptr, succ_idx = P.pred_ptr, P.pred_idx, P.succ_ptr, P.succ_idx
+    chosen, anc, desc, stack = W.chosen, W.anc, W.desc, W.stack
+    cand_ptr, cand_act = W.cand_ptr, W.cand_act
     n_r = route_ptr.shape[0] - 1
     n = route_ptr[n_r]
     for k in range(n):
@@ -584,6 +589,70 @@ def route_move_kernel(route_ptr, route_act, r, kind, moves_i, moves_j, budget, w
     return -1, best, 0.0, 0.0, tried
 
 
+class ProblemArrays(NamedTuple):
+    """The problem's arrays as the kernels read them (a numba-typed named tuple)."""
+
+    dur: np.ndarray  # (A, R) duration, NaN where the robot cannot
+    cost: np.ndarray  # (A, R) energy (kJ), 0 where the robot cannot
+    at: np.ndarray  # (A,) location where the action starts
+    to: np.ndarray  # (A,) location where it leaves the robot
+    loc_xy: np.ndarray
+    dist: np.ndarray  # (L, L) or (0, 0): euclidean
+    speed: np.ndarray
+    power: np.ndarray
+    start_loc: np.ndarray
+    end_loc: np.ndarray  # -1: no return
+    pred_ptr: np.ndarray
+    pred_idx: np.ndarray
+    succ_ptr: np.ndarray
+    succ_idx: np.ndarray
+    res_cap: np.ndarray  # empty: no location capacities (the plain kernel)
+    claim_ptr: np.ndarray
+    claim_res: np.ndarray
+    claim_amt: np.ndarray
+    release_ptr: np.ndarray
+    release_res: np.ndarray
+    release_amt: np.ndarray
+    load: np.ndarray
+    payload: np.ndarray
+    available: np.ndarray
+    earliest: np.ndarray
+    res_init: np.ndarray
+
+
+class Scratch(NamedTuple):
+    """Scratch and output buffers of one evaluator (``mark`` all zero between calls)."""
+
+    mark: np.ndarray
+    indeg: np.ndarray
+    queue: np.ndarray
+    robot_of: np.ndarray
+    pos_of: np.ndarray
+    start: np.ndarray
+    finish: np.ndarray
+    travel: np.ndarray
+    cost: np.ndarray
+    heap_t: np.ndarray  # event heap
+    heap_v: np.ndarray
+    rel_t: np.ndarray  # release heap
+    rel_v: np.ndarray
+    occ: np.ndarray  # occupancy per location with a capacity
+    peak: np.ndarray
+    load_peak: np.ndarray
+    blocked: np.ndarray
+
+
+class InsertScratch(NamedTuple):
+    """Buffers of the insertion kernel: marks, a DFS stack and the candidate routes."""
+
+    chosen: np.ndarray
+    anc: np.ndarray
+    desc: np.ndarray
+    stack: np.ndarray
+    cand_ptr: np.ndarray
+    cand_act: np.ndarray
+
+
 #: a genotype: one route per robot (the robot's actions, in order), frozen so that it hashes
 Routes = tuple[tuple[int, ...], ...]
 #: what the evaluator takes: any routes, frozen or not
@@ -641,7 +710,7 @@ class Evaluator:
         self.problem = p
         n_a = p.n_actions
         n_rel = int(p.release_res.size) + 1
-        self._P = (
+        self._P = ProblemArrays(
             p.duration, np.nan_to_num(p.cost, nan=0.0),
             p.at, p.to, p.loc_xy, p.dist, p.speed, p.power, p.start, p.end,
             p.pred_ptr, p.pred_idx, p.succ_ptr, p.succ_idx,
@@ -659,20 +728,16 @@ class Evaluator:
         self.entry_cost = np.zeros(n_a)
         self.peak = np.zeros(max(p.res_cap.size, 1), np.int32)
         self.load_peak = np.zeros(p.n_robots)
-        self._S = (
-            np.zeros(n_a, np.int8),  # mark
-            np.zeros(n_a, np.int32),  # indeg
-            np.zeros(n_a + 1, np.int32),  # queue
-            np.zeros(n_a, np.int32),  # robot_of
-            np.zeros(n_a + 1, np.int32),  # pos_of
+        self._S = Scratch(
+            np.zeros(n_a, np.int8), np.zeros(n_a, np.int32), np.zeros(n_a + 1, np.int32),
+            np.zeros(n_a, np.int32), np.zeros(n_a + 1, np.int32),
             self.start, self.finish, self.travel, self.entry_cost,
-            np.zeros(n_a + 1), np.zeros(n_a + 1, np.int64),  # event heap
-            np.zeros(n_rel), np.zeros(n_rel, np.int64),  # release heap
-            np.zeros(max(p.res_cap.size, 1), np.int32),  # occupancy
-            self.peak, self.load_peak,
-            np.zeros(n_a + 1, np.int32),  # blocked
+            np.zeros(n_a + 1), np.zeros(n_a + 1, np.int64),
+            np.zeros(n_rel), np.zeros(n_rel, np.int64),
+            np.zeros(max(p.res_cap.size, 1), np.int32),
+            self.peak, self.load_peak, np.zeros(n_a + 1, np.int32),
         )
-        self._I = (
+        self._I = InsertScratch(
             np.zeros(n_a, np.int8), np.zeros(n_a, np.int8), np.zeros(n_a, np.int8),
             np.zeros(n_a + 1, np.int32), np.zeros(p.n_robots + 1, np.int32),
             np.zeros(n_a + 1, np.int32),
@@ -752,7 +817,7 @@ class Evaluator:
         w_mk, w_c = self.weights
         m, sc, _, _, tried = route_move_kernel(
             ptr, act, robot, kind, moves[:, 0].copy(), moves[:, 1].copy(), budget, w_mk, w_c,
-            best, self._P, self._S, self._I[5],
+            best, self._P, self._S, self._I.cand_act,
         )
         self.evaluations += int(tried)
         return int(m), float(sc), int(tried)

@@ -15,13 +15,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from agents.search.construct import construct
 from mission.problem import Problem
-from mission.schedule import Evaluator
+from mission.schedule import OK, Evaluator
 
 if TYPE_CHECKING:
     from mission.result import Result
 
 log = logging.getLogger(__name__)
+
+#: below this many actions best insertion is cheap, and is tried as well (the best plan wins)
+INSERTION_BELOW = 150
 
 
 def _mean_duration(problem: Problem) -> np.ndarray:
@@ -160,8 +164,30 @@ def greedy_insertion(
     return routes
 
 
+def first_plan(
+    problem: Problem, actions: Sequence[int], evaluator: Evaluator | None = None,
+    insertion_below: int = INSERTION_BELOW,
+) -> list[list[int]] | None:
+    """A first valid plan of ``actions``: the list schedule (``construct``: near-linear), and
+    on small missions, or when no list schedule is valid, best insertion too; the better one
+    by the criteria wins."""
+    ev = evaluator or Evaluator(problem)
+    found = [r for r in (construct(problem, actions, ev),) if r is not None]
+    if len(actions) <= insertion_below or not found:
+        ins = greedy_insertion(problem, actions, ev)
+        if ins is not None:
+            found.append(ins)
+    scored = []
+    for i, routes in enumerate(found):
+        st, mk, c = ev.evaluate(routes)
+        if st == OK:
+            scored.append((ev.score(mk, c), i))
+    return found[min(scored)[1]] if scored else None
+
+
 def solve_greedy(problem: Problem, mu: int = 10, k: int = 5) -> Result:
-    """Stage 1, then greedy insertion of each of its ``k`` best alternatives; the best wins."""
+    """Stage 1, then a first plan (``first_plan``) of each of its ``k`` best alternatives;
+    the best wins."""
     import time
 
     from mission.decompose import decompose
@@ -172,7 +198,7 @@ def solve_greedy(problem: Problem, mu: int = 10, k: int = 5) -> Result:
     ev = Evaluator(problem)
     best = None
     for alt in dec.alternatives:
-        routes = greedy_insertion(problem, alt.actions, ev)
+        routes = first_plan(problem, alt.actions, ev)
         if routes is None:
             continue
         sched = ev.schedule(routes)
