@@ -158,7 +158,7 @@ def quick_initialise(agent: CBMAgent, seeds: Sequence[Routes], target: int = 12)
     """Seeds, then the greedy plan of each stage 1 alternative, then greedy plans in random
     orders until ``target`` plans: the population grows to its full size while searching
     (a rebuild costs a tenth of a full ``initialise``)."""
-    from agents.search.greedy import greedy_insertion
+    from agents.search.greedy import first_plan, greedy_insertion
 
     ev = agent.ctx.evaluator
     for routes in seeds:
@@ -169,9 +169,13 @@ def quick_initialise(agent: CBMAgent, seeds: Sequence[Routes], target: int = 12)
     while alts and (k < len(alts) or len(agent.population) < target) and attempts < 3 * target:
         attempts += 1
         alt = alts[(agent._alt_offset + k) % len(alts)]
+        if k >= len(alts) and agent.population and agent.problem.n_actions > agent.config.big:
+            agent._fill_by_mutation()  # a large mission: vary the plans there are instead
+            break
         order = None if k < len(alts) else agent._random_order(alt.actions)
         k += 1
-        made = greedy_insertion(agent.problem, alt.actions, ev, order=order)
+        made = (first_plan(agent.problem, alt.actions, ev) if order is None
+                else greedy_insertion(agent.problem, alt.actions, ev, order=order))
         if made is not None:
             agent._consider(freeze(made))
     agent.initialised = True

@@ -40,6 +40,7 @@ from pydantic import (
     model_validator,
 )
 
+from .bounds import lower_bound
 from .decompose import Alternative
 from .errors import Issue, MissionError
 from .export import export_mission
@@ -124,6 +125,10 @@ class Stats(_Part):
     replans: list[dict[str, Any]] | None = None
     faults: dict[str, Any] | None = None
     per_robot: dict[str, dict[str, Any]] | None = None
+    #: the makespan's lower bound (critical path; per robot type, the work only it can do
+    #: over its robots: mission.bounds) and the plan's gap to it, (makespan - bound) / bound
+    lower_bound_s: float | None = None
+    gap: float | None = None
 
     _order: tuple[str, ...] = PrivateAttr(default=())
 
@@ -232,7 +237,10 @@ class Plan(_Part):
     def summary(self) -> str:
         """One line: mission id, makespan, cost, actions per robot."""
         per = ", ".join(f"{r}: {len(s)}" for r, s in self.schedules.items())
-        return (f"{self.mission_id}: makespan {self.makespan_s:.1f} s, cost "
+        lb, gap = self.stats.lower_bound_s, self.stats.gap
+        bound = "" if lb is None or gap is None else (
+            f" (lower bound {lb:.1f} s, gap {100 * gap:.1f} %)")
+        return (f"{self.mission_id}: makespan {self.makespan_s:.1f} s{bound}, cost "
                 f"{self.cost_kj:.2f} kJ, {len(self.actions)} actions ({per})")
 
 
@@ -295,7 +303,7 @@ def build_plan(
         actions=sorted(problem.action_ids[a] for a in actions), schedules=schedules,
         branches=chosen_branches(problem, actions),
         pareto_front=[FrontPoint(makespan_s=m, cost_kj=c) for m, c in sorted(front)],
-        stats=Stats.model_validate(dict(stats or {})),
+        stats=Stats.model_validate(_with_bound(problem, schedule, stats)),
     )
     if problem.has_resources or (problem.payload.size and np.isfinite(problem.payload).any()):
         plan.resources = Resources(
@@ -311,6 +319,18 @@ def build_plan(
     if alternative is not None:
         plan.stage1 = Stage1.model_validate(alternative.describe(problem))
     return plan
+
+
+def _with_bound(problem: Problem, schedule: Schedule,
+                stats: dict[str, Any] | None) -> dict[str, Any]:
+    """The solver's stats plus the makespan's lower bound and the plan's gap to it
+    (:mod:`mission.bounds`), unless the solver gave its own."""
+    out = dict(stats or {})
+    if "lower_bound_s" not in out:
+        lb = lower_bound(problem, [a for r in schedule.routes for a in r])
+        out["lower_bound_s"] = round(lb.value, 3)
+        out["gap"] = round(lb.gap(schedule.makespan), 4)
+    return out
 
 
 def plan_dict(problem: Problem, schedule: Schedule, **options: Any) -> dict[str, Any]:

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.search.greedy import greedy_insertion, topological_order
+from agents.search.greedy import first_plan, greedy_insertion, topological_order
 from mission.check import valid_genotype
 from mission.decompose import Decomposition
 from mission.problem import Problem
@@ -163,7 +163,8 @@ class CBMAgent:
                 order = None  # the plain greedy of each alternative first
             else:
                 order = self._random_order(alt.actions)
-            built = greedy_insertion(self.problem, alt.actions, ev, order=order)
+            built = (first_plan(self.problem, alt.actions, ev) if order is None
+                     else greedy_insertion(self.problem, alt.actions, ev, order=order))
             if built is not None:
                 self._consider(freeze(built))
         self.initialised = True

@@ -10,16 +10,17 @@ iteration limit (no time limit) the same plan comes out every run.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 
 import numpy as np
 
-from agents.search.greedy import greedy_insertion
+from agents.search.greedy import first_plan
 from mission.decompose import Alternative, Decomposition, decompose
 from mission.problem import Problem
 from mission.result import Result, SolveStatus
-from mission.schedule import Evaluator, Schedule
+from mission.schedule import OK, Evaluator, Schedule
 
 from .cbm import CBMAgent, CBMConfig
 from .fitness import Archive
@@ -101,12 +102,22 @@ def solve_cbm(
     coal = Coalition(problem, dec, agents, seed, config)
     # the greedy build of each alternative, made once and given to every agent
     ev = coal.agents[0].ctx.evaluator
-    seeds = [r for r in (greedy_insertion(problem, alt.actions, ev) for alt in dec.alternatives)
+    seeds = [r for r in (first_plan(problem, alt.actions, ev) for alt in dec.alternatives)
              if r is not None]
+    history: list[tuple[float, float, float]] = []
+    best_seen = math.inf
+    first: tuple[float, float, float] | None = None
+    for routes in seeds:  # the first plan is known now, before the populations are filled
+        st, mk, c = ev.evaluate(routes)
+        if st == OK and ev.score(mk, c) < best_seen - 1e-12:
+            best_seen = ev.score(mk, c)
+            first = (time.perf_counter() - t0, mk, c)
+    if first is not None:
+        history.append(first)
+        if on_progress is not None:
+            on_progress(*first)
     for a in coal.agents:
         a.initialise(seeds)
-    history: list[tuple[float, float, float]] = []
-    best_seen = coal.best_score
 
     def note() -> None:
         nonlocal best_seen
