@@ -1,13 +1,13 @@
-"""Scaling benchmarks (issue 5, item 4): generated greenhouses up to 500 plants and 16 robots,
-and the distributed runtime with 1, 2 and 4 robot processes.
+"""Scaling benchmarks (issues 5 and 13): generated greenhouses from 100 plants / 4 robots to
+5,000 plants / 64 robots, and the distributed runtime with 1, 2 and 4 robot processes.
 
 Sections (``python -m benchmarks.run --only scaling distributed_scaling``):
 
-- ``scaling``: per size a fresh process (``benchmarks.bench_exact --child``) that times the
-  compile, stage 1 and the greedy planner (the first valid plan), then runs the CBM
-  (3 agents) for a fixed wall time, reporting its progress (a run with no plan at the limit
-  is let run up to a cap, to measure when its first plan comes); the process's peak
-  resident memory (``VmHWM``) is the size's peak memory.
+- ``scaling``: per size a fresh process (``benchmarks.child``) that times the compile,
+  stage 1 and the first plan (``solve_greedy``: the list-schedule construction), its gap to
+  the makespan lower bound and its validity, then (up to a size) runs the CBM (3 agents) for
+  a fixed wall time; the process's peak resident memory (``VmHWM``) is the size's peak
+  memory, and a log-log fit of first-plan time against the actions gives the exponent.
 - ``distributed_scaling``: ``mrplan run`` with 1, 2 and 4 robot processes on equal wall time,
   and ``mrplan run`` against the one-process coalition (``mrplan plan --agents 3``) on
   greenhouse setup 4.
@@ -51,126 +51,149 @@ from .common import (
     save_plot,
 )
 
-SIZES = ((50, 4), (100, 8), (200, 12), (500, 16))
-
-
-# =========================================================================== scaling
+SIZES = ((100, 4), (500, 16), (1000, 32), (2000, 48), (5000, 64))
+#: the CBM runs after the first plan up to this many plants (above: the first plan only)
+CBM_UP_TO = {True: 1000, False: 2000}
 
 
 @benchmark("scaling")
 def bench_scaling(ctx: Context) -> Section:
-    """First plan, quality against time, peak memory and stage 1 time on generated greenhouses."""
+    """Time to the first plan, its gap to the lower bound, the CBM after it, peak memory."""
     load0 = load_average()
-    limit = 5.0 if ctx.quick else 30.0
-    #: a run is killed this long after its start: past the limit only when it has no plan yet
-    #: (the population seeding does not look at the stop criterion)
+    limit = 5.0 if ctx.quick else 60.0
+    #: a run is killed this long after its start (a CBM cycle in flight is not interrupted)
     cap = 30.0 if ctx.quick else 180.0
-    sizes = [s for s in SIZES if not ctx.quick or s[0] <= 200]
-    marks = sorted({t for t in (5.0, 10.0, 30.0) if t <= limit})
+    marks = sorted({t for t in (5.0, 10.0, 30.0, 60.0) if t <= limit})
     jobs = []
-    for plants, robots in sizes:
+    for plants, robots in SIZES:
         spec = {**generated_spec(plants, team(robots), ctx.seed), "solver": "cbm",
-                "seconds": limit, "seed": ctx.seed, "agents": 3, "greedy_first": True}
+                "seconds": limit, "seed": ctx.seed, "agents": 3, "greedy_first": True,
+                "greedy_only": plants > CBM_UP_TO[ctx.quick]}
         jobs.append((f"scaling {plants} plants / {robots} robots", spec,
-                     max(cbm_hard(limit), cap)))
-    # the largest first, so that the two slots stay busy
-    order = sorted(range(len(jobs)), key=lambda i: -sizes[i][0])
+                     max(cbm_hard(limit), cap) + 120.0))
+    order = sorted(range(len(jobs)), key=lambda i: -SIZES[i][0])  # the largest first
     done = run_jobs([jobs[i] for i in order])
     recs: list[dict[str, Any]] = [{}] * len(jobs)
     for i, r in zip(order, done):
         recs[i] = r
     rows: list[list[Any]] = []
     data: list[dict[str, Any]] = []
-    for (plants, robots), r in zip(sizes, recs):
-        hist = r.get("history") or []
-        first = hist[0][0] if hist else None
-        g_score = r.get("greedy_score")
-        row: list[Any] = [plants, robots, team_text(team(robots)), r.get("n_actions"),
-                          r.get("n_nodes"), r.get("compile_s"), r.get("stage1_s"),
-                          r.get("greedy_s"), r.get("greedy_cpu_s"), g_score, first]
-        scores = {}
-        for t in marks:
-            h = at(hist, t)
-            scores[f"{t:g}"] = None if h is None else h[3]
-            row.append(None if h is None else h[3])
-        end = hist[-1][3] if hist else None
-        row += [end, hist[-1][0] if hist else None, pct(end, g_score), r.get("evaluations"),
-                r.get("rss_peak_mb"), r.get("base_rss_mb"),
-                f"killed at {cap:g} s" if r.get("killed") else "ended"]
-        rows.append(row)
-        data.append({"plants": plants, "robots": robots, "team": team(robots),
-                     "actions": r.get("n_actions"), "nodes": r.get("n_nodes"),
-                     "compile_s": r.get("compile_s"), "stage1_s": r.get("stage1_s"),
-                     "greedy_s": r.get("greedy_s"), "greedy_cpu_s": r.get("greedy_cpu_s"),
-                     "greedy_score": g_score, "greedy_makespan_s": r.get("greedy_makespan_s"),
-                     "greedy_cost_kj": r.get("greedy_cost_kj"), "cbm_first_plan_s": first,
-                     "cbm_score_at": scores, "cbm_end_score": end,
-                     "cbm_vs_greedy_pct": pct(end, g_score), "evaluations": r.get("evaluations"),
-                     "rss_peak_mb": r.get("rss_peak_mb"), "base_rss_mb": r.get("base_rss_mb"),
-                     "rss_after_greedy_mb": r.get("rss_after_greedy_mb"),
-                     "killed": bool(r.get("killed")), "status": r.get("status"),
-                     "history": [[round(x, 6) for x in h] for h in hist[:400]],
-                     "wall_s": r.get("wall_s")})
-    cols = ["plants", "robots", "team", "actions", "tree nodes", "compile (s)", "stage 1 (s)",
-            "greedy: first plan (s)", "greedy CPU (s)", "greedy score", "CBM first plan (s)"]
-    fm = {"compile (s)": ".2f", "stage 1 (s)": ".3f", "greedy: first plan (s)": ".2f",
-          "greedy CPU (s)": ".2f", "greedy score": ".4f", "CBM first plan (s)": ".1f",
-          "CBM vs greedy (%)": "+.1f", "peak RSS (MB)": ".0f", "RSS after imports (MB)": ".0f"}
-    for t in marks:
-        cols.append(f"CBM score @{t:g} s")
-        fm[f"CBM score @{t:g} s"] = ".4f"
-    cols += ["CBM last score", "at (s)", "CBM vs greedy (%)", "evaluations", "peak RSS (MB)",
-             "RSS after imports (MB)", "CBM run"]
-    fm.update({"CBM last score": ".4f", "at (s)": ".1f"})
-    no_plan = [d for d in data if d["cbm_first_plan_s"] is None]
+    for (plants, robots), r in zip(SIZES, recs):
+        d = _scaling_record(plants, robots, r, marks)
+        data.append(d)
+        rows.append([plants, robots, team_text(team(robots)), d["actions"], d["chosen"],
+                     d["compile_s"], d["stage1_s"], d["first_plan_s"], d["greedy_makespan_s"],
+                     d["lower_bound_s"], d["gap_pct"], d["idle_robots"],
+                     {True: "yes", False: "NO", None: "—"}[d["valid"]], d["cbm_first_plan_s"]]
+                    + [d["cbm_score_at"].get(f"{t:g}") for t in marks]
+                    + [d["greedy_score"], d["cbm_vs_greedy_pct"], d["rss_peak_mb"]])
+    fit = _loglog_exponent([(d["actions"], d["first_plan_s"]) for d in data])
+    cols = ["plants", "robots", "team", "actions", "chosen", "compile (s)", "stage 1 (s)",
+            "first plan (s)", "makespan (s)", "lower bound (s)", "gap (%)", "idle robots",
+            "valid", "CBM first plan (s)"] + [f"CBM score @{t:g} s" for t in marks] + [
+            "first plan score", "CBM vs first plan (%)", "peak RSS (MB)"]
+    fm = {"compile (s)": ".2f", "stage 1 (s)": ".2f", "first plan (s)": ".2f",
+          "makespan (s)": ".0f", "lower bound (s)": ".0f", "gap (%)": ".1f",
+          "CBM first plan (s)": ".1f", "first plan score": ".4f",
+          "CBM vs first plan (%)": "+.1f", "peak RSS (MB)": ".0f"}
+    fm.update({f"CBM score @{t:g} s": ".4f" for t in marks})
+    by = {d["plants"]: d for d in data}
+    targets = [
+        _time_target(by.get(1000), 5.0, "1,000 plants / 32 robots"),
+        _time_target(by.get(5000), 60.0, "5,000 plants / 64 robots"),
+        Target("log-log exponent of the first plan's time against the actions <= 1.3",
+               "—" if fit is None else f"{fit:.2f}", None if fit is None else fit <= 1.3),
+        Target("every first plan valid (independent validator) and no robot idle",
+               f"{sum(1 for d in data if d['valid'] and d['idle_robots'] == 0)}/{len(data)}",
+               all(d["valid"] and d["idle_robots"] == 0 for d in data)),
+    ]
     text = (
         "Generated greenhouses (`generate_greenhouse(plants, ceil(plants / 4), team, "
-        f"seed={ctx.seed})`, 7 actions and 10 tree nodes per plant; teams half UGVs, a third "
-        "mobile manipulators, the rest stationary arms). One fresh process per size, **two at "
-        "a time on the 2 cores** (single-threaded): it compiles the mission, times stage 1 "
-        "(`decompose(problem, mu=10, k=5)`) and the greedy planner (`solve_greedy`, stage 1 "
-        "plus greedy insertion of each root alternative: the time to the first valid plan), "
-        f"then runs the CBM (`solve`, 3 agents) for {limit:g} s of wall time"
-        + (" (`--quick`: 5 s and sizes up to 200 plants; the full run is 30 s up to 500)"
-           if ctx.quick else "")
-        + f". The CBM's stop criterion says {limit:g} s, but the seeding of its populations "
-        "does not look at it: a run without a plan by then ends at its first plan (after one "
-        f"more cycle), or is killed {cap:g} s after its start. *CBM first plan*: seconds from "
-        "the start of the CBM run (compile, stage 1 and seeding three populations of 50) to "
-        "the coalition's first plan; *score*: "
-        "`Evaluator.score` of the coalition's best (0.5/0.5 weights; lower is better) at that "
-        "time; *CBM last score*: its best when the run ended (*at*: when that plan was found); "
-        "*CBM vs greedy*: that score against the greedy plan's. *stage 1*: median of 3 runs. "
-        "*peak RSS*: the "
-        "process's peak resident memory over the whole size (imports, greedy and CBM; "
-        "`VmHWM`); *RSS after imports*: the same right after the imports, so the difference "
-        f"is the mission's. *CBM run*: `killed` when it had no plan after {cap:g} s."
+        f"seed={ctx.seed})`, 7 actions per plant; teams half UGVs, a third mobile "
+        "manipulators, the rest stationary arms, 4 to 64 robots). One fresh process per size, "
+        "two at a time on the 2 cores (single-threaded). *first plan*: `mrplan plan "
+        "--solver greedy` without its imports: compile the mission, stage 1 (`decompose`, "
+        "mu = 10, k = 5) and the first plan of each root alternative (`greedy.first_plan`: "
+        "the list schedule of `agents/search/construct.py`; best insertion too below 150 "
+        "actions); *stage 1*: median of 3 runs; *chosen*: actions in the plan. *lower "
+        "bound*: `mission.bounds.lower_bound` of the chosen actions (critical path at the "
+        "shortest durations; per robot type the work only it can do over its robots), "
+        "*gap*: (makespan - bound) / bound. *valid*: the independent validator "
+        "(`tests/validator.py`) on the plan; *idle robots*: robots without an action. "
+        f"Then the CBM (`solve`, 3 agents) for {limit:g} s (sizes up to "
+        f"{CBM_UP_TO[ctx.quick]:,} plants): *CBM first plan* in seconds from the start of "
+        "its run (compile, stage 1 and its seeds included), *score* `Evaluator.score` of "
+        "its best at that time (lower is better), *CBM vs first plan* its best at the end "
+        "against the first plan's score. *peak RSS*: the process's peak resident memory "
+        "(`VmHWM`). The exponent is the slope of a least-squares line through "
+        "(log actions, log first-plan seconds)"
+        + (f"; `--quick`: CBM for {limit:g} s." if ctx.quick else ".")
     )
-    notes = [load_note(load0)]
-    late = [d for d in data if d["cbm_first_plan_s"] is not None
-            and d["cbm_first_plan_s"] > limit]
-    if no_plan or late:
-        notes.append(
-            "The CBM's first plan comes once every agent has seeded its population (stage 1, "
-            "greedy builds of the root alternatives, variations of them); the stop criterion "
-            "is not asked before that. "
-            + (f"It came after the {limit:g}-s limit on "
-               + ", ".join(f"{d['plants']} plants ({d['cbm_first_plan_s']:.0f} s)" for d in late)
-               + "." if late else "")
-            + (f" No plan within {cap:g} s on " + ", ".join(f"{d['plants']} plants"
-                                                          for d in no_plan) + "." if no_plan
-               else "")
-            + " The greedy planner's plan (its own column) is the first valid plan there is.")
     sec = Section(
         title="Scaling on generated greenhouses",
-        text=text, columns=cols, rows=rows, formats=fm,
-        targets=[],
-        data={"time_limit_s": limit, "marks_s": marks, "seed": ctx.seed, "sizes": data},
-        notes=notes,
+        text=text, columns=cols, rows=rows, formats=fm, targets=targets,
+        data={"time_limit_s": limit, "marks_s": marks, "seed": ctx.seed, "sizes": data,
+              "loglog_exponent": fit, "cap_s": cap},
+        notes=[load_note(load0)],
     )
     _scaling_plot(sec, data, limit, cap)
-    sec.data["cap_s"] = cap
     return sec
+
+
+def _scaling_record(plants: int, robots: int, r: dict[str, Any], marks: list[float]
+                    ) -> dict[str, Any]:
+    hist = r.get("history") or []
+    first = None
+    if r.get("compile_s") is not None and r.get("greedy_s") is not None:
+        first = float(r["compile_s"]) + float(r["greedy_s"])
+    end = hist[-1][3] if hist else None
+    gap = r.get("greedy_gap")
+    return {
+        "plants": plants, "robots": robots, "team": team(robots),
+        "actions": r.get("n_actions"), "nodes": r.get("n_nodes"),
+        "chosen": r.get("greedy_chosen"), "compile_s": r.get("compile_s"),
+        "stage1_s": r.get("stage1_s"), "greedy_s": r.get("greedy_s"),
+        "greedy_cpu_s": r.get("greedy_cpu_s"), "first_plan_s": first,
+        "greedy_makespan_s": r.get("greedy_makespan_s"),
+        "greedy_cost_kj": r.get("greedy_cost_kj"), "greedy_score": r.get("greedy_score"),
+        "lower_bound_s": r.get("lower_bound_s"), "critical_path_s": r.get("critical_path_s"),
+        "type_bounds_s": r.get("type_bounds_s"),
+        "gap_pct": None if gap is None else 100.0 * gap, "idle_robots": r.get("idle_robots"),
+        "valid": r.get("greedy_valid"),
+        "cbm_first_plan_s": hist[0][0] if hist else None,
+        "cbm_score_at": {f"{t:g}": _score_at(hist, t) for t in marks},
+        "cbm_end_score": end, "cbm_vs_greedy_pct": pct(end, r.get("greedy_score")),
+        "evaluations": r.get("evaluations"), "rss_peak_mb": r.get("rss_peak_mb"),
+        "rss_after_greedy_mb": r.get("rss_after_greedy_mb"),
+        "base_rss_mb": r.get("base_rss_mb"), "killed": bool(r.get("killed")),
+        "status": r.get("status"),
+        "history": [[round(x, 6) for x in h] for h in hist[:400]], "wall_s": r.get("wall_s"),
+    }
+
+
+def _score_at(hist: list[Any], t: float) -> float | None:
+    h = at(hist, t)
+    return None if h is None else h[3]
+
+
+def _loglog_exponent(points: list[tuple[Any, Any]]) -> float | None:
+    """Slope of the least-squares line through (log x, log y) (None below two points)."""
+    import math
+
+    pts = [(math.log(x), math.log(y)) for x, y in points if x and y and x > 0 and y > 0]
+    if len(pts) < 2:
+        return None
+    mx = sum(p[0] for p in pts) / len(pts)
+    my = sum(p[1] for p in pts) / len(pts)
+    sxx = sum((p[0] - mx) ** 2 for p in pts)
+    return None if sxx == 0 else sum((p[0] - mx) * (p[1] - my) for p in pts) / sxx
+
+
+def _time_target(d: dict[str, Any] | None, limit: float, what: str) -> Target:
+    t = None if d is None else d.get("first_plan_s")
+    return Target(f"first valid plan on {what} in <= {limit:g} s (compile and stage 1 "
+                  "included)", "—" if t is None else f"{t:.2f} s",
+                  None if t is None else bool(t <= limit and d is not None and d["valid"]))
 
 
 def _scaling_plot(sec: Section, data: list[dict[str, Any]], limit: float, cap: float
@@ -206,22 +229,23 @@ def _scaling_plot(sec: Section, data: list[dict[str, Any]], limit: float, cap: f
     ax.grid(color="#e6e6e6", lw=0.6)
     ax.legend(fontsize=7.5, frameon=False)
     ax.set_title("Quality against time (3 agents, one thread)", fontsize=10)
-    pts = [(d["nodes"], d["stage1_s"]) for d in data if d.get("nodes") and d.get("stage1_s")]
+    pts = [(d["actions"], d["stage1_s"]) for d in data if d.get("actions") and d.get("stage1_s")]
     if pts:
         ax2.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color="#4e79a7",
                  label="stage 1")
-        gp = [(d["nodes"], d["greedy_s"]) for d in data if d.get("nodes") and d.get("greedy_s")]
+        gp = [(d["actions"], d["first_plan_s"]) for d in data
+              if d.get("actions") and d.get("first_plan_s")]
         ax2.plot([p[0] for p in gp], [p[1] for p in gp], "s--", color="#f28e2b",
-                 label="greedy: first plan (stage 1 + insertion)")
+                 label="first plan (compile + stage 1 + construction)")
         ax2.set_xscale("log")
         ax2.set_yscale("log")
         ax2.set_xticks([p[0] for p in pts], [f"{p[0]:,}" for p in pts])
         ax2.minorticks_off()
-    ax2.set_xlabel("task-tree nodes")
+    ax2.set_xlabel("actions in the mission")
     ax2.set_ylabel("seconds")
     ax2.grid(color="#e6e6e6", lw=0.6, which="both")
     ax2.legend(fontsize=8, frameon=False)
-    ax2.set_title("Stage 1 and first plan against tree size", fontsize=10)
+    ax2.set_title("Stage 1 and first plan against mission size", fontsize=10)
     save_plot(fig, PLOTS / "scaling.png", sec)
 
 

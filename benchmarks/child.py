@@ -153,6 +153,10 @@ def _child(spec: dict[str, Any]) -> None:
                            "base_rss_mb": round(base_rss, 1)}
     if spec.get("greedy_first"):
         _time_greedy(mission, rec)
+        if spec.get("greedy_only"):
+            rec["rss_peak_mb"] = round(_rss_peak_mb(), 1)
+            _emit(ev="done", rec=rec)
+            return
 
     _emit(ev="start")
     c0 = time.process_time()
@@ -207,8 +211,20 @@ def _time_greedy(mission: dict[str, Any], rec: dict[str, Any]) -> None:
     rec["greedy_cpu_s"] = time.process_time() - c0
     ev0 = Evaluator(problem)
     if g.feasible:
+        from mission.bounds import lower_bound
+
+        assert g.schedule is not None
+        lb = lower_bound(problem, [a for r in g.schedule.routes for a in r])
+        idle = [i for i, r in enumerate(g.schedule.routes) if not r]
         rec.update(greedy_makespan_s=g.makespan, greedy_cost_kj=g.cost,
-                   greedy_score=ev0.score(g.makespan, g.cost))
+                   greedy_score=ev0.score(g.makespan, g.cost), lower_bound_s=lb.value,
+                   critical_path_s=lb.critical_path_s, type_bounds_s=lb.per_type_s,
+                   greedy_gap=lb.gap(g.makespan), idle_robots=len(idle),
+                   greedy_chosen=sum(len(r) for r in g.schedule.routes))
+        t = time.perf_counter()
+        problems = _validate(mission, g.plan())
+        rec["greedy_valid"] = None if problems is None else not problems
+        rec["greedy_validate_s"] = time.perf_counter() - t
     rec["rss_after_greedy_mb"] = round(_rss_peak_mb(), 1)
     _emit(ev="greedy", **{k: v for k, v in rec.items() if k not in ("solver", "seconds")})
 
