@@ -78,15 +78,26 @@ def check_endpoint(text: str) -> str:
     return text
 
 
+#: the environment variable Zenoh's own tools read a config file from; ``--zenoh-config`` wins
+ZENOH_CONFIG_ENV = "ZENOH_CONFIG"
+
+
+def config_file_of(config_file: str | None) -> str | None:
+    """The config file a process uses: ``--zenoh-config`` if given, else ``$ZENOH_CONFIG``."""
+    return config_file or os.environ.get(ZENOH_CONFIG_ENV) or None
+
+
 def make_config(settings: SessionSettings) -> Any:
-    """A ``zenoh.Config`` for these settings (imports zenoh)."""
+    """A ``zenoh.Config`` for these settings (imports zenoh); without a config file in the
+    settings, ``$ZENOH_CONFIG``'s is taken."""
     import zenoh
 
     entries = settings.entries()
-    if settings.config_file:
-        if not os.path.isfile(settings.config_file):
-            raise FileNotFoundError(f"no Zenoh config file {settings.config_file!r}")
-        cfg = zenoh.Config.from_file(settings.config_file)
+    config_file = config_file_of(settings.config_file)
+    if config_file:
+        if not os.path.isfile(config_file):
+            raise FileNotFoundError(f"no Zenoh config file {config_file!r}")
+        cfg = zenoh.Config.from_file(config_file)
         keep: dict[str, Any] = {}
         if settings.listen:
             keep["listen/endpoints"] = entries["listen/endpoints"]
@@ -103,8 +114,8 @@ def make_config(settings: SessionSettings) -> Any:
         cfg = zenoh.Config()
     for key, value in entries.items():
         cfg.insert_json5(key, json.dumps(value))
-    if settings.config_file:
-        _check_security(cfg, settings.config_file)
+    if config_file:
+        _check_security(cfg, config_file)
     return cfg
 
 
@@ -205,6 +216,10 @@ def session_settings(listen: Sequence[str] = (), connect: Sequence[str] = (),
                 issues.append(Issue(opt, str(exc)))
     if config_file and not os.path.isfile(config_file):
         issues.append(Issue("--zenoh-config", f"no such file {config_file!r}"))
+    env_file = None if config_file else config_file_of(None)
+    if env_file and not os.path.isfile(env_file):
+        issues.append(Issue(ZENOH_CONFIG_ENV, f"no such file {env_file!r} (the environment "
+                            "variable; --zenoh-config overrides it)"))
     if issues:
         raise TransportError(issues)
     mode = mode or "peer"

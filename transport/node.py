@@ -30,6 +30,17 @@ from .messages import MAX_BYTES, Codec
 
 log = logging.getLogger(__name__)
 
+#: payload encodings, so that any Zenoh tool can tell: messages are msgpack (signed or not),
+#: the replies that people and scripts read (status, result, schedules) are JSON
+MSGPACK = zenoh.Encoding("application/msgpack")
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+def encoding_of(payload: bytes) -> zenoh.Encoding:
+    """A reply's encoding from its first byte: a JSON document here is an object or an array;
+    a message (a msgpack map, or a signed envelope) never starts with ``{`` or ``[``."""
+    return JSON if payload[:1] in (b"{", b"[") else MSGPACK
+
 
 class Traffic:
     """Message and byte counters of one process (payload bytes, without Zenoh's framing)."""
@@ -155,7 +166,7 @@ class Node:
         pub = self._publishers.get((key, block))
         if pub is None:
             cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-            pub = self.session.declare_publisher(key, congestion_control=cc)
+            pub = self.session.declare_publisher(key, congestion_control=cc, encoding=MSGPACK)
             self._publishers[(key, block)] = pub
         return pub
 
@@ -236,7 +247,7 @@ class Node:
             try:
                 payload = answer()
                 if payload is not None:
-                    query.reply(key, payload)
+                    query.reply(key, payload, encoding=encoding_of(payload))
             except Exception as exc:  # never let a callback die silently
                 log.warning("queryable %s: %s", key, exc)
 
