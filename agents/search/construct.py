@@ -37,6 +37,8 @@ log = logging.getLogger(__name__)
 
 #: key of the ready actions: their earliest start, or their earliest finish, over the robots
 KEY_START, KEY_FINISH = 0, 1
+#: both keys are tried up to this many actions
+BOTH_KEYS_UP_TO = 5000
 
 
 @njit(cache=True)
@@ -401,10 +403,11 @@ def _compact(heap_t, heap_v, ck, cn, ver, n_r):  # type: ignore[no-untyped-def]
 
 def construct(
     problem: Problem, actions: Sequence[int], evaluator: Evaluator | None = None,
-    keys: Sequence[int] = (KEY_START, KEY_FINISH),
+    keys: Sequence[int] | None = None,
 ) -> list[list[int]] | None:
     """The best valid list schedule of ``actions`` over ``keys`` (see the module); None if
-    none is valid."""
+    none is valid. By default both keys up to ``BOTH_KEYS_UP_TO`` actions, above that the
+    start key only (the better of the two on large greenhouses, at half the time)."""
     ev = evaluator or Evaluator(problem)
     arrays: ProblemArrays = ev._P
     acts = np.asarray(sorted(int(a) for a in actions), np.int32)
@@ -423,6 +426,8 @@ def construct(
     rc_ptr = np.zeros(problem.n_robots + 1, np.int64)
     rc_ptr[1:] = np.cumsum(np.bincount(pairs[:, 0], minlength=problem.n_robots))
     rc_idx = pairs[:, 1].astype(np.int64)
+    if keys is None:
+        keys = (KEY_START, KEY_FINISH) if acts.size <= BOTH_KEYS_UP_TO else (KEY_START,)
     best: tuple[float, list[list[int]]] | None = None
     out_r = np.empty(acts.size, np.int32)
     out_a = np.empty(acts.size, np.int32)

@@ -119,9 +119,10 @@ def compile_resources(mf: MissionFile, acts: Actions, places: Places, robots: Ro
                 elif amt > 0:
                     out[k].append((res_index[loc], int(amt)))
     if not ck.partial:  # with robots missing, "every robot able" would be wrong
-        for k in range(n_a):
-            able = np.flatnonzero(acts.capable[k])
-            if acts.load[k] > 0 and able.size and \
+        capable = acts.capable  # a property over the whole matrix: once, not per action
+        for k in np.flatnonzero(acts.load > 0).tolist():
+            able = np.flatnonzero(capable[k])
+            if able.size and \
                     all(acts.load[k] > robots.payload[j] + EPS for j in able):
                 ck.add(f"actions({acts.ids[k]}).load",
                        f"load {acts.load[k]:g} exceeds the payload of every robot able to do it")
