@@ -4,18 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-
-def summary_line(plan: dict[str, Any]) -> str:
-    n_by = {r: len(s) for r, s in plan["schedules"].items()}
-    return (f"{plan.get('mission_id')}: makespan {plan['makespan_s']:.1f} s{_bound(plan)}, cost "
-            f"{plan['cost_kj']:.2f} kJ, {len(plan['actions'])} actions "
-            f"({', '.join(f'{r}: {n}' for r, n in n_by.items())})")
+from mission.plan import Plan
 
 
-def _bound(plan: dict[str, Any]) -> str:
-    """`` (lower bound B s, gap G %)`` when the plan's stats have the bound."""
-    stats = plan.get("stats") or {}
-    lb, gap = stats.get("lower_bound_s"), stats.get("gap")
-    if not isinstance(lb, (int, float)) or not isinstance(gap, (int, float)):
-        return ""
-    return f" (lower bound {lb:.1f} s, gap {100 * gap:.1f} %)"
+def summary_line(plan: Plan | dict[str, Any]) -> str:
+    """:meth:`Plan.summary` of a plan or of its JSON dict (read as it is, not validated:
+    a plan the launcher just received is summarised, never rejected, here)."""
+    if isinstance(plan, Plan):
+        return plan.summary()
+    return Plan.model_construct(**plan).summary()

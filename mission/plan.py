@@ -235,13 +235,20 @@ class Plan(_Part):
         return self.mission_id or self.mission or "plan"
 
     def summary(self) -> str:
-        """One line: mission id, makespan, cost, actions per robot."""
+        """One line: mission id, makespan (with the lower bound and gap when the stats have
+        them), cost, actions per robot."""
         per = ", ".join(f"{r}: {len(s)}" for r, s in self.schedules.items())
-        lb, gap = self.stats.lower_bound_s, self.stats.gap
-        bound = "" if lb is None or gap is None else (
-            f" (lower bound {lb:.1f} s, gap {100 * gap:.1f} %)")
-        return (f"{self.mission_id}: makespan {self.makespan_s:.1f} s{bound}, cost "
+        return (f"{self.mission_id}: makespan {self.makespan_s:.1f} s{self._bound()}, cost "
                 f"{self.cost_kj:.2f} kJ, {len(self.actions)} actions ({per})")
+
+    def _bound(self) -> str:
+        """`` (lower bound B s, gap G %)`` when the plan's stats have the bound."""
+        extra = self.stats.model_extra if isinstance(self.stats, Stats) else self.stats
+        extra = extra if isinstance(extra, dict) else {}
+        lb, gap = extra.get("lower_bound_s"), extra.get("gap")
+        if not isinstance(lb, (int, float)) or not isinstance(gap, (int, float)):
+            return ""
+        return f" (lower bound {lb:.1f} s, gap {100 * gap:.1f} %)"
 
 
 def mission_id(problem: Problem, override: str | None = None) -> str:

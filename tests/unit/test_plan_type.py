@@ -125,3 +125,12 @@ def test_result_gives_the_typed_plan_and_its_json():
     again = typed.to_json()
     again["stats"].pop("wall_s"), again["stats"].pop("stage1_s")
     assert again == as_json
+
+
+def test_one_summary_for_plans_and_their_json():
+    from agents.report import summary_line
+
+    written = _json_plan("greenhouse", 4)
+    line = summary_line(written)
+    assert line == summary_line(Plan.from_json(written)) == Plan.from_json(written).summary()
+    assert line.startswith("greenhouse-4: makespan ") and "ugv-1: " in line
