@@ -243,9 +243,9 @@ class Plan(_Part):
 
     def _bound(self) -> str:
         """`` (lower bound B s, gap G %)`` when the plan's stats have the bound."""
-        extra = self.stats.model_extra if isinstance(self.stats, Stats) else self.stats
-        extra = extra if isinstance(extra, dict) else {}
-        lb, gap = extra.get("lower_bound_s"), extra.get("gap")
+        stats = self.stats
+        lb, gap = (stats.get("lower_bound_s"), stats.get("gap")) if isinstance(stats, dict) \
+            else (stats.lower_bound_s, stats.gap)  # a dict: Plan.model_construct (summary_line)
         if not isinstance(lb, (int, float)) or not isinstance(gap, (int, float)):
             return ""
         return f" (lower bound {lb:.1f} s, gap {100 * gap:.1f} %)"
