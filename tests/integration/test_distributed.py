@@ -106,6 +106,10 @@ def test_run_broker_and_three_robots_plan_over_zenoh(procs: Procs, session, tmp_
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["makespan_s"] == plan["makespan_s"]
     assert json.loads(out.read_text())["cost_kj"] == plan["cost_kj"]
+    # the broker's plan is a Plan of the contract: read and written back, the same text
+    from mission.plan import Plan
+
+    assert Plan.model_validate(plan).dumps() + "\n" == out.read_text()
     # Ctrl-C ends the launcher and every child
     children = json.loads((logs / "pids.json").read_text())
     os.kill(run.pid, signal.SIGINT)
