@@ -69,8 +69,9 @@ def bench_scaling(ctx: Context) -> Section:
         spec = {**generated_spec(plants, team(robots), ctx.seed), "solver": "cbm",
                 "seconds": limit, "seed": ctx.seed, "agents": 3, "greedy_first": True,
                 "greedy_only": plants > CBM_UP_TO[ctx.quick]}
+        # the first plan's own timing comes first (up to minutes on a shared machine)
         jobs.append((f"scaling {plants} plants / {robots} robots", spec,
-                     max(cbm_hard(limit), cap) + 120.0))
+                     600.0 if spec["greedy_only"] else max(cbm_hard(limit), cap) + 300.0))
     order = sorted(range(len(jobs)), key=lambda i: -SIZES[i][0])  # the largest first
     done = run_jobs([jobs[i] for i in order])
     recs: list[dict[str, Any]] = [{}] * len(jobs)
@@ -82,17 +83,19 @@ def bench_scaling(ctx: Context) -> Section:
         d = _scaling_record(plants, robots, r, marks)
         data.append(d)
         rows.append([plants, robots, team_text(team(robots)), d["actions"], d["chosen"],
-                     d["compile_s"], d["stage1_s"], d["first_plan_s"], d["greedy_makespan_s"],
+                     d["compile_s"], d["stage1_s"], d["first_plan_s"], d["first_plan_cpu_s"],
+                     d["greedy_makespan_s"],
                      d["lower_bound_s"], d["gap_pct"], d["idle_robots"],
                      {True: "yes", False: "NO", None: "—"}[d["valid"]], d["cbm_first_plan_s"]]
                     + [d["cbm_score_at"].get(f"{t:g}") for t in marks]
                     + [d["greedy_score"], d["cbm_vs_greedy_pct"], d["rss_peak_mb"]])
-    fit = _loglog_exponent([(d["actions"], d["first_plan_s"]) for d in data])
+    fit = _loglog_exponent([(d["actions"], d["first_plan_cpu_s"]) for d in data])
     cols = ["plants", "robots", "team", "actions", "chosen", "compile (s)", "stage 1 (s)",
-            "first plan (s)", "makespan (s)", "lower bound (s)", "gap (%)", "idle robots",
+            "first plan (s)", "first plan CPU (s)", "makespan (s)", "lower bound (s)", "gap (%)", "idle robots",
             "valid", "CBM first plan (s)"] + [f"CBM score @{t:g} s" for t in marks] + [
             "first plan score", "CBM vs first plan (%)", "peak RSS (MB)"]
     fm = {"compile (s)": ".2f", "stage 1 (s)": ".2f", "first plan (s)": ".2f",
+          "first plan CPU (s)": ".2f",
           "makespan (s)": ".0f", "lower bound (s)": ".0f", "gap (%)": ".1f",
           "CBM first plan (s)": ".1f", "first plan score": ".4f",
           "CBM vs first plan (%)": "+.1f", "peak RSS (MB)": ".0f"}
@@ -101,7 +104,7 @@ def bench_scaling(ctx: Context) -> Section:
     targets = [
         _time_target(by.get(1000), 5.0, "1,000 plants / 32 robots"),
         _time_target(by.get(5000), 60.0, "5,000 plants / 64 robots"),
-        Target("log-log exponent of the first plan's time against the actions <= 1.3",
+        Target("log-log exponent of the first plan's CPU time against the actions <= 1.3",
                "—" if fit is None else f"{fit:.2f}", None if fit is None else fit <= 1.3),
         Target("every first plan valid (independent validator) and no robot idle",
                f"{sum(1 for d in data if d['valid'] and d['idle_robots'] == 0)}/{len(data)}",
@@ -125,8 +128,10 @@ def bench_scaling(ctx: Context) -> Section:
         "its run (compile, stage 1 and its seeds included), *score* `Evaluator.score` of "
         "its best at that time (lower is better), *CBM vs first plan* its best at the end "
         "against the first plan's score. *peak RSS*: the process's peak resident memory "
-        "(`VmHWM`). The exponent is the slope of a least-squares line through "
-        "(log actions, log first-plan seconds)"
+        "(`VmHWM`). *first plan CPU*: the process's CPU seconds for the same work (the wall "
+        "clock on an unshared core); the time targets and the exponent (the slope of a "
+        "least-squares line through (log actions, log first-plan CPU seconds)) are checked on "
+        "it, as the builder's throughput is, because the machine is shared"
         + (f"; `--quick`: CBM for {limit:g} s." if ctx.quick else ".")
     )
     sec = Section(
@@ -143,9 +148,11 @@ def bench_scaling(ctx: Context) -> Section:
 def _scaling_record(plants: int, robots: int, r: dict[str, Any], marks: list[float]
                     ) -> dict[str, Any]:
     hist = r.get("history") or []
-    first = None
+    first = first_cpu = None
     if r.get("compile_s") is not None and r.get("greedy_s") is not None:
         first = float(r["compile_s"]) + float(r["greedy_s"])
+    if r.get("compile_cpu_s") is not None and r.get("greedy_cpu_s") is not None:
+        first_cpu = float(r["compile_cpu_s"]) + float(r["greedy_cpu_s"])
     end = hist[-1][3] if hist else None
     gap = r.get("greedy_gap")
     return {
@@ -154,6 +161,7 @@ def _scaling_record(plants: int, robots: int, r: dict[str, Any], marks: list[flo
         "chosen": r.get("greedy_chosen"), "compile_s": r.get("compile_s"),
         "stage1_s": r.get("stage1_s"), "greedy_s": r.get("greedy_s"),
         "greedy_cpu_s": r.get("greedy_cpu_s"), "first_plan_s": first,
+        "first_plan_cpu_s": first_cpu,
         "greedy_makespan_s": r.get("greedy_makespan_s"),
         "greedy_cost_kj": r.get("greedy_cost_kj"), "greedy_score": r.get("greedy_score"),
         "lower_bound_s": r.get("lower_bound_s"), "critical_path_s": r.get("critical_path_s"),
@@ -190,9 +198,11 @@ def _loglog_exponent(points: list[tuple[Any, Any]]) -> float | None:
 
 
 def _time_target(d: dict[str, Any] | None, limit: float, what: str) -> Target:
-    t = None if d is None else d.get("first_plan_s")
-    return Target(f"first valid plan on {what} in <= {limit:g} s (compile and stage 1 "
-                  "included)", "—" if t is None else f"{t:.2f} s",
+    """Checked on CPU seconds (the wall clock on an unshared core), as the builder's rate."""
+    t = None if d is None else d.get("first_plan_cpu_s")
+    wall = None if d is None else d.get("first_plan_s")
+    return Target(f"first valid plan on {what} in <= {limit:g} s of CPU (compile and stage 1 "
+                  "included)", "—" if t is None else f"{t:.2f} s (wall clock {wall or 0.0:.2f} s)",
                   None if t is None else bool(t <= limit and d is not None and d["valid"]))
 
 

@@ -194,9 +194,12 @@ def _time_greedy(mission: dict[str, Any], rec: dict[str, Any]) -> None:
     from mission.problem import compile_mission
     from mission.schedule import Evaluator
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     problem = compile_mission(mission)
     rec["compile_s"] = time.perf_counter() - t
+    rec["compile_cpu_s"] = time.process_time() - c
+    rec.update(n_actions=int(problem.n_actions), n_nodes=len(problem.nodes),
+               n_robots=int(problem.n_robots))
     runs = []
     for _ in range(3):  # median of 3: the first call also warms caches
         t = time.perf_counter()
