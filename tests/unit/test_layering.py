@@ -300,10 +300,9 @@ def test_a_kernel_is_recognised_by_its_decorator():
 # Marks for the rules main still breaks while the restructuring of issue 10 is under way: the
 # lead removes them when it has landed. strict=False: a rule that already holds passes as XPASS.
 PENDING_MODULES = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: agents/search/exact.py 1178, mission/schedule.py 779"))
+    "issue 10 under way: mission/schedule.py 844"))
 PENDING_FUNCTIONS = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: exact.build_model 448, exact.solve_cpsat 143, decompose.decompose 93, "
-    "bench_scale.bench_scaling 113, "
+    "issue 10 under way: decompose.decompose 93, bench_scale.bench_scaling 86, "
     "bench_scale.bench_distributed_scaling 128"))
 
 
