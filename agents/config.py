@@ -20,6 +20,7 @@ from transport.config import SessionSettings, session_settings
 
 if TYPE_CHECKING:
     from mission.problem import Problem
+    from transport.identity import Identity
 
 
 def _num(x: float) -> str:
@@ -34,6 +35,25 @@ class TransportConfig:
     connect: tuple[str, ...] = ()
     zenoh_config: str | None = None
     mode: str = "peer"
+    #: the team file and this process's signing key (``mrplan keys init``): sign every
+    #: message, verify every one received (None: unsigned, the default outside ``run``)
+    team: str | None = None
+    key: str | None = None
+
+    def identity(self, me: str) -> Identity | None:
+        """This process's identity in the team (MissionError naming the file and field)."""
+        if self.team is None and self.key is None:
+            return None
+        from mission.errors import Issue, MissionError
+        from transport.identity import TeamFileError, load_identity
+
+        if self.team is None or self.key is None:
+            missing = "--team" if self.team is None else "--key"
+            raise MissionError([Issue(missing, "--team and --key go together")])
+        try:
+            return load_identity(self.team, self.key, me)
+        except TeamFileError as exc:
+            raise MissionError([Issue("", p) for p in exc.problems]) from None
 
     def settings(self, *, default_listen: Sequence[str] = (),
                  default_connect: Sequence[str] = ()) -> SessionSettings:
@@ -51,6 +71,10 @@ class TransportConfig:
             out += ["--zenoh-config", self.zenoh_config]
         if self.mode != "peer":
             out += ["--mode", self.mode]
+        if self.team:
+            out += ["--team", self.team]
+        if self.key:
+            out += ["--key", self.key]
         return out
 
 
@@ -200,3 +224,6 @@ class RunConfig:
     mission_id: str | None = None
     out: str | None = None
     logs: str | None = None
+    #: sign every message (keys made for the run in the logs directory unless the
+    #: transport names a team file); False: ``--unsigned``
+    sign: bool = True

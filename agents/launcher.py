@@ -121,6 +121,9 @@ class Launcher:
         self.logs = Path(config.logs) if config.logs else Path("out") / self.mid / "logs"
         self.out = Path(config.out) if config.out else Path("out") / self.mid / "plan.json"
         self.children: dict[str, Child] = {}
+        #: signing (on unless --unsigned): the team file and every member's key file
+        self.team_file: Path | None = None
+        self.key_files: dict[str, Path] = {}
         self.node: Any = None
         self.tty = sys.stderr.isatty()
         self.t_plan: float | None = None
@@ -142,18 +145,49 @@ class Launcher:
         env.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
         return env
 
+    def _make_keys(self) -> None:
+        """The run's signing keys: the ``--team`` directory's (``<id>.key`` beside the team
+        file), or new ones in the logs directory (``keys/``), made for this run."""
+        from transport.teamkeys import write_signing_keys
+
+        c = self.config
+        if c.transport.team:
+            d = Path(c.transport.team).parent
+            self.key_files = {m: d / f"{m}.key" for m in ("broker", *self.robots, "launcher")}
+            self.team_file = Path(c.transport.team)
+            missing = [str(p) for m, p in self.key_files.items()
+                       if m != "launcher" and not p.is_file()]
+            if missing:
+                from mission.errors import Issue, MissionError
+
+                raise MissionError([Issue("--team", f"no key file {p} beside the team file "
+                                          "(mrplan keys init writes <id>.key there)")
+                                    for p in missing])
+        elif c.sign:
+            made = write_signing_keys(self.logs / "keys", self.robots, self.mid)
+            self.team_file = made.pop("team")
+            self.key_files = made
+
+    def _signing(self, member: str) -> dict[str, Any]:
+        """``team`` and ``key`` of a child's TransportConfig (None: unsigned)."""
+        if self.team_file is None:
+            return {"team": None, "key": None}
+        return {"team": str(self.team_file), "key": str(self.key_files[member])}
+
     def broker_config(self) -> BrokerConfig:
         c = self.config
         return BrokerConfig(c.source, c.planning,
                             TransportConfig(tuple(self.listen), tuple(self.extra_connect),
-                                            c.transport.zenoh_config),
+                                            c.transport.zenoh_config,
+                                            **self._signing("broker")),
                             mission_id=self.mid, out=str(self.out))
 
     def robot_config(self, rid: str) -> RobotConfig:
         loopback = all(e.split("/", 1)[-1].startswith("127.") for e in self.listen)
         transport = TransportConfig(("tcp/127.0.0.1:0" if loopback else "tcp/0.0.0.0:0",),
                                     tuple(self.broker_eps + self.extra_connect),
-                                    self.config.transport.zenoh_config)
+                                    self.config.transport.zenoh_config,
+                                    **self._signing(rid))
         return RobotConfig(rid, self.mid, serve=self.config.planning.serve,
                            wait_timeout=max(self.config.planning.wait_timeout, 30.0) + 30.0,
                            transport=transport)
@@ -166,6 +200,7 @@ class Launcher:
 
     def start(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)
+        self._make_keys()
         env = self._env()
         self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log", env)
         for rid in self.robots:
@@ -187,9 +222,21 @@ class Launcher:
         settings = SessionSettings(listen=["tcp/127.0.0.1:0"],
                                    connect=self.broker_eps + self.extra_connect,
                                    config_file=self.config.transport.zenoh_config)
-        self.node = Node(settings, "launcher", self.mid)
+        self.node = Node(settings, "launcher", self.mid, identity=self._identity())
         self.progress_box = self.node.inbox(self.node.keys.progress("*"), ("progress",),
                                             size=1024, filtered=False)
+
+    def _identity(self) -> Any:
+        """The launcher's identity: its key, or (a --team without a launcher key) a key of
+        its own that verifies the broker's replies and signs faults nobody takes."""
+        if self.team_file is None:
+            return None
+        from transport.identity import Identity, load_identity, load_team, new_private_key
+
+        key = self.key_files.get("launcher")
+        if key is not None and key.exists():
+            return load_identity(self.team_file, key, "launcher")
+        return Identity("launcher", new_private_key(), load_team(self.team_file))
 
     def cleanup(self) -> None:
         robots = [c for n, c in self.children.items() if n != "broker"]
@@ -206,7 +253,8 @@ class Launcher:
     # ------------------------------------------------------------------ watching
 
     def _get_json(self, key: str, timeout: float = 1.0) -> dict[str, Any] | None:
-        for _, payload in self.node.get(key, timeout=timeout):
+        kind = key.rsplit("/", 1)[-1]  # status or result: signed by the broker
+        for _, payload in self.node.get_raw(key, kind, timeout=timeout):
             try:
                 obj = json.loads(payload)
             except ValueError:

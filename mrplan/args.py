@@ -166,6 +166,10 @@ def transport_args(p: argparse.ArgumentParser, *, listen_help: str, connect_help
     p.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="a Zenoh config file (JSON5) to start from; --listen/--connect win "
                    "(default: $ZENOH_CONFIG if set, else none)")
+    p.add_argument("--team", default=None, metavar="FILE",
+                   help="the team file (mrplan keys init): sign every message and accept "
+                   "only messages signed by their sender's key")
+    p.add_argument("--key", default=None, metavar="FILE", help="this process's signing key")
     if mode:
         p.add_argument("--mode", choices=("peer", "client"), default=mode,
                        help="Zenoh mode (client: through a router or peer given with "
@@ -186,7 +190,8 @@ def mission_source(args: argparse.Namespace, *, robots: str | None = None) -> Mi
 def transport_config(args: argparse.Namespace, *, mode: str = "peer") -> TransportConfig:
     """The endpoints of ``transport_args``; ``mode``: ``args.mode`` where the command has it."""
     return TransportConfig(tuple(args.listen or ()), tuple(args.connect or ()),
-                           args.zenoh_config, mode)
+                           args.zenoh_config, mode, getattr(args, "team", None),
+                           getattr(args, "key", None))
 
 
 def replan_at(text: str) -> str:
@@ -220,7 +225,7 @@ def broker_config(args: argparse.Namespace) -> BrokerConfig:
 
 def run_config(args: argparse.Namespace) -> RunConfig:
     return RunConfig(mission_source(args, robots=args.robots), planning_config(args), transport_config(args),
-                     args.mission_id, args.out, args.logs)
+                     args.mission_id, args.out, args.logs, sign=not args.unsigned)
 
 
 def robot_config(args: argparse.Namespace) -> RobotConfig:

@@ -7,7 +7,6 @@ only when its command runs (``mrplan plan`` never loads zenoh).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from typing import Any
@@ -37,6 +36,9 @@ def add_commands(sub: Any) -> None:
                        connect_help="also connect every process to this endpoint (a router)")
     p.add_argument("--logs", default=None, metavar="DIR",
                    help="log directory (default: out/<mission_id>/logs)")
+    p.add_argument("--unsigned", action="store_true",
+                   help="do not sign messages (default: keys made for the run in the logs "
+                   "directory, or the --team directory's keys)")
     p.set_defaults(func=_run)
 
     p = sub.add_parser("broker", help="the mission broker (stage 1, end of planning, consensus)")
@@ -165,11 +167,14 @@ def _result(args: argparse.Namespace) -> int:
         return 2
     from transport.node import Node
 
+    from .trusted import Untrusted, read_answer, viewer_identity
+
     t_end = time.monotonic() + (args.wait or 0.0)
     while True:
         try:
             # a client by default: no listener, no gossip, just a link to the broker or router
-            node = Node(settings, "result-cli", args.mission_id)
+            node = Node(settings, "result-cli", args.mission_id,
+                        identity=viewer_identity(args.team))
             break
         except Exception as exc:  # zenoh.ZError: nothing listens at the endpoint yet
             if time.monotonic() >= t_end:
@@ -184,12 +189,11 @@ def _result(args: argparse.Namespace) -> int:
         t_first = time.monotonic() + max(args.timeout, 0.5)
         obj: Any = None
         while True:
-            for _, payload in node.get(key, timeout=args.timeout):
-                try:
-                    obj = json.loads(payload)
-                except ValueError:
-                    continue
-                break
+            try:
+                obj, who = read_answer(node, key, key.rsplit("/", 1)[-1], args.timeout)
+            except Untrusted as exc:
+                print(f"mrplan result: {exc}", file=sys.stderr)
+                return EXIT_NOBODY
             now = time.monotonic()
             final = isinstance(obj, dict) and "schedules" in obj
             if obj is not None and (final or args.status or args.wait is None or now >= t_end):
@@ -200,6 +204,7 @@ def _result(args: argparse.Namespace) -> int:
                       "running, with --serve?", file=sys.stderr)
                 return EXIT_NOBODY
             time.sleep(0.1)
+        print(f"mrplan result: answered by {who}", file=sys.stderr)
         write_json(obj, args.out)
         return _result_status(obj, args)
     finally:

@@ -15,8 +15,9 @@ and before it decodes the body:
 * ``bad_signature``: the signature is not the claimed sender's (a forged sender, a tampered
   byte);
 * ``other_run``: the message is for another run of the broker's (a replay from another run);
+  ``no_run`` when it is a robot's from before it got the mission (its "waiting" progress);
 * ``old_sequence``: pushed messages carry a sequence number that grows with every message
-  of a sender; one not above the last seen from that sender is a replay;
+  of a sender; one not above the last seen from that sender, of that kind, is a replay;
 * then the body is decoded as :class:`Codec` always does, and its own ``sender`` and
   ``kind`` must be the envelope's (``sender_mismatch``).
 
@@ -58,7 +59,7 @@ ROLE_OF_KIND = {
 }
 #: the reasons a signed codec adds to :class:`DecodeStats`
 REASONS = ("unsigned", "unknown_sender", "wrong_role", "bad_signature", "other_run",
-           "old_sequence", "sender_mismatch")
+           "no_run", "old_sequence", "sender_mismatch")
 
 
 def new_run_id() -> str:
@@ -84,8 +85,13 @@ class SignedCodec(Codec):
         self.run = run
         self._seq = clock_seq()
         self._lock = threading.Lock()
-        #: the highest sequence number seen from each sender (pushed messages only)
-        self.last_seq: dict[str, int] = {}
+        #: the highest sequence number seen from each sender, per kind (pushed messages
+        #: only; each kind has its own inbox, drained in turn, so only within a kind is
+        #: the order of decoding the order of sending)
+        self.last_seq: dict[tuple[str, str], int] = {}
+        #: the sequence number of the newest broker mission of the run in force: a mission
+        #: of another run is a new run only above it
+        self.run_seq = -1
         #: (sender, seq, run) of the last message decode accepted
         self.last_envelope: tuple[str, int, str] | None = None
 
@@ -138,26 +144,30 @@ class SignedCodec(Codec):
         if not any_run and not self._run_ok(kind, member.role, run, seq, sender):
             return None
         if fresh:
-            last = self.last_seq.get(sender)
+            last = self.last_seq.get((sender, kind))
             if last is not None and seq <= last:
                 self._drop("old_sequence", f"{kind} from {sender}: {seq} <= {last}")
                 return None
-            self.last_seq[sender] = seq
+            self.last_seq[(sender, kind)] = seq
         self.last_envelope = (sender, seq, run)
         return kind, sender, run, seq, body
 
     def _run_ok(self, kind: str, role: str, run: str, seq: int, sender: str) -> bool:
         if run == self.run:
+            if role == BROKER and kind == "mission":
+                self.run_seq = max(self.run_seq, seq)
             return True
         if role == BROKER and kind == "mission":
-            last = self.last_seq.get(sender)
-            if self.run is None or last is None or seq > last:
+            if self.run is None or seq > self.run_seq:
                 log.info("run %s (was %s)", run, self.run)
-                self.run = run
+                self.run, self.run_seq = run, seq
                 return True
-            self._drop("old_sequence", f"mission of run {run}: {seq} <= {last}")
+            self._drop("old_sequence", f"mission of run {run}: {seq} <= {self.run_seq}")
             return False
-        self._drop("other_run", f"{kind} from {sender}: run {run!r}, not {self.run!r}")
+        if role == ROBOT and not run:  # a robot that has no mission yet ("waiting")
+            self._drop("no_run", f"{kind} from {sender}")
+        else:
+            self._drop("other_run", f"{kind} from {sender}: run {run!r}, not {self.run!r}")
         return False
 
     def decode(self, payload: bytes, kinds: tuple[str, ...] | None = None,
@@ -176,8 +186,10 @@ class SignedCodec(Codec):
         return msg
 
     def open_raw(self, payload: bytes, kind: str, fresh: bool = False) -> bytes | None:
-        """The body of a signed non-message reply (status, result JSON), or None."""
-        opened = self.open(payload, (kind,), fresh=fresh)
+        """The body of a signed non-message reply (status, result JSON), or None. A process
+        in no run yet (``mrplan result``, the launcher) takes the broker's reply of any run:
+        the signature must still be the broker's."""
+        opened = self.open(payload, (kind,), fresh=fresh, any_run=self.run is None)
         if opened is None:
             return None
         self.stats.ok += 1

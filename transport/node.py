@@ -24,7 +24,9 @@ import zenoh
 from pydantic import BaseModel
 
 from .config import SessionSettings, make_config
+from .envelope import SignedCodec
 from .faults import LinkFilter
+from .identity import Identity
 from .keys import Keys
 from .messages import MAX_BYTES, Codec
 
@@ -136,14 +138,20 @@ class LivelinessWatch:
 
 
 class Node:
-    """A Zenoh session for process ``me`` in mission ``mission_id``."""
+    """A Zenoh session for process ``me`` in mission ``mission_id``.
+
+    With an ``identity`` (team file and key) every message it sends is signed and every one
+    it takes in is verified (:class:`transport.envelope.SignedCodec`); ``run`` is the
+    broker's run id (a robot leaves it None and takes the first mission's)."""
 
     def __init__(self, settings: SessionSettings, me: str, mission_id: str,
-                 link_filter: LinkFilter | None = None, max_bytes: int = MAX_BYTES) -> None:
+                 link_filter: LinkFilter | None = None, max_bytes: int = MAX_BYTES,
+                 identity: Identity | None = None, run: str | None = None) -> None:
         self.me = me
         self.keys = Keys(mission_id)
         self.mission_id = mission_id
-        self.codec = Codec(mission_id, max_bytes)
+        self.codec: Codec = (SignedCodec(identity, mission_id, run, max_bytes)
+                             if identity is not None else Codec(mission_id, max_bytes))
         self.link_filter = link_filter or LinkFilter(me)
         self.traffic = Traffic()
         self.busy_s = 0.0
@@ -153,6 +161,7 @@ class Node:
         self._tokens: dict[str, Any] = {}
         self._closeables: list[Any] = []
         self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
         self.config = make_config(settings)
         self.session = zenoh.open(self.config)
 
@@ -181,8 +190,9 @@ class Node:
     def publish(self, key: str, msg: BaseModel, block: bool = False) -> int:
         """Encode and put ``msg`` (its sender and mission id are the caller's job)."""
         t0 = time.perf_counter()
-        payload = self.codec.encode(msg)
-        self._publisher(key, block).put(payload, attachment=self._attachment)
+        with self._send_lock:  # signed sequence numbers go out in the order drawn
+            payload = self.codec.encode(msg)
+            self._publisher(key, block).put(payload, attachment=self._attachment)
         self.traffic.msgs_out += 1
         self.traffic.bytes_out += len(payload)
         kind = getattr(msg, "kind", "?")
@@ -215,13 +225,46 @@ class Node:
             self.busy_s += time.perf_counter() - t0
         return out
 
+    @property
+    def signed(self) -> SignedCodec | None:
+        return self.codec if isinstance(self.codec, SignedCodec) else None
+
     def get_message(self, key: str, kinds: tuple[str, ...], timeout: float = 1.0) -> Any:
         """The first reply to ``key`` that decodes to one of ``kinds``, or None."""
+        signed = self.signed
         for _, payload in self.get(key, timeout):
-            msg = self.codec.decode(payload, kinds)
+            msg = (signed.decode(payload, kinds, fresh=False) if signed is not None
+                   else self.codec.decode(payload, kinds))
             if msg is not None:
                 return msg
         return None
+
+    def replies(self, key: str, timeout: float = 1.0) -> list[tuple[str, bytes, str]]:
+        """(key, payload, replier's Zenoh id) of every reply, none merged (Zenoh's default
+        consolidation keeps one reply per key: a rogue queryable's may be the one kept)."""
+        t0 = time.perf_counter()
+        out: list[tuple[str, bytes, str]] = []
+        try:
+            for reply in self.session.get(key, timeout=timeout,
+                                          consolidation=zenoh.ConsolidationMode.NONE):
+                if reply.ok is not None:
+                    rid = reply.replier_id
+                    out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes(),
+                                str(rid.zid) if rid is not None else "?"))
+        finally:
+            self.busy_s += time.perf_counter() - t0
+        return out
+
+    def get_raw(self, key: str, kind: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:
+        """(key, body) of every reply to ``key``; signed: only the bodies of replies of
+        ``kind`` that verify (the others are counted and dropped)."""
+        signed = self.signed
+        out = []
+        for k, payload in self.get(key, timeout):
+            body = signed.open_raw(payload, kind) if signed is not None else payload
+            if body is not None:
+                out.append((k, body))
+        return out
 
     # ------------------------------------------------------------------ declaring
 
@@ -239,13 +282,18 @@ class Node:
             except Exception:
                 pass
 
-    def queryable(self, key: str, answer: Callable[[], bytes | None]) -> Any:
+    def queryable(self, key: str, answer: Callable[[], bytes | None],
+                  kind: str | None = None) -> Any:
         """Serve ``key``: ``answer()`` gives the payload (None: no reply). Replies go on the
-        concrete key, never on the query's expression."""
+        concrete key, never on the query's expression. ``kind``: a reply that is not a
+        message (JSON), signed as that kind when this node signs."""
+        signed = self.signed
 
         def on_query(query: Any) -> None:
             try:
                 payload = answer()
+                if payload is not None and kind is not None and signed is not None:
+                    payload = signed.seal(kind, payload)
                 if payload is not None:
                     query.reply(key, payload, encoding=encoding_of(payload))
             except Exception as exc:  # never let a callback die silently

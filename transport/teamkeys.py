@@ -124,6 +124,23 @@ def write_keys(spec: KeysInit) -> dict[str, Any]:
             "keys": {m: str(out / f"{m}.key") for m in spec.members}}
 
 
+def write_signing_keys(out: Path, robots: Sequence[str], mission_id: str | None = None,
+                       broker_id: str = BROKER) -> dict[str, Path]:
+    """Signing keys only (no TLS): ``<id>.key`` for the broker, each robot and the launcher,
+    and ``team.json``; what ``mrplan run`` makes for each run. Member id -> key file, and
+    ``"team"`` -> the team file."""
+    from .identity import LAUNCHER
+
+    members = [broker_id, *robots, LAUNCHER]
+    keys = {m: new_private_key() for m in members}
+    paths: dict[str, Path] = {m: write_private_key(out / f"{m}.key", k) for m, k in keys.items()}
+    team = make_team(keys[broker_id].public_key(), {r: keys[r].public_key() for r in robots},
+                     mission_id=mission_id, broker_id=broker_id,
+                     launcher_key=keys[LAUNCHER].public_key())
+    paths["team"] = team.write(out / "team.json")
+    return paths
+
+
 # --------------------------------------------------------------------------- certificates
 
 

@@ -171,9 +171,22 @@ def ask_states(b: BrokerState) -> list[StateMsg]:
     """The robots' ``state`` replies (after a broker restart): each must come from the
     robot it names, on that robot's key."""
     node = b.net
+    signed = node.signed
     out: list[StateMsg] = []
+    runs: list[str] = []
     for key, payload in node.get(node.keys.state("*"), timeout=1.0):
-        m = node.codec.decode(payload, ("state",))
+        if signed is not None:  # what robots hold is of the run before the restart
+            m = signed.decode(payload, ("state",), fresh=False, any_run=True)
+        else:
+            m = node.codec.decode(payload, ("state",))
         if m is not None and m.sender in b.robots and key.endswith("/" + m.sender):
             out.append(m)
+            if signed is not None and signed.last_envelope is not None:
+                runs.append(signed.last_envelope[2])
+    if signed is not None and runs:
+        # the run goes on: robots keep only the messages of the run they are in
+        run = max(set(runs), key=runs.count)
+        if run and run != signed.run:
+            log.info("restart: the run goes on (%s)", run)
+            signed.run = run
     return out

@@ -25,7 +25,7 @@ from transport.faults import FaultPlan, parse_faults
 from transport.messages import AckMsg, FinalMsg, MissionMsg, ProgressMsg
 
 from ..config import BrokerConfig
-from ..runtime import ParentWatch, check_ids
+from ..runtime import BROKER, ParentWatch, check_ids
 
 if TYPE_CHECKING:
     from transport.node import Node
@@ -180,6 +180,22 @@ class Served:
     restored: dict[str, Any] | None = None
 
 
+def check_team(team: Any, mid: str, robots: list[str]) -> None:
+    """A team file that cannot sign for this mission is an operator's error (exit 2)."""
+    from mission.errors import Issue, MissionError
+
+    issues = []
+    if team.mission_id is not None and team.mission_id != mid:
+        issues.append(Issue(f"{team.source}: mission_id",
+                            f"the team is for mission {team.mission_id!r}, not {mid!r}"))
+    missing = [r for r in robots if r not in team.robots]
+    if missing:
+        issues.append(Issue(f"{team.source}: robots", f"no key for {', '.join(missing)} "
+                            "(robots of the mission)"))
+    if issues:
+        raise MissionError(issues)
+
+
 class BrokerState:
     """The broker's configuration, session and state, shared by its phase functions."""
 
@@ -192,6 +208,10 @@ class BrokerState:
         self.robots = list(problem.robot_ids)
         check_ids(self.mid, self.robots)
         self.settings = config.transport.settings(default_listen=[DEFAULT_BROKER_ENDPOINT])
+        #: signing on (``--team``/``--key``): the broker's identity, checked against the mission
+        self.identity = config.transport.identity(BROKER)
+        if self.identity is not None:
+            check_team(self.identity.team, self.mid, self.robots)
         self.faults: FaultPlan = parse_faults(config.planning.faults, self.robots)
         self.parent = ParentWatch()
         self.lock = threading.Lock()

@@ -54,6 +54,8 @@ def _faults_part(b: BrokerState) -> dict[str, Any]:
         st["lost"] = sorted(b.team.lost)
     if b.team.ignored:
         st["ignored"] = sorted(b.team.ignored)
+    if b.node is not None and b.node.signed is not None:
+        st["run"] = b.node.signed.run
     if b.node is not None and b.node.codec.stats.total_dropped:
         st["dropped"] = dict(b.node.codec.stats.dropped)
     if b.heard.acks:

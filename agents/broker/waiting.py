@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import time
 
+from transport.envelope import new_run_id
 from transport.faults import LinkFilter
 from transport.messages import StateMsg
 
@@ -26,7 +27,8 @@ def open_session(b: BrokerState) -> None:
     warm_up()
     seed = b.seed * 1000 + 999
     try:
-        b.node = Node(b.settings, BROKER, b.mid, LinkFilter(BROKER, b.faults, seed=seed))
+        b.node = Node(b.settings, BROKER, b.mid, LinkFilter(BROKER, b.faults, seed=seed),
+                      identity=b.identity, run=new_run_id() if b.identity else None)
     except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
         raise BrokerFailure(f"cannot open the Zenoh session (listen {b.settings.listen}, "
                             f"connect {b.settings.connect}): {str(exc).split(' at ')[0]}",
@@ -34,12 +36,13 @@ def open_session(b: BrokerState) -> None:
     node = b.node
     k = node.keys
     b.inboxes = open_inboxes(b)
-    node.queryable(k.result, lambda: answer_result(b))
-    node.queryable(k.status, lambda: answer_status(b))
+    node.queryable(k.result, lambda: answer_result(b), kind="result")
+    node.queryable(k.status, lambda: answer_status(b), kind="status")
     node.queryable(k.mission, lambda: answer_mission(b))
     node.token(k.broker)
-    log.info("READY broker mission %s robots %s listen %s connect %s zid %s",
-             b.mid, ",".join(b.robots), b.settings.listen, b.settings.connect, node.zid)
+    log.info("READY broker mission %s robots %s listen %s connect %s zid %s%s",
+             b.mid, ",".join(b.robots), b.settings.listen, b.settings.connect, node.zid,
+             f" signed run {node.signed.run}" if node.signed else "")
 
 
 def wait_robots(b: BrokerState, states: bool = True) -> list[StateMsg]:

@@ -40,6 +40,8 @@ class Robot:
         self.wait_timeout = config.wait_timeout
         self.settings = config.transport.settings(default_listen=[DEFAULT_PEER_LISTEN],
                                                   default_connect=[DEFAULT_BROKER_ENDPOINT])
+        #: signing on (``--team``/``--key``): this robot's identity in the team
+        self.identity = config.transport.identity(self.rid)
         self.parent = ParentWatch()
         self.node: Any = None
         self.agent: CBMAgent | None = None
@@ -82,7 +84,8 @@ class Robot:
 
         self.warm_s = warm_up()
         try:
-            self.node = Node(self.settings, self.rid, self.mid, LinkFilter(self.rid, seed=0))
+            self.node = Node(self.settings, self.rid, self.mid, LinkFilter(self.rid, seed=0),
+                             identity=self.identity)
         except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
             raise RobotFailure(f"cannot open the Zenoh session (listen {self.settings.listen}, "
                                f"connect {self.settings.connect}): "
@@ -173,7 +176,7 @@ class Robot:
                                "plan_revision": max(self.plan_revision, 0),
                                "schedule": self.own_schedule})
 
-        self.node.queryable(self.node.keys.schedule(self.rid), answer)
+        self.node.queryable(self.node.keys.schedule(self.rid), answer, kind="schedule")
         progress(self, force=True)
         log.info("serving my schedule on %s until interrupted", self.node.keys.schedule(self.rid))
 

@@ -238,7 +238,7 @@ def ask_broker(r: Robot) -> None:
         st = broker_status(r)
         rev = st.get("revision")
         if st.get("status") == "done" and isinstance(rev, int) and rev > r.plan_revision:
-            for _, payload in r.node.get(r.node.keys.result, timeout=1.0):
+            for _, payload in r.node.get_raw(r.node.keys.result, "result", timeout=1.0):
                 try:
                     plan = json.loads(payload)
                 except ValueError:
@@ -248,7 +248,7 @@ def ask_broker(r: Robot) -> None:
 
 
 def broker_status(r: Robot) -> dict[str, Any]:
-    for _, payload in r.node.get(r.node.keys.status, timeout=0.5):
+    for _, payload in r.node.get_raw(r.node.keys.status, "status", timeout=0.5):
         try:
             obj = json.loads(payload)
         except ValueError:

@@ -321,3 +321,39 @@ def test_bad_team_files_name_every_problem(tmp_path) -> None:  # type: ignore[no
     k.chmod(0o600)
     with pytest.raises(TeamFileError, match="not a PEM private key"):
         load_private_key(k)
+
+
+def test_a_mission_fetched_by_query_still_pins_the_run(team, keys) -> None:  # type: ignore[no-untyped-def]
+    """A robot that got its mission from the broker's queryable (not pushed) must not be
+    moved to an older run by a replayed mission."""
+    old = codec(team, keys, "broker", new_run_id())
+    captured = old.encode(mission())
+    new = codec(team, keys, "broker", new_run_id())
+    robot = codec(team, keys, "ugv-1")
+    assert robot.decode(new.encode(mission()), ("mission",), fresh=False) is not None
+    assert robot.decode(captured, ("mission",)) is None
+    assert robot.run == new.run and robot.stats.dropped["old_sequence"] == 1
+
+
+def test_kinds_are_ordered_on_their_own(team, keys) -> None:  # type: ignore[no-untyped-def]
+    """Inboxes are drained one kind after another: a robot's earlier elites decoded after
+    its later progress are not replays."""
+    from transport.messages import ProgressMsg
+
+    run = new_run_id()
+    broker = codec(team, keys, "broker", run)
+    ugv = codec(team, keys, "ugv-1", run)
+    e = ugv.encode(elites("ugv-1"))
+    p = ugv.encode(ProgressMsg(sender="ugv-1", mission_id=MID, phase="searching"))
+    assert broker.decode(p, ("progress",)) is not None
+    assert broker.decode(e, ("elites",)) is not None
+    assert broker.stats.total_dropped == 0
+
+
+def test_viewer_takes_replies_of_any_run(team, keys) -> None:  # type: ignore[no-untyped-def]
+    broker = codec(team, keys, "broker", new_run_id())
+    viewer = SignedCodec(Identity("viewer", new_private_key(), team), MID)
+    assert viewer.open_raw(broker.seal("status", b"{}"), "status") == b"{}"
+    forged = codec(team, keys, "broker", None, key_of="mm-1").seal("status", b"{}")
+    assert viewer.open_raw(forged, "status") is None
+    assert viewer.stats.dropped["bad_signature"] == 1
