@@ -35,6 +35,7 @@ import logging
 import secrets
 import threading
 import time
+from collections import OrderedDict
 from typing import Any
 
 import msgpack
@@ -47,6 +48,8 @@ log = logging.getLogger(__name__)
 
 MAGIC = b"MRS1"
 SIG_BYTES = 64
+#: how many decoded messages' signed bytes are kept for payload_of (one inbox drain's worth)
+RAW_KEPT = 256
 #: what the envelope adds to a body: magic, msgpack framing, ids, run, sequence, signature
 OVERHEAD = 1024
 #: who may send each kind
@@ -92,6 +95,8 @@ class SignedCodec(Codec):
         #: the sequence number of the newest broker mission of the run in force: a mission
         #: of another run is a new run only above it
         self.run_seq = -1
+        #: the signed bytes of the last messages decoded, by id() (see payload_of)
+        self._raw: OrderedDict[int, bytes] = OrderedDict()
         #: (sender, seq, run) of the last message decode accepted
         self.last_envelope: tuple[str, int, str] | None = None
 
@@ -183,7 +188,15 @@ class SignedCodec(Codec):
             self.stats.ok -= 1
             self._drop("sender_mismatch", f"{msg.kind}/{msg.sender} in {kind}/{sender}")
             return None
+        self._raw[id(msg)] = payload
+        while len(self._raw) > RAW_KEPT:
+            self._raw.popitem(last=False)
         return msg
+
+    def payload_of(self, msg: Any) -> bytes | None:
+        """The signed bytes a message just decoded came in (a robot keeps the broker's
+        signed plan to hand it back to a restarted broker, which verifies it again)."""
+        return self._raw.get(id(msg))
 
     def open_raw(self, payload: bytes, kind: str, fresh: bool = False) -> bytes | None:
         """The body of a signed non-message reply (status, result JSON), or None. A process

@@ -187,6 +187,9 @@ class StateMsg(_Msg):
     #: the last plan the broker gave it (PlanMsg), if any
     plan: dict[str, Any] | None = None
     plan_revision: int = 0
+    #: that plan as the broker signed it (the PlanMsg's signed bytes; signing on only): a
+    #: restarted broker takes back only a plan it can verify as its own
+    plan_envelope: bytes | None = None
     stats: dict[str, Any] = Field(default_factory=dict)
 
 

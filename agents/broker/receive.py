@@ -174,7 +174,8 @@ def ask_states(b: BrokerState) -> list[StateMsg]:
     signed = node.signed
     out: list[StateMsg] = []
     runs: list[str] = []
-    for key, payload in node.get(node.keys.state("*"), timeout=1.0):
+    # every reply (Zenoh's default consolidation keeps one per key: a rogue's could be it)
+    for key, payload, _zid in node.replies(node.keys.state("*"), timeout=1.0):
         if signed is not None:  # what robots hold is of the run before the restart
             m = signed.decode(payload, ("state",), fresh=False, any_run=True)
         else:

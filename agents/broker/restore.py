@@ -18,6 +18,7 @@ from .publish import control, publish_mission
 from .receive import offer, poll
 from .rosters import set_roster
 from .state import EXIT_INFEASIBLE, BrokerFailure, BrokerState, Phase
+from .trust import trusted_plans
 
 log = logging.getLogger("mrplan.broker")
 
@@ -35,6 +36,7 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
         raise BrokerFailure(b.rs.blocked or "cannot restore the mission", EXIT_INFEASIBLE)
     b.served.restored = {"from": sorted(s.sender for s in good), "revision": top.revision,
                          "roster": roster, "wall": time.time()}
+    plans = trusted_plans(b, plans)
     b.net.link_filter.start()
     if plans:
         _restore_plan(b, plans, top.revision)

@@ -97,6 +97,8 @@ class Heard:
     ack_count: Counter[str] = field(default_factory=Counter)
     last_elites: dict[str, list[Claim]] = field(default_factory=dict)
     elites_rejected: int = 0
+    #: plans handed back after a restart that were not restored from (agents.broker.trust)
+    untrusted_plans: int = 0
     #: messages of another revision, dropped
     stale: int = 0
     #: the launcher's reports of the process faults it applied

@@ -64,6 +64,8 @@ class Robot:
         self.proposal: ProposalMsg | None = None
         self.plan: dict[str, Any] | None = None
         self.plan_revision = -1
+        #: the plan in force as the broker signed it (signing on), for a restarted broker
+        self.plan_envelope: bytes | None = None
         self.done_seen = False
         self.acked_seq: int | None = None
         self.next_ask = 0.0

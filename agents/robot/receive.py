@@ -208,6 +208,8 @@ def plans(r: Robot) -> None:
             r.ignored += 1
             continue
         keep_plan(r, m.plan, m.plan_revision)
+        if r.plan_revision == m.plan_revision and r.node.signed is not None:
+            r.plan_envelope = r.node.signed.payload_of(m)
 
 
 def keep_plan(r: Robot, plan: Any, revision: int) -> None:
@@ -244,7 +246,10 @@ def ask_broker(r: Robot) -> None:
                 except ValueError:
                     continue
                 if isinstance(plan, dict):
+                    was = r.plan_revision
                     keep_plan(r, plan, int(plan.get("revision", rev) or 0))
+                    if r.plan_revision != was:  # not from a signed PlanMsg: none to hand back
+                        r.plan_envelope = None
 
 
 def broker_status(r: Robot) -> dict[str, Any]:

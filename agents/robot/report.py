@@ -162,7 +162,9 @@ def answer_state(r: Robot) -> bytes:
             elites=elites, archive=archive, search_s=search_s,
             proposal=r.proposal if r.proposal_ok else None,
             plan=r.plan, plan_revision=max(r.plan_revision, 0),
+            plan_envelope=r.plan_envelope,
             stats={"iterations": counter(r, "iterations"),
-                   "evaluations": counter(r, "evaluations")},
+                   "evaluations": counter(r, "evaluations"),
+                   "decode": r.node.codec.stats.as_dict()},
         )
     return r.node.encode(msg)
