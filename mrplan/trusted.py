@@ -32,15 +32,15 @@ def read_answer(node: Any, key: str, kind: str, timeout: float) -> tuple[Any, st
     signed = node.signed
     answers: list[tuple[Any, str]] = []
     repliers: set[str] = set()
-    for _, payload, zid in node.replies(key, timeout=timeout):
+    for a in node.replies(key, timeout=timeout):
+        zid, body = a.zid, a.payload
         repliers.add(zid)
         if signed is not None:
-            body = signed.open_raw(payload, kind)
-            if body is None:
+            if signed.open_detached(a.payload, a.attachment, kind) is None:
                 continue
             who = f"{signed.team.broker.id} (signed, Zenoh id {zid})"
         else:
-            body, who = payload, f"Zenoh id {zid} (unsigned)"
+            who = f"Zenoh id {zid} (unsigned)"
         try:
             obj = json.loads(body)
         except ValueError:

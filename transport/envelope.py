@@ -1,9 +1,11 @@
 """Signed envelopes around the msgpack messages: who sent it, for which run, in what order.
 
 On the wire a signed message is ``MAGIC + header + signature``: the header is the msgpack
-array ``[kind, sender, run, seq, body]`` (``body`` the exact bytes :class:`Codec` makes, or
-the JSON of a status or result reply) and the 64-byte Ed25519 signature covers
-``MAGIC + header``, byte for byte. A receiver (:class:`SignedCodec`) checks, in this order
+array ``[kind, sender, run, seq, body]`` (``body`` the exact bytes :class:`Codec` makes) and
+the 64-byte Ed25519 signature covers ``MAGIC + header``, byte for byte. JSON replies
+(status, result, schedules) keep their payload as it is, for tools that know nothing of
+signing; their signature travels in the reply's attachment, an envelope whose body is the
+payload's SHA-256 (:meth:`SignedCodec.seal_detached`). A receiver (:class:`SignedCodec`) checks, in this order
 and before it decodes the body:
 
 * size (the kind's limit plus the envelope's overhead): ``too_large``;
@@ -31,6 +33,7 @@ older run's messages are below a newer run's.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import secrets
 import threading
@@ -117,6 +120,12 @@ class SignedCodec(Codec):
     def encode(self, msg: BaseModel) -> bytes:
         return self.seal(str(getattr(msg, "kind", "")), super().encode(msg))
 
+    def seal_detached(self, kind: str, body: bytes) -> bytes:
+        """A signature for a reply whose payload stays as it is (the JSON of ``status``,
+        ``result`` and ``schedules``, read by tools that know nothing of signing): an
+        envelope around the body's SHA-256, sent as the reply's attachment."""
+        return self.seal(kind, hashlib.sha256(body).digest())
+
     # ------------------------------------------------------------------ receiving
 
     def open(self, payload: bytes, kinds: tuple[str, ...] | None, *, fresh: bool = True,
@@ -198,15 +207,25 @@ class SignedCodec(Codec):
         signed plan to hand it back to a restarted broker, which verifies it again)."""
         return self._raw.get(id(msg))
 
-    def open_raw(self, payload: bytes, kind: str, fresh: bool = False) -> bytes | None:
-        """The body of a signed non-message reply (status, result JSON), or None. A process
-        in no run yet (``mrplan result``, the launcher) takes the broker's reply of any run:
-        the signature must still be the broker's."""
-        opened = self.open(payload, (kind,), fresh=fresh, any_run=self.run is None)
+    def open_detached(self, body: bytes, attachment: bytes | None, kind: str) -> bytes | None:
+        """``body`` if ``attachment`` is a valid :meth:`seal_detached` signature of it as
+        ``kind``, else None (counted). A process in no run yet (``mrplan result``, the
+        launcher) takes the broker's reply of any run: the signature must still be the
+        broker's."""
+        if attachment is None:
+            self._drop("unsigned", f"{kind} reply without a signature")
+            return None
+        if len(body) > self.limit(None):
+            self._drop("too_large", f"{len(body)} bytes")
+            return None
+        opened = self.open(attachment, (kind,), fresh=False, any_run=self.run is None)
         if opened is None:
             return None
+        if opened[4] != hashlib.sha256(body).digest():
+            self._drop("bad_signature", f"{kind} reply: the signature is of another body")
+            return None
         self.stats.ok += 1
-        return opened[4]
+        return body
 
 
 def _parse(payload: bytes) -> tuple[str, str, str, int, bytes] | None:

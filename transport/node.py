@@ -18,6 +18,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -42,6 +43,16 @@ def encoding_of(payload: bytes) -> zenoh.Encoding:
     """A reply's encoding from its first byte: a JSON document here is an object or an array;
     a message (a msgpack map, or a signed envelope) never starts with ``{`` or ``[``."""
     return JSON if payload[:1] in (b"{", b"[") else MSGPACK
+
+
+@dataclass
+class Answer:
+    """One reply to a query: its key, payload, the replier's Zenoh id and attachment."""
+
+    key: str
+    payload: bytes
+    zid: str
+    attachment: bytes | None
 
 
 class Traffic:
@@ -239,31 +250,33 @@ class Node:
                 return msg
         return None
 
-    def replies(self, key: str, timeout: float = 1.0) -> list[tuple[str, bytes, str]]:
-        """(key, payload, replier's Zenoh id) of every reply, none merged (Zenoh's default
-        consolidation keeps one reply per key: a rogue queryable's may be the one kept)."""
+    def replies(self, key: str, timeout: float = 1.0) -> list[Answer]:
+        """Every reply, none merged (Zenoh's default consolidation keeps one reply per key:
+        a rogue queryable's may be the one kept)."""
         t0 = time.perf_counter()
-        out: list[tuple[str, bytes, str]] = []
+        out: list[Answer] = []
         try:
             for reply in self.session.get(key, timeout=timeout,
                                           consolidation=zenoh.ConsolidationMode.NONE):
                 if reply.ok is not None:
-                    rid = reply.replier_id
-                    out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes(),
-                                str(rid.zid) if rid is not None else "?"))
+                    rid, att = reply.replier_id, reply.ok.attachment
+                    out.append(Answer(str(reply.ok.key_expr), reply.ok.payload.to_bytes(),
+                                      str(rid.zid) if rid is not None else "?",
+                                      att.to_bytes() if att is not None else None))
         finally:
             self.busy_s += time.perf_counter() - t0
         return out
 
     def get_raw(self, key: str, kind: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:
-        """(key, body) of every reply to ``key``; signed: only the bodies of replies of
-        ``kind`` that verify (the others are counted and dropped)."""
+        """(key, payload) of every reply to ``key``; signed: only the replies of ``kind``
+        whose signature (the attachment) verifies (the others are counted and dropped)."""
         signed = self.signed
         out = []
-        for k, payload in self.get(key, timeout):
-            body = signed.open_raw(payload, kind) if signed is not None else payload
+        for a in self.replies(key, timeout):
+            body = (a.payload if signed is None
+                    else signed.open_detached(a.payload, a.attachment, kind))
             if body is not None:
-                out.append((k, body))
+                out.append((a.key, body))
         return out
 
     # ------------------------------------------------------------------ declaring
@@ -293,8 +306,9 @@ class Node:
             try:
                 payload = answer()
                 if payload is not None and kind is not None and signed is not None:
-                    payload = signed.seal(kind, payload)
-                if payload is not None:
+                    query.reply(key, payload, encoding=encoding_of(payload),
+                                attachment=signed.seal_detached(kind, payload))
+                elif payload is not None:
                     query.reply(key, payload, encoding=encoding_of(payload))
             except Exception as exc:  # never let a callback die silently
                 log.warning("queryable %s: %s", key, exc)

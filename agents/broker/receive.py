@@ -175,7 +175,8 @@ def ask_states(b: BrokerState) -> list[StateMsg]:
     out: list[StateMsg] = []
     runs: list[str] = []
     # every reply (Zenoh's default consolidation keeps one per key: a rogue's could be it)
-    for key, payload, _zid in node.replies(node.keys.state("*"), timeout=1.0):
+    for answer in node.replies(node.keys.state("*"), timeout=1.0):
+        key, payload = answer.key, answer.payload
         if signed is not None:  # what robots hold is of the run before the restart
             m = signed.decode(payload, ("state",), fresh=False, any_run=True)
         else:

@@ -84,12 +84,15 @@ class Rogue:
         st = self.status()
         return st.get("run") if st else None
 
-    def status(self) -> dict[str, Any] | None:
-        for _, body in self.node.get_raw(self.node.keys.status, "status", timeout=1.0):
-            opened = self.viewer.open_raw(body, "status")
-            if opened is not None:
-                return json.loads(opened)
+    def signed_reply(self, key: str, kind: str) -> dict[str, Any] | None:
+        for a in self.node.replies(key, timeout=1.0):
+            body = self.viewer.open_detached(a.payload, a.attachment, kind)
+            if body is not None:
+                return dict(json.loads(body))
         return None
+
+    def status(self) -> dict[str, Any] | None:
+        return self.signed_reply(self.node.keys.status, "status")
 
     def state(self, rid: str) -> StateMsg | None:
         for _, payload in self.node.get(self.node.keys.state(rid), timeout=1.0):
@@ -170,11 +173,7 @@ def _attack(rogue: Rogue, ps: Procs, ep: str, keys: dict[str, Path]) -> dict[str
 
 
 def _result(rogue: Rogue) -> dict[str, Any] | None:
-    for _, body in rogue.node.get_raw(rogue.node.keys.result, "result", timeout=1.0):
-        opened = rogue.viewer.open_raw(body, "result")
-        if opened is not None:
-            return dict(json.loads(opened))
-    return None
+    return rogue.signed_reply(rogue.node.keys.result, "result")
 
 
 def _rogue_result(rogue: Rogue, ep: str, keys: dict[str, Path], plan: dict[str, Any]) -> None:

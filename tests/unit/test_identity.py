@@ -83,16 +83,22 @@ def test_round_trip_and_run_adoption(team, keys) -> None:  # type: ignore[no-unt
     assert (kind, sender, r) == ("control", "broker", run) and seq > 0
 
 
-def test_raw_replies(team, keys) -> None:  # type: ignore[no-untyped-def]
+def test_detached_signatures_of_replies(team, keys) -> None:  # type: ignore[no-untyped-def]
+    """JSON replies keep their payload; the signature is the attachment."""
     run = new_run_id()
     broker = codec(team, keys, "broker", run)
     viewer = codec(team, keys, "mm-1", run)
-    sealed = broker.seal("result", b'{"plan": 1}')
-    assert viewer.open_raw(sealed, "result") == b'{"plan": 1}'
-    assert viewer.open_raw(sealed, "result") == b'{"plan": 1}'  # a reply, not a push
+    body = b'{"plan": 1}'
+    att = broker.seal_detached("result", body)
+    assert viewer.open_detached(body, att, "result") == body
+    assert viewer.open_detached(body, att, "result") == body  # a reply, not a push
+    assert viewer.open_detached(b'{"plan": 2}', att, "result") is None  # another body
+    assert viewer.open_detached(body, att, "status") is None  # another kind
+    assert viewer.open_detached(body, None, "result") is None
     robot = codec(team, keys, "ugv-1", run)
-    assert viewer.open_raw(robot.seal("result", b"{}"), "result") is None
-    assert viewer.stats.dropped["wrong_role"] == 1
+    assert viewer.open_detached(body, robot.seal_detached("result", body), "result") is None
+    d = viewer.stats.dropped
+    assert (d["bad_signature"], d["unexpected_kind"], d["unsigned"], d["wrong_role"]) == (1, 1, 1, 1)
 
 
 # --------------------------------------------------------------------------- attacks
@@ -353,7 +359,7 @@ def test_kinds_are_ordered_on_their_own(team, keys) -> None:  # type: ignore[no-
 def test_viewer_takes_replies_of_any_run(team, keys) -> None:  # type: ignore[no-untyped-def]
     broker = codec(team, keys, "broker", new_run_id())
     viewer = SignedCodec(Identity("viewer", new_private_key(), team), MID)
-    assert viewer.open_raw(broker.seal("status", b"{}"), "status") == b"{}"
-    forged = codec(team, keys, "broker", None, key_of="mm-1").seal("status", b"{}")
-    assert viewer.open_raw(forged, "status") is None
+    assert viewer.open_detached(b"{}", broker.seal_detached("status", b"{}"), "status") == b"{}"
+    forged = codec(team, keys, "broker", None, key_of="mm-1").seal_detached("status", b"{}")
+    assert viewer.open_detached(b"{}", forged, "status") is None
     assert viewer.stats.dropped["bad_signature"] == 1
