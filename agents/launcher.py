@@ -260,6 +260,9 @@ class Launcher:
             except ValueError:
                 continue
             if isinstance(obj, dict):
+                signed = self.node.signed
+                if signed is not None and isinstance(obj.get("run"), str):
+                    signed.run = obj["run"]  # the broker's (signed) run: its fault reports'
                 return obj
         return None
 

@@ -243,9 +243,9 @@ class Node:
     def get_message(self, key: str, kinds: tuple[str, ...], timeout: float = 1.0) -> Any:
         """The first reply to ``key`` that decodes to one of ``kinds``, or None."""
         signed = self.signed
-        for _, payload in self.get(key, timeout):
-            msg = (signed.decode(payload, kinds, fresh=False) if signed is not None
-                   else self.codec.decode(payload, kinds))
+        for a in self.replies(key, timeout):  # every reply: a rogue's must not hide the real one
+            msg = (signed.decode(a.payload, kinds, fresh=False) if signed is not None
+                   else self.codec.decode(a.payload, kinds))
             if msg is not None:
                 return msg
         return None

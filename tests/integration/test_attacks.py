@@ -25,11 +25,12 @@ import json
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from test_distributed import ROOT, Procs, free_port, procs, until  # noqa: F401
+from procutil import ROOT, Procs, free_port, wait_until
 
 from transport.config import SessionSettings
 from transport.envelope import SignedCodec, new_run_id
@@ -40,6 +41,19 @@ from transport.teamkeys import write_signing_keys
 
 MID = "tiny"
 ROBOTS = ("ugv-1", "ugv-2", "arm-1")
+
+
+@pytest.fixture
+def procs(tmp_path: Path) -> Iterator[Procs]:
+    ps = Procs(tmp_path)
+    try:
+        yield ps
+    finally:
+        ps.kill_all()
+
+
+def until(fn: Callable[[], Any], timeout: float, what: str, ps: Procs) -> Any:
+    return wait_until(fn, timeout, what, ps.logs)
 
 
 class Rogue:
@@ -120,7 +134,7 @@ def _start(ps: Procs, keys: dict[str, Path], ep: str, out: Path) -> None:
 
 
 @pytest.mark.timeout(120)
-def test_attacks_on_a_signed_mission(procs: Procs, tmp_path: Path) -> None:  # noqa: F811
+def test_attacks_on_a_signed_mission(procs: Procs, tmp_path: Path) -> None:
     keys = write_signing_keys(tmp_path / "keys", ROBOTS, MID)
     ep = f"tcp/127.0.0.1:{free_port()}"
     _start(procs, keys, ep, tmp_path / "plan.json")
