@@ -2,8 +2,8 @@
 
 For the broker, each robot and a viewer (the identity ``mrplan result`` uses) it writes:
 
-* ``<id>.key``: the Ed25519 signing key (0600) and ``team.json`` with every public key
-  (:mod:`transport.identity`);
+* ``<id>.key``: the Ed25519 signing key (0600; the launcher of ``mrplan run --team`` gets
+  one too) and ``team.json`` with every public key (:mod:`transport.identity`);
 * ``tls/ca.pem`` and ``tls/<id>.pem`` / ``tls/<id>.tls.key``: a mission CA and a certificate
   per process whose common name is the process's identity (the CA's private key is written
   to ``tls/ca.key``, 0600: keep it offline, it is only needed to add a member);
@@ -42,7 +42,14 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from .identity import BROKER, make_team, new_private_key, write_private_key, write_secret
+from .identity import (
+    BROKER,
+    LAUNCHER,
+    make_team,
+    new_private_key,
+    write_private_key,
+    write_secret,
+)
 from .keys import ROOT, check_chunk
 
 VIEWER = "viewer"
@@ -101,12 +108,14 @@ def write_keys(spec: KeysInit) -> dict[str, Any]:
         raise FileExistsError(f"{out / 'team.json'} exists: keys init does not overwrite a "
                               "team (use another directory)")
     out.mkdir(parents=True, exist_ok=True)
-    signing = {m: new_private_key() for m in spec.members}
+    # the launcher of `mrplan run --team` signs the fault reports it sends the broker
+    signing = {m: new_private_key() for m in [*spec.members, LAUNCHER]}
     for m, key in signing.items():
         write_private_key(out / f"{m}.key", key)
     team = make_team(signing[spec.broker_id].public_key(),
                      {r: signing[r].public_key() for r in spec.robots},
-                     mission_id=spec.mission_id, broker_id=spec.broker_id)
+                     mission_id=spec.mission_id, broker_id=spec.broker_id,
+                     launcher_key=signing[LAUNCHER].public_key())
     team.write(out / "team.json")
     tls = out / "tls"
     ca_key, ca_cert = _make_ca(tls)
@@ -129,8 +138,6 @@ def write_signing_keys(out: Path, robots: Sequence[str], mission_id: str | None 
     """Signing keys only (no TLS): ``<id>.key`` for the broker, each robot and the launcher,
     and ``team.json``; what ``mrplan run`` makes for each run. Member id -> key file, and
     ``"team"`` -> the team file."""
-    from .identity import LAUNCHER
-
     members = [broker_id, *robots, LAUNCHER]
     keys = {m: new_private_key() for m in members}
     paths: dict[str, Path] = {m: write_private_key(out / f"{m}.key", k) for m, k in keys.items()}

@@ -51,6 +51,8 @@ def test_files(team_dir: Path) -> None:
         if member != "viewer":
             assert load_identity(team_dir / "team.json", team_dir / f"{member}.key",
                                  member).id == member
+    assert load_identity(team_dir / "team.json", team_dir / "launcher.key",
+                         "launcher").role == "launcher"  # mrplan run --team's fault reports
     assert stat.S_IMODE((team_dir / "users.txt").stat().st_mode) == 0o600
     users = (team_dir / "users.txt").read_text().split()
     assert sorted(u.split(":")[0] for u in users) == sorted(["broker", *ROBOTS, "viewer"])
