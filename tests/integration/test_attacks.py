@@ -204,7 +204,7 @@ def _rogue_result(rogue: Rogue, ep: str, keys: dict[str, Path], plan: dict[str, 
         assert json.loads(res.stdout)["makespan_s"] == plan["makespan_s"]
         assert "answered by broker (signed" in res.stderr
         res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
-        assert res.returncode == 1 and "2 processes answer" in res.stderr, res.stderr
+        assert res.returncode == 5 and "2 processes answer" in res.stderr, res.stderr
     finally:
         q.undeclare()
 
