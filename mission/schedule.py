@@ -129,25 +129,31 @@ def _earliest(a, route_ptr, route_act, at, to, loc_xy, dist, speed, start_loc, p
 def schedule_kernel(route_ptr, route_act, P, S):  # type: ignore[no-untyped-def]
     """Semi-active schedule of the routes; returns (status, makespan, total cost).
 
-    ``P`` holds the problem's arrays (:class:`ProblemArrays`), ``S`` the scratch and output
-    buffers (:class:`Scratch`). ``S.mark`` must be all zero on entry and is all zero again on
-    return. Results for action a are in ``S.start[a]`` etc. Problems without location
+    ``P`` holds the problem's arrays (plain tuple in :class:`ProblemArrays` order), ``S`` the
+    scratch and output buffers (:class:`Scratch` order). ``mark`` must be all zero on entry
+    and is all zero again on return. Results for action a are in ``out_start[a]`` etc. Problems without location
     capacities take the plain (faster) path.
     """
-    if P.res_cap.shape[0] == 0:
+    # named by unpacking: the kernels take plain tuples (a named tuple costs ~1.5 us more
+    # per call to unbox, 8 % of a greenhouse evaluation); the order is ProblemArrays'/Scratch's
+    (dur, cost, at, to, loc_xy, dist, speed, power, start_loc, end_loc, pred_ptr, pred_idx,
+     succ_ptr, succ_idx, res_cap, claim_ptr, claim_res, claim_amt, release_ptr, release_res,
+     release_amt, load, payload, available, earliest, res_init) = P
+    (mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost, heap_t,
+     heap_v, rel_t, rel_v, occ, peak, load_peak, blocked) = S
+    if res_cap.shape[0] == 0:
         return _schedule_plain(
-            route_ptr, route_act, P.dur, P.cost, P.at, P.to, P.loc_xy, P.dist, P.speed, P.power,
-            P.start_loc, P.end_loc, P.pred_ptr, P.pred_idx, P.succ_ptr, P.succ_idx, P.load,
-            P.payload, P.available, P.earliest, S.mark, S.indeg, S.queue, S.robot_of, S.pos_of,
-            S.start, S.finish, S.travel, S.cost, S.load_peak,
+            route_ptr, route_act, dur, cost, at, to, loc_xy, dist, speed, power, start_loc,
+            end_loc, pred_ptr, pred_idx, succ_ptr, succ_idx, load, payload, available, earliest,
+            mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
+            load_peak,
         )
     return _schedule(
-        route_ptr, route_act, P.dur, P.cost, P.at, P.to, P.loc_xy, P.dist, P.speed, P.power,
-        P.start_loc, P.end_loc, P.pred_ptr, P.pred_idx, P.succ_ptr, P.succ_idx, P.res_cap,
-        P.claim_ptr, P.claim_res, P.claim_amt, P.release_ptr, P.release_res, P.release_amt,
-        P.load, P.payload, P.available, P.earliest, P.res_init, S.mark, S.indeg, S.queue,
-        S.robot_of, S.pos_of, S.start, S.finish, S.travel, S.cost, S.heap_t, S.heap_v,
-        S.rel_t, S.rel_v, S.occ, S.peak, S.load_peak, S.blocked,
+        route_ptr, route_act, dur, cost, at, to, loc_xy, dist, speed, power, start_loc, end_loc,
+        pred_ptr, pred_idx, succ_ptr, succ_idx, res_cap, claim_ptr, claim_res, claim_amt,
+        release_ptr, release_res, release_amt, load, payload, available, earliest, res_init,
+        mark, indeg, queue, robot_of, pos_of, out_start, out_finish, out_travel, out_cost,
+        heap_t, heap_v, rel_t, rel_v, occ, peak, load_peak, blocked,
     )
 
 
@@ -465,10 +471,11 @@ def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W, ma
     if none fits. With ``max_pos`` > 0 a window longer than that is sampled at an even
     stride (its last place always tried), which keeps large missions tractable.
     """
-    dur = P.dur
-    pred_ptr, pred_idx, succ_ptr, succ_idx = P.pred_ptr, P.pred_idx, P.succ_ptr, P.succ_idx
-    chosen, anc, desc, stack = W.chosen, W.anc, W.desc, W.stack
-    cand_ptr, cand_act = W.cand_ptr, W.cand_act
+    # named by unpacking the plain tuples (ProblemArrays / InsertScratch order)
+    (dur, _cost, _at, _to, _loc_xy, _dist, _speed, _power, _start_loc, _end_loc, pred_ptr,
+     pred_idx, succ_ptr, succ_idx, _res_cap, _claim_ptr, _claim_res, _claim_amt, _release_ptr,
+     _release_res, _release_amt, _load, _payload, _available, _earliest, _res_init) = P
+    chosen, anc, desc, stack, cand_ptr, cand_act = W
     n_r = route_ptr.shape[0] - 1
     n = route_ptr[n_r]
     for k in range(n):
@@ -710,7 +717,8 @@ class Evaluator:
         self.problem = p
         n_a = p.n_actions
         n_rel = int(p.release_res.size) + 1
-        self._P = ProblemArrays(
+        #: the problem's arrays by name (``ProblemArrays``); the kernels get plain tuples
+        self.arrays = ProblemArrays(
             p.duration, np.nan_to_num(p.cost, nan=0.0),
             p.at, p.to, p.loc_xy, p.dist, p.speed, p.power, p.start, p.end,
             p.pred_ptr, p.pred_idx, p.succ_ptr, p.succ_idx,
@@ -722,13 +730,14 @@ class Evaluator:
             p.earliest if p.earliest.size else np.zeros(n_a),
             p.res_init if p.res_init.size == p.res_cap.size else np.zeros(p.res_cap.size, np.int32),
         )
+        self._P = tuple(self.arrays)
         self.start = np.zeros(n_a)
         self.finish = np.zeros(n_a)
         self.travel = np.zeros(n_a)
         self.entry_cost = np.zeros(n_a)
         self.peak = np.zeros(max(p.res_cap.size, 1), np.int32)
         self.load_peak = np.zeros(p.n_robots)
-        self._S = Scratch(
+        self.scratch = Scratch(
             np.zeros(n_a, np.int8), np.zeros(n_a, np.int32), np.zeros(n_a + 1, np.int32),
             np.zeros(n_a, np.int32), np.zeros(n_a + 1, np.int32),
             self.start, self.finish, self.travel, self.entry_cost,
@@ -737,11 +746,13 @@ class Evaluator:
             np.zeros(max(p.res_cap.size, 1), np.int32),
             self.peak, self.load_peak, np.zeros(n_a + 1, np.int32),
         )
-        self._I = InsertScratch(
+        self._S = tuple(self.scratch)
+        self.insert_scratch = InsertScratch(
             np.zeros(n_a, np.int8), np.zeros(n_a, np.int8), np.zeros(n_a, np.int8),
             np.zeros(n_a + 1, np.int32), np.zeros(p.n_robots + 1, np.int32),
             np.zeros(n_a + 1, np.int32),
         )
+        self._I = tuple(self.insert_scratch)
         self._all_robots = np.ones(p.n_robots, np.int8)
         self.evaluations = 0
         #: insertion tries at most this many places per robot (0: all) once the routes hold
@@ -817,7 +828,7 @@ class Evaluator:
         w_mk, w_c = self.weights
         m, sc, _, _, tried = route_move_kernel(
             ptr, act, robot, kind, moves[:, 0].copy(), moves[:, 1].copy(), budget, w_mk, w_c,
-            best, self._P, self._S, self._I.cand_act,
+            best, self._P, self._S, self.insert_scratch.cand_act,
         )
         self.evaluations += int(tried)
         return int(m), float(sc), int(tried)

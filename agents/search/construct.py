@@ -409,7 +409,7 @@ def construct(
     none is valid. By default both keys up to ``BOTH_KEYS_UP_TO`` actions, above that the
     start key only (the better of the two on large greenhouses, at half the time)."""
     ev = evaluator or Evaluator(problem)
-    arrays: ProblemArrays = ev._P
+    arrays: ProblemArrays = ev.arrays
     acts = np.asarray(sorted(int(a) for a in actions), np.int32)
     if acts.size == 0:
         return [[] for _ in problem.robot_ids]
