@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from .compiler.tree import Node
 from .problem import Problem
 
 log = logging.getLogger(__name__)
@@ -127,12 +128,92 @@ def average_estimates(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndar
     return q, d, c
 
 
+_Partial = tuple[np.ndarray, np.ndarray, np.ndarray, list[Link]]
+
+
+def _weights(criteria: tuple[float, float, float], kid_max: np.ndarray, hi: int,
+             n: int) -> np.ndarray:
+    """Eq. 2's weights, each term divided by the largest value the children can reach."""
+    alpha, beta, gamma = criteria
+    if hi >= n:
+        ref = kid_max.sum(axis=0)
+    else:
+        ref = -np.sort(-kid_max, axis=0)[:hi].sum(axis=0)
+    return np.array([alpha, -beta, -gamma]) / np.where(ref > 0, ref, np.inf)
+
+
+def _score(q: np.ndarray, d: np.ndarray, c: np.ndarray, w: np.ndarray) -> np.ndarray:
+    return w[0] * q + w[1] * d + w[2] * c
+
+
+def _fold_child(states: dict[int, _Partial], alts: NodeAlts, pos: int, remaining: int,
+                lo: int, hi: int, unbounded: bool) -> dict[int, list[_Partial]]:
+    """Every kept partial with this child left out, or with each of its alternatives."""
+    new: dict[int, list[_Partial]] = {}
+    for s, (pq, pd, pc, pl) in states.items():
+        if s + remaining >= lo:  # leave this child out, if the rest can still make lo
+            new.setdefault(s, []).append((pq, pd, pc, pl))
+        ns = min(s + 1, lo) if unbounded else s + 1
+        if len(alts) and (unbounded or s + 1 <= hi) and ns + remaining >= lo:
+            m, kk = len(pl), len(alts)
+            cq = (pq[:, None] + alts.q[None, :]).ravel()
+            cd = (pd[:, None] + alts.d[None, :]).ravel()
+            cc = (pc[:, None] + alts.c[None, :]).ravel()
+            cl = [(pl[x], pos, y) for x in range(m) for y in range(kk)]
+            new.setdefault(ns, []).append((cq, cd, cc, cl))
+    return new
+
+
+def _join(parts: list[_Partial]) -> _Partial:
+    q = np.concatenate([p[0] for p in parts])
+    d = np.concatenate([p[1] for p in parts])
+    c = np.concatenate([p[2] for p in parts])
+    return q, d, c, [x for p in parts for x in p[3]]
+
+
+def _prune(new: dict[int, list[_Partial]], mu: int, w: np.ndarray) -> dict[int, _Partial]:
+    """The best ``mu`` partials of every state (the paper's pruning at each step)."""
+    states: dict[int, _Partial] = {}
+    for s, parts in new.items():
+        q, d, c, links = _join(parts)
+        if len(links) > mu:
+            keep = np.argsort(-_score(q, d, c, w), kind="stable")[:mu]
+            q, d, c = q[keep], d[keep], c[keep]
+            links = [links[j] for j in keep]
+        states[s] = (q, d, c, links)
+    return states
+
+
+def _task_alts(node: Node, out: list[NodeAlts | None], maxima: np.ndarray,
+               criteria: tuple[float, float, float], mu: int) -> NodeAlts | None:
+    """A task's best ``mu`` alternatives, its children folded in one at a time."""
+    assert node.qaf is not None
+    kids = node.children
+    n = len(kids)
+    lo, hi = node.qaf.min_children(n), min(node.qaf.max_children(n), n)
+    w = _weights(criteria, maxima[kids], hi, n)
+    unbounded = hi >= n
+    # state: number of children taken, capped at `lo` when the upper bound is n
+    states: dict[int, _Partial] = {0: (np.zeros(1), np.zeros(1), np.zeros(1), [None])}
+    for pos, ch in enumerate(kids):
+        alts = out[ch]
+        assert alts is not None
+        new = _fold_child(states, alts, pos, n - pos - 1, lo, hi, unbounded)
+        states = _prune(new, mu, w)
+    finals = [v for s, v in states.items() if max(lo, 1) <= s and (unbounded or s <= hi)]
+    if not finals:
+        return None
+    q, d, c, links = _join(finals)
+    sc = _score(q, d, c, w)
+    order = np.argsort(-sc, kind="stable")[:mu]
+    return NodeAlts(q[order], d[order], c[order], sc[order], [links[j] for j in order])
+
+
 def decompose(problem: Problem, mu: int = 10, k: int = 5) -> Decomposition:
     """Run Algorithm 1; returns the ``k`` best root alternatives (``k`` <= ``mu``)."""
     if mu < 1:
         raise ValueError("mu must be at least 1")
     t0 = time.perf_counter()
-    alpha, beta, gamma = problem.criteria
     q_a, d_a, c_a = average_estimates(problem)
     nodes = problem.nodes
     out: list[NodeAlts | None] = [None] * len(nodes)
@@ -152,65 +233,12 @@ def decompose(problem: Problem, mu: int = 10, k: int = 5) -> Decomposition:
             )
             maxima[i] = (q_a[a], d_a[a], c_a[a])
             continue
-        assert node.qaf is not None
-        kids = node.children
-        n = len(kids)
-        lo, hi = node.qaf.min_children(n), min(node.qaf.max_children(n), n)
-        kid_max = maxima[kids]
-        if hi >= n:
-            ref = kid_max.sum(axis=0)
-        else:
-            ref = -np.sort(-kid_max, axis=0)[:hi].sum(axis=0)
-        w = np.array([alpha, -beta, -gamma]) / np.where(ref > 0, ref, np.inf)
-
-        def score(q: np.ndarray, d: np.ndarray, c: np.ndarray, w: np.ndarray = w) -> np.ndarray:
-            return w[0] * q + w[1] * d + w[2] * c
-
-        unbounded = hi >= n
-        # state: number of children taken, capped at `lo` when the upper bound is n
-        states: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, list[Link]]] = {
-            0: (np.zeros(1), np.zeros(1), np.zeros(1), [None])
-        }
-        for pos, ch in enumerate(kids):
-            alts = out[ch]
-            assert alts is not None
-            remaining = n - pos - 1
-            new: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray, list[Link]]]] = {}
-            for s, (pq, pd, pc, pl) in states.items():
-                if s + remaining >= lo:  # leave this child out, if the rest can still make lo
-                    new.setdefault(s, []).append((pq, pd, pc, pl))
-                ns = min(s + 1, lo) if unbounded else s + 1
-                if len(alts) and (unbounded or s + 1 <= hi) and ns + remaining >= lo:
-                    # every kept partial with every alternative of this child
-                    m, kk = len(pl), len(alts)
-                    cq = (pq[:, None] + alts.q[None, :]).ravel()
-                    cd = (pd[:, None] + alts.d[None, :]).ravel()
-                    cc = (pc[:, None] + alts.c[None, :]).ravel()
-                    cl = [(pl[x], pos, y) for x in range(m) for y in range(kk)]
-                    new.setdefault(ns, []).append((cq, cd, cc, cl))
-            states = {}
-            for s, parts in new.items():
-                q = np.concatenate([p[0] for p in parts])
-                d = np.concatenate([p[1] for p in parts])
-                c = np.concatenate([p[2] for p in parts])
-                links = [x for p in parts for x in p[3]]
-                if len(links) > mu:
-                    keep = np.argsort(-score(q, d, c), kind="stable")[:mu]
-                    q, d, c = q[keep], d[keep], c[keep]
-                    links = [links[j] for j in keep]
-                states[s] = (q, d, c, links)
-        finals = [v for s, v in states.items() if max(lo, 1) <= s and (unbounded or s <= hi)]
-        if not finals:
+        alts = _task_alts(node, out, maxima, problem.criteria, mu)
+        if alts is None:
             out[i] = empty
             continue
-        q = np.concatenate([f[0] for f in finals])
-        d = np.concatenate([f[1] for f in finals])
-        c = np.concatenate([f[2] for f in finals])
-        links = [x for f in finals for x in f[3]]
-        sc = score(q, d, c)
-        order = np.argsort(-sc, kind="stable")[:mu]
-        out[i] = NodeAlts(q[order], d[order], c[order], sc[order], [links[j] for j in order])
-        maxima[i] = (q[order].max(), d[order].max(), c[order].max())
+        out[i] = alts
+        maxima[i] = (alts.q.max(), alts.d.max(), alts.c.max())
 
     node_alts = [a if a is not None else empty for a in out]
     dec = Decomposition(problem, mu, node_alts, [], 0.0)

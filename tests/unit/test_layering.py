@@ -302,7 +302,7 @@ def test_a_kernel_is_recognised_by_its_decorator():
 PENDING_MODULES = pytest.mark.xfail(strict=False, reason=(
     "issue 10 under way: mission/schedule.py 844"))
 PENDING_FUNCTIONS = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: decompose.decompose 93, bench_scale.bench_scaling 86, "
+    "issue 10 under way: bench_scale.bench_scaling 86, "
     "bench_scale.bench_distributed_scaling 128"))
 
 
