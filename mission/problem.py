@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,7 @@ from .compiler.precedence import compile_precedence
 from .compiler.robots import Robots, check_ends, compile_robots
 from .compiler.tree import Node, Tree, check_completable, compile_tree
 from .errors import Issue, MissionError
-from .io import parse_partial
+from .io import parse_partial, read_mission_data
 from .model import Criteria, MissionFile
 
 __all__ = ["Node", "Problem", "compile_mission"]
@@ -130,14 +131,18 @@ class Problem:
 
 
 def compile_mission(
-    mission: MissionFile | dict[str, Any],
+    mission: MissionFile | dict[str, Any] | str | Path,
     source: str = "",
     criteria_override: dict[str, float] | None = None,
 ) -> Problem:
     """Check a mission as a whole and compile it; raises MissionError listing every problem.
 
-    A dict is validated first; if the schema fails, the parts that did parse are still
-    checked, so schema and whole-mission problems come in one list."""
+    A path (str or Path) is read as a JSON or YAML mission file. A dict is validated first;
+    if the schema fails, the parts that did parse are still checked, so schema and
+    whole-mission problems come in one list."""
+    if isinstance(mission, (str, Path)):
+        source = source or str(mission)
+        mission = read_mission_data(mission)
     ck = Checker(source)
     if isinstance(mission, MissionFile):
         mf = mission

@@ -225,3 +225,23 @@ def test_branches_dead_for_one_reason_are_one_warning() -> None:
     (w,) = compile_mission(build_greenhouse(1), "greenhouse-1").warnings
     assert "20 branches can never be chosen" in str(w) and "mobile_manipulator" in str(w)
     assert compile_mission(build_greenhouse(4), "greenhouse-4").warnings == []
+
+
+def test_compile_mission_takes_a_path(tmp_path):
+    """compile_mission("file.yaml") reads the file (it used to answer "a mission file holds a
+    mapping at its top level"), and its problems name the file."""
+    from mission.problem import compile_mission
+
+    good = tmp_path / "m.yaml"
+    good.write_text(
+        "name: m\nrobots: [{id: r1, type: ugv, start: a, speed_mps: 1, power_w: 10}]\n"
+        "locations: {a: [0, 0]}\ntree: {action: x}\n"
+        "actions: [{id: x, at: a, by: {ugv: {duration_s: 2, cost_kj: 1}}}]\n")
+    problem = compile_mission(str(good))
+    assert problem.action_ids == ["x"]
+    assert compile_mission(good).robot_ids == ["r1"]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(good.read_text().replace("speed_mps", "sped_mps"))
+    with pytest.raises(MissionError) as err:
+        compile_mission(bad)
+    assert "bad.yaml" in str(err.value) and "speed_mps" in str(err.value)
