@@ -10,7 +10,8 @@ what access control adds), tries to take the mission over:
   (a kind only the broker may send); a "done" the broker signed in another run (a replay
   from another run);
 * after consensus: a forged ``plan`` (revision 99, empty schedules) in the same three forms,
-  the malformed plan (``schedules: {"ugv-1": "notalist"}``) signed by a robot, the broker's
+  the malformed plan (``schedules: {"ugv-1": "notalist"}``) signed by a robot and by the
+  broker's own key (signed, but not a plan: not kept either), the broker's
   own messages of this run captured and put again (an old sequence), and a rogue ``result``
   queryable.
 
@@ -169,6 +170,8 @@ def _attack(rogue: Rogue, ps: Procs, ep: str, keys: dict[str, Path]) -> dict[str
     bad = PlanMsg(sender="broker", mission_id=MID, plan_revision=100,
                   plan={"schedules": {"ugv-1": "notalist"}})
     rogue.put(k.plan, rogue.as_("broker", "ugv-1", rogue.run).encode(bad))
+    # the same signed with the broker's own key (a broker bug): signed, but not a plan
+    rogue.put(k.plan, rogue.as_("broker", "broker", rogue.run).encode(bad))
     assert rogue.captured, "the rogue heard none of the broker's messages"
     for key, payload in list(rogue.captured):
         rogue.put(key, payload, times=1)
