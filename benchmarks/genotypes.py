@@ -124,7 +124,7 @@ def compile_times() -> dict[str, Any]:
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="mrplan-numba-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, NUMBA_NUM_THREADS="1")
-        # the cached probe runs twice and keeps the faster: if mission/schedule.py changed
+        # the cached probe runs twice and keeps the faster: if mission/schedule/ changed
         # under us between the probes, numba recompiles once and the second run is cached
         for label in ("cold", "cached", "cached"):
             proc = subprocess.run([sys.executable, "-c", _COMPILE_SCRIPT], cwd=ROOT, env=env,
