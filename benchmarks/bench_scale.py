@@ -64,6 +64,25 @@ def bench_scaling(ctx: Context) -> Section:
     #: a run is killed this long after its start (a CBM cycle in flight is not interrupted)
     cap = 30.0 if ctx.quick else 180.0
     marks = sorted({t for t in (5.0, 10.0, 30.0, 60.0) if t <= limit})
+    recs = _scaling_runs(ctx, limit, cap)
+    data = [_scaling_record(plants, robots, r, marks) for (plants, robots), r in zip(SIZES, recs)]
+    fit = _loglog_exponent([(d["actions"], d["first_plan_cpu_s"]) for d in data])
+    cols, fm = _scaling_columns(marks)
+    sec = Section(
+        title="Scaling on generated greenhouses",
+        text=_scaling_text(ctx, limit), columns=cols,
+        rows=[_scaling_row(d, marks) for d in data], formats=fm,
+        targets=_scaling_targets(data, fit),
+        data={"time_limit_s": limit, "marks_s": marks, "seed": ctx.seed, "sizes": data,
+              "loglog_exponent": fit, "cap_s": cap},
+        notes=[load_note(load0)],
+    )
+    _scaling_plot(sec, data, limit, cap)
+    return sec
+
+
+def _scaling_runs(ctx: Context, limit: float, cap: float) -> list[dict[str, Any]]:
+    """One child process per size (the largest first), results in ``SIZES`` order."""
     jobs = []
     for plants, robots in SIZES:
         spec = {**generated_spec(plants, team(robots), ctx.seed), "solver": "cbm",
@@ -77,19 +96,20 @@ def bench_scaling(ctx: Context) -> Section:
     recs: list[dict[str, Any]] = [{}] * len(jobs)
     for i, r in zip(order, done):
         recs[i] = r
-    rows: list[list[Any]] = []
-    data: list[dict[str, Any]] = []
-    for (plants, robots), r in zip(SIZES, recs):
-        d = _scaling_record(plants, robots, r, marks)
-        data.append(d)
-        rows.append([plants, robots, team_text(team(robots)), d["actions"], d["chosen"],
-                     d["compile_s"], d["stage1_s"], d["first_plan_s"], d["first_plan_cpu_s"],
-                     d["greedy_makespan_s"],
-                     d["lower_bound_s"], d["gap_pct"], d["idle_robots"],
-                     {True: "yes", False: "NO", None: "—"}[d["valid"]], d["cbm_first_plan_s"]]
-                    + [d["cbm_score_at"].get(f"{t:g}") for t in marks]
-                    + [d["greedy_score"], d["cbm_vs_greedy_pct"], d["rss_peak_mb"]])
-    fit = _loglog_exponent([(d["actions"], d["first_plan_cpu_s"]) for d in data])
+    return recs
+
+
+def _scaling_row(d: dict[str, Any], marks: list[float]) -> list[Any]:
+    return ([d["plants"], d["robots"], team_text(team(d["robots"])), d["actions"], d["chosen"],
+             d["compile_s"], d["stage1_s"], d["first_plan_s"], d["first_plan_cpu_s"],
+             d["greedy_makespan_s"],
+             d["lower_bound_s"], d["gap_pct"], d["idle_robots"],
+             {True: "yes", False: "NO", None: "—"}[d["valid"]], d["cbm_first_plan_s"]]
+            + [d["cbm_score_at"].get(f"{t:g}") for t in marks]
+            + [d["greedy_score"], d["cbm_vs_greedy_pct"], d["rss_peak_mb"]])
+
+
+def _scaling_columns(marks: list[float]) -> tuple[list[str], dict[str, str]]:
     cols = ["plants", "robots", "team", "actions", "chosen", "compile (s)", "stage 1 (s)",
             "first plan (s)", "first plan CPU (s)", "makespan (s)", "lower bound (s)", "gap (%)", "idle robots",
             "valid", "CBM first plan (s)"] + [f"CBM score @{t:g} s" for t in marks] + [
@@ -100,8 +120,12 @@ def bench_scaling(ctx: Context) -> Section:
           "CBM first plan (s)": ".1f", "first plan score": ".4f",
           "CBM vs first plan (%)": "+.1f", "peak RSS (MB)": ".0f"}
     fm.update({f"CBM score @{t:g} s": ".4f" for t in marks})
+    return cols, fm
+
+
+def _scaling_targets(data: list[dict[str, Any]], fit: float | None) -> list[Target]:
     by = {d["plants"]: d for d in data}
-    targets = [
+    return [
         _time_target(by.get(1000), 5.0, "1,000 plants / 32 robots"),
         _time_target(by.get(5000), 60.0, "5,000 plants / 64 robots"),
         Target("log-log exponent of the first plan's CPU time against the actions <= 1.3",
@@ -110,7 +134,10 @@ def bench_scaling(ctx: Context) -> Section:
                f"{sum(1 for d in data if d['valid'] and d['idle_robots'] == 0)}/{len(data)}",
                all(d["valid"] and d["idle_robots"] == 0 for d in data)),
     ]
-    text = (
+
+
+def _scaling_text(ctx: Context, limit: float) -> str:
+    return (
         "Generated greenhouses (`generate_greenhouse(plants, ceil(plants / 4), team, "
         f"seed={ctx.seed})`, 7 actions per plant; teams half UGVs, a third mobile "
         "manipulators, the rest stationary arms, 4 to 64 robots). One fresh process per size, "
@@ -134,15 +161,6 @@ def bench_scaling(ctx: Context) -> Section:
         "it, as the builder's throughput is, because the machine is shared"
         + (f"; `--quick`: CBM for {limit:g} s." if ctx.quick else ".")
     )
-    sec = Section(
-        title="Scaling on generated greenhouses",
-        text=text, columns=cols, rows=rows, formats=fm, targets=targets,
-        data={"time_limit_s": limit, "marks_s": marks, "seed": ctx.seed, "sizes": data,
-              "loglog_exponent": fit, "cap_s": cap},
-        notes=[load_note(load0)],
-    )
-    _scaling_plot(sec, data, limit, cap)
-    return sec
 
 
 def _scaling_record(plants: int, robots: int, r: dict[str, Any], marks: list[float]
@@ -357,25 +375,51 @@ def bench_distributed_scaling(ctx: Context) -> Section:
     """`mrplan run` with 1, 2 and 4 robot processes; distributed against one process on setup 4."""
     title = "Distributed runtime: 1, 2 and 4 robot processes"
     if ctx.quick:
-        prev = (load_results().get("sections") or {}).get("distributed_scaling") or {}
-        if prev and not prev.get("quick") and prev.get("rows"):
-            ran = prev.get("ran") or {}
-            return Section(
-                title=title,
-                text=(prev.get("text") or "") + f"\n\n*`--quick` does not run the distributed "
-                     f"runtime: these numbers are from the last full run "
-                     f"(`{prev.get('command')}`, {ran.get('date')}, `{ran.get('commit')}`).*",
-                columns=prev.get("columns") or [], rows=prev.get("rows") or [],
-                formats=prev.get("formats") or {},
-                targets=[Target(t["what"], t["value"], t["passed"])
-                         for t in prev.get("targets") or []],
-                data={**(prev.get("data") or {}), "reused_from": ran},
-                plots=list(prev.get("plots") or []), notes=list(prev.get("notes") or []))
-        return Section(title=title, text="Not run with `--quick` (about 3 minutes of "
-                       "`mrplan run`; `python -m benchmarks.run --only distributed_scaling`).")
+        return _dist_quick(title)
     load0 = load_average()
     limit = 20.0
     seeds = (ctx.seed, ctx.seed + 1)
+    recs = _dist_runs(ctx, limit, seeds)
+    rows = [_dist_row(r) for r in recs]
+    notes = _dist_notes(recs, limit, load0)
+    text = _dist_text(ctx, limit, seeds)
+    return Section(
+        title=title, text=text,
+        columns=["mission", "mode", "robot processes", "team", "seed", "makespan (s)",
+                 "cost (kJ)", "score", "evaluations", "evaluations/s", "msg/s out per robot",
+                 "kB/s out per robot", "msg/s in per robot", "kB/s in per robot",
+                 "messaging CPU", "robot CPU share", "command wall (s)"],
+        rows=rows,
+        formats={"makespan (s)": ".1f", "cost (kJ)": ".2f", "score": ".4f",
+                 "evaluations/s": ",.0f", "robot CPU share": ".0%", "command wall (s)": ".1f"},
+        data={"time_limit_s": limit, "seeds": list(seeds), "plants": DIST_PLANTS,
+              "teams": {str(k): v for k, v in DIST_TEAMS.items()}, "runs": recs},
+        notes=notes,
+    )
+
+
+def _dist_quick(title: str) -> Section:
+    """``--quick``: the last full run's section if there is one (the runtime is not run)."""
+    prev = (load_results().get("sections") or {}).get("distributed_scaling") or {}
+    if prev and not prev.get("quick") and prev.get("rows"):
+        ran = prev.get("ran") or {}
+        return Section(
+            title=title,
+            text=(prev.get("text") or "") + f"\n\n*`--quick` does not run the distributed "
+                 f"runtime: these numbers are from the last full run "
+                 f"(`{prev.get('command')}`, {ran.get('date')}, `{ran.get('commit')}`).*",
+            columns=prev.get("columns") or [], rows=prev.get("rows") or [],
+            formats=prev.get("formats") or {},
+            targets=[Target(t["what"], t["value"], t["passed"])
+                     for t in prev.get("targets") or []],
+            data={**(prev.get("data") or {}), "reused_from": ran},
+            plots=list(prev.get("plots") or []), notes=list(prev.get("notes") or []))
+    return Section(title=title, text="Not run with `--quick` (about 3 minutes of "
+                   "`mrplan run`; `python -m benchmarks.run --only distributed_scaling`).")
+
+
+def _dist_runs(ctx: Context, limit: float, seeds: tuple[int, int]) -> list[dict[str, Any]]:
+    """1, 2 and 4 robot processes, then setup 4 distributed and in one process."""
     from scenarios.greenhouse import generate_greenhouse
 
     recs: list[dict[str, Any]] = []
@@ -417,18 +461,22 @@ def bench_distributed_scaling(ctx: Context) -> Section:
         log("  mrplan plan greenhouse --setup 4 --agents 3, two seeds side by side")
         with ThreadPoolExecutor(max_workers=WORKERS) as pool:
             recs += list(pool.map(plan_one, seeds))
+    return recs
 
-    rows = []
-    for r in recs:
-        procs = str(r["processes"]) if r["processes"] else "none (one process, 3 agents)"
-        rows.append([r["run"], r["mode"], procs, r["team"], r["seed"],
-                     r.get("makespan_s"), r.get("cost_kj"), r.get("score"), r.get("evaluations"),
-                     r.get("evaluations_per_s"), _span_text(r.get("msgs_out_per_s"), ".2f"),
-                     _span_text(r.get("kb_out_per_s"), ".2f"),
-                     _span_text(r.get("msgs_in_per_s"), ".2f"),
-                     _span_text(r.get("kb_in_per_s"), ".2f"),
-                     _span_text(r.get("messaging_cpu_share"), ".1f", True),
-                     r.get("robot_cpu_share"), r.get("command_wall_s")])
+
+def _dist_row(r: dict[str, Any]) -> list[Any]:
+    procs = str(r["processes"]) if r["processes"] else "none (one process, 3 agents)"
+    return [r["run"], r["mode"], procs, r["team"], r["seed"],
+            r.get("makespan_s"), r.get("cost_kj"), r.get("score"), r.get("evaluations"),
+            r.get("evaluations_per_s"), _span_text(r.get("msgs_out_per_s"), ".2f"),
+            _span_text(r.get("kb_out_per_s"), ".2f"),
+            _span_text(r.get("msgs_in_per_s"), ".2f"),
+            _span_text(r.get("kb_in_per_s"), ".2f"),
+            _span_text(r.get("messaging_cpu_share"), ".1f", True),
+            r.get("robot_cpu_share"), r.get("command_wall_s")]
+
+
+def _dist_notes(recs: list[dict[str, Any]], limit: float, load0: list[float]) -> list[str]:
     dist4 = [r for r in recs if r["run"] == "greenhouse setup 4" and r["mode"] == "mrplan run"
              and r.get("score") is not None]
     one4 = [r for r in recs if r["mode"].startswith("mrplan plan") and r.get("score") is not None]
@@ -451,7 +499,11 @@ def bench_distributed_scaling(ctx: Context) -> Section:
         "mean over the robots.",
         load_note(load0),
     ]
-    text = (
+    return notes
+
+
+def _dist_text(ctx: Context, limit: float, seeds: tuple[int, int]) -> str:
+    return (
         f"`mrplan run MISSION --time-limit {limit:g} --seed S --out F --no-pictures` (one OS "
         "process per robot, Zenoh on loopback, the broker ending planning and reaching "
         "consensus) on generated 20-plant greenhouses "
@@ -468,17 +520,3 @@ def bench_distributed_scaling(ctx: Context) -> Section:
         "*command wall*: the whole command (start-up, planning, consensus, shutdown). "
         "*score*: `Evaluator.score` (0.5/0.5; lower is better)."
     )
-    return Section(
-        title=title, text=text,
-        columns=["mission", "mode", "robot processes", "team", "seed", "makespan (s)",
-                 "cost (kJ)", "score", "evaluations", "evaluations/s", "msg/s out per robot",
-                 "kB/s out per robot", "msg/s in per robot", "kB/s in per robot",
-                 "messaging CPU", "robot CPU share", "command wall (s)"],
-        rows=rows,
-        formats={"makespan (s)": ".1f", "cost (kJ)": ".2f", "score": ".4f",
-                 "evaluations/s": ",.0f", "robot CPU share": ".0%", "command wall (s)": ".1f"},
-        data={"time_limit_s": limit, "seeds": list(seeds), "plants": DIST_PLANTS,
-              "teams": {str(k): v for k, v in DIST_TEAMS.items()}, "runs": recs},
-        notes=notes,
-    )
-

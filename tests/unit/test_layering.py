@@ -297,14 +297,6 @@ def test_a_kernel_is_recognised_by_its_decorator():
 
 # ---- the rules ----------------------------------------------------------------------------------
 
-# Marks for the rules main still breaks while the restructuring of issue 10 is under way: the
-# lead removes them when it has landed. strict=False: a rule that already holds passes as XPASS.
-PENDING_MODULES = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: mission/schedule.py 844"))
-PENDING_FUNCTIONS = pytest.mark.xfail(strict=False, reason=(
-    "issue 10 under way: bench_scale.bench_scaling 86, "
-    "bench_scale.bench_distributed_scaling 128"))
-
 
 def test_no_import_cycle():
     cycles = find_cycles()
@@ -329,13 +321,11 @@ def test_nothing_but_mrplan_imports_mrplan():
     assert not offences, _report("imports of the mrplan facade from below it", offences)
 
 
-@PENDING_MODULES
 def test_no_module_over_the_limit():
     offenders = long_modules()
     assert not offenders, _report(f"modules over {MAX_MODULE_LINES} lines", offenders)
 
 
-@PENDING_FUNCTIONS
 def test_no_function_over_the_limit():
     offenders = long_functions()
     assert not offenders, _report(
