@@ -53,9 +53,9 @@ def test_load_mission_names_what_is_wrong() -> None:
         mrplan.load_mission(DATA / "does-not-exist.yaml")
     with pytest.raises(mrplan.MissionError, match="setup"):
         mrplan.load_mission({"name": "x"}, setup=2)
-    # compile_mission takes the mission itself, not its path: load_mission is for paths
-    with pytest.raises(mrplan.MissionError, match="mapping at its top level"):
-        compile_mission(str(TINY))  # type: ignore[arg-type]
+    # compile_mission reads a path too (issue 11: it used to answer "a mission file holds a
+    # mapping at its top level"), giving the same problem as load_mission
+    assert compile_mission(str(TINY)).action_ids == mrplan.load_mission(TINY).action_ids
 
 
 def _stop(solver: str) -> Any:
