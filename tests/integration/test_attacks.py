@@ -26,7 +26,7 @@ import json
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,15 +42,6 @@ from transport.teamkeys import write_signing_keys
 
 MID = "tiny"
 ROBOTS = ("ugv-1", "ugv-2", "arm-1")
-
-
-@pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
-    ps = Procs(tmp_path)
-    try:
-        yield ps
-    finally:
-        ps.kill_all()
 
 
 def until(fn: Callable[[], Any], timeout: float, what: str, ps: Procs) -> Any:
