@@ -28,11 +28,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from mission.errors import MissionError
+from mission.plan import Plan
 from mission.plan import mission_id as make_mission_id
 from transport.config import ZENOH_RUNTIME, SessionSettings
 from transport.faults import FaultPlan, parse_faults
 
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
+from .report import replan_line, report
 from .runtime import check_ids, terminate_on_sigterm
 
 log = logging.getLogger("mrplan.run")
@@ -359,7 +362,18 @@ class Launcher:
             sys.stderr.write(line + "\n")
         sys.stderr.flush()
 
-    def watch(self) -> dict[str, Any] | None:
+    def _get_plan(self, timeout: float = 2.0) -> Plan | None:
+        """The broker's plan from ``result`` (None while it serves its status)."""
+        obj = self._get_json(self.node.keys.result, timeout=timeout)
+        if obj is None or "schedules" not in obj:
+            return None
+        try:
+            return Plan.from_json(obj, self.node.keys.result)
+        except MissionError as err:
+            log.warning("%s", err)
+            return None
+
+    def watch(self) -> Plan | None:
         """Progress until the broker ends (or, with --serve, until the plan is served)."""
         broker = self.children["broker"]
         next_status = next_show = 0.0
@@ -389,8 +403,8 @@ class Launcher:
                 break
             if self.config.planning.serve and self.status.get("status") in ("done", "failed"):
                 if self.status["status"] == "done":
-                    plan = self._get_json(self.node.keys.result, timeout=2.0)
-                    if plan is not None and "schedules" in plan:
+                    plan = self._get_plan()
+                    if plan is not None:
                         return plan
                 else:
                     return None
@@ -419,8 +433,8 @@ class Launcher:
                           file=sys.stderr)
                     return 4
                 try:
-                    plan = json.loads(self.out.read_text(encoding="utf-8"))
-                except (OSError, ValueError) as exc:
+                    plan = Plan.read(self.out)
+                except MissionError as exc:
                     print(f"mrplan run: the broker wrote no plan ({exc})", file=sys.stderr)
                     return 1
             self.report(plan)
@@ -433,12 +447,10 @@ class Launcher:
         finally:
             self.cleanup()
 
-    def serve_watch(self, plan: dict[str, Any]) -> None:
+    def serve_watch(self, plan: Plan) -> None:
         """While the broker serves: faults still due, and every new revision of the plan."""
-        from .report import summary_line
-
         broker = self.children["broker"]
-        rev = int(plan.get("revision", 0) or 0)
+        rev = plan.revision or 0
         next_status = 0.0
         while broker.poll() is None:
             now = time.monotonic()
@@ -448,54 +460,18 @@ class Launcher:
                 st = self._get_json(self.node.keys.status, timeout=0.5) or {}
                 if isinstance(st.get("revision"), int) and st["revision"] > rev and \
                         st.get("status") == "done":
-                    new = self._get_json(self.node.keys.result, timeout=2.0)
-                    if new is not None and "schedules" in new:
-                        rev = int(new.get("revision", st["revision"]))
-                        info = (new.get("stats", {}).get("replans") or [{}])[-1]
-                        self._say(f"revision {rev}: {summary_line(new)}; replanned at "
-                                  f"{info.get('at_s', 0):.1f} s into the plan without "
-                                  f"{', '.join(info.get('dead', []))} in "
-                                  f"{info.get('replan_s', 0):.2f} s ({info.get('solver')})")
+                    new = self._get_plan()
+                    if new is not None:
+                        rev = new.revision if new.revision is not None else st["revision"]
+                        self._say(f"revision {rev}: {replan_line(new)}")
             time.sleep(0.05)
 
-    def report(self, plan: dict[str, Any]) -> None:
-        from .report import summary_line
-
-        stats = plan.get("stats", {})
-        log.info("%s", summary_line(plan))
-        per = stats.get("per_robot", {})
-        rates = ", ".join(
-            f"{r}: {s.get('msgs_out_per_s', 0):.1f} msg/s {s.get('bytes_out_per_s', 0) / 1000:.1f} kB/s"
-            f" ({100 * s.get('messaging_cpu_share', 0):.1f} % CPU on messaging)"
-            for r, s in per.items())
-        log.info("%d agents, %d evaluations, %d messages (%d elites), %.1f kB in %.1f s; %s",
-                 stats.get("agents", 0), stats.get("evaluations", 0),
-                 stats.get("messages_total", 0), stats.get("messages", 0),
-                 stats.get("bytes", 0) / 1000, stats.get("planning_s", 0), rates)
-        faults = stats.get("faults") or {}
-        for f in faults.get("process", []):
-            seen = f.get("detected_after_s")
-            log.info("fault %s %s at %.1f s: %s", f["action"], f["robot"], f["at_s"],
-                     f"noticed by the broker after {1000 * seen:.0f} ms" if seen is not None
-                     else "not noticed by the broker")
-        for r in faults.get("rosters", [])[1:]:
-            log.info("roster revision %d at %.1f s: %s (%s)%s", r["revision"], r["t_s"],
-                     ", ".join(r["robots"]), r["reason"],
-                     f"; {1000 * r['detect_to_roster_s']:.0f} ms after detection"
-                     if "detect_to_roster_s" in r else "")
-        if faults.get("spec") and any(faults.get("link", {}).get(n) for n in faults.get("link", {})):
-            counts = {n: c for n, c in faults["link"].items() if any(c.values())}
-            if counts:
-                log.info("link faults: %s", "; ".join(
-                    f"{n}: " + ", ".join(f"{v} {k}" for k, v in c.items() if v)
-                    for n, c in counts.items()))
-        cons = stats.get("consensus", {})
-        if cons.get("not_agreed"):
-            log.warning("not agreed: %s", {r: cons["acks"][r] for r in cons["not_agreed"]})
+    def report(self, plan: Plan) -> None:
+        report(plan, log)
         if self.config.out:
             log.info("wrote %s (logs in %s)", self.out, self.logs)
         else:
-            sys.stdout.write(json.dumps(plan, indent=1) + "\n")
+            sys.stdout.write(plan.dumps() + "\n")
             sys.stdout.flush()
 
 

@@ -1,8 +1,18 @@
-"""One-line summaries of a plan, for the logs of the CLI, the launcher and the broker."""
+"""What a distributed run reports at its end: the broker's ``stats`` read as typed views
+(:class:`RunStats`), and the lines the launcher logs from them.
+
+The broker writes its figures into the plan's ``stats`` (``agents.broker.stats``); a
+:class:`~mission.plan.Plan` keeps them as extra fields of its ``Stats``. The views below
+type the ones the report reads (unknown keys are kept, missing ones take their defaults:
+a plan from an older broker still reports).
+"""
 
 from __future__ import annotations
 
+import logging
 from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from mission.plan import Plan
 
@@ -13,3 +23,112 @@ def summary_line(plan: Plan | dict[str, Any]) -> str:
     if isinstance(plan, Plan):
         return plan.summary()
     return Plan.model_construct(**plan).summary()
+
+
+class _View(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+class RobotRates(_View):
+    msgs_out_per_s: float = 0.0
+    bytes_out_per_s: float = 0.0
+    messaging_cpu_share: float = 0.0
+
+
+class ProcessFault(_View):
+    """A signal the launcher sent, and when the broker noticed it."""
+
+    robot: str
+    action: str
+    at_s: float
+    detected_after_s: float | None = None
+
+
+class RosterChange(_View):
+    revision: int
+    t_s: float
+    robots: list[str]
+    reason: str
+    detect_to_roster_s: float | None = None
+
+
+class FaultStats(_View):
+    spec: str | None = None
+    process: list[ProcessFault] = Field(default_factory=list)
+    rosters: list[RosterChange] = Field(default_factory=list)
+    #: process -> link filter counter -> count
+    link: dict[str, dict[str, int]] = Field(default_factory=dict)
+
+
+class ConsensusStats(_View):
+    acks: dict[str, str] = Field(default_factory=dict)
+    not_agreed: list[str] = Field(default_factory=list)
+
+
+class ReplanEntry(_View):
+    """One replan after consensus (the broker's ``stats.replans``)."""
+
+    at_s: float = 0.0
+    dead: list[str] = Field(default_factory=list)
+    replan_s: float = 0.0
+    solver: str | None = None
+
+
+class RunStats(_View):
+    """The figures of a distributed run the report reads."""
+
+    agents: int = 0
+    evaluations: int = 0
+    messages_total: int = 0
+    #: elites messages
+    messages: int = 0
+    bytes: int = 0
+    planning_s: float = 0.0
+    per_robot: dict[str, RobotRates] = Field(default_factory=dict)
+    faults: FaultStats = Field(default_factory=FaultStats)
+    consensus: ConsensusStats = Field(default_factory=ConsensusStats)
+    replans: list[ReplanEntry] = Field(default_factory=list)
+
+    @classmethod
+    def of(cls, plan: Plan) -> RunStats:
+        return cls.model_validate(plan.stats.model_dump())
+
+
+def report(plan: Plan, log: logging.Logger) -> None:
+    """The run's summary: the plan, messages, faults and their detection, consensus."""
+    stats = RunStats.of(plan)
+    log.info("%s", plan.summary())
+    rates = ", ".join(
+        f"{r}: {s.msgs_out_per_s:.1f} msg/s {s.bytes_out_per_s / 1000:.1f} kB/s"
+        f" ({100 * s.messaging_cpu_share:.1f} % CPU on messaging)"
+        for r, s in stats.per_robot.items())
+    log.info("%d agents, %d evaluations, %d messages (%d elites), %.1f kB in %.1f s; %s",
+             stats.agents, stats.evaluations, stats.messages_total, stats.messages,
+             stats.bytes / 1000, stats.planning_s, rates)
+    faults = stats.faults
+    for f in faults.process:
+        seen = f.detected_after_s
+        log.info("fault %s %s at %.1f s: %s", f.action, f.robot, f.at_s,
+                 f"noticed by the broker after {1000 * seen:.0f} ms" if seen is not None
+                 else "not noticed by the broker")
+    for r in faults.rosters[1:]:
+        log.info("roster revision %d at %.1f s: %s (%s)%s", r.revision, r.t_s,
+                 ", ".join(r.robots), r.reason,
+                 f"; {1000 * r.detect_to_roster_s:.0f} ms after detection"
+                 if r.detect_to_roster_s is not None else "")
+    counts = {n: c for n, c in faults.link.items() if any(c.values())}
+    if faults.spec and counts:
+        log.info("link faults: %s", "; ".join(
+            f"{n}: " + ", ".join(f"{v} {k}" for k, v in c.items() if v)
+            for n, c in counts.items()))
+    cons = stats.consensus
+    if cons.not_agreed:
+        log.warning("not agreed: %s", {r: cons.acks[r] for r in cons.not_agreed})
+
+
+def replan_line(plan: Plan) -> str:
+    """A replanned plan in one line: its summary and how the last replan went."""
+    replans = RunStats.of(plan).replans
+    info = replans[-1] if replans else ReplanEntry()
+    return (f"{plan.summary()}; replanned at {info.at_s:.1f} s into the plan without "
+            f"{', '.join(info.dead)} in {info.replan_s:.2f} s ({info.solver})")

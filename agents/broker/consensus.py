@@ -19,14 +19,7 @@ from ..search.fitness import Archive
 from .publish import control
 from .receive import poll
 from .rosters import reroster
-from .state import (
-    EXIT_INFEASIBLE,
-    REPEAT_S,
-    BrokerFailure,
-    BrokerState,
-    Phase,
-    RosterChanged,
-)
+from .state import EXIT_INFEASIBLE, REPEAT_S, BrokerFailure, BrokerState, Phase, RosterChanged
 
 log = logging.getLogger("mrplan.broker")
 

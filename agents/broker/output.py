@@ -3,24 +3,24 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 from pathlib import Path
 from typing import Any
 
+from mission.plan import Plan
 from mission.problem import Problem
 
 log = logging.getLogger("mrplan.broker")
 
 
-def with_every_robot(robots: list[str], plan: dict[str, Any]) -> dict[str, Any]:
+def with_every_robot(robots: list[str], plan: Plan) -> Plan:
     """Every robot of the mission in ``schedules``, in the mission's order (robots out of
     the roster get nothing)."""
-    sched = plan.get("schedules", {})
-    plan["schedules"] = {r: sched.get(r, []) for r in robots}
+    sched = plan.schedules
+    plan.schedules = {r: sched.get(r, []) for r in robots}
     for r, s in sched.items():
-        plan["schedules"].setdefault(r, s)
+        plan.schedules.setdefault(r, s)
     return plan
 
 
@@ -34,22 +34,21 @@ def tidy_merged(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]:
     return retotal(problem, plan)
 
 
-def write_plan(problem: Problem, plan: dict[str, Any], out: str | None,
-               pictures: bool) -> None:
+def write_plan(problem: Problem, plan: Plan, out: str | None, pictures: bool) -> None:
     """To ``out`` (pictures of ``problem`` beside it if ``pictures``), else standard output."""
     if out:
         path = Path(out)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(plan, indent=1) + "\n", encoding="utf-8")
+        path.write_text(plan.dumps() + "\n", encoding="utf-8")
         log.info("wrote %s", path)
         if pictures:
             write_pictures(problem, plan, path.parent)
     else:
-        sys.stdout.write(json.dumps(plan, indent=1) + "\n")
+        sys.stdout.write(plan.dumps() + "\n")
         sys.stdout.flush()
 
 
-def write_pictures(problem: Problem, plan: dict[str, Any], out_dir: Path) -> list[Path]:
+def write_pictures(problem: Problem, plan: Plan, out_dir: Path) -> list[Path]:
     """gantt.png, front.png, tree.png (and more) via ``mission.plots.save_all``; a failure
     is logged, never fatal (the plan is written already)."""
     try:
@@ -61,7 +60,7 @@ def write_pictures(problem: Problem, plan: dict[str, Any], out_dir: Path) -> lis
         log.info("no pictures: mission.plots is not available (%s)", exc)
         return []
     try:
-        paths = list(plots.save_all(problem, plan, out_dir))
+        paths = list(plots.save_all(problem, plan.to_json(), out_dir))
     except Exception as exc:
         log.warning("pictures failed: %s: %s", type(exc).__name__, exc)
         return []

@@ -53,4 +53,4 @@ def send_plan(b: BrokerState) -> None:
     node.publish(node.keys.plan,
                  PlanMsg(sender=BROKER, mission_id=b.mid, seq=node.next_seq(),
                          revision=b.rs.revision, plan_revision=b.served.revision,
-                         plan=b.served.plan), block=True)
+                         plan=b.served.plan.to_json()), block=True)

@@ -8,8 +8,9 @@ import json
 import logging
 import time
 from collections import Counter
-from typing import Any
 
+from mission.errors import MissionError
+from mission.plan import Plan
 from transport.messages import StateMsg, mission_digest
 
 from ..roster import in_base_order, roster_mission
@@ -17,6 +18,7 @@ from ..runtime import evaluate_claim
 from .publish import control, publish_mission
 from .receive import offer, poll
 from .rosters import set_roster
+from .serving import serve
 from .state import EXIT_INFEASIBLE, BrokerFailure, BrokerState, Phase
 from .trust import trusted_plans
 
@@ -30,7 +32,7 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
         return False
     top = max(good, key=lambda s: s.revision)
     _await_tokens(b, in_base_order(b.robots, top.robots), {s.sender for s in states})
-    plans = [s for s in good if isinstance(s.plan, dict) and "schedules" in s.plan]
+    plans = [(s, plan) for s in good if (plan := _plan_of(s)) is not None]
     roster = in_base_order(b.robots, top.robots)
     if not set_roster(b, roster, "restored from the robots", revision=top.revision):
         raise BrokerFailure(b.rs.blocked or "cannot restore the mission", EXIT_INFEASIBLE)
@@ -60,30 +62,36 @@ def _same_mission(b: BrokerState, states: list[StateMsg]) -> list[StateMsg]:
     return good
 
 
-def _restore_plan(b: BrokerState, plans: list[StateMsg], revision: int) -> None:
+def _plan_of(s: StateMsg) -> Plan | None:
+    """The plan a robot holds, if it is one."""
+    if not isinstance(s.plan, dict):
+        return None
+    try:
+        return Plan.from_json(s.plan, f"robot {s.sender}'s plan")
+    except MissionError as err:
+        log.warning("%s", err)
+        return None
+
+
+def _restore_plan(b: BrokerState, plans: list[tuple[StateMsg, Plan]], revision: int) -> None:
     """The plan of the highest revision the robots hold (the most common copy of it)."""
     restored = b.served.restored
     assert restored is not None
-    best_rev = max(s.plan_revision for s in plans)
-    cands = [s for s in plans if s.plan_revision == best_rev]
-    texts = [json.dumps(s.plan, sort_keys=True) for s in cands]
+    best_rev = max(s.plan_revision for s, _ in plans)
+    cands = [p for s, p in plans if s.plan_revision == best_rev]
+    texts = [json.dumps(p.to_json(), sort_keys=True) for p in cands]
     text, _ = Counter(texts).most_common(1)[0]
-    plan: dict[str, Any] | None = cands[texts.index(text)].plan
-    assert plan is not None
-    b.served.revision = best_rev
+    plan = cands[texts.index(text)]
     restored["plan_revision"] = best_rev
-    roster_p = plan.get("roster")
-    if isinstance(roster_p, list) and roster_p and all(r in b.robots for r in roster_p):
+    roster_p = plan.roster
+    if roster_p and all(r in b.robots for r in roster_p):
         roster = in_base_order(b.robots, roster_p)
         if roster != b.rs.roster:
             set_roster(b, roster, "the plan's roster", revision=revision)
-    started = plan.get("started_at")
-    b.served.t_consensus_wall = float(started) if isinstance(started, (int, float)) \
-        else time.time()
+    started = plan.started_at
+    b.served.t_consensus_wall = float(started) if started is not None else time.time()
+    serve(b, plan, best_rev)
     with b.lock:
-        b.served.plan = plan
-        b.served.plan_bytes = json.dumps(plan, indent=1).encode()
-        b.phase = Phase.DONE
         b.clock.t_plan = time.perf_counter()
     log.warning("restarted: the robots %s hold plan revision %d of %s: serving it again",
                 ", ".join(restored["from"]), best_rev, b.mid)

@@ -5,12 +5,12 @@ revision."""
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from typing import Any
 
 from mission.errors import MissionError
+from mission.plan import HistoryPoint, Plan
 from mission.problem import Problem
 from mission.result import Result
 from mission.schedule import Schedule
@@ -30,8 +30,19 @@ class ReplanFailed(Exception):
     """The survivors cannot complete what is left of the plan (the reason)."""
 
 
-def write(b: BrokerState, plan: dict[str, Any], pictures: bool = True) -> None:
+def write(b: BrokerState, plan: Plan, pictures: bool = True) -> None:
     write_plan(b.base, plan, b.config.out, pictures and b.planning.pictures)
+
+
+def serve(b: BrokerState, plan: Plan, revision: int | None = None) -> None:
+    """Make ``plan`` the plan in force (``revision``: its revision number) and the answer
+    on ``result``; the phase is ``done``."""
+    with b.lock:
+        if revision is not None:
+            b.served.revision = revision
+        b.served.plan = plan
+        b.served.plan_bytes = plan.dumps().encode()
+        b.phase = Phase.DONE
 
 
 def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, Any]) -> None:
@@ -41,23 +52,20 @@ def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, A
     alt = matching_alternative(rs.dec, actions) if rs.dec else None
     result = Result(rs.problem, "cbm-distributed", "feasible", sched, alt,
                     archive.front(), stats, b.seed, b.best.history)
-    plan = with_every_robot(b.robots, result.plan(b.mid))
-    plan["history"] = [{"t_s": round(t, 3), "makespan_s": m, "cost_kj": c}
-                       for t, m, c in b.best.history]
-    plan["revision"] = 0
-    plan["roster"] = list(rs.roster)
+    plan = with_every_robot(b.robots, Plan.from_json(result.plan(b.mid)))
+    plan.history = [HistoryPoint(t_s=round(t, 3), makespan_s=m, cost_kj=c)
+                    for t, m, c in b.best.history]
+    plan.revision = 0
+    plan.roster = list(rs.roster)
     b.served.t_consensus_wall = time.time()
-    plan["started_at"] = round(b.served.t_consensus_wall, 3)
-    with b.lock:
-        b.served.plan = plan
-        b.served.plan_bytes = json.dumps(plan, indent=1).encode()
-        b.phase = Phase.DONE
+    plan.started_at = round(b.served.t_consensus_wall, 3)
+    serve(b, plan)
     log.info("phase: done (serving the plan on %s)", b.net.keys.result)
     send_plan(b)
     control(b, "done", None, "consensus reached")
     write(b, plan)
     log.info("%s: makespan %.1f s, cost %.2f kJ, %d agents, %d evaluations, %d messages",
-             b.mid, plan["makespan_s"], plan["cost_kj"], stats["agents"],
+             b.mid, plan.makespan_s, plan.cost_kj, stats["agents"],
              stats["evaluations"], stats["messages_total"])
 
 
@@ -87,12 +95,13 @@ def serve_forever(b: BrokerState) -> None:
         if b.team.arrivals:
             # a robot (re)started after the end: planning is over, it may leave
             late, b.team.arrivals = b.team.arrivals, []
-            late = [r for r in late if r not in (b.served.plan or {}).get("roster", [])]
+            in_force = b.served.plan.roster if b.served.plan is not None else None
+            late = [r for r in late if r not in (in_force or [])]
             if late:
                 log.info("robot %s arrived after the end: told it is over", ", ".join(late))
                 control(b, "done", late, "consensus reached")
         if b.served.plan is not None and b.phase == Phase.DONE:
-            in_plan = set(b.served.plan.get("roster") or b.rs.roster)
+            in_plan = set(b.served.plan.roster or b.rs.roster)
             dead = sorted(r for r in b.team.lost if r in in_plan and r not in handled)
             if dead:
                 handled.update(dead)
@@ -136,17 +145,14 @@ def replan_after(b: BrokerState, dead: list[str]) -> None:
                  "makespan_s": merged["makespan_s"], "cost_kj": merged["cost_kj"]})
     merged = _complete(b, problem, merged, info, alive)
     info["makespan_s"], info["cost_kj"] = merged["makespan_s"], merged["cost_kj"]
-    with b.lock:
-        b.served.revision += 1
-        b.served.plan = merged
-        b.served.plan_bytes = json.dumps(merged, indent=1).encode()
-        b.served.replans.append(info)
-        b.phase = Phase.DONE
+    plan = Plan.from_json(merged, "the merged plan")
+    b.served.replans.append(info)
+    serve(b, plan, b.served.revision + 1)
     send_plan(b)
-    write(b, merged, pictures=False)
+    write(b, plan, pictures=False)
     log.warning("revision %d: makespan %.1f s, cost %.2f kJ (%s, %.2f s); %d actions kept, "
-                "%d lost, %d abandoned", b.served.revision, merged["makespan_s"],
-                merged["cost_kj"], solver, info["replan_s"], info["kept"],
+                "%d lost, %d abandoned", b.served.revision, plan.makespan_s,
+                plan.cost_kj, solver, info["replan_s"], info["kept"],
                 len(split.lost), len(split.abandoned))
 
 
@@ -163,8 +169,8 @@ def _replan(b: BrokerState, problem: Problem, at_s: float,
     assert b.served.plan is not None
     if not alive:
         raise ReplanFailed("nothing feasible")
-    plan_in = dict(b.served.plan)
-    plan_in["schedules"] = {r: s for r, s in b.served.plan["schedules"].items()
+    plan_in = b.served.plan.to_json()
+    plan_in["schedules"] = {r: s for r, s in plan_in["schedules"].items()
                             if r in problem.robot_index}
     try:
         mission, split = remaining_mission(problem, plan_in, at_s, alive)
@@ -195,7 +201,7 @@ def _complete(b: BrokerState, problem: Problem, merged: dict[str, Any],
               info: dict[str, Any], alive: list[str]) -> dict[str, Any]:
     """The merged plan with the run's fields, stats (replans, faults) and every robot."""
     assert b.served.plan is not None
-    old = b.served.plan
+    old = b.served.plan.to_json()
     stats = dict(old.get("stats", {}))
     stats["replans"] = [*stats.get("replans", []), info]
     stats["faults"] = post_faults(b, stats.get("faults"))
@@ -203,5 +209,7 @@ def _complete(b: BrokerState, problem: Problem, merged: dict[str, Any],
                    "setup": old.get("setup"), "solver": "cbm-distributed+replan",
                    "criteria": old.get("criteria"), "stats": stats,
                    "roster": alive, "started_at": old.get("started_at")})
-    return with_every_robot(b.robots, tidy_merged(problem, merged))
+    tidy = tidy_merged(problem, merged)
+    tidy["schedules"] = {r: tidy["schedules"].get(r, []) for r in b.robots} | tidy["schedules"]
+    return tidy
 

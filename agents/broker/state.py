@@ -17,6 +17,7 @@ from enum import StrEnum
 from typing import TYPE_CHECKING, Any
 
 from mission.decompose import Decomposition
+from mission.plan import Plan
 from mission.plan import mission_id as make_mission_id
 from mission.problem import Problem
 from mission.schedule import Evaluator
@@ -172,7 +173,8 @@ class RosterState:
 class Served:
     """The plan in force (after consensus) and what happened to it."""
 
-    plan: dict[str, Any] | None = None
+    plan: Plan | None = None
+    #: the plan's JSON, as served on ``result``
     plan_bytes: bytes | None = None
     revision: int = 0
     #: wall time of consensus: the plan's time origin

@@ -41,8 +41,8 @@ def status(b: BrokerState) -> dict[str, Any]:
                         for r, p in sorted(b.heard.progress.items())}
     st.update(_faults_part(b))
     if b.served.plan is not None:
-        st["makespan_s"] = b.served.plan["makespan_s"]
-        st["cost_kj"] = b.served.plan["cost_kj"]
+        st["makespan_s"] = b.served.plan.makespan_s
+        st["cost_kj"] = b.served.plan.cost_kj
     return st
 
 

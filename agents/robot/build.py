@@ -14,20 +14,12 @@ from mission.decompose import decompose
 from mission.errors import MissionError
 from mission.problem import compile_mission
 from transport.faults import LinkFilter, parse_faults
-from transport.messages import (
-    MissionMsg,
-    mission_digest,
-)
+from transport.messages import MissionMsg, mission_digest
 
 from ..roster import carried_seeds, quick_initialise
-from ..runtime import (
-    alternatives_ids,
-)
+from ..runtime import alternatives_ids
 from ..search.cbm import CBMAgent, CBMConfig
-from .phase import (
-    RobotFailure,
-    RobotPhase,
-)
+from .phase import RobotFailure, RobotPhase
 from .report import progress
 
 if TYPE_CHECKING:

@@ -13,6 +13,7 @@ import threading
 import time
 from typing import Any
 
+from mission.plan import Plan
 from mission.problem import Problem
 from transport.config import DEFAULT_BROKER_ENDPOINT, DEFAULT_PEER_LISTEN
 from transport.faults import LinkFilter
@@ -62,13 +63,14 @@ class Robot:
         self.proposal_ok: bool | None = None
         #: the last proposal acknowledged (the last consensus) and the plan in force
         self.proposal: ProposalMsg | None = None
-        self.plan: dict[str, Any] | None = None
+        self.plan: Plan | None = None
         self.plan_revision = -1
         #: the plan in force as the broker signed it (signing on), for a restarted broker
         self.plan_envelope: bytes | None = None
         self.done_seen = False
         self.acked_seq: int | None = None
         self.next_ask = 0.0
+        #: my entries of the plan in force, as served on ``schedules/<robot_id>``
         self.own_schedule: list[dict[str, Any]] = []
         #: counters of the agents replaced by a rebuild
         self.totals = {"iterations": 0, "cycles": 0, "evaluations": 0, "accepted": 0,

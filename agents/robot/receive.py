@@ -18,26 +18,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mission.errors import MissionError
+from mission.plan import Plan
 from mission.schedule import OK
-from transport.messages import (
-    AckMsg,
-    MissionMsg,
-    ProposalMsg,
-    mission_digest,
-)
+from transport.messages import AckMsg, MissionMsg, ProposalMsg, mission_digest
 
-from ..runtime import (
-    BROKER,
-)
+from ..runtime import BROKER
 from ..search.cbm import Message
 from .build import build
-from .phase import (
-    EXIT_LOST,
-    SEARCHING,
-    Leave,
-    RobotFailure,
-    RobotPhase,
-)
+from .phase import EXIT_LOST, SEARCHING, Leave, RobotFailure, RobotPhase
 from .report import progress, send_final
 
 if TYPE_CHECKING:
@@ -244,16 +233,21 @@ def plans(r: Robot) -> None:
             r.plan_envelope = r.node.signed.payload_of(m)
 
 
-def keep_plan(r: Robot, plan: Any, revision: int) -> None:
-    if not isinstance(plan, dict) or not isinstance(plan.get("schedules"), dict):
+def keep_plan(r: Robot, data: Any, revision: int) -> None:
+    """A plan from the broker (its JSON): kept if it is a plan and newer than the one in
+    force; this robot's entries are what it serves."""
+    if not isinstance(data, dict) or revision <= r.plan_revision:
         return
-    if revision <= r.plan_revision:
+    try:
+        plan = Plan.from_json(data, "the broker's plan")
+    except MissionError as err:
+        r.ignored += 1
+        log.debug("not a plan: %s", err)
         return
     with r.state_lock:
         r.plan, r.plan_revision = plan, revision
-        mine = plan["schedules"].get(r.rid)
-        if isinstance(mine, list):
-            r.own_schedule = [e for e in mine if isinstance(e, dict)]
+        if r.rid in plan.schedules:
+            r.own_schedule = [e.model_dump() for e in plan.schedules[r.rid]]
     log.info("plan revision %d kept (%d actions for me)", revision, len(r.own_schedule))
 
 

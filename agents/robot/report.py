@@ -10,24 +10,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from transport.messages import (
-    Elite,
-    ElitesMsg,
-    FinalMsg,
-    ProgressMsg,
-    StateMsg,
-)
+from transport.messages import Elite, ElitesMsg, FinalMsg, ProgressMsg, StateMsg
 
-from ..runtime import (
-    cpu_times,
-    thread_count,
-)
+from ..runtime import cpu_times, thread_count
 from ..search.cbm import Message
-from .phase import (
-    PROGRESS_HZ,
-    SEARCHING,
-    RobotPhase,
-)
+from .phase import PROGRESS_HZ, SEARCHING, RobotPhase
 
 if TYPE_CHECKING:
     from .main import Robot
@@ -161,8 +148,8 @@ def answer_state(r: Robot) -> bytes:
             robots=[] if m is None else list(m.robots),
             elites=elites, archive=archive, search_s=search_s,
             proposal=r.proposal if r.proposal_ok else None,
-            plan=r.plan, plan_revision=max(r.plan_revision, 0),
-            plan_envelope=r.plan_envelope,
+            plan=None if r.plan is None else r.plan.to_json(),
+            plan_revision=max(r.plan_revision, 0), plan_envelope=r.plan_envelope,
             stats={"iterations": counter(r, "iterations"),
                    "evaluations": counter(r, "evaluations"),
                    "decode": r.node.codec.stats.as_dict()},
