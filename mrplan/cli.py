@@ -9,7 +9,6 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from mission.errors import Issue, MissionError, OptionError
-from mission.plan import Plan
 from transport.errors import TransportError
 
 from .args import mission_args, mission_source, non_negative_float, search_args
@@ -43,10 +42,6 @@ OUT_IS_A_DIRECTORY = frozenset({"plot"})
 
 def load_problem(args: argparse.Namespace) -> Problem:
     return mission_source(args).load()
-
-
-def summary_line(plan: Plan | dict[str, Any]) -> str:
-    return Plan.from_json(plan).summary()
 
 
 # --------------------------------------------------------------------------- commands

@@ -6,7 +6,6 @@ from __future__ import annotations
 import logging
 import sys
 from pathlib import Path
-from typing import Any
 
 from mission.plan import Plan
 from mission.problem import Problem
@@ -24,13 +23,12 @@ def with_every_robot(robots: list[str], plan: Plan) -> Plan:
     return plan
 
 
-def tidy_merged(problem: Problem, plan: dict[str, Any]) -> dict[str, Any]:
-    """A merged plan made true to itself (``mission.replan.retotal``; reports of the
-    remaining mission dropped)."""
+def tidy_merged(problem: Problem, plan: Plan) -> Plan:
+    """A merged plan made true to itself (``mission.replan.retotal``; the remaining
+    mission's resources, branches and stage 1 dropped: they are not the merged plan's)."""
     from mission.replan import retotal
 
-    for key in ("resources", "branches", "stage1"):
-        plan.pop(key, None)
+    plan = plan.model_copy(update={"resources": None, "branches": None, "stage1": None})
     return retotal(problem, plan)
 
 

@@ -17,6 +17,7 @@ from mission.schedule import Schedule
 
 from ..search.coalition import matching_alternative
 from ..search.fitness import Archive
+from ..search.replan import ReplanFailed, ReplanInfo, replan
 from .output import tidy_merged, with_every_robot, write_plan
 from .publish import control, send_plan
 from .receive import poll
@@ -24,10 +25,6 @@ from .state import REPEAT_S, BrokerState, Phase
 from .stats import post_faults
 
 log = logging.getLogger("mrplan.broker")
-
-
-class ReplanFailed(Exception):
-    """The survivors cannot complete what is left of the plan (the reason)."""
 
 
 def write(b: BrokerState, plan: Plan, pictures: bool = True) -> None:
@@ -112,8 +109,9 @@ def serve_forever(b: BrokerState) -> None:
 
 
 def replan_after(b: BrokerState, dead: list[str]) -> None:
-    """A robot of the plan in force is lost: plan what is left with the survivors
-    (``mission.replan``) and serve the merged plan as the next revision."""
+    """A robot of the plan in force is lost: plan what is left with the survivors (the
+    replan pipeline, ``agents.search.replan``) and serve the merged plan as the next
+    revision."""
     assert b.served.plan is not None
     t0 = time.perf_counter()
     detect = max((e["wall"] for e in b.team.events if e["robot"] in dead
@@ -129,87 +127,66 @@ def replan_after(b: BrokerState, dead: list[str]) -> None:
     log.warning("robot %s lost after consensus: replanning what is left at %.1f s for %s",
                 ", ".join(dead), at_s, ", ".join(alive) or "nobody")
     try:
-        merged, split, solver = _replan(b, problem, at_s, alive)
+        merged, done = _replan(b, problem, at_s, alive)
     except ReplanFailed as exc:
-        info["error"] = f"the survivors cannot complete what is left: {exc}"
+        info["error"] = f"the survivors cannot complete what is left: {exc.reason}"
         log.error("replan failed: %s; still serving revision %d", info["error"],
                   b.served.revision)
         b.served.replans.append(info)
         with b.lock:
             b.phase = Phase.DONE
         return
-    info.update({"solver": solver, "replan_s": round(time.perf_counter() - t0, 3),
+    split = done.split
+    info.update({"solver": done.solver, "replan_s": round(time.perf_counter() - t0, 3),
                  "detect_to_plan_s": round(time.time() - detect, 3),
                  "kept": len(split.kept_actions), "lost_actions": list(split.lost),
-                 "abandoned": list(split.abandoned),
-                 "makespan_s": merged["makespan_s"], "cost_kj": merged["cost_kj"]})
-    merged = _complete(b, problem, merged, info, alive)
-    info["makespan_s"], info["cost_kj"] = merged["makespan_s"], merged["cost_kj"]
-    plan = Plan.from_json(merged, "the merged plan")
+                 "abandoned": list(split.abandoned)})
+    plan = _complete(b, problem, merged, info, alive)
     b.served.replans.append(info)
     serve(b, plan, b.served.revision + 1)
     send_plan(b)
     write(b, plan, pictures=False)
     log.warning("revision %d: makespan %.1f s, cost %.2f kJ (%s, %.2f s); %d actions kept, "
-                "%d lost, %d abandoned", b.served.revision, plan.makespan_s,
-                plan.cost_kj, solver, info["replan_s"], info["kept"],
-                len(split.lost), len(split.abandoned))
+                "%d lost, %d abandoned", b.served.revision, plan.makespan_s, plan.cost_kj,
+                done.solver, info["replan_s"], info["kept"], len(split.lost),
+                len(split.abandoned))
 
 
 def _replan(b: BrokerState, problem: Problem, at_s: float,
-            alive: list[str]) -> tuple[dict[str, Any], Any, str]:
-    """What is left at ``at_s``, planned for ``alive`` and merged with what is kept:
-    (merged plan, the split, the solver). ReplanFailed when it cannot be done."""
-    from agents.search.greedy import solve_greedy
-    from agents.search.solve import solve
+            alive: list[str]) -> tuple[Plan, ReplanInfo]:
+    """The pipeline on the plan in force (its robots of this roster): CBM for
+    ``--replan-time`` seconds (greedy if 0, or if the CBM finds nothing)."""
     from agents.search.stop import MaxRuntime
-    from mission.problem import compile_mission
-    from mission.replan import merge, remaining_mission
 
     assert b.served.plan is not None
     if not alive:
         raise ReplanFailed("nothing feasible")
-    plan_in = b.served.plan.to_json()
-    plan_in["schedules"] = {r: s for r, s in plan_in["schedules"].items()
-                            if r in problem.robot_index}
+    plan_in = b.served.plan.model_copy(update={"schedules": {
+        r: s for r, s in b.served.plan.schedules.items() if r in problem.robot_index}})
+    pc = b.planning
     try:
-        mission, split = remaining_mission(problem, plan_in, at_s, alive)
-        new_plan = None
-        solver = "none"
-        if mission["tree"] is not None:
-            rest = compile_mission(mission, f"{problem.source} (left at {at_s:g} s)", b.criteria)
-            result = None
-            if b.planning.replan_time > 0:
-                solver = "cbm"
-                result = solve(rest, stop=MaxRuntime(b.planning.replan_time), seed=b.seed,
-                               agents=max(1, min(3, len(alive))), mu=b.planning.mu,
-                               k=b.planning.k)
-            if result is None or not result.feasible:
-                solver = "greedy"
-                result = solve_greedy(rest)
-            if not result.feasible:
-                raise ReplanFailed("nothing feasible")
-            result.seed = b.seed
-            new_plan = result.plan(b.mid)
-        merged = merge(problem, split, new_plan, b.served.revision + 1)
+        return replan(problem, plan_in, at_s, alive,
+                      solver="cbm" if pc.replan_time > 0 else "greedy",
+                      stop=MaxRuntime(pc.replan_time) if pc.replan_time > 0 else None,
+                      seed=b.seed, agents=max(1, min(3, len(alive))), mu=pc.mu, k=pc.k,
+                      criteria=b.criteria, revision=b.served.revision + 1, mission_id=b.mid)
     except MissionError as err:
         raise ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible") from None
-    return merged, split, solver
 
 
-def _complete(b: BrokerState, problem: Problem, merged: dict[str, Any],
-              info: dict[str, Any], alive: list[str]) -> dict[str, Any]:
-    """The merged plan with the run's fields, stats (replans, faults) and every robot."""
-    assert b.served.plan is not None
-    old = b.served.plan.to_json()
-    stats = dict(old.get("stats", {}))
-    stats["replans"] = [*stats.get("replans", []), info]
-    stats["faults"] = post_faults(b, stats.get("faults"))
-    merged.update({"mission_id": b.mid, "seed": b.seed,
-                   "setup": old.get("setup"), "solver": "cbm-distributed+replan",
-                   "criteria": old.get("criteria"), "stats": stats,
-                   "roster": alive, "started_at": old.get("started_at")})
-    tidy = tidy_merged(problem, merged)
-    tidy["schedules"] = {r: tidy["schedules"].get(r, []) for r in b.robots} | tidy["schedules"]
-    return tidy
-
+def _complete(b: BrokerState, problem: Problem, merged: Plan, info: dict[str, Any],
+              alive: list[str]) -> Plan:
+    """The merged plan made true to itself, with the run's fields, its stats (replans,
+    faults) and every robot of the mission; ``info`` gets its objectives."""
+    old = b.served.plan
+    assert old is not None
+    stats = old.stats.model_copy(deep=True)
+    merged = tidy_merged(problem, merged)
+    info["makespan_s"], info["cost_kj"] = merged.makespan_s, merged.cost_kj
+    stats.replans = [*(stats.replans or []), info]
+    stats.faults = post_faults(b, stats.faults)
+    merged = merged.model_copy(update={
+        "mission_id": b.mid, "seed": b.seed, "setup": old.setup,
+        "solver": "cbm-distributed+replan", "criteria": old.criteria, "stats": stats,
+        "roster": alive, "started_at": old.started_at})
+    return with_every_robot(b.robots, merged)

@@ -311,18 +311,20 @@ def test_merged_plan_with_abandoned_actions_is_valid() -> None:
     travel after them and the totals true again."""
     from agents.broker import tidy_merged
     from agents.search.greedy import solve_greedy
+    from mission.plan import Plan
     from mission.problem import compile_mission
     from mission.replan import merge, remaining_mission
     from scenarios import resolve
 
     data, source = resolve("greenhouse", 4)
     p = compile_mission(data, source)
-    plan = solve_greedy(p).plan()
+    plan = Plan.from_json(solve_greedy(p).plan())
     found = False
     for at in (200.0, 300.0, 400.0, 600.0):
         mission, split = remaining_mission(p, plan, at, ["mm-1", "arm-1"])
-        new = solve_greedy(compile_mission(mission)).plan() if mission["tree"] else None
+        new = Plan.from_json(solve_greedy(compile_mission(mission)).plan()) \
+            if mission["tree"] else None
         merged = tidy_merged(p, merge(p, split, new, 1))
-        assert check_plan(greenhouse_export(4), merged) == [], at
+        assert check_plan(greenhouse_export(4), merged.to_json()) == [], at
         found = found or bool(split.abandoned)
     assert found  # the case that needs the tidy-up came up
