@@ -8,6 +8,7 @@ roster in force (:class:`RosterState`) and the plan served (:class:`Served`).
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -32,6 +33,8 @@ if TYPE_CHECKING:
     from transport.node import Node
 
     from .receive import Inboxes
+
+log = logging.getLogger("mrplan.broker")
 
 EXIT_OK, EXIT_MISSION, EXIT_INFEASIBLE, EXIT_ROBOTS = 0, 2, 3, 4
 #: everything the broker needs an answer to is sent again this often
@@ -255,11 +258,9 @@ class BrokerState:
         return [r for r in self.rs.roster if r in self.team.present and r not in self.team.lost]
 
     def set_phase(self, phase: Phase) -> None:
-        import logging
-
         with self.lock:
             self.phase = phase
-        logging.getLogger("mrplan.broker").info("phase: %s", phase)
+        log.info("phase: %s", phase)
 
     def t(self) -> float:
         """Seconds since planning started (the faults' clock), 0 before."""
