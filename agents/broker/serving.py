@@ -1,7 +1,7 @@
 """Phases ``done`` and ``replanning``: the plan served on ``result``, written and sent to
 the robots; with ``--serve``, a robot of the plan that is lost makes the broker plan what is
-left with the survivors (``mission.replan``) and serve the merged plan as the next
-revision."""
+left with the survivors (the replan pipeline, ``agents.search.replan``) and serve the
+merged plan as the next revision."""
 
 from __future__ import annotations
 
