@@ -35,7 +35,7 @@ from transport.config import ZENOH_RUNTIME, SessionSettings
 from transport.faults import FaultPlan, parse_faults
 
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
-from .report import replan_line, report
+from .report import StatusView, replan_line, report
 from .runtime import check_ids, terminate_on_sigterm
 
 log = logging.getLogger("mrplan.run")
@@ -130,7 +130,7 @@ class Launcher:
         self.node: Any = None
         self.tty = sys.stderr.isatty()
         self.t_plan: float | None = None
-        self.status: dict[str, Any] = {}
+        self.status = StatusView()
         self.progress: dict[str, Any] = {}
         self.applied: set[str] = set()
         self.fault_log: list[dict[str, Any]] = []
@@ -323,12 +323,12 @@ class Launcher:
 
     def _line(self, now: float) -> str:
         st = self.status
-        phase = st.get("status", "starting")
+        phase = st.status or "starting"
         t = now - self.t_plan if self.t_plan is not None else 0.0
         parts = [f"[{t:6.1f} s] {phase:<9}"]
-        best = st.get("best")
-        if best:
-            parts.append(f"best {best['makespan_s']:.1f} s {best['cost_kj']:.2f} kJ")
+        best = st.best
+        if best is not None:
+            parts.append(f"best {best.makespan_s:.1f} s {best.cost_kj:.2f} kJ")
         msgs = sum(p.msgs_out for p in self.progress.values())
         byts = sum(p.bytes_out for p in self.progress.values())
         if self._last_counts is not None and now - self._last_counts[0] > 0:
@@ -384,11 +384,11 @@ class Launcher:
                 if p.sender in self.robots:
                     self.progress[p.sender] = p
             if now >= next_status:
-                st = self._get_json(self.node.keys.status, timeout=0.5)
+                st = StatusView.of(self._get_json(self.node.keys.status, timeout=0.5))
                 if st is not None:
                     self.status = st
-                    if self.t_plan is None and st.get("status") not in (None, "waiting"):
-                        self.t_plan = now - float(st.get("planning_s", 0.0))
+                    if self.t_plan is None and st.status not in (None, "waiting"):
+                        self.t_plan = now - st.planning_s
                 next_status = now + (0.25 if self.t_plan is None else 0.5)
             self._faults(now)
             if now >= next_show:
@@ -401,8 +401,8 @@ class Launcher:
                     self._say(f"{name} exited with status {rc}:\n{c.tail(6)}")
             if broker.poll() is not None:
                 break
-            if self.config.planning.serve and self.status.get("status") in ("done", "failed"):
-                if self.status["status"] == "done":
+            if self.config.planning.serve and self.status.status in ("done", "failed"):
+                if self.status.status == "done":
                     plan = self._get_plan()
                     if plan is not None:
                         return plan
@@ -429,7 +429,7 @@ class Launcher:
                           file=sys.stderr)
                     return int(rc)
                 if rc is None:  # --serve, failed
-                    print(f"mrplan run: planning failed: {self.status.get('error')}",
+                    print(f"mrplan run: planning failed: {self.status.error}",
                           file=sys.stderr)
                     return 4
                 try:
@@ -457,12 +457,12 @@ class Launcher:
             self._faults(now)
             if now >= next_status:
                 next_status = now + 0.5
-                st = self._get_json(self.node.keys.status, timeout=0.5) or {}
-                if isinstance(st.get("revision"), int) and st["revision"] > rev and \
-                        st.get("status") == "done":
+                st = StatusView.of(self._get_json(self.node.keys.status, timeout=0.5))
+                if st is not None and st.revision is not None and st.revision > rev and \
+                        st.status == "done":
                     new = self._get_plan()
                     if new is not None:
-                        rev = new.revision if new.revision is not None else st["revision"]
+                        rev = new.revision if new.revision is not None else st.revision
                         self._say(f"revision {rev}: {replan_line(new)}")
             time.sleep(0.05)
 

@@ -94,6 +94,30 @@ class RunStats(_View):
         return cls.model_validate(plan.stats.model_dump())
 
 
+class BestView(_View):
+    makespan_s: float
+    cost_kj: float
+
+
+class StatusView(_View):
+    """The broker's status object (``agents.broker.status``) as the launcher reads it;
+    ``status`` is None until the broker answers."""
+
+    status: str | None = None
+    planning_s: float = 0.0
+    best: BestView | None = None
+    revision: int | None = None
+    error: str | None = None
+
+    @classmethod
+    def of(cls, data: object) -> StatusView | None:
+        """The view of a status payload, or None if it is not one."""
+        try:
+            return cls.model_validate(data)
+        except ValueError:
+            return None
+
+
 def report(plan: Plan, log: logging.Logger) -> None:
     """The run's summary: the plan, messages, faults and their detection, consensus."""
     stats = RunStats.of(plan)
