@@ -23,6 +23,7 @@ from mission.plan import Plan
 from mission.schedule import OK
 from transport.messages import AckMsg, MissionMsg, ProposalMsg, mission_digest
 
+from ..report import StatusView
 from ..runtime import BROKER
 from ..search.cbm import Message
 from .build import build
@@ -258,14 +259,13 @@ def ask_broker(r: Robot) -> None:
         return
     if r.phase in (RobotPhase.ACKED, RobotPhase.REJECTED) and not r.done_seen:
         r.next_ask = now + 1.0
-        st = broker_status(r)
-        if st.get("status") == "done":
+        if broker_status(r).status == "done":
             r.done_seen = True
     elif r.serve and r.done_seen:
         r.next_ask = now + 2.0
         st = broker_status(r)
-        rev = st.get("revision")
-        if st.get("status") == "done" and isinstance(rev, int) and rev > r.plan_revision:
+        rev = st.revision
+        if st.status == "done" and rev is not None and rev > r.plan_revision:
             for _, payload in r.node.get_raw(r.node.keys.result, "result", timeout=1.0):
                 try:
                     plan = json.loads(payload)
@@ -278,11 +278,12 @@ def ask_broker(r: Robot) -> None:
                         r.plan_envelope = None
 
 
-def broker_status(r: Robot) -> dict[str, Any]:
+def broker_status(r: Robot) -> StatusView:
+    """The broker's status object (an empty view when nobody answers sensibly)."""
     for _, payload in r.node.get_raw(r.node.keys.status, "status", timeout=0.5):
         try:
             obj = json.loads(payload)
         except ValueError:
-            return {}
-        return obj if isinstance(obj, dict) else {}
-    return {}
+            return StatusView()
+        return StatusView.of(obj) or StatusView()
+    return StatusView()
