@@ -60,14 +60,14 @@ Where each part lives:
 ``consensus``  stop, archives, merge, proposal, acknowledgements
 ``serving``    the plan served and written; replanning after a loss
 ``stats``      the plan's statistics, faults included
-``output``     writing the plan and its pictures
+``output``     writing the plan (and its pictures, ``mission.plots``)
 ``main``       :class:`Broker`: the phases in order, and :func:`cmd_broker`
 """
 
 from __future__ import annotations
 
 from .main import Broker, cmd_broker
-from .output import tidy_merged, write_pictures
+from .output import tidy_merged
 from .state import BrokerFailure, Phase
 
-__all__ = ["Broker", "BrokerFailure", "Phase", "cmd_broker", "tidy_merged", "write_pictures"]
+__all__ = ["Broker", "BrokerFailure", "Phase", "cmd_broker", "tidy_merged"]

@@ -1,5 +1,5 @@
 """The plan as written: every robot in ``schedules``, tidied after a merge, to ``--out``
-(with pictures beside it) or standard output."""
+(with pictures beside it: ``mission.plots.write_pictures``) or standard output."""
 
 from __future__ import annotations
 
@@ -40,27 +40,9 @@ def write_plan(problem: Problem, plan: Plan, out: str | None, pictures: bool) ->
         path.write_text(plan.dumps() + "\n", encoding="utf-8")
         log.info("wrote %s", path)
         if pictures:
+            from mission.plots import write_pictures  # matplotlib only when drawing
+
             write_pictures(problem, plan, path.parent)
     else:
         sys.stdout.write(plan.dumps() + "\n")
         sys.stdout.flush()
-
-
-def write_pictures(problem: Problem, plan: Plan, out_dir: Path) -> list[Path]:
-    """gantt.png, front.png, tree.png (and more) via ``mission.plots.save_all``; a failure
-    is logged, never fatal (the plan is written already)."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        from mission import plots
-    except Exception as exc:
-        log.info("no pictures: mission.plots is not available (%s)", exc)
-        return []
-    try:
-        paths = list(plots.save_all(problem, plan.to_json(), out_dir))
-    except Exception as exc:
-        log.warning("pictures failed: %s: %s", type(exc).__name__, exc)
-        return []
-    log.info("wrote %s", ", ".join(str(p) for p in paths))
-    return paths
