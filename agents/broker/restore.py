@@ -32,13 +32,13 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
         return False
     top = max(good, key=lambda s: s.revision)
     _await_tokens(b, in_base_order(b.robots, top.robots), {s.sender for s in states})
-    plans = [(s, plan) for s in good if (plan := _plan_of(s)) is not None]
+    held = [s for s in good if isinstance(s.plan, dict) and "schedules" in s.plan]
     roster = in_base_order(b.robots, top.robots)
     if not set_roster(b, roster, "restored from the robots", revision=top.revision):
         raise BrokerFailure(b.rs.blocked or "cannot restore the mission", EXIT_INFEASIBLE)
     b.served.restored = {"from": sorted(s.sender for s in good), "revision": top.revision,
                          "roster": roster, "wall": time.time()}
-    plans = trusted_plans(b, plans)
+    plans = [(s, plan) for s in trusted_plans(b, held) if (plan := _plan_of(s)) is not None]
     b.net.link_filter.start()
     if plans:
         _restore_plan(b, plans, top.revision)
