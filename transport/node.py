@@ -72,7 +72,19 @@ class Traffic:
                 "out_by_kind": dict(self.by_kind_out), "in_by_kind": dict(self.by_kind_in)}
 
 
-class Inbox:
+class _Subscribed:
+    """A holder of one Zenoh subscriber (``self.sub``): closing it never raises."""
+
+    sub: Any
+
+    def close(self) -> None:
+        try:
+            self.sub.undeclare()
+        except Exception:
+            pass
+
+
+class Inbox(_Subscribed):
     """A subscriber drained between search steps; yields decoded, checked messages."""
 
     def __init__(self, node: Node, key: str, kinds: tuple[str, ...], size: int,
@@ -114,14 +126,9 @@ class Inbox:
         node.busy_s += time.perf_counter() - t0
         return out
 
-    def close(self) -> None:
-        try:
-            self.sub.undeclare()
-        except Exception:
-            pass
 
 
-class LivelinessWatch:
+class LivelinessWatch(_Subscribed):
     """Liveliness tokens under a key expression, existing ones included (history)."""
 
     def __init__(self, node: Node, keyexpr: str, size: int = 256) -> None:
@@ -141,11 +148,6 @@ class LivelinessWatch:
         self.node.busy_s += time.perf_counter() - t0
         return out
 
-    def close(self) -> None:
-        try:
-            self.sub.undeclare()
-        except Exception:
-            pass
 
 
 class Node:
