@@ -36,6 +36,7 @@ from pydantic import (
     SerializerFunctionWrapHandler,
     ValidationError,
     ValidatorFunctionWrapHandler,
+    field_validator,
     model_serializer,
     model_validator,
 )
@@ -63,10 +64,31 @@ class ScheduledAction(_Part):
     """One action on one robot's timeline (seconds from the plan's start, kJ)."""
 
     action: str = Field(description="action id")
-    start_s: float = Field(description="when the robot starts the action")
-    finish_s: float = Field(description="when it is done")
+    start_s: float = Field(allow_inf_nan=False, description="when the robot starts the action")
+    finish_s: float = Field(allow_inf_nan=False, description="when it is done")
     travel_s: float = Field(default=0.0, description="the drive to the action's place before it")
     cost_kj: float = Field(default=0.0, description="energy of the action and of that drive")
+
+    # a plan from the network is taken as written: 1 is no action id, "0" or True no time
+    @field_validator("action", mode="before")
+    @classmethod
+    def _an_id(cls, v: Any) -> Any:
+        if not isinstance(v, str):
+            raise ValueError("an action id is a string")
+        return v
+
+    @field_validator("start_s", "finish_s", mode="before")
+    @classmethod
+    def _a_time(cls, v: Any) -> Any:
+        if isinstance(v, (bool, str)):
+            raise ValueError("a time is a number")
+        return v
+
+    @model_validator(mode="after")
+    def _finish_after_start(self) -> ScheduledAction:
+        if self.finish_s < self.start_s:
+            raise ValueError("finish_s is before start_s")
+        return self
 
 
 class FrontPoint(_Part):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -193,41 +192,10 @@ def check_proposal(r: Robot, p: ProposalMsg) -> tuple[bool, str]:
     return True, f"{len(mine)} actions, finish {max((e['finish_s'] for e in mine), default=0):.1f} s"
 
 
-def plan_problem(plan: Any) -> str | None:
-    """Why ``plan`` is not shaped like a plan (None: it is): every schedule a list of
-    entries, each with an action id and finite start and finish times, finish >= start. A
-    plan that is not is never kept: it would replace the plan in force."""
-    sched = plan.get("schedules") if isinstance(plan, dict) else None
-    if not isinstance(sched, dict):
-        return "no schedules"
-    for rid, entries in sched.items():
-        if not isinstance(entries, list):
-            return f"schedules.{rid} is not a list"
-        for i, e in enumerate(entries):
-            if not _entry_ok(e):
-                return f"schedules.{rid}[{i}] is not an entry (action, start_s <= finish_s)"
-    return None
-
-
-def _entry_ok(e: Any) -> bool:
-    if not isinstance(e, dict) or not isinstance(e.get("action"), str):
-        return False
-    start, finish = e.get("start_s"), e.get("finish_s")
-    if type(start) not in (int, float) or type(finish) not in (int, float):
-        return False  # not None, "0" or True
-    a, b = float(start), float(finish)  # type: ignore[arg-type]
-    return math.isfinite(a) and math.isfinite(b) and b >= a
-
-
 def plans(r: Robot) -> None:
     for m in r.plan_box.drain():
         if m.sender != BROKER:
             r.ignored += 1
-            continue
-        why = plan_problem(m.plan)
-        if why is not None:
-            r.ignored += 1
-            log.warning("a plan from the broker's key is not a plan (%s): not kept", why)
             continue
         keep_plan(r, m.plan, m.plan_revision)
         if r.plan_revision == m.plan_revision and r.node.signed is not None:
@@ -235,15 +203,16 @@ def plans(r: Robot) -> None:
 
 
 def keep_plan(r: Robot, data: Any, revision: int) -> None:
-    """A plan from the broker (its JSON): kept if it is a plan and newer than the one in
-    force; this robot's entries are what it serves."""
+    """A plan from the broker (its JSON): kept if it is a plan (:meth:`Plan.from_json`, which
+    refuses anything not shaped like one, issue 12's ``"notalist"`` schedule included) and
+    newer than the one in force; this robot's entries are what it serves."""
     if not isinstance(data, dict) or revision <= r.plan_revision:
         return
     try:
         plan = Plan.from_json(data, "the broker's plan")
     except MissionError as err:
         r.ignored += 1
-        log.debug("not a plan: %s", err)
+        log.warning("a plan from the broker is not a plan, not kept: %s", err)
         return
     with r.state_lock:
         r.plan, r.plan_revision = plan, revision
@@ -271,7 +240,7 @@ def ask_broker(r: Robot) -> None:
                     plan = json.loads(payload)
                 except ValueError:
                     continue
-                if isinstance(plan, dict) and plan_problem(plan) is None:
+                if isinstance(plan, dict):
                     was = r.plan_revision
                     keep_plan(r, plan, int(plan.get("revision", rev) or 0))
                     if r.plan_revision != was:  # not from a signed PlanMsg: none to hand back
