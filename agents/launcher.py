@@ -56,12 +56,20 @@ def reachable(endpoint: str) -> str:
     return f"{proto}/{host}:{port}"
 
 
+#: how many times ``mrplan run`` starts a dead broker again before it gives up (exit 4)
+MAX_BROKER_RESTARTS = 3
+#: the broker's own outcomes (plan written, bad input, no feasible plan, robots lost): passed
+#: on as the run's status; any other end (a signal, an internal error) is a dead broker
+BROKER_OUTCOMES = (0, 2, 3, 4)
+
+
 class Child:
-    def __init__(self, name: str, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
+    def __init__(self, name: str, cmd: list[str], log_path: Path, env: dict[str, str],
+                 mode: str = "w") -> None:
         self.name = name
         self.cmd = cmd
         self.log_path = log_path
-        self.log_file = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 (closed in stop)
+        self.log_file = open(log_path, mode, encoding="utf-8")  # noqa: SIM115 (closed in stop)
         self.proc = subprocess.Popen(cmd, stdout=self.log_file, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         self.reported = False
@@ -124,6 +132,8 @@ class Launcher:
         self.logs = Path(config.logs) if config.logs else Path("out") / self.mid / "logs"
         self.out = Path(config.out) if config.out else Path("out") / self.mid / "plan.json"
         self.children: dict[str, Child] = {}
+        #: how each dead broker ended (its exit status; negative: the signal)
+        self.broker_deaths: list[int] = []
         #: signing (on unless --unsigned): the team file and every member's key file
         self.team_file: Path | None = None
         self.key_files: dict[str, Path] = {}
@@ -208,13 +218,38 @@ class Launcher:
         self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log", env)
         for rid in self.robots:
             self.children[rid] = Child(rid, self.robot_cmd(rid), self.logs / f"{rid}.log", env)
-        (self.logs / "pids.json").write_text(json.dumps(
-            {name: c.pid for name, c in self.children.items()}, indent=1) + "\n")
+        self._write_pids()
         log.info("%s: broker on %s, %d robot processes (%s); logs in %s", self.mid,
                  ", ".join(self.listen), len(self.robots), ", ".join(self.robots), self.logs)
         if self.config.planning.serve:
             log.info("from another terminal: mrplan result %s --status --connect %s (while "
                      "planning), without --status for the plan", self.mid, self.broker_eps[0])
+
+    def _write_pids(self) -> None:
+        (self.logs / "pids.json").write_text(json.dumps(
+            {name: c.pid for name, c in self.children.items()}, indent=1) + "\n")
+
+    def restart_broker(self) -> bool:
+        """A broker that died (killed, crashed) is started again, at most
+        ``MAX_BROKER_RESTARTS`` times: it takes the run back from the robots
+        (``agents.broker.restore``). False when the broker ended on its own outcome (or
+        the restarts are used up): the run ends."""
+        old = self.children["broker"]
+        rc = old.poll()
+        if rc is None or rc in BROKER_OUTCOMES:
+            return False
+        self.broker_deaths.append(rc)
+        how = f"killed by signal {-rc}" if rc < 0 else f"ended with status {rc}"
+        if len(self.broker_deaths) > MAX_BROKER_RESTARTS:
+            self._say(f"the broker {how} again: {MAX_BROKER_RESTARTS} restarts used up")
+            return False
+        old.stop(grace=0.5)
+        self._say(f"the broker {how}: starting it again ({len(self.broker_deaths)} of "
+                  f"{MAX_BROKER_RESTARTS}); it takes the run back from the robots")
+        self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log",
+                                        self._env(), mode="a")
+        self._write_pids()
+        return True
 
     def open(self) -> None:
         # only now: never open a Zenoh session before the children are started
@@ -374,8 +409,8 @@ class Launcher:
             return None
 
     def watch(self) -> Plan | None:
-        """Progress until the broker ends (or, with --serve, until the plan is served)."""
-        broker = self.children["broker"]
+        """Progress until the broker ends (or, with --serve, until the plan is served); a
+        broker that dies is started again (``restart_broker``)."""
         next_status = next_show = 0.0
         period = 1.0 if self.tty else 2.0
         while True:
@@ -399,7 +434,7 @@ class Launcher:
                 if name != "broker" and rc not in (None, 0) and not c.reported and not c.killed:
                     c.reported = True
                     self._say(f"{name} exited with status {rc}:\n{c.tail(6)}")
-            if broker.poll() is not None:
+            if self.children["broker"].poll() is not None and not self.restart_broker():
                 break
             if self.config.planning.serve and self.status.status in ("done", "failed"):
                 if self.status.status == "done":
@@ -427,7 +462,8 @@ class Launcher:
                 if rc not in (0, None):
                     print(f"mrplan run: the broker ended with status {rc}:\n{broker.tail()}",
                           file=sys.stderr)
-                    return int(rc)
+                    # its own outcome, or (restarts used up) a process lost
+                    return int(rc) if rc in BROKER_OUTCOMES else 4
                 if rc is None:  # --serve, failed
                     print(f"mrplan run: planning failed: {self.status.error}",
                           file=sys.stderr)
@@ -443,16 +479,17 @@ class Launcher:
                 self._say(f"serving {self.mid} on {ep}: mrplan result {self.mid} --connect "
                           f"{self.broker_eps[0]}   (Ctrl-C to stop)")
                 self.serve_watch(plan)
+                if self.children["broker"].poll() not in BROKER_OUTCOMES:
+                    return 4  # it died while serving, and its restarts are used up
             return 0
         finally:
             self.cleanup()
 
     def serve_watch(self, plan: Plan) -> None:
         """While the broker serves: faults still due, and every new revision of the plan."""
-        broker = self.children["broker"]
         rev = plan.revision or 0
         next_status = 0.0
-        while broker.poll() is None:
+        while self.children["broker"].poll() is None or self.restart_broker():
             now = time.monotonic()
             self._faults(now)
             if now >= next_status:

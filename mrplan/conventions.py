@@ -21,7 +21,7 @@ EXIT_STATUSES: tuple[tuple[int, str], ...] = (
     (3, "no plan: none feasible (plan, replan, broker, run); result: the plan is not final "
         "yet (the status object is printed; also when --wait ran out)"),
     (4, "a process lost: broker: the robots or the launcher gone; robot: the broker gone; "
-        "run --serve: planning failed"),
+        "run: the broker died again after its 3 restarts; run --serve: planning failed"),
     (5, "result: nobody answers for the mission at the endpoint (or, without --team, "
         "several processes answer and nothing tells the broker's reply)"),
     (6, "the plan is made but --out could not be written: it is printed on standard "
