@@ -50,7 +50,8 @@ from .schedule import Schedule
 
 __all__ = [
     "FrontPoint", "HistoryPoint", "Plan", "ReplanRecord", "Resources", "ScheduledAction",
-    "Stage1", "Stats", "build_plan", "export_mission", "plan_dict",
+    "Stage1", "Stats", "build_plan", "export_mission", "plan_dict", "plan_of_mission",
+    "plan_problems",
 ]
 
 
@@ -271,6 +272,53 @@ class Plan(_Part):
         if not isinstance(lb, (int, float)) or not isinstance(gap, (int, float)):
             return ""
         return f" (lower bound {lb:.1f} s, gap {100 * gap:.1f} %)"
+
+
+def plan_problems(problem: Problem, plan: Plan, source: str = "plan") -> list[Issue]:
+    """Why ``plan`` is not a plan of ``problem`` (empty: it is): the mission's name, every
+    robot that has work a robot of the mission (a robot it does not know may only have
+    none: a lost robot's empty row), every entry an action of the mission that its robot
+    can do, at most once in the plan, at finite times from 0, and finite totals. What a
+    robot checks of every plan the broker sends (``agents.robot.receive.keep_plan``) and a
+    restarted broker of every plan robots hand back."""
+    out: list[Issue] = []
+    if plan.mission != problem.name:
+        out.append(Issue(f"{source}: mission", f"{plan.mission!r} is not the mission in force "
+                                               f"({problem.name!r})"))
+    for field in ("makespan_s", "cost_kj"):
+        if not np.isfinite(getattr(plan, field)) or getattr(plan, field) < 0:
+            out.append(Issue(f"{source}: {field}", "not a finite amount"))
+    seen: set[str] = set()
+    for rid, entries in plan.schedules.items():
+        r = problem.robot_index.get(rid)
+        if r is None:
+            if entries:
+                out.append(Issue(f"{source}: schedules.{rid}", "not a robot of the mission"))
+            continue
+        for i, e in enumerate(entries):
+            where = f"{source}: schedules.{rid}[{i}]"
+            a = problem.action_index.get(e.action)
+            if a is None:
+                out.append(Issue(f"{where}.action", f"{e.action!r} is not an action of the "
+                                                    "mission"))
+            elif not problem.capable[a, r]:
+                out.append(Issue(f"{where}.action", f"{rid} cannot do {e.action!r}"))
+            if e.action in seen:
+                out.append(Issue(f"{where}.action", f"{e.action!r} is in the plan twice"))
+            seen.add(e.action)
+            if e.start_s < 0:
+                out.append(Issue(f"{where}.start_s", "before the plan's start"))
+    return out
+
+
+def plan_of_mission(data: Any, problem: Problem, source: str = "plan") -> Plan:
+    """``data`` as a :class:`Plan` of ``problem``, or a :class:`MissionError` listing every
+    problem (its shape first: :meth:`Plan.from_json`; then :func:`plan_problems`)."""
+    plan = Plan.from_json(data, source)
+    problems = plan_problems(problem, plan, source)
+    if problems:
+        raise MissionError(problems)
+    return plan
 
 
 def mission_id(problem: Problem, override: str | None = None) -> str:

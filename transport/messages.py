@@ -15,12 +15,21 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import time
 from collections import Counter
 from typing import Annotated, Any, Literal
 
 import msgpack
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+    model_validator,
+)
 
 log = logging.getLogger(__name__)
 
@@ -43,79 +52,147 @@ KIND_MAX_BYTES = {
 }
 
 
+#: bounds of what a message may hold (far above any mission mrplan plans: greenhouse setup
+#: 4 has 3 robots and 67 actions), checked on decoding with the types below
+MAX_ROBOTS = 1000
+MAX_ACTIONS = 100_000
+MAX_PLANS = 10_000
+MAX_ID = 200
+MAX_TEXT = 4000
+#: a count or a sequence number: msgpack's signed 64-bit range, never negative
+Count = Annotated[int, Field(ge=0, lt=2**63)]
+#: a mission revision (one more per roster change)
+Revision = Annotated[int, Field(ge=0, lt=2**31)]
+#: a finite number (no NaN, no infinity)
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+#: seconds, joules and the like: finite and not negative
+Amount = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+#: an id (robot, action, mission)
+Id = Annotated[str, Field(min_length=1, max_length=MAX_ID)]
+#: free text for people (reasons, errors)
+Text = Annotated[str, Field(max_length=MAX_TEXT)]
+#: a phase's name (waiting, searching, ...)
+PhaseName = Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[a-z][a-z_-]*$")]
+#: a mission digest (:func:`mission_digest`: 16 hex digits; compared, never parsed)
+Digest = Annotated[str, Field(min_length=1, max_length=64)]
+#: a genotype: one route per robot, each a list of action indices
+Routes = Annotated[list[Annotated[list[Annotated[int, Field(ge=0, lt=MAX_ACTIONS)]],
+                                  Field(max_length=MAX_ACTIONS)]],
+                   Field(max_length=MAX_ROBOTS)]
+RobotIds = Annotated[list[Id], Field(max_length=MAX_ROBOTS)]
+
+
+def _not_nan(v: float) -> float:
+    if math.isnan(v):
+        raise ValueError("a score is a number, not NaN")
+    return v
+
+
+#: a score: finite, or +infinity (no plan yet)
+Score = Annotated[float, Field(allow_inf_nan=True), AfterValidator(_not_nan)]
+
+
 class _Msg(BaseModel):
-    model_config = ConfigDict(extra="ignore", allow_inf_nan=True)
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
 
     v: Literal[1] = 1
-    sender: str = Field(min_length=1, max_length=200)
-    mission_id: str = Field(min_length=1, max_length=200)
-    seq: int = 0
+    sender: Id
+    mission_id: Id
+    seq: Count = 0
     #: sender's wall clock (time.time()) when the message was made
-    t: float = Field(default_factory=time.time)
+    t: Amount = Field(default_factory=time.time)
     #: the mission revision (roster) the message belongs to: 0 for the first roster, one
     #: more every time the broker publishes a new roster (a robot lost, back or joining)
-    revision: int = 0
+    revision: Revision = 0
 
 
 class Elite(BaseModel):
-    model_config = ConfigDict(extra="ignore", allow_inf_nan=True)
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
 
-    routes: list[list[int]]
-    makespan: float
-    cost: float
+    routes: Routes
+    makespan: Amount
+    cost: Amount
+
+
+Elites = Annotated[list[Elite], Field(max_length=MAX_PLANS)]
+
+
+class SearchConfig(BaseModel):
+    """The CBM agents' settings a mission may carry (``agents.search.cbm.CBMConfig``'s
+    fields, each optional and bounded; no other key)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    population: Annotated[int, Field(ge=2, le=100_000)] | None = None
+    sigma1: Amount | None = None
+    sigma2: Amount | None = None
+    rho: Annotated[float, Field(ge=0, le=1)] | None = None
+    intensify_fail: Annotated[int, Field(ge=0, le=1_000_000)] | None = None
+    elite: Annotated[int, Field(ge=0, le=MAX_PLANS)] | None = None
+    archive: Annotated[int, Field(ge=1, le=MAX_PLANS)] | None = None
+    tournament: Annotated[int, Field(ge=1, le=100_000)] | None = None
+    explore: Annotated[float, Field(ge=0, le=1)] | None = None
+    big: Annotated[int, Field(ge=0, le=MAX_ACTIONS)] | None = None
+
+    def given(self) -> dict[str, Any]:
+        """The settings that are set (the others keep CBMConfig's defaults)."""
+        return self.model_dump(exclude_none=True)
 
 
 class MissionMsg(_Msg):
     """Broker -> robots: what to plan and how (stage 1's output to check against)."""
 
     kind: Literal["mission"] = "mission"
+    #: the mission file's content: compiled (and so checked whole) by the robot
     mission: dict[str, Any]
-    source: str = ""
-    criteria_override: dict[str, float] | None = None
-    digest: str
-    robots: list[str]
-    seed: int
-    mu: int
-    k: int
+    source: Text = ""
+    criteria_override: Annotated[dict[Id, Amount], Field(max_length=16)] | None = None
+    digest: Digest
+    robots: RobotIds
+    seed: Count
+    mu: Annotated[int, Field(ge=1, le=1_000_000)]
+    k: Annotated[int, Field(ge=0, le=1_000_000)]
     #: stage 1's root alternatives as sorted action ids, best first
-    alternatives: list[list[str]]
-    time_limit: float | None = None
-    iterations: int | None = None
-    config: dict[str, Any] = Field(default_factory=dict)
-    faults: str | None = None
+    alternatives: Annotated[list[Annotated[list[Id], Field(max_length=MAX_ACTIONS)]],
+                            Field(max_length=MAX_PLANS)]
+    time_limit: Amount | None = None
+    iterations: Count | None = None
+    config: SearchConfig = Field(default_factory=SearchConfig)
+    faults: Text | None = None
 
 
 class ElitesMsg(_Msg):
     """Robot -> everyone: its best genotypes (claims, re-evaluated on receipt) and weights."""
 
     kind: Literal["elites"] = "elites"
-    best_score: float
-    elites: list[Elite]
-    weights: list[list[float]] | None = None
+    best_score: Score
+    elites: Elites
+    weights: Annotated[list[Annotated[list[Finite], Field(max_length=1000)]],
+                       Field(max_length=64)] | None = None
 
 
 class ProgressMsg(_Msg):
     kind: Literal["progress"] = "progress"
     #: waiting, searching, done (iteration budget used), final, acked, error
-    phase: str
-    best_makespan: float | None = None
-    best_cost: float | None = None
-    best_score: float | None = None
-    iterations: int = 0
-    cycles: int = 0
-    evaluations: int = 0
-    accepted: int = 0
-    rejected: int = 0
-    msgs_in: int = 0
-    msgs_out: int = 0
-    bytes_in: int = 0
-    bytes_out: int = 0
-    dropped: int = 0
-    elapsed_s: float = 0.0
-    search_s: float = 0.0
-    transport_s: float = 0.0
-    receive_s: float = 0.0
-    error: str | None = None
+    phase: PhaseName
+    best_makespan: Amount | None = None
+    best_cost: Amount | None = None
+    best_score: Finite | None = None
+    iterations: Count = 0
+    cycles: Count = 0
+    evaluations: Count = 0
+    accepted: Count = 0
+    rejected: Count = 0
+    msgs_in: Count = 0
+    msgs_out: Count = 0
+    bytes_in: Count = 0
+    bytes_out: Count = 0
+    dropped: Count = 0
+    elapsed_s: Amount = 0.0
+    search_s: Amount = 0.0
+    transport_s: Amount = 0.0
+    receive_s: Amount = 0.0
+    error: Text | None = None
 
 
 class ControlMsg(_Msg):
@@ -123,50 +200,58 @@ class ControlMsg(_Msg):
     #: stop: planning is over, send your archive; done: consensus is over, you may leave
     command: Literal["stop", "done"]
     #: the robots addressed (None: all)
-    robots: list[str] | None = None
-    reason: str = ""
+    robots: RobotIds | None = None
+    reason: Text = ""
 
 
 class FinalMsg(_Msg):
     """Robot -> broker after "stop": its archive (the non-dominated plans) and its stats."""
 
     kind: Literal["final"] = "final"
-    archive: list[Elite]
+    archive: Elites
     stats: dict[str, Any] = Field(default_factory=dict)
 
 
 class EntryMsg(BaseModel):
-    model_config = ConfigDict(extra="ignore", allow_inf_nan=True)
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
 
-    action: str
-    start_s: float
-    finish_s: float
+    action: Id
+    start_s: Amount
+    finish_s: Amount
+
+    @model_validator(mode="after")
+    def _finish_after_start(self) -> EntryMsg:
+        if self.finish_s < self.start_s:
+            raise ValueError("finish_s is before start_s")
+        return self
 
 
 class ProposalMsg(_Msg):
     """Broker -> robots: the plan picked from the merged archive, for each to acknowledge."""
 
     kind: Literal["proposal"] = "proposal"
-    digest: str
-    routes: list[list[int]]
-    makespan: float
-    cost: float
-    schedules: dict[str, list[EntryMsg]]
+    digest: Digest
+    routes: Routes
+    makespan: Amount
+    cost: Amount
+    schedules: Annotated[dict[Id, Annotated[list[EntryMsg], Field(max_length=MAX_ACTIONS)]],
+                         Field(max_length=MAX_ROBOTS)]
 
 
 class AckMsg(_Msg):
     kind: Literal["ack"] = "ack"
-    proposal_seq: int
+    proposal_seq: Count
     ok: bool
-    reason: str = ""
+    reason: Text = ""
 
 
 class PlanMsg(_Msg):
     """Broker -> robots after consensus and after every replan: the plan in force (the
-    contract's JSON), for the robots to keep and hand back to a restarted broker."""
+    contract's JSON, checked whole by the robot against the mission: ``keep_plan``), for
+    the robots to keep and hand back to a restarted broker."""
 
     kind: Literal["plan"] = "plan"
-    plan_revision: int = 0
+    plan_revision: Revision = 0
     plan: dict[str, Any]
 
 
@@ -174,22 +259,22 @@ class StateMsg(_Msg):
     """Robot -> a (restarted) broker, on its ``state/<robot_id>`` queryable: what it holds."""
 
     kind: Literal["state"] = "state"
-    phase: str
+    phase: PhaseName
     #: digest and roster of the mission revision it plans for (None: no mission yet)
-    digest: str | None = None
-    robots: list[str] = Field(default_factory=list)
-    elites: list[Elite] = Field(default_factory=list)
-    archive: list[Elite] = Field(default_factory=list)
+    digest: Digest | None = None
+    robots: RobotIds = Field(default_factory=list)
+    elites: Elites = Field(default_factory=list)
+    archive: Elites = Field(default_factory=list)
     #: seconds of search since the search started (the broker's time limit counts them)
-    search_s: float = 0.0
+    search_s: Amount = 0.0
     #: the last proposal it acknowledged (its last consensus), if any
     proposal: ProposalMsg | None = None
     #: the last plan the broker gave it (PlanMsg), if any
     plan: dict[str, Any] | None = None
-    plan_revision: int = 0
+    plan_revision: Revision = 0
     #: that plan as the broker signed it (the PlanMsg's signed bytes; signing on only): a
     #: restarted broker takes back only a plan it can verify as its own
-    plan_envelope: bytes | None = None
+    plan_envelope: Annotated[bytes, Field(max_length=MAX_BYTES + 64 * 1024)] | None = None
     stats: dict[str, Any] = Field(default_factory=dict)
 
 
@@ -197,11 +282,10 @@ class FaultMsg(_Msg):
     """Launcher -> broker: a process fault it applied, when (``t``) and to whom."""
 
     kind: Literal["fault"] = "fault"
-    robot: str
-    #: kill, stop, cont
-    action: str
+    robot: Id
+    action: Literal["kill", "stop", "cont"]
     #: seconds after planning started, by the launcher's clock
-    at_s: float = 0.0
+    at_s: Amount = 0.0
 
 
 Message = Annotated[
@@ -291,7 +375,7 @@ class Codec:
             # ("7" is not a sequence number, 3.5 not a count, b"x" not a name, 1 not True)
             msg = _ADAPTER.validate_python(raw, strict=True)
         except ValidationError as exc:
-            self._drop("schema", str(exc).splitlines()[0][:200])
+            self._drop("schema", "; ".join(_problems(exc))[:1000])
             return None
         except Exception as exc:  # a validator tripping on odd input
             self._drop("schema", repr(exc)[:100])
@@ -301,6 +385,22 @@ class Codec:
             return None
         self.stats.ok += 1
         return msg
+
+
+def _problems(exc: ValidationError) -> list[str]:
+    """Every problem of a message, its place named: ``progress.iterations: ...``."""
+    return [f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()[:50]]
+
+
+def schema_problems(raw: Any) -> list[str]:
+    """What is wrong with a decoded msgpack map as a message (empty: nothing), each problem
+    with its place (the kind, then the field): what ``Codec.decode`` logs when it drops a
+    ``schema`` message."""
+    try:
+        _ADAPTER.validate_python(raw, strict=True)
+    except ValidationError as exc:
+        return _problems(exc)
+    return []
 
 
 def mission_digest(mission: dict[str, Any], criteria_override: dict[str, float] | None) -> str:

@@ -10,7 +10,7 @@ import time
 from collections import Counter
 
 from mission.errors import MissionError
-from mission.plan import Plan
+from mission.plan import Plan, plan_of_mission
 from transport.messages import StateMsg, mission_digest
 
 from ..roster import in_base_order, roster_mission
@@ -38,7 +38,7 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
         raise BrokerFailure(b.rs.blocked or "cannot restore the mission", EXIT_INFEASIBLE)
     b.served.restored = {"from": sorted(s.sender for s in good), "revision": top.revision,
                          "roster": roster, "wall": time.time()}
-    plans = [(s, plan) for s in trusted_plans(b, held) if (plan := _plan_of(s)) is not None]
+    plans = [(s, plan) for s in trusted_plans(b, held) if (plan := _plan_of(b, s)) is not None]
     b.net.link_filter.start()
     if plans:
         _restore_plan(b, plans, top.revision)
@@ -62,12 +62,13 @@ def _same_mission(b: BrokerState, states: list[StateMsg]) -> list[StateMsg]:
     return good
 
 
-def _plan_of(s: StateMsg) -> Plan | None:
-    """The plan a robot holds, if it is one."""
+def _plan_of(b: BrokerState, s: StateMsg) -> Plan | None:
+    """The plan a robot holds, if it is a plan of the mission (``plan_of_mission``, the
+    robots' own check of every plan they keep)."""
     if not isinstance(s.plan, dict):
         return None
     try:
-        return Plan.from_json(s.plan, f"robot {s.sender}'s plan")
+        return plan_of_mission(s.plan, b.base, f"robot {s.sender}'s plan")
     except MissionError as err:
         log.warning("%s", err)
         return None

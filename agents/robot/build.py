@@ -53,7 +53,7 @@ def build(r: Robot, msg: MissionMsg) -> None:
         seq = np.random.SeedSequence(seed).spawn(len(msg.robots))[index]
     else:
         seq = np.random.SeedSequence([seed, msg.revision]).spawn(len(msg.robots))[index]
-    config = CBMConfig(**msg.config) if msg.config else CBMConfig()
+    config = CBMConfig(**msg.config.given())
     rng = np.random.default_rng(seq)
     agent = CBMAgent(r.rid, problem, dec, rng, config, alternative_offset=index)
     if msg.faults and not r.node.link_filter.active:

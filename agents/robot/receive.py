@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mission.errors import MissionError
-from mission.plan import Plan
+from mission.errors import Issue, MissionError
+from mission.plan import plan_of_mission
 from mission.schedule import OK
 from transport.messages import AckMsg, MissionMsg, ProposalMsg, mission_digest
 
@@ -203,16 +203,21 @@ def plans(r: Robot) -> None:
 
 
 def keep_plan(r: Robot, data: Any, revision: int) -> None:
-    """A plan from the broker (its JSON): kept if it is a plan (:meth:`Plan.from_json`, which
-    refuses anything not shaped like one, issue 12's ``"notalist"`` schedule included) and
-    newer than the one in force; this robot's entries are what it serves."""
+    """A plan from the broker (its JSON, the first plan or a replanned one): kept only if
+    it is newer than the one in force and a valid plan of the mission in force
+    (:func:`mission.plan.plan_of_mission`: shaped like a plan, issue 12's ``"notalist"``
+    schedule refused; the mission's actions, on robots of the team that can do them, at
+    finite times); this robot's entries are what it serves."""
     if not isinstance(data, dict) or revision <= r.plan_revision:
         return
+    agent = r.agent
     try:
-        plan = Plan.from_json(data, "the broker's plan")
+        if agent is None:
+            raise MissionError([Issue("the broker's plan", "no mission in force here yet")])
+        plan = plan_of_mission(data, agent.problem, "the broker's plan")
     except MissionError as err:
         r.ignored += 1
-        log.warning("a plan from the broker is not a plan, not kept: %s", err)
+        log.warning("a plan from the broker is not a plan of the mission, not kept: %s", err)
         return
     with r.state_lock:
         r.plan, r.plan_revision = plan, revision

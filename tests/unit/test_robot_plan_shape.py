@@ -56,9 +56,25 @@ def test_not_plans_at_all(plan: Any) -> None:
         Plan.from_json(plan)
 
 
-def _robot() -> SimpleNamespace:
+#: the mission GOOD is a plan of: ugv-1 can do "a", mm-1 "b"
+MISSION: dict[str, Any] = {
+    "name": "m",
+    "robots": [{"id": "ugv-1", "type": "ugv", "start": "p", "speed_mps": 1.0, "power_w": 1.0},
+               {"id": "mm-1", "type": "mm", "start": "p", "speed_mps": 1.0, "power_w": 1.0}],
+    "locations": {"p": [0, 0]},
+    "tree": {"id": "root", "q": "AND", "children": [{"action": "a"}, {"action": "b"}]},
+    "actions": [{"id": "a", "at": "p", "by": {"ugv": {"duration_s": 2.5, "cost_kj": 1.0}}},
+                {"id": "b", "at": "p", "by": {"mm": {"duration_s": 1.0, "cost_kj": 1.0}}}],
+}
+
+
+def _robot(with_mission: bool = True) -> SimpleNamespace:
+    from mission.problem import compile_mission
+
+    agent = SimpleNamespace(problem=compile_mission(copy.deepcopy(MISSION), "test"))
     return SimpleNamespace(rid="ugv-1", plan=None, plan_revision=-1, own_schedule=[],
-                           ignored=0, state_lock=threading.Lock())
+                           ignored=0, state_lock=threading.Lock(),
+                           agent=agent if with_mission else None)
 
 
 def test_the_robot_keeps_a_plan_and_refuses_a_malformed_one_after_it() -> None:
@@ -67,3 +83,53 @@ def test_the_robot_keeps_a_plan_and_refuses_a_malformed_one_after_it() -> None:
     assert r.plan_revision == 1 and [e["action"] for e in r.own_schedule] == ["a"]
     keep_plan(r, _with("notalist"), 2)  # type: ignore[arg-type]
     assert r.plan_revision == 1 and r.ignored == 1 and r.plan.schedules["ugv-1"][0].action == "a"
+
+
+def _entry(action: str, start: float = 0.0, finish: float = 1.0) -> dict[str, Any]:
+    return {"action": action, "start_s": start, "finish_s": finish}
+
+
+#: plans shaped like plans that are not plans of the mission in force, and what is named
+NOT_OF_THE_MISSION: list[tuple[dict[str, Any], str]] = [
+    (dict(GOOD, mission="other"), "mission"),
+    (_with([_entry("zz")]), "'zz' is not an action of the mission"),
+    (_with([_entry("b")]), "ugv-1 cannot do 'b'"),
+    (_with([_entry("a"), _entry("a", 2, 3)]), "'a' is in the plan twice"),
+    (_with([_entry("a", -5.0, 1.0)]), "before the plan's start"),
+    (dict(GOOD, schedules={**GOOD["schedules"], "rogue-9": [_entry("a")]}),
+     "schedules.rogue-9: not a robot of the mission"),
+    (dict(GOOD, makespan_s=math.inf), "makespan_s"),
+    (dict(GOOD, cost_kj=-1.0), "cost_kj"),
+]
+
+
+@pytest.mark.parametrize("plan, named", NOT_OF_THE_MISSION)
+def test_a_replanned_plan_not_of_the_mission_is_not_kept(plan: dict[str, Any],
+                                                          named: str) -> None:
+    """The first plan is kept; a later revision (a replan) that is not a plan of the mission
+    in force is not, and the problem is named."""
+    from mission.plan import plan_problems
+
+    r = _robot()
+    keep_plan(r, GOOD, 0)  # type: ignore[arg-type]
+    keep_plan(r, dict(plan, revision=1), 1)  # type: ignore[arg-type]
+    assert r.plan_revision == 0 and r.ignored == 1
+    assert [e["action"] for e in r.own_schedule] == ["a"]
+    problems = [str(i) for i in plan_problems(r.agent.problem, Plan.from_json(plan))]
+    assert any(named in p for p in problems), problems
+
+
+def test_a_lost_robots_empty_row_and_a_valid_replan_are_kept() -> None:
+    r = _robot()
+    keep_plan(r, dict(GOOD, schedules={**GOOD["schedules"], "gone-1": []}), 0)  # type: ignore[arg-type]
+    assert r.plan_revision == 0
+    replan = _with([_entry("a", 0, 2.5), ])
+    replan["schedules"]["mm-1"] = [_entry("b", 3.0, 4.0)]
+    keep_plan(r, dict(replan, revision=1), 1)  # type: ignore[arg-type]
+    assert r.plan_revision == 1 and r.ignored == 0
+
+
+def test_no_plan_is_kept_before_a_mission() -> None:
+    r = _robot(with_mission=False)
+    keep_plan(r, GOOD, 0)  # type: ignore[arg-type]
+    assert r.plan is None and r.ignored == 1

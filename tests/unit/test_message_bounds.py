@@ -1,0 +1,134 @@
+"""Strict broker messages (issue 12, item 5): every field of every message kind the broker
+and the robots receive is checked for type and range before anything is kept. Each bad
+field below is dropped as ``schema`` by the codec, and the problem names its place (the
+kind, then the field)."""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import msgpack
+import pytest
+
+from transport import messages as M
+from transport.messages import KINDS, Codec, schema_problems
+
+MID = "bounds"
+ELITE = {"routes": [[0, 1], [2]], "makespan": 12.5, "cost": 3.25}
+ENTRY = {"action": "a", "start_s": 0.0, "finish_s": 4.0}
+PROPOSAL = {"v": 1, "kind": "proposal", "sender": "broker", "mission_id": MID, "seq": 4,
+            "digest": "0123456789abcdef", "routes": [[0, 1], [2]], "makespan": 12.5,
+            "cost": 3.25, "schedules": {"ugv-1": [ENTRY]}}
+GOOD: dict[str, dict[str, Any]] = {
+    "mission": {"v": 1, "kind": "mission", "sender": "broker", "mission_id": MID, "seq": 1,
+                "mission": {"name": "x"}, "source": "g", "criteria_override": {"cost": 1.0},
+                "digest": "0123456789abcdef", "robots": ["ugv-1", "arm-1"], "seed": 3,
+                "mu": 10, "k": 5, "alternatives": [["a", "b"]], "time_limit": 8.0,
+                "iterations": 100, "faults": "drop:0.1",
+                "config": {"population": 8, "rho": 0.3}},
+    "elites": {"v": 1, "kind": "elites", "sender": "ugv-1", "mission_id": MID, "seq": 2,
+               "best_score": 0.5, "elites": [ELITE], "weights": [[0.5, 0.5], [1.0, 0.0]]},
+    "progress": {"v": 1, "kind": "progress", "sender": "arm-1", "mission_id": MID,
+                 "phase": "searching", "best_makespan": 100.0, "best_cost": 20.0,
+                 "best_score": 0.7, "iterations": 40, "elapsed_s": 1.5, "error": None},
+    "control": {"v": 1, "kind": "control", "sender": "broker", "mission_id": MID,
+                "command": "stop", "robots": ["ugv-1"], "reason": "time limit"},
+    "final": {"v": 1, "kind": "final", "sender": "ugv-1", "mission_id": MID,
+              "archive": [ELITE], "stats": {"iterations": 3}},
+    "proposal": PROPOSAL,
+    "ack": {"v": 1, "kind": "ack", "sender": "arm-1", "mission_id": MID, "proposal_seq": 4,
+            "ok": False, "reason": "times differ"},
+    "plan": {"v": 1, "kind": "plan", "sender": "broker", "mission_id": MID,
+             "plan_revision": 1, "plan": {"schedules": {}}},
+    "state": {"v": 1, "kind": "state", "sender": "ugv-1", "mission_id": MID,
+              "phase": "searching", "digest": "0123456789abcdef", "robots": ["ugv-1"],
+              "elites": [ELITE], "archive": [ELITE], "search_s": 3.5, "proposal": PROPOSAL,
+              "plan_revision": 1, "plan_envelope": b"x"},
+    "fault": {"v": 1, "kind": "fault", "sender": "launcher", "mission_id": MID,
+              "robot": "mm-1", "action": "kill", "at_s": 5.0},
+}
+LONG_ID, LONG_TEXT = "x" * (M.MAX_ID + 1), "x" * (M.MAX_TEXT + 1)
+COMMON: list[tuple[str, Any]] = [
+    ("seq", -1), ("seq", 1.0), ("revision", -1), ("revision", 2**31), ("t", math.nan),
+    ("t", math.inf), ("t", -1.0), ("sender", ""), ("sender", LONG_ID), ("mission_id", LONG_ID),
+]
+#: (kind, field path, bad value)
+BAD: list[tuple[str, str, Any]] = [
+    ("mission", "seed", -1), ("mission", "mu", 0), ("mission", "k", -1),
+    ("mission", "digest", ""), ("mission", "digest", "f" * 65),
+    ("mission", "robots", [""]), ("mission", "robots", [LONG_ID]),
+    ("mission", "robots", ["r"] * (M.MAX_ROBOTS + 1)), ("mission", "time_limit", -1.0),
+    ("mission", "time_limit", math.nan), ("mission", "iterations", -1),
+    ("mission", "criteria_override", {"cost": math.nan}),
+    ("mission", "criteria_override", {"cost": -1.0}), ("mission", "alternatives", [[""]]),
+    ("mission", "source", LONG_TEXT), ("mission", "faults", LONG_TEXT),
+    ("mission", "mission", [1]), ("mission", "config", {"population": 1}),
+    ("mission", "config", {"rho": 2.0}), ("mission", "config", {"unknown": 1}),
+    ("mission", "config", {"sigma1": math.inf}),
+    ("elites", "best_score", math.nan), ("elites", "elites.0.makespan", -1.0),
+    ("elites", "elites.0.cost", math.inf), ("elites", "elites.0.routes", [[-1]]),
+    ("elites", "elites.0.routes", [[M.MAX_ACTIONS]]),
+    ("elites", "elites.0.routes", [[]] * (M.MAX_ROBOTS + 1)),
+    ("elites", "weights", [[math.nan]]), ("elites", "weights", [[0.5]] * 65),
+    ("progress", "phase", ""), ("progress", "phase", "Searching!"),
+    ("progress", "phase", "a" * 33), ("progress", "iterations", -1),
+    ("progress", "evaluations", 2.5), ("progress", "best_makespan", math.inf),
+    ("progress", "best_cost", -1.0), ("progress", "best_score", math.inf),
+    ("progress", "elapsed_s", math.nan), ("progress", "error", LONG_TEXT),
+    ("control", "command", "go"), ("control", "robots", [""]),
+    ("control", "reason", LONG_TEXT),
+    ("final", "archive.0.makespan", math.nan), ("final", "archive.0.routes", [["0"]]),
+    ("final", "stats", [1]),
+    ("proposal", "makespan", math.inf), ("proposal", "cost", -1.0),
+    ("proposal", "routes", [[-1]]), ("proposal", "digest", ""),
+    ("proposal", "schedules.ugv-1.0.action", ""),
+    ("proposal", "schedules.ugv-1.0.start_s", math.nan),
+    ("proposal", "schedules.ugv-1.0.finish_s", -1.0),
+    ("proposal", "schedules.ugv-1.0", {"action": "a", "start_s": 5.0, "finish_s": 4.0}),
+    ("ack", "proposal_seq", -1), ("ack", "ok", 1), ("ack", "reason", LONG_TEXT),
+    ("plan", "plan_revision", -1), ("plan", "plan", "notaplan"),
+    ("state", "phase", ""), ("state", "search_s", -1.0), ("state", "plan_revision", -1),
+    ("state", "digest", ""), ("state", "robots", [""]),
+    ("state", "elites.0.routes", [[-1]]), ("state", "archive.0.makespan", math.nan),
+    ("state", "proposal.makespan", math.nan), ("state", "plan_envelope", "x"),
+    ("fault", "action", "explode"), ("fault", "at_s", -1.0), ("fault", "robot", ""),
+]
+CASES = BAD + [(kind, field, value) for kind in KINDS for field, value in COMMON]
+
+
+def _set(raw: dict[str, Any], path: str, value: Any) -> None:
+    *parents, last = path.split(".")
+    node: Any = raw
+    for p in parents:
+        node = node[int(p)] if p.isdigit() else node[p]
+    node[int(last) if last.isdigit() else last] = value
+
+
+def test_every_kind_has_a_good_sample_that_decodes() -> None:
+    assert set(GOOD) == set(KINDS)
+    for kind, raw in GOOD.items():
+        c = Codec(MID)
+        assert c.decode(msgpack.packb(raw, use_bin_type=True), (kind,)) is not None, kind
+        assert schema_problems(raw) == []
+
+
+@pytest.mark.parametrize("kind, path, value", CASES,
+                         ids=[f"{k}.{p}={str(v)[:12]}" for k, p, v in CASES])
+def test_a_bad_field_is_dropped_and_named(kind: str, path: str, value: Any) -> None:
+    raw = copy.deepcopy(GOOD[kind])
+    _set(raw, path, value)
+    c = Codec(MID)
+    assert c.decode(msgpack.packb(raw, use_bin_type=True), (kind,)) is None
+    assert c.stats.dropped == {"schema": 1}, c.stats.as_dict()
+    problems = schema_problems(raw)
+    field = path.split(".")[0]
+    assert any(p.startswith(f"{kind}.{field}") for p in problems), problems
+
+
+def test_every_problem_of_a_message_is_named() -> None:
+    raw = dict(GOOD["progress"], iterations=-1, best_cost=math.nan, phase="")
+    problems = schema_problems(raw)
+    for field in ("iterations", "best_cost", "phase"):
+        assert any(p.startswith(f"progress.{field}:") for p in problems), problems
