@@ -33,7 +33,8 @@ from mission.problem import Problem
 from mission.schedule import OK, Evaluator
 
 from .fitness import Archive, fitness
-from .operators import OPERATORS, Context, Operator, Routes, freeze
+from .operators import Context, Routes, freeze
+from .registry import OPERATORS, Operator
 
 log = logging.getLogger(__name__)
 
@@ -123,6 +124,10 @@ class CBMAgent:
         self.accepted = 0
         #: peers' valid plans whose claimed objectives were not their true ones
         self.lies = 0
+        #: peers' elites that entered the population, imitations of a peer's weights, restarts
+        self.adopted = 0
+        self.imitations = 0
+        self.restarts = 0
         self.op_uses = np.zeros((2, len(self.ops)), np.int64)
         self.op_wins = np.zeros((2, len(self.ops)), np.int64)
         self._alt_offset = alternative_offset
@@ -386,6 +391,7 @@ class CBMAgent:
                 continue
             self.accepted += 1
             self._consider(routes, (mk, c))
+            self.adopted += routes in self.population
             peer_best = min(peer_best, self.ctx.score(mk, c))
         self.coalition_best = min(self.coalition_best, peer_best)
         w = msg.weights
@@ -394,6 +400,7 @@ class CBMAgent:
         if w is not None and peer_best < self.best_score + 1e-12:
             w = np.asarray(w, float)
             if w.shape == self._w.shape and np.isfinite(w).all() and (w >= 0).all():
+                self.imitations += 1
                 mixed = (1 - self.config.rho) * self.weights + self.config.rho * self._normalise(w)
                 # keep this agent's own scale of experience, take the other's proportions
                 self._w = self._normalise(mixed) * self._w.sum(axis=1, keepdims=True)

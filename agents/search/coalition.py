@@ -100,51 +100,64 @@ def solve_cbm(
     if not dec.alternatives:
         return Result(problem, "cbm", SolveStatus.INFEASIBLE, None, stats={"wall_s": 0.0}, seed=seed)
     coal = Coalition(problem, dec, agents, seed, config)
-    # the greedy build of each alternative, made once and given to every agent
-    ev = coal.agents[0].ctx.evaluator
-    seeds = [r for r in (first_plan(problem, alt.actions, ev) for alt in dec.alternatives)
-             if r is not None]
     history: list[tuple[float, float, float]] = []
     best_seen = math.inf
-    first: tuple[float, float, float] | None = None
-    for routes in seeds:  # the first plan is known now, before the populations are filled
-        st, mk, c = ev.evaluate(routes)
-        if st == OK and ev.score(mk, c) < best_seen - 1e-12:
-            best_seen = ev.score(mk, c)
-            first = (time.perf_counter() - t0, mk, c)
-    if first is not None:
-        history.append(first)
+
+    def note(mk: float, c: float) -> None:
+        history.append((time.perf_counter() - t0, mk, c))
         if on_progress is not None:
-            on_progress(*first)
+            on_progress(*history[-1])
+
+    seeds, first = greedy_seeds(problem, dec, coal.agents[0].ctx.evaluator)
+    if first is not None:  # the first plan is known now, before the populations are filled
+        best_seen = coal.agents[0].ctx.score(*first)
+        note(*first)
     for a in coal.agents:
         a.initialise(seeds)
 
-    def note() -> None:
+    def note_best() -> None:
         nonlocal best_seen
         if coal.best_score < best_seen - 1e-12 or not history:
             best_seen = coal.best_score
             a = min(coal.agents, key=lambda x: x.best_score)
             if a.best is not None:
-                history.append((time.perf_counter() - t0, a.best[1], a.best[2]))
-                if on_progress is not None:
-                    on_progress(*history[-1])
+                note(a.best[1], a.best[2])
 
-    note()
+    note_best()
     done = False
     rounds = 0
     while not done:
         rounds += 1
-        for agent in coal.agents:
-            rep = agent.run_cycle(deadline_of(stop))
-            for _ in range(max(rep.iterations, 1)):
-                if stop(coal.best_score):
-                    done = True
-                    break
-            if done:
-                break
-        coal.exchange()
-        note()
+        done = coalition_round(coal, stop, deadline_of(stop))
+        note_best()
     return _result(problem, dec, coal, seed, time.perf_counter() - t0, history, rounds)
+
+
+def greedy_seeds(problem: Problem, dec: Decomposition, ev: Evaluator
+                 ) -> tuple[list[list[list[int]]], tuple[float, float] | None]:
+    """The greedy build of each alternative (made once, given to every agent) and the best
+    one's (makespan, cost), if any."""
+    seeds = [r for r in (first_plan(problem, alt.actions, ev) for alt in dec.alternatives)
+             if r is not None]
+    best, first = math.inf, None
+    for routes in seeds:
+        st, mk, c = ev.evaluate(routes)
+        if st == OK and ev.score(mk, c) < best - 1e-12:
+            best, first = ev.score(mk, c), (mk, c)
+    return seeds, first
+
+
+def coalition_round(coal: Coalition, stop: StoppingCriterion, deadline: float | None) -> bool:
+    """One cycle of each agent in turn, then the exchange; whether ``stop`` said so (it is
+    asked once per operator application)."""
+    for agent in coal.agents:
+        rep = agent.run_cycle(deadline)
+        for _ in range(max(rep.iterations, 1)):
+            if stop(coal.best_score):
+                coal.exchange()
+                return True
+    coal.exchange()
+    return False
 
 
 def _result(

@@ -11,9 +11,8 @@ none loses or duplicates an action.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -533,45 +532,3 @@ def one_move(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
 def two_opt(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """Intensifier: 2-opt (reverse the part between two positions) on one robot's route."""
     return _local_search(routes, ctx, rng, REVERSE)
-
-
-# --------------------------------------------------------------------------- registry
-
-Mutation = Callable[[Routes, Context, Rng], "Routes | None"]
-
-
-@dataclass(frozen=True)
-class Operator:
-    name: str
-    kind: str  # "crossover", "diversification" or "intensification"
-    fn: Callable[..., Any]
-
-    def applicable(self, ctx: Context) -> bool:
-        p = ctx.problem
-        if self.name == "intra_depot_swap":
-            _, counts = np.unique(ctx.depot, return_counts=True)
-            return bool((counts > 1).any())
-        if self.name == "inter_depot_swap":
-            return ctx.borderline.size > 0
-        if self.name == "xor_switch":
-            return bool(ctx.choice_nodes) and ctx.decomposition is not None
-        if self.name in ("bcrc",):
-            return p.n_robots >= 1
-        return True
-
-
-OPERATORS: tuple[Operator, ...] = (
-    Operator("bcrc", "crossover", bcrc),
-    Operator("segment_reversal", "diversification", segment_reversal),
-    Operator("intra_depot_swap", "diversification", intra_depot_swap),
-    Operator("inter_depot_swap", "diversification", inter_depot_swap),
-    Operator("single_action_rerouting", "diversification", single_action_rerouting),
-    Operator("xor_switch", "diversification", xor_switch),
-    Operator("critical_rerouting", "diversification", critical_rerouting),
-    Operator("two_swap", "intensification", two_swap),
-    Operator("one_move", "intensification", one_move),
-    Operator("two_opt", "intensification", two_opt),
-    Operator("critical_swap", "intensification", critical_swap),
-    Operator("critical_tabu", "intensification", critical_tabu),
-)
-OPERATOR_NAMES = tuple(o.name for o in OPERATORS)

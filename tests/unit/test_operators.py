@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agents.search import operators as ops
+from agents.search import registry
 from agents.search.greedy import greedy_insertion
 from agents.search.operators import Context, freeze
 from mission.check import completes_tree
@@ -117,7 +118,7 @@ def test_single_action_rerouting_sends_an_action_to_the_near_robot():
 def test_intra_depot_swap_moves_between_robots_of_one_depot():
     m = line_mission([1, 2, 3, 4], robots=(("r1", [0.0, 0.0]), ("r2", [0.0, 0.0])))
     p, ctx = ctx_for(m)
-    assert ops.Operator("intra_depot_swap", "diversification", ops.intra_depot_swap).applicable(ctx)
+    assert registry.Operator("intra_depot_swap", "diversification", ops.intra_depot_swap).applicable(ctx)
     routes = ((0, 1, 2, 3), ())
     out = ops.intra_depot_swap(routes, ctx, rng(0))
     assert out is not None and len(out[1]) == 1 and len(out[0]) == 3
@@ -126,7 +127,7 @@ def test_intra_depot_swap_moves_between_robots_of_one_depot():
 def test_intra_depot_swap_is_forbidden_without_shared_depots():
     m = line_mission([1, 2], robots=(("r1", [0.0, 0.0]), ("r2", [5.0, 0.0])))
     p, ctx = ctx_for(m)
-    assert not ops.Operator("intra_depot_swap", "diversification",
+    assert not registry.Operator("intra_depot_swap", "diversification",
                             ops.intra_depot_swap).applicable(ctx)
 
 
@@ -244,7 +245,7 @@ def problems(draw):
             "precedence": prec, "criteria": crit}
 
 
-MUTATIONS = [o for o in ops.OPERATORS if o.kind != "crossover"]
+MUTATIONS = [o for o in registry.OPERATORS if o.kind != "crossover"]
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -295,9 +296,9 @@ def test_operators_are_pure():
     assert routes == copy
 
 
-@pytest.mark.parametrize("op", [o.name for o in ops.OPERATORS])
+@pytest.mark.parametrize("op", [o.name for o in registry.OPERATORS])
 def test_every_operator_is_registered_once(op):
-    assert ops.OPERATOR_NAMES.count(op) == 1
+    assert registry.OPERATOR_NAMES.count(op) == 1
 
 
 def test_critical_path_follows_the_tight_chain():

@@ -1,0 +1,78 @@
+"""The registry of the CBM's operators: ``OPERATORS``, in the order of the weight matrix.
+
+Kept apart from the operators themselves so that operators written in their own modules
+(:mod:`.ruin`, ...) register here without an import cycle. The CBM agent's weight matrix
+(state x operator) is sized from ``OPERATORS`` and the weights message carries a
+``2 x len(OPERATORS)`` matrix, so every process of a run must have the same registry.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .operators import (
+    Context,
+    bcrc,
+    critical_rerouting,
+    critical_swap,
+    critical_tabu,
+    inter_depot_swap,
+    intra_depot_swap,
+    one_move,
+    segment_reversal,
+    single_action_rerouting,
+    two_opt,
+    two_swap,
+    xor_switch,
+)
+from .ruin import ruin_recreate
+
+#: operators that work on the critical path: they only serve a makespan that counts
+CRITICAL = frozenset({"critical_rerouting", "critical_swap", "critical_tabu"})
+
+
+@dataclass(frozen=True)
+class Operator:
+    name: str
+    kind: str  # "crossover", "diversification" or "intensification"
+    fn: Callable[..., Any]
+
+    def applicable(self, ctx: Context) -> bool:
+        p = ctx.problem
+        if self.name == "intra_depot_swap":
+            _, counts = np.unique(ctx.depot, return_counts=True)
+            return bool((counts > 1).any())
+        if self.name == "inter_depot_swap":
+            return ctx.borderline.size > 0
+        if self.name == "xor_switch":
+            return bool(ctx.choice_nodes) and ctx.decomposition is not None
+        if self.name in CRITICAL:
+            # the critical path is the makespan's: with the makespan weighted 0 (travel only)
+            # these moves cost most of the search's time for nothing (docs/search.md)
+            _, w_mk, w_cost = p.criteria
+            return w_mk > 0 or w_mk + w_cost <= 0
+        if self.name in ("bcrc",):
+            return p.n_robots >= 1
+        return True
+
+
+OPERATORS: tuple[Operator, ...] = (
+    Operator("bcrc", "crossover", bcrc),
+    Operator("segment_reversal", "diversification", segment_reversal),
+    Operator("intra_depot_swap", "diversification", intra_depot_swap),
+    Operator("inter_depot_swap", "diversification", inter_depot_swap),
+    Operator("single_action_rerouting", "diversification", single_action_rerouting),
+    Operator("xor_switch", "diversification", xor_switch),
+    Operator("critical_rerouting", "diversification", critical_rerouting),
+    Operator("ruin_recreate", "diversification", ruin_recreate),
+    Operator("two_swap", "intensification", two_swap),
+    Operator("one_move", "intensification", one_move),
+    Operator("two_opt", "intensification", two_opt),
+    Operator("critical_swap", "intensification", critical_swap),
+    Operator("critical_tabu", "intensification", critical_tabu),
+)
+OPERATOR_NAMES = tuple(o.name for o in OPERATORS)

@@ -1,0 +1,140 @@
+"""Ruin and recreate: remove a related set of actions, reinsert them by regret.
+
+The diversification that large-neighbourhood searches for routing and scheduling rely on
+(Shaw 1998; Ropke and Pisinger 2006; the string removal of Christiaens and Vanden Berghe
+2020): a seed action and the actions most *related* to it (near it in space, near it in the
+schedule's time, or on the same stretch of a route) are taken out together, so that the
+reinsertion can rearrange a whole region instead of one action at a time. They go back by
+**regret-2 insertion**: each step inserts the action whose best place beats its best place
+on any *other* robot by the most (the one that loses most by waiting), at that place. Every
+place comes from the schedule builder's best insertion (the precedence graph's feasibility
+window, capacities and resources checked by the schedule), actions under precedence go
+first in topological order, and the result is evaluated once more; so the operator never
+returns a deadlocking or invalid order, and it keeps the genotype's action set.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from mission.schedule import OK, Routes
+
+from .operators import Context, Rng, freeze, insert_actions, remove
+
+#: how many actions one ruin removes at most (and at least 2)
+MAX_REMOVED = 15
+
+
+def relatedness(ctx: Context, routes: Routes, seed: int, cands: Sequence[int]) -> np.ndarray:
+    """How far each of ``cands`` is from ``seed`` (lower = more related): distance between
+    their places over the largest such distance, plus the gap between their start times
+    over the makespan, minus a half for the seed's own robot (same route segment)."""
+    p, ev = ctx.problem, ctx.evaluator
+    c = np.asarray(cands, np.int64)
+    locs = p.at[c]
+    if p.dist.size:
+        space = p.dist[p.at[seed], locs].astype(float)
+    else:
+        space = np.hypot(*(p.loc_xy[locs] - p.loc_xy[p.at[seed]]).T)
+    span = float(space.max()) if space.size else 0.0
+    rel = space / span if span > 0 else np.zeros(len(c))
+    st, mk, _ = ctx.evaluate(routes)
+    if st == OK and mk > 0:
+        rel = rel + np.abs(ev.start[c] - ev.start[seed]) / mk
+    robot_of = {a: r for r, route in enumerate(routes) for a in route}
+    same = np.array([robot_of.get(int(a), -1) == robot_of.get(seed, -2) for a in c])
+    return rel - 0.5 * same
+
+
+def related_set(routes: Routes, ctx: Context, rng: Rng, k: int) -> list[int]:
+    """A random seed action and the ``k - 1`` placed actions most related to it; half of
+    the time as strings instead: for the seed and each next most related action not yet
+    taken, a short run of its route around it (the string removal)."""
+    placed = [a for r in routes for a in r]
+    if not placed:
+        return []
+    k = min(k, len(placed))
+    seed = int(placed[rng.integers(len(placed))])
+    others = [a for a in placed if a != seed]
+    order = [others[i] for i in np.argsort(relatedness(ctx, routes, seed, others),
+                                             kind="stable")] if others else []
+    if rng.random() < 0.5:
+        return [seed] + order[: k - 1]
+    where = {a: (r, i) for r, route in enumerate(routes) for i, a in enumerate(route)}
+    out: list[int] = []
+    taken: set[int] = set()
+    for a in [seed] + order:
+        if len(out) >= k:
+            break
+        if a in taken:
+            continue
+        r, i = where[a]
+        length = int(rng.integers(1, max(2, min(k - len(out), len(routes[r])) + 1)))
+        lo = max(0, min(i - int(rng.integers(length)), len(routes[r]) - length))
+        for x in routes[r][lo : lo + length]:
+            if x not in taken and len(out) < k:
+                taken.add(x)
+                out.append(x)
+    return out
+
+
+def regret_insert(
+    routes: list[list[int]], actions: Sequence[int], ctx: Context, rng: Rng,
+) -> list[list[int]] | None:
+    """Insert ``actions`` by regret-2 (see the module doc); those under precedence first,
+    in topological order, by best insertion. None when one fits nowhere."""
+    constrained = [a for a in actions if ctx.has_prec[a]]
+    free = [int(a) for a in actions if not ctx.has_prec[a]]
+    out = [list(r) for r in routes]
+    if constrained:
+        placed = insert_actions(out, constrained, ctx, rng)
+        if placed is None:
+            return None
+        out = placed
+    ev = ctx.evaluator
+    n_r = ctx.problem.n_robots
+    left = [free[i] for i in rng.permutation(len(free))]  # ties broken at random
+    while left:
+        pick = None  # (regret, -best score, action, robot, position)
+        for a in left:
+            r, pos, mk, c = ev.best_insertion(out, a)
+            if r < 0:
+                return None
+            best = ctx.score(mk, c)
+            rest = [x for x in range(n_r) if x != r and ctx.problem.capable[a, x]]
+            second = math.inf
+            if rest:
+                r2, _, mk2, c2 = ev.best_insertion(out, a, rest)
+                if r2 >= 0:
+                    second = ctx.score(mk2, c2)
+            key = (second - best, -best)
+            if pick is None or key > pick[0]:
+                pick = (key, a, r, pos)
+        assert pick is not None
+        _, a, r, pos = pick
+        out[r].insert(pos, a)
+        left.remove(a)
+    return out
+
+
+def ruin_recreate(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
+    """Diversification: remove 2 to ``MAX_REMOVED`` related actions (at most a third of
+    the plan) and reinsert them by regret; None if nothing could be removed or reinserted,
+    or the plan came back unchanged."""
+    n = sum(len(r) for r in routes)
+    hi = min(MAX_REMOVED, max(2, n // 3))
+    if n < 2:
+        return None
+    k = int(rng.integers(2, hi + 1))
+    ruined = related_set(routes, ctx, rng, k)
+    out = regret_insert(remove(routes, set(ruined)), ruined, ctx, rng)
+    if out is None:
+        return None
+    st, _, _ = ctx.evaluate(out)
+    if st != OK:
+        return None
+    new = freeze(out)
+    return None if new == routes else new

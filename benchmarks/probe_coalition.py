@@ -1,0 +1,152 @@
+"""Where the CBM spends its effort: ``python -m benchmarks.probe_coalition MISSION [options]``.
+
+Runs a coalition (the same loop as ``solve_cbm``) at a fixed budget of operator
+applications and prints, per operator: applications, wins (a local search that improved
+its current solution; a diversification whose cycle improved the agent's best), process
+CPU seconds and schedule evaluations; and over the run: each agent's best, the
+population's distinct objective values and its mean broken-pairs distance, the messages,
+elites adopted and imitations. The operators are wrapped here, so the product's hot path
+carries no timing. Written for docs/search.md ("Why the coalition fell behind").
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from agents.search.cbm import CBMAgent, CBMConfig
+from agents.search.coalition import Coalition, coalition_round, greedy_seeds
+from agents.search.operators import Routes
+from agents.search.registry import Operator
+from agents.search.stop import MaxIterations
+from mission.decompose import decompose
+from scenarios import load
+
+
+class _Timed:
+    """An operator's function with CPU time and evaluations counted around each call."""
+
+    def __init__(self, op: Operator, agent: CBMAgent, table: dict[str, list[float]]) -> None:
+        self.op, self.agent, self.row = op, agent, table.setdefault(op.name, [0.0, 0.0])
+
+    def __call__(self, *args: Any) -> Any:
+        ev = self.agent.ctx.evaluator
+        e0, t0 = ev.evaluations, time.process_time()
+        out = self.op.fn(*args)
+        self.row[0] += time.process_time() - t0
+        self.row[1] += ev.evaluations - e0
+        return out
+
+
+def broken_pairs(a: Routes, b: Routes) -> float:
+    """Share of actions whose successor (or robot end) differs between two genotypes."""
+    def succ(routes: Routes) -> dict[int, tuple[int, int]]:
+        out: dict[int, tuple[int, int]] = {}
+        for r, route in enumerate(routes):
+            for k, x in enumerate(route):
+                out[x] = (r, route[k + 1]) if k + 1 < len(route) else (r, -1)
+        return out
+
+    sa, sb = succ(a), succ(b)
+    if not sa:
+        return 0.0
+    return sum(1 for x, s in sa.items() if sb.get(x) != s) / len(sa)
+
+
+def diversity(agent: CBMAgent, sample: int = 20) -> tuple[int, float]:
+    """Distinct (makespan, cost) values in the population, mean broken-pairs distance."""
+    distinct = len({(round(m, 6), round(c, 6)) for m, c in agent.objs})
+    pop = agent.population[:sample]
+    pairs = list(itertools.combinations(range(len(pop)), 2))
+    mean = float(np.mean([broken_pairs(pop[i], pop[j]) for i, j in pairs])) if pairs else 0.0
+    return distinct, mean
+
+
+def run(mission: str, agents: int, iterations: int, seed: int, every: int,
+        config: CBMConfig, drop: tuple[str, ...] = ()) -> dict[str, Any]:
+    problem = load(mission)
+    t0 = time.process_time()
+    dec = decompose(problem, mu=10, k=5)
+    coal = Coalition(problem, dec, agents, seed, config)
+    times: dict[str, list[float]] = {}
+    for a in coal.agents:
+        a.ops = tuple(replace(op, fn=_Timed(op, a, times)) for op in a.ops)
+        for j, op in enumerate(a.ops):
+            if op.name in drop:  # an experiment: this operator forbidden
+                a.allowed[:, j] = 0.0
+                a._w[:, j] = 0.0
+    seeds, _ = greedy_seeds(problem, dec, coal.agents[0].ctx.evaluator)
+    for a in coal.agents:
+        a.initialise(seeds)
+    init_cpu = time.process_time() - t0
+    stop = MaxIterations(iterations)
+    trace: list[dict[str, Any]] = []
+    rounds = 0
+    done = False
+    while not done:
+        rounds += 1
+        done = coalition_round(coal, stop, None)
+        if rounds % every == 0 or done:
+            trace.append({
+                "round": rounds, "cpu_s": round(time.process_time() - t0, 2),
+                "iterations": sum(a.iterations for a in coal.agents),
+                "best": [round(a.best_score, 4) for a in coal.agents],
+                "diversity": [diversity(a) for a in coal.agents],
+            })
+    ops = coal.agents[0].ops
+    per_op = {}
+    for j, op in enumerate(ops):
+        uses = int(sum(a.op_uses[:, j].sum() for a in coal.agents))
+        wins = int(sum(a.op_wins[:, j].sum() for a in coal.agents))
+        cpu, evals = times.get(op.name, [0.0, 0.0])
+        if uses:
+            per_op[op.name] = {"uses": uses, "wins": wins, "cpu_s": round(cpu, 2),
+                               "evaluations": int(evals)}
+    return {
+        "mission": mission, "agents": agents, "seed": seed, "iterations": iterations,
+        "init_cpu_s": round(init_cpu, 2), "cpu_s": round(time.process_time() - t0, 2),
+        "best": round(coal.best_score, 4), "rounds": rounds,
+        "cycles": sum(a.cycles for a in coal.agents), "messages": coal.messages,
+        "adopted": sum(a.adopted for a in coal.agents),
+        "imitations": sum(a.imitations for a in coal.agents),
+        "restarts": sum(a.restarts for a in coal.agents),
+        "operators": per_op, "trace": trace,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("mission")
+    ap.add_argument("--agents", type=int, default=3)
+    ap.add_argument("--iterations", type=int, default=2000)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--every", type=int, default=20, help="rounds between trace rows")
+    ap.add_argument("--population", type=int, default=CBMConfig.population)
+    ap.add_argument("--drop", default="", help="operators to forbid, comma-separated")
+    ap.add_argument("--json", action="store_true", help="the whole record as JSON")
+    args = ap.parse_args()
+    drop = tuple(x for x in args.drop.split(",") if x)
+    rec = run(args.mission, args.agents, args.iterations, args.seed, args.every,
+              CBMConfig(population=args.population), drop)
+    if args.json:
+        print(json.dumps(rec))
+        return
+    head = {k: v for k, v in rec.items() if k not in ("operators", "trace")}
+    print(json.dumps(head))
+    print(f"{'operator':26s} {'uses':>6s} {'wins':>6s} {'win%':>6s} {'cpu s':>7s} {'evals':>10s}")
+    for name, row in rec["operators"].items():
+        rate = 100.0 * row["wins"] / max(row["uses"], 1)
+        print(f"{name:26s} {row['uses']:6d} {row['wins']:6d} {rate:6.1f} {row['cpu_s']:7.2f} "
+              f"{row['evaluations']:10d}")
+    for t in rec["trace"]:
+        print(t)
+
+
+if __name__ == "__main__":
+    main()
