@@ -227,3 +227,6 @@ class RunConfig:
     #: sign every message (keys made for the run in the logs directory unless the
     #: transport names a team file); False: ``--unsigned``
     sign: bool = True
+    #: a ``mrplan keys init`` directory (``--keys``): TLS only, each process with its own
+    #: Zenoh config (certificate, password, access control) and signing key from it
+    keys: str | None = None

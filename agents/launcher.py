@@ -25,8 +25,9 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from mission.errors import MissionError
 from mission.plan import Plan
@@ -36,6 +37,7 @@ from transport.faults import FaultPlan, parse_faults
 
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .report import StatusView, replan_line, report
+from .runkeys import run_keys
 from .runtime import check_ids, terminate_on_sigterm
 
 log = logging.getLogger("mrplan.run")
@@ -122,11 +124,15 @@ class Launcher:
         self.robots = list(self.problem.robot_ids)
         check_ids(self.mid, self.robots)
         self.faults: FaultPlan = parse_faults(config.planning.faults, self.robots)
-        config.transport.settings()  # bad endpoints or config file: a message, exit 2
+        #: --keys: TLS only, each process with its files from a keys init directory
+        self.run_keys = run_keys(config, self.robots)
+        self.proto = "tls" if self.run_keys else "tcp"
+        # bad endpoints or config file: a message, exit 2
+        replace(config.transport, zenoh_config=self._zenoh_config("broker")).settings()
         if config.transport.listen:
             self.listen = list(config.transport.listen)
         else:
-            self.listen = [f"tcp/127.0.0.1:{free_port()}"]
+            self.listen = [f"{self.proto}/127.0.0.1:{free_port()}"]
         self.broker_eps = [reachable(e) for e in self.listen]
         self.extra_connect = list(config.transport.connect)
         self.logs = Path(config.logs) if config.logs else Path("out") / self.mid / "logs"
@@ -164,10 +170,11 @@ class Launcher:
         from transport.teamkeys import write_signing_keys
 
         c = self.config
-        if c.transport.team:
-            d = Path(c.transport.team).parent
+        team = self.run_keys.team if self.run_keys else c.transport.team
+        if team:
+            d = Path(team).parent
             self.key_files = {m: d / f"{m}.key" for m in ("broker", *self.robots, "launcher")}
-            self.team_file = Path(c.transport.team)
+            self.team_file = Path(team)
             missing = [str(p) for m, p in self.key_files.items()
                        if m != "launcher" and not p.is_file()]
             if missing:
@@ -187,20 +194,26 @@ class Launcher:
             return {"team": None, "key": None}
         return {"team": str(self.team_file), "key": str(self.key_files[member])}
 
+    def _zenoh_config(self, member: str) -> str | None:
+        """A child's (or the launcher's) Zenoh config: its own with --keys."""
+        if self.run_keys is not None:
+            return self.run_keys.zenoh_config(member)
+        return self.config.transport.zenoh_config
+
     def broker_config(self) -> BrokerConfig:
         c = self.config
         return BrokerConfig(c.source, c.planning,
                             TransportConfig(tuple(self.listen), tuple(self.extra_connect),
-                                            c.transport.zenoh_config,
+                                            self._zenoh_config("broker"),
                                             **self._signing("broker")),
                             mission_id=self.mid, out=str(self.out))
 
     def robot_config(self, rid: str) -> RobotConfig:
         loopback = all(e.split("/", 1)[-1].startswith("127.") for e in self.listen)
-        transport = TransportConfig(("tcp/127.0.0.1:0" if loopback else "tcp/0.0.0.0:0",),
+        host = "127.0.0.1" if loopback else "0.0.0.0"
+        transport = TransportConfig((f"{self.proto}/{host}:0",),
                                     tuple(self.broker_eps + self.extra_connect),
-                                    self.config.transport.zenoh_config,
-                                    **self._signing(rid))
+                                    self._zenoh_config(rid), **self._signing(rid))
         return RobotConfig(rid, self.mid, serve=self.config.planning.serve,
                            wait_timeout=max(self.config.planning.wait_timeout, 30.0) + 30.0,
                            transport=transport)
@@ -257,9 +270,9 @@ class Launcher:
 
         # it listens too: with the greater-zid strategy, a peer that nobody can reach misses
         # the robots whose zid says that they should make the link
-        settings = SessionSettings(listen=["tcp/127.0.0.1:0"],
+        settings = SessionSettings(listen=[f"{self.proto}/127.0.0.1:0"],
                                    connect=self.broker_eps + self.extra_connect,
-                                   config_file=self.config.transport.zenoh_config)
+                                   config_file=self._zenoh_config("launcher"))
         self.node = Node(settings, "launcher", self.mid, identity=self._identity())
         self.progress_box = self.node.inbox(self.node.keys.progress("*"), ("progress",),
                                             size=1024, filtered=False)
@@ -333,7 +346,7 @@ class Launcher:
                 self._fault_done(s.robot, "cont", t)
                 self._say(f"fault: let {s.robot} go on at {t:.1f} s")
 
-    def _fault_done(self, robot: str, action: str, t: float) -> None:
+    def _fault_done(self, robot: str, action: Literal["kill", "stop", "cont"], t: float) -> None:
         """Tell the broker (it measures how long noticing took) and keep a log."""
         from transport.messages import FaultMsg
 

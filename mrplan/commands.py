@@ -39,6 +39,9 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--unsigned", action="store_true",
                    help="do not sign messages (default: keys made for the run in the logs "
                    "directory, or the --team directory's keys)")
+    p.add_argument("--keys", default=None, metavar="DIR",
+                   help="a mrplan keys init directory: TLS only, every process with its own "
+                   "Zenoh config, certificate and signing key from DIR")
     p.set_defaults(func=_run)
 
     p = sub.add_parser("broker", help="the mission broker (stage 1, end of planning, consensus)")

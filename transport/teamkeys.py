@@ -1,6 +1,7 @@
 """``mrplan keys init``: everything a mission team needs to trust each other, in one directory.
 
-For the broker, each robot and a viewer (the identity ``mrplan result`` uses) it writes:
+For the broker, each robot, a viewer (the identity ``mrplan result`` uses) and the launcher
+(``mrplan run --keys``) it writes:
 
 * ``<id>.key``: the Ed25519 signing key (0600; the launcher of ``mrplan run --team`` gets
   one too) and ``team.json`` with every public key (:mod:`transport.identity`);
@@ -21,7 +22,8 @@ password); the rules deny what a member's role does not allow it to do:
 * a robot may not put on the broker's keys (mission, control, proposal, plan), nor declare
   the broker's queryables (result, status, mission) or its liveliness token;
 * a robot may not put on another robot's keys, declare its queryables or its token;
-* the viewer may not put, declare a queryable or a token anywhere in the mission.
+* the viewer may not put, declare a queryable or a token anywhere in the mission;
+* the launcher (``mrplan run --keys``) may put its fault reports only.
 
 Nothing here imports zenoh or any project package but this one.
 """
@@ -77,7 +79,9 @@ class KeysInit:
 
     @property
     def members(self) -> list[str]:
-        return [self.broker_id, *self.robots, VIEWER]
+        """Every identity with a certificate and a Zenoh config (the launcher of ``mrplan
+        run --keys`` included: it reports faults and watches progress)."""
+        return [self.broker_id, *self.robots, VIEWER, LAUNCHER]
 
 
 def parse_robots(text: str) -> list[str]:
@@ -109,7 +113,7 @@ def write_keys(spec: KeysInit) -> dict[str, Any]:
                               "team (use another directory)")
     out.mkdir(parents=True, exist_ok=True)
     # the launcher of `mrplan run --team` signs the fault reports it sends the broker
-    signing = {m: new_private_key() for m in [*spec.members, LAUNCHER]}
+    signing = {m: new_private_key() for m in spec.members}
     for m, key in signing.items():
         write_private_key(out / f"{m}.key", key)
     team = make_team(signing[spec.broker_id].public_key(),
@@ -272,6 +276,14 @@ def access_control(spec: KeysInit) -> dict[str, Any]:
                                             "liveliness_token"],
                          [f"{ROOT}/{mission}/**"])]
     policies.append({"rules": viewer_rules, "subjects": [VIEWER]})
+    # the launcher puts its fault reports (faults) and nothing else of anyone's
+    subjects.append(_subject(LAUNCHER))
+    launcher_rules = [
+        deny("launcher-puts", ["put", "delete"],
+             _keys(mission, BROKER_PUT) + _keys(mission, ROBOT_PUT, "*")),
+        deny("launcher-declares", ["declare_queryable", "reply", "liveliness_token"],
+             [f"{ROOT}/{mission}/**"])]
+    policies.append({"rules": launcher_rules, "subjects": [LAUNCHER]})
     return {"enabled": True, "default_permission": "allow", "rules": rules,
             "subjects": subjects, "policies": policies}
 

@@ -1,0 +1,61 @@
+"""``mrplan run --keys DIR``: a run over TLS only, from a ``mrplan keys init`` directory.
+
+Every process the launcher starts gets its own files from DIR: its Zenoh config
+(``<id>.json5``: its certificate, password and the team's access control), its signing key
+(``<id>.key``) and the team file; the launcher's own session uses ``launcher.json5``. Every
+endpoint is ``tls/`` (the configs allow no other protocol).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from mission.errors import Issue, MissionError
+
+from .config import RunConfig
+
+
+@dataclass(frozen=True)
+class RunKeys:
+    """The files of a ``keys init`` directory, for one run's processes."""
+
+    dir: Path
+
+    @property
+    def team(self) -> Path:
+        return self.dir / "team.json"
+
+    def zenoh_config(self, member: str) -> str:
+        return str(self.dir / f"{member}.json5")
+
+    def key(self, member: str) -> Path:
+        return self.dir / f"{member}.key"
+
+
+def run_keys(config: RunConfig, robots: list[str]) -> RunKeys | None:
+    """The ``--keys`` directory of a run, checked (MissionError: every problem, exit 2), or
+    None without ``--keys``."""
+    if not config.keys:
+        return None
+    keys = RunKeys(Path(config.keys))
+    t = config.transport
+    issues = [Issue("--keys", f"goes without {flag} (the directory has them)")
+              for flag, given in (("--team", t.team), ("--key", t.key),
+                                  ("--zenoh-config", t.zenoh_config),
+                                  ("--unsigned", not config.sign)) if given]
+    issues += [Issue(flag, f"{e}: with --keys every endpoint is tls/ (the configs allow no "
+                           "other protocol)")
+               for flag, eps in (("--listen", t.listen), ("--connect", t.connect))
+               for e in eps if not e.startswith("tls/")]
+    if not keys.dir.is_dir():
+        issues.append(Issue("--keys", f"{keys.dir} is not a directory (mrplan keys init "
+                            "writes one)"))
+    else:
+        wanted = [keys.team] + [p for m in ("broker", *robots, "launcher")
+                                for p in (keys.key(m), Path(keys.zenoh_config(m)))]
+        issues += [Issue("--keys", f"no {p} (mrplan keys init --robots "
+                         f"{','.join(robots)} writes it)") for p in wanted if not p.is_file()]
+    if issues:
+        raise MissionError(issues)
+    return keys
