@@ -12,11 +12,13 @@ becomes ready the order deadlocks, which is reported (status DEADLOCK), never lo
 
 The package: ``status`` (status codes), ``kernels`` (the schedule kernels), ``moves``
 (insertion and route-move kernels), ``arrays`` (named views of the kernels' tuples) and
-``evaluator`` (`Evaluator`, `Schedule`). Every name is re-exported here.
+``evaluator`` (`Evaluator`, `Schedule`), ``incremental`` (a move scored from what it
+touches: `IncrementalEvaluator`). Every name is re-exported here.
 """
 
 from .arrays import InsertScratch, ProblemArrays, RouteLists, Routes, Scratch
 from .evaluator import Evaluator, Schedule, ScheduleEntry, reference_scales
+from .incremental import FULL, INCREMENTAL, IncrementalEvaluator, incremental_kernel
 from .kernels import _earliest as _earliest
 from .kernels import _hpop as _hpop
 from .kernels import _hpush as _hpush
@@ -38,8 +40,8 @@ from .status import (
 )
 
 __all__ = [
-    "DEADLOCK", "DUPLICATE", "INCAPABLE", "MOVE", "OK", "OVERLOAD", "RESOURCE_DEADLOCK",
+    "DEADLOCK", "DUPLICATE", "FULL", "INCAPABLE", "INCREMENTAL", "IncrementalEvaluator", "MOVE", "OK", "OVERLOAD", "RESOURCE_DEADLOCK",
     "REVERSE", "STATUS_TEXT", "SWAP", "UNREACHABLE", "Evaluator", "InsertScratch",
     "ProblemArrays", "RouteLists", "Routes", "Schedule", "ScheduleEntry", "Scratch",
-    "insertion_kernel", "reference_scales", "route_move_kernel", "schedule_kernel",
+    "incremental_kernel", "insertion_kernel", "reference_scales", "route_move_kernel", "schedule_kernel",
 ]
