@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -42,6 +43,8 @@ class Context:
     #: tasks whose QAF lets the search choose children (XOR, OR, ...)
     choice_nodes: list[int] = field(default_factory=list)
     has_prec: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    #: what operators keep between calls (the granular ones' incremental evaluator)
+    cache: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def build(

@@ -14,6 +14,14 @@ from typing import Any
 
 import numpy as np
 
+from .granular import (
+    GRANULAR,
+    granular_applicable,
+    granular_relocate,
+    granular_swap,
+    granular_two_opt_star,
+    swap_star,
+)
 from .operators import (
     Context,
     bcrc,
@@ -55,6 +63,8 @@ class Operator:
             # these moves cost most of the search's time for nothing (docs/search.md)
             _, w_mk, w_cost = p.criteria
             return w_mk > 0 or w_mk + w_cost <= 0
+        if self.name in GRANULAR:
+            return granular_applicable(ctx)
         if self.name in ("bcrc",):
             return p.n_robots >= 1
         return True
@@ -74,5 +84,9 @@ OPERATORS: tuple[Operator, ...] = (
     Operator("two_opt", "intensification", two_opt),
     Operator("critical_swap", "intensification", critical_swap),
     Operator("critical_tabu", "intensification", critical_tabu),
+    Operator("granular_relocate", "intensification", granular_relocate),
+    Operator("granular_swap", "intensification", granular_swap),
+    Operator("granular_two_opt_star", "intensification", granular_two_opt_star),
+    Operator("swap_star", "intensification", swap_star),
 )
 OPERATOR_NAMES = tuple(o.name for o in OPERATORS)
