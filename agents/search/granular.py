@@ -15,7 +15,7 @@ the mission's size.
 from __future__ import annotations
 
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -33,8 +33,10 @@ Route = tuple[int, ...]
 Routes = tuple[Route, ...]
 Change = list[tuple[int, Sequence[int]]]
 
-#: actions sampled per call, and the improvement a move must bring (score units)
+#: actions sampled per scan, moves taken per call at most, and the improvement a move must
+#: bring (score units)
 SAMPLES = 6
+MOVES = 8
 MIN_GAIN = 1e-9
 #: the granular operators are offered on missions of at least this many actions (below,
 #: the plain moves of ``operators.py`` already see the whole plan)
@@ -87,6 +89,8 @@ class _Search:
             self.pos = base.pos_of - base.route_ptr[np.maximum(base.robot_of, 0)]
         self.cap = ctx.problem.capable
         self.nb = neighbours_of(ctx.problem)
+        #: with location capacities every move is scheduled in full anyway
+        self.full = bool(ctx.problem.res_cap.size)
 
     def sample(self, rng: Rng, n: int = SAMPLES) -> list[int]:
         acts = self.inc.base.route_act if self.inc.base is not None else np.zeros(0, np.int32)
@@ -102,7 +106,8 @@ class _Search:
         return int(self.robot_of[a]), int(self.pos[a])
 
     def consider(self, change: Change, floating: Sequence[int] = ()) -> None:
-        st, mk, c = self.inc.evaluate(change, floating)
+        # a move out of the base's time order is not in the neighbourhood (no full schedule)
+        st, mk, c = self.inc.evaluate(change, floating, full=self.full)
         if st == OK:
             s = self.ctx.score(mk, c)
             if s < self.best:
@@ -118,12 +123,31 @@ class _Search:
         return tuple(out)
 
 
+def _descend(routes: Routes, ctx: Context, rng: Rng,
+             scan: Callable[[_Search, Routes, Rng], None]) -> Routes | None:
+    """Up to ``MOVES`` times: the best improving move ``scan`` finds over a few sampled
+    actions, taken; None if the first scan finds none."""
+    cur = routes
+    improved = False
+    for _ in range(MOVES):
+        s = _Search(cur, ctx)
+        if not s.ok:
+            break
+        scan(s, cur, rng)
+        new = s.result()
+        if new is None:
+            break
+        cur, improved = new, True
+    return cur if improved else None
+
+
 def granular_relocate(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """Move an action next to (before or after) one of its near neighbours, on that
-    neighbour's robot; the best improving move over a few sampled actions."""
-    s = _Search(routes, ctx)
-    if not s.ok:
-        return None
+    neighbour's robot (or to a robot with nothing to do)."""
+    return _descend(routes, ctx, rng, _relocate)
+
+
+def _relocate(s: _Search, routes: Routes, rng: Rng) -> None:
     for x in s.sample(rng):
         r1, i = s.at(x)
         src = routes[r1][:i] + routes[r1][i + 1:]
@@ -143,15 +167,15 @@ def granular_relocate(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
         for r2 in range(len(routes)):  # a robot with nothing to do has no neighbours
             if not routes[r2] and s.cap[x, r2]:
                 s.consider([(r1, src), (r2, (x,))], [x])
-    return s.result()
 
 
 def granular_swap(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """Exchange an action with one of its near neighbours on another robot (each takes the
     other's place)."""
-    s = _Search(routes, ctx)
-    if not s.ok:
-        return None
+    return _descend(routes, ctx, rng, _swap)
+
+
+def _swap(s: _Search, routes: Routes, rng: Rng) -> None:
     for x in s.sample(rng):
         r1, i = s.at(x)
         for y in s.near(x):
@@ -161,16 +185,16 @@ def granular_swap(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
             a, b = list(routes[r1]), list(routes[r2])
             a[i], b[j] = y, x
             s.consider([(r1, a), (r2, b)], [x, y])
-    return s.result()
 
 
 def granular_two_opt_star(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """2-opt* (tail exchange): for an action x and a near neighbour y on another robot, x's
     route goes on with y and what followed it, y's route's head with what followed x (and
     the mirror move, y then x)."""
-    s = _Search(routes, ctx)
-    if not s.ok:
-        return None
+    return _descend(routes, ctx, rng, _two_opt_star)
+
+
+def _two_opt_star(s: _Search, routes: Routes, rng: Rng) -> None:
     cap = s.cap
     for x in s.sample(rng):
         r1, i = s.at(x)
@@ -184,7 +208,6 @@ def granular_two_opt_star(routes: Routes, ctx: Context, rng: Rng) -> Routes | No
                 if (ta and not cap[list(ta), r2].all()) or (tb and not cap[list(tb), r1].all()):
                     continue
                 s.consider([(r1, a[:cut_a] + tb), (r2, b[:cut_b] + ta)])
-    return s.result()
 
 
 def _detours(route: Route, x: int, r: int, places: Sequence[int], ctx: Context) -> list[float]:
@@ -223,9 +246,10 @@ def swap_star(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     each going to its best place in the other's route rather than to the other's place
     (the places next to its near neighbours there, screened by detour, the best few scored
     exactly)."""
-    s = _Search(routes, ctx)
-    if not s.ok:
-        return None
+    return _descend(routes, ctx, rng, _swap_star)
+
+
+def _swap_star(s: _Search, routes: Routes, rng: Rng) -> None:
     for x in s.sample(rng, max(2, SAMPLES // 2)):
         r1, i = s.at(x)
         for y in s.near(x)[:6]:
@@ -234,11 +258,10 @@ def swap_star(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
                 continue
             a = routes[r1][:i] + routes[r1][i + 1:]
             b = routes[r2][:j] + routes[r2][j + 1:]
-            for kx in _best_places(b, x, r2, (j,), ctx, s):
-                for ky in _best_places(a, y, r1, (i,), ctx, s):
+            for kx in _best_places(b, x, r2, (j,), s.ctx, s):
+                for ky in _best_places(a, y, r1, (i,), s.ctx, s):
                     s.consider([(r1, a[:ky] + (y,) + a[ky:]), (r2, b[:kx] + (x,) + b[kx:])],
                                [x, y])
-    return s.result()
 
 
 def granular_applicable(ctx: Any) -> bool:

@@ -18,7 +18,7 @@ touches: `IncrementalEvaluator`). Every name is re-exported here.
 
 from .arrays import InsertScratch, ProblemArrays, RouteLists, Routes, Scratch
 from .evaluator import Evaluator, Schedule, ScheduleEntry, reference_scales
-from .incremental import FULL, INCREMENTAL, IncrementalEvaluator, incremental_kernel
+from .incremental import FULL, INCREMENTAL, SKIPPED, IncrementalEvaluator, incremental_kernel
 from .kernels import _earliest as _earliest
 from .kernels import _hpop as _hpop
 from .kernels import _hpush as _hpush
@@ -41,7 +41,7 @@ from .status import (
 
 __all__ = [
     "DEADLOCK", "DUPLICATE", "FULL", "INCAPABLE", "INCREMENTAL", "IncrementalEvaluator", "MOVE", "OK", "OVERLOAD", "RESOURCE_DEADLOCK",
-    "REVERSE", "STATUS_TEXT", "SWAP", "UNREACHABLE", "Evaluator", "InsertScratch",
+    "REVERSE", "SKIPPED", "STATUS_TEXT", "SWAP", "UNREACHABLE", "Evaluator", "InsertScratch",
     "ProblemArrays", "RouteLists", "Routes", "Schedule", "ScheduleEntry", "Scratch",
     "incremental_kernel", "insertion_kernel", "reference_scales", "route_move_kernel", "schedule_kernel",
 ]

@@ -6,11 +6,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 
 from ..problem import Problem
 from .arrays import InsertScratch, ProblemArrays, RouteLists, Scratch
+from .incremental import IncrementalEvaluator
+from .insertion import screened_best_insertion
 from .kernels import schedule_kernel
 from .moves import insertion_kernel, route_move_kernel
 from .status import DUPLICATE, OK, STATUS_TEXT
@@ -110,6 +113,11 @@ class Evaluator:
         #: the plan's size
         self.max_positions = 64
         self.sample_above = 1000
+        #: above this many actions in the routes (and without location capacities) insertion
+        #: screens the places that keep the time order and scores the best few incrementally
+        #: (``insertion.screened_best_insertion``); 0: never
+        self.screen_above = 1000
+        self._inc: IncrementalEvaluator | None = None
         w_q, w_m, w_c = p.criteria
         if w_m + w_c <= 0:
             w_m = w_c = 0.5
@@ -120,7 +128,7 @@ class Evaluator:
     def flatten(self, routes: RouteLists) -> tuple[np.ndarray, np.ndarray]:
         ptr = np.zeros(len(routes) + 1, np.int32)
         ptr[1:] = np.cumsum([len(r) for r in routes])
-        act = np.fromiter((a for r in routes for a in r), np.int32, count=int(ptr[-1]))
+        act = np.fromiter(chain.from_iterable(routes), np.int32, count=int(ptr[-1]))
         return ptr, act
 
     def _run(self, ptr: np.ndarray, act: np.ndarray) -> tuple[int, float, float]:
@@ -156,6 +164,12 @@ class Evaluator:
         else:
             allowed = np.zeros(self.problem.n_robots, np.int8)
             allowed[list(robots)] = 1
+        if self.screen_above and act.size > self.screen_above:
+            if self._inc is None:
+                self._inc = IncrementalEvaluator(self)
+            got = screened_best_insertion(self._inc, routes, action, allowed)
+            if got is not None:
+                return got
         w_mk, w_c = self.weights
         max_pos = self.max_positions if act.size > self.sample_above else 0
         cap = max_pos or 1 << 30

@@ -26,18 +26,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit
 
 from .arrays import RouteLists
-from .evaluator import Evaluator
 from .kernels import _hpop, _hpush, _travel, schedule_kernel
 from .status import DUPLICATE, INCAPABLE, OK, OVERLOAD, UNREACHABLE
 
+if TYPE_CHECKING:
+    from .evaluator import Evaluator
+
 #: what the kernel returns as its path: exact incremental propagation, or the full schedule
 INCREMENTAL, FULL = 0, 1
+#: the status of a move refused without scoring (out of time order, no full fallback asked)
+SKIPPED = -1
 
 
 class IncScratch(NamedTuple):
@@ -103,6 +107,31 @@ def _route_cost(r, ch_ptr, ch_act, c, P):  # type: ignore[no-untyped-def]
             st = UNREACHABLE
         total += tr * power[r] / 1000.0
     return total, st
+
+
+@njit(cache=True)
+def _route_ends(ptr, act, finish, P):  # type: ignore[no-untyped-def]
+    """Each robot's end time (last finish and the way home) and route cost."""
+    to, loc_xy, dist, speed, start_loc, end_loc, available = (P[3], P[4], P[5], P[6], P[8],
+                                                              P[9], P[23])
+    n_r = ptr.shape[0] - 1
+    end = np.zeros(n_r)
+    rcost = np.zeros(n_r)
+    one = np.zeros(2, np.int32)
+    for r in range(n_r):
+        one[1] = ptr[r + 1] - ptr[r]
+        rcost[r] = _route_cost(r, one, act[ptr[r]: ptr[r + 1]], 0, P)[0]
+        if ptr[r + 1] > ptr[r]:
+            last = act[ptr[r + 1] - 1]
+            f = finish[last]
+            loc = to[last]
+        else:
+            f = available[r]
+            loc = start_loc[r]
+        if end_loc[r] >= 0:
+            f += _travel(r, loc, end_loc[r], loc_xy, dist, speed)
+        end[r] = f
+    return end, rcost
 
 
 @njit(cache=True)
@@ -306,11 +335,13 @@ def _mark(B, ch_rob, ch_ptr, ch_act, n_fl, P, W):  # type: ignore[no-untyped-def
 
 @njit(cache=True)
 def incremental_kernel(B, ch_rob, ch_ptr, ch_act, fl_in, P, S, W, b_total, out_start,  # type: ignore[no-untyped-def]
-                       out_finish):
+                       out_finish, allow_full=True):
     """(status, makespan, cost, path) of the base plan with robots ``ch_rob`` given the
     routes ``ch_ptr``/``ch_act`` (CSR); ``fl_in`` the actions the move places anew (beside
     the inserted ones, found here). With ``out_start`` non-empty the new start and finish of
-    every action are written there. See the module doc."""
+    every action are written there. With ``allow_full`` False a move whose order the ranks
+    cannot vouch for is not scheduled in full but refused (status ``SKIPPED``). See the
+    module doc."""
     res_cap = P[14]
     chosen, rank = B[4], B[7]
     in_ch, mod, touched, saved, fl, r_ch = W[0], W[3], W[9], W[10], W[11], W[12]
@@ -337,7 +368,9 @@ def incremental_kernel(B, ch_rob, ch_ptr, ch_act, fl_in, P, S, W, b_total, out_s
             ranked = True
             if not _float_ranks(n_all, B, ch_ptr, ch_act, P, W):
                 path = FULL
-    if path == FULL:
+                if not allow_full:
+                    st = SKIPPED
+    if path == FULL and st != SKIPPED:
         for i in range(n_ins):
             chosen[fl[n_fl + i]] = 0
         n_ins = 0
@@ -465,17 +498,21 @@ class IncrementalEvaluator:
         #: moves scored incrementally, and those that fell back to the full schedule
         self.incremental = 0
         self.full = 0
-        #: actions whose times the incremental moves recomputed, summed
+        #: actions whose times the incremental moves recomputed, summed; moves refused
         self.touched = 0
+        self.skipped = 0
 
     def load(self, routes: RouteLists) -> tuple[int, float, float]:
         """Schedule ``routes`` in full and keep it as the base of the moves to come."""
-        frozen = tuple(tuple(int(a) for a in r) for r in routes)
-        if self.base_routes == frozen and self.base is not None:
+        if isinstance(routes, tuple) and all(isinstance(r, tuple) for r in routes):
+            frozen = routes
+        else:
+            frozen = tuple(tuple(int(a) for a in r) for r in routes)
+        if self.base is not None and self.base_routes == frozen:
             return self.base_objs
         ev = self.evaluator
         st, mk, c = ev.evaluate(frozen)
-        self.base_routes = frozen
+        self.base_routes = frozen  # type: ignore[assignment]
         self.base_objs = (st, mk, c)
         if st != OK:
             self.base = None
@@ -498,29 +535,20 @@ class IncrementalEvaluator:
         rank = np.zeros(p.n_actions)
         order = act[np.lexsort((kahn[act], finish[act], start[act]))]
         rank[order] = np.arange(act.size, dtype=float)
-        end = np.zeros(p.n_robots)
-        rcost = np.zeros(p.n_robots)
-        ch_ptr = np.zeros(2, np.int32)
-        for r in range(p.n_robots):
-            seg = act[ptr[r] : ptr[r + 1]]
-            ch_ptr[1] = seg.size
-            rcost[r] = _route_cost(r, ch_ptr, seg, 0, ev._P)[0]
-            f, loc = ((finish[seg[-1]], p.to[seg[-1]]) if seg.size
-                      else (ev.arrays.available[r], p.start[r]))
-            if p.end[r] >= 0:
-                f += _travel(r, int(loc), int(p.end[r]), p.loc_xy, p.dist, p.speed)
-            end[r] = f
+        end, rcost = _route_ends(ptr, act, finish, ev._P)
         self.base = Base(ptr, act, robot_of, pos_of, chosen, start, finish, rank, end, rcost)
         self._B = tuple(self.base)
         return st, mk, c
 
     def evaluate(self, changes: Sequence[tuple[int, Sequence[int]]],
-                 floating: Sequence[int] = (), times: bool = False
+                 floating: Sequence[int] = (), times: bool = False, full: bool = True
                  ) -> tuple[int, float, float]:
         """(status, makespan, cost) of the base plan with each (robot, new route) of
         ``changes``; ``floating``: actions the move placed anew (a relocated or swapped one:
         they get a fresh rank). With ``times`` the new start and finish of every action are
-        left in ``self.start`` / ``self.finish``."""
+        left in ``self.start`` / ``self.finish``. With ``full`` False a move the base's
+        time order cannot vouch for is refused (status ``SKIPPED``) instead of scheduled in
+        full."""
         if self.base is None:
             raise ValueError("no valid base plan: load() one first")
         rob = np.fromiter((r for r, _ in changes), np.int32, count=len(changes))
@@ -528,10 +556,11 @@ class IncrementalEvaluator:
         ptr[1:] = np.cumsum([len(x) for _, x in changes])
         act = np.fromiter((a for _, x in changes for a in x), np.int32, count=int(ptr[-1]))
         fl = np.fromiter(floating, np.int32) if len(floating) else self._no_fl
-        return self.evaluate_arrays(rob, ptr, act, fl, times)
+        return self.evaluate_arrays(rob, ptr, act, fl, times, full)
 
     def evaluate_arrays(self, rob: np.ndarray, ptr: np.ndarray, act: np.ndarray,
-                        fl: np.ndarray, times: bool = False) -> tuple[int, float, float]:
+                        fl: np.ndarray, times: bool = False, full: bool = True
+                        ) -> tuple[int, float, float]:
         """:meth:`evaluate` on the changes as arrays (robots, CSR of their new routes)."""
         assert self.base is not None
         ev = self.evaluator
@@ -542,9 +571,12 @@ class IncrementalEvaluator:
         else:
             out_s = out_f = self._no_out
         st, mk, c, path, n_t = incremental_kernel(self._B, rob, ptr, act, fl, ev._P, ev._S,
-                                             self._W, self.base_objs[2], out_s, out_f)
-        ev.evaluations += 1
+                                             self._W, self.base_objs[2], out_s, out_f, full)
         self.touched += int(n_t)
+        if st == SKIPPED:
+            self.skipped += 1
+            return int(st), math.inf, math.inf
+        ev.evaluations += 1
         if path == FULL:
             self.full += 1
         else:

@@ -188,3 +188,28 @@ def test_an_order_that_could_deadlock_is_scheduled_in_full() -> None:
     st_, _, _ = inc.evaluate([(0, [1, 0, 2, 3]), (1, [])], [1])
     assert st_ != OK and inc.full == 1
     assert FULL != INCREMENTAL
+
+
+@given(data=st.data())
+@settings(SETTINGS, max_examples=150)
+def test_screened_insertion_is_valid_and_scored_exactly(data: st.DataObject) -> None:
+    """The screened best insertion of large plans (``insertion.screened_best_insertion``)
+    on small ones: its place gives the makespan and cost it claims, and never deadlocks."""
+    from mission.schedule.insertion import screened_best_insertion
+
+    p = compile_mission(data.draw(missions(capacities=False)), "inc")
+    ev = Evaluator(p)
+    routes = base_routes(data.draw, p)
+    out = [a for a in range(p.n_actions) if not any(a in r for r in routes)]
+    if not out or ev.evaluate(routes)[0] != OK:
+        return
+    x = data.draw(st.sampled_from(out))
+    got = screened_best_insertion(IncrementalEvaluator(ev), routes, x,
+                                  np.ones(p.n_robots, np.int8))
+    if got is None or got[0] < 0:
+        return
+    r, pos, mk, c = got
+    routes[r].insert(pos, x)
+    st_, mk2, c2 = ev.evaluate(routes)
+    assert st_ == OK
+    assert mk == pytest.approx(mk2, abs=1e-9) and c == pytest.approx(c2, rel=1e-9, abs=1e-9)
