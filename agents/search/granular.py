@@ -267,3 +267,59 @@ def _swap_star(s: _Search, routes: Routes, rng: Rng) -> None:
 def granular_applicable(ctx: Any) -> bool:
     """Offered on large missions (see ``GRANULAR_FROM``)."""
     return bool(ctx.problem.n_actions >= GRANULAR_FROM)
+
+
+#: a plan that differs from the incremental base in at most this many routes is scored
+#: incrementally by ``evaluate_routes``
+HOOK_ROUTES = 3
+
+
+def evaluate_routes(ctx: Context, routes: Sequence[Sequence[int]]) -> tuple[int, float, float]:
+    """``ctx.evaluate``: on large missions without location capacities, a plan that differs
+    in a few routes from the last one scored in full (or loaded by a granular operator) is
+    scored incrementally, and the evaluator's start / finish / travel arrays are left as a
+    full evaluation leaves them (the critical-path operators read them). Anything else is
+    scored in full and remembered as the next base."""
+    ev = ctx.evaluator
+    p = ctx.problem
+    if p.n_actions < GRANULAR_FROM or p.res_cap.size or len(routes) != p.n_robots:
+        return ev.evaluate(routes)
+    inc = incremental(ctx)
+    for base in (inc.base_routes if inc.base is not None else None, ctx.cache.get("pending")):
+        if base is None:
+            continue
+        changed = [i for i, (r, b) in enumerate(zip(routes, base)) if r is not b and
+                   tuple(r) != b]
+        if len(changed) > HOOK_ROUTES:
+            continue
+        if base is not inc.base_routes:
+            if inc.load(base)[0] != OK:
+                break
+        moved = _moved(inc, routes, changed)
+        return inc.evaluate([(i, routes[i]) for i in changed], moved, times=True)
+    out = ev.evaluate(routes)
+    if out[0] == OK:
+        ctx.cache["pending"] = tuple(tuple(int(a) for a in r) for r in routes)
+    return out
+
+
+def _moved(inc: IncrementalEvaluator, routes: Sequence[Sequence[int]],
+           changed: list[int]) -> list[int]:
+    """The actions of the changed routes whose route predecessor is not the base's (they get
+    a fresh rank)."""
+    base = inc.base
+    assert base is not None
+    out = []
+    for i in changed:
+        prev = -1
+        for a in routes[i]:
+            a = int(a)
+            r = int(base.robot_of[a])
+            if r != i:
+                out.append(a)
+            else:
+                k = int(base.pos_of[a])
+                if (int(base.route_act[k - 1]) if k > base.route_ptr[r] else -1) != prev:
+                    out.append(a)
+            prev = a
+    return out

@@ -22,6 +22,8 @@ from mission.decompose import Decomposition
 from mission.problem import Problem
 from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator, Routes
 
+from .granular import evaluate_routes
+
 Rng = np.random.Generator
 
 
@@ -83,7 +85,8 @@ class Context:
                    has_prec)
 
     def evaluate(self, routes: Sequence[Sequence[int]]) -> tuple[int, float, float]:
-        return self.evaluator.evaluate(routes)
+        # large missions: a plan close to the last one is scored incrementally
+        return evaluate_routes(self, routes)
 
     def score(self, mk: float, cost: float) -> float:
         return self.evaluator.score(mk, cost)

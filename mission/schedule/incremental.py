@@ -77,6 +77,7 @@ class Base(NamedTuple):
     rank: np.ndarray  # float (A,): a topological order of route order plus precedence
     robot_end: np.ndarray  # (R,) finish of the last action plus the way home
     route_cost: np.ndarray  # (R,)
+    travel: np.ndarray  # (A,) travel time to each action
 
 
 @njit(cache=True, inline="always")
@@ -135,7 +136,7 @@ def _route_ends(ptr, act, finish, P):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _full(B, ch_rob, ch_ptr, ch_act, P, S, W, out_start, out_finish):  # type: ignore[no-untyped-def]
+def _full(B, ch_rob, ch_ptr, ch_act, P, S, W, out_start, out_finish, out_travel):  # type: ignore[no-untyped-def]
     """The fallback: the changed plan scheduled in full."""
     route_ptr, route_act = B[0], B[1]
     r_ch, cand_ptr, cand_act = W[12], W[13], W[14]
@@ -157,6 +158,7 @@ def _full(B, ch_rob, ch_ptr, ch_act, P, S, W, out_start, out_finish):  # type: i
     if out_start.shape[0] > 0:
         out_start[:] = S[5]
         out_finish[:] = S[6]
+        out_travel[:] = S[7]
     return st, mk, c
 
 
@@ -335,7 +337,7 @@ def _mark(B, ch_rob, ch_ptr, ch_act, n_fl, P, W):  # type: ignore[no-untyped-def
 
 @njit(cache=True)
 def incremental_kernel(B, ch_rob, ch_ptr, ch_act, fl_in, P, S, W, b_total, out_start,  # type: ignore[no-untyped-def]
-                       out_finish, allow_full=True):
+                       out_finish, out_travel, allow_full=True):
     """(status, makespan, cost, path) of the base plan with robots ``ch_rob`` given the
     routes ``ch_ptr``/``ch_act`` (CSR); ``fl_in`` the actions the move places anew (beside
     the inserted ones, found here). With ``out_start`` non-empty the new start and finish of
@@ -374,11 +376,12 @@ def incremental_kernel(B, ch_rob, ch_ptr, ch_act, fl_in, P, S, W, b_total, out_s
         for i in range(n_ins):
             chosen[fl[n_fl + i]] = 0
         n_ins = 0
-        st, mk, total = _full(B, ch_rob, ch_ptr, ch_act, P, S, W, out_start, out_finish)
+        st, mk, total = _full(B, ch_rob, ch_ptr, ch_act, P, S, W, out_start, out_finish,
+                              out_travel)
     n_t = 0
     if st == OK and path == INCREMENTAL:
         st, mk, total, n_t = _forward(B, ch_rob, ch_ptr, ch_act, n_all, n_ins, P, W, b_total,
-                                      out_start, out_finish)
+                                      out_start, out_finish, out_travel)
     # leave every flag as it was
     for i in range(n_t):
         mod[touched[i]] = 0
@@ -400,7 +403,7 @@ def incremental_kernel(B, ch_rob, ch_ptr, ch_act, fl_in, P, S, W, b_total, out_s
 
 @njit(cache=True)
 def _forward(B, ch_rob, ch_ptr, ch_act, n_all, n_ins, P, W, b_total, out_start,  # type: ignore[no-untyped-def]
-             out_finish):
+             out_finish, out_travel):
     """The incremental path: seeds, propagation, cost and makespan."""
     to, loc_xy, dist, speed, start_loc, end_loc = P[3], P[4], P[5], P[6], P[8], P[9]
     succ_ptr, succ_idx, available = P[12], P[13], P[23]
@@ -462,6 +465,15 @@ def _forward(B, ch_rob, ch_ptr, ch_act, n_all, n_ins, P, W, b_total, out_start, 
     if out_start.shape[0] > 0:
         out_start[:] = B[5]
         out_finish[:] = B[6]
+        out_travel[:] = B[10]
+        at = P[2]
+        for c in range(ch_rob.shape[0]):
+            r = ch_rob[c]
+            loc = start_loc[r]
+            for k in range(ch_ptr[c], ch_ptr[c + 1]):
+                a = ch_act[k]
+                out_travel[a] = _travel(r, loc, at[a], loc_xy, dist, speed)
+                loc = to[a]
         for i in range(n_t):
             a = W[9][i]
             out_start[a] = ns[a]
@@ -536,7 +548,8 @@ class IncrementalEvaluator:
         order = act[np.lexsort((kahn[act], finish[act], start[act]))]
         rank[order] = np.arange(act.size, dtype=float)
         end, rcost = _route_ends(ptr, act, finish, ev._P)
-        self.base = Base(ptr, act, robot_of, pos_of, chosen, start, finish, rank, end, rcost)
+        self.base = Base(ptr, act, robot_of, pos_of, chosen, start, finish, rank, end, rcost,
+                         ev.travel.copy())
         self._B = tuple(self.base)
         return st, mk, c
 
@@ -545,8 +558,9 @@ class IncrementalEvaluator:
                  ) -> tuple[int, float, float]:
         """(status, makespan, cost) of the base plan with each (robot, new route) of
         ``changes``; ``floating``: actions the move placed anew (a relocated or swapped one:
-        they get a fresh rank). With ``times`` the new start and finish of every action are
-        left in ``self.start`` / ``self.finish``. With ``full`` False a move the base's
+        they get a fresh rank). With ``times`` the new start, finish and travel of every action
+        are left in the evaluator's ``start`` / ``finish`` / ``travel``, as a full evaluation
+        leaves them. With ``full`` False a move the base's
         time order cannot vouch for is refused (status ``SKIPPED``) instead of scheduled in
         full."""
         if self.base is None:
@@ -565,13 +579,12 @@ class IncrementalEvaluator:
         assert self.base is not None
         ev = self.evaluator
         if times:
-            self.start = np.zeros(ev.problem.n_actions)
-            self.finish = np.zeros(ev.problem.n_actions)
-            out_s, out_f = self.start, self.finish
+            out_s, out_f, out_t = ev.start, ev.finish, ev.travel
         else:
-            out_s = out_f = self._no_out
+            out_s = out_f = out_t = self._no_out
         st, mk, c, path, n_t = incremental_kernel(self._B, rob, ptr, act, fl, ev._P, ev._S,
-                                             self._W, self.base_objs[2], out_s, out_f, full)
+                                                  self._W, self.base_objs[2], out_s, out_f,
+                                                  out_t, full)
         self.touched += int(n_t)
         if st == SKIPPED:
             self.skipped += 1

@@ -147,7 +147,7 @@ def screened_insertion_kernel(x, allowed, w_mk, w_c, mk0, c0, keep, P, S, W, B, 
         ch_rob[0] = r
         ch_ptr[1] = n + 1
         st, mk, c, _, _ = incremental_kernel(B, ch_rob, ch_ptr, ch_act[: n + 1], no_fl, P, S,
-                                             W, b_total, no_out, no_out)
+                                             W, b_total, no_out, no_out, no_out)
         if st != 0:
             continue
         s = w_mk * mk + w_c * c

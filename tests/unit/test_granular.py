@@ -151,3 +151,39 @@ def test_granular_relocate_improves_a_large_first_plan_touching_a_part_of_it(big
     assert score(ctx, cur) < score(ctx, routes)
     n, touched = inc.incremental - before[0], inc.touched - before[1]
     assert n > 0 and touched / n < 0.5 * len(p.action_ids)
+
+
+def test_context_scores_near_plans_incrementally_as_the_full_builder_does(big):
+    """``Context.evaluate`` on a large mission (``granular.evaluate_routes``): plans a few
+    routes away from the last are scored incrementally, with the same objectives and the
+    same start / finish / travel arrays as a full evaluation."""
+    p, ctx, routes = big
+    ref = Evaluator(p)
+    rng = np.random.default_rng(5)
+    inc = gr.incremental(ctx)
+    before = inc.incremental
+    cur = routes
+    for step in range(12):
+        new = list(cur)
+        r = int(rng.integers(p.n_robots))
+        if len(new[r]) > 2:
+            k = int(rng.integers(len(new[r]) - 1))
+            route = list(new[r])
+            route[k], route[k + 1] = route[k + 1], route[k]  # may deadlock: then not OK
+            new[r] = tuple(route)
+        trial = tuple(new)
+        got = ctx.evaluate(trial)
+        arrays = (ctx.evaluator.start.copy(), ctx.evaluator.finish.copy(),
+                  ctx.evaluator.travel.copy())
+        want = ref.evaluate(trial)
+        assert got[0] == want[0]
+        if want[0] != OK:
+            continue
+        assert got[1] == pytest.approx(want[1], abs=1e-9)
+        assert got[2] == pytest.approx(want[2], rel=1e-9)
+        acts = [a for rt in trial for a in rt]
+        for mine, theirs in zip(arrays, (ref.start, ref.finish, ref.travel)):
+            np.testing.assert_array_equal(mine[acts], theirs[acts])
+        if step % 3 == 0:
+            cur = trial
+    assert inc.incremental > before
