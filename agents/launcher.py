@@ -33,7 +33,9 @@ from mission.errors import MissionError
 from mission.plan import Plan
 from mission.plan import mission_id as make_mission_id
 from transport.config import ZENOH_RUNTIME, SessionSettings
+from transport.errors import TransportError
 from transport.faults import FaultPlan, parse_faults
+from transport.links import listen_in_use
 
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .report import StatusView, replan_line, report
@@ -133,6 +135,9 @@ class Launcher:
             self.listen = list(config.transport.listen)
         else:
             self.listen = [f"{self.proto}/127.0.0.1:{free_port()}"]
+        in_use = listen_in_use(self.listen)
+        if in_use:  # before any child starts: the operator's input, exit 2
+            raise TransportError(in_use)
         self.broker_eps = [reachable(e) for e in self.listen]
         self.extra_connect = list(config.transport.connect)
         self.logs = Path(config.logs) if config.logs else Path("out") / self.mid / "logs"
@@ -273,7 +278,9 @@ class Launcher:
         settings = SessionSettings(listen=[f"{self.proto}/127.0.0.1:0"],
                                    connect=self.broker_eps + self.extra_connect,
                                    config_file=self._zenoh_config("launcher"))
-        self.node = Node(settings, "launcher", self.mid, identity=self._identity())
+        # its broker may take a while to listen on a loaded box: the progress line says so
+        self.node = Node(settings, "launcher", self.mid, identity=self._identity(),
+                         warn_connect=False)
         self.progress_box = self.node.inbox(self.node.keys.progress("*"), ("progress",),
                                             size=1024, filtered=False)
 

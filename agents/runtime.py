@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import threading
 import time
 from collections.abc import Sequence
@@ -102,15 +101,11 @@ class ParentWatch:
 
 
 def terminate_on_sigterm() -> None:
-    """SIGTERM (and SIGHUP) raise KeyboardInterrupt in the main thread: clean shutdown."""
-    if threading.current_thread() is not threading.main_thread():
-        return
+    """SIGTERM (and SIGHUP) raise KeyboardInterrupt in the main thread: clean shutdown, exit
+    130 (``agents.interrupt``)."""
+    from .interrupt import install
 
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGHUP, handler)
+    install()
 
 
 def cpu_times() -> dict[str, float]:

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import sys
 
-from mrplan.cli import main
+if __name__ == "__main__":
+    from agents.interrupt import early
+
+    early()  # SIGTERM during the imports: exit 130, as in every later phase
+
+from mrplan.cli import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -224,6 +224,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     logging.basicConfig(level=log_level(args), format="%(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
+    from agents.interrupt import EXIT_INTERRUPTED, install, interrupted
+
+    install()
+    rc = _run(args)
+    # SIGTERM in any phase: 130, whatever the command made of its KeyboardInterrupt
+    return EXIT_INTERRUPTED if interrupted() else rc
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The command, its errors turned into exit statuses."""
     try:
         if args.command not in OUT_IS_A_DIRECTORY:
             check_out(getattr(args, "out", None))  # before the search, not after it

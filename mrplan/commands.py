@@ -134,6 +134,7 @@ def _router(args: argparse.Namespace) -> int:
 
     from agents.runtime import terminate_on_sigterm
     from transport.config import make_config
+    from transport.links import ConnectWatch, open_error
 
     try:
         settings = transport_config(args).settings(default_listen=["tcp/0.0.0.0:7447"])
@@ -143,7 +144,14 @@ def _router(args: argparse.Namespace) -> int:
     settings.mode = "router"
     _timestamps()
     terminate_on_sigterm()
-    session = zenoh.open(make_config(settings))
+    try:
+        session = zenoh.open(make_config(settings))
+    except Exception as exc:  # a --listen address in use: exit 2, the endpoint named
+        in_use = open_error(exc, settings.listen)
+        if in_use is None:
+            raise
+        raise in_use from None
+    watch = ConnectWatch(session, settings.connect)
     logging.getLogger("mrplan.router").info("READY router zid %s listen %s connect %s",
                                              session.zid(), settings.listen, settings.connect)
     t_end = None if args.seconds is None else time.monotonic() + args.seconds
@@ -151,6 +159,7 @@ def _router(args: argparse.Namespace) -> int:
         while t_end is None or time.monotonic() < t_end:
             time.sleep(0.2)
     finally:
+        watch.stop()
         session.close()
     return 0
 

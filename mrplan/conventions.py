@@ -17,7 +17,7 @@ EXIT_STATUSES: tuple[tuple[int, str], ...] = (
     (1, "internal error (a bug: run with --debug for the traceback); run: the broker wrote "
         "no plan"),
     (2, "bad input: usage, a flag's value (the flag is named), the mission (every problem "
-        "listed), --out not writable, endpoints or Zenoh config"),
+        "listed), --out not writable, endpoints or Zenoh config, a --listen address in use"),
     (3, "no plan: none feasible (plan, replan, broker, run); result: the plan is not final "
         "yet (the status object is printed; also when --wait ran out)"),
     (4, "a process lost: broker: the robots or the launcher gone; robot: the broker gone; "
@@ -26,7 +26,7 @@ EXIT_STATUSES: tuple[tuple[int, str], ...] = (
         "several processes answer and nothing tells the broker's reply)"),
     (6, "the plan is made but --out could not be written: it is printed on standard "
         "output instead (plan, replan, export, schema, result)"),
-    (130, "interrupted (Ctrl-C)"),
+    (130, "interrupted: Ctrl-C, SIGTERM or SIGHUP, in every phase of every command"),
 )
 EXIT_NOT_FINAL = 3
 EXIT_NOBODY = 5

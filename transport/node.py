@@ -29,6 +29,7 @@ from .envelope import SignedCodec
 from .faults import LinkFilter
 from .identity import Identity
 from .keys import Keys
+from .links import ConnectWatch, open_error
 from .messages import MAX_BYTES, Codec
 
 log = logging.getLogger(__name__)
@@ -159,7 +160,8 @@ class Node:
 
     def __init__(self, settings: SessionSettings, me: str, mission_id: str,
                  link_filter: LinkFilter | None = None, max_bytes: int = MAX_BYTES,
-                 identity: Identity | None = None, run: str | None = None) -> None:
+                 identity: Identity | None = None, run: str | None = None,
+                 warn_connect: bool = True) -> None:
         self.me = me
         self.keys = Keys(mission_id)
         self.mission_id = mission_id
@@ -176,7 +178,16 @@ class Node:
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
         self.config = make_config(settings)
-        self.session = zenoh.open(self.config)
+        try:
+            self.session = zenoh.open(self.config)
+        except Exception as exc:  # a --listen address in use is the operator's input: exit 2
+            in_use = open_error(exc, settings.listen)
+            if in_use is not None:
+                raise in_use from None
+            raise
+        #: a --connect that reaches nobody is warned about (Zenoh keeps trying)
+        self.connect_watch = ConnectWatch(self.session,
+                                          settings.connect if warn_connect else ())
 
     @property
     def zid(self) -> str:
@@ -320,6 +331,7 @@ class Node:
         return q
 
     def close(self) -> None:
+        self.connect_watch.stop()
         for c in reversed(self._closeables):
             try:
                 c.close() if hasattr(c, "close") else c.undeclare()

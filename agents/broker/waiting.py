@@ -7,6 +7,7 @@ import logging
 import time
 
 from transport.envelope import new_run_id
+from transport.errors import TransportError
 from transport.faults import LinkFilter
 from transport.messages import StateMsg
 
@@ -29,6 +30,8 @@ def open_session(b: BrokerState) -> None:
     try:
         b.node = Node(b.settings, BROKER, b.mid, LinkFilter(BROKER, b.faults, seed=seed),
                       identity=b.identity, run=new_run_id() if b.identity else None)
+    except TransportError:  # a --listen address in use: exit 2, the endpoint named
+        raise
     except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
         raise BrokerFailure(f"cannot open the Zenoh session (listen {b.settings.listen}, "
                             f"connect {b.settings.connect}): {str(exc).split(' at ')[0]}",

@@ -16,6 +16,7 @@ from typing import Any
 from mission.plan import Plan
 from mission.problem import Problem
 from transport.config import DEFAULT_BROKER_ENDPOINT, DEFAULT_PEER_LISTEN
+from transport.errors import TransportError
 from transport.faults import LinkFilter
 from transport.keys import check_chunk
 from transport.messages import MissionMsg, ProposalMsg
@@ -90,6 +91,8 @@ class Robot:
         try:
             self.node = Node(self.settings, self.rid, self.mid, LinkFilter(self.rid, seed=0),
                              identity=self.identity)
+        except TransportError:  # a --listen address in use: exit 2, the endpoint named
+            raise
         except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
             raise RobotFailure(f"cannot open the Zenoh session (listen {self.settings.listen}, "
                                f"connect {self.settings.connect}): "
