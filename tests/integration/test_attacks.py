@@ -18,6 +18,11 @@ what access control adds), tries to take the mission over:
 Each is dropped and counted by reason (the robots' decode counters), the robots hold the
 consensus plan, and ``mrplan result --team`` serves the broker's plan and names it; without
 the team file it refuses when two processes answer.
+
+Then, over TLS with the ``keys init`` configs, a rogue holding a member's credentials
+(ugv-2's config and key) puts on the broker's and ugv-1's keys: access control drops it on
+every receiver (only its puts on its own keys arrive); and, without access control, a rogue
+squats a robot's liveliness token, unsigned and signed (what each gets: docs/security.md).
 """
 
 from __future__ import annotations
@@ -32,7 +37,10 @@ from typing import Any
 
 import pytest
 from procutil import ROOT, Procs, free_port, wait_until
+from validator import check_plan
 
+from mission.export import export_mission
+from mission.problem import compile_mission
 from transport.config import SessionSettings
 from transport.envelope import SignedCodec, new_run_id
 from transport.identity import Identity, load_private_key, load_team, new_private_key
@@ -52,9 +60,11 @@ class Rogue:
     """A peer on the mesh with no key of its own: what it can sign, it signs with keys it
     stole (a robot's) or with the broker's key of another run (a capture)."""
 
-    def __init__(self, ep: str, keys: dict[str, Path]) -> None:
-        self.node = Node(SessionSettings(listen=["tcp/127.0.0.1:0"], connect=[ep]), "rogue",
-                         MID)
+    def __init__(self, ep: str, keys: dict[str, Path], config_file: str | None = None) -> None:
+        proto = ep.split("/", 1)[0]  # with a member's TLS config (config_file): tls
+        self.node = Node(SessionSettings(listen=[f"{proto}/127.0.0.1:0"], connect=[ep],
+                                         config_file=config_file), "rogue", MID,
+                         warn_connect=False)
         self.team = load_team(keys["team"])
         self.keys = keys
         self.viewer = SignedCodec(Identity("viewer", new_private_key(), self.team), MID)
@@ -215,7 +225,7 @@ def _forged_state(rogue: Rogue, ps: Procs, ep: str, keys: dict[str, Path],
     forged_plan = dict(plan, schedules={r: [] for r in ROBOTS}, makespan_s=0.0, cost_kj=0.0)
     lie = st.model_copy(update={"plan": forged_plan, "plan_revision": 99,
                                 "plan_envelope": None})
-    liar = rogue.as_("ugv-1", "ugv-1", st and rogue.run)
+    liar = rogue.as_("ugv-1", "ugv-1", rogue.run)
     payload = liar.encode(lie)
     key = k.state("ugv-1")
     q = rogue.node.session.declare_queryable(key, lambda query: query.reply(key, payload),
@@ -235,3 +245,161 @@ def _forged_state(rogue: Rogue, ps: Procs, ep: str, keys: dict[str, Path],
         assert again["schedules"] == plan["schedules"]
     finally:
         q.undeclare()
+
+
+# --------------------------------------------------------------------------- a member's TLS
+
+
+def _start_tls(ps: Procs, d: Path, ep: str, out: Path) -> None:
+    """The keys init configs: TLS only, each process its own certificate and access control."""
+    ps.start("broker", "broker", "tests/data/tiny.yaml", "--listen", ep, "--time-limit", "6",
+             "--serve", "--no-pictures", "--out", str(out), "--team", str(d / "team.json"),
+             "--key", str(d / "broker.key"), "--zenoh-config", str(d / "broker.json5"))
+    for rid in ROBOTS:
+        ps.start(rid, "robot", rid, "--mission-id", MID, "--connect", ep, "--listen",
+                 "tls/127.0.0.1:0", "--serve", "--team", str(d / "team.json"), "--key",
+                 str(d / f"{rid}.key"), "--zenoh-config", str(d / f"{rid}.json5"))
+
+
+@pytest.mark.timeout(180)
+def test_a_members_tls_credentials_reach_only_its_own_keys(procs: Procs, tmp_path: Path) -> None:
+    """A rogue session with ugv-2's keys init config (its certificate and password) and its
+    stolen signing key: what it puts on the broker's keys (a forged "done", a forged plan) and
+    on ugv-1's keys (elites, progress) is dropped by access control on every receiver (never
+    counted: no ``bad_signature`` anywhere), what it puts on ugv-2's own keys arrives and is
+    dropped by its signature (``unsigned``); the run ends with the true consensus plan."""
+    from mrplan.cli import main
+    from transport.messages import ElitesMsg, ProgressMsg
+
+    d = tmp_path / "keys"
+    assert main(["keys", "init", str(d), "--robots", ",".join(ROBOTS), "--mission-id", MID]) == 0
+    keys = {m: d / f"{m}.key" for m in ("broker", *ROBOTS)} | {"team": d / "team.json"}
+    ep = f"tls/127.0.0.1:{free_port()}"
+    _start_tls(procs, d, ep, tmp_path / "plan.json")
+    rogue = Rogue(ep, keys, config_file=str(d / "ugv-2.json5"))
+    k = rogue.node.keys
+    try:
+        until(lambda: (rogue.status() or {}).get("status") == "planning"
+              and (rogue.status() or {}).get("search_s", 0) > 1.0, 90, "the search", procs)
+        run = rogue.run
+        done = ControlMsg(sender="broker", mission_id=MID, command="done", reason="forged")
+        as_broker = rogue.as_("broker", "ugv-2", run)  # ugv-2's key, claiming the broker
+        as_ugv1 = rogue.as_("ugv-1", "ugv-2", run)  # ugv-2's key, claiming ugv-1
+        elites = ElitesMsg(sender="ugv-1", mission_id=MID, best_score=0.0, elites=[])
+        prog = ProgressMsg(sender="ugv-1", mission_id=MID, phase="searching")
+        rogue.put(k.control, as_broker.encode(done))  # the broker's key: access control
+        rogue.put(k.elites("ugv-1"), as_ugv1.encode(elites))  # another robot's keys
+        rogue.put(k.progress("ugv-1"), as_ugv1.encode(prog))
+        own = elites.model_copy(update={"sender": "ugv-2"})  # its own keys: they arrive
+        rogue.put(k.elites("ugv-2"), Codec(MID).encode(own))
+        rogue.put(k.progress("ugv-2"), Codec(MID).encode(prog.model_copy(
+            update={"sender": "ugv-2"})))
+        plan = until(lambda: (lambda p: p if p and "schedules" in p else None)(_result(rogue)),
+                     90, "the consensus plan", procs)
+        assert plan["stats"]["consensus"]["acks"] == {r: "ok" for r in ROBOTS}
+        assert check_plan(export_mission(compile_mission(ROOT / "tests/data/tiny.yaml")),
+                          plan) == []
+        broker = plan["stats"]["broker"]["decode"]
+        assert broker.get("unsigned", 0) >= 1 and not broker.get("bad_signature"), broker
+        for rid in ("ugv-1", "arm-1"):
+            dec = plan["stats"]["per_robot"][rid]["decode"]
+            assert dec.get("unsigned", 0) >= 1 and not dec.get("bad_signature"), (rid, dec)
+        # after consensus: a forged plan on the broker's key, signed with ugv-2's key
+        states = {rid: rogue.state(rid) for rid in ROBOTS}
+        before = {rid: st for rid, st in states.items() if st is not None}
+        assert len(before) == len(ROBOTS), states
+        forged = PlanMsg(sender="broker", mission_id=MID, plan_revision=99,
+                         plan={"schedules": {}, "revision": 99})
+        rogue.put(k.plan, as_broker.encode(forged))
+        rogue.put(k.elites("ugv-2"), Codec(MID).encode(own))
+        until(lambda: all((lambda st: st is not None and st.stats["decode"].get("unsigned", 0)
+                           > before[r].stats["decode"].get("unsigned", 0))(rogue.state(r))
+                          for r in ("ugv-1", "arm-1")), 30, "the own-key put to arrive", procs)
+        for rid in ROBOTS:
+            st = rogue.state(rid)
+            assert st is not None and st.plan_revision == before[rid].plan_revision
+            assert not st.stats["decode"].get("bad_signature"), (rid, st.stats["decode"])
+    finally:
+        rogue.close()
+    assert "Traceback" not in procs.logs()
+
+
+# --------------------------------------------------------------------------- a squatted token
+
+
+def _proposal_of(payload: bytes) -> Any:
+    """A proposal as the rogue reads it (it can read a signed one: signing hides nothing)."""
+    import msgpack
+
+    from transport.envelope import MAGIC, SIG_BYTES
+
+    if payload.startswith(MAGIC):
+        payload = msgpack.unpackb(payload[len(MAGIC):-SIG_BYTES], raw=False)[4]
+    return Codec(MID).decode(payload, ("proposal",))
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
+def test_a_squatted_robot_token_without_access_control(procs: Procs, tmp_path: Path,
+                                                       signed: bool) -> None:
+    """ugv-1 never starts; a rogue on the plain mesh declares ugv-1's liveliness token and
+    acknowledges every proposal as ugv-1. Unsigned, the squatter passes for ugv-1: the
+    consensus counts its "ok" for the phantom's schedule. Signed, its acknowledgements
+    (unsigned, or signed with ugv-2's stolen key) are dropped and counted by the broker:
+    ugv-1's acknowledgement is "missing" in the consensus. (The token itself is believed in
+    both: only access control, the keys init configs, keeps it off the mesh.)"""
+    from transport.messages import AckMsg
+
+    keys = write_signing_keys(tmp_path / "keys", ROBOTS, MID)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    sign = ["--team", str(keys["team"])] if signed else []
+    procs.start("broker", "broker", "tests/data/tiny.yaml", "--listen", ep, "--time-limit",
+                "4", "--ack-timeout", "3", "--serve", "--no-pictures", "--out",
+                str(tmp_path / "plan.json"), *sign, *(["--key", str(keys["broker"])] * signed))
+    for rid in ("ugv-2", "arm-1"):
+        procs.start(rid, "robot", rid, "--mission-id", MID, "--connect", ep, "--serve", *sign,
+                    *(["--key", str(keys[rid])] * signed))
+    rogue = Rogue(ep, keys)
+    k = rogue.node.keys
+    rogue.node.token(k.robot("ugv-1"))
+    acked: set[int] = set()
+
+    def answer() -> dict[str, Any] | None:
+        for key, payload in list(rogue.captured):
+            p = _proposal_of(payload) if key == k.proposal else None
+            if p is None or p.seq in acked:
+                continue
+            acked.add(p.seq)
+            ack = AckMsg(sender="ugv-1", mission_id=MID, revision=p.revision,
+                         proposal_seq=p.seq, ok=True)
+            for _ in range(3):  # unsigned, and signed with ugv-2's stolen key
+                rogue.put(k.ack("ugv-1"), Codec(MID).encode(ack), times=1)
+                if signed:
+                    rogue.put(k.ack("ugv-1"), rogue.as_("ugv-1", "ugv-2", rogue.run)
+                              .encode(ack), times=1)
+        got = rogue.signed_reply(k.result, "result") if signed else _plain_result(rogue)
+        return got if got and "schedules" in got else None
+
+    try:
+        plan = until(answer, 120, "the consensus plan", procs)
+    finally:
+        rogue.close()
+    acks = plan["stats"]["consensus"]["acks"]
+    assert acked, "the rogue saw no proposal"
+    assert acks["ugv-2"] == acks["arm-1"] == "ok"
+    if signed:
+        assert acks["ugv-1"] == "missing", acks
+        dec = plan["stats"]["broker"]["decode"]
+        assert dec.get("unsigned", 0) >= 1 and dec.get("bad_signature", 0) >= 1, dec
+    else:
+        assert acks["ugv-1"] == "ok", acks  # the squatter passes for ugv-1
+    assert "ugv-1" in plan["roster"]  # the token is believed either way
+
+
+def _plain_result(rogue: Rogue) -> dict[str, Any] | None:
+    for _, payload in rogue.node.get(rogue.node.keys.result, timeout=1.0):
+        try:
+            return dict(json.loads(payload))
+        except ValueError:
+            return None
+    return None
