@@ -106,19 +106,28 @@ def _scaling_row(d: dict[str, Any], marks: list[float]) -> list[Any]:
              d["lower_bound_s"], d["gap_pct"], d["idle_robots"],
              {True: "yes", False: "NO", None: "—"}[d["valid"]], d["cbm_first_plan_s"]]
             + [d["cbm_score_at"].get(f"{t:g}") for t in marks]
-            + [d["greedy_score"], d["cbm_vs_greedy_pct"], d["rss_peak_mb"]])
+            + [d["greedy_score"], d["cbm_vs_greedy_pct"], d["score_bound"],
+               pct(d["greedy_score"], d["score_bound"]), pct(d["cbm_end_score"], d["score_bound"]),
+               d["gap_closed_pct"], d["evals_full_per_s"], d["evals_incremental_per_s"],
+               d["rss_peak_mb"]])
 
 
 def _scaling_columns(marks: list[float]) -> tuple[list[str], dict[str, str]]:
     cols = ["plants", "robots", "team", "actions", "chosen", "compile (s)", "stage 1 (s)",
             "first plan (s)", "first plan CPU (s)", "makespan (s)", "lower bound (s)", "gap (%)", "idle robots",
             "valid", "CBM first plan (s)"] + [f"CBM score @{t:g} s" for t in marks] + [
-            "first plan score", "CBM vs first plan (%)", "peak RSS (MB)"]
+            "first plan score", "CBM vs first plan (%)", "score bound",
+            "first plan gap to score bound (%)", "CBM gap to score bound (%)",
+            "gap closed by the CBM (%)", "evals/s full", "evals/s incremental",
+            "peak RSS (MB)"]
     fm = {"compile (s)": ".2f", "stage 1 (s)": ".2f", "first plan (s)": ".2f",
           "first plan CPU (s)": ".2f",
           "makespan (s)": ".0f", "lower bound (s)": ".0f", "gap (%)": ".1f",
           "CBM first plan (s)": ".1f", "first plan score": ".4f",
-          "CBM vs first plan (%)": "+.1f", "peak RSS (MB)": ".0f"}
+          "CBM vs first plan (%)": "+.1f", "peak RSS (MB)": ".0f", "score bound": ".4f",
+          "first plan gap to score bound (%)": ".1f", "CBM gap to score bound (%)": ".1f",
+          "gap closed by the CBM (%)": ".1f", "evals/s full": ",.0f",
+          "evals/s incremental": ",.0f"}
     fm.update({f"CBM score @{t:g} s": ".4f" for t in marks})
     return cols, fm
 
@@ -155,7 +164,13 @@ def _scaling_text(ctx: Context, limit: float) -> str:
         "its run (compile, stage 1 and its seeds included), *score* `Evaluator.score` of "
         "its best at that time (lower is better), *CBM vs first plan* its best at the end "
         "against the first plan's score. *peak RSS*: the process's peak resident memory "
-        "(`VmHWM`). *first plan CPU*: the process's CPU seconds for the same work (the wall "
+        "(`VmHWM`). *score bound*: `Evaluator.score` of the makespan bound and a cost bound "
+        "(each chosen action at its cheapest robot, travel ignored: loose where travel costs), "
+        "*gap to score bound* of the first plan and of the CBM's best at the end, *gap closed*: "
+        "(first - CBM) / (first - bound). *evals/s*: evaluations of the first plan per CPU "
+        "second, in full (`Evaluator.evaluate`) and incremental "
+        "(`mission.schedule.IncrementalEvaluator`: a random action relocated to another robot "
+        "at its place in time, as the granular operators try moves). *first plan CPU*: the process's CPU seconds for the same work (the wall "
         "clock on an unshared core); the time targets and the exponent (the slope of a "
         "least-squares line through (log actions, log first-plan CPU seconds)) are checked on "
         "it, as the builder's throughput is, because the machine is shared"
@@ -190,11 +205,24 @@ def _scaling_record(plants: int, robots: int, r: dict[str, Any], marks: list[flo
         "cbm_score_at": {f"{t:g}": _score_at(hist, t) for t in marks},
         "cbm_end_score": end, "cbm_vs_greedy_pct": pct(end, r.get("greedy_score")),
         "evaluations": r.get("evaluations"), "rss_peak_mb": r.get("rss_peak_mb"),
+        "score_bound": r.get("score_bound"), "cost_bound_kj": r.get("cost_bound_kj"),
+        "gap_closed_pct": _closed(r.get("greedy_score"), end, r.get("score_bound")),
+        "evals_full_per_s": r.get("evals_full_per_s"),
+        "evals_incremental_per_s": r.get("evals_incremental_per_s"),
+        "incremental_touched": r.get("incremental_touched"),
+        "incremental_skipped": r.get("incremental_skipped"),
         "rss_after_greedy_mb": r.get("rss_after_greedy_mb"),
         "base_rss_mb": r.get("base_rss_mb"), "killed": bool(r.get("killed")),
         "status": r.get("status"),
         "history": [[round(x, 6) for x in h] for h in hist[:400]], "wall_s": r.get("wall_s"),
     }
+
+
+def _closed(first: Any, end: Any, bound: Any) -> float | None:
+    """How much of the first plan's gap to the score bound the CBM closed (%)."""
+    if first is None or end is None or bound is None or first - bound <= 0:
+        return None
+    return 100.0 * (first - end) / (first - bound)
 
 
 def _score_at(hist: list[Any], t: float) -> float | None:

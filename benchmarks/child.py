@@ -224,12 +224,72 @@ def _time_greedy(mission: dict[str, Any], rec: dict[str, Any]) -> None:
                    critical_path_s=lb.critical_path_s, type_bounds_s=lb.per_type_s,
                    greedy_gap=lb.gap(g.makespan), idle_robots=len(idle),
                    greedy_chosen=sum(len(r) for r in g.schedule.routes))
+        _score_bound(problem, g.schedule.routes, lb.value, ev0, rec)
+        _eval_rates(problem, g.schedule.routes, rec)
         t = time.perf_counter()
         problems = _validate(mission, g.plan())
         rec["greedy_valid"] = None if problems is None else not problems
         rec["greedy_validate_s"] = time.perf_counter() - t
     rec["rss_after_greedy_mb"] = round(_rss_peak_mb(), 1)
     _emit(ev="greedy", **{k: v for k, v in rec.items() if k not in ("solver", "seconds")})
+
+
+def _score_bound(problem: Any, routes: list[list[int]], makespan_bound: float, ev: Any,
+                 rec: dict[str, Any]) -> None:
+    """The score's lower bound for the first plan's actions: the makespan bound and the cost
+    bound (each action at its cheapest robot, travel ignored), weighted as ``ev.score``."""
+    from mission.bounds import cost_lower_bound
+
+    cost_lb = cost_lower_bound(problem, [a for r in routes for a in r])
+    rec.update(cost_bound_kj=cost_lb, score_bound=ev.score(makespan_bound, cost_lb))
+
+
+def _eval_rates(problem: Any, routes: list[list[int]], rec: dict[str, Any],
+                budget_s: float = 0.5) -> None:
+    """Evaluations per CPU second of the first plan: in full, and incrementally (relocate
+    moves of a random action to another robot at its place in time, as the granular
+    operators try them; moves out of time order are not counted)."""
+    import numpy as np
+
+    from mission.schedule import Evaluator, IncrementalEvaluator
+
+    ev = Evaluator(problem)
+    frozen = tuple(tuple(r) for r in routes)
+    n, c0 = 0, time.process_time()
+    while time.process_time() - c0 < budget_s:
+        ev.evaluate(frozen)
+        n += 1
+    rec["evals_full_per_s"] = n / (time.process_time() - c0)
+    inc = IncrementalEvaluator(ev)
+    inc.load(frozen)
+    base = inc.base
+    rng = np.random.default_rng(0)
+    placed = [(r, k) for r, route in enumerate(frozen) for k in range(len(route))]
+    if base is None or not placed:
+        return
+    moves = []
+    for _ in range(500):  # made first: only the evaluations are timed
+        r1, k = placed[int(rng.integers(len(placed)))]
+        x = frozen[r1][k]
+        others = [r for r in np.flatnonzero(problem.capable[x]) if r != r1]
+        if not others:
+            continue
+        r2 = int(others[int(rng.integers(len(others)))])
+        dst = frozen[r2]
+        pos = int(np.searchsorted(base.start[list(dst)], base.start[x])) if dst else 0
+        moves.append(([(r1, frozen[r1][:k] + frozen[r1][k + 1:]),
+                       (r2, dst[:pos] + (x,) + dst[pos:])], [x]))
+    if not moves:
+        return
+    c0 = time.process_time()
+    i = 0
+    while time.process_time() - c0 < budget_s:
+        inc.evaluate(*moves[i % len(moves)], full=False)
+        i += 1
+    dt = time.process_time() - c0
+    rec.update(evals_incremental_per_s=inc.incremental / dt,
+               incremental_touched=inc.touched / max(inc.incremental + inc.skipped, 1),
+               incremental_skipped=inc.skipped / max(inc.incremental + inc.skipped, 1))
 
 
 def _run_cbm(problem: Any, ev: Any, spec: dict[str, Any], rec: dict[str, Any], t0: float

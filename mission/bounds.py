@@ -91,3 +91,14 @@ def _per_type(problem: Problem, chosen: list[int], avail: np.ndarray) -> dict[st
                        np.inf).min(axis=1)
         out[t] = (float(dur.sum()) + float(avail[mine].sum())) / int(mine.sum())
     return out
+
+
+def cost_lower_bound(problem: Problem, actions: Sequence[int]) -> float:
+    """A lower bound on the cost (kJ) of any plan of ``actions``: each at its cheapest robot
+    able to do it, travel ignored (so it is loose where travel costs)."""
+    chosen = sorted({int(a) for a in actions})
+    if not chosen:
+        return 0.0
+    cap = problem.capable[chosen]
+    cheapest = np.where(cap, np.nan_to_num(problem.cost[chosen], nan=0.0), np.inf).min(axis=1)
+    return float(np.where(np.isfinite(cheapest), cheapest, 0.0).sum())

@@ -65,3 +65,17 @@ def test_bound_is_below_the_plan_and_in_its_stats(make) -> None:  # type: ignore
     stats = res.plan()["stats"]
     assert stats["lower_bound_s"] == pytest.approx(lb.value, abs=1e-3)
     assert stats["gap"] == pytest.approx(lb.gap(res.makespan), abs=1e-4)
+
+
+def test_cost_bound_takes_each_action_at_its_cheapest_robot() -> None:
+    from mission.bounds import cost_lower_bound
+
+    m = _mission()
+    for a in m["actions"][:3]:
+        a["by"] = {"a-1": {"duration_s": 1, "cost_kj": 2.0}, "a-2": {"duration_s": 1,
+                                                                     "cost_kj": 0.5}}
+    p = compile_mission(m)
+    assert cost_lower_bound(p, [0, 1, 2]) == pytest.approx(1.5)
+    assert cost_lower_bound(p, []) == 0.0
+    plan = solve_greedy(p)
+    assert plan.cost >= cost_lower_bound(p, range(p.n_actions)) - 1e-9
