@@ -40,7 +40,7 @@ from transport.links import listen_in_use
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .report import StatusView, replan_line, report
 from .runkeys import run_keys
-from .runtime import check_ids, terminate_on_sigterm
+from .runtime import check_ids, terminate_on_sigterm, warm_all
 
 log = logging.getLogger("mrplan.run")
 
@@ -232,6 +232,8 @@ class Launcher:
     def start(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)
         self._make_keys()
+        # every kernel in numba's cache before the children start: they only load it
+        log.info("schedule kernels ready in %.2f s", warm_all())
         env = self._env()
         self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log", env)
         for rid in self.robots:

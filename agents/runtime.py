@@ -77,6 +77,41 @@ def warm_up() -> float:
     return time.perf_counter() - t0
 
 
+def warm_all(seed: int = 0) -> float:
+    """Compile every kernel into numba's cache once, in this process: each operator once on
+    a generated greenhouse of 406 actions (large enough for the operators of large
+    missions), then stage 1 and the construction.
+
+    The launcher calls it before it starts the robots: 32 processes compiling the same
+    kernels at the same moment write numba's cache over each other (measured: four robots
+    of 32 died with "no compiled object yet" errors, and each spent 5 s of CPU compiling).
+    With the cache warm it costs about 0.8 s of CPU."""
+    import numpy as np
+
+    from agents.search.cbm import CBMAgent, CBMConfig
+    from mission.decompose import decompose
+    from mission.problem import compile_mission
+    from scenarios.greenhouse import generate_greenhouse
+
+    t0 = time.perf_counter()
+    warm_up()
+    team = {"ugv": 2, "mobile_manipulator": 1, "stationary_manipulator": 1}
+    p = compile_mission(generate_greenhouse(58, 15, team, seed=1), "warm-up")
+    agent = CBMAgent("warm-up", p, decompose(p, mu=10, k=5), np.random.default_rng(seed),
+                     CBMConfig(population=4))
+    agent.initialise()
+    rng = np.random.default_rng(seed + 1)
+    if agent.population:
+        first, last = agent.population[0], agent.population[-1]
+        for op in agent.ops:
+            if op.applicable(agent.ctx):
+                if op.kind == "crossover":
+                    op.fn(first, last, agent.ctx, rng)
+                else:
+                    op.fn(first, agent.ctx, rng)
+    return time.perf_counter() - t0
+
+
 # --------------------------------------------------------------------------- processes
 
 

@@ -7,7 +7,9 @@ unknown kind or version, a schema violation, or a message for another mission is
 in :class:`DecodeStats` and dropped (``decode`` returns None).
 
 Genotypes travel as lists of action indices per robot (the mission is compiled identically
-by every process; ``digest`` identifies the mission), weights as a 2 x n_ops matrix.
+by every process; ``digest`` identifies the mission), weights as a 2 x n_ops matrix. The
+plans of large missions are packed on the wire (``transport.compact``: one zlib stream per
+message, put back before validation, so that the schema checks them as before).
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ from pydantic import (
     model_validator,
 )
 
+from . import compact
+
 log = logging.getLogger(__name__)
 
 VERSION = 1
@@ -50,6 +54,8 @@ KIND_MAX_BYTES = {
     "final": 1024 * 1024,
     "proposal": 1024 * 1024,
 }
+#: packed routes (``transport.compact``) inflate to at most this many times the kind's limit
+UNPACKED_FACTOR = 4
 
 
 #: bounds of what a message may hold (far above any mission mrplan plans: greenhouse setup
@@ -334,8 +340,9 @@ class Codec:
         return min(self.max_bytes, max(KIND_MAX_BYTES.get(k, self.max_bytes) for k in kinds))
 
     def encode(self, msg: BaseModel) -> bytes:
-        data = msgpack.packb(msg.model_dump(mode="python"), use_bin_type=True)
         kind = getattr(msg, "kind", None)
+        data = msgpack.packb(compact.pack(kind, msg.model_dump(mode="python")),
+                             use_bin_type=True)
         limit = self.limit((kind,) if isinstance(kind, str) else None)
         if len(data) > limit:
             raise ValueError(f"{type(msg).__name__} of {len(data)} bytes exceeds the "
@@ -369,6 +376,12 @@ class Codec:
             return None
         if isinstance(kind, str) and len(payload) > self.limit((kind,)):
             self._drop("too_large", f"{len(payload)} bytes for {kind!r}"[:100])
+            return None
+        try:  # packed routes (large plans) back in their plans, inflated up to a bound
+            raw = compact.unpack(kind, raw, UNPACKED_FACTOR * self.limit(
+                (kind,) if isinstance(kind, str) else None))
+        except compact.PackError as exc:
+            self._drop("schema", str(exc)[:200])
             return None
         try:
             # strict: what a sender's encoder produces is taken as it is, nothing is guessed

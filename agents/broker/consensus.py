@@ -37,19 +37,24 @@ def _not_failed(b: BrokerState, r: str) -> bool:
 
 
 def collect_finals(b: BrokerState, reason: str) -> None:
-    """"stop" (repeated) until every live robot sent its archive, or ``--ack-timeout``."""
+    """"stop" (repeated) until every live robot sent its archive, or ``--ack-timeout``
+    after the stop or the last archive that came (a large team answers over seconds)."""
     b.set_phase(Phase.CONSENSUS)
     b.clock.t_stop = time.perf_counter()
     log.info("planning ends: %s", reason)
     b.clock.end_reason = reason
     deadline = b.clock.t_stop + b.planning.ack_timeout
     last = 0.0
+    got = 0
     while True:
         _consensus_poll(b)
         waiting = [r for r in b.live() if r not in b.heard.finals and _not_failed(b, r)]
         if not waiting:
             return
         now = time.perf_counter()
+        if len(b.heard.finals) > got:  # archives still coming: --ack-timeout from the last
+            got = len(b.heard.finals)
+            deadline = max(deadline, now + b.planning.ack_timeout)
         if now > deadline:
             log.warning("no archive from %s within %g s: going on without", waiting,
                         b.planning.ack_timeout)
@@ -106,9 +111,9 @@ def propose(b: BrokerState, archive: Archive) -> tuple[Schedule, ProposalMsg]:
 
 
 def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any]:
-    """The proposal (repeated) until every live robot settled, or ``--ack-timeout``: an
-    ok counts at once, a rejection when it comes twice (a garbled proposal or ack is
-    answered again). What each robot answered."""
+    """The proposal (repeated) until every live robot settled, or ``--ack-timeout`` after
+    it or the last robot that settled: an ok counts at once, a rejection when it comes
+    twice (a garbled proposal or ack is answered again). What each robot answered."""
     t0 = time.perf_counter()
     deadline = t0 + b.planning.ack_timeout
     last = 0.0
@@ -116,12 +121,16 @@ def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any]:
     with b.lock:
         heard.acks.clear()
         heard.ack_count.clear()
+    got = 0
     while True:
         _consensus_poll(b)
         settled = {r for r, a in heard.acks.items() if a.proposal_seq == proposal.seq
                    and (a.ok or heard.ack_count[r] >= 2)}
         waiting = [r for r in b.live() if r not in settled and _not_failed(b, r)]
         now = time.perf_counter()
+        if len(settled) > got:  # answers still coming: --ack-timeout from the last
+            got = len(settled)
+            deadline = max(deadline, now + b.planning.ack_timeout)
         if not waiting or now > deadline:
             break
         if now - last >= REPEAT_S:

@@ -8,7 +8,14 @@ import time
 
 from .receive import poll
 from .rosters import check_resumed, reroster
-from .state import EXIT_MISSION, EXIT_ROBOTS, START_GRACE_S, BrokerFailure, BrokerState
+from .state import (
+    EXIT_MISSION,
+    EXIT_ROBOTS,
+    GRACE_TEAM,
+    START_GRACE_S,
+    BrokerFailure,
+    BrokerState,
+)
 
 log = logging.getLogger("mrplan.broker")
 
@@ -45,21 +52,26 @@ def plan_until_done(b: BrokerState) -> str:
 
 
 def _search_started(b: BrokerState, now: float) -> bool:
-    """Every live robot searches this revision (or START_GRACE_S passed): the clock of the
-    time limit starts."""
+    """Every live robot searches this revision (or none more did for START_GRACE_S, times
+    the team over GRACE_TEAM robots if larger, since the publication or the last one that
+    did): the clock of the time limit starts."""
     clock, progress = b.clock, b.heard.progress
     assert clock.t_plan is not None
     live = b.live()
-    started = all(r in progress and progress[r].phase != "waiting"
-                  and progress[r].revision == b.rs.revision for r in live)
-    if not (started or now - clock.t_plan > START_GRACE_S):
+    n = sum(1 for r in live if r in progress and progress[r].phase != "waiting"
+            and progress[r].revision == b.rs.revision)
+    if clock.t_started is None or n > clock.started:
+        clock.started, clock.t_started = n, (now if n else clock.t_plan)
+    # a large team on a few cores: every robot compiles the mission, one after another
+    grace = START_GRACE_S * max(1.0, len(live) / GRACE_TEAM)
+    if n < len(live) and now - max(clock.t_plan, clock.t_started) <= grace:
         return False
     clock.t_search = clock.t_improved = now
     if b.planning.time_limit is not None:
         clock.deadline = now + b.planning.time_limit
     b.rs.resumed = True
-    log.info("search started on %d robots %.2f s after the mission's publication",
-             len(live), now - clock.t_plan)
+    log.info("search started on %d of %d robots %.2f s after the mission's publication",
+             n, len(live), now - clock.t_plan)
     return True
 
 

@@ -31,10 +31,13 @@ def publish_mission(b: BrokerState) -> None:
 
 
 def resend_mission(b: BrokerState) -> None:
-    """Every REPEAT_S, again to robots of the roster not yet on this revision."""
+    """Every REPEAT_S (longer for a large mission), again to robots of the roster not yet
+    on this revision (a robot reports a revision as soon as it has it)."""
     now = time.perf_counter()
     rs = b.rs
-    if rs.mission_msg is None or now - rs.last_mission_put < REPEAT_S:
+    # a large mission less often: REPEAT_S per 256 kB (2 MB at 1,000 plants: every 4 s)
+    every = REPEAT_S * max(1.0, len(rs.mission_bytes or b"") / (256 * 1024))
+    if rs.mission_msg is None or now - rs.last_mission_put < every:
         return
     progress = b.heard.progress
     behind = [r for r in b.live() if r not in progress or progress[r].revision != rs.revision]

@@ -40,8 +40,11 @@ EXIT_OK, EXIT_MISSION, EXIT_INFEASIBLE, EXIT_ROBOTS = 0, 2, 3, 4
 #: everything the broker needs an answer to is sent again this often
 REPEAT_S = 0.5
 #: the time limit counts from when every robot has started its search, or from this long
-#: after the mission's publication if some robot never reports
+#: after the mission's publication or the last robot that started searching (a large team
+#: on a few cores starts over minutes, one robot after another) if some robot never does
 START_GRACE_S = 30.0
+#: teams larger than this get START_GRACE_S * team / GRACE_TEAM
+GRACE_TEAM = 8
 #: a restarted broker waits this long after the last robot token for their states
 STATE_SETTLE_S = 0.3
 
@@ -139,6 +142,9 @@ class Clock:
     t_improved: float | None = None
     #: when every robot had started its search: the time limit counts from here
     t_search: float | None = None
+    #: before t_search: how many robots searched at the last look, and since when
+    started: int = 0
+    t_started: float | None = None
     #: when planning ended
     t_stop: float = 0.0
     deadline: float | None = None

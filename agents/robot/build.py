@@ -13,8 +13,9 @@ import numpy as np
 from mission.decompose import decompose
 from mission.errors import MissionError
 from mission.problem import compile_mission
+from mission.schedule import Evaluator
 from transport.faults import LinkFilter, parse_faults
-from transport.messages import MissionMsg, mission_digest
+from transport.messages import MissionMsg
 
 from ..roster import carried_seeds, quick_initialise
 from ..runtime import alternatives_ids
@@ -29,13 +30,12 @@ log = logging.getLogger("mrplan.robot")
 
 
 def build(r: Robot, msg: MissionMsg) -> None:
-    """Compile the mission of ``msg``, check stage 1 against the broker's, make the agent."""
+    """Compile the mission of ``msg`` (its digest checked by ``receive.on_mission``), check
+    stage 1 against the broker's, make the agent."""
     t0 = time.perf_counter()
     first = r.agent is None
     if first:
         r.t_mission = t0
-    if mission_digest(msg.mission, msg.criteria_override) != msg.digest:
-        raise RobotFailure("the mission's digest does not match its content")
     try:
         problem = compile_mission(msg.mission, msg.source or r.mid, msg.criteria_override)
     except MissionError as err:
@@ -63,6 +63,8 @@ def build(r: Robot, msg: MissionMsg) -> None:
         r.node.link_filter.start()
     old = r.agent
     seeds = []
+    if old is not None:
+        r.worker.pause()  # the old agent is read below: its cycle in flight ends first
     if old is None:
         agent.initialise()
     else:
@@ -75,8 +77,10 @@ def build(r: Robot, msg: MissionMsg) -> None:
                            ("accepted", old.accepted), ("rejected", old.rejected)):
                 r.totals[key] += int(v)
         r.agent, r.problem, r.mission = agent, problem, msg
+        r.check_ev = Evaluator(problem)
         r.proposal_ok = None
         r.acked_seq = None
+    r.worker.use(agent)
     took = time.perf_counter() - t0
     if first:
         log.info("mission %s: %d actions, %d robots, %d alternatives; index %d, seed %d; "

@@ -15,6 +15,7 @@ from typing import Any
 
 from mission.plan import Plan
 from mission.problem import Problem
+from mission.schedule import Evaluator
 from transport.config import DEFAULT_BROKER_ENDPOINT, DEFAULT_PEER_LISTEN
 from transport.errors import TransportError
 from transport.faults import LinkFilter
@@ -23,10 +24,20 @@ from transport.messages import MissionMsg, ProposalMsg
 
 from ..config import RobotConfig
 from ..runtime import ParentWatch, terminate_on_sigterm, warm_up
-from ..search.cbm import CBMAgent
-from .phase import EXIT_LOST, EXIT_MISSION, EXIT_OK, SEARCHING, Leave, RobotFailure, RobotPhase
+from ..search.cbm import CBMAgent, Message
+from .phase import (
+    EXIT_LOST,
+    EXIT_MISSION,
+    EXIT_OK,
+    SEARCHING,
+    Leave,
+    RobotFailure,
+    RobotPhase,
+    elites_interval,
+)
 from .receive import ask_broker, check_alive, controls, on_mission, plans, proposals, take_elites
 from .report import answer_state, progress, publish_elites
+from .worker import SearchWorker
 
 log = logging.getLogger("mrplan.robot")
 
@@ -50,7 +61,15 @@ class Robot:
         self.problem: Problem | None = None
         self.mission: MissionMsg | None = None
         self.phase: RobotPhase = RobotPhase.WAITING
-        self.search_s = self.receive_s = self.idle_s = 0.0
+        self.idle_s = 0.0
+        #: the agent's search, on a thread of its own (started with the first agent)
+        self.worker = SearchWorker(lambda: self.phase in SEARCHING, self._budget)
+        #: this (main) thread's evaluator, for checking proposals (the agent's is the
+        #: search thread's: an evaluator is not thread-safe)
+        self.check_ev: Evaluator | None = None
+        #: the newest elites message not sent yet, and when the gossip budget allows one
+        self.pending_elites: Message | None = None
+        self.next_elites = 0.0
         self.t_mission = 0.0
         self.t_search0 = 0.0
         self.t_search_end = 0.0
@@ -84,6 +103,19 @@ class Robot:
     def revision(self) -> int:
         return self.mission.revision if self.mission is not None else 0
 
+    @property
+    def search_s(self) -> float:
+        """Seconds in ``run_cycle`` (the search thread's)."""
+        return self.worker.search_s
+
+    @property
+    def receive_s(self) -> float:
+        """Seconds in ``agent.receive``: re-evaluating peers' elites (search thread)."""
+        return self.worker.receive_s
+
+    def _budget(self) -> int | None:
+        return self.mission.iterations if self.mission is not None else None
+
     def open(self) -> None:
         from transport.node import Node
 
@@ -98,7 +130,9 @@ class Robot:
                                f"connect {self.settings.connect}): "
                                f"{str(exc).split(' at ')[0]}", EXIT_LOST) from None
         k = self.node.keys
-        self.mission_box = self.node.inbox(k.mission, ("mission",), size=8)
+        # the newest two: the broker repeats a mission (2 MB at 1,000 plants) until the
+        # robot reports it, and a robot compiling one must not find a queue of copies
+        self.mission_box = self.node.inbox(k.mission, ("mission",), size=2)
         self.control_box = self.node.inbox(k.control, ("control",), size=64)
         self.proposal_box = self.node.inbox(k.proposal, ("proposal",), size=16)
         self.plan_box = self.node.inbox(k.plan, ("plan",), size=8)
@@ -135,26 +169,7 @@ class Robot:
                 raise RobotFailure(f"robot {self.rid} is in no roster of mission {self.mid} "
                                    f"within {self.wait_timeout:g} s (roster: "
                                    f"{', '.join(self.mission.robots)})")
-            agent = self.agent
-            if self.phase in SEARCHING and agent is not None:
-                t0 = time.perf_counter()
-                with self.state_lock:
-                    agent.run_cycle()
-                self.search_s += time.perf_counter() - t0
-                budget = self.mission.iterations if self.mission is not None else None
-                if budget is not None and agent.iterations >= budget:
-                    self.phase = RobotPhase.DONE
-                    log.info("iteration budget %d used", budget)
-                    progress(self, force=True)
-                out, agent.outbox = agent.outbox, []
-                if out:
-                    publish_elites(self, out[-1])  # the newest supersedes older ones
-            else:
-                t0 = time.perf_counter()
-                time.sleep(0.01 if self.mission is not None else 0.05)
-                self.idle_s += time.perf_counter() - t0
-                if agent is not None:
-                    agent.outbox = []
+            self._search_step()
             take_elites(self)
             controls(self)
             proposals(self)
@@ -168,6 +183,34 @@ class Robot:
                     self._start_serving()
             ask_broker(self)
             progress(self)
+
+    def _search_step(self) -> None:
+        """The search runs on the worker's thread: here its elites go out, its budget ends
+        it, and this thread sleeps a little (it holds the GIL only for its short steps)."""
+        w = self.worker
+        if w.error is not None:
+            raise RobotFailure(f"robot {self.rid}: the search failed: {w.error!r}")
+        searching = self.phase in SEARCHING and self.agent is not None
+        out = w.take_elites()
+        if searching and w.budget_used:
+            self.phase = RobotPhase.DONE
+            progress(self, force=True)
+            searching = False
+        if out is not None:
+            self.pending_elites = out  # the newest supersedes older ones
+        now = time.monotonic()
+        if not searching:
+            self.pending_elites = None
+        elif self.pending_elites is not None and now >= self.next_elites:
+            size = publish_elites(self, self.pending_elites)
+            self.pending_elites = None
+            team = len(self.mission.robots) if self.mission is not None else 1
+            self.next_elites = now + elites_interval(team, size)
+        t0 = time.perf_counter()
+        # searching: 20 looks a second at the inboxes (the search thread has the CPU)
+        time.sleep(0.05 if searching or self.mission is None else 0.02)
+        if not searching:
+            self.idle_s += time.perf_counter() - t0
 
     def _start_serving(self) -> None:
         from transport.node import json_bytes
@@ -206,6 +249,7 @@ class Robot:
                     pass
             return exc.code
         finally:
+            self.worker.close()
             if self.node is not None:
                 self.node.close()
 

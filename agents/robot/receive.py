@@ -64,17 +64,19 @@ def on_mission(r: Robot, msg: MissionMsg) -> None:
     if msg.sender != BROKER:
         r.ignored += 1
         return
-    if mission_digest(msg.mission, msg.criteria_override) != msg.digest:
-        r.bad_missions += 1  # garbled in flight, or not a broker of ours
-        log.debug("a mission whose digest does not match its content: ignored")
-        return
     cur = r.mission
     if cur is not None:
         if msg.revision < cur.revision:
             r.stale += 1
             return
         if msg.revision == cur.revision and msg.digest == cur.digest:
-            return  # a repeat, or a restarted broker going on where the last one was
+            # a repeat, or a restarted broker going on where the last one was: what is
+            # in force stays (its content not even read: a 1,000-plant mission is 2 MB)
+            return
+    if mission_digest(msg.mission, msg.criteria_override) != msg.digest:
+        r.bad_missions += 1  # garbled in flight, or not a broker of ours
+        log.debug("a mission whose digest does not match its content: ignored")
+        return
     if r.phase == RobotPhase.SERVING:
         r.stale += 1
         return
@@ -88,6 +90,9 @@ def on_mission(r: Robot, msg: MissionMsg) -> None:
                     msg.revision, ", ".join(msg.robots))
         progress(r, force=True)
         return
+    # the broker hears at once that this revision arrived (it repeats the mission to
+    # robots that do not say so), then the robot compiles it (seconds at 1,000 plants)
+    progress(r, force=True, revision=msg.revision)
     build(r, msg)
 
 
@@ -102,12 +107,10 @@ def take_elites(r: Robot) -> None:
         if m.revision != r.revision:
             r.stale += 1
             continue
-        t0 = time.perf_counter()
         elites = [(e.routes, e.makespan, e.cost) for e in m.elites]
         weights = None if m.weights is None else np.asarray(m.weights, float)
-        with r.state_lock:
-            r.agent.receive(Message(m.sender, m.best_score, elites, weights))
-        r.receive_s += time.perf_counter() - t0
+        # re-evaluated by the agent on its own thread, before its next cycle
+        r.worker.offer(Message(m.sender, m.best_score, elites, weights))
 
 
 def controls(r: Robot) -> None:
@@ -166,7 +169,8 @@ def check_proposal(r: Robot, p: ProposalMsg) -> tuple[bool, str]:
     routes = agent.valid_genotype(p.routes)
     if routes is None:
         return False, "the proposal's routes are not a plan of this mission"
-    ev = agent.ctx.evaluator
+    ev = r.check_ev  # this thread's (the agent's evaluator is the search thread's)
+    assert ev is not None
     sched = ev.schedule(routes)
     if sched.status != OK:
         return False, f"the proposal's routes do not schedule here: {sched.reason}"

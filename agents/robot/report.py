@@ -14,7 +14,8 @@ from transport.messages import Elite, ElitesMsg, FinalMsg, ProgressMsg, StateMsg
 
 from ..runtime import cpu_times, thread_count
 from ..search.cbm import Message
-from .phase import PROGRESS_HZ, SEARCHING, RobotPhase
+from .phase import PROGRESS_HZ, SEARCHING, RobotPhase, final_plans
+from .worker import Snapshot
 
 if TYPE_CHECKING:
     from .main import Robot
@@ -57,7 +58,7 @@ def stats(r: Robot) -> dict[str, Any]:
         "decode": r.node.codec.stats.as_dict(),
         "link_filter": r.node.link_filter.stats(),
         "threads": thread_count(),
-        **{k: round(v, 4) for k, v in cpu_times().items()},
+        **{k: round(v, 4) for k, v in _cpu(r).items()},
         **tr.as_dict(),
     }
     if search_wall:
@@ -70,7 +71,27 @@ def stats(r: Robot) -> dict[str, Any]:
     return out
 
 
-def progress(r: Robot, force: bool = False) -> None:
+def _snapshot(r: Robot) -> Snapshot:
+    """What the agent's last finished cycle left (the agent is the search thread's)."""
+    snap = r.worker.snapshot()
+    if snap.agent is not r.agent or r.agent is None:
+        return Snapshot()
+    return snap
+
+
+def _cpu(r: Robot) -> dict[str, float]:
+    """Process CPU and the CPU of mrplan's own threads (``main_thread_cpu_s``: this one
+    and the search thread, so that what is left is Zenoh's), the search thread's alone."""
+    out = cpu_times()
+    search = r.worker.cpu_s
+    out["main_thread_cpu_s"] += search
+    out["search_thread_cpu_s"] = search
+    return out
+
+
+def progress(r: Robot, force: bool = False, revision: int | None = None) -> None:
+    """Progress, at most PROGRESS_HZ a second unless ``force``; ``revision``: the mission
+    revision just received (not built yet: still ``waiting``)."""
     now = time.perf_counter()
     if not force and now - r.last_progress < 1.0 / PROGRESS_HZ:
         return
@@ -80,7 +101,8 @@ def progress(r: Robot, force: bool = False) -> None:
     tr = r.node.traffic
     msg = ProgressMsg(
         sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
-        revision=r.revision, phase=str(r.phase),
+        revision=r.revision if revision is None else revision,
+        phase=str(r.phase if revision is None else RobotPhase.WAITING),
         best_makespan=None if best is None else best[1],
         best_cost=None if best is None else best[2],
         best_score=None if best is None or a is None or not math.isfinite(a.best_score)
@@ -97,7 +119,8 @@ def progress(r: Robot, force: bool = False) -> None:
     r.node.publish(r.node.keys.progress(r.rid), msg)
 
 
-def publish_elites(r: Robot, msg: Message) -> None:
+def publish_elites(r: Robot, msg: Message) -> int:
+    """Send the agent's elites message; its size in bytes."""
     assert r.mission is not None
     out = ElitesMsg(
         sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
@@ -106,15 +129,23 @@ def publish_elites(r: Robot, msg: Message) -> None:
                 for routes, mk, c in msg.elites],
         weights=None if msg.weights is None else np.asarray(msg.weights).tolist(),
     )
-    r.node.publish(r.node.keys.elites(r.rid), out)
+    return r.node.publish(r.node.keys.elites(r.rid), out)
 
 
 def send_final(r: Robot) -> None:
     agent = r.agent
     assert agent is not None
-    with r.state_lock:
-        archive = [Elite(routes=[list(rt) for rt in e.routes], makespan=e.makespan,
-                         cost=e.cost) for e in agent.archive.entries]
+    # the archive the last finished cycle left (the search thread may be in another one)
+    entries = _snapshot(r).archive
+    keep = final_plans(len(r.mission.robots) if r.mission is not None else 1)
+    if len(entries) > keep:  # the best by the mission's criteria, and both ends of the front
+        ends = {min(entries, key=lambda e: e.makespan).routes,
+                min(entries, key=lambda e: e.cost).routes}
+        ranked = sorted(entries, key=lambda e: (e.routes not in ends,
+                                                agent.ctx.score(e.makespan, e.cost)))
+        entries = ranked[:keep]
+    archive = [Elite(routes=[list(rt) for rt in e.routes], makespan=e.makespan,
+                     cost=e.cost) for e in entries]
     if r.phase in SEARCHING or r.phase == RobotPhase.DONE:
         r.t_search_end = time.perf_counter()
     if r.phase not in (RobotPhase.ACKED, RobotPhase.REJECTED):
@@ -136,10 +167,11 @@ def answer_state(r: Robot) -> bytes:
         elites: list[Elite] = []
         archive: list[Elite] = []
         if a is not None and r.phase != RobotPhase.BENCHED:
+            snap = _snapshot(r)
             elites = [Elite(routes=[list(rt) for rt in routes], makespan=mk, cost=c)
-                      for routes, mk, c in a.elites(5)]
+                      for routes, mk, c in snap.elites]
             archive = [Elite(routes=[list(rt) for rt in e.routes], makespan=e.makespan,
-                             cost=e.cost) for e in a.archive.entries]
+                             cost=e.cost) for e in snap.archive]
         search_s = (time.perf_counter() - r.t_search0) if r.t_search0 else 0.0
         msg = StateMsg(
             sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),

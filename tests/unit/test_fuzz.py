@@ -374,7 +374,8 @@ def test_oversized_payloads_are_dropped_before_decoding() -> None:
     assert Codec(MID, max_bytes=1000).limit(("elites",)) == 1000
     with pytest.raises(ValueError, match="message limit"):
         Codec(MID).encode(M.ElitesMsg(sender="a", mission_id=MID, best_score=0, elites=[
-            M.Elite(routes=[list(range(1 << 16))], makespan=1, cost=1)]))
+            M.Elite(routes=[np.random.default_rng(0).permutation(100_000).tolist()],
+                    makespan=1, cost=1)]))  # packed (transport.compact), still too large
     # memoryview and bytearray payloads (what a transport may hand over) work alike
     assert Codec(MID).decode(memoryview(ENCODED["ack"])) == SAMPLES["ack"]
     assert Codec(MID).decode(bytearray(ENCODED["ack"])) == SAMPLES["ack"]
@@ -553,6 +554,7 @@ def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
                                           elites=[])),     # another mission
     ]
     take_elites(robot)
+    robot.worker.take_in(a)  # what the search thread does before its next cycle
     assert a.rejected - rej0 == 2 and a.accepted == acc0
     assert robot.ignored == 2
     assert codec.stats.dropped == {"garbage": 2, "other_mission": 1}
@@ -561,6 +563,7 @@ def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
     # the same plan with a lie about its objectives: dropped and counted as a lie
     robot.elites_box.payloads = [elites("mm-1", good, claim=0.0)]
     take_elites(robot)
+    robot.worker.take_in(a)
     assert a.accepted == acc0 and a.lies == 1
     _check_agent(a)
     assert a.coalition_best > -1e9 and a.best_score == best

@@ -1,0 +1,181 @@
+"""The robot's search on a thread of its own.
+
+One operator application on a large mission takes seconds of CPU (a crossover on the
+1,000-plant greenhouse: 5-12 s), and 32 robot processes on two cores each get a sixteenth
+of a core: a robot whose loop waited for its cycle would answer "stop" or a proposal
+minutes late. So the agent runs here, and the main thread (messages, consensus, progress)
+stays within milliseconds of its inboxes: it holds the GIL only for its short steps.
+
+The agent is this thread's alone while it searches. The main thread hands it peers'
+messages (:meth:`SearchWorker.offer`, applied between cycles), takes the newest elites
+message it made (:meth:`take_elites`), and reads what the last finished cycle left
+(:meth:`snapshot`: archive and elites, taken by this thread): exactly what a robot that
+searched on its main thread would have had between two cycles. Counters (iterations,
+evaluations, best) are plain attribute reads. Rebuilding the agent for a new roster first
+waits until this thread is idle (:meth:`pause`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..search.cbm import CBMAgent, Message
+from ..search.fitness import Entry
+
+log = logging.getLogger("mrplan.robot")
+
+#: a cycle's intensification stops this long after it began (one operator application in
+#: flight is not interrupted); the main thread is never waiting on it
+CYCLE_SLICE_S = 1.0
+#: the elites in the snapshot (what a restarted broker gets) are refreshed this often
+ELITES_EVERY_S = 0.5
+
+
+@dataclass
+class Snapshot:
+    """What the last finished cycle left: the agent's archive and its best plans."""
+
+    agent: CBMAgent | None = None
+    archive: list[Entry] = field(default_factory=list)
+    elites: list[tuple[Any, float, float]] = field(default_factory=list)
+    t: float = 0.0
+
+
+class SearchWorker:
+    """Runs ``agent.run_cycle`` while ``searching()`` says so; see the module docstring."""
+
+    def __init__(self, searching: Callable[[], bool], budget: Callable[[], int | None]) -> None:
+        self._searching = searching
+        self._budget = budget
+        self._agent: CBMAgent | None = None
+        self._cond = threading.Condition()
+        self._busy = False
+        self._paused = False
+        self._closed = False
+        self._peers: deque[Message] = deque(maxlen=256)
+        self._elites: deque[Message] = deque(maxlen=1)
+        self._snap = Snapshot()
+        #: seconds in run_cycle, in agent.receive, and this thread's CPU
+        self.search_s = 0.0
+        self.receive_s = 0.0
+        self.cpu_s = 0.0
+        #: the iteration budget of the agent searching is used
+        self.budget_used = False
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="mrplan-search", daemon=True)
+
+    # ------------------------------------------------------------------ main thread
+
+    def use(self, agent: CBMAgent) -> None:
+        """Search with ``agent`` from now on (the caller paused the worker if one ran)."""
+        with self._cond:
+            self._agent = agent
+            self.budget_used = False
+            self._peers.clear()
+            self._elites.clear()
+            self._snap = _snapshot(agent)
+            self._paused = False
+            self._cond.notify_all()
+        if not self._thread.is_alive() and not self._closed:
+            self._thread.start()
+
+    def pause(self, timeout: float | None = None) -> bool:
+        """Stop after the cycle in flight and wait for it (False: still busy at ``timeout``)."""
+        with self._cond:
+            self._paused = True
+            return self._cond.wait_for(lambda: not self._busy, timeout)
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+    def offer(self, msg: Message) -> None:
+        """A peer's message, for the agent to take in before its next cycle."""
+        self._peers.append(msg)
+
+    def take_elites(self) -> Message | None:
+        """The newest elites message the agent made since the last call (older ones are
+        superseded by it)."""
+        try:
+            return self._elites.pop()
+        except IndexError:
+            return None
+
+    def snapshot(self) -> Snapshot:
+        return self._snap
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    # ------------------------------------------------------------------ search thread
+
+    def _ready(self) -> bool:
+        return self._closed or (not self._paused and self._agent is not None
+                                and not self.budget_used and self._searching())
+
+    def _run(self) -> None:
+        c0 = time.thread_time()
+        try:
+            while True:
+                with self._cond:
+                    self._busy = False
+                    self._cond.notify_all()
+                    while not self._ready():
+                        self._cond.wait(0.05)
+                    if self._closed:
+                        return
+                    self._busy = True
+                    agent = self._agent
+                assert agent is not None
+                self._cycle(agent)
+                self.cpu_s = time.thread_time() - c0
+        except BaseException as exc:  # the main thread reports it and ends the robot
+            log.exception("the search failed")
+            self.error = exc
+        finally:
+            self.cpu_s = time.thread_time() - c0
+            with self._cond:
+                self._busy = False
+                self._cond.notify_all()
+
+    def take_in(self, agent: CBMAgent) -> None:
+        """The peers' messages offered so far, into ``agent`` (re-evaluated there); the
+        search thread calls it before every cycle."""
+        t0 = time.perf_counter()
+        while self._peers:
+            agent.receive(self._peers.popleft())
+        self.receive_s += time.perf_counter() - t0
+
+    def _cycle(self, agent: CBMAgent) -> None:
+        self.take_in(agent)
+        t1 = time.perf_counter()
+        agent.run_cycle(deadline=t1 + CYCLE_SLICE_S)
+        self.search_s += time.perf_counter() - t1
+        out, agent.outbox = agent.outbox, []
+        if out:
+            self._elites.append(out[-1])
+        budget = self._budget()
+        if budget is not None and agent.iterations >= budget:
+            self.budget_used = True
+            log.info("iteration budget %d used", budget)
+        snap = self._snap
+        elites = snap.elites
+        if time.perf_counter() - snap.t >= ELITES_EVERY_S or self.budget_used or not elites:
+            return self._set_snapshot(agent)
+        self._snap = Snapshot(agent, list(agent.archive.entries), elites, snap.t)
+
+    def _set_snapshot(self, agent: CBMAgent) -> None:
+        self._snap = _snapshot(agent)
+
+
+def _snapshot(agent: CBMAgent) -> Snapshot:
+    elites = agent.elites(5) if agent.population else []
+    return Snapshot(agent, list(agent.archive.entries), elites, time.perf_counter())
