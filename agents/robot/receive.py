@@ -114,6 +114,7 @@ def take_elites(r: Robot) -> None:
 
 
 def controls(r: Robot) -> None:
+    stop = False
     for m in r.control_box.drain():
         if m.sender != BROKER:
             r.ignored += 1
@@ -129,7 +130,9 @@ def controls(r: Robot) -> None:
                     r.phase in (RobotPhase.BENCHED, RobotPhase.SERVING, RobotPhase.WAITING):
                 r.stale += 1
                 continue
-            send_final(r)  # again, if the broker missed it
+            stop = True
+    if stop:  # once for every repeat that came meanwhile (again, if the broker missed it)
+        send_final(r)
 
 
 def proposals(r: Robot) -> None:

@@ -83,7 +83,7 @@ def _cpu(r: Robot) -> dict[str, float]:
     """Process CPU and the CPU of mrplan's own threads (``main_thread_cpu_s``: this one
     and the search thread, so that what is left is Zenoh's), the search thread's alone."""
     out = cpu_times()
-    search = r.worker.cpu_s
+    search = r.worker.thread_cpu_s()
     out["main_thread_cpu_s"] += search
     out["search_thread_cpu_s"] = search
     return out

@@ -18,6 +18,7 @@ waits until this thread is idle (:meth:`pause`).
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from collections import deque
@@ -35,6 +36,10 @@ log = logging.getLogger("mrplan.robot")
 CYCLE_SLICE_S = 1.0
 #: the elites in the snapshot (what a restarted broker gets) are refreshed this often
 ELITES_EVERY_S = 0.5
+#: the search thread's nice value above the process's: on a machine shared by many robots
+#: (32 robot processes on two cores) the threads that answer messages, every robot's and
+#: the broker's, run first when they have something to do, the searches take the rest
+SEARCH_NICE = 10
 
 
 @dataclass
@@ -110,6 +115,18 @@ class SearchWorker:
     def snapshot(self) -> Snapshot:
         return self._snap
 
+    def thread_cpu_s(self) -> float:
+        """The search thread's CPU seconds so far (read from this thread, as it runs)."""
+        tid = self._thread.native_id
+        if tid is not None and self._thread.is_alive():
+            try:  # utime and stime of the thread, in clock ticks (Linux)
+                with open(f"/proc/self/task/{tid}/stat", encoding="ascii") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+            except (OSError, ValueError, IndexError):
+                pass
+        return self.cpu_s
+
     def close(self) -> None:
         with self._cond:
             self._closed = True
@@ -123,6 +140,12 @@ class SearchWorker:
 
     def _run(self) -> None:
         c0 = time.thread_time()
+        try:
+            tid = threading.get_native_id()
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid)
+                           + SEARCH_NICE)
+        except (AttributeError, OSError):  # not Linux, or not allowed: the same priority
+            pass
         try:
             while True:
                 with self._cond:
