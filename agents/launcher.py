@@ -40,9 +40,12 @@ from transport.links import listen_in_use
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .report import StatusView, replan_line, report
 from .runkeys import run_keys
-from .runtime import check_ids, terminate_on_sigterm, warm_all
+from .runtime import NICE_ENV, check_ids, terminate_on_sigterm, warm_all
 
 log = logging.getLogger("mrplan.run")
+
+#: the niceness ``mrplan run`` gives its robot processes (MRPLAN_ROBOT_NICE overrides it)
+ROBOT_NICE = 5
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -92,6 +95,14 @@ class Child:
             os.killpg(self.proc.pid, sig)
         except (ProcessLookupError, PermissionError):
             pass
+
+    def terminate(self) -> None:
+        """SIGTERM to a child still running (woken first if frozen); ``stop`` waits."""
+        if self.proc.poll() is None:
+            if self.stopped:
+                self.signal(signal.SIGCONT)
+                self.stopped = False
+            self.signal(signal.SIGTERM)
 
     def stop(self, grace: float) -> None:
         if self.proc.poll() is None:
@@ -236,8 +247,12 @@ class Launcher:
         log.info("schedule kernels ready in %.2f s", warm_all())
         env = self._env()
         self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log", env)
+        # the broker first when the cores are crowded (32 robots on 2 cores): every robot
+        # waits on it at consensus
+        robot_env = {**env, NICE_ENV: env.get(NICE_ENV, str(ROBOT_NICE))}
         for rid in self.robots:
-            self.children[rid] = Child(rid, self.robot_cmd(rid), self.logs / f"{rid}.log", env)
+            self.children[rid] = Child(rid, self.robot_cmd(rid), self.logs / f"{rid}.log",
+                                       robot_env)
         self._write_pids()
         log.info("%s: broker on %s, %d robot processes (%s); logs in %s", self.mid,
                  ", ".join(self.listen), len(self.robots), ", ".join(self.robots), self.logs)
@@ -304,8 +319,12 @@ class Launcher:
         while any(c.poll() is None for c in robots) and time.monotonic() < deadline \
                 and not self.config.planning.serve:
             time.sleep(0.05)  # robots leave on their own once the broker says "done"
+        # every child told at once, then waited for together (one by one, 32 robots on a
+        # crowded machine took a minute)
         for c in self.children.values():
-            c.stop(grace=3.0)
+            c.terminate()
+        for c in self.children.values():
+            c.stop(grace=max(deadline + 3.0 - time.monotonic(), 0.1))
         if self.node is not None:
             self.node.close()
             self.node = None

@@ -135,6 +135,22 @@ class ParentWatch:
         return False
 
 
+#: the niceness a robot process adds to its own when started by ``mrplan run`` (the
+#: environment variable's value): on one machine the broker, whom every robot waits on at
+#: consensus, runs first; the robots' searches take the rest of the CPU
+NICE_ENV = "MRPLAN_ROBOT_NICE"
+
+
+def nice_from_env() -> None:
+    """Lower this process's priority by ``$MRPLAN_ROBOT_NICE`` (unset: unchanged)."""
+    value = os.environ.get(NICE_ENV, "")
+    if value.isdigit() and int(value) > 0:
+        try:
+            os.nice(min(int(value), 19))
+        except OSError:
+            pass
+
+
 def terminate_on_sigterm() -> None:
     """SIGTERM (and SIGHUP) raise KeyboardInterrupt in the main thread: clean shutdown, exit
     130 (``agents.interrupt``)."""

@@ -4,8 +4,10 @@ The search loop never gets callbacks: subscribers put samples into a
 ``zenoh.handlers.RingChannel`` and the loop drains it with ``try_recv()`` between search
 cycles (:meth:`Inbox.drain`). Draining passes every payload through the link filter (a
 pass-through unless faults are set) and the codec (size limit, garbage, other missions:
-counted and dropped). The time spent in these calls is added to :attr:`Node.busy_s`, so
-that a process can report the share of its time that goes to messaging.
+counted and dropped). The CPU time of these calls (the calling thread's: a wait is not
+counted, so that the figure means the same on a crowded machine) is added to
+:attr:`Node.busy_s`, so that a process can report the share of its CPU that goes to
+messaging.
 
 Only the broker's queryables use callbacks: the broker does no search, and a queryable
 must answer while the broker is busy.
@@ -99,7 +101,7 @@ class Inbox(_Subscribed):
                                                    allowed_origin=origin)
 
     def drain(self, limit: int = 1000) -> list[Any]:
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         node = self.node
         out: list[Any] = []
         raw: list[tuple[str, bytes]] = []
@@ -124,7 +126,7 @@ class Inbox(_Subscribed):
             if msg is not None:
                 node.traffic.by_kind_in[msg.kind] = node.traffic.by_kind_in.get(msg.kind, 0) + 1
                 out.append(msg)
-        node.busy_s += time.perf_counter() - t0
+        node.busy_s += time.thread_time() - t0
         return out
 
 
@@ -139,14 +141,14 @@ class LivelinessWatch(_Subscribed):
 
     def drain(self) -> list[tuple[str, bool]]:
         """(key, alive) changes since the last call, in order."""
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         out: list[tuple[str, bool]] = []
         while True:
             s = self.sub.try_recv()
             if s is None:
                 break
             out.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT))
-        self.node.busy_s += time.perf_counter() - t0
+        self.node.busy_s += time.thread_time() - t0
         return out
 
 
@@ -213,7 +215,7 @@ class Node:
 
     def publish(self, key: str, msg: BaseModel, block: bool = False) -> int:
         """Encode and put ``msg`` (its sender and mission id are the caller's job)."""
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         with self._send_lock:  # signed sequence numbers go out in the order drawn
             payload = self.codec.encode(msg)
             self._publisher(key, block).put(payload, attachment=self._attachment)
@@ -221,7 +223,7 @@ class Node:
         self.traffic.bytes_out += len(payload)
         kind = getattr(msg, "kind", "?")
         self.traffic.by_kind_out[kind] = self.traffic.by_kind_out.get(kind, 0) + 1
-        self.busy_s += time.perf_counter() - t0
+        self.busy_s += time.thread_time() - t0
         return len(payload)
 
     # ------------------------------------------------------------------ receiving
@@ -239,14 +241,14 @@ class Node:
 
     def get(self, key: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:
         """(key, payload) of every reply; empty at once when nobody serves ``key``."""
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         out: list[tuple[str, bytes]] = []
         try:
             for reply in self.session.get(key, timeout=timeout):
                 if reply.ok is not None:
                     out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
         finally:
-            self.busy_s += time.perf_counter() - t0
+            self.busy_s += time.thread_time() - t0
         return out
 
     @property
@@ -266,7 +268,7 @@ class Node:
     def replies(self, key: str, timeout: float = 1.0) -> list[Answer]:
         """Every reply, none merged (Zenoh's default consolidation keeps one reply per key:
         a rogue queryable's may be the one kept)."""
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         out: list[Answer] = []
         try:
             for reply in self.session.get(key, timeout=timeout,
@@ -277,7 +279,7 @@ class Node:
                                       str(rid.zid) if rid is not None else "?",
                                       att.to_bytes() if att is not None else None))
         finally:
-            self.busy_s += time.perf_counter() - t0
+            self.busy_s += time.thread_time() - t0
         return out
 
     def get_raw(self, key: str, kind: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:

@@ -23,7 +23,7 @@ from transport.keys import check_chunk
 from transport.messages import MissionMsg, ProposalMsg
 
 from ..config import RobotConfig
-from ..runtime import ParentWatch, terminate_on_sigterm, warm_up
+from ..runtime import ParentWatch, nice_from_env, terminate_on_sigterm, warm_up
 from ..search.cbm import CBMAgent, Message
 from .phase import (
     EXIT_LOST,
@@ -255,6 +255,7 @@ class Robot:
 
 
 def cmd_robot(config: RobotConfig) -> int:
+    nice_from_env()
     try:
         robot = Robot(config)
     except ValueError as exc:

@@ -36,10 +36,6 @@ log = logging.getLogger("mrplan.robot")
 CYCLE_SLICE_S = 1.0
 #: the elites in the snapshot (what a restarted broker gets) are refreshed this often
 ELITES_EVERY_S = 0.5
-#: the search thread's nice value above the process's: on a machine shared by many robots
-#: (32 robot processes on two cores) the threads that answer messages, every robot's and
-#: the broker's, run first when they have something to do, the searches take the rest
-SEARCH_NICE = 10
 
 
 @dataclass
@@ -140,12 +136,6 @@ class SearchWorker:
 
     def _run(self) -> None:
         c0 = time.thread_time()
-        try:
-            tid = threading.get_native_id()
-            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid)
-                           + SEARCH_NICE)
-        except (AttributeError, OSError):  # not Linux, or not allowed: the same priority
-            pass
         try:
             while True:
                 with self._cond:
