@@ -63,6 +63,8 @@ class FaultStats(_View):
 class ConsensusStats(_View):
     acks: dict[str, str] = Field(default_factory=dict)
     not_agreed: list[str] = Field(default_factory=list)
+    #: robots present by their token only: nothing they sent was ever heard
+    token_only: list[str] = Field(default_factory=list)
 
 
 class ReplanEntry(_View):
@@ -148,6 +150,9 @@ def report(plan: Plan, log: logging.Logger) -> None:
     cons = stats.consensus
     if cons.not_agreed:
         log.warning("not agreed: %s", {r: cons.acks[r] for r in cons.not_agreed})
+    if cons.token_only:
+        log.warning("present by their liveliness token only (nothing they sent was heard: "
+                    "a squatted token?): %s", ", ".join(cons.token_only))
 
 
 def replan_line(plan: Plan) -> str:

@@ -144,8 +144,17 @@ def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any]:
     else:
         log.info("every robot of the roster acknowledged its schedule (%.3f s)",
                  time.perf_counter() - t0)
+    # present by its liveliness token only: nothing it sent was ever taken (with signing:
+    # nothing it signed), so maybe not the robot at all (a squatted token)
+    token_only = [r for r in missing if r in b.team.present and r not in b.team.lost
+                  and r not in b.heard.progress]
+    if token_only:
+        log.warning("robot %s: its liveliness token is there but nothing it sent was ever "
+                    "heard%s: a squatted token?", ", ".join(token_only),
+                    " (signed)" if b.net.signed is not None else "")
     return {"acks": acks, "agreed": [r for r, v in acks.items() if v == "ok"],
-            "not_agreed": missing, "consensus_s": round(time.perf_counter() - t0, 4)}
+            "not_agreed": missing, "token_only": token_only,
+            "consensus_s": round(time.perf_counter() - t0, 4)}
 
 
 def _answers(b: BrokerState, proposal: ProposalMsg) -> dict[str, str]:

@@ -346,7 +346,8 @@ def test_a_squatted_robot_token_without_access_control(procs: Procs, tmp_path: P
     acknowledges every proposal as ugv-1. Unsigned, the squatter passes for ugv-1: the
     consensus counts its "ok" for the phantom's schedule. Signed, its acknowledgements
     (unsigned, or signed with ugv-2's stolen key) are dropped and counted by the broker:
-    ugv-1's acknowledgement is "missing" in the consensus. (The token itself is believed in
+    ugv-1's acknowledgement is "missing" in the consensus, and ugv-1 is named as present by
+    its token only (``stats.consensus.token_only``, a warning). (The token itself is believed in
     both: only access control, the keys init configs, keeps it off the mesh.)"""
     from transport.messages import AckMsg
 
@@ -389,10 +390,12 @@ def test_a_squatted_robot_token_without_access_control(procs: Procs, tmp_path: P
     assert acks["ugv-2"] == acks["arm-1"] == "ok"
     if signed:
         assert acks["ugv-1"] == "missing", acks
+        assert plan["stats"]["consensus"]["token_only"] == ["ugv-1"]
         dec = plan["stats"]["broker"]["decode"]
         assert dec.get("unsigned", 0) >= 1 and dec.get("bad_signature", 0) >= 1, dec
     else:
         assert acks["ugv-1"] == "ok", acks  # the squatter passes for ugv-1
+        assert plan["stats"]["consensus"]["token_only"] == []
     assert "ugv-1" in plan["roster"]  # the token is believed either way
 
 
