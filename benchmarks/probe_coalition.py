@@ -69,11 +69,11 @@ def diversity(agent: CBMAgent, sample: int = 20) -> tuple[int, float]:
 
 
 def run(mission: str, agents: int, iterations: int, seed: int, every: int,
-        config: CBMConfig, drop: tuple[str, ...] = ()) -> dict[str, Any]:
+        config: CBMConfig, drop: tuple[str, ...] = (), split: bool = True) -> dict[str, Any]:
     problem = load(mission)
     t0 = time.process_time()
     dec = decompose(problem, mu=10, k=5)
-    coal = Coalition(problem, dec, agents, seed, config)
+    coal = Coalition(problem, dec, agents, seed, config, split=split)
     times: dict[str, list[float]] = {}
     for a in coal.agents:
         a.ops = tuple(replace(op, fn=_Timed(op, a, times)) for op in a.ops)
@@ -129,11 +129,13 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=20, help="rounds between trace rows")
     ap.add_argument("--population", type=int, default=CBMConfig.population)
     ap.add_argument("--drop", default="", help="operators to forbid, comma-separated")
+    ap.add_argument("--no-split", action="store_true", help="every agent the whole population")
     ap.add_argument("--json", action="store_true", help="the whole record as JSON")
     args = ap.parse_args()
     drop = tuple(x for x in args.drop.split(",") if x)
     rec = run(args.mission, args.agents, args.iterations, args.seed, args.every,
-              CBMConfig(population=args.population), drop)
+              CBMConfig(population=args.population), drop,
+              not args.no_split)
     if args.json:
         print(json.dumps(rec))
         return

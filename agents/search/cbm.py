@@ -397,7 +397,9 @@ class CBMAgent:
         w = msg.weights
         # imitate only an agent whose best, as re-evaluated here, beats ours: its claim is not
         # believed
-        if w is not None and peer_best < self.best_score + 1e-12:
+        # (relative: an absolute 1e-12 is below the spacing of floats of large scores, and
+        # imitation never happened on them)
+        if w is not None and peer_best <= self.best_score * (1 + 1e-12) + 1e-12:
             w = np.asarray(w, float)
             if w.shape == self._w.shape and np.isfinite(w).all() and (w >= 0).all():
                 self.imitations += 1

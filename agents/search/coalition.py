@@ -3,8 +3,12 @@
 What ``solve(problem, "cbm", ...)`` (:mod:`agents.search.solve`) runs.
 
 The agents take turns, one cycle each per round, and exchange their messages by direct
-calls after every round; the receivers re-evaluate every solution. With a seed and an
-iteration limit (no time limit) the same plan comes out every run.
+calls after every round; the receivers re-evaluate every solution. Taking turns on one core,
+n agents hold one agent's population between them (``population // n`` each, at least
+``MIN_POPULATION``): with a whole population each, every population turns over n times
+slower and the coalition ended worse than one of its agents at the same time
+(docs/search.md). With a seed and an iteration limit (no time limit) the same plan comes
+out every run.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -28,6 +33,9 @@ from .stop import StoppingCriterion, deadline_of, start_clock
 
 log = logging.getLogger(__name__)
 
+#: the least population an agent of a coalition in one process keeps
+MIN_POPULATION = 10
+
 
 class Coalition:
     """N agents in one process; what the distributed runtime does over Zenoh, by calls."""
@@ -39,12 +47,18 @@ class Coalition:
         n_agents: int,
         seed: int,
         config: CBMConfig | None = None,
+        split: bool = True,
     ) -> None:
         if n_agents < 1:
             raise ValueError("a coalition needs at least one agent")
         self.problem = problem
         self.decomposition = decomposition
         seqs = np.random.SeedSequence(seed).spawn(n_agents)
+        config = config or CBMConfig()
+        if split and n_agents > 1:
+            # agents taking turns on one core hold one agent's population between them
+            config = replace(config, population=max(MIN_POPULATION,
+                                                    config.population // n_agents))
         self.agents = [
             CBMAgent(f"agent-{i}", problem, decomposition, np.random.default_rng(s), config,
                      alternative_offset=i)
