@@ -94,11 +94,19 @@ def regret_insert(
         if placed is None:
             return None
         out = placed
+    left = [free[i] for i in rng.permutation(len(free))]  # ties broken at random
+    p = ctx.problem
+    if p.criteria[1] == 0 and not p.has_resources:
+        return _regret_by_route(out, left, ctx)
+    return _regret_exact(out, left, ctx)
+
+
+def _regret_exact(out: list[list[int]], left: list[int], ctx: Context) -> list[list[int]] | None:
+    """Regret-2 with every action's best and second-best place found again each step."""
     ev = ctx.evaluator
     n_r = ctx.problem.n_robots
-    left = [free[i] for i in rng.permutation(len(free))]  # ties broken at random
     while left:
-        pick = None  # (regret, -best score, action, robot, position)
+        pick = None  # ((regret, -best score), action, robot, position)
         for a in left:
             r, pos, mk, c = ev.best_insertion(out, a)
             if r < 0:
@@ -117,6 +125,51 @@ def regret_insert(
         _, a, r, pos = pick
         out[r].insert(pos, a)
         left.remove(a)
+    return out
+
+
+def _regret_by_route(out: list[list[int]], left: list[int], ctx: Context
+                     ) -> list[list[int]] | None:
+    """Regret-2 when the score is a sum over routes (the makespan weighs 0, no shared
+    resources): each action's cheapest place on each robot is kept as a score increase, and
+    after an insertion only the robot that changed is searched again (the others' increases
+    are the same), instead of every robot."""
+    ev = ctx.evaluator
+    p = ctx.problem
+    base = ctx.score(*ev.evaluate(out)[1:])
+    table: dict[int, dict[int, tuple[float, int]]] = {a: {} for a in left}
+
+    def fill(a: int, r: int) -> None:
+        rr, pos, mk, c = ev.best_insertion(out, a, [r])
+        if rr >= 0:
+            table[a][r] = (ctx.score(mk, c) - base, pos)
+        else:
+            table[a].pop(r, None)
+
+    for a in left:
+        for r in np.flatnonzero(p.capable[a]):
+            fill(a, int(r))
+    while left:
+        pick = None  # ((regret, -increase), action, robot, position)
+        for a in left:
+            if not table[a]:
+                return None
+            ranked = sorted((inc, r, pos) for r, (inc, pos) in table[a].items())
+            second = ranked[1][0] if len(ranked) > 1 else math.inf
+            key = (second - ranked[0][0], -ranked[0][0])
+            if pick is None or key > pick[0]:
+                pick = (key, a, ranked[0][1], ranked[0][2])
+        assert pick is not None
+        _, a, r, pos = pick
+        out[r].insert(pos, a)
+        left.remove(a)
+        st, mk, c = ev.evaluate(out)
+        if st != OK:
+            return None
+        base = ctx.score(mk, c)
+        for b in left:
+            if p.capable[b, r]:
+                fill(b, r)
     return out
 
 

@@ -70,6 +70,8 @@ def test_regret_insertion_serves_first_the_action_that_loses_most_by_waiting():
     assert out == [[1], [0]]
     cost = ctx.evaluate(out)[2]
     assert cost == pytest.approx(2 + np.hypot(1, 1.1))
+    # the exact form (every place searched again each step) agrees
+    assert ruin._regret_exact([[], []], [0, 1], ctx) == [[1], [0]]
     greedy = insert_actions(empty, [0, 1], ctx, np.random.default_rng(0))
     assert greedy is not None and ctx.evaluate(greedy)[2] > cost + 1.0
 
