@@ -147,8 +147,8 @@ def _regret_by_route(out: list[list[int]], left: list[int], ctx: Context
             table[a].pop(r, None)
 
     for a in left:
-        for r in np.flatnonzero(p.capable[a]):
-            fill(a, int(r))
+        for rob in np.flatnonzero(p.capable[a]):
+            fill(a, int(rob))
     while left:
         pick = None  # ((regret, -increase), action, robot, position)
         for a in left:
