@@ -1,0 +1,58 @@
+"""A large team over the network (issue 13): ``mrplan run`` with 16 robot processes on a
+generated greenhouse ends with a plan that the independent validator accepts, every robot
+having sent its archive and acknowledged its schedule, and the gossip budget holding.
+
+The machine may be crowded (16 robot processes, the broker and the launcher on two cores,
+other jobs besides): the test waits on the run's end with a generous deadline, not on
+timings; everything the launcher started is killed at teardown (its pids.json)."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+from procutil import Procs, wait_until
+from validator import check_plan
+
+
+def _mission(tmp: Path) -> tuple[Path, dict]:
+    from mission.plan import export_mission
+    from mission.problem import compile_mission
+    from scenarios.greenhouse import generate_greenhouse
+
+    plants = 48
+    team = {"ugv": 8, "mobile_manipulator": 5, "stationary_manipulator": 3}
+    data = generate_greenhouse(plants, math.ceil(plants / 4), team, seed=1)
+    data["name"] = "scale16"
+    path = tmp / "scale16.json"
+    path.write_text(json.dumps(data))
+    return path, export_mission(compile_mission(data, "scale16"))
+
+
+def test_sixteen_robot_processes_end_with_a_valid_plan(procs: Procs, tmp_path: Path) -> None:
+    mission, exported = _mission(tmp_path)
+    out, logs = tmp_path / "plan.json", tmp_path / "logs"
+    procs.pid_files.append(logs / "pids.json")
+    t0 = time.monotonic()
+    run = procs.start("run", "run", str(mission), "--time-limit", "4", "--seed", "1",
+                      "--out", str(out), "--logs", str(logs), "--no-pictures")
+    wait_until(lambda: run.poll() is not None, 240, "mrplan run to end", procs.logs, poll=0.5)
+    assert run.returncode == 0, procs.logs()
+    plan = json.loads(out.read_text())
+    assert check_plan(exported, plan) == []
+    stats = plan["stats"]
+    robots = [r["id"] for r in exported["robots"]]
+    assert len(robots) == 16 and stats["agents"] == 16
+    assert sorted(stats["merge"]["archives_from"]) == sorted(robots)
+    assert stats["consensus"]["acks"] == {r: "ok" for r in robots}
+    per = stats["per_robot"]
+    assert all(per[r]["evaluations"] > 0 for r in robots)
+    # the gossip budget: no robot sent elites more often than the team's budget allows
+    from agents.robot.phase import TEAM_ELITES_PER_S
+
+    for r in robots:
+        elites = per[r].get("out_by_kind", {}).get("elites", 0)
+        assert elites <= 1 + per[r]["search_wall_s"] * TEAM_ELITES_PER_S / 16 + 1, (r, elites)
+    assert time.monotonic() - t0 < 240
