@@ -164,6 +164,18 @@ def cpu_times() -> dict[str, float]:
     return {"process_cpu_s": time.process_time(), "main_thread_cpu_s": time.thread_time()}
 
 
+def peak_rss_mb() -> float | None:
+    """This process's peak resident memory (``VmHWM``), MB; None where /proc has none."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return round(int(line.split()[1]) / 1024, 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 def thread_count() -> int:
     try:
         return len(os.listdir("/proc/self/task"))

@@ -5,6 +5,8 @@ of three plans is 31 kB, a robot's archive of 50 plans 530 kB. Packed (action in
 2- or 4-byte integers, every plan of the message in one zlib stream, so that plans that
 share most of their routes compress against each other) the three plans take 12 kB.
 
+A large mission (a ``mission`` message's map) is packed the same way, whole.
+
 This happens inside :class:`transport.messages.Codec` and nowhere else: :func:`pack` turns
 the routes of every plan of a message (``elites``, ``final``, ``state``) into one
 ``routes_z`` field when they hold more than ``PACK_ABOVE`` action indices (small missions
@@ -21,6 +23,7 @@ import struct
 import zlib
 from typing import Any
 
+import msgpack
 import numpy as np
 
 #: the wire field of the packed routes
@@ -29,6 +32,12 @@ FIELD = "routes_z"
 PLAN_LISTS = {"elites": ("elites",), "final": ("archive",), "state": ("elites", "archive")}
 #: messages with more action indices than this in their plans are packed
 PACK_ABOVE = 2048
+#: maps packed whole (msgpack, then zlib) when their msgpack form is larger than
+#: MAP_PACK_ABOVE bytes: the mission of a ``mission`` message (2 MB at 1,000 plants, 7 MB
+#: at 5,000: over the 4 MB message limit; a tenth of that packed)
+MAPS = {"mission": "mission"}
+MAP_FIELD = "mission_z"
+MAP_PACK_ABOVE = 256 * 1024
 _U32 = struct.Struct("<I")
 
 
@@ -49,9 +58,41 @@ def _plans(kind: Any, data: dict[str, Any]) -> list[dict[str, Any]] | None:
     return out
 
 
+def _pack_map(kind: Any, data: dict[str, Any]) -> dict[str, Any]:
+    name = MAPS.get(kind) if isinstance(kind, str) else None
+    if name is None or not isinstance(data.get(name), dict):
+        return data
+    body = msgpack.packb(data[name], use_bin_type=True)
+    if len(body) <= MAP_PACK_ABOVE:
+        return data
+    out = {k: v for k, v in data.items() if k != name}
+    out[MAP_FIELD] = zlib.compress(body, 6)
+    return out
+
+
+def _unpack_map(kind: Any, raw: dict[str, Any], max_out: int) -> dict[str, Any]:
+    if MAP_FIELD not in raw:
+        return raw
+    name = MAPS.get(kind) if isinstance(kind, str) else None
+    blob = raw[MAP_FIELD]
+    if name is None or name in raw or not isinstance(blob, bytes):
+        raise PackError(f"{MAP_FIELD}: not bytes, not of a {kind!r} message, or beside {name}")
+    try:
+        value = msgpack.unpackb(_inflate(blob, max_out), raw=False, strict_map_key=True)
+    except PackError:
+        raise
+    except Exception as exc:  # msgpack raises many kinds; all mean garbage
+        raise PackError(f"{MAP_FIELD}: not msgpack ({exc!r})"[:200]) from None
+    out = {k: v for k, v in raw.items() if k != MAP_FIELD}
+    out[name] = value
+    return out
+
+
 def pack(kind: Any, data: dict[str, Any]) -> dict[str, Any]:
     """``data`` (a message as ``model_dump`` gives it) with its plans' routes packed into
-    ``routes_z``, or ``data`` itself when it is small or carries no plans."""
+    ``routes_z`` (and a large mission into ``mission_z``), or ``data`` itself when it is
+    small or carries neither."""
+    data = _pack_map(kind, data)
     plans = _plans(kind, data)
     if not plans:
         return data
@@ -123,7 +164,9 @@ def _routes(buf: bytes, n_plans: int) -> list[list[list[int]]]:
 def unpack(kind: Any, raw: dict[str, Any], max_out: int) -> dict[str, Any]:
     """``raw`` (a decoded msgpack map) with the routes of ``routes_z`` put back into its
     plans (inflating at most ``max_out`` bytes), ready for validation; unchanged when it
-    has no ``routes_z``. PackError when the stream is not one for this message."""
+    has no ``routes_z`` (``mission_z``: the mission put back). PackError when a stream is
+    not one for this message."""
+    raw = _unpack_map(kind, raw, max_out)
     if FIELD not in raw:
         return raw
     blob = raw[FIELD]

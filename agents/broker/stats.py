@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from ..runtime import BROKER
+from ..runtime import BROKER, peak_rss_mb
 from .state import BrokerState
 
 
@@ -134,7 +134,8 @@ def build_stats(b: BrokerState, extra: dict[str, Any], consensus: dict[str, Any]
         "messages_per_s": round(msgs / max(plan_wall, 1e-9), 2),
         "bytes_per_s": round(bytes_ / max(plan_wall, 1e-9), 1),
         "elites_rejected_by_broker": b.heard.elites_rejected,
-        "broker": {"decode": node.codec.stats.as_dict(), **node.traffic.as_dict()},
+        "broker": {"decode": node.codec.stats.as_dict(), "rss_peak_mb": peak_rss_mb(),
+                   **node.traffic.as_dict()},
         "lost": sorted(b.team.lost),
         "roster": list(b.rs.roster),
         "roster_revision": b.rs.revision,

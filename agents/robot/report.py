@@ -12,7 +12,7 @@ import numpy as np
 
 from transport.messages import Elite, ElitesMsg, FinalMsg, ProgressMsg, StateMsg
 
-from ..runtime import cpu_times, thread_count
+from ..runtime import cpu_times, peak_rss_mb, thread_count
 from ..search.cbm import Message
 from .phase import PROGRESS_HZ, SEARCHING, RobotPhase, final_plans
 from .worker import Snapshot
@@ -58,6 +58,7 @@ def stats(r: Robot) -> dict[str, Any]:
         "decode": r.node.codec.stats.as_dict(),
         "link_filter": r.node.link_filter.stats(),
         "threads": thread_count(),
+        "rss_peak_mb": peak_rss_mb(),
         **{k: round(v, 4) for k, v in _cpu(r).items()},
         **tr.as_dict(),
     }

@@ -113,3 +113,25 @@ def test_mutated_packed_messages_never_raise() -> None:
         for i in rng.integers(0, len(bad), size=4):
             bad[int(i)] ^= 1 << int(rng.integers(8))
         codec.decode(bytes(bad), ("elites",))  # None or a message, never an exception
+
+
+def test_a_large_mission_travels_packed_and_a_garbled_one_is_dropped() -> None:
+    from scenarios.greenhouse import generate_greenhouse
+    from transport.messages import MissionMsg, mission_digest
+
+    data = generate_greenhouse(300, 75, {"ugv": 4, "mobile_manipulator": 2}, seed=1)
+    msg = MissionMsg(sender="broker", mission_id="m", mission=data, digest=mission_digest(
+        data, None), robots=["ugv-1"], seed=1, mu=10, k=5, alternatives=[])
+    codec = Codec("m")
+    payload = codec.encode(msg)
+    raw = msgpack.unpackb(payload, raw=False)
+    assert compact.MAP_FIELD in raw and "mission" not in raw
+    assert len(payload) < len(msgpack.packb(data)) / 4
+    back = codec.decode(payload, ("mission",))
+    assert back == msg and mission_digest(back.mission, None) == msg.digest
+    for spoil in (b"garbage", zlib.compress(b"\xc1not msgpack"),
+                  zlib.compress(b"\x00" * (64 * 1024 * 1024))):
+        bad = {**raw, compact.MAP_FIELD: spoil}
+        c = Codec("m")
+        assert c.decode(msgpack.packb(bad, use_bin_type=True), ("mission",)) is None
+        assert c.stats.dropped["schema"] == 1
