@@ -33,10 +33,11 @@ Route = tuple[int, ...]
 Routes = tuple[Route, ...]
 Change = list[tuple[int, Sequence[int]]]
 
-#: actions sampled per scan, moves taken per call at most, and the improvement a move must
-#: bring (score units)
+#: actions sampled per scan, moves taken per call at most, scans in a row without one that
+#: end a call, and the improvement a move must bring (score units)
 SAMPLES = 6
-MOVES = 8
+MOVES = 32
+PATIENCE = 3
 MIN_GAIN = 1e-9
 #: the granular operators are offered on missions of at least this many actions (below,
 #: the plain moves of ``operators.py`` already see the whole plan)
@@ -125,20 +126,22 @@ class _Search:
 
 def _descend(routes: Routes, ctx: Context, rng: Rng,
              scan: Callable[[_Search, Routes, Rng], None]) -> Routes | None:
-    """Up to ``MOVES`` times: the best improving move ``scan`` finds over a few sampled
-    actions, taken; None if the first scan finds none."""
+    """A descent: each scan takes the best improving move ``scan`` finds over a few sampled
+    actions; it stops after ``MOVES`` moves or ``PATIENCE`` scans in a row without one.
+    None if nothing improved."""
     cur = routes
-    improved = False
-    for _ in range(MOVES):
+    moves = fails = 0
+    while moves < MOVES and fails < PATIENCE:
         s = _Search(cur, ctx)
         if not s.ok:
             break
         scan(s, cur, rng)
         new = s.result()
         if new is None:
-            break
-        cur, improved = new, True
-    return cur if improved else None
+            fails += 1
+            continue
+        cur, moves, fails = new, moves + 1, 0
+    return cur if moves else None
 
 
 def granular_relocate(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
@@ -309,17 +312,15 @@ def _moved(inc: IncrementalEvaluator, routes: Sequence[Sequence[int]],
     a fresh rank)."""
     base = inc.base
     assert base is not None
-    out = []
+    out: list[int] = []
     for i in changed:
-        prev = -1
-        for a in routes[i]:
-            a = int(a)
-            r = int(base.robot_of[a])
-            if r != i:
-                out.append(a)
-            else:
-                k = int(base.pos_of[a])
-                if (int(base.route_act[k - 1]) if k > base.route_ptr[r] else -1) != prev:
-                    out.append(a)
-            prev = a
+        arr = np.fromiter(routes[i], np.int64, count=len(routes[i]))
+        if arr.size == 0:
+            continue
+        rob = base.robot_of[arr]
+        pos = base.pos_of[arr]
+        first = base.route_ptr[np.maximum(rob, 0)]
+        prev_base = np.where(pos > first, base.route_act[np.maximum(pos - 1, 0)], -1)
+        prev_new = np.concatenate(([-1], arr[:-1]))
+        out += arr[(rob != i) | (prev_base != prev_new)].tolist()
     return out

@@ -6,14 +6,16 @@ place it tries. Here, against a base plan loaded in an
 
 1. the places tried on each robot are those where the new action keeps the base's time order
    (after every chosen predecessor, before every chosen successor, by rank): such a place
-   can never deadlock, and it is where an insertion near its time goes;
+   can never deadlock, and it is where an insertion near its time goes (if there is no such
+   place, because the action's successors start before its predecessors end once it is out,
+   every place is screened, and those scored are scored in full: a deadlock is refused);
 2. every such place is screened by a cheap bound (the action's own start after the robot's
    previous action and its predecessors, the delay it pushes onto the next action, the
    added travel and cost), and
 3. only the ``keep`` best by that bound are scored exactly, incrementally.
 
-When no place keeps the time order (the action's successors come before its predecessors
-in the base), ``None`` is returned and the caller uses the full kernel.
+When no place keeps the time order and none of the best-screened places is valid, ``None``
+is returned and the caller uses the full kernel.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from numba import njit
 from .arrays import RouteLists
 from .incremental import IncrementalEvaluator, incremental_kernel
 from .kernels import _travel
+from .moves import _ancestors
 
 #: places scored exactly per insertion
 KEEP = 8
@@ -57,14 +60,22 @@ def screened_insertion_kernel(x, allowed, w_mk, w_c, mk0, c0, keep, P, S, W, B, 
                               b_total, ch_act):
     """(robot, place, makespan, cost): the best of the ``keep`` best-screened places of x
     over the robots in ``allowed``; robot -1 if none is valid, -2 if no place keeps the
-    base's time order."""
+    base's time order and none of the best-screened ones is valid."""
     dur, cost, at, to, loc_xy, dist, speed, power = P[:8]
     start_loc, end_loc = P[8], P[9]
     available = P[23]
     route_ptr, route_act, start, finish, rank, robot_end = B[0], B[1], B[5], B[6], B[7], B[8]
     lo, hi, ready = _bounds(x, P, B)
-    if not lo < hi:
-        return -2, -1, math.inf, math.inf
+    # no place keeps the time order (x's successors start before its predecessors end, as
+    # they may once x is out): every place is screened and the best scored in full
+    ordered = lo < hi
+    n_a = dur.shape[0]
+    anc = np.zeros(n_a, np.int8)
+    desc = np.zeros(n_a, np.int8)
+    if not ordered:  # the feasibility window instead: after x's ancestors, before its descendants
+        stack = np.zeros(n_a + 1, np.int32)
+        _ancestors(x, P[10], P[11], B[4], anc, stack)
+        _ancestors(x, P[12], P[13], B[4], desc, stack)
     n_r = route_ptr.shape[0] - 1
     top_s = np.full(keep, math.inf)
     top_r = np.full(keep, -1, np.int64)
@@ -77,11 +88,22 @@ def screened_insertion_kernel(x, allowed, w_mk, w_c, mk0, c0, keep, P, S, W, B, 
         # the places that keep the time order: after every action ranked <= lo, before
         # every action ranked >= hi (ranks grow along a route)
         p0 = 0
-        while p0 < n and rank[route_act[a0 + p0]] <= lo:
-            p0 += 1
-        p1 = p0
-        while p1 < n and rank[route_act[a0 + p1]] < hi:
-            p1 += 1
+        p1 = n
+        if not ordered:
+            for k in range(n):
+                if anc[route_act[a0 + k]] != 0:
+                    p0 = k + 1
+            for k in range(n - 1, -1, -1):
+                if desc[route_act[a0 + k]] != 0:
+                    p1 = k
+            if p0 > p1:
+                continue
+        else:
+            while p0 < n and rank[route_act[a0 + p0]] <= lo:
+                p0 += 1
+            p1 = p0
+            while p1 < n and rank[route_act[a0 + p1]] < hi:
+                p1 += 1
         for p in range(p0, p1 + 1):
             if p > 0:
                 u = route_act[a0 + p - 1]
@@ -157,6 +179,8 @@ def screened_insertion_kernel(x, allowed, w_mk, w_c, mk0, c0, keep, P, S, W, B, 
             best_p = p
             best_mk = mk
             best_c = c
+    if best_r < 0 and not ordered and top_r[0] >= 0:
+        return -2, -1, math.inf, math.inf  # places exist, but the best screened deadlock
     return best_r, best_p, best_mk, best_c
 
 
