@@ -149,6 +149,12 @@ class PlanningConfig:
     replan_time: float = 2.0
     #: after consensus, replan as if the failure happened this far into the plan (None: now)
     replan_at: float | None = None
+    #: after consensus the robots carry the plan out on the mission clock (``--execute``),
+    #: ``speedup`` mission seconds per wall second; a revision is made when the projected end
+    #: is more than ``repair_delay`` (a fraction of the plan's makespan) late
+    execute: bool = False
+    speedup: float = 1.0
+    repair_delay: float = 0.25
 
     def to_argv(self) -> list[str]:
         out = ["--seed", str(self.seed), "--mu", str(self.mu), "--k", str(self.k),
@@ -167,6 +173,9 @@ class PlanningConfig:
             out += ["--no-pictures"]
         out += ["--replan-time", _num(self.replan_time), "--replan-at",
                 "now" if self.replan_at is None else _num(self.replan_at)]
+        if self.execute:
+            out += ["--execute", "--speedup", _num(self.speedup),
+                    "--repair-delay", _num(self.repair_delay)]
         return out
 
 
@@ -201,6 +210,8 @@ class RobotConfig:
     serve: bool = False
     wait_timeout: float = 120.0
     transport: TransportConfig = field(default_factory=TransportConfig)
+    #: after consensus, carry my schedule out on the broker's mission clock
+    execute: bool = False
 
     def to_argv(self) -> list[str]:
         out = ["robot", self.robot_id, "--mission-id", self.mission_id,
@@ -209,6 +220,8 @@ class RobotConfig:
             out += ["--seed", str(self.seed)]
         if self.serve:
             out += ["--serve"]
+        if self.execute:
+            out += ["--execute"]
         return out + self.transport.to_argv()
 
 

@@ -231,6 +231,7 @@ class Launcher:
                                     tuple(self.broker_eps + self.extra_connect),
                                     self._zenoh_config(rid), **self._signing(rid))
         return RobotConfig(rid, self.mid, serve=self.config.planning.serve,
+                           execute=self.config.planning.execute,
                            wait_timeout=max(self.config.planning.wait_timeout, 30.0) + 30.0,
                            transport=transport)
 
@@ -345,13 +346,23 @@ class Launcher:
                 return obj
         return None
 
+    def _mission_t(self) -> float | None:
+        """Mission time of the execution (``--execute``), from the broker's status."""
+        ex = (self.status.model_extra or {}).get("execution")
+        if not isinstance(ex, dict) or not isinstance(ex.get("t0"), (int, float)) \
+                or not isinstance(ex.get("speedup"), (int, float)):
+            return None
+        return (time.time() - float(ex["t0"])) * float(ex["speedup"])
+
     def _faults(self, now: float) -> None:
         if self.t_plan is None or not (self.faults.kills or self.faults.stops):
             return
-        t = now - self.t_plan
+        t_plan = now - self.t_plan
+        t_m = self._mission_t()
         for k in self.faults.kills:
+            t = t_plan if not k.mission else t_m
             tag = f"kill:{k.robot}@{k.at}"
-            if tag not in self.applied and t >= k.at:
+            if t is not None and tag not in self.applied and t >= k.at:
                 self.applied.add(tag)
                 c = self.children[k.robot]
                 c.killed = True
@@ -359,8 +370,11 @@ class Launcher:
                 self._fault_done(k.robot, "kill", t)
                 self._say(f"fault: killed {k.robot} at {t:.1f} s")
         for s in self.faults.stops:
+            t = t_plan if not s.mission else t_m
             tag = f"stop:{s.robot}@{s.start}"
             c = self.children[s.robot]
+            if t is None:
+                continue
             if tag not in self.applied and t >= s.start:
                 self.applied.add(tag)
                 c.stopped = True

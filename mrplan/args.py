@@ -154,6 +154,15 @@ def planning_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replan-at", type=replan_at, default="now", metavar="T|now",
                    help="after consensus, replan as if the failure happened T seconds into "
                    "the plan (now: seconds since consensus, the plan's time origin)")
+    p.add_argument("--execute", action="store_true",
+                   help="after consensus the robots carry the plan out on the mission clock "
+                   "(simulated), reporting what they start and finish; the broker repairs the "
+                   "plan when it cannot hold")
+    p.add_argument("--speedup", type=positive_float, default=1.0, metavar="X",
+                   help="with --execute: mission seconds per wall second")
+    p.add_argument("--repair-delay", type=positive_float, default=0.25, metavar="F",
+                   help="with --execute: make a new revision when the projected end is more "
+                   "than F times the plan's makespan late")
 
 
 def transport_args(p: argparse.ArgumentParser, *, listen_help: str, connect_help: str,
@@ -215,7 +224,8 @@ def planning_config(args: argparse.Namespace) -> PlanningConfig:
         iterations=args.iterations, mu=args.mu, k=args.k, faults=args.faults,
         serve=args.serve, wait_timeout=args.wait_timeout, ack_timeout=args.ack_timeout,
         pictures=not args.no_pictures, replan_time=args.replan_time,
-        replan_at=_replan_at(args.replan_at))
+        replan_at=_replan_at(args.replan_at), execute=args.execute, speedup=args.speedup,
+        repair_delay=args.repair_delay)
 
 
 def broker_config(args: argparse.Namespace) -> BrokerConfig:
@@ -231,4 +241,5 @@ def run_config(args: argparse.Namespace) -> RunConfig:
 
 def robot_config(args: argparse.Namespace) -> RobotConfig:
     return RobotConfig(args.robot_id, args.mission_id, args.seed, args.serve,
-                       args.wait_timeout, transport_config(args, mode=args.mode))
+                       args.wait_timeout, transport_config(args, mode=args.mode),
+                       execute=args.execute)

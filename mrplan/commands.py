@@ -59,6 +59,8 @@ def add_commands(sub: Any) -> None:
                    "default: the broker's)")
     p.add_argument("--serve", action="store_true",
                    help="after consensus, keep the token and serve my schedule")
+    p.add_argument("--execute", action="store_true",
+                   help="after consensus, carry my schedule out on the broker's mission clock")
     p.add_argument("--wait-timeout", type=positive_float, default=120.0, metavar="S",
                    help="how long to wait for the mission")
     transport_args(p, listen_help="listen here (default tcp/127.0.0.1:0)",
@@ -92,6 +94,19 @@ def add_commands(sub: Any) -> None:
                        connect_help="the broker's or a router's endpoint (default "
                        "tcp/127.0.0.1:7447)", mode="client")
     p.set_defaults(func=_result)
+
+    p = sub.add_parser("status", help="a running broker's status: the execution per robot",
+                       description="Ask a running broker for its status; while the plan is "
+                       "carried out (--execute), what each robot has done, runs and waits "
+                       "for. Exit 0 when answered, 5 if nobody answers.")
+    p.add_argument("mission_id", help="the mission's id (greenhouse-4)")
+    p.add_argument("--timeout", type=positive_float, default=2.0, metavar="S",
+                   help="seconds to wait for a reply")
+    p.add_argument("--json", action="store_true", help="the status object as JSON")
+    transport_args(p, listen_help="listen here (peer mode only)",
+                       connect_help="the broker's or a router's endpoint (default "
+                       "tcp/127.0.0.1:7447)", mode="client")
+    p.set_defaults(func=_status)
 
 
 def _timestamps() -> None:
@@ -221,6 +236,67 @@ def _result(args: argparse.Namespace) -> int:
         return _result_status(obj, args)
     finally:
         node.close()
+
+
+def _status(args: argparse.Namespace) -> int:
+    """``mrplan status ID``: the status object, and the execution's Gantt in words."""
+    import json
+
+    from transport.config import DEFAULT_BROKER_ENDPOINT
+    from transport.keys import Keys
+    from transport.node import Node
+
+    from .trusted import Untrusted, read_answer, viewer_identity
+
+    try:
+        keys = Keys(args.mission_id)
+        settings = transport_config(args, mode=args.mode).settings(
+            default_connect=[DEFAULT_BROKER_ENDPOINT])
+    except ValueError as exc:
+        print(f"mrplan status: {exc}", file=sys.stderr)
+        return 2
+    try:
+        node = Node(settings, "status-cli", args.mission_id, identity=viewer_identity(args.team))
+    except Exception as exc:  # zenoh.ZError: nothing listens there
+        print(f"mrplan status: nobody answers at {', '.join(settings.connect)} "
+              f"({str(exc).split(' at ')[0]})", file=sys.stderr)
+        return EXIT_NOBODY
+    try:
+        t_end = time.monotonic() + args.timeout
+        obj: Any = None
+        while obj is None and time.monotonic() < t_end:
+            try:
+                obj, _who = read_answer(node, keys.status, "status", args.timeout)
+            except Untrusted as exc:
+                print(f"mrplan status: {exc}", file=sys.stderr)
+                return EXIT_NOBODY
+            if obj is None:
+                time.sleep(0.1)
+    finally:
+        node.close()
+    if not isinstance(obj, dict):
+        print(f"mrplan status: nobody answers {keys.status}", file=sys.stderr)
+        return EXIT_NOBODY
+    print(json.dumps(obj, indent=1) if args.json else "\n".join(status_lines(obj)))
+    return 0
+
+
+def status_lines(st: dict[str, Any]) -> list[str]:
+    """The status in words: the phase, and per robot done / running / waiting."""
+    lines = [f"{st.get('mission_id')}: {st.get('status')} (plan revision {st.get('revision')})"]
+    ex = st.get("execution")
+    if isinstance(ex, dict) and isinstance(ex.get("robots"), dict):
+        lines[0] += f", mission time {ex.get('mission_t_s')} s"
+        for rid, c in ex["robots"].items():
+            if isinstance(c, dict):
+                run = c.get("current")
+                lines.append(f"  {rid}: {c.get('done')} done, "
+                             f"{'running ' + str(run) if run else 'idle'}, "
+                             f"{c.get('waiting')} waiting")
+    else:
+        for rid, state in (st.get("robots") or {}).items():
+            lines.append(f"  {rid}: {state}")
+    return lines
 
 
 def _result_status(obj: Any, args: argparse.Namespace) -> int:

@@ -58,9 +58,9 @@ OVERHEAD = 1024
 #: who may send each kind
 ROLE_OF_KIND = {
     "mission": BROKER, "control": BROKER, "proposal": BROKER, "plan": BROKER,
-    "status": BROKER, "result": BROKER,
+    "status": BROKER, "result": BROKER, "exec": BROKER, "execution": BROKER,
     "elites": ROBOT, "progress": ROBOT, "final": ROBOT, "ack": ROBOT, "state": ROBOT,
-    "schedule": ROBOT,
+    "schedule": ROBOT, "event": ROBOT,
     "fault": LAUNCHER,
 }
 #: the reasons a signed codec adds to :class:`DecodeStats`

@@ -1,7 +1,12 @@
 """The contract's ``--faults`` grammar, and the link filter in every receive path.
 
 ``kill:ROBOT@T``, ``stop:ROBOT@T1-T2``, ``drop:P``, ``delay:S``, ``partition:A+B|C@T1-T2``,
-``corrupt:P``, comma-separated; times are seconds after planning starts. :func:`parse_faults`
+``corrupt:P``, comma-separated; times are seconds after planning starts, or, written
+``@mT`` (``kill:ROBOT@m300``, ``stop:ROBOT@m300-600``), seconds of mission time of the
+execution (``--execute``). Execution faults, applied by the robot that runs the action:
+``late:ROBOT:ACTION+S`` (the action takes S mission seconds longer), ``slow:ROBOT*F`` (every
+action of the robot takes F times its duration), ``fail:ROBOT:ACTION`` (its first attempt
+fails at its end and it is done again). :func:`parse_faults`
 checks a spec and names every bad item (a partition's group may name ``broker`` too). Process faults (kill, stop) are the launcher's
 business; link faults (drop, delay, partition, corrupt) are applied by a :class:`LinkFilter`
 on the receiving side, keyed by the sender id that every message carries in its attachment.
@@ -28,6 +33,8 @@ BROKER = "broker"
 class Kill:
     robot: str
     at: float
+    #: the time is mission time of the execution (``@mT``), not the planning clock
+    mission: bool = False
 
 
 @dataclass(frozen=True)
@@ -35,6 +42,32 @@ class Stop:
     robot: str
     start: float
     end: float
+    mission: bool = False
+
+
+@dataclass(frozen=True)
+class Late:
+    """``late:ROBOT:ACTION+S``: the action takes ``by`` mission seconds longer."""
+
+    robot: str
+    action: str
+    by: float
+
+
+@dataclass(frozen=True)
+class Slow:
+    """``slow:ROBOT*F``: every action of the robot takes ``factor`` times its duration."""
+
+    robot: str
+    factor: float
+
+
+@dataclass(frozen=True)
+class Fail:
+    """``fail:ROBOT:ACTION``: the first attempt fails at its end; the action is done again."""
+
+    robot: str
+    action: str
 
 
 @dataclass(frozen=True)
@@ -57,6 +90,9 @@ class FaultPlan:
     drop: float = 0.0
     delay: float = 0.0
     corrupt: float = 0.0
+    late: list[Late] = field(default_factory=list)
+    slow: list[Slow] = field(default_factory=list)
+    fail: list[Fail] = field(default_factory=list)
     spec: str = ""
 
     @property
@@ -66,22 +102,39 @@ class FaultPlan:
     @property
     def robots(self) -> set[str]:
         out = {k.robot for k in self.kills} | {s.robot for s in self.stops}
+        out |= self.execution_robots
         for p in self.partitions:
             for g in p.groups:
                 out |= g
         return out
 
     def __bool__(self) -> bool:
-        return bool(self.kills or self.stops or self.has_link_faults)
+        return bool(self.kills or self.stops or self.has_link_faults or self.has_execution_faults)
+
+    @property
+    def execution_robots(self) -> set[str]:
+        return ({x.robot for x in self.late} | {x.robot for x in self.slow}
+                | {x.robot for x in self.fail})
+
+    @property
+    def has_execution_faults(self) -> bool:
+        return bool(self.late or self.slow or self.fail)
 
     def describe(self) -> dict[str, object]:
         """The plan as plain data (for a run's stats)."""
         return {
-            "kill": [{"robot": k.robot, "at_s": k.at} for k in self.kills],
-            "stop": [{"robot": s.robot, "from_s": s.start, "to_s": s.end} for s in self.stops],
+            "kill": [{"robot": k.robot, "at_s": k.at, **({"clock": "mission"} if k.mission else {})}
+                     for k in self.kills],
+            "stop": [{"robot": s.robot, "from_s": s.start, "to_s": s.end,
+                      **({"clock": "mission"} if s.mission else {})} for s in self.stops],
             "partition": [{"groups": [sorted(g) for g in p.groups], "from_s": p.start,
                            "to_s": p.end} for p in self.partitions],
             "drop": self.drop, "delay": self.delay, "corrupt": self.corrupt,
+            **({"late": [{"robot": x.robot, "action": x.action, "by_s": x.by}
+                         for x in self.late],
+                "slow": [{"robot": x.robot, "factor": x.factor} for x in self.slow],
+                "fail": [{"robot": x.robot, "action": x.action} for x in self.fail]}
+               if self.has_execution_faults else {}),
         }
 
 
@@ -97,8 +150,14 @@ def _num(text: str, what: str, issues: list[Issue], item: str) -> float:
     return x
 
 
+def _clock(text: str) -> tuple[str, bool]:
+    """``mT``: mission time of the execution; ``T``: the planning clock."""
+    return (text[1:], True) if text.startswith("m") else (text, False)
+
+
 def _interval(text: str, issues: list[Issue], item: str) -> tuple[float, float]:
     a, sep, b = text.partition("-")
+    b = b[1:] if b.startswith("m") else b
     if not sep:
         issues.append(Issue("--faults", f"{item!r}: expected an interval T1-T2 after '@'"))
         return math.nan, math.nan
@@ -123,20 +182,23 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
         if not sep or not rest:
             issues.append(Issue("--faults", f"{item!r}: expected KIND:ARGS (kill:ROBOT@T, "
                                 "stop:ROBOT@T1-T2, drop:P, delay:S, partition:A+B|C@T1-T2, "
-                                "corrupt:P)"))
+                                "corrupt:P, late:ROBOT:ACTION+S, slow:ROBOT*F, "
+                                "fail:ROBOT:ACTION)"))
             continue
         if kind == "kill":
             robot, at_sep, t = rest.partition("@")
             if not at_sep or not robot:
                 issues.append(Issue("--faults", f"{item!r}: expected kill:ROBOT@T"))
                 continue
-            plan.kills.append(Kill(robot, _num(t, "time", issues, item)))
+            t, on_mission = _clock(t)
+            plan.kills.append(Kill(robot, _num(t, "time", issues, item), on_mission))
         elif kind == "stop":
             robot, at_sep, t = rest.partition("@")
             if not at_sep or not robot:
                 issues.append(Issue("--faults", f"{item!r}: expected stop:ROBOT@T1-T2"))
                 continue
-            plan.stops.append(Stop(robot, *_interval(t, issues, item)))
+            t, on_mission = _clock(t)
+            plan.stops.append(Stop(robot, *_interval(t, issues, item), mission=on_mission))
         elif kind in ("drop", "corrupt"):
             p = _num(rest, "fraction", issues, item)
             if p == p and p > 1:
@@ -160,12 +222,15 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
                     issues.append(Issue("--faults", f"{item!r}: {sorted(seen & g)} in two groups"))
                 seen |= g
             plan.partitions.append(Partition(groups, *_interval(t, issues, item)))
+        elif kind in ("late", "slow", "fail"):
+            _execution_fault(plan, kind, rest, issues, item)
         else:
             issues.append(Issue("--faults", f"{item!r}: unknown fault kind {kind!r} (kill, "
-                                "stop, drop, delay, partition, corrupt)"))
+                                "stop, drop, delay, partition, corrupt, late, slow, fail)"))
     if robots is not None:
         known = set(robots)
         named = {k.robot for k in plan.kills} | {s.robot for s in plan.stops}
+        named |= plan.execution_robots
         for part in plan.partitions:
             for g in part.groups:
                 named |= g - {BROKER}  # the broker may sit in a partition's group
@@ -175,6 +240,33 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
     if issues:
         raise TransportError(issues)
     return plan
+
+
+def _execution_fault(plan: FaultPlan, kind: str, rest: str, issues: list[Issue],
+                     item: str) -> None:
+    """``late:ROBOT:ACTION+S``, ``slow:ROBOT*F``, ``fail:ROBOT:ACTION``."""
+    if kind == "slow":
+        robot, sep, f = rest.partition("*")
+        factor = _num(f, "factor", issues, item) if sep and robot else math.nan
+        if not sep or not robot:
+            issues.append(Issue("--faults", f"{item!r}: expected slow:ROBOT*F"))
+        elif factor == factor and factor <= 0:
+            issues.append(Issue("--faults", f"{item!r}: a factor must be > 0"))
+        else:
+            plan.slow.append(Slow(robot, factor))
+        return
+    robot, sep, action = rest.partition(":")
+    if kind == "fail":
+        if not sep or not robot or not action:
+            issues.append(Issue("--faults", f"{item!r}: expected fail:ROBOT:ACTION"))
+        else:
+            plan.fail.append(Fail(robot, action))
+        return
+    action, plus, by = action.rpartition("+")
+    if not sep or not robot or not plus or not action:
+        issues.append(Issue("--faults", f"{item!r}: expected late:ROBOT:ACTION+S"))
+        return
+    plan.late.append(Late(robot, action, _num(by, "delay", issues, item)))
 
 
 class LinkFilter:

@@ -21,6 +21,9 @@ key                      who puts   what
                                     and plan (queryable: a restarted broker reads it)
 ``plan``                 broker     the plan in force after consensus and every replan
 ``faults``               launcher   a process fault it applied (kill, stop, cont)
+``events/<robot_id>``    robot      execution events: started, finished, failed, ack
+``exec``                 broker     execution control: hold, go, over
+``execution``            broker     the execution state, then its report (queryable)
 ======================== ========== ==================================================
 
 Nothing here imports zenoh: these are strings.
@@ -115,6 +118,17 @@ class Keys:
     @property
     def faults(self) -> str:
         return self._k("faults")
+
+    def events(self, robot_id: str = "*") -> str:
+        return self._k("events", robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    @property
+    def exec(self) -> str:
+        return self._k("exec")
+
+    @property
+    def execution(self) -> str:
+        return self._k("execution")
 
     @property
     def everything(self) -> str:

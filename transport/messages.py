@@ -53,6 +53,8 @@ KIND_MAX_BYTES = {
     "fault": 64 * 1024,
     "final": 1024 * 1024,
     "proposal": 1024 * 1024,
+    "event": 16 * 1024,
+    "exec": 16 * 1024,
 }
 #: packed routes (``transport.compact``) inflate to at most this many times the kind's limit
 UNPACKED_FACTOR = 4
@@ -294,14 +296,37 @@ class FaultMsg(_Msg):
     at_s: Amount = 0.0
 
 
+class EventMsg(_Msg):
+    """Robot -> everyone while executing (``--execute``): an action started, finished or
+    failed at a mission time; ``ack``: the robot took plan revision ``plan_revision``."""
+
+    kind: Literal["event"] = "event"
+    event: Literal["started", "finished", "failed", "ack"]
+    action: str = Field(default="", max_length=200)
+    #: seconds of mission time
+    mission_t: float = 0.0
+    #: the revision of the plan in force the robot executes
+    plan_revision: int = 0
+
+
+class ExecMsg(_Msg):
+    """Broker -> robots while executing: ``hold`` (start nothing new: a revision is being
+    made), ``go`` (revision ``plan_revision`` is in force), ``over`` (execution ended)."""
+
+    kind: Literal["exec"] = "exec"
+    command: Literal["hold", "go", "over"]
+    plan_revision: int = 0
+    reason: str = Field(default="", max_length=1000)
+
+
 Message = Annotated[
     MissionMsg | ElitesMsg | ProgressMsg | ControlMsg | FinalMsg | ProposalMsg | AckMsg
-    | PlanMsg | StateMsg | FaultMsg,
+    | PlanMsg | StateMsg | FaultMsg | EventMsg | ExecMsg,
     Field(discriminator="kind"),
 ]
 _ADAPTER: TypeAdapter[Any] = TypeAdapter(Message)
 KINDS = ("mission", "elites", "progress", "control", "final", "proposal", "ack", "plan",
-         "state", "fault")
+         "state", "fault", "event", "exec")
 
 
 class DecodeStats:

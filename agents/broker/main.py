@@ -19,11 +19,13 @@ from transport.faults import parse_faults
 from ..config import BrokerConfig
 from ..runtime import terminate_on_sigterm
 from .consensus import collect_acks, collect_finals, merge, propose
+from .execution import execute
 from .planning import plan_until_done
 from .restore import restore
 from .serving import finish, linger, serve_forever, write
 from .state import EXIT_MISSION, EXIT_OK, BrokerFailure, BrokerState, Phase, RosterChanged
 from .stats import build_stats
+from .supervision import open_events
 from .waiting import open_session, start_planning, wait_robots
 
 log = logging.getLogger("mrplan.broker")
@@ -40,6 +42,8 @@ class Broker:
         terminate_on_sigterm()
         try:
             open_session(b)
+            if b.planning.execute:
+                open_events(b)
             states = wait_robots(b)
             done = restore(b, states) if states else False
             if not done:
@@ -48,6 +52,8 @@ class Broker:
                         wait_robots(b, states=False)
                     start_planning(b)
                 self._plan(b)
+                if b.planning.execute:
+                    execute(b)
             elif not b.planning.serve:
                 assert b.served.plan is not None
                 write(b, b.served.plan, pictures=False)

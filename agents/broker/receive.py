@@ -115,7 +115,8 @@ def _token(b: BrokerState, rid: str, alive: bool) -> None:
         if (rid not in b.rs.roster or b.rs.blocked) and b.phase in SEARCH_PHASES:
             b.rs.dirty = True
     elif rid in team.present and rid not in team.lost:
-        if b.phase in (Phase.DONE, Phase.REPLANNING, Phase.FAILED) and _left(b, rid):
+        if b.phase in (Phase.DONE, Phase.REPLANNING, Phase.FAILED, Phase.EXECUTING) and \
+                _left(b, rid):
             log.info("robot %s left", rid)
             team.present.discard(rid)
             return
@@ -129,7 +130,9 @@ def _token(b: BrokerState, rid: str, alive: bool) -> None:
 def _left(b: BrokerState, rid: str) -> bool:
     """After consensus a robot without --serve leaves: not a failure."""
     f, p = b.heard.finals.get(rid), b.heard.progress.get(rid)
-    return (rid not in b.rs.roster or not b.planning.serve
+    if b.execution is not None and not b.execution.over:
+        return False  # executing: a robot that goes is lost
+    return (rid not in b.rs.roster or not (b.planning.serve or b.planning.execute)
             or (p is not None and p.phase == "leaving")
             or (f is not None and f.stats.get("serve") is False))
 

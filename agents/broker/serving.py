@@ -56,6 +56,10 @@ def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, A
     plan.roster = list(rs.roster)
     b.served.t_consensus_wall = time.time()
     plan.started_at = round(b.served.t_consensus_wall, 3)
+    if b.planning.execute:  # the robots' mission clock: started_at and the speed-up
+        from .supervision import with_clock
+
+        plan = with_clock(plan, b.planning.speedup)
     serve(b, plan)
     log.info("phase: done (serving the plan on %s)", b.net.keys.result)
     send_plan(b)

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from transport.node import Node
 
     from .receive import Inboxes
+    from .supervision import Supervision
 
 log = logging.getLogger("mrplan.broker")
 
@@ -60,6 +61,8 @@ class Phase(StrEnum):
     CONSENSUS = "consensus"
     DONE = "done"
     REPLANNING = "replanning"
+    #: the robots carry the plan out (``--execute``)
+    EXECUTING = "executing"
     FAILED = "failed"
 
 
@@ -238,6 +241,9 @@ class BrokerState:
         self.clock = Clock()
         self.rs = RosterState(problem, Evaluator(problem), list(self.robots))
         self.served = Served()
+        #: ``--execute``: the events inbox and the execution kept (agents.broker.supervision)
+        self.exec_box: Any = None
+        self.execution: Supervision | None = None
 
     @property
     def seed(self) -> int:

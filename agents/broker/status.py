@@ -40,6 +40,8 @@ def status(b: BrokerState) -> dict[str, Any]:
                             "bytes_out": p.bytes_out}
                         for r, p in sorted(b.heard.progress.items())}
     st.update(_faults_part(b))
+    if b.execution is not None:
+        st["execution"] = b.execution.summary()
     if b.served.plan is not None:
         st["makespan_s"] = b.served.plan.makespan_s
         st["cost_kj"] = b.served.plan.cost_kj

@@ -25,6 +25,7 @@ from transport.messages import MissionMsg, ProposalMsg
 from ..config import RobotConfig
 from ..runtime import ParentWatch, nice_from_env, terminate_on_sigterm, warm_up
 from ..search.cbm import CBMAgent, Message
+from .execute import Executor
 from .phase import (
     EXIT_LOST,
     EXIT_MISSION,
@@ -49,7 +50,9 @@ class Robot:
         self.rid = check_chunk(config.robot_id, "robot id")
         self.mid = check_chunk(config.mission_id, "mission id")
         self.config = config
-        self.serve = config.serve
+        #: executing keeps the robot after consensus, as serving does
+        self.serve = config.serve or config.execute
+        self.executor: Executor | None = None
         self.wait_timeout = config.wait_timeout
         self.settings = config.transport.settings(default_listen=[DEFAULT_PEER_LISTEN],
                                                   default_connect=[DEFAULT_BROKER_ENDPOINT])
@@ -138,6 +141,9 @@ class Robot:
         self.plan_box = self.node.inbox(k.plan, ("plan",), size=8)
         self.elites_box = self.node.inbox(k.elites("*"), ("elites",), size=512)
         self.broker_watch = self.node.watch(k.broker)
+        if self.config.execute:  # from the start: an early event must not be missed
+            self.events_box = self.node.inbox(k.events("*"), ("event",), size=4096)
+            self.exec_box = self.node.inbox(k.exec, ("exec",), size=64)
         self.node.queryable(k.state(self.rid), lambda: answer_state(self))
         self.node.token(k.robot(self.rid))
         log.info("READY robot %s mission %s zid %s listen %s connect %s (kernels %.2f s)",
@@ -181,6 +187,11 @@ class Robot:
                     return
                 if not self._serving:
                     self._start_serving()
+                if self.executor is not None and self.executor.step():
+                    log.info("the broker says the execution is over")
+                    self.phase = RobotPhase.LEAVING
+                    progress(self, force=True)
+                    return
             ask_broker(self)
             progress(self)
 
@@ -227,6 +238,8 @@ class Robot:
                                "schedule": self.own_schedule})
 
         self.node.queryable(self.node.keys.schedule(self.rid), answer, kind="schedule")
+        if self.config.execute:
+            self.executor = Executor(self)
         progress(self, force=True)
         log.info("serving my schedule on %s until interrupted", self.node.keys.schedule(self.rid))
 

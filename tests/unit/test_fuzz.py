@@ -82,6 +82,11 @@ def samples() -> dict[str, BaseModel]:
     if "fault" in KINDS:
         out["fault"] = M.FaultMsg(sender="launcher", mission_id=MID, robot="mm-1",
                                   action="kill", at_s=5.0)
+    if "event" in KINDS:
+        out["event"] = M.EventMsg(sender="ugv-1", mission_id=MID, event="finished",
+                                  action="a", mission_t=12.5, plan_revision=1)
+        out["exec"] = M.ExecMsg(sender="broker", mission_id=MID, command="hold",
+                                plan_revision=1, reason="mm-1 lost")
     return out
 
 

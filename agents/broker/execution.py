@@ -1,0 +1,105 @@
+"""Phase ``executing`` (``--execute``): the robots carry the plan out; the broker keeps the
+execution state from their events, repairs the plan when it cannot hold, and ends with the
+report of the plan as executed.
+
+The state is :class:`mission.execution.Execution`, fed by ``events/<robot_id>`` (each event
+checked there: only the robot the plan in force gives an action to may report it). It is
+served on ``execution`` (JSON) and summed up in the status object. A robot of the plan lost,
+a robot of the mission that is back (or joins), or a projected end more than
+``--repair-delay`` of the makespan late makes a new revision (``agents.broker.repair``).
+The execution ends when every action of the plan in force is done, or when nothing can
+move any more (what is left is then reported abandoned, with why); the report goes into
+the plan (``execution``), which is written to ``--out`` and served on ``result``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from mission.execution import Execution, precedence
+
+from .receive import poll
+from .repair import repair, repair_cause
+from .state import REPEAT_S, BrokerState, Phase
+from .supervision import Supervision, exec_control, take_events, with_clock
+
+log = logging.getLogger("mrplan.broker")
+
+#: nothing taken and nothing running for this long (wall seconds): the execution is stuck
+STUCK_S = 5.0
+
+def execute(b: BrokerState) -> None:
+    """From consensus to the end of the execution (see the module's docstring)."""
+    assert b.served.plan is not None
+    plan = b.served.plan
+    sup = Supervision(Execution(plan, precedence(b.base)), b.planning.speedup,
+                      plan.started_at or time.time(), plan.makespan_s)
+    with b.lock:
+        b.execution = sup
+        b.phase = Phase.EXECUTING
+    log.info("phase: executing (speed-up %g; the plan ends at %.1f s)", sup.speedup,
+             plan.makespan_s)
+    last_summary = 0.0
+    while not sup.over:
+        poll(b)
+        take_events(b)
+        cause = repair_cause(b, sup)
+        if cause is not None:
+            repair(b, sup, cause)
+            continue
+        if sup.state.complete():
+            _finish(b, sup, "every action is done")
+        elif _stuck(b, sup):
+            _finish(b, sup, "nothing can move any more")
+        if time.monotonic() - last_summary > 5.0:
+            last_summary = time.monotonic()
+            log.info("execution at %.1f s: %s", sup.now(), {
+                r: f"{c['done']} done, {c['running']} running, {c['waiting']} waiting"
+                for r, c in sup.summary()["robots"].items()})
+        b.tick()
+
+
+def _stuck(b: BrokerState, sup: Supervision) -> bool:
+    """Nothing running and no event taken for STUCK_S: whatever is left will not be done
+    (its robot is lost and no repair took it over, or it waits on such an action)."""
+    st = sup.state
+    if any(s.status == "running" for s in st.actions.values()):
+        return False
+    return time.monotonic() - sup.last_taken > STUCK_S and \
+        time.monotonic() - sup.last_revision > STUCK_S
+
+
+def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
+    """The report into the plan in force, written, served; robots told it is over."""
+    from .serving import serve, write
+
+    st = sup.state
+    rep = st.report()
+    lost = set(b.team.lost)
+    for a in rep["not_done"]:
+        robot = st.actions[a].robot
+        sup.abandoned.append({"action": a, "robot": robot, "why": (
+            f"its robot {robot} was lost and no revision took it over" if robot in lost
+            else "it waits on an action that will not be done")})
+    report = {**rep, "why": why, "t0": sup.t0,
+              "planned_makespan_s": sup.planned_makespan,
+              "revisions": sup.revisions, "abandoned": sup.abandoned,
+              "executed_once": not rep["done_more_than_once"]}
+    assert b.served.plan is not None
+    plan = with_clock(b.served.plan, sup.speedup, **report)
+    with b.lock:
+        sup.report = {"speedup": sup.speedup, **report}
+        sup.over = True
+    serve(b, plan)
+    log.info("execution over (%s) at %.1f s: %d revisions, %d actions not done", why,
+             rep["completion_s"] or sup.now(), len(sup.revisions), len(rep["not_done"]))
+    write(b, plan, pictures=False)
+    t_end = time.perf_counter() + 1.5
+    last = 0.0
+    while time.perf_counter() < t_end:  # "over" again: it may have been lost
+        if time.perf_counter() - last >= REPEAT_S:
+            exec_control(b, "over", why)
+            last = time.perf_counter()
+        poll(b)
+        b.tick()

@@ -1,0 +1,212 @@
+"""A new revision of the plan in force while it is being carried out (``--execute``).
+
+Causes: a robot of the plan lost with work left (``lost``), a robot of the mission back or
+joining while there is work left (``back``), the projected end more than
+``--repair-delay`` of the makespan late (``delay``). The repair:
+
+1. ``hold`` to the robots: they finish what they run and start nothing new;
+2. the plan as executed at mission time *t* (:meth:`Execution.as_executed`: done and running
+   actions stay where they are, a lost robot's running action is done again) goes through
+   the replan pipeline (``agents.search.replan``: what is left, for the robots alive, CBM
+   for ``--replan-time`` seconds, greedy if that finds nothing), merged and tidied;
+3. revision + 1 goes to the robots (``plan``, repeated) until every robot alive has
+   acknowledged it (``events`` ``ack``) or ``--ack-timeout``; only then it is served on
+   ``result`` and ``go`` lets the robots carry on.
+
+Every revision is recorded with its cause and timings in the execution report.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import TYPE_CHECKING, Any
+
+from mission.errors import MissionError
+from mission.plan import Plan
+from transport.messages import PlanMsg
+
+from ..runtime import BROKER
+from ..search.replan import ReplanFailed, replan
+from .output import tidy_merged, with_every_robot
+from .receive import poll
+from .state import REPEAT_S, BrokerState, Phase
+from .supervision import DELAY_QUIET_S, Supervision, exec_control, take_events, with_clock
+
+if TYPE_CHECKING:
+    from ..search.replan import ReplanInfo
+
+log = logging.getLogger("mrplan.broker")
+
+#: after "hold", this long (wall) for the events already on their way
+SETTLE_S = 0.15
+
+
+def repair_cause(b: BrokerState, sup: Supervision) -> str | None:
+    """Why the plan in force cannot hold, or None."""
+    st = sup.state
+    if st.complete():
+        return None
+    lost = [r for r in st.queues if r in b.team.lost and r not in sup.handled_lost]
+    for r in lost:
+        if st.next_for(r) is None:
+            sup.handled_lost.add(r)  # nothing left for it: no revision needed
+    lost = [r for r in lost if r not in sup.handled_lost]
+    if lost:
+        return "lost " + ", ".join(sorted(lost))
+    roster = set(b.served.plan.roster or []) if b.served.plan is not None else set()
+    back = [r for r in b.robots if r in b.team.present and r not in b.team.lost
+            and r not in roster and _executing(b, r)]
+    if back:
+        return "back " + ", ".join(back)
+    now = sup.now()
+    planned = b.served.plan.makespan_s if b.served.plan is not None else sup.planned_makespan
+    if time.monotonic() - sup.last_revision > DELAY_QUIET_S and planned > 0:
+        end = st.projected_end(now)
+        if end > planned * (1 + b.planning.repair_delay) and end != float("inf"):
+            return f"delay: projected end {end:.1f} s against {planned:.1f} s"
+    return None
+
+
+def _executing(b: BrokerState, r: str) -> bool:
+    p = b.heard.progress.get(r)
+    return p is not None and p.phase == "serving"
+
+
+def _fault_wall(b: BrokerState, cause: str) -> float:
+    """Wall time of what caused the repair: the launcher's fault report if any, else when
+    the broker noticed."""
+    kind, _, who = cause.partition(" ")
+    robots = set(who.split(", "))
+    if kind in ("lost", "back"):
+        acts = ("kill", "stop") if kind == "lost" else ("cont",)
+        walls = [f["wall"] for f in b.heard.fault_events
+                 if f["robot"] in robots and f["action"] in acts]
+        if walls:
+            return float(max(walls))
+        ev = [e["wall"] for e in b.team.events if e["robot"] in robots
+              and e["event"] == ("lost" if kind == "lost" else "back")]
+        if ev:
+            return float(max(ev))
+    return time.time()
+
+
+def _settle(b: BrokerState, seconds: float) -> None:
+    t_end = time.perf_counter() + seconds
+    while time.perf_counter() < t_end:
+        poll(b)
+        take_events(b)
+        b.tick()
+
+
+def _new_plan(b: BrokerState, sup: Supervision, at: float,
+              alive: list[str]) -> tuple[Plan, ReplanInfo]:
+    """What is left at ``at`` planned for ``alive`` and merged: the next revision."""
+    from agents.search.stop import MaxRuntime
+
+    pc = b.planning
+    old = b.served.plan
+    assert old is not None
+    rev = sup.state.revision + 1
+    executed = sup.state.as_executed(at)
+    try:
+        merged, info = replan(b.base, executed, at, alive,
+                              solver="cbm" if pc.replan_time > 0 else "greedy",
+                              stop=MaxRuntime(pc.replan_time) if pc.replan_time > 0 else None,
+                              seed=b.seed, agents=max(1, min(3, len(alive))), mu=pc.mu,
+                              k=pc.k, criteria=b.criteria, revision=rev, mission_id=b.mid)
+    except MissionError as err:
+        raise ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible") from None
+    merged = with_every_robot(b.robots, tidy_merged(b.base, merged))
+    merged = merged.model_copy(update={
+        "mission_id": b.mid, "seed": b.seed, "setup": old.setup, "criteria": old.criteria,
+        "solver": "cbm-distributed+repair", "stats": old.stats, "roster": list(alive),
+        "started_at": old.started_at, "revision": rev})
+    return with_clock(merged, sup.speedup), info
+
+
+def _conflicts(sup: Supervision, since: int, plan: Plan) -> list[str]:
+    """Actions started since event ``since`` that ``plan`` gives to another robot."""
+    owner = {e.action: r for r, es in plan.schedules.items() for e in es}
+    return [e["action"] for e in sup.state.events[since:]
+            if e["event"] == "started" and owner.get(e["action"]) != e["robot"]]
+
+
+def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
+    """Hold, replan what is left, have the revision acknowledged, serve it, go."""
+    t0 = time.perf_counter()
+    fault_wall = _fault_wall(b, cause)
+    dead = sorted(r for r in sup.state.queues if r in b.team.lost)
+    log.warning("execution: the plan cannot hold (%s): repairing", cause)
+    exec_control(b, "hold", cause)
+    _settle(b, SETTLE_S)
+    alive = [r for r in b.robots if r in b.team.present and r not in b.team.lost]
+    info: dict[str, Any] = {"revision": sup.state.revision + 1, "cause": cause,
+                            "alive": alive, "dead": dead}
+    try:
+        for _ in range(2):  # once more if a robot started something the plan moves
+            since, at = len(sup.state.events), sup.now()
+            new, done = _new_plan(b, sup, at, alive)
+            take_events(b)
+            if not _conflicts(sup, since, new):
+                break
+    except ReplanFailed as exc:
+        info.update(error=f"the robots alive cannot complete what is left: {exc.reason}",
+                    at_s=round(sup.now(), 3))
+        log.error("repair failed: %s; the plan in force stays", info["error"])
+        _record(b, sup, info, dead)
+        exec_control(b, "go", "no revision")
+        return
+    with b.lock:
+        sup.state.revise(new)
+    acks = _acknowledged(b, sup, new, alive)
+    from .serving import serve
+
+    serve(b, new, new.revision)
+    with b.lock:
+        b.phase = Phase.EXECUTING
+    for _ in range(3):
+        exec_control(b, "go", cause)
+    split = done.split
+    info.update(at_s=round(at, 3), solver=done.solver, repair_s=round(time.perf_counter() - t0, 3),
+                fault_to_revision_s=round(time.time() - fault_wall, 3), acks=acks,
+                kept=len(split.kept_actions), lost_actions=list(split.lost),
+                abandoned=list(split.abandoned), makespan_s=round(new.makespan_s, 3),
+                cost_kj=round(new.cost_kj, 3))
+    _record(b, sup, info, dead)
+    log.warning("revision %d in force (%s): makespan %.1f s, %d actions kept, %d to do again, "
+                "%d abandoned; %.2f s from the fault", new.revision, cause, new.makespan_s,
+                len(split.kept_actions), len(split.lost), len(split.abandoned),
+                info["fault_to_revision_s"])
+
+
+def _record(b: BrokerState, sup: Supervision, info: dict[str, Any], dead: list[str]) -> None:
+    with b.lock:
+        sup.revisions.append(info)
+        sup.handled_lost.update(dead)
+        sup.last_revision = time.monotonic()
+
+
+def _acknowledged(b: BrokerState, sup: Supervision, plan: Plan,
+                  alive: list[str]) -> dict[str, str]:
+    """The revision to the robots (repeated) until every robot alive acknowledged it, or
+    ``--ack-timeout``; who did."""
+    node = b.net
+    rev = plan.revision or 0
+    msg = PlanMsg(sender=BROKER, mission_id=b.mid, seq=0, revision=b.rs.revision,
+                  plan_revision=rev, plan=plan.to_json())
+    deadline = time.perf_counter() + b.planning.ack_timeout
+    last = 0.0
+    while True:
+        poll(b)
+        take_events(b)
+        waiting = [r for r in alive if sup.acks.get(r, -1) < rev and r not in b.team.lost]
+        if not waiting or time.perf_counter() > deadline:
+            break
+        if time.perf_counter() - last >= REPEAT_S:
+            node.publish(node.keys.plan, msg.model_copy(update={"seq": node.next_seq()}),
+                         block=True)
+            exec_control(b, "hold", f"revision {rev}")
+            last = time.perf_counter()
+        b.tick()
+    return {r: ("ok" if sup.acks.get(r, -1) >= rev else "missing") for r in alive}

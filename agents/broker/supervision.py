@@ -1,0 +1,116 @@
+"""The broker's side of an execution (``--execute``), shared by ``execution`` (the loop)
+and ``repair`` (new revisions): the state kept, the ``exec`` control, the events taken in."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from mission.execution import Execution
+from mission.plan import Plan
+from transport.messages import ExecMsg
+
+from ..runtime import BROKER
+from .state import BrokerState
+
+log = logging.getLogger("mrplan.broker")
+
+#: after a revision, no delay repair for this many wall seconds
+DELAY_QUIET_S = 2.0
+
+
+@dataclass
+class Supervision:
+    """The broker's side of the execution."""
+
+    state: Execution
+    speedup: float
+    #: wall time of the mission clock's origin (the plan's ``started_at``)
+    t0: float
+    #: the plan of revision 0, as planned (the fault-free figures)
+    planned_makespan: float
+    revisions: list[dict[str, Any]] = field(default_factory=list)
+    #: robot -> the last plan revision it acknowledged
+    acks: dict[str, int] = field(default_factory=dict)
+    abandoned: list[dict[str, Any]] = field(default_factory=list)
+    #: robots lost or back already handled by a revision
+    handled_lost: set[str] = field(default_factory=set)
+    last_taken: float = field(default_factory=time.monotonic)
+    last_revision: float = 0.0
+    over: bool = False
+    report: dict[str, Any] | None = None
+
+    def now(self) -> float:
+        return max((time.time() - self.t0) * self.speedup, 0.0)
+
+    def summary(self) -> dict[str, Any]:
+        """The status object's ``execution``: per robot done / running / waiting."""
+        st = self.state
+        return {"revision": st.revision, "mission_t_s": round(self.now(), 3),
+                "speedup": self.speedup, "t0": self.t0, "over": self.over,
+                "robots": {r: {**st.counts(r), "current": st.running(r)}
+                           for r in st.queues},
+                "revisions": len(self.revisions), "refused": dict(st.refused)}
+
+    def answer(self) -> dict[str, Any]:
+        """The ``execution`` queryable: the report once over, else every action's state."""
+        if self.report is not None:
+            return self.report
+        return {**self.summary(),
+                "actions": {a: s.as_dict() for a, s in self.state.actions.items()}}
+
+
+def open_events(b: BrokerState) -> None:
+    """The events inbox and the ``execution`` queryable, opened with the session (a robot
+    may report its first action at once after consensus)."""
+    node = b.net
+    b.exec_box = node.inbox(node.keys.events("*"), ("event",), size=4096)
+    node.queryable(node.keys.execution, lambda: _answer(b), kind="execution")
+
+
+def _answer(b: BrokerState) -> bytes | None:
+    sup = b.execution
+    if sup is None:
+        return None
+    with b.lock:
+        return json.dumps(sup.answer(), indent=1).encode()
+
+
+def with_clock(plan: Plan, speedup: float, **extra: Any) -> Plan:
+    """The plan with its execution clock (``execution.speedup``; the origin is
+    ``started_at``) for the robots."""
+    old = (plan.model_extra or {}).get("execution")
+    ex = dict(old) if isinstance(old, dict) else {}
+    ex.update(speedup=speedup, **extra)
+    return plan.model_copy(update={"execution": ex})
+
+
+def exec_control(b: BrokerState, command: str, reason: str = "") -> None:
+    node = b.net
+    sup = b.execution
+    rev = sup.state.revision if sup is not None else 0
+    node.publish(node.keys.exec, ExecMsg(sender=BROKER, mission_id=b.mid, seq=node.next_seq(),
+                                         revision=b.rs.revision, command=command,  # type: ignore[arg-type]
+                                         plan_revision=rev, reason=reason), block=True)
+
+
+def take_events(b: BrokerState) -> None:
+    """Every event in the inbox into the state (refusals counted there)."""
+    sup = b.execution
+    assert sup is not None
+    with b.lock:
+        for m in b.exec_box.drain():
+            if m.sender not in b.robots:
+                sup.state.refused["not a robot of the mission"] += 1
+                continue
+            if m.event == "ack":
+                sup.acks[m.sender] = max(sup.acks.get(m.sender, -1), m.plan_revision)
+                continue
+            if sup.state.apply(m.sender, m.event, m.action, m.mission_t) is None:
+                sup.last_taken = time.monotonic()
+                if m.event == "failed":
+                    log.warning("%s failed on %s at %.1f s: it does it again", m.action,
+                                m.sender, m.mission_t)

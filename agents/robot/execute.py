@@ -1,0 +1,293 @@
+"""A robot carrying out its schedule on the mission clock (``mrplan robot --execute``).
+
+After consensus the robot executes the plan in force, simulated: it drives to its next action
+(its planned travel time), waits until every predecessor of the action has been *reported*
+finished (the others' ``events/<robot_id>``, never the plan's times), then works for the
+action's planned duration (``late``/``slow``/``fail`` faults of ``--faults`` change that), and
+publishes ``started``, ``finished`` or ``failed`` with the mission time. The mission clock is
+the plan's ``started_at`` (the broker's wall clock at consensus) times the broker's speed-up
+(``plan.execution.speedup``). A new revision of the plan (``plan``) is acknowledged
+(``ack``) and replaces the one in force (:meth:`mission.execution.Execution.revise`); while the
+broker makes one (``exec`` ``hold``) the robot finishes what it runs but starts nothing new,
+until ``go``. ``over``: execution ended, the robot leaves.
+
+Events received are checked by the execution model (only the robot the plan gives an action
+to may report it; an action moves only forward) and counted when refused.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from typing import TYPE_CHECKING, Any
+
+from mission.execution import DONE, RUNNING, Execution, precedence
+from mission.plan import Plan
+from mission.problem import Problem, compile_mission
+from transport.faults import FaultPlan, parse_faults
+from transport.messages import EventMsg
+
+from ..runtime import BROKER
+
+if TYPE_CHECKING:
+    from .main import Robot
+
+log = logging.getLogger("mrplan.robot")
+
+#: a hold that no ``go`` lifts ends by itself after this many wall seconds
+HOLD_MAX_S = 15.0
+#: waiting this long (wall) for a predecessor, the robot asks the broker's execution state
+#: (an event may have been lost)
+ASK_AFTER_S = 1.0
+
+
+def clock_of(plan: Plan) -> tuple[float, float]:
+    """(time origin, speed-up) of a plan's execution: its ``started_at`` and the broker's
+    ``execution.speedup`` (1 when missing or not a positive finite number)."""
+    extra = (plan.model_extra or {}).get("execution")
+    speedup = extra.get("speedup", 1.0) if isinstance(extra, dict) else 1.0
+    if not isinstance(speedup, (int, float)) or isinstance(speedup, bool) \
+            or not math.isfinite(speedup) or speedup <= 0:
+        speedup = 1.0
+    t0 = plan.started_at if plan.started_at is not None else time.time()
+    return float(t0), float(speedup)
+
+
+class Executor:
+    """One robot's execution of the plan in force (see the module's docstring)."""
+
+    def __init__(self, r: Robot) -> None:
+        self.r = r
+        self.rid = r.rid
+        self.problem: Problem | None = None
+        self.state: Execution | None = None
+        self.faults: FaultPlan = FaultPlan()
+        self.t0, self.speedup = time.time(), 1.0
+        self.revision = -1
+        self.hold_since: float | None = None
+        #: my action in progress: its id, its step (travel, wait, run) and when that ends
+        self.cur: str | None = None
+        self.step_name = ""
+        self.t_end = 0.0
+        self.waited = False
+        self.failed: set[str] = set()
+        self.over = False
+        self.next_ask = 0.0
+        self.refused = 0
+
+    def now(self) -> float:
+        return max((time.time() - self.t0) * self.speedup, 0.0)
+
+    def _problem(self) -> Problem:
+        if self.problem is None:
+            r = self.r
+            if r.problem is not None:
+                self.problem = r.problem
+            else:  # benched at consensus: the mission of the broker's message
+                assert r.mission is not None
+                self.problem = compile_mission(r.mission.mission, r.mission.source or r.mid,
+                                               r.mission.criteria_override)
+            if r.mission is not None and r.mission.faults:
+                self.faults = parse_faults(r.mission.faults, None)
+        return self.problem
+
+    # ------------------------------------------------------------------ one look
+
+    def step(self) -> bool:
+        """Everything due now; True once the broker said the execution is over."""
+        self._take_plan()
+        if self.state is None:
+            return self.over
+        for m in self.r.events_box.drain():
+            self._take_event(m)
+        for c in self.r.exec_box.drain():
+            self._take_control(c)
+        if self.hold_since is not None and time.monotonic() - self.hold_since > HOLD_MAX_S:
+            log.warning("held for %.0f s without a new revision: going on", HOLD_MAX_S)
+            self.hold_since = None
+        self._advance()
+        return self.over
+
+    def _take_plan(self) -> None:
+        r = self.r
+        plan = r.plan
+        if plan is None or r.plan_revision == self.revision:
+            return
+        rev = r.plan_revision
+        if self.state is None:
+            self.t0, self.speedup = clock_of(plan)
+            self.state = Execution(plan, precedence(self._problem()))
+            log.info("executing plan revision %d: %d actions for me, speed-up %g", rev,
+                     len(self.state.queues.get(self.rid, [])), self.speedup)
+        else:
+            self.state.revise(plan)
+            mine = self.state.queues.get(self.rid, [])
+            if self.cur is not None and self._stale_current(mine):
+                log.warning("revision %d: %s is not my next action any more", rev, self.cur)
+                self.cur = None
+            log.info("revision %d in force: %d actions for me (%d done)", rev, len(mine),
+                     self.state.counts(self.rid)[DONE])
+        self.revision = rev
+        self._publish("ack", "", self.now())
+
+    def _stale_current(self, mine: list[str]) -> bool:
+        """After a revision: whether my action in progress is no longer mine to go on with
+        (given to another robot, started over, or no longer my next one)."""
+        assert self.state is not None and self.cur is not None
+        if self.cur not in mine:
+            return True
+        if self.step_name == "run":
+            return self.state.actions[self.cur].status != RUNNING
+        return self.state.next_for(self.rid) != self.cur
+
+    def _take_event(self, m: EventMsg) -> None:
+        assert self.state is not None
+        if m.sender == self.rid or m.event == "ack":
+            return
+        if m.sender not in self.state.queues:
+            self.refused += 1
+            return
+        if self.state.apply(m.sender, m.event, m.action, m.mission_t) is not None:
+            self.refused += 1
+
+    def _take_control(self, c: Any) -> None:
+        if c.sender != BROKER:
+            self.r.ignored += 1
+            return
+        if c.command == "over":
+            self.over = True
+        elif c.command == "hold" and c.plan_revision >= self.revision:
+            if c.plan_revision == self.revision:  # the broker may not have my ack yet
+                self._publish("ack", "", self.now())
+            if self.hold_since is None:
+                log.info("hold: %s", c.reason or "a revision is being made")
+            self.hold_since = time.monotonic()
+        elif c.command == "go" and c.plan_revision <= self.revision:
+            self.hold_since = None
+
+    # ------------------------------------------------------------------ the simulation
+
+    def _duration(self, action: str) -> float:
+        assert self.state is not None
+        st = self.state.actions[action]
+        d = st.planned_duration
+        for s in self.faults.slow:
+            if s.robot == self.rid:
+                d *= s.factor
+        for late in self.faults.late:
+            if late.robot == self.rid and late.action == action and st.attempts <= 1:
+                d += late.by
+        return d
+
+    def _travel(self, action: str) -> float:
+        assert self.state is not None
+        st = self.state.actions[action]
+        entry = next((e for e in self.state.plan.schedules.get(self.rid, [])
+                      if e.action == action), None)
+        t = entry.travel_s if entry is not None else 0.0
+        if st.status == RUNNING:
+            return 0.0
+        for s in self.faults.slow:
+            if s.robot == self.rid:
+                t *= s.factor
+        return t
+
+    def _advance(self) -> None:
+        state = self.state
+        assert state is not None
+        now = self.now()
+        if self.cur is None:
+            a = state.next_for(self.rid)
+            if a is None:
+                return
+            st = state.actions[a]
+            self.cur = a
+            if st.status == RUNNING and st.start is not None:  # kept running across a revision
+                self.step_name, self.t_end = "run", st.start + self._duration(a)
+            else:
+                self.step_name, self.t_end, self.waited = "travel", now + self._travel(a), False
+        a = self.cur
+        if self.step_name == "travel" and now >= self.t_end:
+            self.step_name = "wait"
+        if self.step_name == "wait":
+            self._try_start(a, now)
+        if self.step_name == "run" and now >= self.t_end:
+            self._end(a)
+
+    def _try_start(self, a: str, now: float) -> None:
+        state = self.state
+        assert state is not None
+        if self.hold_since is not None or not state.ready(a):
+            self.waited = True
+            self._ask_broker()
+            return
+        if self.waited:
+            start = now
+        else:  # ready on arrival: start when the robot got there
+            pred_ends = [state.actions[p].finish or 0.0 for p in state.preds.get(a, ())
+                         if p in state.actions]
+            start = min(max([self.t_end, *pred_ends]), now)
+        state.apply(self.rid, "started", a, start)
+        self._publish("started", a, start)
+        self.step_name, self.t_end = "run", start + self._duration(a)
+
+    def _end(self, a: str) -> None:
+        state = self.state
+        assert state is not None
+        t = self.t_end
+        if a not in self.failed and any(f.robot == self.rid and f.action == a
+                                        for f in self.faults.fail):
+            self.failed.add(a)
+            state.apply(self.rid, "failed", a, t)
+            self._publish("failed", a, t)
+            log.warning("%s failed at %.1f s: doing it again", a, t)
+            self.step_name, self.waited = "wait", False
+            return
+        state.apply(self.rid, "finished", a, t)
+        self._publish("finished", a, t)
+        self.cur = None
+
+    def _ask_broker(self) -> None:
+        """Waiting long for a predecessor: the broker's execution state fills in any
+        ``finished`` this robot missed (taken as the same events, checked the same way)."""
+        state = self.state
+        assert state is not None
+        now = time.monotonic()
+        if now < self.next_ask:
+            return
+        if self.next_ask == 0.0:
+            self.next_ask = now + ASK_AFTER_S
+            return
+        self.next_ask = now + ASK_AFTER_S
+        node = self.r.node
+        for _, payload in node.get_raw(node.keys.execution, "execution", timeout=0.5):
+            try:
+                obj = json.loads(payload)
+            except ValueError:
+                continue
+            acts = obj.get("actions") if isinstance(obj, dict) else None
+            if not isinstance(acts, dict):
+                continue
+            for aid, st in list(acts.items())[: len(state.actions) + 1]:
+                if isinstance(st, dict) and st.get("status") == DONE and aid in state.actions \
+                        and state.actions[aid].status != DONE:
+                    t = st.get("finish_s")
+                    state.apply(str(st.get("robot")), "finished", aid,
+                                t if isinstance(t, (int, float)) else self.now())
+
+    def _publish(self, event: str, action: str, t: float) -> None:
+        node = self.r.node
+        node.publish(node.keys.events(self.rid),
+                     EventMsg(sender=self.rid, mission_id=self.r.mid, seq=node.next_seq(),
+                              revision=self.r.revision, event=event, action=action,  # type: ignore[arg-type]
+                              mission_t=round(t, 4), plan_revision=max(self.revision, 0)),
+                     block=True)
+        if event != "ack":
+            log.info("%s %s at %.1f s (revision %d)", event, action, t, self.revision)
+
+    def summary(self) -> dict[str, Any]:
+        st = self.state
+        return {} if st is None else {"revision": self.revision, **st.counts(self.rid),
+                                       "refused": self.refused}

@@ -1,0 +1,273 @@
+"""The execution state of a plan: which action is waiting, running or done, from the robots'
+events, with no network and no clock (the broker and every robot hold one, ``--execute``).
+
+A plan in force assigns every action to one robot, in an order per robot. Events
+(``started``, ``finished``, ``failed``, at a mission time) come from the robots; an event is
+taken only from the robot the plan in force gives the action to, and only when it moves the
+action forward (waiting -> running -> done; ``failed``: running -> waiting, to be done again).
+Anything else (another robot's action, an unknown action, a repeat, a time that is not a
+finite number >= 0) is refused with a reason and counted: nothing received is trusted, and a
+done action is never done again. A new revision of the plan (:meth:`Execution.revise`)
+keeps what it keeps on the same robot and starts over the actions it gives to another.
+
+:meth:`Execution.as_executed` is the plan as it went up to a mission time: the input of a
+repair (``mission.replan.remaining_mission`` keeps what is done or running there).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+from .plan import Plan, ScheduledAction
+from .problem import Problem
+
+WAITING, RUNNING, DONE = "waiting", "running", "done"
+EVENTS = ("started", "finished", "failed")
+#: more events than this for one plan is not an execution, it is a flood
+MAX_EVENTS = 100_000
+
+
+def precedence(problem: Problem) -> dict[str, set[str]]:
+    """Action id -> the ids of its predecessors (the mission's precedence pairs)."""
+    out: dict[str, set[str]] = {}
+    for a in range(problem.n_actions):
+        for b in problem.succs(a):
+            out.setdefault(problem.action_ids[int(b)], set()).add(problem.action_ids[a])
+    return out
+
+
+@dataclass
+class ActionState:
+    """One action of the plan in force, as executed so far."""
+
+    action: str
+    robot: str
+    planned_start: float
+    planned_finish: float
+    status: str = WAITING
+    start: float | None = None
+    finish: float | None = None
+    #: times started, and times it failed
+    attempts: int = 0
+    failures: int = 0
+    #: finished events taken (1 at most: a repeat is refused)
+    finished: int = 0
+
+    @property
+    def planned_duration(self) -> float:
+        return max(self.planned_finish - self.planned_start, 0.0)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"action": self.action, "robot": self.robot, "status": self.status,
+                "start_s": self.start, "finish_s": self.finish, "attempts": self.attempts,
+                "failures": self.failures, "planned_start_s": self.planned_start,
+                "planned_finish_s": self.planned_finish}
+
+
+@dataclass
+class Execution:
+    """The execution state of the plan in force (see the module's docstring)."""
+
+    plan: Plan
+    preds: dict[str, set[str]]
+    actions: dict[str, ActionState] = field(default_factory=dict)
+    #: robot id -> its actions in the plan's order
+    queues: dict[str, list[str]] = field(default_factory=dict)
+    #: actions of an earlier revision that the plan in force no longer has
+    dropped: dict[str, ActionState] = field(default_factory=dict)
+    #: refused events by reason
+    refused: Counter[str] = field(default_factory=Counter)
+    #: every event taken: {"robot", "event", "action", "t_s", "revision"}
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self._assign(self.plan, keep={})
+
+    @property
+    def revision(self) -> int:
+        return self.plan.revision or 0
+
+    def _assign(self, plan: Plan, keep: dict[str, ActionState]) -> None:
+        self.plan = plan
+        self.actions, self.queues = {}, {}
+        for rid, entries in plan.schedules.items():
+            self.queues[rid] = [e.action for e in entries]
+            for e in entries:
+                old = keep.get(e.action)
+                if old is not None and (old.robot == rid or old.status == DONE):
+                    old.robot, old.planned_start, old.planned_finish = \
+                        rid, e.start_s, e.finish_s
+                    self.actions[e.action] = old
+                else:
+                    self.actions[e.action] = ActionState(e.action, rid, e.start_s, e.finish_s)
+
+    def revise(self, plan: Plan) -> None:
+        """A new revision: what it keeps on the same robot keeps its state; an action given
+        to another robot starts over; an action no longer planned is ``dropped``."""
+        old = {**self.dropped, **self.actions}
+        self._assign(plan, old)
+        self.dropped = {a: s for a, s in old.items() if a not in self.actions}
+
+    # ------------------------------------------------------------------ events
+
+    def apply(self, robot: str, event: str, action: str, t: float) -> str | None:
+        """Take one event; None when taken, else why it was refused (and counted)."""
+        why = self._check(robot, event, action, t)
+        if why is not None:
+            self.refused[why] += 1
+            return why
+        st = self.actions[action]
+        if event == "started":
+            st.status, st.start, st.finish = RUNNING, t, None
+            st.attempts += 1
+        elif event == "finished":
+            st.status, st.finish, st.finished = DONE, t, st.finished + 1
+            if st.start is None:
+                st.start, st.attempts = t, st.attempts + 1
+        else:
+            st.status, st.failures = WAITING, st.failures + 1
+        if len(self.events) < MAX_EVENTS:
+            self.events.append({"robot": robot, "event": event, "action": action,
+                                "t_s": round(t, 3), "revision": self.revision})
+        return None
+
+    def _check(self, robot: str, event: str, action: str, t: float) -> str | None:
+        if event not in EVENTS:
+            return "unknown event"
+        if not isinstance(t, (int, float)) or isinstance(t, bool) or not math.isfinite(t) \
+                or t < 0:
+            return "bad time"
+        st = self.actions.get(action)
+        if st is None:
+            return "not in the plan in force"
+        if st.robot != robot:
+            return "not its action"
+        if st.status == DONE:
+            return "already done"
+        if event == "started" and st.status == RUNNING:
+            return "repeat"
+        if event == "failed" and st.status != RUNNING:
+            return "not running"
+        if len(self.events) >= MAX_EVENTS:
+            return "too many events"
+        return None
+
+    # ------------------------------------------------------------------ questions
+
+    def next_for(self, robot: str) -> str | None:
+        """The robot's first action of the plan in force that is not done."""
+        for a in self.queues.get(robot, []):
+            if self.actions[a].status != DONE:
+                return a
+        return None
+
+    def ready(self, action: str) -> bool:
+        """Every predecessor of ``action`` that the plan in force has is done."""
+        return all(self.actions[p].status == DONE for p in self.preds.get(action, ())
+                   if p in self.actions)
+
+    def complete(self) -> bool:
+        return all(s.status == DONE for s in self.actions.values())
+
+    def counts(self, robot: str) -> dict[str, int]:
+        c = Counter(self.actions[a].status for a in self.queues.get(robot, []))
+        return {WAITING: c[WAITING], RUNNING: c[RUNNING], DONE: c[DONE]}
+
+    def running(self, robot: str) -> str | None:
+        return next((a for a in self.queues.get(robot, [])
+                     if self.actions[a].status == RUNNING), None)
+
+    def expected_finish(self, action: str, now: float) -> float:
+        """When ``action`` should end: done, its finish; running, its start plus its
+        planned duration (not before ``now``); waiting, ``now`` plus its duration."""
+        st = self.actions[action]
+        if st.status == DONE and st.finish is not None:
+            return st.finish
+        if st.status == RUNNING and st.start is not None:
+            return max(st.start + st.planned_duration, now)
+        return now + st.planned_duration
+
+    def projected_end(self, now: float) -> float:
+        """The plan's end as the execution projects it at ``now``: every robot's remaining
+        actions one after another, none before its predecessors' projected finish (the
+        planned durations; travel as planned)."""
+        done: dict[str, float] = {}
+        free = {r: now for r in self.queues}
+        pending = {r: [a for a in q if self.actions[a].status != DONE]
+                   for r, q in self.queues.items()}
+        for a, st in self.actions.items():
+            if st.status == DONE:
+                done[a] = st.finish if st.finish is not None else now
+        moved = True
+        while moved:
+            moved = False
+            for r, q in pending.items():
+                while q and all(p in done for p in self.preds.get(q[0], ())
+                                if p in self.actions):
+                    a = q.pop(0)
+                    st = self.actions[a]
+                    release = max([done[p] for p in self.preds.get(a, ()) if p in done],
+                                  default=0.0)
+                    if st.status == RUNNING and st.start is not None:
+                        end = max(st.start + st.planned_duration, now)
+                    else:
+                        e = self._entry(a)
+                        end = max(free[r] + e.travel_s, release) + st.planned_duration
+                    done[a] = free[r] = end
+                    moved = True
+        if any(pending.values()):
+            return math.inf
+        return max([now, *done.values()])
+
+    def _entry(self, action: str) -> ScheduledAction:
+        st = self.actions[action]
+        return next(e for e in self.plan.schedules[st.robot] if e.action == action)
+
+    # ------------------------------------------------------------------ the plan as it went
+
+    def as_executed(self, at_s: float) -> Plan:
+        """The plan in force with the times as they went up to ``at_s``: done actions at
+        their times (before ``at_s``), running ones from their start to their expected end
+        (after ``at_s``), the rest after ``at_s`` (``remaining_mission`` plans them again)."""
+        schedules: dict[str, list[ScheduledAction]] = {}
+        for rid, entries in self.plan.schedules.items():
+            out = []
+            for e in entries:
+                st = self.actions[e.action]
+                dur = st.planned_duration
+                if st.status == DONE:
+                    f = min(st.finish if st.finish is not None else at_s, at_s)
+                    s = min(st.start if st.start is not None else f, f)
+                elif st.status == RUNNING:
+                    s = min(st.start if st.start is not None else at_s, at_s)
+                    f = max(s + dur, at_s + 1e-3)
+                else:
+                    s = at_s + 1.0
+                    f = s + dur
+                out.append(e.model_copy(update={"start_s": s, "finish_s": f}))
+            out.sort(key=lambda x: x.start_s)
+            schedules[rid] = out
+        return self.plan.model_copy(update={"schedules": schedules})
+
+    def report(self) -> dict[str, Any]:
+        """The plan as executed: per robot its actions with their times and attempts, every
+        action's state, what was not done and what an earlier revision dropped."""
+        executed = {r: [self.actions[a].as_dict() for a in q]
+                    for r, q in self.queues.items()}
+        not_done = sorted(a for a, s in self.actions.items() if s.status != DONE)
+        ends = [s.finish for s in self.actions.values() if s.finish is not None]
+        return {
+            "revision": self.revision,
+            "complete": not not_done,
+            "completion_s": round(max(ends), 3) if ends and not not_done else None,
+            "executed": executed,
+            "not_done": not_done,
+            "done_more_than_once": sorted(a for a, s in self.actions.items() if s.finished > 1),
+            "dropped": {a: s.as_dict() for a, s in sorted(self.dropped.items())},
+            "failures": sum(s.failures for s in self.actions.values()),
+            "refused": dict(self.refused),
+            "events": len(self.events),
+        }

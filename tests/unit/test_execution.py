@@ -1,0 +1,144 @@
+"""The execution-state model (``mission.execution``) and the execution faults' grammar: no
+process, no network."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from mission.execution import DONE, RUNNING, WAITING, Execution, precedence
+from mission.plan import Plan, ScheduledAction
+from mission.problem import Problem, compile_mission
+from mission.replan import remaining_mission
+
+TINY = Path(__file__).resolve().parents[1] / "data" / "tiny.yaml"
+
+
+@pytest.fixture(scope="module")
+def tiny() -> Problem:
+    from mission.io import read_mission_data
+
+    return compile_mission(read_mission_data(TINY), str(TINY))
+
+
+def _plan(revision: int = 0, **schedules: list[tuple[str, float, float]]) -> Plan:
+    return Plan(mission="tiny", makespan_s=14.0, cost_kj=1.0, revision=revision,
+                schedules={r: [ScheduledAction(action=a, start_s=s, finish_s=f)
+                               for a, s, f in es] for r, es in schedules.items()})
+
+
+def _three(revision: int = 0) -> Plan:
+    return _plan(revision, **{"ugv-1": [("move-1", 0.0, 4.0)], "ugv-2": [("scan", 1.0, 6.0)],
+                              "arm-1": [("weld", 4.0, 14.0)]})
+
+
+def test_precedence_of_the_mission(tiny: Problem) -> None:
+    preds = precedence(tiny)
+    assert preds["weld"] == {"move-1"} and preds["weld-mobile"] == {"move-1"}
+    assert "scan" not in preds
+
+
+def test_an_action_waits_for_its_predecessor_on_another_robot_reported_done(tiny: Problem) -> None:
+    ex = Execution(_three(), precedence(tiny))
+    assert ex.next_for("arm-1") == "weld" and not ex.ready("weld")
+    assert ex.apply("ugv-1", "started", "move-1", 0.0) is None
+    assert not ex.ready("weld")  # running is not done
+    assert ex.apply("ugv-1", "finished", "move-1", 4.5) is None
+    assert ex.ready("weld") and ex.counts("ugv-1") == {WAITING: 0, RUNNING: 0, DONE: 1}
+    assert not ex.complete()
+    for robot, a, t in (("ugv-2", "scan", 1.0), ("arm-1", "weld", 4.5)):
+        ex.apply(robot, "started", a, t)
+        ex.apply(robot, "finished", a, t + 5)
+    assert ex.complete() and ex.report()["completion_s"] == 9.5
+    assert ex.report()["done_more_than_once"] == [] and ex.report()["not_done"] == []
+
+
+@pytest.mark.parametrize(("robot", "event", "action", "t", "why"), [
+    ("ugv-2", "started", "move-1", 1.0, "not its action"),
+    ("ugv-1", "started", "weld-mobile", 1.0, "not in the plan in force"),
+    ("ugv-1", "started", "move-1", float("nan"), "bad time"),
+    ("ugv-1", "started", "move-1", -1.0, "bad time"),
+    ("ugv-1", "exploded", "move-1", 1.0, "unknown event"),
+    ("ugv-1", "failed", "move-1", 1.0, "not running"),
+])
+def test_events_that_do_not_fit_are_refused_and_counted(tiny: Problem, robot: str, event: str,
+                                                        action: str, t: float, why: str) -> None:
+    ex = Execution(_three(), precedence(tiny))
+    assert ex.apply(robot, event, action, t) == why
+    assert ex.refused[why] == 1 and ex.actions["move-1"].status == WAITING and not ex.events
+
+
+def test_a_done_action_is_never_done_again_and_a_failure_sends_it_back(tiny: Problem) -> None:
+    ex = Execution(_three(), precedence(tiny))
+    ex.apply("ugv-1", "started", "move-1", 0.0)
+    assert ex.apply("ugv-1", "started", "move-1", 0.1) == "repeat"
+    assert ex.apply("ugv-1", "failed", "move-1", 4.0) is None
+    assert ex.actions["move-1"].status == WAITING and ex.next_for("ugv-1") == "move-1"
+    ex.apply("ugv-1", "started", "move-1", 4.0)
+    ex.apply("ugv-1", "finished", "move-1", 8.0)
+    assert ex.apply("ugv-1", "finished", "move-1", 9.0) == "already done"
+    st = ex.actions["move-1"]
+    assert (st.attempts, st.failures, st.finished, st.start) == (2, 1, 1, 4.0)
+
+
+def test_a_late_action_shifts_the_projected_end(tiny: Problem) -> None:
+    ex = Execution(_three(), precedence(tiny))
+    assert ex.projected_end(0.0) == pytest.approx(14.0)
+    ex.apply("ugv-1", "started", "move-1", 0.0)
+    assert ex.projected_end(12.0) == pytest.approx(22.0)  # move-1 still runs at 12 s
+
+
+def test_a_revision_keeps_what_stays_and_starts_over_what_moves(tiny: Problem) -> None:
+    ex = Execution(_three(), precedence(tiny))
+    ex.apply("ugv-1", "started", "move-1", 0.0)
+    ex.apply("ugv-1", "finished", "move-1", 4.0)
+    ex.apply("ugv-2", "started", "scan", 1.0)
+    ex.apply("arm-1", "started", "weld", 4.0)
+    # arm-1 lost: the move stays done, the scan keeps running, the weld goes mobile
+    new = _plan(1, **{"ugv-1": [("move-1", 0.0, 4.0), ("weld-mobile", 8.0, 38.0)],
+                      "ugv-2": [("scan", 1.0, 6.0)], "arm-1": []})
+    ex.revise(new)
+    assert ex.revision == 1
+    assert ex.actions["move-1"].status == DONE and ex.actions["scan"].status == RUNNING
+    assert ex.actions["weld-mobile"].status == WAITING and "weld" in ex.dropped
+    assert ex.apply("arm-1", "finished", "weld", 14.0) == "not in the plan in force"
+    assert ex.next_for("ugv-1") == "weld-mobile" and ex.ready("weld-mobile")
+
+
+def test_the_plan_as_executed_is_what_a_repair_starts_from(tiny: Problem) -> None:
+    ex = Execution(_three(), precedence(tiny))
+    ex.apply("ugv-1", "started", "move-1", 0.0)
+    ex.apply("ugv-1", "finished", "move-1", 5.0)  # one second late
+    ex.apply("arm-1", "started", "weld", 5.0)
+    ex.apply("ugv-2", "started", "scan", 2.0)
+    executed = ex.as_executed(8.0)
+    by = {e.action: e for _, e in executed.entries()}
+    assert (by["move-1"].start_s, by["move-1"].finish_s) == (0.0, 5.0)
+    assert by["weld"].start_s == 5.0 and by["weld"].finish_s == 15.0
+    # arm-1 dies at 8 s: its running weld is to be done again, by the ugvs (weld-mobile)
+    mission, split = remaining_mission(tiny, executed, 8.0, ["ugv-1", "ugv-2"])
+    assert split.lost == ["weld"] and split.kept_actions == {"move-1", "scan"}
+    assert mission["tree"] is not None
+    left = {a["id"] for a in mission["actions"]}
+    assert "weld-mobile" in left and "move-1" not in left
+
+
+def test_execution_faults_grammar() -> None:
+    from transport.errors import TransportError
+    from transport.faults import Fail, Late, Slow, parse_faults
+
+    p = parse_faults("late:ugv-1:move-1+5,slow:arm-1*1.5,fail:arm-1:weld,kill:ugv-2@m30,"
+                     "stop:arm-1@m10-m20,kill:ugv-1@3", ["ugv-1", "ugv-2", "arm-1"])
+    assert p.late == [Late("ugv-1", "move-1", 5.0)] and p.slow == [Slow("arm-1", 1.5)]
+    assert p.fail == [Fail("arm-1", "weld")] and p.has_execution_faults
+    assert [(k.at, k.mission) for k in p.kills] == [(30.0, True), (3.0, False)]
+    assert (p.stops[0].start, p.stops[0].end, p.stops[0].mission) == (10.0, 20.0, True)
+    assert p.describe()["kill"][0]["clock"] == "mission"
+    with pytest.raises(TransportError) as err:
+        parse_faults("late:ugv-1:move-1,slow:ugv-1*0,fail:ugv-1,late:robot-9:x+1",
+                     ["ugv-1"])
+    text = str(err.value)
+    for bit in ("expected late:ROBOT:ACTION+S", "a factor must be > 0",
+                "expected fail:ROBOT:ACTION", "'robot-9' is not a robot"):
+        assert bit in text
