@@ -130,8 +130,8 @@ def _token(b: BrokerState, rid: str, alive: bool) -> None:
 def _left(b: BrokerState, rid: str) -> bool:
     """After consensus a robot without --serve leaves: not a failure."""
     f, p = b.heard.finals.get(rid), b.heard.progress.get(rid)
-    if b.execution is not None and not b.execution.over:
-        return False  # executing: a robot that goes is lost
+    if b.execution is not None:  # executing, a robot that goes is lost; after it, it left
+        return b.execution.over
     return (rid not in b.rs.roster or not (b.planning.serve or b.planning.execute)
             or (p is not None and p.phase == "leaving")
             or (f is not None and f.stats.get("serve") is False))

@@ -131,6 +131,18 @@ class Executor:
                      self.state.counts(self.rid)[DONE])
         self.revision = rev
         self._publish("ack", "", self.now())
+        self._tell_again()
+
+    def _tell_again(self) -> None:
+        """After a revision: what I did or run of my actions said again (an event lost while
+        I was cut off would leave the others waiting; a repeat is refused, nothing more)."""
+        assert self.state is not None
+        for a in self.state.queues.get(self.rid, []):
+            st = self.state.actions[a]
+            if st.status in (RUNNING, DONE) and st.start is not None:
+                self._publish("started", a, st.start, quiet=True)
+            if st.status == DONE and st.finish is not None:
+                self._publish("finished", a, st.finish, quiet=True)
 
     def _stale_current(self, mine: list[str]) -> bool:
         """After a revision: whether my action in progress is no longer mine to go on with
@@ -277,14 +289,14 @@ class Executor:
                     state.apply(str(st.get("robot")), "finished", aid,
                                 t if isinstance(t, (int, float)) else self.now())
 
-    def _publish(self, event: str, action: str, t: float) -> None:
+    def _publish(self, event: str, action: str, t: float, quiet: bool = False) -> None:
         node = self.r.node
         node.publish(node.keys.events(self.rid),
                      EventMsg(sender=self.rid, mission_id=self.r.mid, seq=node.next_seq(),
                               revision=self.r.revision, event=event, action=action,  # type: ignore[arg-type]
                               mission_t=round(t, 4), plan_revision=max(self.revision, 0)),
                      block=True)
-        if event != "ack":
+        if event != "ack" and not quiet:
             log.info("%s %s at %.1f s (revision %d)", event, action, t, self.revision)
 
     def summary(self) -> dict[str, Any]:

@@ -1,0 +1,147 @@
+"""Execution with real processes (``mrplan run --execute``): a late action, a failed one, a
+robot killed mid-execution, a robot frozen and woken; every run ends with each action of
+the plan in force done exactly once, or reported.
+
+High speed-ups keep every run to seconds of execution; waits are on the processes and the
+broker's status, never fixed sleeps; ports are free ones; every process group is killed at
+teardown (``procs``)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from procutil import Procs, free_port, greenhouse_export, wait_until
+from test_faults import assert_clean_logs, logs_text
+from validator import check_plan
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = str(ROOT / "tests" / "data" / "tiny.yaml")
+RUN_TIMEOUT = 180
+
+
+def run(procs: Procs, tmp: Path, mission: list[str], faults: str, speedup: float,
+        *extra: str, watch: Any = None) -> dict[str, Any]:
+    """``mrplan run ... --execute`` to its end (status 0); its final plan."""
+    out, logs = tmp / "plan.json", tmp / "logs"
+    procs.pid_files.append(logs / "pids.json")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    args = ["run", *mission, "--time-limit", "2", "--execute", "--speedup", str(speedup),
+            "--replan-time", "0.5", "--no-pictures", "--listen", ep, "--out", str(out),
+            "--logs", str(logs), *extra]
+    if faults:
+        args += ["--faults", faults]
+    p = procs.start("run", *args)
+    if watch is not None:
+        watch(ep, p)
+    try:
+        rc = p.wait(timeout=RUN_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"mrplan run did not end\n{logs_text(tmp)}") from None
+    assert rc == 0, logs_text(tmp)
+    assert_clean_logs(tmp)
+    return json.loads(out.read_text())
+
+
+def assert_done_once(plan: dict[str, Any]) -> dict[str, Any]:
+    """Every action of the plan in force done exactly once, in the order precedence wants,
+    or reported abandoned; the report."""
+    ex = plan["execution"]
+    assert ex["complete"] and ex["not_done"] == [] and ex["abandoned"] == [], ex["not_done"]
+    assert ex["done_more_than_once"] == [] and ex["executed_once"]
+    executed = {e["action"]: e for es in ex["executed"].values() for e in es}
+    in_plan = {e["action"] for es in plan["schedules"].values() for e in es}
+    assert set(executed) == in_plan
+    assert all(e["status"] == "done" and e["finish_s"] >= e["start_s"] for e in executed.values())
+    return ex
+
+
+def _starts_after_preds(ex: dict[str, Any], pairs: list[tuple[str, str]]) -> None:
+    executed = {e["action"]: e for es in ex["executed"].values() for e in es}
+    for a, b in pairs:
+        if a in executed and b in executed:
+            assert executed[b]["start_s"] >= executed[a]["finish_s"] - 1e-6, (a, b)
+
+
+def test_a_late_action_shifts_its_successor_on_another_robot_without_a_revision(procs, tmp_path):  # type: ignore[no-untyped-def]
+    plan = run(procs, tmp_path, [TINY], "late:ugv-1:move-1+30,late:ugv-2:move-1+30", 20,
+               "--repair-delay", "100")
+    ex = assert_done_once(plan)
+    assert ex["revisions"] == [] and plan.get("revision") == 0
+    move = next(e for es in ex["executed"].values() for e in es if e["action"] == "move-1")
+    assert move["finish_s"] - move["start_s"] >= 30  # planned 4-6 s, plus 30
+    process = next(e for es in ex["executed"].values() for e in es
+                   if e["action"] in ("weld", "weld-mobile"))
+    assert process["start_s"] >= move["finish_s"]  # from move-1's report, not the plan
+    assert process["start_s"] > process["planned_start_s"] + 25
+    assert ex["completion_s"] > plan["makespan_s"] + 25
+
+
+def test_a_failed_action_is_done_again(procs, tmp_path):  # type: ignore[no-untyped-def]
+    plan = run(procs, tmp_path, [TINY], "fail:ugv-1:move-1,fail:ugv-2:move-1", 20,
+               "--repair-delay", "100")
+    ex = assert_done_once(plan)
+    move = next(e for es in ex["executed"].values() for e in es if e["action"] == "move-1")
+    assert move["attempts"] == 2 and move["failures"] == 1 and ex["failures"] == 1
+    _starts_after_preds(ex, [("move-1", "weld"), ("move-1", "weld-mobile")])
+
+
+def _greenhouse_pairs() -> list[tuple[str, str]]:
+    from mission.execution import precedence
+    from mission.problem import compile_mission
+    from scenarios import resolve
+
+    data, source = resolve("greenhouse", 4)
+    return [(p, a) for a, ps in precedence(compile_mission(data, source)).items() for p in ps]
+
+
+def test_a_robot_killed_mid_execution_is_repaired_and_the_survivors_finish(procs, tmp_path):  # type: ignore[no-untyped-def]
+    seen: dict[str, Any] = {}
+
+    def watch(ep: str, p: subprocess.Popen[str]) -> None:
+        """While it executes: ``mrplan status`` shows done / running / waiting per robot."""
+        def executing() -> bool:
+            r = subprocess.run([sys.executable, "-m", "mrplan", "status", "greenhouse-4",
+                                "--connect", ep, "--timeout", "2", "--json"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=60)
+            st = json.loads(r.stdout) if r.returncode == 0 and r.stdout.strip() else {}
+            if st.get("status") == "executing":
+                seen["status"] = st
+                words = subprocess.run([sys.executable, "-m", "mrplan", "status",
+                                        "greenhouse-4", "--connect", ep], cwd=ROOT,
+                                       capture_output=True, text=True, timeout=60)
+                seen["words"] = words.stdout
+                return True
+            return p.poll() is not None
+
+        wait_until(executing, RUN_TIMEOUT, "the execution", lambda: logs_text(tmp_path),
+                   poll=0.2)
+
+    plan = run(procs, tmp_path, ["greenhouse", "--setup", "4"], "kill:ugv-1@m200", 100,
+               watch=watch)
+    ex = assert_done_once(plan)
+    assert check_plan(greenhouse_export(4), plan) == []
+    rev = ex["revisions"][0]
+    assert rev["cause"] == "lost ugv-1" and rev["alive"] == ["mm-1", "arm-1"]
+    assert rev["fault_to_revision_s"] < 5.0 and rev["acks"] == {"mm-1": "ok", "arm-1": "ok"}
+    assert plan["revision"] >= 1 and plan["roster"] == ["mm-1", "arm-1"]
+    assert all(e["finish_s"] <= rev["at_s"] + 1e-6 for e in ex["executed"]["ugv-1"])
+    _starts_after_preds(ex, _greenhouse_pairs())
+    st = seen.get("status")
+    if st is not None and st.get("status") == "executing":  # the run may end first
+        assert set(st["execution"]["robots"]) == {"ugv-1", "mm-1", "arm-1"}
+        assert "ugv-1:" in seen["words"] and "waiting" in seen["words"]
+
+
+def test_a_frozen_robot_that_comes_back_gets_work_again(procs, tmp_path):  # type: ignore[no-untyped-def]
+    plan = run(procs, tmp_path, ["greenhouse", "--setup", "4"], "stop:ugv-1@m100-m600", 100)
+    ex = assert_done_once(plan)
+    causes = [r["cause"] for r in ex["revisions"]]
+    assert "lost ugv-1" in causes and "back ugv-1" in causes, causes
+    back = next(r for r in ex["revisions"] if r["cause"] == "back ugv-1")
+    assert "ugv-1" in back["alive"] and "ugv-1" in plan["roster"]
+    assert any(e["start_s"] >= back["at_s"] for e in ex["executed"]["ugv-1"])
+    _starts_after_preds(ex, _greenhouse_pairs())
