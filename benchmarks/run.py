@@ -376,6 +376,7 @@ from . import (  # noqa: E402  the modules register their sections on import
     bench_dist_scale,  # noqa: F401  distributed_at_scale
     bench_exact,  # noqa: F401  greenhouse_vs_cpsat
     bench_exact_shops,  # noqa: F401  jobshop, cmdvrp
+    bench_execution,  # noqa: F401  execution
     bench_faults,  # noqa: F401  faults
     bench_scale,  # noqa: F401  scaling, distributed_scaling
 )

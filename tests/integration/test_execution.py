@@ -60,9 +60,12 @@ def assert_done_once(plan: dict[str, Any]) -> dict[str, Any]:
 
 
 def _starts_after_preds(ex: dict[str, Any], pairs: list[tuple[str, str]]) -> None:
+    """Every action started after its predecessors finished, from the last revision on
+    (a repair may add a predecessor to an action already done: a plant switched branch)."""
     executed = {e["action"]: e for es in ex["executed"].values() for e in es}
+    after = max((r["at_s"] for r in ex["revisions"] if "at_s" in r), default=0.0)
     for a, b in pairs:
-        if a in executed and b in executed:
+        if a in executed and b in executed and executed[b]["start_s"] >= after:
             assert executed[b]["start_s"] >= executed[a]["finish_s"] - 1e-6, (a, b)
 
 
