@@ -95,6 +95,11 @@ def add_commands(sub: Any) -> None:
                        "tcp/127.0.0.1:7447)", mode="client")
     p.set_defaults(func=_result)
 
+    _execution_commands(sub)
+
+
+def _execution_commands(sub: Any) -> None:
+    """``status`` and ``amend``: looking at and changing a mission being carried out."""
     p = sub.add_parser("status", help="a running broker's status: the execution per robot",
                        description="Ask a running broker for its status; while the plan is "
                        "carried out (--execute), what each robot has done, runs and waits "
@@ -107,6 +112,23 @@ def add_commands(sub: Any) -> None:
                        connect_help="the broker's or a router's endpoint (default "
                        "tcp/127.0.0.1:7447)", mode="client")
     p.set_defaults(func=_status)
+
+    p = sub.add_parser("amend", help="add tasks to, or cancel a task of, a mission being "
+                       "carried out (--execute)",
+                       description="Send an amendment to the broker of a mission being "
+                       "carried out; it makes a new revision of the plan. Exit 0 when taken, "
+                       "2 when refused (the problems named), 5 if the broker does not answer.")
+    p.add_argument("mission_id", help="the mission's id (greenhouse-4)")
+    p.add_argument("--add", default=None, metavar="FILE",
+                   help="a mission fragment (JSON or YAML): tree (tasks to add under the "
+                   "root), actions, precedence, locations")
+    p.add_argument("--cancel", default=None, metavar="TASK", help="a task id to cancel")
+    p.add_argument("--wait", type=positive_float, default=15.0, metavar="S",
+                   help="how long to wait for the broker to take it")
+    transport_args(p, listen_help="listen here (peer mode only)",
+                       connect_help="the broker's or a router's endpoint (default "
+                       "tcp/127.0.0.1:7447)", mode="client")
+    p.set_defaults(func=_amend)
 
 
 def _timestamps() -> None:
@@ -279,6 +301,64 @@ def _status(args: argparse.Namespace) -> int:
         return EXIT_NOBODY
     print(json.dumps(obj, indent=1) if args.json else "\n".join(status_lines(obj)))
     return 0
+
+
+def _amend(args: argparse.Namespace) -> int:
+    """``mrplan amend ID --add FILE | --cancel TASK``: sent (again) until the broker's status
+    says what it made of it."""
+    import json
+    import secrets
+
+    from mission.errors import Issue, MissionError
+    from mission.io import read_mission_data
+    from transport.config import DEFAULT_BROKER_ENDPOINT
+    from transport.messages import AmendMsg
+    from transport.node import Node
+
+    if args.add is None and args.cancel is None:
+        raise MissionError([Issue("mrplan amend", "give --add FILE or --cancel TASK")])
+    add = read_mission_data(args.add) if args.add else None
+    if add is not None and not isinstance(add, dict):
+        raise MissionError([Issue(args.add, "an addition is a mapping with tree and actions")])
+    config = transport_config(args, mode=args.mode)
+    settings = config.settings(default_connect=[DEFAULT_BROKER_ENDPOINT])
+    identity = config.identity("launcher")  # an operator signs with the team's launcher key
+    node = Node(settings, "launcher" if identity else "operator", args.mission_id,
+                identity=identity)
+    request = secrets.token_hex(4)
+    try:
+        t_end = time.monotonic() + args.wait
+        while time.monotonic() < t_end:
+            st = _status_of(node)
+            for a in (st or {}).get("execution", {}).get("amendments", []):
+                if isinstance(a, dict) and a.get("request") == request:
+                    print(json.dumps(a, indent=1))
+                    return 0 if a.get("ok") else 2
+            if st is not None:
+                if node.signed is not None and isinstance(st.get("run"), str):
+                    node.signed.run = st["run"]
+                node.publish(node.keys.amend, AmendMsg(
+                    sender=node.me, mission_id=args.mission_id, seq=node.next_seq(),
+                    request=request, add=add, cancel=args.cancel), block=True)
+            time.sleep(0.3)
+    finally:
+        node.close()
+    print(f"mrplan amend: the broker of {args.mission_id} did not take the amendment within "
+          f"{args.wait:g} s (is it executing?)", file=sys.stderr)
+    return EXIT_NOBODY
+
+
+def _status_of(node: Any) -> dict[str, Any] | None:
+    import json
+
+    for _, payload in node.get_raw(node.keys.status, "status", timeout=1.0):
+        try:
+            obj = json.loads(payload)
+        except ValueError:
+            continue
+        if isinstance(obj, dict):
+            return obj
+    return None
 
 
 def status_lines(st: dict[str, Any]) -> list[str]:

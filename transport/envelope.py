@@ -61,7 +61,7 @@ ROLE_OF_KIND = {
     "status": BROKER, "result": BROKER, "exec": BROKER, "execution": BROKER,
     "elites": ROBOT, "progress": ROBOT, "final": ROBOT, "ack": ROBOT, "state": ROBOT,
     "schedule": ROBOT, "event": ROBOT,
-    "fault": LAUNCHER,
+    "fault": LAUNCHER, "amend": LAUNCHER,
 }
 #: the reasons a signed codec adds to :class:`DecodeStats`
 REASONS = ("unsigned", "unknown_sender", "wrong_role", "bad_signature", "other_run",

@@ -24,6 +24,7 @@ key                      who puts   what
 ``events/<robot_id>``    robot      execution events: started, finished, failed, ack
 ``exec``                 broker     execution control: hold, go, over
 ``execution``            broker     the execution state, then its report (queryable)
+``amend``                operator   tasks added or cancelled while executing
 ======================== ========== ==================================================
 
 Nothing here imports zenoh: these are strings.
@@ -129,6 +130,10 @@ class Keys:
     @property
     def execution(self) -> str:
         return self._k("execution")
+
+    @property
+    def amend(self) -> str:
+        return self._k("amend")
 
     @property
     def everything(self) -> str:

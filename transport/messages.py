@@ -55,6 +55,7 @@ KIND_MAX_BYTES = {
     "proposal": 1024 * 1024,
     "event": 16 * 1024,
     "exec": 16 * 1024,
+    "amend": 256 * 1024,
 }
 #: packed routes (``transport.compact``) inflate to at most this many times the kind's limit
 UNPACKED_FACTOR = 4
@@ -319,14 +320,24 @@ class ExecMsg(_Msg):
     reason: str = Field(default="", max_length=1000)
 
 
+class AmendMsg(_Msg):
+    """Operator -> broker while executing (``mrplan amend``): tasks to add (a mission
+    fragment: tree, actions, precedence, locations) or a task to cancel."""
+
+    kind: Literal["amend"] = "amend"
+    request: str = Field(min_length=1, max_length=100)
+    add: dict[str, Any] | None = None
+    cancel: str | None = Field(default=None, max_length=200)
+
+
 Message = Annotated[
     MissionMsg | ElitesMsg | ProgressMsg | ControlMsg | FinalMsg | ProposalMsg | AckMsg
-    | PlanMsg | StateMsg | FaultMsg | EventMsg | ExecMsg,
+    | PlanMsg | StateMsg | FaultMsg | EventMsg | ExecMsg | AmendMsg,
     Field(discriminator="kind"),
 ]
 _ADAPTER: TypeAdapter[Any] = TypeAdapter(Message)
 KINDS = ("mission", "elites", "progress", "control", "final", "proposal", "ack", "plan",
-         "state", "fault", "event", "exec")
+         "state", "fault", "event", "exec", "amend")
 
 
 class DecodeStats:

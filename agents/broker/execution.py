@@ -19,6 +19,7 @@ import time
 
 from mission.execution import Execution, precedence
 
+from .amending import take_amendments
 from .receive import poll
 from .repair import repair, repair_cause
 from .state import REPEAT_S, BrokerState, Phase
@@ -44,7 +45,7 @@ def execute(b: BrokerState) -> None:
     while not sup.over:
         poll(b)
         take_events(b)
-        cause = repair_cause(b, sup)
+        cause = repair_cause(b, sup) or take_amendments(b, sup)
         if cause is not None:
             repair(b, sup, cause)
             continue
@@ -85,6 +86,7 @@ def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
     report = {**rep, "why": why, "t0": sup.t0,
               "planned_makespan_s": sup.planned_makespan,
               "revisions": sup.revisions, "abandoned": sup.abandoned,
+              "amendments": sup.amendments,
               "executed_once": not rep["done_more_than_once"]}
     assert b.served.plan is not None
     plan = with_clock(b.served.plan, sup.speedup, **report)

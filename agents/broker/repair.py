@@ -23,6 +23,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from mission.errors import MissionError
+from mission.execution import precedence
 from mission.plan import Plan
 from transport.messages import PlanMsg
 
@@ -109,6 +110,9 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float,
     assert old is not None
     rev = sup.state.revision + 1
     executed = sup.state.as_executed(at)
+    known = b.base.action_index  # an amendment may have cancelled some
+    executed.schedules = {r: [e for e in es if e.action in known]
+                          for r, es in executed.schedules.items()}
     try:
         merged, info = replan(b.base, executed, at, alive,
                               solver="cbm" if pc.replan_time > 0 else "greedy",
@@ -122,7 +126,10 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float,
         "mission_id": b.mid, "seed": b.seed, "setup": old.setup, "criteria": old.criteria,
         "solver": "cbm-distributed+repair", "stats": old.stats, "roster": list(alive),
         "started_at": old.started_at, "revision": rev})
-    return with_clock(merged, sup.speedup), info
+    planned = {e.action for _, e in merged.entries()}
+    preds = {a: sorted(p & planned) for a, p in precedence(b.base).items()
+             if a in planned and p & planned}
+    return with_clock(merged, sup.speedup, preds=preds), info
 
 
 def _conflicts(sup: Supervision, since: int, plan: Plan) -> list[str]:

@@ -243,6 +243,7 @@ class BrokerState:
         self.served = Served()
         #: ``--execute``: the events inbox and the execution kept (agents.broker.supervision)
         self.exec_box: Any = None
+        self.amend_box: Any = None
         self.execution: Supervision | None = None
 
     @property

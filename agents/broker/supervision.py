@@ -42,6 +42,8 @@ class Supervision:
     last_revision: float = 0.0
     over: bool = False
     report: dict[str, Any] | None = None
+    #: operators' amendments: {"request", "from", "ok", "error" | "added", "cancelled"}
+    amendments: list[dict[str, Any]] = field(default_factory=list)
 
     def now(self) -> float:
         return max((time.time() - self.t0) * self.speedup, 0.0)
@@ -53,7 +55,8 @@ class Supervision:
                 "speedup": self.speedup, "t0": self.t0, "over": self.over,
                 "robots": {r: {**st.counts(r), "current": st.running(r)}
                            for r in st.queues},
-                "revisions": len(self.revisions), "refused": dict(st.refused)}
+                "revisions": len(self.revisions), "refused": dict(st.refused),
+                "amendments": list(self.amendments)}
 
     def answer(self) -> dict[str, Any]:
         """The ``execution`` queryable: the report once over, else every action's state."""
@@ -68,6 +71,7 @@ def open_events(b: BrokerState) -> None:
     may report its first action at once after consensus)."""
     node = b.net
     b.exec_box = node.inbox(node.keys.events("*"), ("event",), size=4096)
+    b.amend_box = node.inbox(node.keys.amend, ("amend",), size=16, filtered=False)
     node.queryable(node.keys.execution, lambda: _answer(b), kind="execution")
 
 

@@ -123,6 +123,7 @@ class Executor:
                      len(self.state.queues.get(self.rid, [])), self.speedup)
         else:
             self.state.revise(plan)
+            self._take_preds(plan)
             mine = self.state.queues.get(self.rid, [])
             if self.cur is not None and self._stale_current(mine):
                 log.warning("revision %d: %s is not my next action any more", rev, self.cur)
@@ -143,6 +144,19 @@ class Executor:
                 self._publish("started", a, st.start, quiet=True)
             if st.status == DONE and st.finish is not None:
                 self._publish("finished", a, st.finish, quiet=True)
+
+    def _take_preds(self, plan: Plan) -> None:
+        """A revision's precedence (``execution.preds``: an amendment may add actions this
+        robot's mission does not have), for the actions of the plan only."""
+        assert self.state is not None
+        extra = (plan.model_extra or {}).get("execution")
+        preds = extra.get("preds") if isinstance(extra, dict) else None
+        if not isinstance(preds, dict):
+            return
+        for a, ps in preds.items():
+            if a in self.state.actions and isinstance(ps, list):
+                self.state.preds[a] = {p for p in ps if isinstance(p, str)
+                                       and p in self.state.actions}
 
     def _stale_current(self, mine: list[str]) -> bool:
         """After a revision: whether my action in progress is no longer mine to go on with

@@ -148,3 +148,41 @@ def test_a_frozen_robot_that_comes_back_gets_work_again(procs, tmp_path):  # typ
     assert "ugv-1" in back["alive"] and "ugv-1" in plan["roster"]
     assert any(e["start_s"] >= back["at_s"] for e in ex["executed"]["ugv-1"])
     _starts_after_preds(ex, _greenhouse_pairs())
+
+
+def test_an_amendment_adds_tasks_that_are_done(procs, tmp_path):  # type: ignore[no-untyped-def]
+    add = tmp_path / "add.yaml"
+    add.write_text("tree: {action: scan-2}\n"
+                   "actions:\n  - {id: scan-2, at: [0, 2], by: {ugv: {duration_s: 5, "
+                   "cost_kj: 0.1}}}\n"
+                   "precedence: [[move-1, scan-2]]\n")
+    keys = tmp_path / "logs" / "keys"
+    answer: dict[str, Any] = {}
+
+    def watch(ep: str, p: subprocess.Popen[str]) -> None:
+        def executing() -> bool:
+            r = subprocess.run([sys.executable, "-m", "mrplan", "status", "tiny", "--connect",
+                                ep, "--json"], cwd=ROOT, capture_output=True, text=True,
+                               timeout=60)
+            if r.returncode == 0 and '"executing"' in r.stdout:
+                return True
+            return p.poll() is not None
+
+        wait_until(executing, RUN_TIMEOUT, "the execution", lambda: logs_text(tmp_path),
+                   poll=0.2)
+        r = subprocess.run([sys.executable, "-m", "mrplan", "amend", "tiny", "--add", str(add),
+                            "--connect", ep, "--team", str(keys / "team.json"), "--key",
+                            str(keys / "launcher.key")], cwd=ROOT, capture_output=True,
+                           text=True, timeout=90)
+        answer.update(rc=r.returncode, out=r.stdout, err=r.stderr)
+
+    # move-1 runs 30 s late at speed-up 2: the amendment comes while it runs
+    plan = run(procs, tmp_path, [TINY], "late:ugv-1:move-1+40,late:ugv-2:move-1+40", 2,
+               "--repair-delay", "100", watch=watch)
+    assert answer.get("rc") == 0, answer
+    ex = assert_done_once(plan)
+    assert ex["amendments"][0]["ok"] and ex["amendments"][0]["added"] == ["scan-2"]
+    assert any(r["cause"].startswith("amend") for r in ex["revisions"])
+    executed = {e["action"]: e for es in ex["executed"].values() for e in es}
+    assert executed["scan-2"]["status"] == "done"
+    assert executed["scan-2"]["start_s"] >= executed["move-1"]["finish_s"]

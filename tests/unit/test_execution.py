@@ -142,3 +142,52 @@ def test_execution_faults_grammar() -> None:
     for bit in ("expected late:ROBOT:ACTION+S", "a factor must be > 0",
                 "expected fail:ROBOT:ACTION", "'robot-9' is not a robot"):
         assert bit in text
+
+
+# --------------------------------------------------------------------------- amendments
+
+ADD = {"tree": {"action": "scan-2"},
+       "actions": [{"id": "scan-2", "at": [0, 2], "by": {"ugv": {"duration_s": 5,
+                                                                "cost_kj": 0.1}}}],
+       "precedence": [["move-1", "scan-2"]]}
+
+
+def _tiny_data(tiny: Problem) -> dict:  # type: ignore[type-arg]
+    return tiny.mission.model_dump(mode="json", exclude_none=True)
+
+
+def test_an_addition_compiles_into_the_mission_with_its_precedence(tiny: Problem) -> None:
+    from mission.amend import add_tasks
+
+    data = add_tasks(_tiny_data(tiny), ADD)
+    p = compile_mission(data, "amended")
+    assert "scan-2" in p.action_ids and precedence(p)["scan-2"] == {"move-1"}
+    assert _tiny_data(tiny)["tree"]["children"][-1] != {"action": "scan-2"}  # a copy
+
+
+def test_a_cancelled_task_leaves_the_mission_with_its_actions(tiny: Problem) -> None:
+    from mission.amend import cancel_task
+
+    data, gone = cancel_task(_tiny_data(tiny), "process")
+    assert gone == ["weld", "weld-mobile"]
+    p = compile_mission(data, "amended")
+    assert set(p.action_ids) == {"move-1", "scan"}
+
+
+@pytest.mark.parametrize(("add", "cancel", "bit"), [
+    ({"actions": []}, None, "no tree"),
+    ({"tree": {"action": "scan"}, "actions": [{"id": "scan"}]}, None, "already an action"),
+    ({"tree": {"action": "x"}, "bogus": 1}, None, "unknown key"),
+    (None, "mission", "the whole mission"),
+    (None, "nowhere", "no task 'nowhere'"),
+])
+def test_bad_amendments_name_their_problem(tiny: Problem, add: object, cancel: str | None,
+                                           bit: str) -> None:
+    from mission.amend import add_tasks, cancel_task
+    from mission.errors import MissionError
+
+    with pytest.raises(MissionError, match=bit):
+        if add is not None:
+            add_tasks(_tiny_data(tiny), add)
+        else:
+            cancel_task(_tiny_data(tiny), str(cancel))

@@ -87,6 +87,9 @@ def samples() -> dict[str, BaseModel]:
                                   action="a", mission_t=12.5, plan_revision=1)
         out["exec"] = M.ExecMsg(sender="broker", mission_id=MID, command="hold",
                                 plan_revision=1, reason="mm-1 lost")
+        out["amend"] = M.AmendMsg(sender="launcher", mission_id=MID, request="r1",
+                                  add={"tree": {"action": "x"}, "actions": [{"id": "x"}]},
+                                  cancel=None)
     return out
 
 

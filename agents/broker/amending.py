@@ -1,0 +1,80 @@
+"""An operator's amendment while the plan is carried out (``mrplan amend``, ``--execute``):
+tasks added or a task cancelled, on ``amend``.
+
+The broker applies it to its mission (``mission.amend``), compiles the result (a bad addition
+is refused with every problem named, in the status's ``execution.amendments``) and, when it
+compiles, makes it the mission: the next revision (``agents.broker.repair``, cause
+``amend``) plans the new tasks with what is left. A task with an action running cannot be
+cancelled; its done actions are reported dropped. Each request is taken once (its id).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from mission.amend import add_tasks, cancel_task
+from mission.errors import Issue, MissionError
+from mission.execution import RUNNING, precedence
+from mission.problem import compile_mission
+from transport.messages import AmendMsg
+
+from .state import BrokerState
+from .supervision import Supervision
+
+log = logging.getLogger("mrplan.broker")
+
+#: requests remembered (and answered in the status)
+MAX_AMENDMENTS = 100
+
+
+def take_amendments(b: BrokerState, sup: Supervision) -> str | None:
+    """The cause of a revision when an amendment was taken, else None."""
+    if b.amend_box is None:
+        return None
+    for m in b.amend_box.drain():
+        if any(a["request"] == m.request for a in sup.amendments) \
+                or len(sup.amendments) >= MAX_AMENDMENTS:
+            continue
+        record: dict[str, Any] = {"request": m.request, "from": m.sender}
+        try:
+            problem, added, cancelled = _amended(b, sup, m)
+        except MissionError as err:
+            record.update(ok=False, error=str(err))
+            log.warning("amendment %s refused: %s", m.request, err)
+            with b.lock:
+                sup.amendments.append(record)
+            continue
+        record.update(ok=True, added=added, cancelled=cancelled)
+        with b.lock:
+            b.base = problem
+            sup.state.preds = precedence(problem)
+            sup.amendments.append(record)
+        log.warning("amendment %s: %d actions added, %d cancelled", m.request, len(added),
+                    len(cancelled))
+        return f"amend {m.request}"
+    return None
+
+
+def _amended(b: BrokerState, sup: Supervision, m: AmendMsg) -> tuple[Any, list[str], list[str]]:
+    """The amended mission compiled, the actions added and those cancelled."""
+    if m.add is None and not m.cancel:
+        raise MissionError([Issue(f"amend {m.request}", "nothing to add or cancel")])
+    data = b.base.mission.model_dump(mode="json", exclude_none=True)
+    before = {a["id"] for a in data.get("actions", [])}
+    cancelled: list[str] = []
+    if m.add is not None:
+        data = add_tasks(data, m.add, f"amend {m.request}: add")
+    if m.cancel:
+        data, cancelled = cancel_task(data, m.cancel, f"amend {m.request}: cancel")
+        running = [a for a in cancelled if a in sup.state.actions
+                   and sup.state.actions[a].status == RUNNING]
+        if running:
+            raise MissionError([Issue(f"amend {m.request}: cancel",
+                                      f"{a} is running: it cannot be cancelled")
+                                for a in running])
+    problem = compile_mission(data, f"{b.base.source} (amended)", b.criteria)
+    if problem.robot_ids != b.base.robot_ids:
+        raise MissionError([Issue(f"amend {m.request}", "an amendment cannot change the robots")])
+    added = sorted(a for a in problem.action_ids if a not in before)
+    return problem, added, cancelled
