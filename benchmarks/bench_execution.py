@@ -141,7 +141,7 @@ def _register() -> None:
         limit = 2.0 if ctx.quick else 5.0
         setups = [4] if ctx.quick else [4, 5]
         seeds = [ctx.seed] if ctx.quick else [1, 2, 3]
-        faults = FAULTS[:2] if ctx.quick else FAULTS
+        faults = [FAULTS[0], FAULTS[2]] if ctx.quick else FAULTS
         runs = measure(setups, seeds, faults, limit)
         rows = summarise(runs)
         cols = ["setup", "fault", "done", "fault -> revision (s)", "completion (s)",
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     quick = args.quick
     seeds = [1] if quick else [int(x) for x in args.seeds.split(",")]
     setups = [4] if quick else [int(x) for x in args.setups.split(",")]
-    runs = measure(setups, seeds, FAULTS[:2] if quick else FAULTS, args.time_limit,
+    runs = measure(setups, seeds, [FAULTS[0], FAULTS[2]] if quick else FAULTS, args.time_limit,
                    log=lambda s: print(s, file=sys.stderr, flush=True))
     rows = summarise(runs)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -303,11 +303,11 @@ class EventMsg(_Msg):
 
     kind: Literal["event"] = "event"
     event: Literal["started", "finished", "failed", "ack"]
-    action: str = Field(default="", max_length=200)
+    action: Annotated[str, Field(max_length=MAX_ID)] = ""
     #: seconds of mission time
-    mission_t: float = 0.0
+    mission_t: Amount = 0.0
     #: the revision of the plan in force the robot executes
-    plan_revision: int = 0
+    plan_revision: Revision = 0
 
 
 class ExecMsg(_Msg):
@@ -316,8 +316,8 @@ class ExecMsg(_Msg):
 
     kind: Literal["exec"] = "exec"
     command: Literal["hold", "go", "over"]
-    plan_revision: int = 0
-    reason: str = Field(default="", max_length=1000)
+    plan_revision: Revision = 0
+    reason: Text = ""
 
 
 class AmendMsg(_Msg):
@@ -325,9 +325,9 @@ class AmendMsg(_Msg):
     fragment: tree, actions, precedence, locations) or a task to cancel."""
 
     kind: Literal["amend"] = "amend"
-    request: str = Field(min_length=1, max_length=100)
+    request: Annotated[str, Field(min_length=1, max_length=100)]
     add: dict[str, Any] | None = None
-    cancel: str | None = Field(default=None, max_length=200)
+    cancel: Id | None = None
 
 
 Message = Annotated[

@@ -48,6 +48,12 @@ GOOD: dict[str, dict[str, Any]] = {
               "plan_revision": 1, "plan_envelope": b"x"},
     "fault": {"v": 1, "kind": "fault", "sender": "launcher", "mission_id": MID,
               "robot": "mm-1", "action": "kill", "at_s": 5.0},
+    "event": {"v": 1, "kind": "event", "sender": "ugv-1", "mission_id": MID,
+              "event": "finished", "action": "a", "mission_t": 12.5, "plan_revision": 1},
+    "exec": {"v": 1, "kind": "exec", "sender": "broker", "mission_id": MID,
+             "command": "hold", "plan_revision": 1, "reason": "mm-1 lost"},
+    "amend": {"v": 1, "kind": "amend", "sender": "launcher", "mission_id": MID,
+              "request": "r1", "add": {"tree": {"action": "x"}}, "cancel": None},
 }
 LONG_ID, LONG_TEXT = "x" * (M.MAX_ID + 1), "x" * (M.MAX_TEXT + 1)
 COMMON: list[tuple[str, Any]] = [
@@ -94,6 +100,11 @@ BAD: list[tuple[str, str, Any]] = [
     ("state", "elites.0.routes", [[-1]]), ("state", "archive.0.makespan", math.nan),
     ("state", "proposal.makespan", math.nan), ("state", "plan_envelope", "x"),
     ("fault", "action", "explode"), ("fault", "at_s", -1.0), ("fault", "robot", ""),
+    ("event", "event", "exploded"), ("event", "mission_t", math.nan),
+    ("event", "mission_t", -1.0), ("event", "action", LONG_ID),
+    ("event", "plan_revision", -1), ("exec", "command", "stop"),
+    ("exec", "reason", LONG_TEXT), ("amend", "request", ""), ("amend", "cancel", ""),
+    ("amend", "add", [1]),
 ]
 CASES = BAD + [(kind, field, value) for kind in KINDS for field, value in COMMON]
 
