@@ -129,7 +129,10 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float,
     planned = {e.action for _, e in merged.entries()}
     preds = {a: sorted(p & planned) for a, p in precedence(b.base).items()
              if a in planned and p & planned}
-    return with_clock(merged, sup.speedup, preds=preds), info
+    extra: dict[str, Any] = {"preds": preds}
+    if any(a.get("ok") for a in sup.amendments):  # the robots check the plan against it
+        extra["mission"] = b.base.mission.model_dump(mode="json", exclude_none=True)
+    return with_clock(merged, sup.speedup, **extra), info
 
 
 def _conflicts(sup: Supervision, since: int, plan: Plan) -> list[str]:

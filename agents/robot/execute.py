@@ -27,7 +27,7 @@ from mission.execution import DONE, RUNNING, Execution, precedence
 from mission.plan import Plan
 from mission.problem import Problem, compile_mission
 from transport.faults import FaultPlan, parse_faults
-from transport.messages import EventMsg
+from transport.messages import EventMsg, mission_digest
 
 from ..runtime import BROKER
 
@@ -41,6 +41,23 @@ HOLD_MAX_S = 15.0
 #: waiting this long (wall) for a predecessor, the robot asks the broker's execution state
 #: (an event may have been lost)
 ASK_AFTER_S = 1.0
+
+
+def amended_problem(r: Robot, data: dict[str, Any]) -> Problem | None:
+    """The amended mission a revision carries (``execution.mission``, after ``mrplan
+    amend``), compiled here (once per content); None when it carries none. A mission that
+    does not compile is a MissionError, as a bad plan is."""
+    extra = data.get("execution")
+    mission = extra.get("mission") if isinstance(extra, dict) else None
+    if not isinstance(mission, dict) or r.mission is None:
+        return None
+    digest = mission_digest(mission, r.mission.criteria_override)
+    if r.amended is not None and r.amended[0] == digest:
+        return r.amended[1]
+    problem = compile_mission(mission, f"{r.mission.source or r.mid} (amended)",
+                              r.mission.criteria_override)
+    r.amended = (digest, problem)
+    return problem
 
 
 def clock_of(plan: Plan) -> tuple[float, float]:

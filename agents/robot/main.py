@@ -53,6 +53,8 @@ class Robot:
         #: executing keeps the robot after consensus, as serving does
         self.serve = config.serve or config.execute
         self.executor: Executor | None = None
+        #: the amended mission of the plan in force (``mrplan amend``): its digest, compiled
+        self.amended: tuple[str, Problem] | None = None
         self.wait_timeout = config.wait_timeout
         self.settings = config.transport.settings(default_listen=[DEFAULT_PEER_LISTEN],
                                                   default_connect=[DEFAULT_BROKER_ENDPOINT])

@@ -26,6 +26,7 @@ from ..report import StatusView
 from ..runtime import BROKER
 from ..search.cbm import Message
 from .build import build
+from .execute import amended_problem
 from .phase import EXIT_LOST, SEARCHING, Leave, RobotFailure, RobotPhase
 from .report import progress, send_final
 
@@ -221,7 +222,8 @@ def keep_plan(r: Robot, data: Any, revision: int) -> None:
     try:
         if agent is None:
             raise MissionError([Issue("the broker's plan", "no mission in force here yet")])
-        plan = plan_of_mission(data, agent.problem, "the broker's plan")
+        plan = plan_of_mission(data, amended_problem(r, data) or agent.problem,
+                               "the broker's plan")
     except MissionError as err:
         r.ignored += 1
         log.warning("a plan from the broker is not a plan of the mission, not kept: %s", err)
