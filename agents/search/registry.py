@@ -27,7 +27,6 @@ from .operators import (
     bcrc,
     critical_rerouting,
     critical_swap,
-    critical_tabu,
     inter_depot_swap,
     intra_depot_swap,
     one_move,
@@ -38,6 +37,7 @@ from .operators import (
     xor_switch,
 )
 from .ruin import ruin_recreate
+from .tabu import critical_tabu
 
 #: operators that work on the critical path: they only serve a makespan that counts
 CRITICAL = frozenset({"critical_rerouting", "critical_swap", "critical_tabu"})

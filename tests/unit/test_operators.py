@@ -11,6 +11,7 @@ from agents.search import operators as ops
 from agents.search import registry
 from agents.search.greedy import greedy_insertion
 from agents.search.operators import Context, freeze
+from agents.search.tabu import critical_tabu
 from mission.check import completes_tree
 from mission.decompose import decompose
 from mission.problem import compile_mission
@@ -339,7 +340,7 @@ def test_critical_tabu_improves_a_job_shop():
     ctx = Context.build(p, Evaluator(p), decompose(p))
     start = freeze(greedy_insertion(p, decompose(p).alternatives[0].actions, ctx.evaluator))
     mk0 = ctx.evaluate(start)[1]
-    out = ops.critical_tabu(start, ctx, rng(0), steps=200)
+    out = critical_tabu(start, ctx, rng(0), steps=200)
     assert out is not None
     st, mk, _ = ctx.evaluate(out)
     assert st == OK and mk < mk0 and mk >= 55  # ft06's optimum is 55
