@@ -12,13 +12,12 @@ finish times, a topological rank of every action) and the changed routes, and re
   action moved).
 
 This is exact only if the base ranks still order the new graph. Actions the move places
-anew (inserted ones, and those the caller names as *floating*: a relocated or swapped
-action) get a fresh rank between their new predecessors and successors; then every route
-edge of the changed routes and every precedence edge of a floating action is checked
-against the ranks. If one is out of order (the new order might deadlock), or the problem
-has location capacities (the event-driven schedule, whose start times depend on the order
-in which claims are granted, not on a graph), or the move removes an action, the kernel
-falls back to the full schedule of the changed plan (``schedule_kernel``). Either way the
+anew (inserted ones, and *floating* ones: relocated or swapped) get a fresh rank between
+their new predecessors and successors; then the changed routes' edges and the floating
+actions' precedence edges are checked against the ranks. If one is out of order (it might
+deadlock), the problem has location capacities (the event-driven schedule depends on the
+order claims are granted), the move removes an action, or it is infeasible (the full
+builder names the reason), the kernel schedules the changed plan in full. Either way the
 result equals the full builder's, which stays the reference.
 """
 
@@ -46,7 +45,6 @@ SKIPPED = -1
 
 class IncScratch(NamedTuple):
     """Buffers of the incremental kernel (all flags zero between calls)."""
-
     in_ch: np.ndarray  # int8 (A,): the action is in a changed route
     n_rob: np.ndarray  # int32 (A,): its robot in the changed routes
     n_pos: np.ndarray  # int32 (A,): its index in ch_act
@@ -82,9 +80,7 @@ class Base(NamedTuple):
 
 @njit(cache=True, inline="always")
 def _fin(u, B, W):  # type: ignore[no-untyped-def]
-    if W[3][u] != 0:
-        return W[5][u]
-    return B[6][u]
+    return W[5][u] if W[3][u] != 0 else B[6][u]
 
 
 @njit(cache=True)
@@ -336,6 +332,11 @@ def _mark(B, ch_rob, ch_ptr, ch_act, n_fl, P, W):  # type: ignore[no-untyped-def
 
 
 @njit(cache=True)
+def _in_range(act, n_a):  # type: ignore[no-untyped-def]
+    return act.shape[0] == 0 or (act.min() >= 0 and act.max() < n_a)
+
+
+@njit(cache=True)
 def incremental_kernel(B, ch_rob, ch_ptr, ch_act, fl_in, P, S, W, b_total, out_start,  # type: ignore[no-untyped-def]
                        out_finish, out_travel, allow_full=True):
     """(status, makespan, cost, path) of the base plan with robots ``ch_rob`` given the
@@ -372,6 +373,10 @@ def incremental_kernel(B, ch_rob, ch_ptr, ch_act, fl_in, P, S, W, b_total, out_s
                 path = FULL
                 if not allow_full:
                     st = SKIPPED
+    elif _in_range(ch_act, in_ch.shape[0]):
+        # infeasible: which reason is named depends on the order the builder meets them,
+        # so the full builder (the reference) says it
+        path = FULL
     if path == FULL and st != SKIPPED:
         for i in range(n_ins):
             chosen[fl[n_fl + i]] = 0
@@ -558,11 +563,9 @@ class IncrementalEvaluator:
                  ) -> tuple[int, float, float]:
         """(status, makespan, cost) of the base plan with each (robot, new route) of
         ``changes``; ``floating``: actions the move placed anew (a relocated or swapped one:
-        they get a fresh rank). With ``times`` the new start, finish and travel of every action
-        are left in the evaluator's ``start`` / ``finish`` / ``travel``, as a full evaluation
-        leaves them. With ``full`` False a move the base's
-        time order cannot vouch for is refused (status ``SKIPPED``) instead of scheduled in
-        full."""
+        they get a fresh rank). With ``times`` the new start, finish and travel of every
+        action are left in the evaluator's arrays, as a full evaluation leaves them. With
+        ``full`` False a move the base's time order cannot vouch for is refused (``SKIPPED``)."""
         if self.base is None:
             raise ValueError("no valid base plan: load() one first")
         rob = np.fromiter((r for r, _ in changes), np.int32, count=len(changes))
