@@ -201,19 +201,27 @@ def _router(args: argparse.Namespace) -> int:
     return 0
 
 
-def _result(args: argparse.Namespace) -> int:
+def _viewer_link(args: argparse.Namespace, command: str) -> tuple[Any, Any] | None:
+    """(the mission's keys, the session settings) of a command that only asks the broker
+    (``result``, ``status``); None (the problem printed) on bad input."""
     from transport.config import DEFAULT_BROKER_ENDPOINT
     from transport.keys import Keys
 
-    from .output import write_json
-
     try:
-        keys = Keys(args.mission_id)
-        settings = transport_config(args, mode=args.mode).settings(
+        return Keys(args.mission_id), transport_config(args, mode=args.mode).settings(
             default_connect=[DEFAULT_BROKER_ENDPOINT])
     except ValueError as exc:
-        print(f"mrplan result: {exc}", file=sys.stderr)
+        print(f"mrplan {command}: {exc}", file=sys.stderr)
+        return None
+
+
+def _result(args: argparse.Namespace) -> int:
+    from .output import write_json
+
+    link = _viewer_link(args, "result")
+    if link is None:
         return 2
+    keys, settings = link
     from transport.node import Node
 
     from .trusted import Untrusted, read_answer, viewer_identity
@@ -264,19 +272,14 @@ def _status(args: argparse.Namespace) -> int:
     """``mrplan status ID``: the status object, and the execution's Gantt in words."""
     import json
 
-    from transport.config import DEFAULT_BROKER_ENDPOINT
-    from transport.keys import Keys
     from transport.node import Node
 
     from .trusted import Untrusted, read_answer, viewer_identity
 
-    try:
-        keys = Keys(args.mission_id)
-        settings = transport_config(args, mode=args.mode).settings(
-            default_connect=[DEFAULT_BROKER_ENDPOINT])
-    except ValueError as exc:
-        print(f"mrplan status: {exc}", file=sys.stderr)
+    link = _viewer_link(args, "status")
+    if link is None:
         return 2
+    keys, settings = link
     try:
         node = Node(settings, "status-cli", args.mission_id, identity=viewer_identity(args.team))
     except Exception as exc:  # zenoh.ZError: nothing listens there
