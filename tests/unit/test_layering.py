@@ -346,3 +346,13 @@ def test_mission_and_search_import_without_zenoh():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_test_modules_have_distinct_basenames():
+    """pytest imports test modules by basename (no packages): two files of one name in
+    unit/ and integration/ break the collection of the whole suite."""
+    tests = Path(__file__).resolve().parents[1]
+    seen: dict[str, list[str]] = {}
+    for f in sorted(tests.rglob("test_*.py")):
+        seen.setdefault(f.name, []).append(str(f.relative_to(tests)))
+    assert {n: ps for n, ps in seen.items() if len(ps) > 1} == {}
