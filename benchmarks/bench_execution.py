@@ -87,21 +87,30 @@ def hindsight(setup: int, robots: list[str], seed: int, limit: float) -> float |
 
 
 def measure(setups: list[int], seeds: list[int], faults: list[tuple[str, str, list[str] | None]],
-            limit: float, log: Any = None) -> list[dict[str, Any]]:
-    runs: list[dict[str, Any]] = []
-    for setup in setups:
-        for seed in seeds:
-            for label, spec, survivors in faults:
-                with tempfile.TemporaryDirectory() as d:
-                    rec = run_one(setup, spec, seed, limit, Path(d))
-                rec["label"] = label
-                if survivors is not None:
-                    rec["hindsight_s"] = hindsight(setup, survivors, seed, limit)
-                runs.append(rec)
-                if log:
-                    log(f"  setup {setup} seed {seed} {label}: completion "
-                        f"{rec.get('completion_s')} s, fault->revision "
-                        f"{rec.get('fault_to_revision_s')} s")
+            limit: float, log: Any = None, workers: int = 1) -> list[dict[str, Any]]:
+    """Every (setup, seed, fault) run, ``workers`` at a time (a run's robots mostly wait on
+    the mission clock); then the hindsight plans one at a time, each with the whole core."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = [(setup, seed, label, spec, survivors) for setup in setups for seed in seeds
+            for label, spec, survivors in faults]
+
+    def one(job: tuple[int, int, str, str, list[str] | None]) -> dict[str, Any]:
+        setup, seed, label, spec, _ = job
+        with tempfile.TemporaryDirectory() as d:
+            rec = run_one(setup, spec, seed, limit, Path(d))
+        rec["label"] = label
+        if log:
+            log(f"  setup {setup} seed {seed} {label}: completion "
+                f"{rec.get('completion_s')} s, fault->revision "
+                f"{rec.get('fault_to_revision_s')} s")
+        return rec
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        runs = list(pool.map(one, jobs))
+    for rec, (setup, seed, _, _, survivors) in zip(runs, jobs):
+        if survivors is not None:
+            rec["hindsight_s"] = hindsight(setup, survivors, seed, limit)
     return runs
 
 
@@ -142,7 +151,8 @@ def _register() -> None:
         setups = [4] if ctx.quick else [4, 5]
         seeds = [ctx.seed] if ctx.quick else [1, 2, 3]
         faults = [FAULTS[0], FAULTS[2]] if ctx.quick else FAULTS
-        runs = measure(setups, seeds, faults, limit)
+        workers = 1 if ctx.quick else 2
+        runs = measure(setups, seeds, faults, limit, workers=workers)
         rows = summarise(runs)
         cols = ["setup", "fault", "done", "fault -> revision (s)", "completion (s)",
                 "vs fault-free %", "vs hindsight %"]
@@ -155,7 +165,8 @@ def _register() -> None:
         return Section(
             title="Execution",
             text=(f"`mrplan run greenhouse --execute --speedup {SPEEDUP:g}` (time limit "
-                  f"{limit:g} s, `--replan-time 1`), setups {setups}, seeds {seeds}: medians "
+                  f"{limit:g} s, `--replan-time 1`), setups {setups}, seeds {seeds}, {workers} "
+                  "run(s) at a time (the hindsight plans after them, one at a time): medians "
                   "over seeds. Completion is the mission time of the last finish; hindsight "
                   "is the survivors planned alone from the start (one process, same limit)."),
             columns=cols, rows=table,
