@@ -106,7 +106,7 @@ def _reassignments(cur: Routes, path: list[int], ctx: Context, rng: Rng, reassig
 
 
 def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
-                  tenure: int = 8, reassign: int = 2, max_steps: int = 2000,
+                  tenure: int = 8, reassign: int = 4, max_steps: int = 2000,
                   n7: bool = False, resume: bool = True,
                   stale_after: int = 10) -> Routes | None:
     """Intensifier: a tabu search on the critical blocks (N5, or N7 with ``n7``; a few
