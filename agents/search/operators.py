@@ -302,10 +302,15 @@ def critical_swap(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
 def critical_blocks(routes: Routes, ctx: Context) -> list[tuple[int, int, int]]:
     """Blocks of the critical path: runs of consecutive critical actions on one robot, as
     (robot, first position, last position)."""
-    path = critical_path(routes, ctx)[::-1]
+    return blocks_of(routes, critical_path(routes, ctx))
+
+
+def blocks_of(routes: Routes, path: list[int]) -> list[tuple[int, int, int]]:
+    """Blocks of a critical path (given from the last action back to the first), as
+    (robot, first position, last position)."""
     where = {a: (r, k) for r, route in enumerate(routes) for k, a in enumerate(route)}
     blocks: list[tuple[int, int, int]] = []
-    for a in path:
+    for a in path[::-1]:
         r, k = where[a]
         if blocks and blocks[-1][0] == r and blocks[-1][2] == k - 1:
             blocks[-1] = (r, blocks[-1][1], k)

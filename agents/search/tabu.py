@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from mission.schedule import OK
 
-from .operators import Context, Rng, Routes, critical_path, freeze, remove
+from .operators import Context, Rng, Routes, blocks_of, critical_path, freeze, remove
 
 #: a move inside one route: the action at position ``i`` goes to position ``j``
 Move = tuple[int, int]
@@ -55,20 +55,6 @@ def apply_move(route: tuple[int, ...], move: Move) -> tuple[int, ...]:
     a = seq.pop(i)
     seq.insert(j, a)
     return tuple(seq)
-
-
-def blocks_of(routes: Routes, path: list[int]) -> list[tuple[int, int, int]]:
-    """Blocks of a critical path (given from the last action back to the first), as
-    (robot, first position, last position)."""
-    where = {a: (r, k) for r, route in enumerate(routes) for k, a in enumerate(route)}
-    blocks: list[tuple[int, int, int]] = []
-    for a in path[::-1]:
-        r, k = where[a]
-        if blocks and blocks[-1][0] == r and blocks[-1][2] == k - 1:
-            blocks[-1] = (r, blocks[-1][1], k)
-        else:
-            blocks.append((r, k, k))
-    return blocks
 
 
 def _move_key(route: tuple[int, ...], move: Move) -> tuple[int, int]:

@@ -108,7 +108,7 @@ def test_sigterm_is_130_in_every_phase(procs: Procs, tmp_path: Path) -> None:
                        f"tcp/127.0.0.1:{free_port()}"], "READY robot"),
             ("router", ["router", "--listen", f"tcp/127.0.0.1:{free_port()}"], "READY router")]:
         p = procs.start(name, *argv)
-        wait_until(lambda: ready in procs.log(name), 60, name, procs.logs)
+        wait_until(lambda r=ready, n=name: r in procs.log(n), 60, name, procs.logs)
         got[f"{name} waiting"] = _term(p)
     # planning, then serving: mrplan run --serve
     ep = f"tcp/127.0.0.1:{free_port()}"
