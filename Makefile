@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests/unit tests/integration
+	$(BIN)/python -m pytest -q --durations=15 tests/unit tests/integration
 
 # the unit tests only (no process spawned, no Zenoh session): about a minute
 test-fast: $(STAMP)

@@ -173,7 +173,7 @@ def test_hosts_in_namespaces_plan_and_survive_a_pulled_cable(lan: Lan, tmp_path:
     for rid in ROBOTS:
         lan.start(rid, "robot", rid, "--mission-id", "gh-netns", "--connect", broker_ep,
                   "--listen", f"tcp/{lan.addr(rid)}:0", "--wait-timeout", "60")
-    _wait_for(lambda: "search started on 3 robots" in lan.log("broker"), 45,
+    _wait_for(lambda: "search started on 3 of 3 robots" in lan.log("broker"), 45,
               "the search to start on the three robots", lan)
     # the robots reached each other across the bridge, not only the broker
     for rid in ROBOTS:
