@@ -28,7 +28,7 @@ from numba import njit
 from .arrays import RouteLists
 from .incremental import IncrementalEvaluator, incremental_kernel
 from .kernels import _travel
-from .moves import _ancestors
+from .moves import _ancestors, better_place
 
 #: places scored exactly per insertion
 KEEP = 8
@@ -173,7 +173,7 @@ def screened_insertion_kernel(x, allowed, w_mk, w_c, mk0, c0, keep, P, S, W, B, 
         if st != 0:
             continue
         s = w_mk * mk + w_c * c
-        if s < best_s - 1e-12 or (abs(s - best_s) <= 1e-12 and mk + c < best_mk + best_c):
+        if better_place(s, mk, c, best_s, best_mk, best_c):
             best_s = s
             best_r = r
             best_p = p

@@ -32,6 +32,13 @@ def _ancestors(x, pred_ptr, pred_idx, chosen, seen, stack):  # type: ignore[no-u
     return count
 
 
+@njit(cache=True, inline="always")
+def better_place(s, mk, c, best_s, best_mk, best_c):  # type: ignore[no-untyped-def]
+    """A candidate beats the best so far: a lower score, or the same score and a lower
+    makespan plus cost (the one tie-break of every insertion kernel)."""
+    return s < best_s - 1e-12 or (abs(s - best_s) <= 1e-12 and mk + c < best_mk + best_c)
+
+
 @njit(cache=True)
 def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W, max_pos):  # type: ignore[no-untyped-def]
     """Best feasible place for action x (not in the routes) over the robots in ``allowed``.
@@ -97,7 +104,7 @@ def insertion_kernel(route_ptr, route_act, x, allowed, w_mk, w_cost, P, S, W, ma
             if st != 0:
                 continue
             s = w_mk * mk + w_cost * c
-            if s < best_s - 1e-12 or (abs(s - best_s) <= 1e-12 and mk + c < best_mk + best_c):
+            if better_place(s, mk, c, best_s, best_mk, best_c):
                 best_s = s
                 best_r = r
                 best_p = p
