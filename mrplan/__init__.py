@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from agents.search.solve import SOLVERS, solve
     from agents.search.stop import (
         AnyOf,
+        MaxCpuTime,
         MaxIterations,
         MaxRuntime,
         NoImprovement,
@@ -52,6 +53,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "StoppingCriterion": ("agents.search.stop", "StoppingCriterion"),
     "MaxRuntime": ("agents.search.stop", "MaxRuntime"),
     "MaxIterations": ("agents.search.stop", "MaxIterations"),
+    "MaxCpuTime": ("agents.search.stop", "MaxCpuTime"),
     "NoImprovement": ("agents.search.stop", "NoImprovement"),
     "AnyOf": ("agents.search.stop", "AnyOf"),
     "plot_gantt": ("mission.plots", "plot_gantt"),
@@ -65,6 +67,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
 __all__ = [
     "SOLVERS",
     "AnyOf",
+    "MaxCpuTime",
     "MaxIterations",
     "MaxRuntime",
     "MissionError",

@@ -3,7 +3,14 @@
 from .cbm import CBMAgent, CBMConfig, Message
 from .coalition import Coalition, solve_cbm
 from .solve import SOLVERS, solve, stop_after
-from .stop import AnyOf, MaxIterations, MaxRuntime, NoImprovement, StoppingCriterion
+from .stop import (
+    AnyOf,
+    MaxCpuTime,
+    MaxIterations,
+    MaxRuntime,
+    NoImprovement,
+    StoppingCriterion,
+)
 
 __all__ = [
     "SOLVERS",
@@ -11,6 +18,7 @@ __all__ = [
     "CBMAgent",
     "CBMConfig",
     "Coalition",
+    "MaxCpuTime",
     "MaxIterations",
     "MaxRuntime",
     "Message",

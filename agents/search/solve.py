@@ -28,7 +28,14 @@ from mission.problem import Problem
 from mission.result import Result
 
 from .coalition import Coalition, solve_cbm
-from .stop import AnyOf, MaxIterations, MaxRuntime, NoImprovement, StoppingCriterion
+from .stop import (
+    AnyOf,
+    MaxCpuTime,
+    MaxIterations,
+    MaxRuntime,
+    NoImprovement,
+    StoppingCriterion,
+)
 from .stop import time_limit as time_limit_of
 
 log = logging.getLogger(__name__)
@@ -108,10 +115,10 @@ def _check_stop(solver: str, stop: StoppingCriterion | None) -> None:
     if stop is None:
         return
     if not isinstance(stop, StoppingCriterion):
-        raise OptionError("stop", f"a stopping criterion (MaxRuntime, MaxIterations, "
-                          f"NoImprovement, AnyOf), not {stop!r}")
+        raise OptionError("stop", f"a stopping criterion (MaxRuntime, MaxCpuTime, "
+                          f"MaxIterations, NoImprovement, AnyOf), not {stop!r}")
     for crit in _criteria(stop):
-        if isinstance(crit, MaxRuntime) and not crit.seconds > 0:
+        if isinstance(crit, (MaxRuntime, MaxCpuTime)) and not crit.seconds > 0:
             raise OptionError("time_limit", f"must be > 0 seconds, not {crit.seconds!r}")
     if solver == "cpsat" and time_limit_of(stop) is None:
         raise OptionError("stop", "the cpsat solver stops on a time limit: give MaxRuntime(s) "

@@ -45,6 +45,25 @@ class MaxRuntime:
         return now - self.t0 >= self.seconds
 
 
+class MaxCpuTime:
+    """Stop after ``seconds`` of this process's CPU time from the first call.
+
+    Why: on a shared machine wall time measures the neighbours too; CPU time compares
+    searches fairly when other work runs beside them (same budget, same work)."""
+
+    def __init__(self, seconds: float) -> None:
+        if seconds < 0:
+            raise ValueError("CPU time limit must be >= 0")
+        self.seconds = seconds
+        self.t0: float | None = None
+
+    def __call__(self, best_score: float) -> bool:
+        now = time.process_time()
+        if self.t0 is None:
+            self.t0 = now
+        return now - self.t0 >= self.seconds
+
+
 class NoImprovement:
     """Stop after ``n`` calls in a row without a better best score."""
 

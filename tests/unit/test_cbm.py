@@ -12,7 +12,7 @@ from agents.search.cbm import DIVERSIFICATION, CBMAgent, CBMConfig, Message
 from agents.search.fitness import Archive, densities, fitness, pareto_ranks
 from agents.search.greedy import solve_greedy
 from agents.search.solve import solve
-from agents.search.stop import AnyOf, MaxIterations, MaxRuntime, NoImprovement
+from agents.search.stop import AnyOf, MaxCpuTime, MaxIterations, MaxRuntime, NoImprovement
 from mission.decompose import decompose
 from mission.plan import export_mission
 from mission.problem import compile_mission
@@ -67,6 +67,18 @@ def test_stopping_criteria():
     assert rt(0.0)
     any_of = AnyOf(MaxIterations(100), MaxIterations(1))
     assert [any_of(0.0) for _ in range(2)] == [False, True]
+
+
+def test_cpu_time_counts_work_not_waiting():
+    import time
+    cpu = MaxCpuTime(0.05)
+    assert not cpu(0.0)
+    time.sleep(0.1)  # waiting costs no CPU time
+    assert not cpu(0.0)
+    t = time.process_time()
+    while time.process_time() - t < 0.06:
+        pass
+    assert cpu(0.0)
 
 
 def test_same_seed_same_plan(greenhouse):
