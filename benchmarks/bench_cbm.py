@@ -169,6 +169,44 @@ def run_cbm(setup: int, holders: bool, seconds: float, agents: int, seed: int,
     return out
 
 
+def _warm_worker() -> None:
+    """A pool worker compiles (or loads) every kernel before its first timed run, as the
+    sequential runs of one process did once for all."""
+    from agents.runtime import warm_all
+
+    warm_all()
+
+
+def _cbm_job(job: tuple[int, bool, float, int, int, bool]) -> tuple[dict[str, Any], Any]:
+    rec, _, plan = run_cbm(*job)
+    return rec, plan
+
+
+def prefetch_cbm(jobs: Sequence[tuple[int, bool, float, int, int, bool]], workers: int = 2
+                 ) -> None:
+    """Run these CBM runs ``workers`` at a time, each in a process of its own, into the cache
+    that ``run_cbm`` reads. Why: the runs are single-threaded and this machine has 2 cores,
+    so two at a time halve the section's wall time without taking each other's core (the
+    same as the job-shop and C-MDVRP sections)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from mission.problem import compile_mission
+
+    todo = [j for j in jobs if (j[0], j[1], j[5], j[3], float(j[2]), j[4]) not in _RUNS]
+    if not todo:
+        return
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=_warm_worker) as pool:
+        for job, (rec, plan) in zip(todo, pool.map(_cbm_job, todo)):
+            setup, holders, seconds, agents, seed, all_mobile = job
+            problem = compile_mission(greenhouse(setup, holders, all_mobile))
+            _RUNS[(setup, holders, all_mobile, agents, float(seconds), seed)] = (rec, problem, plan)
+            log(f"  cbm setup {setup}, {agents} agent(s), {seconds:g} s: "
+                f"{rec.get('makespan_s', float('inf')):.1f} s, "
+                f"{rec.get('cost_kj', float('inf')):.2f} kJ (two at a time)")
+
+
 def run_greedy(setup: int, holders: bool, all_mobile: bool = False
                ) -> tuple[dict[str, Any], Any, dict[str, Any] | None]:
     from agents.search.greedy import solve_greedy
@@ -217,6 +255,7 @@ def bench_cbm_quality(ctx: Context) -> Section:
     marks = [t for t in (10.0, 30.0, 60.0) if t <= limit]
     rows: list[list[Any]] = []
     data: list[dict[str, Any]] = []
+    prefetch_cbm([(s, True, limit, n, ctx.seed, False) for s in SETUPS for n in (1, 3)])
     for s in SETUPS:
         for n in (1, 3):
             rec, _, _ = run_cbm(s, True, limit, n, ctx.seed)
@@ -251,7 +290,8 @@ def bench_cbm_quality(ctx: Context) -> Section:
             f"`solve(build_greenhouse(N), ..., seed={ctx.seed}, agents=A)` (with the workspace's "
             f"4 holders), one run of {limit:g} s per setup and team size"
             + (" (`--quick`; the full run is 60 s and also reads 30 and 60 s)" if ctx.quick
-               else "") + ". The time limit covers the whole solve (stage 1, seeding the "
+               else "") + ", **two runs at a time** on the 2 cores, each in a process of its "
+            "own with its kernels compiled before its clock starts. The time limit covers the whole solve (stage 1, seeding the "
             "populations of 50, the search). *makespan/cost @T s*: the coalition's best plan "
             "at T seconds from the start of the solve (the last entry of `Result.history` at "
             "or before T; — when none was there yet). *end*: the plan picked from the merged "
