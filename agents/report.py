@@ -123,7 +123,7 @@ class StatusView(_View):
 def report(plan: Plan, log: logging.Logger) -> None:
     """The run's summary: the plan, messages, faults and their detection, consensus."""
     stats = RunStats.of(plan)
-    log.info("%s", plan.summary())
+    log.info("%s", executed_line(plan) or plan.summary())
     rates = ", ".join(
         f"{r}: {s.msgs_out_per_s:.1f} msg/s {s.bytes_out_per_s / 1000:.1f} kB/s"
         f" ({100 * s.messaging_cpu_share:.1f} % CPU on messaging)"
@@ -153,6 +153,33 @@ def report(plan: Plan, log: logging.Logger) -> None:
     if cons.token_only:
         log.warning("present by their liveliness token only (nothing they sent was heard: "
                     "a squatted token?): %s", ", ".join(cons.token_only))
+
+
+def executed_line(plan: Plan) -> str | None:
+    """The summary of a plan as executed (``--execute``: its ``execution`` report), with
+    what was planned beside it; None for a plan that was not executed."""
+    ex = (plan.model_extra or {}).get("execution")
+    if not isinstance(ex, dict) or "complete" not in ex:
+        return None
+    per = ", ".join(f"{r}: {len(s)}" for r, s in plan.schedules.items())
+    done = (f"executed in {plan.makespan_s:.1f} s" if ex.get("complete")
+            else f"executed in part ({len(ex.get('not_done') or [])} actions not done), "
+                 f"{plan.makespan_s:.1f} s")
+    lb, gap = plan.stats.lower_bound_s, plan.stats.gap
+    bound = f" (lower bound {lb:.1f} s, gap {100 * gap:.1f} %)" \
+        if lb is not None and gap is not None else ""
+    line = (f"{plan.mission_id}: {done}{bound}, cost {plan.cost_kj:.2f} kJ, "
+            f"{len(plan.actions)} actions done ({per})")
+    first = ex.get("planned_makespan_s")
+    if isinstance(first, (int, float)):
+        line += f"; planned {first:.1f} s at consensus"
+    revs = [r for r in ex.get("revisions") or [] if isinstance(r, dict) and "error" not in r]
+    planned = ex.get("planned")
+    if revs and isinstance(planned, dict) and isinstance(planned.get("makespan_s"), (int, float)) \
+            and isinstance(planned.get("cost_kj"), (int, float)):
+        line += (f", {planned['makespan_s']:.1f} s and {planned['cost_kj']:.2f} kJ in "
+                 f"revision {planned.get('revision')}")
+    return f"{line}; {len(revs)} revision{'s' if len(revs) != 1 else ''}"
 
 
 def replan_line(plan: Plan) -> str:

@@ -12,6 +12,8 @@ keeps what it keeps on the same robot and starts over the actions it gives to an
 
 :meth:`Execution.as_executed` is the plan as it went up to a mission time: the input of a
 repair (``mission.replan.remaining_mission`` keeps what is done or running there).
+:func:`executed_plan` is the plan as it went over the whole mission, once it is over: its
+figures (makespan, cost, lower bound) are the execution's, not a revision's plan.
 """
 
 from __future__ import annotations
@@ -21,8 +23,10 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-from .plan import Plan, ScheduledAction
+from .bounds import lower_bound
+from .plan import FrontPoint, Plan, ScheduledAction
 from .problem import Problem
+from .replan import retotal
 
 WAITING, RUNNING, DONE = "waiting", "running", "done"
 EVENTS = ("started", "finished", "failed")
@@ -271,3 +275,42 @@ class Execution:
             "refused": dict(self.refused),
             "events": len(self.events),
         }
+
+
+def executed_plan(problem: Problem, state: Execution) -> Plan:
+    """The plan as executed over the whole mission (at its end): every robot's actions that
+    were done, at the times they ran (``start_s`` of the attempt that finished, ``finish_s``),
+    in the order they ran; travel and cost true to that order (``mission.replan.retotal``),
+    so ``makespan_s`` is the last finish (plus a robot's way back to its end place, when it
+    has one), ``cost_kj`` the whole mission's, and the lower bound and gap in ``stats`` those
+    of every action done, over the whole mission from time 0. Actions not done are not in
+    it (the report lists them); the planned figures are the plan in force's."""
+    plan = state.plan
+    schedules: dict[str, list[ScheduledAction]] = {}
+    for rid, entries in plan.schedules.items():
+        out = []
+        for e in entries:
+            st = state.actions[e.action]
+            if st.status != DONE or st.finish is None:
+                continue
+            start = st.start if st.start is not None and st.start <= st.finish else st.finish
+            out.append(e.model_copy(update={"start_s": start, "finish_s": st.finish}))
+        out.sort(key=lambda x: (x.start_s, x.finish_s))
+        schedules[rid] = out
+    done = sorted(e.action for es in schedules.values() for e in es)
+    executed = retotal(problem, plan.model_copy(deep=True, update={
+        "schedules": schedules, "actions": done}))
+    lb = lower_bound(problem, [problem.action_index[a] for a in done
+                               if a in problem.action_index])
+    stats = executed.stats.model_copy(update={
+        "lower_bound_s": round(lb.value, 3), "gap": round(lb.gap(executed.makespan_s), 4)})
+    return executed.model_copy(update={
+        "stats": stats, "pareto_front": [FrontPoint(makespan_s=executed.makespan_s,
+                                                    cost_kj=executed.cost_kj)]})
+
+
+def planned_figures(plan: Plan) -> dict[str, Any]:
+    """A plan's own figures (what the plan in force planned, for the report beside the
+    executed ones)."""
+    return {"revision": plan.revision or 0, "makespan_s": round(plan.makespan_s, 3),
+            "cost_kj": round(plan.cost_kj, 3), "lower_bound_s": plan.stats.lower_bound_s}

@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import time
 
-from mission.execution import Execution, precedence
+from mission.execution import Execution, executed_plan, planned_figures, precedence
 
 from .amending import take_amendments
 from .receive import poll
@@ -72,7 +72,9 @@ def _stuck(b: BrokerState, sup: Supervision) -> bool:
 
 
 def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
-    """The report into the plan in force, written, served; robots told it is over."""
+    """The report into the plan as executed (``mission.execution.executed_plan``: the
+    actions done at their times; makespan, cost and lower bound of the whole mission),
+    written, served; robots told it is over."""
     from .serving import serve, write
 
     st = sup.state
@@ -83,13 +85,16 @@ def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
         sup.abandoned.append({"action": a, "robot": robot, "why": (
             f"its robot {robot} was lost and no revision took it over" if robot in lost
             else "it waits on an action that will not be done")})
+    in_force = b.served.plan
+    assert in_force is not None
     report = {**rep, "why": why, "t0": sup.t0,
               "planned_makespan_s": sup.planned_makespan,
+              "planned": planned_figures(in_force),
               "revisions": sup.revisions, "abandoned": sup.abandoned,
               "amendments": sup.amendments,
               "executed_once": not rep["done_more_than_once"]}
-    assert b.served.plan is not None
-    plan = with_clock(b.served.plan, sup.speedup, **report)
+    # the plan as executed over the whole mission: its figures are the execution's
+    plan = with_clock(executed_plan(b.base, st), sup.speedup, **report)
     with b.lock:
         sup.report = {"speedup": sup.speedup, **report}
         sup.over = True

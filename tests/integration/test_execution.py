@@ -80,7 +80,10 @@ def test_a_late_action_shifts_its_successor_on_another_robot_without_a_revision(
                    if e["action"] in ("weld", "weld-mobile"))
     assert process["start_s"] >= move["finish_s"]  # from move-1's report, not the plan
     assert process["start_s"] > process["planned_start_s"] + 25
-    assert ex["completion_s"] > plan["makespan_s"] + 25
+    # the plan as executed: its makespan is the execution's (move-1's robot may drive back
+    # to its depot after it), the plan's own figure is beside it
+    assert ex["completion_s"] > ex["planned"]["makespan_s"] + 25
+    assert plan["makespan_s"] >= ex["completion_s"] - 1e-6
 
 
 def test_a_failed_action_is_done_again(procs, tmp_path):  # type: ignore[no-untyped-def]
@@ -99,6 +102,25 @@ def _greenhouse_pairs() -> list[tuple[str, str]]:
 
     data, source = resolve("greenhouse", 4)
     return [(p, a) for a, ps in precedence(compile_mission(data, source)).items() for p in ps]
+
+
+def _whole_mission_figures(plan: dict[str, Any], ex: dict[str, Any]) -> None:
+    """The final plan's figures are the execution's over the whole mission, not the last
+    revision's: makespan the completion (no robot of the greenhouse drives back), cost every
+    action done, lower bound that of the whole mission's actions from time 0."""
+    from mission.bounds import lower_bound
+    from mission.problem import compile_mission
+    from scenarios import resolve
+
+    data, source = resolve("greenhouse", 4)
+    problem = compile_mission(data, source)
+    assert abs(plan["makespan_s"] - ex["completion_s"]) < 1e-3, (plan["makespan_s"], ex)
+    entries = [e for es in plan["schedules"].values() for e in es]
+    assert abs(plan["makespan_s"] - max(e["finish_s"] for e in entries)) < 1e-6
+    assert abs(plan["cost_kj"] - sum(e["cost_kj"] for e in entries)) < 1e-6
+    lb = lower_bound(problem, [problem.action_index[e["action"]] for e in entries]).value
+    assert abs(plan["stats"]["lower_bound_s"] - lb) < 1e-3
+    assert abs(plan["stats"]["gap"] - (plan["makespan_s"] - lb) / lb) < 1e-3
 
 
 def test_a_robot_killed_mid_execution_is_repaired_and_the_survivors_finish(procs, tmp_path):  # type: ignore[no-untyped-def]
@@ -126,7 +148,10 @@ def test_a_robot_killed_mid_execution_is_repaired_and_the_survivors_finish(procs
     plan = run(procs, tmp_path, ["greenhouse", "--setup", "4"], "kill:ugv-1@m200", 100,
                watch=watch)
     ex = assert_done_once(plan)
-    assert check_plan(greenhouse_export(4), plan) == []
+    assert check_plan(greenhouse_export(4), plan) == []  # the plan as executed, too
+    _whole_mission_figures(plan, ex)
+    line = f"greenhouse-4: executed in {plan['makespan_s']:.1f} s"
+    assert line in procs.log("run"), procs.log("run")
     rev = ex["revisions"][0]
     assert rev["cause"] == "lost ugv-1" and rev["alive"] == ["mm-1", "arm-1"]
     assert rev["fault_to_revision_s"] < 5.0 and rev["acks"] == {"mm-1": "ok", "arm-1": "ok"}

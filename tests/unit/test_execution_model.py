@@ -191,3 +191,69 @@ def test_bad_amendments_name_their_problem(tiny: Problem, add: object, cancel: s
             add_tasks(_tiny_data(tiny), add)
         else:
             cancel_task(_tiny_data(tiny), str(cancel))
+
+
+def test_the_plan_as_executed_has_the_whole_missions_figures_not_a_revisions(
+        tiny: Problem) -> None:
+    from mission.bounds import lower_bound
+    from mission.execution import executed_plan, planned_figures
+
+    ex = Execution(_three(), precedence(tiny))
+    ex.apply("ugv-1", "started", "move-1", 0.0)
+    ex.apply("ugv-1", "finished", "move-1", 9.0)  # five seconds late
+    ex.apply("ugv-2", "started", "scan", 1.0)
+    # a repair at 9 s: revision 1 plans the rest, its figures are its own (a remainder)
+    rest = _plan(1, **{"ugv-1": [("move-1", 0.0, 9.0)], "ugv-2": [("scan", 1.0, 6.0)],
+                       "arm-1": [("weld", 9.0, 19.0)]})
+    rest.makespan_s, rest.cost_kj = 10.0, 1.0
+    for _, e in rest.entries():
+        e.cost_kj = {"move-1": 0.12, "scan": 0.1, "weld": 1.0}[e.action]
+    ex.revise(rest)
+    ex.apply("ugv-2", "finished", "scan", 6.0)
+    ex.apply("arm-1", "started", "weld", 9.5)
+    ex.apply("arm-1", "finished", "weld", 19.5)
+    assert ex.complete() and ex.report()["completion_s"] == 19.5
+    plan = executed_plan(tiny, ex)
+    times = {e.action: (e.start_s, e.finish_s) for _, e in plan.entries()}
+    assert times == {"move-1": (0.0, 9.0), "scan": (1.0, 6.0), "weld": (9.5, 19.5)}
+    assert plan.makespan_s == pytest.approx(19.5)  # ugv-1 back at its depot at 13 s
+    # every action done at its cost, ugv-2's drive to the scan (sqrt 2 m at 1 m/s, 20 W)
+    # and ugv-1's way back to its depot (2 m at 0.5 m/s, 30 W)
+    assert plan.cost_kj == pytest.approx(0.12 + 0.1 + 1.0 + 20 * 2 ** 0.5 / 1000 + 0.12)
+    lb = lower_bound(tiny, [tiny.action_index[a] for a in ("move-1", "scan", "weld")]).value
+    assert plan.stats.lower_bound_s == pytest.approx(lb, abs=1e-3) and lb > 0
+    assert plan.stats.gap == pytest.approx((19.5 - lb) / lb, abs=1e-4)
+    assert plan.actions == ["move-1", "scan", "weld"] and plan.revision == 1
+    assert planned_figures(rest)["makespan_s"] == 10.0
+
+
+def test_the_plan_as_executed_leaves_out_what_was_not_done(tiny: Problem) -> None:
+    from mission.execution import executed_plan
+
+    ex = Execution(_three(), precedence(tiny))
+    ex.apply("ugv-1", "started", "move-1", 0.0)
+    ex.apply("ugv-1", "finished", "move-1", 4.0)
+    ex.apply("arm-1", "started", "weld", 4.0)  # still running: not in the plan as executed
+    plan = executed_plan(tiny, ex)
+    assert plan.actions == ["move-1"] and plan.schedules["arm-1"] == []
+    assert plan.makespan_s == pytest.approx(8.0)  # 4 s, then 4 s back to the depot
+
+
+def test_the_runs_summary_says_what_was_executed_and_what_was_planned(tiny: Problem) -> None:
+    from agents.report import executed_line
+    from mission.execution import executed_plan, planned_figures
+
+    ex = Execution(_three(), precedence(tiny))
+    for robot, a, t, f in (("ugv-1", "move-1", 0.0, 9.0), ("ugv-2", "scan", 1.0, 6.0),
+                           ("arm-1", "weld", 9.0, 19.0)):
+        ex.apply(robot, "started", a, t)
+        ex.apply(robot, "finished", a, f)
+    plan = executed_plan(tiny, ex)
+    assert executed_line(plan) is None  # no report: not a plan as executed
+    plan = plan.model_copy(update={"mission_id": "tiny", "execution": {
+        **ex.report(), "planned_makespan_s": 14.0, "planned": planned_figures(ex.plan),
+        "revisions": [{"revision": 1, "cause": "lost arm-1", "error": "none feasible"}]}})
+    line = executed_line(plan)
+    assert line is not None and line.startswith("tiny: executed in 19.0 s (lower bound ")
+    assert "3 actions done (ugv-1: 1, ugv-2: 1, arm-1: 1)" in line
+    assert line.endswith("planned 14.0 s at consensus; 0 revisions")  # a failed one: none
