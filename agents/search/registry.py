@@ -36,7 +36,7 @@ from .operators import (
     two_swap,
     xor_switch,
 )
-from .ruin import ruin_recreate
+from .ruin import branch_shift, branch_shift_applicable, ruin_recreate
 from .tabu import critical_tabu
 
 #: operators that work on the critical path: they only serve a makespan that counts
@@ -65,6 +65,8 @@ class Operator:
             return w_mk > 0 or w_mk + w_cost <= 0
         if self.name in GRANULAR:
             return granular_applicable(ctx)
+        if self.name == "branch_shift":
+            return branch_shift_applicable(ctx)
         if self.name in ("bcrc",):
             return p.n_robots >= 1
         return True
@@ -88,5 +90,7 @@ OPERATORS: tuple[Operator, ...] = (
     Operator("granular_swap", "intensification", granular_swap),
     Operator("granular_two_opt_star", "intensification", granular_two_opt_star),
     Operator("swap_star", "intensification", swap_star),
+    # last, so that where it does not apply the roulette draws what it drew before
+    Operator("branch_shift", "diversification", branch_shift),
 )
 OPERATOR_NAMES = tuple(o.name for o in OPERATORS)

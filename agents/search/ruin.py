@@ -22,6 +22,7 @@ import numpy as np
 
 from mission.schedule import OK, Routes
 
+from .construct import construct
 from .operators import Context, Rng, freeze, insert_actions, remove
 
 #: how many actions one ruin removes at most (and at least 2)
@@ -191,3 +192,100 @@ def ruin_recreate(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
         return None
     new = freeze(out)
     return None if new == routes else new
+
+
+# --------------------------------------------------------------------------- branch shift
+
+#: a robot is loaded ("hot") when it ends within this share of the makespan from its end
+HOT = 0.05
+#: a branch shift switches at most this share of its candidate choices at once
+SHIFT_SHARE = 0.1
+
+
+def branch_shift_applicable(ctx: Context) -> bool:
+    """Offered on large missions with choices (see ``granular.GRANULAR_FROM``)."""
+    from .granular import GRANULAR_FROM
+
+    return bool(ctx.choice_nodes) and ctx.decomposition is not None and (
+        ctx.problem.n_actions >= GRANULAR_FROM)
+
+
+def _robot_ends(routes: Routes, ctx: Context) -> np.ndarray:
+    """Each robot's last finish in the schedule just evaluated (0 for an idle robot)."""
+    fin = ctx.evaluator.finish
+    return np.array([float(fin[list(r)].max()) if r else 0.0 for r in routes])
+
+
+def shift_candidates(routes: Routes, ctx: Context, hot: np.ndarray
+                     ) -> list[tuple[int, int, int]]:
+    """(choice node, chosen child's position, another child's position) where the chosen
+    branch has an action on a hot robot and the other branch's actions can all be done by
+    robots that are not hot."""
+    from .operators import active, chosen_child
+
+    p, dec = ctx.problem, ctx.decomposition
+    assert dec is not None
+    robot_of = {a: r for r, route in enumerate(routes) for a in route}
+    chosen = set(robot_of)
+    cool = p.capable[:, ~hot].any(axis=1) if (~hot).any() else np.zeros(p.n_actions, bool)
+    out: list[tuple[int, int, int]] = []
+    for node in ctx.choice_nodes:
+        nd = p.nodes[node]
+        done = chosen_child(ctx, node, chosen)
+        if len(done) != 1 or not active(ctx, node, chosen):
+            continue
+        cur = [a for a in p.nodes[nd.children[done[0]]].actions if a in chosen]
+        if not any(hot[robot_of[a]] for a in cur):
+            continue
+        for pos, ch in enumerate(nd.children):
+            if pos != done[0] and len(dec.node_alts[ch]) > 0 and cool[
+                    list(_branch(ctx, ch))].all():
+                out.append((node, done[0], pos))
+                break
+    return out
+
+
+def _branch(ctx: Context, child: int) -> tuple[int, ...]:
+    """The actions of stage 1's best alternative for a branch (kept in ``ctx.cache``)."""
+    memo = ctx.cache.setdefault("branch_actions", {})
+    got = memo.get(child)
+    if got is None:
+        assert ctx.decomposition is not None
+        got = memo[child] = tuple(ctx.decomposition.expand(child, 0).actions)
+    return got  # type: ignore[no-any-return]
+
+
+def branch_shift(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
+    """Diversification for large missions with choices: move work off the robots that end
+    last. The robots ending within ``HOT`` of the makespan are hot; choices (XOR tasks)
+    whose chosen branch puts work on a hot robot and whose other branch can be done
+    without them are candidates, and 1 to ``SHIFT_SHARE`` of them (few more often than
+    many) switch at once: the old branch's actions removed, the new branch's (stage 1's
+    best alternative for it) inserted at their best places, as ``xor_switch`` does one at
+    a time. One switch rarely shortens a makespan that several robots share (the plan
+    stays on a plateau), so ``xor_switch`` alone leaves stage 1's split of the work between
+    robot types as it is on large missions (docs/search.md)."""
+    if not branch_shift_applicable(ctx):
+        return None
+    st, mk, _ = ctx.evaluate(routes)
+    if st != OK or mk <= 0:
+        return None
+    hot = _robot_ends(routes, ctx) >= (1.0 - HOT) * mk
+    cands = shift_candidates(routes, ctx, hot)
+    if not cands:
+        return None
+    hi = max(1, int(len(cands) * SHIFT_SHARE))
+    k = 1 + int(rng.random() ** 2 * hi)
+    p = ctx.problem
+    chosen = {a for r in routes for a in r}
+    drop: set[int] = set()
+    add: list[int] = []
+    for i in rng.choice(len(cands), size=min(k, len(cands)), replace=False):
+        node, old, new = cands[int(i)]
+        children = p.nodes[node].children
+        drop |= chosen.intersection(p.nodes[children[old]].actions)
+        add += [a for a in _branch(ctx, children[new]) if a not in chosen]
+    out = construct(p, sorted((chosen - drop).union(add)), ctx.evaluator)
+    if out is None or ctx.evaluate(out)[0] != OK:
+        return None
+    return freeze(out)

@@ -21,6 +21,13 @@ from .operators import Context, Rng, Routes, blocks_of, critical_path, freeze, r
 #: a move inside one route: the action at position ``i`` goes to position ``j``
 Move = tuple[int, int]
 
+#: on large plans (``granular.GRANULAR_FROM`` actions and more) a call takes at most
+#: ``STEP_WORK // actions`` steps (at least ``MIN_STEPS``), the walk going on at the next
+#: call: a step costs about the plan's size in evaluation, and 2,000 steps at 1,000 plants
+#: were 40 s in one call, past any deadline (docs/search.md, "At scale")
+STEP_WORK = 40_000
+MIN_STEPS = 4
+
 
 def n5_moves(lo: int, hi: int) -> list[Move]:
     """N5 on the block ``lo..hi``: swap its first two and its last two actions."""
@@ -91,6 +98,14 @@ def _reassignments(cur: Routes, path: list[int], ctx: Context, rng: Rng, reassig
     return choice
 
 
+def _step_budget(routes: Routes, max_steps: int) -> int:
+    """``max_steps``, bounded on large plans (see ``STEP_WORK``)."""
+    from .granular import GRANULAR_FROM
+
+    n = sum(len(r) for r in routes)
+    return max_steps if n < GRANULAR_FROM else min(max_steps, max(MIN_STEPS, STEP_WORK // n))
+
+
 def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
                   tenure: int = 8, reassign: int = 4, max_steps: int = 2000,
                   n7: bool = False, resume: bool = True,
@@ -110,6 +125,7 @@ def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
     st, mk, c = ctx.evaluate(routes)
     if st != OK:
         return None
+    max_steps = _step_budget(routes, max_steps)
     start_score = best_score = ctx.score(mk, c)
     best: Routes = routes
     cur = routes

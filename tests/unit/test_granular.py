@@ -133,7 +133,7 @@ def test_every_operator_gives_a_valid_plan_at_1000_plants(big):
                 continue
             assert valid_genotype(p, out) is not None, op.name
             assert sorted(a for r in out for a in r) == sorted(a for r in routes for a in r) \
-                or op.name == "xor_switch", op.name
+                or op.name in ("xor_switch", "branch_shift"), op.name
             assert ctx.evaluate(out)[0] == OK, op.name
     assert {"granular_relocate", "granular_swap", "granular_two_opt_star",
             "swap_star"} <= set(took)

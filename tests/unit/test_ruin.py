@@ -101,3 +101,43 @@ def test_ruin_recreate_keeps_every_action_and_a_valid_plan(name):
         assert all(p.capable[a, rob] for rob, r in enumerate(out) for a in r)
         base = out
     assert changed > 0
+
+
+def _greenhouse_plan(plants, team):
+    from agents.search.greedy import first_plan
+    from scenarios.greenhouse import generate_greenhouse
+
+    p, ctx = ctx_of(generate_greenhouse(plants, plants // 4, team, seed=1))
+    routes = freeze(first_plan(p, ctx.decomposition.alternatives[0].actions, ctx.evaluator))
+    return p, ctx, routes
+
+
+def test_branch_shift_moves_work_off_the_robots_that_end_last():
+    from mission.check import valid_genotype
+
+    # 2 UGVs and an arm end near the makespan, the mobile manipulator early
+    team = {"ugv": 2, "mobile_manipulator": 1, "stationary_manipulator": 1}
+    p, ctx, routes = _greenhouse_plan(80, team)
+    assert ruin.branch_shift_applicable(ctx)
+    st, mk, c = ctx.evaluate(routes)
+    hot = ruin._robot_ends(routes, ctx) >= (1 - ruin.HOT) * mk
+    assert hot.any() and not hot.all()
+    cands = ruin.shift_candidates(routes, ctx, hot)
+    assert cands
+    outs = [ruin.branch_shift(routes, ctx, np.random.default_rng(s)) for s in (3, 3, 4)]
+    assert outs[0] == outs[1]  # same rng, same plan
+    for out in outs:
+        assert out is not None and valid_genotype(p, out) is not None
+        st2, mk2, c2 = ctx.evaluate(out)
+        assert st2 == OK
+        on_hot = sum(len(r) for r, h in zip(out, hot) if h)
+        assert on_hot < sum(len(r) for r, h in zip(routes, hot) if h)
+        assert mk2 < mk  # the work left the robots that set the makespan
+
+
+def test_branch_shift_is_not_offered_below_the_granular_size():
+    team = {"ugv": 1, "mobile_manipulator": 1, "stationary_manipulator": 1}
+    p, ctx, routes = _greenhouse_plan(20, team)
+    assert p.n_actions < 400
+    assert not ruin.branch_shift_applicable(ctx)
+    assert ruin.branch_shift(routes, ctx, np.random.default_rng(1)) is None
