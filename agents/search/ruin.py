@@ -227,7 +227,7 @@ def shift_candidates(routes: Routes, ctx: Context, hot: np.ndarray
     assert dec is not None
     robot_of = {a: r for r, route in enumerate(routes) for a in route}
     chosen = set(robot_of)
-    cool = p.capable[:, ~hot].any(axis=1) if (~hot).any() else np.zeros(p.n_actions, bool)
+    cool: np.ndarray = np.asarray(p.capable[:, ~hot].any(axis=1), bool)
     out: list[tuple[int, int, int]] = []
     for node in ctx.choice_nodes:
         nd = p.nodes[node]
