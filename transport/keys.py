@@ -25,6 +25,9 @@ key                      who puts   what
 ``exec``                 broker     execution control: hold, go, over
 ``execution``            broker     the execution state, then its report (queryable)
 ``amend``                operator   tasks added or cancelled while executing
+``repair``               broker     a repair's remainder mission, for the robots alive
+``repair-elites/<id>``   robot      elites of the repair's search (as ``elites``)
+``repair-final/<id>``    robot      its best plans for the repair (as ``final``)
 ======================== ========== ==================================================
 
 Nothing here imports zenoh: these are strings.
@@ -134,6 +137,18 @@ class Keys:
     @property
     def amend(self) -> str:
         return self._k("amend")
+
+    @property
+    def repair(self) -> str:
+        return self._k("repair")
+
+    def repair_elites(self, robot_id: str = "*") -> str:
+        return self._k("repair-elites",
+                       robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    def repair_final(self, robot_id: str = "*") -> str:
+        return self._k("repair-final",
+                       robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
 
     @property
     def everything(self) -> str:

@@ -148,8 +148,25 @@ class SearchConfig(BaseModel):
         return self.model_dump(exclude_none=True)
 
 
+class RepairSpec(BaseModel):
+    """What makes a mission message a repair problem (``--execute``): the remainder of the
+    plan in force, to be planned by the robots alive for revision ``plan_revision``."""
+
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
+
+    #: the broker's repair attempt (one more per repair problem sent)
+    id: Count
+    #: the plan revision being made
+    plan_revision: Revision
+    #: mission time of the snapshot the remainder is of
+    at_s: Amount
+    #: the plan in force repaired for the remainder (one genotype, shared by all), if any
+    seed: Routes | None = None
+
+
 class MissionMsg(_Msg):
-    """Broker -> robots: what to plan and how (stage 1's output to check against)."""
+    """Broker -> robots: what to plan and how (stage 1's output to check against); with
+    ``repair``, the remainder of a plan being executed (on the ``repair`` key)."""
 
     kind: Literal["mission"] = "mission"
     #: the mission file's content: compiled (and so checked whole) by the robot
@@ -168,6 +185,7 @@ class MissionMsg(_Msg):
     iterations: Count | None = None
     config: SearchConfig = Field(default_factory=SearchConfig)
     faults: Text | None = None
+    repair: RepairSpec | None = None
 
 
 class ElitesMsg(_Msg):
@@ -178,6 +196,8 @@ class ElitesMsg(_Msg):
     elites: Elites
     weights: Annotated[list[Annotated[list[Finite], Field(max_length=1000)]],
                        Field(max_length=64)] | None = None
+    #: the repair (``RepairSpec.id``) these genotypes are of; None: the planning phase
+    repair: Count | None = None
 
 
 class ProgressMsg(_Msg):
@@ -219,6 +239,8 @@ class FinalMsg(_Msg):
     kind: Literal["final"] = "final"
     archive: Elites
     stats: dict[str, Any] = Field(default_factory=dict)
+    #: the repair (``RepairSpec.id``) this archive is of; None: the planning phase
+    repair: Count | None = None
 
 
 class EntryMsg(BaseModel):

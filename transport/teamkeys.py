@@ -56,11 +56,11 @@ from .keys import ROOT, check_chunk
 
 VIEWER = "viewer"
 #: the broker's keys under mrplan/<mission>/, by what may be done on them
-BROKER_PUT = ("mission", "control", "proposal", "plan", "exec")
+BROKER_PUT = ("mission", "control", "proposal", "plan", "exec", "repair")
 BROKER_QUERYABLES = ("result", "status", "mission", "execution")
 BROKER_TOKEN = ("broker",)
 #: a robot's keys: mrplan/<mission>/<chunk>/<robot id>
-ROBOT_PUT = ("elites", "progress", "final", "acks", "events")
+ROBOT_PUT = ("elites", "progress", "final", "acks", "events", "repair-elites", "repair-final")
 ROBOT_QUERYABLES = ("schedules", "state")
 ROBOT_TOKEN = ("robots",)
 CERT_DAYS = 365

@@ -28,11 +28,12 @@ from mission.plan import Plan
 from transport.messages import PlanMsg
 
 from ..runtime import BROKER
-from ..search.replan import ReplanFailed, replan
+from ..search.replan import ReplanFailed, merged_plan, remainder, replan
 from .output import tidy_merged, with_every_robot
 from .receive import poll
 from .state import REPEAT_S, BrokerState, Phase
 from .supervision import DELAY_QUIET_S, Supervision, exec_control, take_events, with_clock
+from .teamrepair import team_plan
 
 if TYPE_CHECKING:
     from ..search.replan import ReplanInfo
@@ -101,26 +102,46 @@ def _settle(b: BrokerState, seconds: float) -> None:
 
 
 def _new_plan(b: BrokerState, sup: Supervision, at: float,
-              alive: list[str]) -> tuple[Plan, ReplanInfo]:
-    """What is left at ``at`` planned for ``alive`` and merged: the next revision."""
+              alive: list[str]) -> tuple[Plan, ReplanInfo, dict[str, Any]]:
+    """What is left at ``at`` planned for ``alive`` (by their agents together,
+    ``teamrepair``; by the broker's own search if no valid plan came) and merged: the next
+    revision, and who planned it."""
     from agents.search.stop import MaxRuntime
 
     pc = b.planning
-    old = b.served.plan
-    assert old is not None
     rev = sup.state.revision + 1
     executed = sup.state.as_executed(at)
     known = b.base.action_index  # an amendment may have cancelled some
     executed.schedules = {r: [e for e in es if e.action in known]
                           for r, es in executed.schedules.items()}
+    by: dict[str, Any] = {"by": "broker"}
     try:
+        rem = remainder(b.base, executed, at, alive, b.criteria)
+        if rem.rest is not None and pc.replan_time > 0:
+            result, by = team_plan(b, rem, rev)
+            if result is not None:
+                merged, info = merged_plan(b.base, rem, result, "cbm-team", b.seed, rev, b.mid)
+                return _dressed(b, sup, merged, alive, rev), info, by
+            log.warning("repair: %s: the broker plans the rest itself", by.get("why"))
+        t1 = time.perf_counter()
         merged, info = replan(b.base, executed, at, alive,
                               solver="cbm" if pc.replan_time > 0 else "greedy",
                               stop=MaxRuntime(pc.replan_time) if pc.replan_time > 0 else None,
                               seed=b.seed, agents=max(1, min(3, len(alive))), mu=pc.mu,
-                              k=pc.k, criteria=b.criteria, revision=rev, mission_id=b.mid)
+                              k=pc.k, criteria=b.criteria, revision=rev, mission_id=b.mid,
+                              rem=rem)
+        by["broker_s"] = round(time.perf_counter() - t1, 3)
     except MissionError as err:
         raise ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible") from None
+    return _dressed(b, sup, merged, alive, rev), info, by
+
+
+def _dressed(b: BrokerState, sup: Supervision, merged: Plan, alive: list[str],
+             rev: int) -> Plan:
+    """The merged plan as a revision of the plan in force: tidied, every robot, the run's
+    fields, its precedence and clock (and the amended mission) for the robots."""
+    old = b.served.plan
+    assert old is not None
     merged = with_every_robot(b.robots, tidy_merged(b.base, merged))
     merged = merged.model_copy(update={
         "mission_id": b.mid, "seed": b.seed, "setup": old.setup, "criteria": old.criteria,
@@ -132,7 +153,7 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float,
     extra: dict[str, Any] = {"preds": preds}
     if any(a.get("ok") for a in sup.amendments):  # the robots check the plan against it
         extra["mission"] = b.base.mission.model_dump(mode="json", exclude_none=True)
-    return with_clock(merged, sup.speedup, **extra), info
+    return with_clock(merged, sup.speedup, **extra)
 
 
 def _conflicts(sup: Supervision, since: int, plan: Plan) -> list[str]:
@@ -156,7 +177,7 @@ def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
     try:
         for _ in range(2):  # once more if a robot started something the plan moves
             since, at = len(sup.state.events), sup.now()
-            new, done = _new_plan(b, sup, at, alive)
+            new, done, by = _new_plan(b, sup, at, alive)
             take_events(b)
             if not _conflicts(sup, since, new):
                 break
@@ -178,16 +199,23 @@ def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
     for _ in range(3):
         exec_control(b, "go", cause)
     split = done.split
-    info.update(at_s=round(at, 3), solver=done.solver, repair_s=round(time.perf_counter() - t0, 3),
+    info.update(at_s=round(at, 3), solver=done.solver, planned_by=by,
+                repair_s=round(time.perf_counter() - t0, 3),
                 fault_to_revision_s=round(time.time() - fault_wall, 3), acks=acks,
                 kept=len(split.kept_actions), lost_actions=list(split.lost),
                 abandoned=list(split.abandoned), makespan_s=round(new.makespan_s, 3),
                 cost_kj=round(new.cost_kj, 3))
     _record(b, sup, info, dead)
     log.warning("revision %d in force (%s): makespan %.1f s, %d actions kept, %d to do again, "
-                "%d abandoned; %.2f s from the fault", new.revision, cause, new.makespan_s,
-                len(split.kept_actions), len(split.lost), len(split.abandoned),
-                info["fault_to_revision_s"])
+                "%d abandoned; planned by %s; %.2f s from the fault", new.revision, cause,
+                new.makespan_s, len(split.kept_actions), len(split.lost), len(split.abandoned),
+                _who(by), info["fault_to_revision_s"])
+
+
+def _who(by: dict[str, Any]) -> str:
+    if by.get("by") == "team":
+        return f"the team ({by.get('chosen')}'s plan of {', '.join(by.get('asked', []))})"
+    return "the broker"
 
 
 def _record(b: BrokerState, sup: Supervision, info: dict[str, Any], dead: list[str]) -> None:

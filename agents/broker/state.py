@@ -245,6 +245,8 @@ class BrokerState:
         self.exec_box: Any = None
         self.amend_box: Any = None
         self.execution: Supervision | None = None
+        #: the repairs by the team: the robots' plans inbox, the next id (``teamrepair``)
+        self.team_repair: Any = None
 
     @property
     def seed(self) -> int:

@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mission.decompose import decompose
+from mission.decompose import Decomposition, decompose
 from mission.errors import MissionError
-from mission.problem import compile_mission
+from mission.problem import Problem, compile_mission
 from mission.schedule import Evaluator
 from transport.faults import LinkFilter, parse_faults
 from transport.messages import MissionMsg
@@ -29,13 +29,9 @@ if TYPE_CHECKING:
 log = logging.getLogger("mrplan.robot")
 
 
-def build(r: Robot, msg: MissionMsg) -> None:
-    """Compile the mission of ``msg`` (its digest checked by ``receive.on_mission``), check
-    stage 1 against the broker's, make the agent."""
-    t0 = time.perf_counter()
-    first = r.agent is None
-    if first:
-        r.t_mission = t0
+def compile_checked(r: Robot, msg: MissionMsg) -> tuple[Problem, Decomposition]:
+    """The mission of ``msg`` compiled here, its robots and stage 1 checked against the
+    broker's (RobotFailure says what differs)."""
     try:
         problem = compile_mission(msg.mission, msg.source or r.mid, msg.criteria_override)
     except MissionError as err:
@@ -47,15 +43,34 @@ def build(r: Robot, msg: MissionMsg) -> None:
     if mine != msg.alternatives:
         raise RobotFailure(f"stage 1 differs from the broker's: {len(mine)} alternatives "
                            f"here, {len(msg.alternatives)} there, or other action sets")
+    return problem, dec
+
+
+def make_agent(r: Robot, msg: MissionMsg, problem: Problem, dec: Decomposition,
+               salt: tuple[int, ...] = ()) -> tuple[CBMAgent, np.random.Generator]:
+    """This robot's agent for ``msg``: seeded by its index in the roster (and ``salt``)."""
     index = msg.robots.index(r.rid)
     seed = msg.seed if r.config.seed is None else r.config.seed
-    if msg.revision == 0:
+    if msg.revision == 0 and not salt:
         seq = np.random.SeedSequence(seed).spawn(len(msg.robots))[index]
     else:
-        seq = np.random.SeedSequence([seed, msg.revision]).spawn(len(msg.robots))[index]
+        seq = np.random.SeedSequence([seed, msg.revision, *salt]).spawn(len(msg.robots))[index]
     config = CBMConfig(**msg.config.given())
     rng = np.random.default_rng(seq)
-    agent = CBMAgent(r.rid, problem, dec, rng, config, alternative_offset=index)
+    return CBMAgent(r.rid, problem, dec, rng, config, alternative_offset=index), rng
+
+
+def build(r: Robot, msg: MissionMsg) -> None:
+    """Compile the mission of ``msg`` (its digest checked by ``receive.on_mission``), check
+    stage 1 against the broker's, make the agent."""
+    t0 = time.perf_counter()
+    first = r.agent is None
+    if first:
+        r.t_mission = t0
+    problem, dec = compile_checked(r, msg)
+    index = msg.robots.index(r.rid)
+    seed = msg.seed if r.config.seed is None else r.config.seed
+    agent, rng = make_agent(r, msg, problem, dec)
     if msg.faults and not r.node.link_filter.active:
         plan = parse_faults(msg.faults, None)
         r.node.link_filter = LinkFilter(r.rid, plan, seed=msg.seed * 1000 + index)

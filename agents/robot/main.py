@@ -25,6 +25,7 @@ from transport.messages import MissionMsg, ProposalMsg
 from ..config import RobotConfig
 from ..runtime import ParentWatch, nice_from_env, terminate_on_sigterm, warm_up
 from ..search.cbm import CBMAgent, Message
+from . import repairing
 from .execute import Executor
 from .phase import (
     EXIT_LOST,
@@ -103,6 +104,12 @@ class Robot:
         self.rebuilds: list[dict[str, Any]] = []
         self.state_lock = threading.Lock()
         self._serving = False
+        #: the repair by the team this robot searches or searched for (``repairing``), and
+        #: the ids of repairs it could not take part in
+        self.repair_job: Any = None
+        self.repair_box: Any = None
+        self.repair_elites_box: Any = None
+        self.repair_refused: set[int] = set()
 
     @property
     def revision(self) -> int:
@@ -146,6 +153,7 @@ class Robot:
         if self.config.execute:  # from the start: an early event must not be missed
             self.events_box = self.node.inbox(k.events("*"), ("event",), size=4096)
             self.exec_box = self.node.inbox(k.exec, ("exec",), size=64)
+            repairing.open_boxes(self)
         self.node.queryable(k.state(self.rid), lambda: answer_state(self))
         self.node.token(k.robot(self.rid))
         log.info("READY robot %s mission %s zid %s listen %s connect %s (kernels %.2f s)",
@@ -177,7 +185,8 @@ class Robot:
                 raise RobotFailure(f"robot {self.rid} is in no roster of mission {self.mid} "
                                    f"within {self.wait_timeout:g} s (roster: "
                                    f"{', '.join(self.mission.robots)})")
-            self._search_step()
+            if not repairing.step(self):  # a repair's search paces the loop itself
+                self._search_step()
             take_elites(self)
             controls(self)
             proposals(self)

@@ -13,7 +13,8 @@ import numpy as np
 from transport.messages import Elite, ElitesMsg, FinalMsg, ProgressMsg, StateMsg
 
 from ..runtime import cpu_times, peak_rss_mb, thread_count
-from ..search.cbm import Message
+from ..search.cbm import CBMAgent, Message
+from ..search.fitness import Entry
 from .phase import PROGRESS_HZ, SEARCHING, RobotPhase, final_plans
 from .worker import Snapshot
 
@@ -133,20 +134,26 @@ def publish_elites(r: Robot, msg: Message) -> int:
     return r.node.publish(r.node.keys.elites(r.rid), out)
 
 
-def send_final(r: Robot) -> None:
-    agent = r.agent
-    assert agent is not None
-    # the archive the last finished cycle left (the search thread may be in another one)
-    entries = _snapshot(r).archive
-    keep = final_plans(len(r.mission.robots) if r.mission is not None else 1)
-    if len(entries) > keep:  # the best by the mission's criteria, and both ends of the front
+def final_archive(agent: CBMAgent, entries: list[Entry], team: int) -> list[Elite]:
+    """The plans a robot of ``team`` sends at the end of a search: at most
+    :func:`final_plans`, the best by the mission's criteria and both ends of the front."""
+    keep = final_plans(team)
+    if len(entries) > keep:
         ends = {min(entries, key=lambda e: e.makespan).routes,
                 min(entries, key=lambda e: e.cost).routes}
         ranked = sorted(entries, key=lambda e: (e.routes not in ends,
                                                 agent.ctx.score(e.makespan, e.cost)))
         entries = ranked[:keep]
-    archive = [Elite(routes=[list(rt) for rt in e.routes], makespan=e.makespan,
-                     cost=e.cost) for e in entries]
+    return [Elite(routes=[list(rt) for rt in e.routes], makespan=e.makespan, cost=e.cost)
+            for e in entries]
+
+
+def send_final(r: Robot) -> None:
+    agent = r.agent
+    assert agent is not None
+    # the archive the last finished cycle left (the search thread may be in another one)
+    archive = final_archive(agent, _snapshot(r).archive,
+                            len(r.mission.robots) if r.mission is not None else 1)
     if r.phase in SEARCHING or r.phase == RobotPhase.DONE:
         r.t_search_end = time.perf_counter()
     if r.phase not in (RobotPhase.ACKED, RobotPhase.REJECTED):

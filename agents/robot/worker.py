@@ -55,6 +55,11 @@ class SearchWorker:
         self._searching = searching
         self._budget = budget
         self._agent: CBMAgent | None = None
+        #: the ``searching`` and ``budget`` of the agent in use, if it has its own
+        self._for_agent: tuple[Callable[[], bool] | None, Callable[[], int | None] | None] = \
+            (None, None)
+        self._until: float | None = None
+        self._slice = CYCLE_SLICE_S
         self._cond = threading.Condition()
         self._busy = False
         self._paused = False
@@ -73,10 +78,17 @@ class SearchWorker:
 
     # ------------------------------------------------------------------ main thread
 
-    def use(self, agent: CBMAgent) -> None:
-        """Search with ``agent`` from now on (the caller paused the worker if one ran)."""
+    def use(self, agent: CBMAgent, searching: Callable[[], bool] | None = None,
+            budget: Callable[[], int | None] | None = None,
+            until: float | None = None, slice_s: float = CYCLE_SLICE_S) -> None:
+        """Search with ``agent`` from now on (the caller paused the worker if one ran);
+        ``searching`` and ``budget``, if given, say when and how long for this agent (a
+        repair's, while the robot executes) instead of the robot's; ``until``
+        (``perf_counter``): no cycle of it runs past that; ``slice_s``: its cycles' length."""
         with self._cond:
             self._agent = agent
+            self._for_agent = (searching, budget)
+            self._until, self._slice = until, slice_s
             self.budget_used = False
             self._peers.clear()
             self._elites.clear()
@@ -131,8 +143,9 @@ class SearchWorker:
     # ------------------------------------------------------------------ search thread
 
     def _ready(self) -> bool:
+        searching = self._for_agent[0] or self._searching
         return self._closed or (not self._paused and self._agent is not None
-                                and not self.budget_used and self._searching())
+                                and not self.budget_used and searching())
 
     def _run(self) -> None:
         c0 = time.thread_time()
@@ -170,12 +183,13 @@ class SearchWorker:
     def _cycle(self, agent: CBMAgent) -> None:
         self.take_in(agent)
         t1 = time.perf_counter()
-        agent.run_cycle(deadline=t1 + CYCLE_SLICE_S)
+        deadline = t1 + self._slice
+        agent.run_cycle(deadline=deadline if self._until is None else min(deadline, self._until))
         self.search_s += time.perf_counter() - t1
         out, agent.outbox = agent.outbox, []
         if out:
             self._elites.append(out[-1])
-        budget = self._budget()
+        budget = (self._for_agent[1] or self._budget)()
         if budget is not None and agent.iterations >= budget:
             self.budget_used = True
             log.info("iteration budget %d used", budget)

@@ -62,6 +62,58 @@ class ReplanInfo:
                 "makespan_s": self.makespan_s, "cost_kj": self.cost_kj}
 
 
+@dataclass
+class Remainder:
+    """What is left of a plan at ``at_s`` for the robots ``alive``: the remaining mission
+    (a dict), compiled (``rest``; None when nothing is left), and the split it came from."""
+
+    at_s: float
+    alive: list[str]
+    mission: dict[str, Any]
+    rest: Problem | None
+    split: Split
+    plan: Plan
+    t0: float = field(default_factory=time.perf_counter)
+
+
+def remainder(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
+              alive: list[str], criteria: dict[str, float] | None = None) -> Remainder:
+    """The first half of :func:`replan`: what is left, compiled (MissionError if it does
+    not compile; ReplanFailed when nobody is alive to do it)."""
+    t0 = time.perf_counter()
+    typed = Plan.from_json(plan)
+    mission, split = remaining_mission(problem, typed, at_s, alive)
+    rest = None
+    if mission["tree"] is not None:
+        if not alive:
+            raise ReplanFailed("nobody is left to do what is left")
+        rest = compile_mission(mission, f"{problem.source} (left at {at_s:g} s)", criteria)
+    return Remainder(at_s, list(alive), mission, rest, split, typed, t0)
+
+
+def merged_plan(problem: Problem, rem: Remainder, result: Result | None, used: str,
+                seed: int | None, revision: int | None = None,
+                mission_id: str | None = None) -> tuple[Plan, ReplanInfo]:
+    """The second half of :func:`replan`: the remainder's plan (``result``, planned by
+    ``used``; None when nothing was left) merged with what is kept."""
+    new_plan: Plan | None = None
+    if result is not None:
+        if not result.feasible:
+            raise ReplanFailed(f"no feasible plan for what is left ({result.status})",
+                               result.status)
+        result.seed = seed
+        new_plan = result.to_plan(mission_id)
+    typed = rem.plan
+    rev = (typed.revision or 0) + 1 if revision is None else revision
+    merged = merge(problem, rem.split, new_plan, rev)
+    merged.mission_id = mission_id or merged.mission_id or typed.mission_id
+    info = ReplanInfo(rev, rem.at_s, list(rem.alive), used, time.perf_counter() - rem.t0,
+                      merged.makespan_s, merged.cost_kj, rem.split)
+    log.info("replanned at %.1f s for %s: %s (%s, %.2f s)", rem.at_s, ", ".join(rem.alive),
+             merged.summary(), used, info.replan_s)
+    return merged, info
+
+
 def replan(
     problem: Problem,
     plan: Plan | Mapping[str, Any],
@@ -78,6 +130,7 @@ def replan(
     fallback: bool = True,
     revision: int | None = None,
     mission_id: str | None = None,
+    rem: Remainder | None = None,
 ) -> tuple[Plan, ReplanInfo]:
     """Plan what is left of ``plan`` at ``at_s`` with the robots ``alive`` and merge it.
 
@@ -85,30 +138,14 @@ def replan(
     ``"greedy"``; ``fallback``: try the greedy build when the CBM finds nothing feasible.
     ``criteria`` overrides the mission's weights for the remaining mission, as
     ``compile_mission`` does. ``mission_id``: the merged plan's (default: the plan's).
+    ``rem``: the :func:`remainder` already made (``plan``, ``at_s`` and ``alive`` its own).
     """
-    t0 = time.perf_counter()
-    typed = Plan.from_json(plan)
-    mission, split = remaining_mission(problem, typed, at_s, alive)
-    used = "none"
-    new_plan: Plan | None = None
-    if mission["tree"] is not None:
-        if not alive:
-            raise ReplanFailed("nobody is left to do what is left")
-        rest = compile_mission(mission, f"{problem.source} (left at {at_s:g} s)", criteria)
-        used, result = _solve_rest(rest, solver, stop, seed, agents, mu, k, fallback)
-        if not result.feasible:
-            raise ReplanFailed(f"no feasible plan for what is left ({result.status})",
-                               result.status)
-        result.seed = seed
-        new_plan = result.to_plan(mission_id)
-    rev = (typed.revision or 0) + 1 if revision is None else revision
-    merged = merge(problem, split, new_plan, rev)
-    merged.mission_id = mission_id or merged.mission_id or typed.mission_id
-    info = ReplanInfo(rev, at_s, list(alive), used, time.perf_counter() - t0,
-                      merged.makespan_s, merged.cost_kj, split)
-    log.info("replanned at %.1f s for %s: %s (%s, %.2f s)", at_s, ", ".join(alive),
-             merged.summary(), used, info.replan_s)
-    return merged, info
+    if rem is None:
+        rem = remainder(problem, plan, at_s, alive, criteria)
+    used, result = "none", None
+    if rem.rest is not None:
+        used, result = _solve_rest(rem.rest, solver, stop, seed, agents, mu, k, fallback)
+    return merged_plan(problem, rem, result, used, seed, revision, mission_id)
 
 
 def _solve_rest(rest: Problem, solver: str, stop: StoppingCriterion | None, seed: int | None,

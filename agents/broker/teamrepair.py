@@ -1,0 +1,170 @@
+"""The remainder of a repair planned by the robots alive (``--execute``): the team's CBM
+agents together, as in the planning phase, for ``--replan-time`` seconds.
+
+The broker sends the repair problem on ``repair`` (a ``MissionMsg`` whose ``repair`` says
+which repair, the plan revision being made, the mission time of the snapshot and the seed:
+the plan in force repaired for the remainder, ``agents.search.reseed``), repeated every
+``REPEAT_S`` until every robot alive sent its plans on ``repair-final/<robot_id>`` or the
+search time and a grace have passed. Every plan received is re-evaluated here against the
+remainder (``evaluate_claim``: a peer's objectives are never believed), merged into one
+archive in robot order as at consensus, and the best by the mission's criteria picked.
+:func:`team_plan` answers the result and the record of who planned it; None when no valid
+plan came (the caller falls back to its own search).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from mission.decompose import decompose
+from mission.result import Result
+from mission.schedule import Evaluator
+from transport.messages import FinalMsg, MissionMsg, RepairSpec, mission_digest
+
+from ..runtime import BROKER, alternatives_ids, evaluate_claim
+from ..search.fitness import Archive
+from ..search.operators import Context
+from ..search.reseed import plan_as_genotype
+from .receive import poll
+from .state import REPEAT_S, BrokerState
+from .supervision import take_events
+
+if TYPE_CHECKING:
+    from ..search.replan import Remainder
+
+log = logging.getLogger("mrplan.broker")
+
+#: how long after the search time the broker waits for robots' plans that have not come
+GRACE_S = 1.0
+
+
+@dataclass
+class TeamRepairs:
+    """The broker's side of the repairs by the team: the inbox of the robots' plans and
+    the next repair id."""
+
+    box: Any
+    next_id: int = 1
+    #: every final taken, by (repair id, robot)
+    finals: dict[tuple[int, str], FinalMsg] = field(default_factory=dict)
+
+
+def _repairs(b: BrokerState) -> TeamRepairs:
+    if b.team_repair is None:
+        node = b.net
+        b.team_repair = TeamRepairs(node.inbox(node.keys.repair_final("*"), ("final",),
+                                               size=256))
+    assert isinstance(b.team_repair, TeamRepairs)
+    return b.team_repair
+
+
+def problem_message(b: BrokerState, rem: Remainder, rev: int, rid: int
+                    ) -> tuple[MissionMsg, bool]:
+    """The repair problem for the robots of ``rem.rest``; whether it carries a seed."""
+    rest = rem.rest
+    assert rest is not None
+    pc = b.planning
+    dec = decompose(rest, mu=pc.mu, k=pc.k)
+    ctx = Context.build(rest, Evaluator(rest), dec)
+    seed = plan_as_genotype(rest, rem.plan, ctx, np.random.default_rng([b.seed, rev, rid]))
+    spec = RepairSpec(id=rid, plan_revision=rev, at_s=round(rem.at_s, 6),
+                      seed=None if seed is None else [list(r) for r in seed])
+    msg = MissionMsg(
+        sender=BROKER, mission_id=b.mid, seq=0, revision=b.rs.revision,
+        mission=rem.mission, source=rest.source, criteria_override=b.criteria,
+        digest=mission_digest(rem.mission, b.criteria), robots=list(rest.robot_ids),
+        seed=b.seed, mu=pc.mu, k=pc.k, alternatives=alternatives_ids(rest, dec.alternatives),
+        time_limit=pc.replan_time, repair=spec)
+    return msg, seed is not None
+
+
+def team_plan(b: BrokerState, rem: Remainder, rev: int
+              ) -> tuple[Result | None, dict[str, Any]]:
+    """The remainder planned by the robots alive (see the module's docstring): the picked
+    plan as a result of ``rem.rest`` (None: no valid plan came) and the record."""
+    t0 = time.perf_counter()
+    tr = _repairs(b)
+    rid = tr.next_id
+    tr.next_id += 1
+    msg, seeded = problem_message(b, rem, rev, rid)
+    robots = list(msg.robots)
+    got = _collect(b, tr, msg, robots)
+    result, record = pick_plan(rem, robots, got, b.team.lost, b.seed)
+    record.update(repair_id=rid, seeded=seeded, asked=robots,
+                  team_s=round(time.perf_counter() - t0, 3))
+    return result, record
+
+
+def _collect(b: BrokerState, tr: TeamRepairs, msg: MissionMsg, robots: list[str]
+             ) -> dict[str, FinalMsg]:
+    """The problem (repeated) until every robot alive sent its plans, or the search time
+    and ``GRACE_S`` have passed; the plans by robot."""
+    node = b.net
+    spec = msg.repair
+    assert spec is not None
+    deadline = time.perf_counter() + float(msg.time_limit or 0.0) + GRACE_S
+    last = 0.0
+    while True:
+        poll(b)
+        take_events(b)
+        for f in tr.box.drain():
+            if f.repair is not None and f.sender in robots:
+                tr.finals.setdefault((f.repair, f.sender), f)
+            else:
+                b.heard.stale += 1
+        got = {r: tr.finals[(spec.id, r)] for r in robots if (spec.id, r) in tr.finals}
+        waiting = [r for r in robots if r not in got and r not in b.team.lost]
+        if not waiting or time.perf_counter() > deadline:
+            return got
+        if time.perf_counter() - last >= REPEAT_S:
+            node.publish(node.keys.repair, msg.model_copy(update={"seq": node.next_seq()}),
+                         block=True)
+            last = time.perf_counter()
+        b.tick()
+
+
+def pick_plan(rem: Remainder, robots: list[str], got: dict[str, FinalMsg], lost: set[str],
+              seed: int | None) -> tuple[Result | None, dict[str, Any]]:
+    """The robots' plans (``got``, by robot) re-evaluated against ``rem.rest``, one archive
+    fed in robot order, the best by the criteria: its result (None when no plan is valid)
+    and the record (who sent how many plans, how many valid, whose plan was chosen)."""
+    rest = rem.rest
+    assert rest is not None
+    ev = Evaluator(rest)
+    archive = Archive(size=100)
+    origin: dict[Any, str] = {}
+    proposals: dict[str, dict[str, Any]] = {}
+    for r in robots:
+        f = got.get(r)
+        if f is None:
+            proposals[r] = {"plans": 0, "why": "lost" if r in lost else "missing"}
+            continue
+        valid = 0
+        best = None
+        for e in f.archive:
+            claim = evaluate_claim(rest, ev, e.routes)
+            if claim is None:
+                continue
+            valid += 1
+            origin.setdefault(claim[0], r)
+            archive.add(*claim)
+            s = ev.score(claim[1], claim[2])
+            best = s if best is None else min(best, s)
+        proposals[r] = {"plans": len(f.archive), "valid": valid,
+                        "best_score": None if best is None else round(best, 6),
+                        **{k: f.stats[k] for k in ("iterations", "evaluations", "seeded")
+                           if k in f.stats}}
+    pick = archive.pick(ev.weights)
+    if pick is None:
+        return None, {"by": "broker", "proposals": proposals,
+                      "why": "no valid plan from the robots alive"}
+    sched = ev.schedule(pick.routes)
+    result = Result(rest, "cbm-team", "feasible", sched, None,
+                    [(sched.makespan, sched.cost)], {"proposals": proposals}, seed)
+    return result, {"by": "team", "proposals": proposals, "chosen": origin.get(pick.routes),
+                    "makespan_s": round(sched.makespan, 3)}
