@@ -6,9 +6,11 @@ joining while there is work left (``back``), the projected end more than
 
 1. ``hold`` to the robots: they finish what they run and start nothing new;
 2. the plan as executed at mission time *t* (:meth:`Execution.as_executed`: done and running
-   actions stay where they are, a lost robot's running action is done again) goes through
-   the replan pipeline (``agents.search.replan``: what is left, for the robots alive, CBM
-   for ``--replan-time`` seconds, greedy if that finds nothing), merged and tidied;
+   actions stay where they are, a lost robot's running action is done again) is cut to what
+   is left for the robots alive (``agents.search.replan.remainder``), which the robots alive
+   plan together for ``--replan-time`` seconds (``teamrepair``: their CBM agents, seeded
+   with the plan in force repaired); without a valid plan from them, the broker's own
+   search (the replan pipeline: CBM, greedy if that finds nothing); merged and tidied;
 3. revision + 1 goes to the robots (``plan``, repeated) until every robot alive has
    acknowledged it (``events`` ``ack``) or ``--ack-timeout``; only then it is served on
    ``result`` and ``go`` lets the robots carry on.
