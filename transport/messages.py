@@ -286,6 +286,18 @@ class PlanMsg(_Msg):
     plan: dict[str, Any]
 
 
+class ActionRecord(BaseModel):
+    """One action of the plan in force as a robot knows it while executing (``StateMsg``):
+    who the plan gives it to, running or done, when."""
+
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
+
+    robot: Id
+    status: Literal["running", "done"]
+    start_s: Amount | None = None
+    finish_s: Amount | None = None
+
+
 class StateMsg(_Msg):
     """Robot -> a (restarted) broker, on its ``state/<robot_id>`` queryable: what it holds."""
 
@@ -307,6 +319,8 @@ class StateMsg(_Msg):
     #: restarted broker takes back only a plan it can verify as its own
     plan_envelope: Annotated[bytes, Field(max_length=MAX_BYTES + 64 * 1024)] | None = None
     stats: dict[str, Any] = Field(default_factory=dict)
+    #: executing (``--execute``): the actions of that plan it knows running or done
+    execution: dict[Id, ActionRecord] = Field(default_factory=dict)
 
 
 class FaultMsg(_Msg):

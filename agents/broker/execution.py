@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import Any
 
-from mission.execution import Execution, executed_plan, planned_figures, precedence
+from mission.execution import DONE, Execution, executed_plan, planned_figures, precedence
 
 from .amending import take_amendments
 from .receive import poll
@@ -30,12 +31,14 @@ log = logging.getLogger("mrplan.broker")
 #: nothing taken and nothing running for this long (wall seconds): the execution is stuck
 STUCK_S = 5.0
 
-def execute(b: BrokerState) -> None:
-    """From consensus to the end of the execution (see the module's docstring)."""
+def execute(b: BrokerState, sup: Supervision | None = None) -> None:
+    """From consensus (or, ``sup`` given, from the execution a restarted broker took back)
+    to the end of the execution (see the module's docstring)."""
     assert b.served.plan is not None
     plan = b.served.plan
-    sup = Supervision(Execution(plan, precedence(b.base)), b.planning.speedup,
-                      plan.started_at or time.time(), plan.makespan_s)
+    if sup is None:
+        sup = Supervision(Execution(plan, precedence(b.base)), b.planning.speedup,
+                          plan.started_at or time.time(), plan.makespan_s)
     with b.lock:
         b.execution = sup
         b.phase = Phase.EXECUTING
@@ -71,6 +74,14 @@ def _stuck(b: BrokerState, sup: Supervision) -> bool:
         time.monotonic() - sup.last_revision > STUCK_S
 
 
+def _cancelled(st: Execution, action: str) -> dict[str, Any]:
+    """A cancelled action as it was left: ``done`` when it had been (it is reported
+    dropped too), else ``not done``."""
+    old = st.dropped.get(action)
+    return {"action": action, "status": "done" if old is not None and old.status == DONE
+            else "not done", "robot": None if old is None else old.robot}
+
+
 def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
     """The report into the plan as executed (``mission.execution.executed_plan``: the
     actions done at their times; makespan, cost and lower bound of the whole mission),
@@ -87,11 +98,14 @@ def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
             else "it waits on an action that will not be done")})
     in_force = b.served.plan
     assert in_force is not None
+    cancelled = sorted({a for am in sup.amendments if am.get("ok")
+                        for a in am.get("cancelled") or []})
     report = {**rep, "why": why, "t0": sup.t0,
               "planned_makespan_s": sup.planned_makespan,
               "planned": planned_figures(in_force),
               "revisions": sup.revisions, "abandoned": sup.abandoned,
-              "amendments": sup.amendments,
+              "amendments": sup.amendments, "restarts": sup.restarts,
+              "cancelled": [_cancelled(st, a) for a in cancelled],
               "executed_once": not rep["done_more_than_once"]}
     # the plan as executed over the whole mission: its figures are the execution's
     plan = with_clock(executed_plan(b.base, st), sup.speedup, **report)

@@ -21,7 +21,7 @@ from ..runtime import terminate_on_sigterm
 from .consensus import collect_acks, collect_finals, merge, propose
 from .execution import execute
 from .planning import plan_until_done
-from .restore import restore
+from .restore import restore, resume_execution
 from .serving import finish, linger, serve_forever, write
 from .state import EXIT_MISSION, EXIT_OK, BrokerFailure, BrokerState, Phase, RosterChanged
 from .stats import build_stats
@@ -54,6 +54,8 @@ class Broker:
                 self._plan(b)
                 if b.planning.execute:
                     execute(b)
+            elif b.planning.execute:  # restarted mid-execution: it goes on
+                execute(b, resume_execution(b, states))
             elif not b.planning.serve:
                 assert b.served.plan is not None
                 write(b, b.served.plan, pictures=False)

@@ -1,25 +1,37 @@
 """A restarted broker (same mission id, same endpoints) takes over from the robots'
 ``state``: a plan they hold is served again as it was; a search in progress goes on with
-their roster, revision, elites and archives, and the time already searched counts."""
+their roster, revision, elites and archives, and the time already searched counts.
+
+While executing (``--execute``, :func:`resume_execution`), the plan they hold is the
+revision in force and the execution goes on from what they report of it
+(``StateMsg.execution``): each action's state from the robot the plan gives it to, or, for
+a robot that does not answer (dead meanwhile), from the others' record of its events; the
+mission clock is the plan's (``started_at``, ``execution.speedup``). Everything is taken
+through the execution model's checks, as live events are."""
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from collections import Counter
+from typing import Any
 
-from mission.errors import MissionError
+from mission.errors import Issue, MissionError
+from mission.execution import DONE, RUNNING, Execution, precedence
 from mission.plan import Plan, plan_of_mission
-from transport.messages import StateMsg, mission_digest
+from mission.problem import Problem, compile_mission
+from transport.messages import ActionRecord, StateMsg, mission_digest
 
 from ..roster import in_base_order, roster_mission
 from ..runtime import evaluate_claim
-from .publish import control, publish_mission
+from .publish import control, publish_mission, send_plan
 from .receive import offer, poll
 from .rosters import set_roster
 from .serving import serve
-from .state import EXIT_INFEASIBLE, BrokerFailure, BrokerState, Phase
+from .state import EXIT_INFEASIBLE, REPEAT_S, BrokerFailure, BrokerState, Phase
+from .supervision import Supervision, exec_control, take_events
 from .trust import trusted_plans
 
 log = logging.getLogger("mrplan.broker")
@@ -64,14 +76,31 @@ def _same_mission(b: BrokerState, states: list[StateMsg]) -> list[StateMsg]:
 
 def _plan_of(b: BrokerState, s: StateMsg) -> Plan | None:
     """The plan a robot holds, if it is a plan of the mission (``plan_of_mission``, the
-    robots' own check of every plan they keep)."""
+    robots' own check of every plan they keep; of the amended mission it carries, while
+    executing after ``mrplan amend``)."""
     if not isinstance(s.plan, dict):
         return None
     try:
-        return plan_of_mission(s.plan, b.base, f"robot {s.sender}'s plan")
+        return plan_of_mission(s.plan, amended_of(b, s.plan) or b.base,
+                               f"robot {s.sender}'s plan")
     except MissionError as err:
         log.warning("%s", err)
         return None
+
+
+def amended_of(b: BrokerState, data: dict[str, Any]) -> Problem | None:
+    """The amended mission an execution's revision carries (``execution.mission``, after
+    ``mrplan amend``), compiled as the broker compiled it; None when it carries none. One
+    that does not compile, or changes the robots, is a MissionError (the plan is not
+    restored from)."""
+    extra = data.get("execution") if b.planning.execute else None
+    mission = extra.get("mission") if isinstance(extra, dict) else None
+    if not isinstance(mission, dict):
+        return None
+    problem = compile_mission(mission, f"{b.base.source} (amended)", b.criteria)
+    if problem.robot_ids != b.base.robot_ids:
+        raise MissionError([Issue("the amended mission", "its robots are not the mission's")])
+    return problem
 
 
 def _restore_plan(b: BrokerState, plans: list[tuple[StateMsg, Plan]], revision: int) -> None:
@@ -160,3 +189,100 @@ def _lose_absent(b: BrokerState, robots: list[str]) -> None:
             b.team.events.append({"robot": r, "event": "lost", "t_s": b.t(),
                                   "wall": time.time(), "phase": b.phase.value})
             b.rs.dirty = True
+
+
+def resume_execution(b: BrokerState, states: list[StateMsg]) -> Supervision:
+    """The execution taken back (see the module's docstring)."""
+    plan = b.served.plan
+    assert plan is not None
+    extra = (plan.model_extra or {}).get("execution")
+    extra = extra if isinstance(extra, dict) else {}
+    speedup = extra.get("speedup")
+    if not isinstance(speedup, (int, float)) or isinstance(speedup, bool) \
+            or not math.isfinite(speedup) or speedup <= 0:
+        speedup = b.planning.speedup
+    t0 = float(plan.started_at) if plan.started_at is not None else time.time()
+    amended = amended_of(b, plan.to_json())  # compiled before: it does
+    before = set(b.base.action_ids)
+    if amended is not None:  # the mission as amended before the restart
+        b.base = amended
+    sup = Supervision(Execution(plan, precedence(b.base)), float(speedup), t0, plan.makespan_s)
+    taken = take_records(sup.state, states, b.robots)
+    revision = sup.state.revision
+    behind = sorted(s.sender for s in states if s.plan_revision < revision)
+    with b.lock:
+        b.execution = sup
+        b.phase = Phase.EXECUTING
+    take_events(b)  # what they reported since they answered
+    _bring_up(b, sup, behind)
+    restored = b.served.restored
+    record = {"at_s": round(sup.now(), 3), "revision": revision, "taken": taken,
+              "from": sorted(s.sender for s in states),
+              "done": sum(1 for x in sup.state.actions.values() if x.status == DONE),
+              "running": sum(1 for x in sup.state.actions.values() if x.status == RUNNING),
+              "behind": behind}
+    sup.restarts.append(record)
+    if amended is not None:  # its revisions carry the amended mission on to the robots
+        now = set(amended.action_ids)
+        sup.amendments.append({"request": "(before the restart)", "from": "the plan held",
+                               "ok": True, "added": sorted(now - before),
+                               "cancelled": sorted(before - now)})
+    if restored is not None:
+        restored["execution"] = record
+    log.warning("restarted: executing revision %d from %.1f s on (%d done, %d running, %d "
+                "records taken from the robots)", revision, record["at_s"], record["done"],
+                record["running"], taken)
+    return sup
+
+
+def take_records(state: Execution, states: list[StateMsg], robots: list[str]) -> int:
+    """The robots' records of the plan in force into ``state``: each action from its own
+    robot first, then, for robots that did not answer, from the others; only moves forward
+    are tried (each checked by ``Execution.apply``, refusals counted). How many moved."""
+    answered = {s.sender for s in states if s.sender in robots}
+    own = [(a, rec) for s in states if s.sender in robots
+           for a, rec in s.execution.items() if rec.robot == s.sender]
+    heard = [(a, rec) for s in states if s.sender in robots
+             for a, rec in s.execution.items()
+             if rec.robot != s.sender and rec.robot not in answered]
+    moved = 0
+    for a, rec in own + heard:
+        cur = state.actions.get(a)
+        if cur is None or cur.status == DONE or (cur.status == RUNNING and rec.status == RUNNING):
+            if cur is None:
+                state.refused["not in the plan in force"] += 1
+            continue
+        moved += _take_record(state, a, rec)
+    return moved
+
+
+def _take_record(state: Execution, action: str, rec: ActionRecord) -> int:
+    cur = state.actions[action]
+    start = rec.start_s if rec.start_s is not None else rec.finish_s
+    if start is None:
+        state.refused["no time"] += 1
+        return 0
+    if cur.status != RUNNING and state.apply(rec.robot, "started", action, start) is not None:
+        return 0
+    if rec.status == DONE and rec.finish_s is not None:
+        state.apply(rec.robot, "finished", action, max(rec.finish_s, start))
+    return 1
+
+
+def _bring_up(b: BrokerState, sup: Supervision, behind: list[str]) -> None:
+    """Robots on an older revision (the broker died while sending one) get the plan in
+    force again until they acknowledge it or ``--ack-timeout``; then ``go`` to everyone (a
+    robot held by the broker that died starts again)."""
+    rev = sup.state.revision
+    deadline = time.perf_counter() + b.planning.ack_timeout
+    last = 0.0
+    while behind and time.perf_counter() < deadline:
+        poll(b)
+        take_events(b)
+        behind = [r for r in behind if sup.acks.get(r, -1) < rev and r not in b.team.lost]
+        if behind and time.perf_counter() - last >= REPEAT_S:
+            send_plan(b)
+            last = time.perf_counter()
+        b.tick()
+    for _ in range(3):
+        exec_control(b, "go", "the broker restarted")

@@ -44,6 +44,8 @@ class Supervision:
     report: dict[str, Any] | None = None
     #: operators' amendments: {"request", "from", "ok", "error" | "added", "cancelled"}
     amendments: list[dict[str, Any]] = field(default_factory=list)
+    #: this broker restarted mid-execution: what it took back (``restore.resume_execution``)
+    restarts: list[dict[str, Any]] = field(default_factory=list)
 
     def now(self) -> float:
         return max((time.time() - self.t0) * self.speedup, 0.0)
@@ -56,7 +58,7 @@ class Supervision:
                 "robots": {r: {**st.counts(r), "current": st.running(r)}
                            for r in st.queues},
                 "revisions": len(self.revisions), "refused": dict(st.refused),
-                "amendments": list(self.amendments)}
+                "amendments": list(self.amendments), "restarts": list(self.restarts)}
 
     def answer(self) -> dict[str, Any]:
         """The ``execution`` queryable: the report once over, else every action's state."""

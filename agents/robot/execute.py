@@ -27,7 +27,7 @@ from mission.execution import DONE, RUNNING, Execution, precedence
 from mission.plan import Plan
 from mission.problem import Problem, compile_mission
 from transport.faults import FaultPlan, parse_faults
-from transport.messages import EventMsg, mission_digest
+from transport.messages import ActionRecord, EventMsg, mission_digest
 
 from ..runtime import BROKER
 
@@ -329,6 +329,19 @@ class Executor:
                      block=True)
         if event != "ack" and not quiet:
             log.info("%s %s at %.1f s (revision %d)", event, action, t, self.revision)
+
+    def snapshot(self) -> dict[str, ActionRecord]:
+        """What this robot knows of the plan in force, running or done (its own actions and
+        the others' from their events): for a broker that restarts (``StateMsg.execution``)."""
+        st = self.state
+        if st is None:
+            return {}
+        out: dict[str, ActionRecord] = {}
+        for a, s in list(st.actions.items()):  # on the queryable's thread: a copy
+            if s.status in (RUNNING, DONE):
+                out[a] = ActionRecord(robot=s.robot, status=s.status,  # type: ignore[arg-type]
+                                      start_s=s.start, finish_s=s.finish)
+        return out
 
     def summary(self) -> dict[str, Any]:
         st = self.state

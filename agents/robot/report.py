@@ -190,6 +190,7 @@ def answer_state(r: Robot) -> bytes:
             proposal=r.proposal if r.proposal_ok else None,
             plan=None if r.plan is None else r.plan.to_json(),
             plan_revision=max(r.plan_revision, 0), plan_envelope=r.plan_envelope,
+            execution={} if r.executor is None else r.executor.snapshot(),
             stats={"iterations": counter(r, "iterations"),
                    "evaluations": counter(r, "evaluations"),
                    "decode": r.node.codec.stats.as_dict()},

@@ -21,6 +21,7 @@ from validator import check_plan
 ROOT = Path(__file__).resolve().parents[2]
 TINY = str(ROOT / "tests" / "data" / "tiny.yaml")
 RUN_TIMEOUT = 180
+RUNTIME_WAIT = 120
 
 
 def run(procs: Procs, tmp: Path, mission: list[str], faults: str, speedup: float,
@@ -175,14 +176,46 @@ def test_a_frozen_robot_that_comes_back_gets_work_again(procs, tmp_path):  # typ
     _starts_after_preds(ex, _greenhouse_pairs())
 
 
-def test_an_amendment_adds_tasks_that_are_done(procs, tmp_path):  # type: ignore[no-untyped-def]
+def _broker_pid(pids: Path) -> int | None:
+    try:
+        return int(json.loads(pids.read_text())["broker"])
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _kill_broker(tmp: Path, p: subprocess.Popen[str]) -> None:
+    """SIGKILL of the broker (in a session of its own); until the launcher starts it again."""
+    import os
+    import signal
+
+    pids = tmp / "logs" / "pids.json"
+    first = _broker_pid(pids)
+    assert first is not None and p.poll() is None, logs_text(tmp)
+    os.killpg(first, signal.SIGKILL)
+    wait_until(lambda: _broker_pid(pids) not in (None, first), 30,
+               "the launcher to start the broker again", lambda: logs_text(tmp))
+
+
+def _amend(ep: str, keys: Path, *what: str) -> dict[str, Any]:
+    r = subprocess.run([sys.executable, "-m", "mrplan", "amend", "tiny", *what, "--connect", ep,
+                        "--team", str(keys / "team.json"), "--key", str(keys / "launcher.key")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=90)
+    return {"rc": r.returncode, "out": r.stdout, "err": r.stderr}
+
+
+def test_amendments_add_and_cancel_tasks_and_a_restarted_broker_goes_on_with_them(  # type: ignore[no-untyped-def]
+        procs, tmp_path):
+    """While move-1 runs (60 s late at speed-up 2): scan-2 added after it, the process task
+    cancelled (its weld, waiting on move-1, never started), then the broker killed: the
+    launcher starts it again, it takes back the amended mission, the revision in force, what
+    is done and what runs from the robots, and carries the execution to its end."""
     add = tmp_path / "add.yaml"
     add.write_text("tree: {action: scan-2}\n"
                    "actions:\n  - {id: scan-2, at: [0, 2], by: {ugv: {duration_s: 5, "
                    "cost_kj: 0.1}}}\n"
                    "precedence: [[move-1, scan-2]]\n")
     keys = tmp_path / "logs" / "keys"
-    answer: dict[str, Any] = {}
+    answers: list[dict[str, Any]] = []
 
     def watch(ep: str, p: subprocess.Popen[str]) -> None:
         def executing() -> bool:
@@ -193,21 +226,45 @@ def test_an_amendment_adds_tasks_that_are_done(procs, tmp_path):  # type: ignore
                 return True
             return p.poll() is not None
 
+        def revision_2() -> bool:  # the cancel's revision in force
+            r = subprocess.run([sys.executable, "-m", "mrplan", "status", "tiny", "--connect",
+                                ep, "--json"], cwd=ROOT, capture_output=True, text=True,
+                               timeout=60)
+            st = json.loads(r.stdout) if r.returncode == 0 and r.stdout.strip() else {}
+            return (st.get("execution") or {}).get("revision") == 2 or p.poll() is not None
+
         wait_until(executing, RUN_TIMEOUT, "the execution", lambda: logs_text(tmp_path),
                    poll=0.2)
-        r = subprocess.run([sys.executable, "-m", "mrplan", "amend", "tiny", "--add", str(add),
-                            "--connect", ep, "--team", str(keys / "team.json"), "--key",
-                            str(keys / "launcher.key")], cwd=ROOT, capture_output=True,
-                           text=True, timeout=90)
-        answer.update(rc=r.returncode, out=r.stdout, err=r.stderr)
+        answers.append(_amend(ep, keys, "--add", str(add)))
+        answers.append(_amend(ep, keys, "--cancel", "process"))
+        wait_until(revision_2, 60, "revision 2", lambda: logs_text(tmp_path), poll=0.2)
+        _kill_broker(tmp_path, p)
 
-    # move-1 runs 30 s late at speed-up 2: the amendment comes while it runs
-    plan = run(procs, tmp_path, [TINY], "late:ugv-1:move-1+40,late:ugv-2:move-1+40", 2,
+    plan = run(procs, tmp_path, [TINY], "late:ugv-1:move-1+60,late:ugv-2:move-1+60", 2,
                "--repair-delay", "100", watch=watch)
-    assert answer.get("rc") == 0, answer
+    assert [a["rc"] for a in answers] == [0, 0], answers
     ex = assert_done_once(plan)
-    assert ex["amendments"][0]["ok"] and ex["amendments"][0]["added"] == ["scan-2"]
-    assert any(r["cause"].startswith("amend") for r in ex["revisions"])
     executed = {e["action"]: e for es in ex["executed"].values() for e in es}
+    move = executed["move-1"]
+    # the amendments: scan-2 done after move-1; the cancelled process's weld never started
     assert executed["scan-2"]["status"] == "done"
-    assert executed["scan-2"]["start_s"] >= executed["move-1"]["finish_s"]
+    assert executed["scan-2"]["start_s"] >= move["finish_s"]
+    assert not {"weld", "weld-mobile"} & set(executed), executed
+    assert not {"weld", "weld-mobile"} & {e["action"] for es in plan["schedules"].values()
+                                          for e in es}
+    assert ex["cancelled"] == [{"action": a, "status": "not done", "robot": None}
+                               for a in ("weld", "weld-mobile")], ex["cancelled"]
+    # the restart: after the amendments, while move-1 ran
+    assert "starting it again (1 of 3)" in procs.log("run")
+    back = ex["restarts"][0]
+    assert back["revision"] == 2 and back["done"] >= 1 and back["running"] >= 1, back
+    assert len(back["from"]) == 3 and back["taken"] >= 2, back
+    assert move["attempts"] == 1 and move["finish_s"] - move["start_s"] >= 60
+    assert move["start_s"] < back["at_s"] < move["finish_s"]
+    # the amended mission went on: revision 2 (add, cancel) from the plan held
+    assert plan["revision"] == 2 and ex["revisions"] == []  # their records died with it
+    assert ex["amendments"] == [{"request": "(before the restart)", "from": "the plan held",
+                                 "ok": True, "added": ["scan-2"],
+                                 "cancelled": ["weld", "weld-mobile"]}], ex["amendments"]
+
+

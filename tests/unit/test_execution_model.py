@@ -257,3 +257,42 @@ def test_the_runs_summary_says_what_was_executed_and_what_was_planned(tiny: Prob
     assert line is not None and line.startswith("tiny: executed in 19.0 s (lower bound ")
     assert "3 actions done (ugv-1: 1, ugv-2: 1, arm-1: 1)" in line
     assert line.endswith("planned 14.0 s at consensus; 0 revisions")  # a failed one: none
+
+
+def _state(sender: str, **records: tuple[str, str, float | None, float | None]):  # type: ignore[no-untyped-def]
+    from transport.messages import ActionRecord, StateMsg
+
+    return StateMsg(sender=sender, mission_id="tiny", seq=1, revision=0, phase="serving",
+                    execution={a: ActionRecord(robot=r, status=s, start_s=t, finish_s=f)
+                               for a, (r, s, t, f) in records.items()})
+
+
+def test_a_restarted_broker_takes_the_execution_back_from_the_robots_records(
+        tiny: Problem) -> None:
+    from agents.broker.restore import take_records
+
+    ex = Execution(_three(), precedence(tiny))
+    robots = ["ugv-1", "ugv-2", "arm-1"]
+    states = [
+        # ugv-1: its move done; it claims the scan (ugv-2's) done at another time
+        _state("ugv-1", **{"move-1": ("ugv-1", "done", 0.0, 4.0),
+                           "scan": ("ugv-2", "done", 1.0, 9.0)}),
+        # ugv-2 answers for itself: its scan runs; it saw the move done
+        _state("ugv-2", scan=("ugv-2", "running", 1.0, None),
+               **{"move-1": ("ugv-1", "done", 0.0, 4.0)}),
+    ]
+    # arm-1 did not answer (dead meanwhile): its weld, done, is known from ugv-2's record
+    states[1].execution["weld"] = states[0].execution["move-1"].model_copy(
+        update={"robot": "arm-1", "start_s": 4.0, "finish_s": 14.0})
+    assert take_records(ex, states, robots) == 3
+    assert ex.actions["move-1"].status == DONE and ex.actions["move-1"].finish == 4.0
+    assert ex.actions["scan"].status == RUNNING  # its own robot's word, not another's
+    assert ex.actions["weld"].status == DONE and ex.actions["weld"].start == 4.0
+    # records that do not fit the plan in force are refused and counted, as events are
+    ex2 = Execution(_three(), precedence(tiny))
+    bad = [_state("ugv-1", **{"weld": ("ugv-1", "done", 0.0, 3.0),
+                              "weld-mobile": ("ugv-1", "done", 0.0, 30.0)}),
+           _state("mallory", **{"move-1": ("ugv-1", "done", 0.0, 1.0)})]
+    assert take_records(ex2, bad, robots) == 0
+    assert ex2.refused == {"not its action": 1, "not in the plan in force": 1}
+    assert all(s.status == WAITING for s in ex2.actions.values())
