@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from mission.schedule import OK
 
+from .jobshop_moves import Walk, build_shop, is_shop
 from .operators import Context, Rng, Routes, blocks_of, critical_path, freeze, remove
 
 #: a move inside one route: the action at position ``i`` goes to position ``j``
@@ -109,7 +110,7 @@ def _step_budget(routes: Routes, max_steps: int) -> int:
 def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
                   tenure: int = 8, reassign: int = 4, max_steps: int = 2000,
                   n7: bool = False, resume: bool = True,
-                  stale_after: int = 10) -> Routes | None:
+                  stale_after: int = 10, shop: bool = True) -> Routes | None:
     """Intensifier: a tabu search on the critical blocks (N5, or N7 with ``n7``; a few
     critical actions that other robots can do may also move to their best place there),
     taking the best non-tabu move even when it is worse, so it walks off plateaus that a
@@ -121,7 +122,13 @@ def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
     the walk's best; after ``stale_after * steps`` steps without a new best the walk is
     dropped and the next call starts afresh. Short walks from each cycle's diversified
     parent were what held the job shops back (docs/search.md); the state depends on the
-    calls and their rng only, so a seed still gives one plan."""
+    calls and their rng only, so a seed still gives one plan.
+
+    On a shop (``jobshop_moves.is_shop``: no travel, capacities or cost; the job shops)
+    with ``shop``, the walk is :func:`shop_tabu`'s (numba, moves scored by head/tail
+    estimates), about ten times as many steps per CPU-second."""
+    if shop and _is_shop(ctx):
+        return shop_tabu(routes, ctx, rng, n7=n7, resume=resume)
     st, mk, c = ctx.evaluate(routes)
     if st != OK:
         return None
@@ -176,3 +183,45 @@ def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
         ctx.cache["critical_tabu"] = (
             None if stale else (best, cur, tabu, step, best_score, last, acts))
     return best if best_score < start_score - 1e-12 else None
+
+
+def _is_shop(ctx: Context) -> bool:
+    if "is_shop" not in ctx.cache:
+        ctx.cache["is_shop"] = is_shop(ctx.problem)
+    return bool(ctx.cache["is_shop"])
+
+
+def shop_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 5000, idle: int = 2000,
+              tenure: tuple[int, int] = (8, 12), n7: bool = False, resume: bool = True,
+              stale: int = 20000) -> Routes | None:
+    """``critical_tabu`` on a shop: the disjunctive graph's tabu walk
+    (:class:`jobshop_moves.Walk`), at most ``steps`` steps per call, the call ending
+    ``idle`` steps after the walk's last new best; one walk across calls as in
+    ``critical_tabu`` (dropped after ``stale`` steps without a new best). The plan returned
+    is evaluated by the schedule builder, which has the last word (a plan it does not
+    find valid, or no better than the start, is not returned)."""
+    st, mk, c = ctx.evaluate(routes)
+    if st != OK:
+        return None
+    start_score = ctx.score(mk, c)
+    acts = frozenset(a for r in routes for a in r)
+    walk: Walk | None = ctx.cache.get("shop_tabu") if resume else None
+    if walk is not None and not (
+        frozenset(walk.shop.acts.tolist()) == acts
+        and (routes == ctx.cache.get("shop_tabu_out") or walk.best_mk[0] < mk - 1e-9)
+    ):
+        walk = None
+    if walk is None:
+        walk = Walk.start(build_shop(ctx.problem, routes), routes)
+    else:
+        walk.ctrl[1] = max(walk.last, walk.step - idle // 2)  # a resumed walk goes on a while
+    if walk.run(steps, idle, tenure, n7, int(rng.integers(1, 2**62))) < 0.0:
+        return None
+    best = walk.best_routes()
+    if resume:
+        ctx.cache["shop_tabu"] = None if walk.step - walk.found >= stale else walk
+    st, mk2, c2 = ctx.evaluate(best)
+    if st != OK or ctx.score(mk2, c2) >= start_score - 1e-12:
+        return None
+    ctx.cache["shop_tabu_out"] = best
+    return best
