@@ -56,7 +56,9 @@ class Split:
 
 
 def split_plan(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
-               alive: list[str]) -> Split:
+               alive: list[str], frozen: set[str] | frozenset[str] = frozenset()) -> Split:
+    """``frozen``: actions of live robots kept though not started yet (a repair's frozen
+    horizon, ``mission.horizon``), at their times in ``plan``."""
     unknown = [r for r in alive if r not in problem.robot_index]
     if unknown:
         raise MissionError([Issue("--alive", f"unknown robot {r!r}") for r in unknown])
@@ -67,7 +69,7 @@ def split_plan(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
         for e in entries:
             started = e.start_s <= at_s + _EPS
             finished = e.finish_s <= at_s + _EPS
-            if finished or (started and rid in alive):
+            if finished or ((started or e.action in frozen) and rid in alive):
                 keep.append(e.model_copy())
             elif started:
                 sp.lost.append(e.action)
@@ -77,10 +79,11 @@ def split_plan(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
 
 
 def remaining_mission(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
-                      alive: list[str]) -> tuple[dict[str, Any], Split]:
+                      alive: list[str], frozen: set[str] | frozenset[str] = frozenset()
+                      ) -> tuple[dict[str, Any], Split]:
     """The mission left at ``at_s`` for the robots ``alive`` (a mission dict, ``tree`` None
-    when nothing is left), and the split it came from."""
-    sp = split_plan(problem, plan, at_s, alive)
+    when nothing is left), and the split it came from (``frozen``: see :func:`split_plan`)."""
+    sp = split_plan(problem, plan, at_s, alive, frozen)
     data = problem.mission.model_dump(mode="json", exclude_none=True)
     tree = _tree_left(problem, sp, data["tree"])
     remaining = set(_leaves(tree)) if tree is not None else set()

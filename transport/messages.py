@@ -347,13 +347,15 @@ class EventMsg(_Msg):
 
 
 class ExecMsg(_Msg):
-    """Broker -> robots while executing: ``hold`` (start nothing new: a revision is being
-    made), ``go`` (revision ``plan_revision`` is in force), ``over`` (execution ended)."""
+    """Broker -> robots while executing: ``hold`` (start nothing new but the actions of
+    ``allow``: a revision is being made), ``go`` (revision ``plan_revision`` is in force), ``over`` (execution ended)."""
 
     kind: Literal["exec"] = "exec"
     command: Literal["hold", "go", "over"]
     plan_revision: Revision = 0
     reason: Text = ""
+    #: ``hold``: the actions the robots may still start (a repair's frozen horizon)
+    allow: Annotated[list[Id], Field(max_length=MAX_ACTIONS)] = Field(default_factory=list)
 
 
 class AmendMsg(_Msg):

@@ -26,8 +26,10 @@ from typing import TYPE_CHECKING, Any
 
 from mission.errors import MissionError
 from mission.execution import precedence
+from mission.horizon import frozen_horizon, with_frozen
 from mission.plan import Plan
-from transport.messages import PlanMsg
+from mission.replan import remaining_mission
+from transport.messages import ExecMsg, PlanMsg
 
 from ..runtime import BROKER
 from ..search.replan import ReplanFailed, merged_plan, remainder, replan
@@ -44,6 +46,11 @@ log = logging.getLogger("mrplan.broker")
 
 #: after "hold", this long (wall) for the events already on their way
 SETTLE_S = 0.15
+#: the frozen horizon covers the repair's search time and this many wall seconds more,
+#: times the speed-up (mission seconds)
+HORIZON_MARGIN_S = 1.0
+#: the frozen actions named in a hold (the exec message's size, 16 KiB)
+ALLOW_BYTES = 12 * 1024
 
 
 def repair_cause(b: BrokerState, sup: Supervision) -> str | None:
@@ -103,8 +110,8 @@ def _settle(b: BrokerState, seconds: float) -> None:
         b.tick()
 
 
-def _new_plan(b: BrokerState, sup: Supervision, at: float,
-              alive: list[str]) -> tuple[Plan, ReplanInfo, dict[str, Any]]:
+def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
+              frozen: dict[str, tuple[float, float]]) -> tuple[Plan, ReplanInfo, dict[str, Any]]:
     """What is left at ``at`` planned for ``alive`` (by their agents together,
     ``teamrepair``; by the broker's own search if no valid plan came) and merged: the next
     revision, and who planned it."""
@@ -112,13 +119,14 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float,
 
     pc = b.planning
     rev = sup.state.revision + 1
-    executed = sup.state.as_executed(at)
+    executed = with_frozen(sup.state.as_executed(at), frozen)
     known = b.base.action_index  # an amendment may have cancelled some
     executed.schedules = {r: [e for e in es if e.action in known]
                           for r, es in executed.schedules.items()}
     by: dict[str, Any] = {"by": "broker"}
     try:
-        rem = remainder(b.base, executed, at, alive, b.criteria)
+        rem = remainder(b.base, executed, at, alive, b.criteria, frozen=set(frozen),
+                        not_before=at + _horizon(b, sup))
         if rem.rest is not None and pc.replan_time > 0:
             result, by = team_plan(b, rem, rev)
             if result is not None:
@@ -158,6 +166,56 @@ def _dressed(b: BrokerState, sup: Supervision, merged: Plan, alive: list[str],
     return with_clock(merged, sup.speedup, **extra)
 
 
+def _freeze(b: BrokerState, sup: Supervision, at: float, alive: list[str],
+            cause: str) -> dict[str, tuple[float, float]]:
+    """The frozen horizon at ``at`` (``mission.horizon``: what the robots alive may go on
+    with while the revision is made, about as long as it takes), told to the robots with
+    a new ``hold``. None after an amendment (the amended mission's precedence may reach
+    into it)."""
+    keep = {} if cause.startswith("amend") else _frozen(b, sup, at, alive)
+    _hold(b, sup, f"repairing; {len(keep)} actions go on", sorted(keep))
+    return keep
+
+
+def _frozen(b: BrokerState, sup: Supervision, at: float, alive: list[str]
+            ) -> dict[str, tuple[float, float]]:
+    known = b.base.action_index
+    exclude: set[str] = set()
+    for _ in range(3):  # not what the replan would abandon (a branch nobody left can end)
+        with b.lock:
+            frozen = frozen_horizon(sup.state, alive, at, _horizon(b, sup), exclude)
+            executed = with_frozen(sup.state.as_executed(at), frozen)
+        size, keep = 0, {}
+        for a, t in sorted(frozen.items(), key=lambda x: x[1][0]):  # the message's size
+            size += len(a.encode()) + 3
+            if a not in known or size > ALLOW_BYTES:
+                break
+            keep[a] = t
+        if not keep:
+            return {}
+        executed.schedules = {r: [e for e in es if e.action in known]
+                              for r, es in executed.schedules.items()}
+        _, split = remaining_mission(b.base, executed, at, alive, set(keep))
+        bad = set(split.abandoned) & set(keep)
+        if not bad:
+            return keep
+        exclude |= bad
+    return {}
+
+
+def _horizon(b: BrokerState, sup: Supervision) -> float:
+    """Mission seconds until a revision made now is in force (about)."""
+    return sup.speedup * (b.planning.replan_time + HORIZON_MARGIN_S)
+
+
+def _hold(b: BrokerState, sup: Supervision, reason: str, allow: list[str]) -> None:
+    node = b.net
+    node.publish(node.keys.exec, ExecMsg(sender=BROKER, mission_id=b.mid, seq=node.next_seq(),
+                                         revision=b.rs.revision, command="hold",
+                                         plan_revision=sup.state.revision, reason=reason,
+                                         allow=allow), block=True)
+
+
 def _conflicts(sup: Supervision, since: int, plan: Plan) -> list[str]:
     """Actions started since event ``since`` that ``plan`` gives to another robot."""
     owner = {e.action: r for r, es in plan.schedules.items() for e in es}
@@ -179,7 +237,8 @@ def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
     try:
         for _ in range(2):  # once more if a robot started something the plan moves
             since, at = len(sup.state.events), sup.now()
-            new, done, by = _new_plan(b, sup, at, alive)
+            frozen = _freeze(b, sup, at, alive, cause)
+            new, done, by = _new_plan(b, sup, at, alive, frozen)
             take_events(b)
             if not _conflicts(sup, since, new):
                 break
@@ -192,16 +251,18 @@ def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
         return
     with b.lock:
         sup.state.revise(new)
-    acks = _acknowledged(b, sup, new, alive)
+    acks = _acknowledged(b, sup, new, alive, sorted(frozen))
     from .serving import serve
 
     serve(b, new, new.revision)
     with b.lock:
         b.phase = Phase.EXECUTING
+    in_force = sup.now()  # from here on, robots start what the revision gives them
     for _ in range(3):
         exec_control(b, "go", cause)
     split = done.split
-    info.update(at_s=round(at, 3), solver=done.solver, planned_by=by,
+    info.update(at_s=round(at, 3), in_force_s=round(in_force, 3), solver=done.solver,
+                planned_by=by, frozen=sorted(frozen),
                 repair_s=round(time.perf_counter() - t0, 3),
                 fault_to_revision_s=round(time.time() - fault_wall, 3), acks=acks,
                 kept=len(split.kept_actions), lost_actions=list(split.lost),
@@ -227,8 +288,8 @@ def _record(b: BrokerState, sup: Supervision, info: dict[str, Any], dead: list[s
         sup.last_revision = time.monotonic()
 
 
-def _acknowledged(b: BrokerState, sup: Supervision, plan: Plan,
-                  alive: list[str]) -> dict[str, str]:
+def _acknowledged(b: BrokerState, sup: Supervision, plan: Plan, alive: list[str],
+                  allow: list[str]) -> dict[str, str]:
     """The revision to the robots (repeated) until every robot alive acknowledged it, or
     ``--ack-timeout``; who did."""
     node = b.net
@@ -246,7 +307,7 @@ def _acknowledged(b: BrokerState, sup: Supervision, plan: Plan,
         if time.perf_counter() - last >= REPEAT_S:
             node.publish(node.keys.plan, msg.model_copy(update={"seq": node.next_seq()}),
                          block=True)
-            exec_control(b, "hold", f"revision {rev}")
+            _hold(b, sup, f"revision {rev}", allow)
             last = time.perf_counter()
         b.tick()
     return {r: ("ok" if sup.acks.get(r, -1) >= rev else "missing") for r in alive}

@@ -8,8 +8,9 @@ publishes ``started``, ``finished`` or ``failed`` with the mission time. The mis
 the plan's ``started_at`` (the broker's wall clock at consensus) times the broker's speed-up
 (``plan.execution.speedup``). A new revision of the plan (``plan``) is acknowledged
 (``ack``) and replaces the one in force (:meth:`mission.execution.Execution.revise`); while the
-broker makes one (``exec`` ``hold``) the robot finishes what it runs but starts nothing new,
-until ``go``. ``over``: execution ended, the robot leaves.
+broker makes one (``exec`` ``hold``) the robot finishes what it runs but starts nothing new
+(but the actions the hold allows: the repair's frozen horizon), until ``go``. ``over``:
+execution ended, the robot leaves.
 
 Events received are checked by the execution model (only the robot the plan gives an action
 to may report it; an action moves only forward) and counted when refused.
@@ -84,6 +85,8 @@ class Executor:
         self.t0, self.speedup = time.time(), 1.0
         self.revision = -1
         self.hold_since: float | None = None
+        #: held: the actions it may still start (the broker's frozen horizon)
+        self.allow: set[str] = set()
         #: my action in progress: its id, its step (travel, wait, run) and when that ends
         self.cur: str | None = None
         self.step_name = ""
@@ -207,8 +210,10 @@ class Executor:
             if self.hold_since is None:
                 log.info("hold: %s", c.reason or "a revision is being made")
             self.hold_since = time.monotonic()
+            self.allow = set(c.allow)
         elif c.command == "go" and c.plan_revision <= self.revision:
             self.hold_since = None
+            self.allow = set()
 
     # ------------------------------------------------------------------ the simulation
 
@@ -262,7 +267,7 @@ class Executor:
     def _try_start(self, a: str, now: float) -> None:
         state = self.state
         assert state is not None
-        if self.hold_since is not None or not state.ready(a):
+        if (self.hold_since is not None and a not in self.allow) or not state.ready(a):
             self.waited = True
             self._ask_broker()
             return

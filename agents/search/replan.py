@@ -77,12 +77,18 @@ class Remainder:
 
 
 def remainder(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
-              alive: list[str], criteria: dict[str, float] | None = None) -> Remainder:
+              alive: list[str], criteria: dict[str, float] | None = None,
+              frozen: set[str] | frozenset[str] = frozenset(),
+              not_before: float = 0.0) -> Remainder:
     """The first half of :func:`replan`: what is left, compiled (MissionError if it does
-    not compile; ReplanFailed when nobody is alive to do it)."""
+    not compile; ReplanFailed when nobody is alive to do it). ``frozen``: actions kept
+    though not started (``mission.replan.split_plan``); ``not_before``: no robot starts
+    anything left before then (when the new plan can be in force)."""
     t0 = time.perf_counter()
     typed = Plan.from_json(plan)
-    mission, split = remaining_mission(problem, typed, at_s, alive)
+    mission, split = remaining_mission(problem, typed, at_s, alive, frozen)
+    for r in mission["robots"]:
+        r["available_s"] = max(float(r.get("available_s", 0.0)), not_before)
     rest = None
     if mission["tree"] is not None:
         if not alive:

@@ -1,7 +1,7 @@
 """The repair by the team with real processes (``mrplan run --execute``): a robot killed
 mid-execution, the remainder planned by the surviving robots' CBM agents together (seeded
 with the plan in force repaired), the revision carried out to the end, each action done
-once."""
+once; while the revision is made, the survivors go on with what the loss does not touch."""
 
 from __future__ import annotations
 
@@ -34,3 +34,7 @@ def test_a_robot_killed_mid_execution_the_survivors_plan_the_rest(procs, tmp_pat
     assert rev["acks"] == {"mm-1": "ok", "arm-1": "ok"}
     assert plan["revision"] >= 1 and plan["roster"] == ["mm-1", "arm-1"]
     assert all(e["finish_s"] <= rev["at_s"] + 1e-6 for e in ex["executed"]["ugv-1"])
+    # while the revision was made, the robots alive started only its frozen horizon
+    started = {e["action"] for es in ex["executed"].values() for e in es
+               if rev["at_s"] + 1e-6 < e["start_s"] < rev["in_force_s"] - 1e-6}
+    assert started <= set(rev["frozen"]), (started, rev["frozen"])

@@ -53,7 +53,7 @@ GOOD: dict[str, dict[str, Any]] = {
     "event": {"v": 1, "kind": "event", "sender": "ugv-1", "mission_id": MID,
               "event": "finished", "action": "a", "mission_t": 12.5, "plan_revision": 1},
     "exec": {"v": 1, "kind": "exec", "sender": "broker", "mission_id": MID,
-             "command": "hold", "plan_revision": 1, "reason": "mm-1 lost"},
+             "command": "hold", "plan_revision": 1, "reason": "mm-1 lost", "allow": ["a"]},
     "amend": {"v": 1, "kind": "amend", "sender": "launcher", "mission_id": MID,
               "request": "r1", "add": {"tree": {"action": "x"}}, "cancel": None},
 }
@@ -111,7 +111,8 @@ BAD: list[tuple[str, str, Any]] = [
     ("event", "event", "exploded"), ("event", "mission_t", math.nan),
     ("event", "mission_t", -1.0), ("event", "action", LONG_ID),
     ("event", "plan_revision", -1), ("exec", "command", "stop"),
-    ("exec", "reason", LONG_TEXT), ("amend", "request", ""), ("amend", "cancel", ""),
+    ("exec", "reason", LONG_TEXT), ("exec", "allow", [""]), ("exec", "allow", "a"),
+    ("exec", "allow", [LONG_ID]), ("amend", "request", ""), ("amend", "cancel", ""),
     ("amend", "add", [1]),
 ]
 CASES = BAD + [(kind, field, value) for kind in KINDS for field, value in COMMON]

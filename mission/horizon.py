@@ -1,0 +1,70 @@
+"""The frozen horizon of a repair: what the robots alive keep doing while a revision is made.
+
+A repair replans what is left of the plan in force, but not all of it is touched by what
+went wrong: an action of a robot alive whose predecessors are done, running on a robot
+alive, or themselves frozen does not depend on the lost robot's work. :func:`frozen_horizon`
+takes, on each robot alive, the prefix of its queue (the plan's order) of such actions that
+the execution projects to start within ``horizon_s`` of now (the time the repair takes),
+with their projected times (every robot's actions one after another from its running
+action's expected end, none before its predecessors' projected finish: the planned travel
+and durations). Those actions stay committed: the robots may start them during the repair,
+and the replan keeps them as it keeps running ones (:func:`with_frozen` puts their
+projected times into the plan as executed). The rest is replanned.
+"""
+
+from __future__ import annotations
+
+from .execution import DONE, RUNNING, Execution
+from .plan import Plan
+
+
+def frozen_horizon(ex: Execution, alive: list[str], now: float, horizon_s: float,
+                   exclude: set[str] | frozenset[str] = frozenset()
+                   ) -> dict[str, tuple[float, float]]:
+    """Action -> (projected start, finish) of the actions frozen at ``now`` (see the
+    module's docstring); empty when ``horizon_s`` <= 0. An action of ``exclude`` is not
+    frozen, nor what comes after it on its robot or waits on it."""
+    if horizon_s <= 0:
+        return {}
+    ends: dict[str, float] = {}  # done, running on a robot alive, or frozen: when it ends
+    for a, st in ex.actions.items():
+        if st.status == DONE:
+            ends[a] = st.finish if st.finish is not None else now
+        elif st.status == RUNNING and st.robot in alive:
+            ends[a] = ex.expected_finish(a, now)
+    free = {r: max([now, *(ends[a] for a in ex.queues.get(r, []) if a in ends)])
+            for r in alive}
+    pending = {r: [a for a in ex.queues.get(r, []) if a not in ends] for r in alive}
+    out: dict[str, tuple[float, float]] = {}
+    moved = True
+    while moved:
+        moved = False
+        for r, q in pending.items():
+            while q and all(p in ends for p in ex.preds.get(q[0], ()) if p in ex.actions):
+                a = q[0]
+                st = ex.actions[a]
+                entry = next(e for e in ex.plan.schedules[r] if e.action == a)
+                release = max([ends[p] for p in ex.preds.get(a, ()) if p in ex.actions],
+                              default=0.0)
+                start = max(free[r] + entry.travel_s, release)
+                if start > now + horizon_s or a in exclude:
+                    q.clear()  # the robot's next actions are past the horizon
+                    break
+                q.pop(0)
+                ends[a] = free[r] = start + st.planned_duration
+                out[a] = (start, ends[a])
+                moved = True
+    return out
+
+
+def with_frozen(executed: Plan, frozen: dict[str, tuple[float, float]]) -> Plan:
+    """The plan as executed (``Execution.as_executed``) with the frozen actions at their
+    projected times, in each robot's order of start."""
+    schedules = {}
+    for rid, entries in executed.schedules.items():
+        out = [e.model_copy(update={"start_s": frozen[e.action][0],
+                                    "finish_s": frozen[e.action][1]})
+               if e.action in frozen else e for e in entries]
+        out.sort(key=lambda x: x.start_s)
+        schedules[rid] = out
+    return executed.model_copy(update={"schedules": schedules})
