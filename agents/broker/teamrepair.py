@@ -49,7 +49,9 @@ class TeamRepairs:
     the next repair id."""
 
     box: Any
-    next_id: int = 1
+    #: ids grow across broker runs (a restarted broker's first repair is newer than any
+    #: the robots hold): microseconds of the wall clock at the first repair, then + 1
+    next_id: int = field(default_factory=lambda: time.time_ns() // 1000)
     #: every final taken, by (repair id, robot)
     finals: dict[tuple[int, str], FinalMsg] = field(default_factory=dict)
 

@@ -112,7 +112,8 @@ def _on_problem(r: Robot, msg: MissionMsg) -> None:
     if r.rid not in msg.robots or r.executor is None:
         return  # not asked, or not executing
     job: RepairJob | None = r.repair_job
-    if job is not None and spec.id <= job.spec.id:
+    if job is not None and (spec.id < job.spec.id or (
+            spec.id == job.spec.id and msg.digest == job.msg.digest)):
         if spec.id == job.spec.id and job.final is not None and \
                 time.perf_counter() - job.sent_at >= RESEND_S:
             _resend(r, job)  # the broker repeats it: it may not have my plans

@@ -29,7 +29,8 @@ def test_a_robot_killed_mid_execution_the_survivors_plan_the_rest(procs, tmp_pat
         assert p["plans"] >= 1 and p["valid"] == p["plans"] and p["seeded"] is True, p
         assert p["iterations"] > 0
         log = (tmp_path / "logs" / f"{r}.log").read_text()
-        assert "repair 1 (plan revision 1)" in log and "seeded with the plan in force" in log
+        assert f"repair {by['repair_id']} (plan revision 1)" in log
+        assert "seeded with the plan in force" in log
     assert by["team_s"] < rev["repair_s"] and rev["fault_to_revision_s"] < 5.0
     assert rev["acks"] == {"mm-1": "ok", "arm-1": "ok"}
     assert plan["revision"] >= 1 and plan["roster"] == ["mm-1", "arm-1"]
