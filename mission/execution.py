@@ -14,6 +14,8 @@ keeps what it keeps on the same robot and starts over the actions it gives to an
 repair (``mission.replan.remaining_mission`` keeps what is done or running there).
 :func:`executed_plan` is the plan as it went over the whole mission, once it is over: its
 figures (makespan, cost, lower bound) are the execution's, not a revision's plan.
+:meth:`Execution.room_for` tells a robot whether a place it claims has room (the locations'
+capacities, :func:`capacities`, as the events say they are taken and given back).
 """
 
 from __future__ import annotations
@@ -41,6 +43,45 @@ def precedence(problem: Problem) -> dict[str, set[str]]:
         for b in problem.succs(a):
             out.setdefault(problem.action_ids[int(b)], set()).add(problem.action_ids[a])
     return out
+
+
+@dataclass(frozen=True)
+class Capacities:
+    """The locations' capacities as the execution checks them (:func:`capacities`): at
+    most ``cap`` units per location, ``init`` held at the start, each action's claims (taken
+    at its start) and releases (given back at its finish) by action id, and per location the
+    actions that claim or release there."""
+
+    cap: dict[str, int] = field(default_factory=dict)
+    init: dict[str, int] = field(default_factory=dict)
+    claims: dict[str, dict[str, int]] = field(default_factory=dict)
+    releases: dict[str, dict[str, int]] = field(default_factory=dict)
+    users: dict[str, list[str]] = field(default_factory=dict)
+
+
+def capacities(problem: Problem) -> Capacities:
+    """The capacities of ``problem``'s locations, by name and action id."""
+    names = problem.res_names
+    init = problem.res_init if problem.res_init.size else [0] * len(names)
+
+    def csr(ptr: Any, res: Any, amt: Any) -> dict[str, dict[str, int]]:
+        out: dict[str, dict[str, int]] = {}
+        for a, aid in enumerate(problem.action_ids):
+            for k in range(int(ptr[a]), int(ptr[a + 1])):
+                per = out.setdefault(aid, {})
+                per[names[int(res[k])]] = per.get(names[int(res[k])], 0) + int(amt[k])
+        return out
+
+    claims = csr(problem.claim_ptr, problem.claim_res, problem.claim_amt)
+    releases = csr(problem.release_ptr, problem.release_res, problem.release_amt)
+    users: dict[str, list[str]] = {}
+    for per in (claims, releases):
+        for a, places in per.items():
+            for place in places:
+                users.setdefault(place, []).append(a)
+    return Capacities({n: int(problem.res_cap[i]) for i, n in enumerate(names)},
+                      {n: int(init[i]) for i, n in enumerate(names)}, claims, releases,
+                      {p: sorted(set(us)) for p, us in users.items()})
 
 
 @dataclass
@@ -172,6 +213,36 @@ class Execution:
         """Every predecessor of ``action`` that the plan in force has is done."""
         return all(self.actions[p].status == DONE for p in self.preds.get(action, ())
                    if p in self.actions)
+
+    def room_for(self, action: str, caps: Capacities) -> bool:
+        """Whether ``action`` may start as far as the locations' capacities go: at every
+        location it claims, every other robot's action of the plan in force planned to
+        claim there before it (an earlier planned start) has started, and the units held
+        (at the start, plus the claims of the actions started, less the releases of the
+        actions done) leave room for its claim. Claims are so taken in the plan's order,
+        which the plan showed to fit: no place is overfilled, and no wait is on an action
+        planned at the same time or later (none deadlocks)."""
+        claims = caps.claims.get(action)
+        if not claims:
+            return True
+        me = self.actions[action]
+        for place, units in claims.items():
+            held = caps.init.get(place, 0)
+            for a in caps.users.get(place, ()):
+                st = self.actions.get(a)
+                if st is None or a == action:
+                    continue
+                claim = caps.claims.get(a, {}).get(place, 0)
+                if st.status == WAITING:
+                    if claim and st.robot != me.robot and st.planned_start < me.planned_start:
+                        return False
+                    continue
+                held += claim
+                if st.status == DONE:
+                    held -= caps.releases.get(a, {}).get(place, 0)
+            if place in caps.cap and held + units > caps.cap[place]:
+                return False
+        return True
 
     def complete(self) -> bool:
         return all(s.status == DONE for s in self.actions.values())

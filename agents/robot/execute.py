@@ -2,7 +2,9 @@
 
 After consensus the robot executes the plan in force, simulated: it drives to its next action
 (its planned travel time), waits until every predecessor of the action has been *reported*
-finished (the others' ``events/<robot_id>``, never the plan's times), then works for the
+finished (the others' ``events/<robot_id>``, never the plan's times) and, for an action that
+claims units of a place's capacity, until there is room there as the others' events tell
+(:meth:`mission.execution.Execution.room_for`: claims in the plan's order), then works for the
 action's planned duration (``late``/``slow``/``fail`` faults of ``--faults`` change that), and
 publishes ``started``, ``finished`` or ``failed`` with the mission time. The mission clock is
 the plan's ``started_at`` (the broker's wall clock at consensus) times the broker's speed-up
@@ -24,7 +26,7 @@ import math
 import time
 from typing import TYPE_CHECKING, Any
 
-from mission.execution import DONE, RUNNING, Execution, precedence
+from mission.execution import DONE, RUNNING, Capacities, Execution, capacities, precedence
 from mission.plan import Plan
 from mission.problem import Problem, compile_mission
 from transport.faults import FaultPlan, parse_faults
@@ -96,9 +98,21 @@ class Executor:
         self.over = False
         self.next_ask = 0.0
         self.refused = 0
+        #: the capacities (of which problem), and the action last seen waiting for room
+        self.caps: tuple[Problem, Capacities] | None = None
+        self.full: str | None = None
 
     def now(self) -> float:
         return max((time.time() - self.t0) * self.speedup, 0.0)
+
+    def _capacities(self) -> Capacities:
+        """The locations' capacities of the mission in force (amended, if a revision
+        carried an amended mission)."""
+        amended = self.r.amended
+        problem = amended[1] if amended is not None else self._problem()
+        if self.caps is None or self.caps[0] is not problem:
+            self.caps = (problem, capacities(problem))
+        return self.caps[1]
 
     def _problem(self) -> Problem:
         if self.problem is None:
@@ -270,6 +284,13 @@ class Executor:
         if (self.hold_since is not None and a not in self.allow) or not state.ready(a):
             self.waited = True
             self._ask_broker()
+            return
+        if not state.room_for(a, self._capacities()):
+            if self.full != a:
+                self.full = a
+                log.info("%s waits for room at its place (capacity)", a)
+            self.waited = True
+            self._ask_broker()  # a release it missed
             return
         if self.waited:
             start = now

@@ -296,3 +296,82 @@ def test_a_restarted_broker_takes_the_execution_back_from_the_robots_records(
     assert take_records(ex2, bad, robots) == 0
     assert ex2.refused == {"not its action": 1, "not in the plan in force": 1}
     assert all(s.status == WAITING for s in ex2.actions.values())
+
+
+@pytest.fixture(scope="module")
+def cell() -> Problem:
+    """Two robots, one cell that holds one part: each loads a part in (claim) and takes it
+    out (release)."""
+    def act(aid: str, **extra: object) -> dict:  # type: ignore[type-arg]
+        return {"id": aid, "at": "cell", "by": {"arm": {"duration_s": 5, "cost_kj": 0.1}},
+                **extra}
+
+    data = {"name": "cell",
+            "robots": [{"id": r, "type": "arm", "start": "cell", "speed_mps": 0,
+                        "power_w": 10} for r in ("arm-1", "arm-2")],
+            "locations": {"cell": {"xy": [0, 0], "capacity": 1}},
+            "tree": {"id": "m", "q": "AND", "children": [
+                {"action": a} for a in ("in-a", "out-a", "in-b", "out-b")]},
+            "actions": [act("in-a", claim={"cell": 1}), act("out-a", release={"cell": 1}),
+                        act("in-b", claim={"cell": 1}), act("out-b", release={"cell": 1})],
+            "precedence": [["in-a", "out-a"], ["in-b", "out-b"]]}
+    return compile_mission(data, "cell")
+
+
+def test_an_action_starts_only_when_its_place_has_room_in_the_plans_order(cell: Problem) -> None:
+    from mission.execution import capacities
+
+    caps = capacities(cell)
+    assert caps.cap == {"cell": 1} and caps.claims["in-a"] == {"cell": 1}
+    assert caps.releases["out-b"] == {"cell": 1} and caps.users["cell"] == [
+        "in-a", "in-b", "out-a", "out-b"]
+    plan = Plan(mission="cell", makespan_s=20.0, cost_kj=0.4, schedules={
+        "arm-1": [ScheduledAction(action="in-a", start_s=0.0, finish_s=5.0),
+                  ScheduledAction(action="out-a", start_s=5.0, finish_s=10.0)],
+        "arm-2": [ScheduledAction(action="in-b", start_s=10.0, finish_s=15.0),
+                  ScheduledAction(action="out-b", start_s=15.0, finish_s=20.0)]})
+    ex = Execution(plan, precedence(cell))
+    # in-b is planned after in-a: it waits for in-a to start, even with the cell empty
+    assert ex.room_for("in-a", caps) and not ex.room_for("in-b", caps)
+    ex.apply("arm-1", "started", "in-a", 0.0)
+    assert not ex.room_for("in-b", caps)  # the part of a is in the cell
+    ex.apply("arm-1", "finished", "in-a", 5.0)
+    ex.apply("arm-1", "started", "out-a", 5.0)
+    assert not ex.room_for("in-b", caps)  # given back at out-a's finish, not its start
+    assert ex.room_for("out-a", caps) and ex.room_for("out-b", caps)  # no claim: no wait
+    ex.apply("arm-1", "finished", "out-a", 12.0)  # late: in-b waited for it
+    assert ex.room_for("in-b", caps)
+
+
+def test_a_robot_does_not_fill_a_place_whose_capacity_is_taken(cell: Problem) -> None:
+    """The executor's wait: arm-2 arrives at in-b while a's part is in the cell; it starts
+    only once arm-1's out-a is reported finished, at that moment."""
+    from types import SimpleNamespace
+
+    from agents.robot.execute import Executor
+
+    plan = Plan(mission="cell", makespan_s=20.0, cost_kj=0.4, started_at=0.0, schedules={
+        "arm-1": [ScheduledAction(action="in-a", start_s=0.0, finish_s=5.0),
+                  ScheduledAction(action="out-a", start_s=5.0, finish_s=10.0)],
+        "arm-2": [ScheduledAction(action="in-b", start_s=10.0, finish_s=15.0),
+                  ScheduledAction(action="out-b", start_s=15.0, finish_s=20.0)]})
+    sent: list[tuple[str, str, float]] = []
+    robot = SimpleNamespace(rid="arm-2", problem=cell, mission=None, amended=None,
+                            plan=plan, plan_revision=0)
+    ex = Executor(robot)  # type: ignore[arg-type]
+    ex._publish = lambda event, action, t, quiet=False: sent.append((event, action, t))  # type: ignore[method-assign]
+    ex._ask_broker = lambda: None  # type: ignore[method-assign]
+    ex._take_plan()
+    state = ex.state
+    assert state is not None
+    state.apply("arm-1", "started", "in-a", 0.0)
+    state.apply("arm-1", "finished", "in-a", 5.0)
+    state.apply("arm-1", "started", "out-a", 5.0)
+    clock = {"t": 11.0}
+    ex.now = lambda: clock["t"]  # type: ignore[method-assign]
+    ex._advance()  # arm-2 is at the cell (no travel): in-b would start now, but a is in
+    assert ex.step_name == "wait" and not any(e == "started" for e, _, _ in sent)
+    clock["t"] = 14.0
+    state.apply("arm-1", "finished", "out-a", 14.0)
+    ex._advance()
+    assert ("started", "in-b", 14.0) in sent and ex.step_name == "run"
