@@ -29,7 +29,7 @@ import numpy as np
 
 from agents.search.cbm import CBMAgent, CBMConfig
 from agents.search.coalition import Coalition, coalition_round, greedy_seeds
-from agents.search.operators import Routes
+from agents.search.operators import Routes, freeze
 from agents.search.registry import Operator
 from agents.search.stop import MaxCpuTime, MaxIterations
 from mission.decompose import decompose
@@ -118,7 +118,9 @@ def run(mission: str, agents: int, iterations: int, seed: int, every: int,
         a.initialise(seeds)
     init_cpu = time.process_time() - t0
     first_score = ev.score(*first) if first is not None else math.inf
-    bound = score_bound(problem, coal.agents[0].population[0], ev) if seeds else math.nan
+    # the bench's bound: of the best first plan's actions
+    best_seed = min(seeds, key=lambda r: ev.score(*ev.evaluate(r)[1:])) if seeds else None
+    bound = math.nan if best_seed is None else score_bound(problem, freeze(best_seed), ev)
     stop: Any = MaxIterations(iterations) if cpu is None else MaxCpuTime(cpu)
     trace: list[dict[str, Any]] = []
     at_marks: dict[str, float] = {}

@@ -200,6 +200,9 @@ def ruin_recreate(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
 HOT = 0.05
 #: a branch shift switches at most this share of its candidate choices at once
 SHIFT_SHARE = 0.1
+#: rebuilds of one call: about this many actions scheduled in all, at most ``MAX_REBUILDS``
+REBUILD_WORK = 20_000
+MAX_REBUILDS = 8
 
 
 def branch_shift_applicable(ctx: Context) -> bool:
@@ -260,13 +263,31 @@ def branch_shift(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     last. The robots ending within ``HOT`` of the makespan are hot; choices (XOR tasks)
     whose chosen branch puts work on a hot robot and whose other branch can be done
     without them are candidates, and 1 to ``SHIFT_SHARE`` of them (few more often than
-    many) switch at once: the old branch's actions removed, the new branch's (stage 1's
-    best alternative for it) inserted at their best places, as ``xor_switch`` does one at
-    a time. One switch rarely shortens a makespan that several robots share (the plan
-    stays on a plateau), so ``xor_switch`` alone leaves stage 1's split of the work between
-    robot types as it is on large missions (docs/search.md)."""
+    many) switch at once: the old branch's actions dropped, the new branch's (stage 1's
+    best alternative for it) added, and the plan rebuilt by the list schedule
+    (``construct``: inserting them into the old routes left the hot robots' time where it
+    was, waiting on one another). One switch rarely shortens a makespan that several robots
+    share, so ``xor_switch`` alone left stage 1's split of the work between robot types as
+    it was on large missions (docs/search.md). A call goes on shifting from its last plan
+    while that improves, up to ``REBUILD_WORK // actions`` rebuilds (at most
+    ``MAX_REBUILDS``), and returns its best rebuild."""
     if not branch_shift_applicable(ctx):
         return None
+    n = sum(len(r) for r in routes)
+    best: Routes | None = None
+    best_score = math.inf
+    cur = routes
+    for _ in range(max(1, min(MAX_REBUILDS, REBUILD_WORK // max(n, 1)))):
+        got = _shift_once(cur, ctx, rng)
+        if got is None or got[1] >= best_score - 1e-12:
+            break
+        cur, best_score = got
+        best = cur
+    return best
+
+
+def _shift_once(routes: Routes, ctx: Context, rng: Rng) -> tuple[Routes, float] | None:
+    """One shift of ``branch_shift`` and the rebuilt plan's score; None if none applies."""
     st, mk, _ = ctx.evaluate(routes)
     if st != OK or mk <= 0:
         return None
@@ -286,6 +307,7 @@ def branch_shift(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
         drop |= chosen.intersection(p.nodes[children[old]].actions)
         add += [a for a in _branch(ctx, children[new]) if a not in chosen]
     out = construct(p, sorted((chosen - drop).union(add)), ctx.evaluator)
-    if out is None or ctx.evaluate(out)[0] != OK:
+    if out is None:
         return None
-    return freeze(out)
+    st, mk, c = ctx.evaluate(out)
+    return None if st != OK else (freeze(out), ctx.score(mk, c))
