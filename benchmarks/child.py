@@ -296,17 +296,19 @@ def _run_cbm(problem: Any, ev: Any, spec: dict[str, Any], rec: dict[str, Any], t
              ) -> tuple[Any, list[tuple[float, float, float]]]:
     """The CBM until the time limit (counted from ``t0``) or the spec's ``stop_makespan``."""
     from agents.search import solve
+    from agents.search.stop import AnyOf, MaxRuntime
 
     seconds = float(spec["seconds"])
     target = spec.get("stop_makespan")
     target_score = None if target is None else ev.score(float(target), 0.0) + 1e-9
 
-    def stop(best_score: float) -> bool:
-        if target_score is not None and best_score <= target_score:
-            return True
-        return time.perf_counter() - t0 >= seconds
+    def at_target(best_score: float) -> bool:
+        return target_score is not None and best_score <= target_score
 
     offset = time.perf_counter() - t0
+    # a MaxRuntime, not a plain function, so that the coalition knows its deadline and stops
+    # its intensification at it (with none, a cycle ran on past the limit: docs/search.md)
+    stop = AnyOf(MaxRuntime(max(seconds - offset, 0.0)), at_target)
 
     def progress(t: float, mk: float, c: float) -> None:
         _emit(ev="progress", t=t + offset, mk=mk, c=c, score=ev.score(mk, c))
