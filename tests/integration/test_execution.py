@@ -84,7 +84,7 @@ def test_a_late_action_shifts_its_successor_on_another_robot_without_a_revision(
     # the plan as executed: its makespan is the execution's (move-1's robot may drive back
     # to its depot after it), the plan's own figure is beside it
     assert ex["completion_s"] > ex["planned"]["makespan_s"] + 25
-    assert plan["makespan_s"] >= ex["completion_s"] - 1e-6
+    assert plan["makespan_s"] >= ex["completion_s"] - 1e-3  # completion_s: to the ms
 
 
 def test_a_failed_action_is_done_again(procs, tmp_path):  # type: ignore[no-untyped-def]
