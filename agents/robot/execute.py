@@ -89,6 +89,8 @@ class Executor:
         self.hold_since: float | None = None
         #: held: the actions it may still start (the broker's frozen horizon)
         self.allow: set[str] = set()
+        #: mission time the last hold was lifted (nothing held starts before it)
+        self.released_at = 0.0
         #: my action in progress: its id, its step (travel, wait, run) and when that ends
         self.cur: str | None = None
         self.step_name = ""
@@ -226,6 +228,8 @@ class Executor:
             self.hold_since = time.monotonic()
             self.allow = set(c.allow)
         elif c.command == "go" and c.plan_revision <= self.revision:
+            if self.hold_since is not None:
+                self.released_at = self.now()
             self.hold_since = None
             self.allow = set()
 
@@ -297,7 +301,7 @@ class Executor:
         else:  # ready on arrival: start when the robot got there
             pred_ends = [state.actions[p].finish or 0.0 for p in state.preds.get(a, ())
                          if p in state.actions]
-            start = min(max([self.t_end, *pred_ends]), now)
+            start = min(max([self.t_end, *pred_ends, self.released_at]), now)
         state.apply(self.rid, "started", a, start)
         self._publish("started", a, start)
         self.step_name, self.t_end = "run", start + self._duration(a)
