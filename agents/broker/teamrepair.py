@@ -159,7 +159,7 @@ def pick_plan(rem: Remainder, robots: list[str], got: dict[str, FinalMsg], lost:
             best = s if best is None else min(best, s)
         proposals[r] = {"plans": len(f.archive), "valid": valid,
                         "best_score": None if best is None else round(best, 6),
-                        **{k: f.stats[k] for k in ("iterations", "evaluations", "seeded")
+                        **{k: f.stats[k] for k in ("iterations", "evaluations", "accepted", "seeded")
                            if k in f.stats}}
     pick = archive.pick(ev.weights)
     if pick is None:
