@@ -101,3 +101,22 @@ def test_the_broker_picks_the_best_plan_it_re_evaluated(greenhouse: tuple[Proble
     none, rec = pick_plan(rem, ["mm-1", "arm-1"], {"mm-1": liar}, {"arm-1"}, 1)
     assert none is None and rec["by"] == "broker"
     assert rec["proposals"]["arm-1"] == {"plans": 0, "why": "lost"}
+
+
+def test_the_pipeline_in_two_halves_is_the_pipeline(greenhouse: tuple[Problem, Plan]) -> None:
+    """``remainder`` then ``merged_plan`` (the team's result), or ``replan(rem=...)`` (the
+    broker's fallback on the same remainder): the plan ``replan`` makes in one call."""
+    from agents.search.replan import merged_plan, replan
+
+    problem, plan = greenhouse
+    executed = Execution(plan, precedence(problem)).as_executed(150.0)
+    alive = ["mm-1", "arm-1"]
+    whole, info = replan(problem, executed, 150.0, alive, solver="greedy", revision=1)
+    rem = remainder(problem, executed, 150.0, alive)
+    halves, info2 = replan(problem, executed, 150.0, alive, solver="greedy", revision=1,
+                           rem=rem)
+    assert halves.schedules == whole.schedules and info2.solver == info.solver == "greedy"
+    assert rem.rest is not None
+    team, info3 = merged_plan(problem, rem, solve(rem.rest, "greedy"), "cbm-team", 1, 1)
+    assert team.schedules == whole.schedules and info3.solver == "cbm-team"
+    assert team.revision == 1 and set(info3.split.kept_actions) <= set(team.actions or [])
