@@ -109,7 +109,7 @@ def _step_budget(routes: Routes, max_steps: int) -> int:
 
 def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
                   tenure: int = 8, reassign: int = 4, max_steps: int = 2000,
-                  n7: bool = False, resume: bool = True,
+                  n7: bool | None = None, resume: bool = True,
                   stale_after: int = 10, shop: bool = True) -> Routes | None:
     """Intensifier: a tabu search on the critical blocks (N5, or N7 with ``n7``; a few
     critical actions that other robots can do may also move to their best place there),
@@ -126,9 +126,10 @@ def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
 
     On a shop (``jobshop_moves.is_shop``: no travel, capacities or cost; the job shops)
     with ``shop``, the walk is :func:`shop_tabu`'s (numba, moves scored by head/tail
-    estimates), about ten times as many steps per CPU-second."""
+    estimates), about ten times as many steps per CPU-second. ``n7`` None: N7 on the shop
+    walk (its estimates make it cheap), off on this one (every move a full evaluation)."""
     if shop and _is_shop(ctx):
-        return shop_tabu(routes, ctx, rng, n7=n7, resume=resume)
+        return shop_tabu(routes, ctx, rng, n7=n7 is not False, resume=resume)
     st, mk, c = ctx.evaluate(routes)
     if st != OK:
         return None
@@ -192,7 +193,7 @@ def _is_shop(ctx: Context) -> bool:
 
 
 def shop_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 5000, idle: int = 2000,
-              tenure: tuple[int, int] = (8, 12), n7: bool = False, resume: bool = True,
+              tenure: tuple[int, int] = (8, 12), n7: bool = True, resume: bool = True,
               stale: int = 20000) -> Routes | None:
     """``critical_tabu`` on a shop: the disjunctive graph's tabu walk
     (:class:`jobshop_moves.Walk`), at most ``steps`` steps per call, the call ending
