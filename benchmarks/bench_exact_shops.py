@@ -10,11 +10,21 @@ Sections (``python -m benchmarks.run --only jobshop cmdvrp``):
 
 Every solver run is a fresh process, two at a time (``benchmarks.child``). This module must
 not import ``benchmarks.run`` (which imports it; see ``bench_cbm``).
+
+On a shared machine, ``python -m benchmarks.bench_exact_shops --cpu 60 [names]`` runs the
+CBM (3 agents) on the job shops one at a time, each in a fresh process, for a budget of
+process CPU time (``MaxCpuTime``, counted from the search's first step) instead of wall
+time, and prints one JSON line per instance (docs/search.md, "Job shops").
 """
 
 from __future__ import annotations
 
+import argparse
 import functools
+import json
+import os
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -215,6 +225,46 @@ def _jobshop_text(ctx: Context, limit: float) -> str:
     )
 
 
+def cpu_run(name: str, cpu: float, seed: int, agents: int) -> dict[str, Any]:
+    """One CBM run of ``cpu`` seconds of process CPU on ``name`` (in this process)."""
+    import scenarios
+    from agents.search.solve import solve
+    from agents.search.stop import MaxCpuTime
+
+    problem = scenarios.load(name)
+    c0, w0 = time.process_time(), time.perf_counter()
+    res = solve(problem, "cbm", stop=MaxCpuTime(cpu), seed=seed, agents=agents)
+    hist = res.history
+    return {"name": name, "makespan": hist[-1][1] if hist else None,
+            "reached_wall_s": round(hist[-1][0], 1) if hist else None, "cpu_budget_s": cpu,
+            "cpu_s": round(time.process_time() - c0, 1),
+            "wall_s": round(time.perf_counter() - w0, 1), "seed": seed, "agents": agents,
+            "load_1min": round(os.getloadavg()[0], 2)}
+
+
+def cpu_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.bench_exact_shops",
+                                 description="the job shops at a CPU budget, one at a time")
+    ap.add_argument("names", nargs="*", default=list(JOBSHOPS[2:] + BRANDIMARTE))
+    ap.add_argument("--cpu", type=float, default=60.0, help="CPU seconds of the search")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--agents", type=int, default=3)
+    ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.one:
+        print(json.dumps(cpu_run(a.names[0], a.cpu, a.seed, a.agents)), flush=True)
+        return 0
+    for name in a.names:
+        out = subprocess.run(
+            [sys.executable, "-m", "benchmarks.bench_exact_shops", "--one", name,
+             "--cpu", str(a.cpu), "--seed", str(a.seed), "--agents", str(a.agents)],
+            capture_output=True, text=True, check=False)
+        line = out.stdout.strip().splitlines()[-1:] or [json.dumps(
+            {"name": name, "error": out.stderr.strip().splitlines()[-1:]})]
+        print(line[0], flush=True)
+    return 0
+
+
 # =========================================================================== C-MDVRP
 
 AUTHORS_P01 = 577.46
@@ -362,3 +412,7 @@ def _vrp_plot(sec: Section, data: list[dict[str, Any]], limit: float) -> None:
     ax.set_title("C-MDVRP (capacitated, closed): CBM travel over time (3 agents, 1 thread)",
                  fontsize=10)
     save_plot(fig, PLOTS / "cmdvrp-quality.png", sec)
+
+
+if __name__ == "__main__":
+    raise SystemExit(cpu_main())
