@@ -52,8 +52,6 @@ class TeamRepairs:
     #: ids grow across broker runs (a restarted broker's first repair is newer than any
     #: the robots hold): microseconds of the wall clock at the first repair, then + 1
     next_id: int = field(default_factory=lambda: time.time_ns() // 1000)
-    #: every final taken, by (repair id, robot)
-    finals: dict[tuple[int, str], FinalMsg] = field(default_factory=dict)
 
 
 def _repairs(b: BrokerState) -> TeamRepairs:
@@ -111,15 +109,15 @@ def _collect(b: BrokerState, tr: TeamRepairs, msg: MissionMsg, robots: list[str]
     assert spec is not None
     deadline = time.perf_counter() + float(msg.time_limit or 0.0) + GRACE_S
     last = 0.0
+    got: dict[str, FinalMsg] = {}
     while True:
         poll(b)
         take_events(b)
-        for f in tr.box.drain():
-            if f.repair is not None and f.sender in robots:
-                tr.finals.setdefault((f.repair, f.sender), f)
+        for f in tr.box.drain():  # this repair's, from a robot asked, the first of each
+            if f.repair == spec.id and f.sender in robots:
+                got.setdefault(f.sender, f)
             else:
                 b.heard.stale += 1
-        got = {r: tr.finals[(spec.id, r)] for r in robots if (spec.id, r) in tr.finals}
         waiting = [r for r in robots if r not in got and r not in b.team.lost]
         if not waiting or time.perf_counter() > deadline:
             return got
