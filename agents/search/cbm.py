@@ -58,6 +58,16 @@ class CBMConfig:
     explore: float = 0.05
     #: above this many actions the population is filled by mutation, not by greedy builds
     big: int = 400
+    #: the walk: a cycle starts from the agent's current solution instead of a tournament
+    #: parent, and its result becomes the current one by simulated annealing (SISR's rule:
+    #: taken if below current - T ln u); T relative to the best score, cooled from
+    #: ``t_start`` to ``t_end`` over ``epoch`` cycles, then heated again (docs/search.md)
+    walk: bool = True
+    t_start: float = 0.003
+    t_end: float = 0.0001
+    epoch: int = 1000
+    #: cycles without a better own best after which the walk restarts from a perturbed elite
+    restart_after: int = 300
 
     def __post_init__(self) -> None:
         if self.population < 2:
@@ -74,6 +84,16 @@ class Message:
     best_score: float
     elites: list[tuple[Routes, float, float]] = field(default_factory=list)
     weights: np.ndarray | None = None
+
+
+@dataclass
+class Walk:
+    """The walk's current solution (routes, score, objectives), its cycles in the epoch, and
+    the cycles since a best last improved."""
+
+    cur: tuple[Routes, float, tuple[float, float]] | None = None
+    walked: int = 0
+    since_best: int = 0
 
 
 @dataclass
@@ -132,6 +152,8 @@ class CBMAgent:
         self.op_wins = np.zeros((2, len(self.ops)), np.int64)
         self._alt_offset = alternative_offset
         self.initialised = False
+        #: the walk (its own, or the one the agents of a coalition on one core share)
+        self.walk = Walk()
 
     # ------------------------------------------------------------------ set-up
 
@@ -263,12 +285,69 @@ class CBMAgent:
         current, cur_score, objs = self._intensify(current, cur_score, objs, deadline, used)
         if math.isfinite(cur_score):
             self._consider(current, objs)
+            self._accept(current, cur_score, objs)
         self.iterations += len(used)
         self.cycles += 1
         own = self.best_score < own_before - 1e-12
         coal = self.best_score < coalition_before - 1e-12
         self._reinforce(used, own, coal)
+        self._stagnation(own)
         return CycleReport(len(used), own, coal, self.best_score)
+
+    # ------------------------------------------------------------------ the walk
+
+    def _parent(self) -> Routes:
+        """Where a cycle starts: the walk's current solution, or a tournament's winner."""
+        if self.config.walk:
+            if self.walk.cur is None and self.best is not None:
+                b = self.best
+                self.walk.cur = (b[0], self.ctx.score(b[1], b[2]), (b[1], b[2]))
+            if self.walk.cur is not None:
+                return self.walk.cur[0]
+        return self.population[self._tournament()]
+
+    def temperature(self) -> float:
+        """The walk's temperature now, relative to the best score."""
+        c = self.config
+        phase = (self.walk.walked % max(c.epoch, 1)) / max(c.epoch, 1)
+        return c.t_start * (c.t_end / c.t_start) ** phase if c.t_start > 0 else 0.0
+
+    def _accept(self, routes: Routes, score: float, objs: tuple[float, float]) -> None:
+        """Simulated annealing on the walk's current solution (a cycle's result)."""
+        if not self.config.walk:
+            return
+        self.walk.walked += 1
+        cur = self.walk.cur
+        t = self.temperature() * abs(self.best_score)
+        if cur is None or score < cur[1] - t * math.log(1.0 - self.rng.random()):
+            self.walk.cur = (routes, score, objs)
+
+    def _stagnation(self, improved: bool) -> None:
+        """After ``restart_after`` cycles without a better best, the walk goes on from a
+        member of the population (a tournament's) ruined three times, heated again."""
+        w = self.walk
+        w.since_best = 0 if improved else w.since_best + 1
+        if not self.config.walk or w.since_best < self.config.restart_after:
+            return
+        w.since_best = 0
+        if not self.population:
+            return
+        i = self._tournament()
+        routes, (mk, c) = self.population[i], self.objs[i]
+        names = [op.name for op in self.ops]
+        j = names.index("ruin_recreate") if "ruin_recreate" in names else -1
+        if j >= 0 and self.allowed[DIVERSIFICATION, j]:
+            for _ in range(3):
+                out = self.ops[j].fn(routes, self.ctx, self.rng)
+                if out is not None:
+                    routes = out
+            st, mk, c = self.ctx.evaluate(routes)
+            if st != OK:
+                return
+            self._consider(routes, (mk, c))
+        w.cur = (routes, self.ctx.score(mk, c), (mk, c))
+        w.walked = 0
+        self.restarts += 1
 
     def _diversify(self, used: list[tuple[int, int]]) -> Routes:
         """The diversification step: a crossover or mutation picked by roulette (a few tries:
@@ -283,17 +362,17 @@ class CBMAgent:
             if op.kind == "crossover":
                 current = self._crossover(op)
             else:
-                current = op.fn(self.population[self._tournament()], self.ctx, self.rng)
+                current = op.fn(self._parent(), self.ctx, self.rng)
             if current is not None:
                 return current
-        return self.population[self._tournament()]
+        return self._parent()
 
     def _crossover(self, op: Operator) -> Routes | None:
         """Two parents by tournament; the best valid child is returned, the others offered."""
         if len(self.population) < 2:
             return None
-        a, b = self._tournament(), self._tournament()
-        kids = op.fn(self.population[a], self.population[b], self.ctx, self.rng)
+        first = self._parent()
+        kids = op.fn(first, self.population[self._tournament()], self.ctx, self.rng)
         if kids is None:
             return None
         scored = []

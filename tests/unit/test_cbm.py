@@ -136,6 +136,26 @@ def test_agent_learns_weights_only_for_allowed_operators(greenhouse):
     assert a.allowed[DIVERSIFICATION, names.index("intra_depot_swap")] == 0
 
 
+def test_the_walk_cools_and_restarts_on_stagnation(greenhouse):
+    p = greenhouse[4]
+    dec = decompose(p)
+    cfg = CBMConfig(population=8, epoch=10, restart_after=3)
+    a = CBMAgent("a", p, dec, np.random.default_rng(3), cfg)
+    a.initialise()
+    for _ in range(12):
+        a.run_cycle()
+        assert a.walk.cur is not None
+        st, mk, c = a.ctx.evaluate(a.walk.cur[0])  # the current is always a valid plan
+        assert st == 0 and abs(a.ctx.score(mk, c) - a.walk.cur[1]) <= 1e-9
+    assert a.restarts > 0  # 12 cycles cannot all improve the best
+    temps = []
+    for k in range(21):  # cooled over an epoch of 10 cycles, then heated again
+        a.walk.walked = k
+        temps.append(a.temperature())
+    assert temps[0] == cfg.t_start and temps[10] == cfg.t_start == temps[20]
+    assert temps[:10] == sorted(temps[:10], reverse=True) and temps[9] < cfg.t_start / 10
+
+
 def test_receive_rejects_bad_genotypes_and_lies(greenhouse):
     p = greenhouse[4]
     a = _agent(p)

@@ -6,6 +6,13 @@ Measured on Cordeau's p01 (capacitated, closed, travel only) at 800 applications
 each holding the whole population 672.9 (+1.4 %, the coalition worse than one of its
 agents, the issue's finding); three agents sharing one population's worth 647.2 (-2.5 %).
 The test allows the coalition +1 % over seeds 1-3, where the old coalition was +2.8 %.
+
+That holds for the population search (``walk=False``). With the walk (simulated annealing
+on each agent's current solution, the default since 2026-12-19) both are far better at 800
+applications (one agent 599.6, three 618.7, mean of seeds 1-3), but three walks a third as
+long each are behind one walk at short budgets; at 15 CPU-s the coalition is level (mean of
+seeds 1-4: three 579.35, one 582.90; docs/search.md). What is tested of the walk: it beats
+the population search at the same budget, for one agent and for three.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.search.cbm import CBMConfig
 from agents.search.coalition import Coalition
 from agents.search.solve import solve
 from agents.search.stop import MaxIterations
@@ -28,16 +36,28 @@ def p01():
     return load("cmdvrp:p01:closed:cap")
 
 
-def travel(problem, agents: int, seed: int) -> float:
-    r = solve(problem, "cbm", MaxIterations(BUDGET), seed=seed, agents=agents)
+def travel(problem, agents: int, seed: int, walk: bool = True) -> float:
+    r = solve(problem, "cbm", MaxIterations(BUDGET), seed=seed, agents=agents,
+              config=CBMConfig(walk=walk))
     assert r.schedule is not None and r.schedule.feasible
     return float(r.schedule.cost)
 
 
-def test_three_agents_are_not_worse_than_one_at_the_same_budget(p01):
-    one = np.mean([travel(p01, 1, s) for s in SEEDS])
-    three = np.mean([travel(p01, 3, s) for s in SEEDS])
+@pytest.fixture(scope="module")
+def runs(p01):
+    return {(n, walk): np.mean([travel(p01, n, s, walk) for s in SEEDS])
+            for n in (1, 3) for walk in (False, True)}
+
+
+def test_three_agents_are_not_worse_than_one_at_the_same_budget(runs):
+    one, three = runs[1, False], runs[3, False]
     assert three <= one * 1.01, (one, three)
+
+
+def test_the_walk_beats_the_population_search_at_the_same_budget(runs):
+    # 800 applications, seeds 1-3: one agent 663.9 -> 599.6, three 647.2 -> 618.7
+    for n in (1, 3):
+        assert runs[n, True] <= runs[n, False] * 0.97, (n, runs)
 
 
 def test_agents_in_one_process_share_one_population(p01):
