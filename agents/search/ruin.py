@@ -201,7 +201,7 @@ HOT = 0.05
 #: a branch shift switches at most this share of its candidate choices at once
 SHIFT_SHARE = 0.1
 #: rebuilds of one call: about this many actions scheduled in all, at most ``MAX_REBUILDS``
-REBUILD_WORK = 20_000
+REBUILD_WORK = 30_000
 MAX_REBUILDS = 8
 
 
