@@ -55,6 +55,8 @@ def execute(b: BrokerState, sup: Supervision | None = None) -> None:
         if sup.state.complete():
             _finish(b, sup, "every action is done")
         elif _stuck(b, sup):
+            for line in blocked(sup.state):
+                log.warning("stuck: %s", line)
             _finish(b, sup, "nothing can move any more")
         if time.monotonic() - last_summary > 5.0:
             last_summary = time.monotonic()
@@ -72,6 +74,21 @@ def _stuck(b: BrokerState, sup: Supervision) -> bool:
         return False
     return time.monotonic() - sup.last_taken > STUCK_S and \
         time.monotonic() - sup.last_revision > STUCK_S
+
+
+def blocked(st: Execution) -> list[str]:
+    """Per robot, its next action and what that waits on (predecessors not done, with their
+    robots and states): why an execution stopped, in the broker's log."""
+    out = []
+    for r in sorted(st.queues):
+        a = st.next_for(r)
+        if a is None:
+            continue
+        waits = [f"{p} ({st.actions[p].robot}, {st.actions[p].status})"
+                 for p in st.preds.get(a, ()) if p in st.actions and st.actions[p].status != DONE]
+        out.append(f"{r} next {a}, waiting on " + (", ".join(waits) if waits else
+                                                    "no predecessor (held, or its robot gone)"))
+    return out
 
 
 def _cancelled(st: Execution, action: str) -> dict[str, Any]:

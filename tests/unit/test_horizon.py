@@ -53,6 +53,15 @@ def test_the_horizon_bounds_what_is_frozen(tiny: Problem) -> None:
     assert frozen_horizon(ex, ALL, 3.0, 10.0, exclude={"scan"}) == {"weld": (3.0, 13.0)}
 
 
+def test_a_predecessor_outside_the_plan_keeps_an_action_from_being_frozen(tiny: Problem) -> None:
+    # found in a real run: a batch action frozen while the repair chose, for another plant
+    # of its batch, a way with a preparation on the same robot that the batch waits on;
+    # the robot's order then deadlocked ("nothing can move any more")
+    ex = _ex(tiny)
+    ex.preds.setdefault("weld", set()).add("prep-in-another-branch")  # not in the plan
+    assert frozen_horizon(ex, ALL, 0.5, 10.0) == {"scan": (1.5, 6.5)}
+
+
 def test_the_replan_keeps_the_frozen_actions_at_their_projected_times(tiny: Problem) -> None:
     ex = _ex(tiny)
     frozen = frozen_horizon(ex, ["ugv-2", "arm-1"], 0.5, 100.0)
