@@ -110,6 +110,12 @@ def deadline_of(stop: StoppingCriterion) -> float | None:
     """When a time limit among the criteria runs out (perf_counter seconds), if known."""
     if isinstance(stop, MaxRuntime):
         return None if stop.t0 is None else stop.t0 + stop.seconds
+    if isinstance(stop, MaxCpuTime):
+        # CPU time runs no faster than the wall clock on one thread: the CPU left is the
+        # earliest the limit can be reached, so a search bounding its calls by it stops in time
+        if stop.t0 is None:
+            return None
+        return time.perf_counter() + max(0.0, stop.seconds - (time.process_time() - stop.t0))
     if isinstance(stop, AnyOf):
         times = [t for t in (deadline_of(c) for c in stop.criteria) if t is not None]
         return min(times) if times else None
@@ -121,6 +127,8 @@ def start_clock(stop: StoppingCriterion, now: float | None = None) -> None:
     now = time.perf_counter() if now is None else now
     if isinstance(stop, MaxRuntime) and stop.t0 is None:
         stop.t0 = now
+    elif isinstance(stop, MaxCpuTime) and stop.t0 is None:
+        stop.t0 = time.process_time()
     elif isinstance(stop, AnyOf):
         for c in stop.criteria:
             start_clock(c, now)

@@ -81,6 +81,17 @@ def test_cpu_time_counts_work_not_waiting():
     assert cpu(0.0)
 
 
+def test_a_cpu_limit_gives_the_search_a_deadline():
+    import time
+
+    from agents.search.stop import deadline_of, start_clock
+    cpu = MaxCpuTime(5.0)
+    assert deadline_of(cpu) is None  # not started
+    start_clock(cpu)
+    left = deadline_of(AnyOf(MaxIterations(10), cpu))
+    assert left is not None and 4.0 < left - time.perf_counter() <= 5.0
+
+
 def test_same_seed_same_plan(greenhouse):
     p = greenhouse[4]
     plans = [solve(p, stop=MaxIterations(400), seed=7, agents=2).plan() for _ in range(2)]
