@@ -12,22 +12,32 @@ action's expected end, none before its predecessors' projected finish: the plann
 and durations). Those actions stay committed: the robots may start them during the repair,
 and the replan keeps them as it keeps running ones (:func:`with_frozen` puts their
 projected times into the plan as executed). The rest is replanned.
+
+An action that claims units of a place (``caps``: the greenhouse's workspace) is never
+frozen, nor what comes after it on its robot: it would commit one more thing into the place
+before the repair has chosen the ways of what is left, and a choice the survivors must make
+again (a plant of a lost mobile manipulator going through the workspace) may then need more
+room than is left: a batch whose members cannot all come in waits for ever, and the repair
+finds no feasible plan. Releases and work on what is already in the place stay frozen.
 """
 
 from __future__ import annotations
 
-from .execution import DONE, RUNNING, Execution
+from .execution import DONE, RUNNING, Capacities, Execution
 from .plan import Plan
 
 
 def frozen_horizon(ex: Execution, alive: list[str], now: float, horizon_s: float,
-                   exclude: set[str] | frozenset[str] = frozenset()
-                   ) -> dict[str, tuple[float, float]]:
+                   exclude: set[str] | frozenset[str] = frozenset(),
+                   caps: Capacities | None = None) -> dict[str, tuple[float, float]]:
     """Action -> (projected start, finish) of the actions frozen at ``now`` (see the
-    module's docstring); empty when ``horizon_s`` <= 0. An action of ``exclude`` is not
-    frozen, nor what comes after it on its robot or waits on it."""
+    module's docstring); empty when ``horizon_s`` <= 0. An action of ``exclude``, or one
+    that claims units of a place of ``caps``, is not frozen, nor what comes after it on its
+    robot or waits on it."""
     if horizon_s <= 0:
         return {}
+    if caps is not None:
+        exclude = set(exclude) | {a for a, per in caps.claims.items() if any(per.values())}
     ends: dict[str, float] = {}  # done, running on a robot alive, or frozen: when it ends
     for a, st in ex.actions.items():
         if st.status == DONE:

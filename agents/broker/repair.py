@@ -25,7 +25,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from mission.errors import MissionError
-from mission.execution import precedence
+from mission.execution import capacities, precedence
 from mission.horizon import frozen_horizon, with_frozen
 from mission.plan import Plan
 from mission.replan import remaining_mission
@@ -181,9 +181,10 @@ def _frozen(b: BrokerState, sup: Supervision, at: float, alive: list[str]
             ) -> dict[str, tuple[float, float]]:
     known = b.base.action_index
     exclude: set[str] = set()
+    caps = capacities(b.base)  # no new claim is frozen (mission.horizon)
     for _ in range(3):  # not what the replan would abandon (a branch nobody left can end)
         with b.lock:
-            frozen = frozen_horizon(sup.state, alive, at, _horizon(b, sup), exclude)
+            frozen = frozen_horizon(sup.state, alive, at, _horizon(b, sup), exclude, caps)
             executed = with_frozen(sup.state.as_executed(at), frozen)
         size, keep = 0, {}
         for a, t in sorted(frozen.items(), key=lambda x: x[1][0]):  # the message's size

@@ -4,7 +4,11 @@ When a plan being carried out is repaired, its remainder (``agents.search.replan
 the actions not done nor running, for the robots alive) is planned again. The plan in force
 is the obvious first answer: each live robot keeps its remaining actions in its order, and
 the actions of robots gone (and those a robot can no longer do) are reinserted at their
-best feasible place (``operators.insert_actions``, precedence first). That genotype seeds
+best feasible place (``operators.insert_actions``, precedence first). When they find no
+feasible place (a location's capacity: a plant brought into the workspace one action at a
+time holds a unit until its release is placed, and a full plan has no room for it), the
+plan's choice of ways is kept and its order built again (``greedy.first_plan``: the list
+schedule, claims and releases in step). That genotype seeds
 every agent of the repair (the team's and the broker's fallback), so that the search starts
 from the current plan repaired instead of from scratch::
 
@@ -19,6 +23,7 @@ from mission.plan import Plan
 from mission.problem import Problem
 from mission.schedule import OK
 
+from .greedy import first_plan
 from .operators import Context, Rng, Routes, freeze, insert_actions
 
 
@@ -27,7 +32,7 @@ def plan_as_genotype(rest: Problem, plan: Plan, ctx: Context, rng: Rng) -> Route
     by id, each action kept on its robot in the plan's order if that robot is one of
     ``rest``'s and can do it, the others reinserted. A choice the plan's actions leave open
     (a branch abandoned, a task reopened) is completed by :func:`completed`. None when the
-    genotype cannot be completed or does not schedule."""
+    genotype cannot be completed or does not schedule, even built again from its choice."""
     routes: list[list[int]] = [[] for _ in rest.robot_ids]
     orphans: list[int] = []
     seen: set[int] = set()
@@ -50,14 +55,17 @@ def plan_as_genotype(rest: Problem, plan: Plan, ctx: Context, rng: Rng) -> Route
         routes = [[a for a in r if a in chosen] for r in routes]
         placed = {a for r in routes for a in r}
         orphans = sorted(chosen - placed)
-    if orphans:
-        got = insert_actions(routes, sorted(orphans), ctx, rng)
-        if got is None:
-            return None
-        routes = got
-    out = freeze(routes)
-    st, _, _ = ctx.evaluate(out)
-    return out if st == OK else None
+    got = insert_actions(routes, sorted(orphans), ctx, rng) if orphans else routes
+    if got is not None:
+        out = freeze(got)
+        if ctx.evaluate(out)[0] == OK:
+            return out
+    # reinsertion found no room: the plan's ways, in an order built again
+    rebuilt = first_plan(rest, sorted(chosen), ctx.evaluator)
+    if rebuilt is None:
+        return None
+    out = freeze(rebuilt)
+    return out if ctx.evaluate(out)[0] == OK else None
 
 
 def completed(rest: Problem, dec: Decomposition | None, chosen: set[int]) -> set[int] | None:
