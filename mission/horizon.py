@@ -3,8 +3,11 @@
 A repair replans what is left of the plan in force, but not all of it is touched by what
 went wrong: an action of a robot alive whose predecessors are done, running on a robot
 alive, or themselves frozen does not depend on the lost robot's work. Predecessors are the
-mission's, not only the plan's: one in a way of doing a task that the plan did not choose
-may come back with the repair, so an action that has such a predecessor is never frozen. :func:`frozen_horizon`
+plan's: one in a way of doing a task that the plan did not choose may come back with the
+repair, after the frozen action (a batch action frozen, and a plant of its batch switched to
+the batch's way); the remainder does not put it before the frozen action, nor does the
+revision (``agents.broker.repair``: a kept action waits on no action planned again), as
+for a done one. :func:`frozen_horizon`
 takes, on each robot alive, the prefix of its queue (the plan's order) of such actions that
 the execution projects to start within ``horizon_s`` of now (the time the repair takes),
 with their projected times (every robot's actions one after another from its running
@@ -52,14 +55,14 @@ def frozen_horizon(ex: Execution, alive: list[str], now: float, horizon_s: float
     while moved:
         moved = False
         for r, q in pending.items():
-            # every predecessor of the mission, not only the plan's: a repair may choose
-            # another way to do a task, and its actions would then come before this one
-            # (an action frozen ahead of them waits for ever: the robot's order deadlocks)
-            while q and all(p in ends for p in ex.preds.get(q[0], ())):
+            # the plan's predecessors: one of another way comes back after a frozen
+            # action, and the revision does not make the frozen one wait on it
+            while q and all(p in ends for p in ex.preds.get(q[0], ()) if p in ex.actions):
                 a = q[0]
                 st = ex.actions[a]
                 entry = next(e for e in ex.plan.schedules[r] if e.action == a)
-                release = max([ends[p] for p in ex.preds.get(a, ())], default=0.0)
+                release = max([ends[p] for p in ex.preds.get(a, ()) if p in ex.actions],
+                              default=0.0)
                 start = max(free[r] + entry.travel_s, release)
                 if start > now + horizon_s or a in exclude:
                     q.clear()  # the robot's next actions are past the horizon

@@ -131,7 +131,7 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
             result, by = team_plan(b, rem, rev)
             if result is not None:
                 merged, info = merged_plan(b.base, rem, result, "cbm-team", b.seed, rev, b.mid)
-                return _dressed(b, sup, merged, alive, rev), info, by
+                return _dressed(b, sup, merged, alive, rev, info.split.kept_actions), info, by
             log.warning("repair: %s: the broker plans the rest itself", by.get("why"))
         t1 = time.perf_counter()
         merged, info = replan(b.base, executed, at, alive,
@@ -143,13 +143,15 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
         by["broker_s"] = round(time.perf_counter() - t1, 3)
     except MissionError as err:
         raise ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible") from None
-    return _dressed(b, sup, merged, alive, rev), info, by
+    return _dressed(b, sup, merged, alive, rev, info.split.kept_actions), info, by
 
 
 def _dressed(b: BrokerState, sup: Supervision, merged: Plan, alive: list[str],
-             rev: int) -> Plan:
+             rev: int, kept: set[str]) -> Plan:
     """The merged plan as a revision of the plan in force: tidied, every robot, the run's
-    fields, its precedence and clock (and the amended mission) for the robots."""
+    fields, its precedence and clock (and the amended mission) for the robots. A kept
+    action (done, running, frozen) waits on no action planned again: the remainder did not
+    put those before it (a batch action frozen ahead of a plant switched to its way)."""
     old = b.served.plan
     assert old is not None
     merged = with_every_robot(b.robots, tidy_merged(b.base, merged))
@@ -158,12 +160,30 @@ def _dressed(b: BrokerState, sup: Supervision, merged: Plan, alive: list[str],
         "solver": "cbm-distributed+repair", "stats": old.stats, "roster": list(alive),
         "started_at": old.started_at, "revision": rev})
     planned = {e.action for _, e in merged.entries()}
-    preds = {a: sorted(p & planned) for a, p in precedence(b.base).items()
-             if a in planned and p & planned}
+    preds = _revision_preds(precedence(b.base), planned, kept)
     extra: dict[str, Any] = {"preds": preds}
     if any(a.get("ok") for a in sup.amendments):  # the robots check the plan against it
         extra["mission"] = b.base.mission.model_dump(mode="json", exclude_none=True)
     return with_clock(merged, sup.speedup, **extra)
+
+
+def _revision_preds(mission: dict[str, set[str]], planned: set[str], kept: set[str]
+                    ) -> dict[str, list[str]]:
+    """Each planned action's predecessors among the planned ones; a kept action's among
+    the kept ones only (listed even when none are left, so that a robot drops the others)."""
+    out: dict[str, list[str]] = {}
+    for a, ps in mission.items():
+        if a not in planned:
+            continue
+        mine = ps & planned
+        if a in kept:
+            mine = ps & kept & planned
+            if mine != ps & planned:
+                out[a] = sorted(mine)
+                continue
+        if mine:
+            out[a] = sorted(mine)
+    return out
 
 
 def _freeze(b: BrokerState, sup: Supervision, at: float, alive: list[str],
@@ -252,6 +272,8 @@ def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
         return
     with b.lock:
         sup.state.revise(new)
+        sent = ((new.model_extra or {}).get("execution") or {}).get("preds") or {}
+        sup.state.preds = {**precedence(b.base), **{a: set(ps) for a, ps in sent.items()}}
     acks = _acknowledged(b, sup, new, alive, sorted(frozen))
     from .serving import serve
 

@@ -53,13 +53,24 @@ def test_the_horizon_bounds_what_is_frozen(tiny: Problem) -> None:
     assert frozen_horizon(ex, ALL, 3.0, 10.0, exclude={"scan"}) == {"weld": (3.0, 13.0)}
 
 
-def test_a_predecessor_outside_the_plan_keeps_an_action_from_being_frozen(tiny: Problem) -> None:
-    # found in a real run: a batch action frozen while the repair chose, for another plant
-    # of its batch, a way with a preparation on the same robot that the batch waits on;
-    # the robot's order then deadlocked ("nothing can move any more")
+def test_a_predecessor_outside_the_plan_does_not_keep_an_action_from_being_frozen(
+        tiny: Problem) -> None:
+    # a batch action frozen while the repair chooses, for another plant of its batch, a way
+    # with a preparation the batch would wait on: the revision does not make the frozen
+    # action wait on it (agents.broker.repair._revision_preds), so the robot's order cannot
+    # deadlock, and the plants already in the workspace get through (no room otherwise)
+    from agents.broker.repair import _revision_preds
+
     ex = _ex(tiny)
     ex.preds.setdefault("weld", set()).add("prep-in-another-branch")  # not in the plan
-    assert frozen_horizon(ex, ALL, 0.5, 10.0) == {"scan": (1.5, 6.5)}
+    assert frozen_horizon(ex, ALL, 0.5, 10.0) == {"scan": (1.5, 6.5), "weld": (4.0, 14.0)}
+    mission = {"weld": {"scan", "prep-in-another-branch"}, "scan": set(),
+               "paint": {"weld", "prep-in-another-branch"}}
+    planned = {"weld", "scan", "prep-in-another-branch", "paint"}
+    assert _revision_preds(mission, planned, kept={"weld", "scan"}) == {
+        "weld": ["scan"], "paint": ["prep-in-another-branch", "weld"]}
+    assert _revision_preds(mission, planned, kept={"weld"}) == {
+        "weld": [], "paint": ["prep-in-another-branch", "weld"]}
 
 
 def test_the_replan_keeps_the_frozen_actions_at_their_projected_times(tiny: Problem) -> None:
