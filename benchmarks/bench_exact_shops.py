@@ -190,18 +190,18 @@ def _jobshop_targets(ctx: Context, data: list[dict[str, Any]], limit: float
     cp_mean = sum(cp_gaps) / len(cp_gaps) if cp_gaps and len(cp_gaps) == len(mks) else None
     ft10 = by.get("ft10")
     targets = [opt_target("ft06"), opt_target("la01"),
-               Target("within 5 % of the optimum (930) on ft10 at 60 s",
+               Target("within 1 % of the optimum (930) on ft10 at 60 s",
                       "not run (`--quick`)" if ft10 is None else
                       f"{fnum(ft10['cbm_makespan'], '.0f')} ({fnum(ft10['cbm_gap_pct'], '+.2f')} %)",
                       None if ft10 is None else bool(ft10["cbm_gap_pct"] is not None
-                                                     and ft10["cbm_gap_pct"] <= 5.0)),
-               Target("Brandimarte mk01-mk10: mean gap to the best known within 5 % at 60 s "
+                                                     and ft10["cbm_gap_pct"] <= 1.0)),
+               Target("Brandimarte mk01-mk10: mean gap to the best known at most 2 % at 60 s "
                       "(CP-SAT: 1.9 % per the data README)",
                       (f"mean {mean_gap:.2f} % (CP-SAT at the same time: "
                        f"{fnum(cp_mean, '.2f')} %)" if mean_gap is not None and not ctx.quick
                        else "not run (`--quick`: mk01 only, "
                        + (f"{gaps[0]:+.2f} %)" if gaps else "no plan)")),
-                      None if ctx.quick or mean_gap is None else mean_gap <= 5.0)]
+                      None if ctx.quick or mean_gap is None else mean_gap <= 2.0)]
     return targets, mean_gap, cp_mean
 
 
@@ -285,6 +285,11 @@ def bench_cmdvrp(ctx: Context) -> Section:
     jobs = [(f"cmdvrp {i} cap", {"name": f"cmdvrp:{i}:closed:cap", "solver": "cbm",
                                  "seconds": limit, "seed": ctx.seed, "agents": 3},
              cbm_hard(limit)) for i in insts]
+    plain = [i for i in insts if "+" not in i]
+    # the default coalition's best single agent, side by side (issue: never worse than it)
+    jobs += [(f"cmdvrp {i} cap 1 agent", {"name": f"cmdvrp:{i}:closed:cap", "solver": "cbm",
+                                          "seconds": limit, "seed": ctx.seed, "agents": 1},
+              cbm_hard(limit)) for i in plain]
     if not ctx.quick:
         # reference runs: let one without a plan at 10 s run on to its first plan (40 s at most)
         jobs += [(f"cmdvrp {i} uncap", {"name": f"cmdvrp:{i}:closed", "solver": "cbm",
@@ -292,8 +297,10 @@ def bench_cmdvrp(ctx: Context) -> Section:
                   max(cbm_hard(UNCAP_S), 40.0)) for i in insts]
     recs = run_jobs(jobs)
     cap = recs[:len(insts)]
-    uncap: list[dict[str, Any] | None] = list(recs[len(insts):]) or [None] * len(insts)
-    rows, data = _vrp_rows(insts, cap, uncap, marks, best_known)
+    one = dict(zip(plain, recs[len(insts):len(insts) + len(plain)]))
+    uncap: list[dict[str, Any] | None] = (list(recs[len(insts) + len(plain):])
+                                          or [None] * len(insts))
+    rows, data = _vrp_rows(insts, cap, uncap, marks, best_known, one)
     cols, fm = _vrp_columns(marks)
     p01 = data[0]
     notes = [
@@ -313,14 +320,39 @@ def bench_cmdvrp(ctx: Context) -> Section:
                                     "authors_p01": AUTHORS_P01,
                                     "authors_evaluations_per_s": AUTHORS_EVALS_PER_S,
                                     "instances": data},
-                  notes=notes)
+                  notes=notes, targets=_vrp_targets(ctx, data, limit))
     _vrp_plot(sec, data, limit)
     return sec
 
 
+def _vrp_targets(ctx: Context, data: list[dict[str, Any]], limit: float) -> list[Target]:
+    """Issue 14's: p01 at or below the authors' 577.46, a mean gap over p01-p05 of at most
+    1 %, the coalition not worse than one agent (mean gap, 0.5 points of seed noise)."""
+    plain = [d for d in data if "+" not in d["instance"]]
+    p01 = next((d for d in plain if d["instance"] == "p01"), None)
+    gaps = [d["gap_pct"] for d in plain]
+    ones = [d["one_agent_gap_pct"] for d in plain]
+    full = not ctx.quick and len(plain) == 5 and None not in gaps
+    mean = sum(gaps) / len(gaps) if full else None
+    mean1 = sum(ones) / len(ones) if full and None not in ones else None
+    p01_c = None if ctx.quick or p01 is None else p01["cost_kj"]
+    out = [Target(f"p01 at or below the authors' {AUTHORS_P01} within 60 s (3 agents)",
+                  "not run (`--quick`: 10 s)" if ctx.quick else
+                  "no plan" if p01_c is None else f"{p01_c:.2f}",
+                  None if p01_c is None else p01_c <= AUTHORS_P01 + 1e-6)]
+    out.append(Target("p01-p05: mean gap to the best known at most 1 % at 60 s (3 agents)",
+                      "not run (`--quick`)" if mean is None else f"{mean:+.2f} %",
+                      None if mean is None else mean <= 1.0))
+    out.append(Target("p01-p05: the coalition (3 agents) not worse than one agent, mean gap, "
+                      "within 0.5 points", "not run (`--quick`)" if mean is None or mean1 is None
+                      else f"{mean:+.2f} % against {mean1:+.2f} %",
+                      None if mean is None or mean1 is None else mean <= mean1 + 0.5))
+    return out
+
+
 def _vrp_rows(insts: list[str], cap: list[dict[str, Any]], uncap: list[dict[str, Any] | None],
-              marks: list[float], best_known: Callable[[str], Any]
-              ) -> tuple[list[list[Any]], list[dict[str, Any]]]:
+              marks: list[float], best_known: Callable[[str], Any],
+              one: dict[str, dict[str, Any]]) -> tuple[list[list[Any]], list[dict[str, Any]]]:
     rows: list[list[Any]] = []
     data: list[dict[str, Any]] = []
     for inst, r, u in zip(insts, cap, uncap):
@@ -336,11 +368,13 @@ def _vrp_rows(insts: list[str], cap: list[dict[str, Any]], uncap: list[dict[str,
         evps = r["evaluations"] / r["wall_s"] if r.get("evaluations") and r.get("wall_s") else None
         evcpu = r["evaluations"] / r["cpu_s"] if r.get("evaluations") and r.get("cpu_s") else None
         u_mk, u_c, _ = at_limit(u) if u else (None, None, None)
-        row += [c, mk, best, pct(c, best), u_c, evps, evcpu, r.get("wall_s"),
+        o_c = at_limit(one[inst])[1] if inst in one else None
+        row += [c, mk, best, pct(c, best), o_c, pct(o_c, best), u_c, evps, evcpu, r.get("wall_s"),
                 valid_pair(r, u) if u else valid_pair(r, {})]
         rows.append(row)
         data.append({"instance": inst, "best_known": best, "cost_kj": c, "makespan_s": mk,
-                     "gap_pct": pct(c, best), "at": at_marks, "evaluations_per_s": evps,
+                     "gap_pct": pct(c, best), "one_agent_cost_kj": o_c,
+                     "one_agent_gap_pct": pct(o_c, best), "at": at_marks, "evaluations_per_s": evps,
                      "evaluations_per_cpu_s": evcpu, "uncapacitated_cost_kj": u_c,
                      "uncapacitated_makespan_s": u_mk, "cbm": slim(r),
                      "uncapacitated": slim(u) if u else None})
@@ -351,10 +385,11 @@ def _vrp_columns(marks: list[float]) -> tuple[list[str], dict[str, str]]:
     mark_cols, fm = mark_columns(marks, ("travel", ".2f"), ("makespan", ".1f"))
     cols = ["instance", *mark_cols]
     cols += ["end: travel", "end: makespan", "best known", "gap (%)",
-             UNCAP_COL, "evaluations/s", "evaluations/CPU-s",
+             "1 agent: travel", "1 agent: gap (%)", UNCAP_COL, "evaluations/s", "evaluations/CPU-s",
              "wall (s)", "valid cap / uncap"]
     fm.update({"end: travel": ".2f", "end: makespan": ".1f", "best known": ".2f",
-               "gap (%)": "+.2f", UNCAP_COL: ".2f",
+               "gap (%)": "+.2f", "1 agent: travel": ".2f", "1 agent: gap (%)": "+.2f",
+               UNCAP_COL: ".2f",
                "evaluations/s": ",.0f", "evaluations/CPU-s": ",.0f", "wall (s)": ".1f"})
     return cols, fm
 
@@ -369,7 +404,7 @@ def _vrp_text(ctx: Context, limit: float, marks: list[float]) -> str:
         "vehicle capacity enforced as payload; `+prec`: the authors' precedence file for p01, "
         "12→33, 21→13, 15→17). Criteria: total travel only (speed 1, 1000 W: *travel* = "
         f"`cost_kj` = route length). One CBM run (3 agents, seed {ctx.seed}) of {limit:g} s per "
-        "instance, read off its `history` at " + ", ".join(f"{t:g}" for t in marks) + " s"
+        "instance (and, side by side, one of a single agent: *1 agent*), read off its `history` at " + ", ".join(f"{t:g}" for t in marks) + " s"
         + (" (`--quick`: 10 s, p01 only; the full run reads 10, 30 and 60 s on p01-p05)"
            if ctx.quick else "")
         + "; *end*: the plan the run returned. **Two runs at a time on the 2 cores** "
