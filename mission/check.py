@@ -35,13 +35,14 @@ def completes_tree(problem: Problem, actions: Iterable[int]) -> bool:
     return not tree_problems(problem, chosen)
 
 
-def tree_problems(problem: Problem, chosen: set[int]) -> list[str]:
-    """Why a set of actions does not complete the tree (empty when it does)."""
+def completion(problem: Problem, chosen: set[int]) -> tuple[list[bool], list[bool]]:
+    """Per tree node, bottom-up: whether ``chosen`` completes it, and whether it touches it
+    (some action of its subtree chosen). A task is complete when no child is half done
+    (touched, not complete) and its QAF accepts the number of complete children."""
     nodes = problem.nodes
     complete = [False] * len(nodes)
     touched = [False] * len(nodes)
-    out: list[str] = []
-    for node in reversed(nodes):
+    for node in reversed(nodes):  # children after parents
         i = node.index
         if node.is_leaf:
             complete[i] = touched[i] = node.action in chosen
@@ -49,9 +50,24 @@ def tree_problems(problem: Problem, chosen: set[int]) -> list[str]:
         assert node.qaf is not None
         kids = node.children
         touched[i] = any(touched[c] for c in kids)
+        half = any(touched[c] and not complete[c] for c in kids)
+        complete[i] = not half and node.qaf.complete(len(kids), sum(complete[c] for c in kids))
+    return complete, touched
+
+
+def tree_problems(problem: Problem, chosen: set[int]) -> list[str]:
+    """Why a set of actions does not complete the tree (empty when it does)."""
+    nodes = problem.nodes
+    complete, touched = completion(problem, chosen)
+    out: list[str] = []
+    for node in reversed(nodes):
+        i = node.index
+        if node.is_leaf:
+            continue
+        assert node.qaf is not None
+        kids = node.children
         done = sum(complete[c] for c in kids)
         half = [nodes[c].id for c in kids if touched[c] and not complete[c]]
-        complete[i] = not half and node.qaf.complete(len(kids), done)
         if touched[i] and not complete[i]:
             if half:
                 out.append(f"task {node.id!r}: branches {half} are only partly done")

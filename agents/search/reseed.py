@@ -17,7 +17,7 @@ from the current plan repaired instead of from scratch::
 
 from __future__ import annotations
 
-from mission.check import completes_tree
+from mission.check import completes_tree, completion
 from mission.decompose import Decomposition
 from mission.plan import Plan
 from mission.problem import Problem
@@ -75,18 +75,7 @@ def completed(rest: Problem, dec: Decomposition | None, chosen: set[int]) -> set
     if dec is None:
         return None
     nodes = rest.nodes
-    complete = [False] * len(nodes)
-    touched = [False] * len(nodes)
-    for node in reversed(nodes):  # children after parents: bottom-up, as tree_problems
-        i = node.index
-        if node.is_leaf:
-            complete[i] = touched[i] = node.action in chosen
-            continue
-        assert node.qaf is not None
-        kids = node.children
-        touched[i] = any(touched[c] for c in kids)
-        half = any(touched[c] and not complete[c] for c in kids)
-        complete[i] = not half and node.qaf.complete(len(kids), sum(complete[c] for c in kids))
+    complete, touched = completion(rest, chosen)
     out = set(chosen)
 
     def fix(i: int) -> bool:

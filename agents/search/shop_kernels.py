@@ -152,21 +152,8 @@ def critical_path(shop, sol, r, q, cmax, path, state):  # type: ignore[no-untype
 def relocate(shop, sol, v, k, t):  # type: ignore[no-untyped-def]
     """Operation v out of its sequence and into machine k's at index t (of k's sequence
     without v): a move inside a machine (k its own) or onto another machine."""
-    p = shop[0]
-    seq, cnt, mach, pos, pc = sol
-    m = mach[v]
-    for s in range(pos[v], cnt[m] - 1):
-        seq[m, s] = seq[m, s + 1]
-        pos[seq[m, s]] = s
-    cnt[m] -= 1
-    for s in range(cnt[k], t, -1):
-        seq[k, s] = seq[k, s - 1]
-        pos[seq[k, s]] = s
-    seq[k, t] = v
-    pos[v] = t
-    mach[v] = k
-    cnt[k] += 1
-    pc[v] = p[v, k]
+    take_out(sol, v)
+    put_back(shop, sol, v, k, t)
 
 
 @njit(cache=True)
