@@ -27,7 +27,7 @@ from transport.messages import ActionRecord, StateMsg, mission_digest
 from ..roster import in_base_order, roster_mission
 from ..runtime import evaluate_claim
 from .publish import control, publish_mission, send_plan
-from .receive import offer, poll
+from .receive import ask_states, offer, poll
 from .rosters import set_roster
 from .serving import serve
 from .state import EXIT_INFEASIBLE, REPEAT_S, BrokerFailure, BrokerState, Phase
@@ -44,6 +44,8 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
         return False
     top = max(good, key=lambda s: s.revision)
     _await_tokens(b, in_base_order(b.robots, top.robots), {s.sender for s in states})
+    good = _late_answers(b, good, in_base_order(b.robots, top.robots))
+    top = max(good, key=lambda s: s.revision)
     held = [s for s in good if isinstance(s.plan, dict) and "schedules" in s.plan]
     roster = in_base_order(b.robots, top.robots)
     if not set_roster(b, roster, "restored from the robots", revision=top.revision):
@@ -57,6 +59,17 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
         return True
     _restore_search(b, good)
     return False
+
+
+def _late_answers(b: BrokerState, good: list[StateMsg], roster: list[str]) -> list[StateMsg]:
+    """Ask once more when robots of the roster are there but were not when the first
+    answers came (a robot that reconnected a moment later): what they hold counts too."""
+    answered = {s.sender for s in good}
+    if all(r in answered or r not in b.team.present for r in roster):
+        return good
+    more = [s for s in ask_states(b) if s.sender not in answered and s.digest
+            and s.phase not in ("waiting", "error")]
+    return good + _same_mission(b, more)
 
 
 def _same_mission(b: BrokerState, states: list[StateMsg]) -> list[StateMsg]:
