@@ -28,6 +28,9 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEEDUP = 50.0
+#: the repair's search time: a freeze is noticed after about 0.9 s (the liveliness lease), so
+#: 1 s of search put the freeze's fault -> revision at 2.2 s; 0.5 s leaves room for the lease
+REPLAN_S = 0.5
 
 #: (label, --faults, the robots left for the hindsight plan, or None)
 FAULTS: list[tuple[str, str, list[str] | None]] = [
@@ -49,7 +52,7 @@ def run_one(setup: int, faults: str, seed: int, limit: float, tmp: Path) -> dict
     out, logs = tmp / "plan.json", tmp / "logs"
     cmd = [sys.executable, "-m", "mrplan", "run", "greenhouse", "--setup", str(setup),
            "--seed", str(seed), "--time-limit", str(limit), "--execute", "--speedup",
-           str(SPEEDUP), "--replan-time", "1", "--no-pictures", "--listen",
+           str(SPEEDUP), "--replan-time", str(REPLAN_S), "--no-pictures", "--listen",
            f"tcp/127.0.0.1:{_free_port()}", "--out", str(out), "--logs", str(logs)]
     if faults:
         cmd += ["--faults", faults]
@@ -165,7 +168,7 @@ def _register() -> None:
         return Section(
             title="Execution",
             text=(f"`mrplan run greenhouse --execute --speedup {SPEEDUP:g}` (time limit "
-                  f"{limit:g} s, `--replan-time 1`), setups {setups}, seeds {seeds}, {workers} "
+                  f"{limit:g} s, `--replan-time {REPLAN_S:g}`), setups {setups}, seeds {seeds}, {workers} "
                   "run(s) at a time (the hindsight plans after them, one at a time): medians "
                   "over seeds. Completion is the mission time of the last finish; hindsight "
                   "is the survivors planned alone from the start (one process, same limit)."),
