@@ -44,7 +44,9 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
         return False
     top = max(good, key=lambda s: s.revision)
     _await_tokens(b, in_base_order(b.robots, top.robots), {s.sender for s in states})
-    good = _late_answers(b, good, in_base_order(b.robots, top.robots))
+    late = _late_answers(b, good, in_base_order(b.robots, top.robots))
+    states.extend(late)  # resume_execution reads them too
+    good = good + _same_mission(b, late)
     top = max(good, key=lambda s: s.revision)
     held = [s for s in good if isinstance(s.plan, dict) and "schedules" in s.plan]
     roster = in_base_order(b.robots, top.robots)
@@ -62,14 +64,13 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
 
 
 def _late_answers(b: BrokerState, good: list[StateMsg], roster: list[str]) -> list[StateMsg]:
-    """Ask once more when robots of the roster are there but were not when the first
+    """The states of robots that answered late. Ask once more when robots of the roster are there but were not when the first
     answers came (a robot that reconnected a moment later): what they hold counts too."""
     answered = {s.sender for s in good}
     if all(r in answered or r not in b.team.present for r in roster):
-        return good
-    more = [s for s in ask_states(b) if s.sender not in answered and s.digest
+        return []
+    return [s for s in ask_states(b) if s.sender not in answered and s.digest
             and s.phase not in ("waiting", "error")]
-    return good + _same_mission(b, more)
 
 
 def _same_mission(b: BrokerState, states: list[StateMsg]) -> list[StateMsg]:
@@ -181,7 +182,7 @@ def _restore_search(b: BrokerState, good: list[StateMsg]) -> None:
 
 
 def _await_tokens(b: BrokerState, robots: list[str], answered: set[str],
-                  grace: float = 1.0) -> None:
+                  grace: float = 3.0) -> None:
     """The robots that answered are there; the others get ``grace`` seconds for their
     tokens to show."""
     with b.lock:
