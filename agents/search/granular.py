@@ -43,6 +43,16 @@ MIN_GAIN = 1e-9
 #: the plain moves of ``operators.py`` already see the whole plan)
 GRANULAR_FROM = 400
 
+
+def size_budget(n_actions: int, full: int, work: int, least: int) -> int:
+    """A per-call budget of an operator whose steps each cost about the plan's size: ``full``
+    below ``GRANULAR_FROM`` actions (the small missions and job shops search as before),
+    else ``work // n_actions`` (at least ``least``), so that one call stays well under a
+    second at thousands of actions (docs/search.md, "At scale")."""
+    if n_actions < GRANULAR_FROM:
+        return full
+    return min(full, max(least, work // max(n_actions, 1)))
+
 #: the operators of this module, as registered (``registry.py``)
 GRANULAR = frozenset({"granular_relocate", "granular_swap", "granular_two_opt_star", "swap_star"})
 

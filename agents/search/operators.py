@@ -22,7 +22,7 @@ from mission.decompose import Decomposition
 from mission.problem import Problem
 from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator, Routes
 
-from .granular import evaluate_routes
+from .granular import evaluate_routes, size_budget
 
 Rng = np.random.Generator
 
@@ -271,6 +271,11 @@ def critical_rerouting(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     return None if out is None else freeze(out)
 
 
+#: evaluation work of one ``critical_swap`` call on large plans (``granular.size_budget``):
+#: 100,000 // actions trials, 28 at 1,000 plants
+SWAP_WORK = 100_000
+
+
 def critical_swap(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     """Intensifier: swap two neighbours of one robot's route that are both on the critical
     path (the job shop's N1 move), first improvement, while that improves."""
@@ -280,12 +285,17 @@ def critical_swap(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     best = ctx.score(mk, c)
     cur = routes
     improved = False
+    # every trial is a full evaluation: bounded on large plans (1.4 s a call at 2,000 plants)
+    trials = size_budget(sum(len(r) for r in routes), 1 << 30, SWAP_WORK, 8)
     for _ in range(50):
         path = set(critical_path(cur, ctx))
         moves = [(r, k) for r, route in enumerate(cur) for k in range(len(route) - 1)
                  if route[k] in path and route[k + 1] in path]
         found = False
         for i in rng.permutation(len(moves)):
+            if trials <= 0:
+                return cur if improved else None
+            trials -= 1
             r, k = moves[int(i)]
             route = list(cur[r])
             route[k], route[k + 1] = route[k + 1], route[k]

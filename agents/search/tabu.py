@@ -101,10 +101,9 @@ def _reassignments(cur: Routes, path: list[int], ctx: Context, rng: Rng, reassig
 
 def _step_budget(routes: Routes, max_steps: int) -> int:
     """``max_steps``, bounded on large plans (see ``STEP_WORK``)."""
-    from .granular import GRANULAR_FROM
+    from .granular import size_budget
 
-    n = sum(len(r) for r in routes)
-    return max_steps if n < GRANULAR_FROM else min(max_steps, max(MIN_STEPS, STEP_WORK // n))
+    return size_budget(sum(len(r) for r in routes), max_steps, STEP_WORK, MIN_STEPS)
 
 
 def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,

@@ -187,3 +187,23 @@ def test_context_scores_near_plans_incrementally_as_the_full_builder_does(big):
         if step % 3 == 0:
             cur = trial
     assert inc.incremental > before
+
+
+def test_critical_swap_is_bounded_on_a_large_plan(big):
+    """A ``critical_swap`` call makes at most ``SWAP_WORK // actions`` trials at 1,000 plants
+    (each a schedule evaluation; 1.4 s a call at 2,000 plants before the bound)."""
+    from agents.search.granular import size_budget
+    from agents.search.operators import SWAP_WORK, critical_swap
+
+    p, ctx, routes = big
+    inc = gr.incremental(ctx)
+    n = sum(len(r) for r in routes)
+    budget = size_budget(n, 1 << 30, SWAP_WORK, 8)
+    assert budget == SWAP_WORK // n < 50
+    e0, i0 = ctx.evaluator.evaluations, inc.incremental
+    out = critical_swap(routes, ctx, np.random.default_rng(3))
+    made = ctx.evaluator.evaluations - e0 + inc.incremental - i0
+    # the trials, the plan's own evaluation and one critical path per pass (a pass follows
+    # each improvement, so at most one per trial)
+    assert made <= 2 * budget + 2
+    assert out is None or ctx.evaluate(out)[0] == OK
