@@ -11,6 +11,11 @@ capacities, payload, the order on each robot):
   of at least (W + a_1 + ... + a_n) / n.
 
 The bound is the larger of the two. A plan's gap is (makespan - bound) / bound.
+
+:func:`split_bound` bounds the score instead (``w_m * makespan + w_c * cost``), over every
+choice of ways the tree allows, not only the chosen actions: a linear relaxation of the
+choices with the same capacity and critical-path arguments, solved through its Lagrangian
+dual (no LP solver needed; any multipliers give a valid bound).
 """
 
 from __future__ import annotations
@@ -102,3 +107,392 @@ def cost_lower_bound(problem: Problem, actions: Sequence[int]) -> float:
     cap = problem.capable[chosen]
     cheapest = np.where(cap, np.nan_to_num(problem.cost[chosen], nan=0.0), np.inf).min(axis=1)
     return float(np.where(np.isfinite(cheapest), cheapest, 0.0).sum())
+
+
+# --------------------------------------------------------------------------- every way
+
+
+@dataclass(frozen=True)
+class SplitBound:
+    """A lower bound on the score (``w_m * makespan + w_c * cost``) of every valid plan, over
+    every choice of ways the tree allows (:func:`split_bound`)."""
+
+    score: float
+    #: the relaxation's best split: per action, the share of it done (0..1)
+    fractions: np.ndarray
+    #: makespan (s) and cost (kJ) of that fractional split (a point of the relaxation)
+    makespan_s: float
+    cost_kj: float
+    #: how far the relaxation's primal point is above the bound (0: proven optimal)
+    dual_gap: float
+
+
+def split_bound(problem: Problem, weights: tuple[float, float],
+                iterations: int = 400) -> SplitBound:
+    """A lower bound on ``weights[0] * makespan + weights[1] * cost`` (``Evaluator.weights``)
+    over every plan of every choice of ways.
+
+    The relaxation: each action done or not as the tree allows (AND/SEQ all children, XOR
+    one, any QAF by its ``min_children``..``max_children``); per set S of robots, the work
+    that only S can do (each action at its shortest duration there, plus its share of a
+    valid least arrival drive) spread over S: ``W_S + sum(available) <= |S| * T``; each
+    group of actions that are done together (AND/SEQ below an XOR/OR branch) no shorter
+    than its own critical path; cost each action at its cheapest robot plus its share of
+    the arrival drive. The capacities are dualised (Lagrange multipliers on the capped
+    simplex, found by projected subgradient ascent); what is left, the cheapest choice of
+    ways for given multipliers, is exact by dynamic programming over the tree, so the value
+    is a valid bound for any multipliers, and at the best ones it equals the linear
+    relaxation over the tree's convex hull. The critical paths split the makespan axis into
+    intervals, each with the groups longer than its upper end forbidden."""
+    w_m, w_c = float(weights[0]), float(weights[1])
+    tree = _Tree(problem)
+    dur, cost = _action_terms(problem)
+    doable = np.isfinite(dur) & problem.capable.any(axis=1)
+    dur = np.where(doable, dur, 0.0)
+    cost = np.where(doable, cost, 0.0)
+    sets, share, n_set = _capacity_sets(problem, doable)
+    block_len, t0 = _block_lengths(problem, tree)
+    best: SplitBound | None = None
+    theta = np.zeros(len(n_set))
+    pieces = _intervals(block_len, t0)
+    for lo, hi in [pieces[-1], *pieces[:-1]]:  # the open one first: its optimum warm-starts
+        forbid = block_len >= hi if math.isfinite(hi) else np.zeros_like(block_len, bool)
+        if not tree.feasible(forbid, doable):
+            continue
+        got, theta_got = _interval_bound(
+            tree, (dur, cost, doable), (sets.astype(float), share, n_set), (w_m, w_c), lo,
+            forbid, iterations, best.score if best else math.inf, theta)
+        if best is None:
+            theta = theta_got
+        if got is not None and (best is None or got.score < best.score):
+            best = got
+    if best is None:
+        return SplitBound(math.inf, np.zeros(problem.n_actions), math.inf, math.inf, 0.0)
+    return best
+
+
+def _action_terms(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Per action, the least busy time (s) and cost (kJ) of doing it on any robot able to:
+    its duration plus its share of the arrival drive there (:func:`_arrival_share`)."""
+    cap = problem.capable
+    share = _arrival_share(problem)  # (A, R) s
+    with np.errstate(invalid="ignore"):
+        busy = np.where(cap, np.nan_to_num(problem.duration, nan=0.0) + share, np.inf)
+        energy = np.where(cap, np.nan_to_num(problem.cost, nan=0.0)
+                          + share * problem.power[None, :] / 1000.0, np.inf)
+    return busy.min(axis=1), energy.min(axis=1)
+
+
+def _arrival_share(problem: Problem) -> np.ndarray:
+    """(A, R): a valid share of the drive robot r makes to reach action a's place.
+
+    A robot doing some action at place q came there from where it was: its start or where
+    another of its possible actions ends, and q is reached at least once for all the
+    actions there, from at least the nearest other such place. That drive, split evenly
+    over the m_q actions at q, sums over any choice to at most one arrival per robot
+    visiting q. Zero where the robot starts at q or cannot move. Places at distance 0 of
+    one another are one place."""
+    n_a, n_r = problem.capable.shape
+    out = np.zeros((n_a, n_r))
+    if n_a == 0:
+        return out
+    canon, rep = _places(problem)
+    at, to = canon[problem.at], canon[problem.to]
+    m_q = np.bincount(at, minlength=len(rep)).astype(float)
+    done: dict[tuple[bytes, int, float], np.ndarray] = {}
+    for r in range(n_r):
+        mine = problem.capable[:, r]
+        speed = float(problem.speed[r])
+        if not mine.any() or speed <= 0:
+            continue
+        start = int(canon[problem.start[r]])
+        key = (mine.tobytes(), start, speed)
+        if key not in done:
+            places = np.unique(at[mine])
+            origins = np.unique(np.append(to[mine], start))
+            near = _nearest(problem, rep[places], rep[origins])
+            near[places == start] = 0.0
+            per = np.zeros(len(rep))
+            per[places] = near / speed / m_q[places]
+            done[key] = per
+        out[mine, r] = done[key][at[mine]]
+    return out
+
+
+def _places(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Each location's place (locations at distance 0 are one place) and each place's
+    first location."""
+    n = len(problem.loc_names)
+    if problem.dist.size:
+        same = (problem.dist <= 1e-9) & (problem.dist.T <= 1e-9)
+        first = np.argmax(same, axis=1)
+    else:
+        _, first_idx, inv = np.unique(problem.loc_xy, axis=0, return_index=True,
+                                      return_inverse=True)
+        first = first_idx[inv.ravel()]
+    rep, canon = np.unique(first if n else np.zeros(0, np.int64), return_inverse=True)
+    return canon.ravel().astype(np.int64), rep.astype(np.int64)
+
+
+def _nearest(problem: Problem, places: np.ndarray, origins: np.ndarray) -> np.ndarray:
+    """For each place (a location index), the distance to the nearest origin that is
+    another place (0 if there is none, or if one is within the schedule's 1e-9 m)."""
+    out = np.full(len(places), np.inf)
+    for lo in range(0, len(places), 512):
+        chunk = places[lo:lo + 512]
+        if problem.dist.size:
+            d = problem.dist[np.ix_(chunk, origins)].astype(float)
+        else:
+            xy = problem.loc_xy
+            diff = xy[chunk][:, None, :] - xy[origins][None, :, :]
+            d = np.hypot(diff[..., 0], diff[..., 1])
+        d = np.where(chunk[:, None] == origins[None, :], np.inf, np.where(d > 1e-9, d, 0.0))
+        out[lo:lo + len(chunk)] = d.min(axis=1) if d.size else np.inf
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def _capacity_sets(problem: Problem, doable: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sets S of robots (each robot type, each distinct set of robots able to do an action,
+    at most 12 of those, and all robots) as (n_sets, A) membership of the actions only S
+    can do, each set's mean availability and its size."""
+    cap = problem.capable
+    types = np.array(problem.robot_types)
+    masks = {tuple(types == t) for t in sorted(set(problem.robot_types))}
+    distinct = {tuple(row) for row in cap[doable]}
+    masks |= set(sorted(distinct, key=lambda m: -sum(m))[:12])
+    masks.add(tuple([True] * problem.n_robots))
+    avail = (problem.available if problem.available.size else np.zeros(problem.n_robots))
+    rows, share, size = [], [], []
+    for m in sorted(masks):
+        s = np.array(m, bool)
+        if not s.any():
+            continue
+        rows.append(doable & ~(cap & ~s[None, :]).any(axis=1))
+        share.append(float(avail[s].sum()) / int(s.sum()))
+        size.append(int(s.sum()))
+    return np.array(rows, bool), np.array(share), np.array(size, float)
+
+
+def _block_lengths(problem: Problem, tree: _Tree) -> tuple[np.ndarray, float]:
+    """Per node, the critical path of the actions done whenever it is (its block: the leaves
+    below it through AND/SEQ only, if it heads one, else 0), and the root block's."""
+    n_a = problem.n_actions
+    cap = problem.capable
+    shortest = np.where(cap, np.nan_to_num(problem.duration, nan=0.0), np.inf).min(axis=1)
+    shortest = np.where(np.isfinite(shortest), shortest, 0.0)
+    avail = (problem.available if problem.available.size else np.zeros(problem.n_robots))
+    first = np.where(cap, avail[None, :], np.inf).min(axis=1)
+    first = np.where(np.isfinite(first), first, 0.0)
+    earliest = problem.earliest if problem.earliest.size else np.zeros(n_a)
+    head = np.maximum(earliest, first)
+    block = tree.block_of_action
+    indeg = np.zeros(n_a, np.int64)
+    for a in range(n_a):
+        indeg[a] = int(np.sum(block[problem.preds(a)] == block[a]))
+    ready = [a for a in range(n_a) if indeg[a] == 0]
+    length = np.zeros(len(tree.kind))
+    while ready:
+        a = ready.pop()
+        finish = head[a] + shortest[a]
+        b = block[a]
+        length[b] = max(length[b], finish)
+        for s in problem.succs(a):
+            s = int(s)
+            if block[s] == b:
+                head[s] = max(head[s], finish)
+                indeg[s] -= 1
+                if indeg[s] == 0:
+                    ready.append(s)
+    return length, float(length[tree.root])
+
+
+def _intervals(block_len: np.ndarray, t0: float, most: int = 8) -> list[tuple[float, float]]:
+    """The makespan axis from ``t0`` cut where groups' critical paths end (at most ``most``
+    pieces): on [lo, hi) every group at least ``hi`` long is forbidden; the last is open."""
+    cuts = np.unique(block_len[block_len > t0])
+    if cuts.size > most - 1:
+        cuts = np.unique(np.quantile(cuts, np.linspace(0, 1, most - 1), method="higher"))
+    edges = [t0, *cuts.tolist()]
+    return [(edges[k], edges[k + 1]) for k in range(len(edges) - 1)] + [(edges[-1], math.inf)]
+
+
+def _interval_bound(tree: _Tree, terms: tuple[np.ndarray, np.ndarray, np.ndarray],
+                    capacity: tuple[np.ndarray, np.ndarray, np.ndarray],
+                    weights: tuple[float, float], lo: float, forbid: np.ndarray,
+                    iterations: int, incumbent: float, theta0: np.ndarray,
+                    ) -> tuple[SplitBound | None, np.ndarray]:
+    """The bound for makespans in [lo, hi) (``forbid``: the groups at least hi long):
+    ``max over theta`` of the dual, theta_S = lambda_S |S| / w_m on the capped simplex
+    (then the makespan's coefficient is >= 0 and T = lo is its least), by projected
+    subgradient steps of Polyak's size towards a target a little above the best value
+    (the target nearing it when the steps stop gaining). Stops once
+    within 1e-5 of the primal, or of ``incumbent`` (a lower piece's bound: this piece
+    cannot lower the minimum by more)."""
+    dur, cost, doable = terms
+    sets, share, n_set = capacity
+    w_m, w_c = weights
+    theta = theta0.copy()
+    best_h, best_theta = -math.inf, theta
+
+    def primal(px: np.ndarray) -> tuple[float, float, float]:
+        span = max(lo, float((share + sets @ (dur * px) / n_set).max()))
+        return w_m * span + w_c * float(cost @ px), span, float(cost @ px)
+
+    seen: list[tuple[float, np.ndarray]] = []
+    mean_x, upper, delta, stale = np.zeros_like(dur), math.inf, 0.05, 0
+    for k in range(max(int(iterations), 1)):
+        value, x = tree.cheapest(w_c * cost + (sets.T @ (w_m * theta / n_set)) * dur,
+                                 forbid, doable)
+        if not math.isfinite(value):
+            return None, theta0
+        h = w_m * (lo * (1.0 - theta.sum()) + float(theta @ share)) + value
+        seen.append((h, x.astype(bool)))
+        if h > best_h + 1e-12 * abs(h):
+            best_h, best_theta, stale = h, theta, 0
+        else:
+            stale += 1
+            if stale >= 10:
+                delta, stale = delta / 2, 0
+        mean_x += x
+        upper = min(upper, primal(mean_x / (k + 1))[0])
+        if min(upper, incumbent) - best_h <= 1e-5 * abs(best_h) or delta < 1e-7:
+            break
+        g = w_m * (share + sets @ (dur * x) / n_set - lo)
+        norm = float(g @ g)
+        if norm <= 0:
+            break
+        target = min(upper, best_h + delta * abs(best_h))
+        theta = _capped_simplex(theta + (target - h) / norm * g)
+    # the relaxation's point: the choices made near the best multipliers, averaged
+    near = [x for h, x in seen if h >= best_h - 1e-4 * abs(best_h)]
+    px = np.mean(near, axis=0) if near else mean_x / len(seen)
+    if primal(mean_x / len(seen))[0] < primal(px)[0]:
+        px = mean_x / len(seen)
+    value, span, spent = primal(px)
+    return (SplitBound(best_h, px, span, spent,
+                       (value - best_h) / best_h if best_h > 0 else 0.0), best_theta)
+
+
+def _capped_simplex(v: np.ndarray) -> np.ndarray:
+    """The nearest point of {theta >= 0, sum(theta) <= 1}."""
+    w = np.maximum(v, 0.0)
+    if w.sum() <= 1.0:
+        return w
+    u = np.sort(v)[::-1]
+    css = np.cumsum(u) - 1.0
+    k = np.flatnonzero(u - css / np.arange(1, len(u) + 1) > 0)[-1]
+    return np.maximum(v - css[k] / (k + 1), 0.0)
+
+
+class _Tree:
+    """The task tree for the bound's dynamic programme: levels of nodes, each task's kind
+    (all children, exactly one, or any QAF by its counts) and the blocks of actions done
+    together."""
+
+    def __init__(self, problem: Problem) -> None:
+        nodes = problem.nodes
+        n = len(nodes)
+        self.root = problem.root
+        self.n_actions = problem.n_actions
+        self.kind = np.zeros(n, np.int8)  # 0 leaf, 1 all children, 2 one child, 3 other
+        self.action = np.array([nd.action for nd in nodes], np.int64)
+        depth = np.zeros(n, np.int64)
+        head = np.arange(n)
+        for nd in nodes:  # parents first
+            for c in nd.children:
+                depth[c] = depth[nd.index] + 1
+            if nd.is_leaf:
+                continue
+            assert nd.qaf is not None
+            k = len(nd.children)
+            lo_k, hi_k = nd.qaf.min_children(k), nd.qaf.max_children(k)
+            self.kind[nd.index] = (3 if k == 0 else 1 if lo_k == hi_k == k
+                                   else 2 if lo_k == hi_k == 1 else 3)
+            if lo_k == k:
+                head[nd.children] = head[nd.index]
+        self.block_of_action = head[problem.leaf_of] if problem.n_actions else head[:0]
+        self.head = head
+        self.nodes = nodes
+        self.levels = []
+        for d in range(int(depth.max()) - 1 if n else -1, -1, -1):
+            at_d = [int(i) for i in np.flatnonzero(depth == d) if self.kind[i]]
+            self.levels.append((_segments([i for i in at_d if self.kind[i] == 1], nodes),
+                                _segments([i for i in at_d if self.kind[i] == 2], nodes),
+                                [i for i in at_d if self.kind[i] == 3]))
+
+    def cheapest(self, v: np.ndarray, forbid: np.ndarray, doable: np.ndarray
+                 ) -> tuple[float, np.ndarray]:
+        """The least sum of ``v`` over the actions of a choice that completes the tree, none
+        in a ``forbid`` node (inf if there is none), and that choice (0/1 per action)."""
+        val = np.full(len(self.kind), np.inf)
+        leaves = np.flatnonzero(self.action >= 0)
+        acts = self.action[leaves]
+        val[leaves] = np.where(doable[acts], v[acts], np.inf)
+        val[forbid] = np.inf
+        picks: list[tuple[np.ndarray, dict[int, list[int]]]] = []
+        for every, one, other in self.levels:
+            if every is not None:
+                ids, kids, starts = every
+                val[ids] = np.add.reduceat(val[kids], starts)
+            best = np.zeros(0, np.int64)
+            if one is not None:
+                ids, kids, starts = one
+                seg = np.repeat(np.arange(len(ids)), np.diff(np.append(starts, len(kids))))
+                order = np.lexsort((val[kids], seg))
+                best = kids[order[starts]]
+                val[ids] = val[best]
+            chosen_of = {i: self._general(i, val) for i in other}
+            for i, got in chosen_of.items():
+                val[i] = sum(val[c] for c in got) if got is not None else np.inf
+            val[forbid] = np.inf
+            picks.append((best, {i: g or [] for i, g in chosen_of.items()}))
+        return float(val[self.root]), self._choice(val, picks)
+
+    def _general(self, i: int, val: np.ndarray) -> list[int] | None:
+        """The cheapest children of task ``i`` its QAF accepts: the fewest it must have,
+        then any more that lower the sum, up to the most it may; None if impossible."""
+        nd = self.nodes[i]
+        assert nd.qaf is not None
+        k = len(nd.children)
+        ranked = sorted(nd.children, key=lambda c: (val[c], c))
+        need, most = nd.qaf.min_children(k), nd.qaf.max_children(k)
+        if need > k:
+            return None
+        got = ranked[:need]
+        if any(not math.isfinite(val[c]) for c in got):
+            return None
+        got += [c for c in ranked[need:most] if val[c] < 0]
+        return got
+
+    def _choice(self, val: np.ndarray, picks: list[tuple[np.ndarray, dict[int, list[int]]]]
+                ) -> np.ndarray:
+        """The leaves of the choice the dynamic programme made, top down, as 0/1 per action."""
+        chosen = np.zeros(len(self.kind), bool)
+        chosen[self.root] = math.isfinite(val[self.root])
+        for (every, one, _), (best, general) in zip(reversed(self.levels), reversed(picks)):
+            if every is not None:
+                ids, kids, starts = every
+                chosen[kids] |= np.repeat(chosen[ids], np.diff(np.append(starts, len(kids))))
+            if one is not None:
+                chosen[best] |= chosen[one[0]]
+            for i, got in general.items():
+                if chosen[i]:
+                    chosen[got] = True
+        x = np.zeros(self.n_actions)
+        leaves = np.flatnonzero(self.action >= 0)
+        x[self.action[leaves]] = chosen[leaves]
+        return x
+
+    def feasible(self, forbid: np.ndarray, doable: np.ndarray) -> bool:
+        return math.isfinite(self.cheapest(np.zeros(len(doable)), forbid, doable)[0])
+
+
+def _segments(ids: list[int], nodes: list) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Tasks ``ids`` and their children, concatenated, with where each task's start."""
+    if not ids:
+        return None
+    kids = [nodes[i].children for i in ids]
+    starts = np.cumsum([0] + [len(k) for k in kids[:-1]])
+    return (np.array(ids, np.int64), np.concatenate([np.array(k, np.int64) for k in kids]),
+            starts.astype(np.int64))
