@@ -108,7 +108,8 @@ def _scaling_row(d: dict[str, Any], marks: list[float]) -> list[Any]:
             + [d["cbm_score_at"].get(f"{t:g}") for t in marks]
             + [d["greedy_score"], d["cbm_vs_greedy_pct"], d["score_bound"],
                pct(d["greedy_score"], d["score_bound"]), pct(d["cbm_end_score"], d["score_bound"]),
-               d["gap_closed_pct"], d["evals_full_per_s"], d["evals_incremental_per_s"],
+               d["gap_closed_pct"], d["split_bound"], pct(d["cbm_end_score"], d["split_bound"]),
+               d["evals_full_per_s"], d["evals_incremental_per_s"],
                d["rss_peak_mb"]])
 
 
@@ -118,7 +119,8 @@ def _scaling_columns(marks: list[float]) -> tuple[list[str], dict[str, str]]:
             "valid", "CBM first plan (s)"] + [f"CBM score @{t:g} s" for t in marks] + [
             "first plan score", "CBM vs first plan (%)", "score bound",
             "first plan gap to score bound (%)", "CBM gap to score bound (%)",
-            "gap closed by the CBM (%)", "evals/s full", "evals/s incremental",
+            "gap closed by the CBM (%)", "score bound over all ways",
+            "CBM gap to it (%)", "evals/s full", "evals/s incremental",
             "peak RSS (MB)"]
     fm = {"compile (s)": ".2f", "stage 1 (s)": ".2f", "first plan (s)": ".2f",
           "first plan CPU (s)": ".2f",
@@ -126,7 +128,8 @@ def _scaling_columns(marks: list[float]) -> tuple[list[str], dict[str, str]]:
           "CBM first plan (s)": ".1f", "first plan score": ".4f",
           "CBM vs first plan (%)": "+.1f", "peak RSS (MB)": ".0f", "score bound": ".4f",
           "first plan gap to score bound (%)": ".1f", "CBM gap to score bound (%)": ".1f",
-          "gap closed by the CBM (%)": ".1f", "evals/s full": ",.0f",
+          "gap closed by the CBM (%)": ".1f", "score bound over all ways": ".4f",
+          "CBM gap to it (%)": ".1f", "evals/s full": ",.0f",
           "evals/s incremental": ",.0f"}
     fm.update({f"CBM score @{t:g} s": ".4f" for t in marks})
     return cols, fm
@@ -167,7 +170,12 @@ def _scaling_text(ctx: Context, limit: float) -> str:
         "(`VmHWM`). *score bound*: `Evaluator.score` of the makespan bound and a cost bound "
         "(each chosen action at its cheapest robot, travel ignored: loose where travel costs), "
         "*gap to score bound* of the first plan and of the CBM's best at the end, *gap closed*: "
-        "(first - CBM) / (first - bound). *evals/s*: evaluations of the first plan per CPU "
+        "(first - CBM) / (first - bound). *score bound over all ways*: "
+        "`mission.bounds.split_bound`, below the score of every plan of every choice of "
+        "ways (the tree's choices relaxed, per set of robots the work only it can do with "
+        "a valid share of the arrival drives, each way's critical path, cost at the "
+        "cheapest robots; solved through its Lagrangian dual), *CBM gap to it*: the CBM's "
+        "best at the end against it. *evals/s*: evaluations of the first plan per CPU "
         "second, in full (`Evaluator.evaluate`) and incremental "
         "(`mission.schedule.IncrementalEvaluator`: a random action relocated to another robot "
         "at its place in time, as the granular operators try moves). *first plan CPU*: the process's CPU seconds for the same work (the wall "
@@ -207,6 +215,10 @@ def _scaling_record(plants: int, robots: int, r: dict[str, Any], marks: list[flo
         "evaluations": r.get("evaluations"), "rss_peak_mb": r.get("rss_peak_mb"),
         "score_bound": r.get("score_bound"), "cost_bound_kj": r.get("cost_bound_kj"),
         "gap_closed_pct": _closed(r.get("greedy_score"), end, r.get("score_bound")),
+        "split_bound": r.get("split_bound"),
+        "split_bound_makespan_s": r.get("split_bound_makespan_s"),
+        "split_bound_cost_kj": r.get("split_bound_cost_kj"),
+        "split_bound_cpu_s": r.get("split_bound_cpu_s"),
         "evals_full_per_s": r.get("evals_full_per_s"),
         "evals_incremental_per_s": r.get("evals_incremental_per_s"),
         "incremental_touched": r.get("incremental_touched"),

@@ -237,11 +237,18 @@ def _time_greedy(mission: dict[str, Any], rec: dict[str, Any]) -> None:
 def _score_bound(problem: Any, routes: list[list[int]], makespan_bound: float, ev: Any,
                  rec: dict[str, Any]) -> None:
     """The score's lower bound for the first plan's actions: the makespan bound and the cost
-    bound (each action at its cheapest robot, travel ignored), weighted as ``ev.score``."""
+    bound (each action at its cheapest robot, travel ignored), weighted as ``ev.score``; and
+    the bound over every choice of ways (``mission.bounds.split_bound``)."""
     from mission.bounds import cost_lower_bound
 
     cost_lb = cost_lower_bound(problem, [a for r in routes for a in r])
     rec.update(cost_bound_kj=cost_lb, score_bound=ev.score(makespan_bound, cost_lb))
+    from mission.bounds import split_bound
+
+    c0 = time.process_time()
+    every = split_bound(problem, ev.weights)
+    rec.update(split_bound=every.score, split_bound_makespan_s=every.makespan_s,
+               split_bound_cost_kj=every.cost_kj, split_bound_cpu_s=time.process_time() - c0)
 
 
 def _eval_rates(problem: Any, routes: list[list[int]], rec: dict[str, Any],
