@@ -24,6 +24,7 @@ from mission.schedule import OK, Routes
 
 from .construct import construct
 from .operators import Context, Rng, freeze, insert_actions, remove
+from .split import relaxed_split
 
 #: how many actions one ruin removes at most (and at least 2)
 MAX_REMOVED = 15
@@ -270,9 +271,14 @@ def branch_shift(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     share, so ``xor_switch`` alone left stage 1's split of the work between robot types as
     it was on large missions (docs/search.md). A call goes on shifting from its last plan
     while that improves, up to ``REBUILD_WORK // actions`` rebuilds (at most
-    ``MAX_REBUILDS``), and returns its best rebuild."""
+    ``MAX_REBUILDS``), and returns its best rebuild. An agent's first call returns the
+    plan of the relaxation's split instead (``split.relaxed_split``: every choice at once,
+    as ``mission.bounds.split_bound`` balances the work), when that plan schedules."""
     if not branch_shift_applicable(ctx):
         return None
+    first = relaxed_split(routes, ctx)
+    if first is not None:
+        return first
     n = sum(len(r) for r in routes)
     best: Routes | None = None
     best_score = math.inf

@@ -124,6 +124,7 @@ def test_branch_shift_moves_work_off_the_robots_that_end_last():
     assert hot.any() and not hot.all()
     cands = ruin.shift_candidates(routes, ctx, hot)
     assert cands
+    ctx.cache["relaxed_split_tried"] = True  # the shifts themselves (not the first call's)
     outs = [ruin.branch_shift(routes, ctx, np.random.default_rng(s)) for s in (3, 3, 4)]
     assert outs[0] == outs[1]  # same rng, same plan
     for out in outs:
@@ -133,6 +134,48 @@ def test_branch_shift_moves_work_off_the_robots_that_end_last():
         on_hot = sum(len(r) for r, h in zip(out, hot) if h)
         assert on_hot < sum(len(r) for r, h in zip(routes, hot) if h)
         assert mk2 < mk  # the work left the robots that set the makespan
+
+
+def test_branch_shift_first_gives_the_relaxations_split():
+    from agents.search.construct import construct
+    from agents.search.split import round_split
+    from mission.bounds import split_bound
+    from mission.check import valid_genotype
+
+    team = {"ugv": 2, "mobile_manipulator": 1, "stationary_manipulator": 1}
+    p, ctx, routes = _greenhouse_plan(80, team)
+    score = ctx.score(*ctx.evaluate(routes)[1:])
+    first = ruin.branch_shift(routes, ctx, np.random.default_rng(1))
+    assert first is not None and valid_genotype(p, first) is not None
+    st, mk, c = ctx.evaluate(first)
+    assert st == OK and ctx.score(mk, c) < score
+    acts = round_split(p, split_bound(p, ctx.evaluator.weights).fractions)
+    assert acts is not None and sorted(a for r in first for a in r) == acts
+    assert freeze(construct(p, acts, ctx.evaluator)) == first
+    again = ruin.branch_shift(first, ctx, np.random.default_rng(1))  # a shift now
+    assert again is None or again != first
+
+
+def test_round_split_takes_the_larger_share_and_what_a_task_needs():
+    from agents.search.split import round_split
+
+    m = {"name": "r", "robots": [{"id": "a", "type": "A", "start": "p"}],
+         "locations": {"p": [0.0, 0.0]},
+         "actions": [{"id": x, "at": "p", "by": {"A": {"duration_s": 1}}}
+                     for x in ("x1", "x2", "y1", "y2", "z")],
+         "tree": {"id": "root", "q": "AND", "children": [
+             {"id": "t", "q": "XOR", "children": [
+                 {"id": "x", "q": "AND", "children": ["x1", "x2"]},
+                 {"id": "y", "q": "AND", "children": ["y1", "y2"]}]},
+             {"id": "o", "q": "OR", "children": ["z"]}]}}
+    p = compile_mission(m)
+    idx = p.action_index
+    f = np.zeros(p.n_actions)
+    f[[idx["y1"], idx["y2"]]] = 0.6
+    f[[idx["x1"], idx["x2"]]] = 0.4
+    assert round_split(p, f) == sorted(idx[x] for x in ("y1", "y2", "z"))  # z: OR needs one
+    f[:] = 0.5  # a tie: the first child
+    assert round_split(p, f) == sorted(idx[x] for x in ("x1", "x2", "z"))
 
 
 def test_branch_shift_is_not_offered_below_the_granular_size():
