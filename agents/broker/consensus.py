@@ -55,7 +55,9 @@ def collect_finals(b: BrokerState, reason: str) -> None:
         if len(b.heard.finals) > got:  # archives still coming: --ack-timeout from the last
             got = len(b.heard.finals)
             deadline = max(deadline, now + b.planning.ack_timeout)
-        if now > deadline:
+        # the deadline counts once "stop" went out: a broker short of CPU (32 robots on
+        # 2 cores) can take longer than the timeout over its first poll
+        if last and now > deadline:
             log.warning("no archive from %s within %g s: going on without", waiting,
                         b.planning.ack_timeout)
             return
@@ -68,22 +70,39 @@ def collect_finals(b: BrokerState, reason: str) -> None:
 def merge(b: BrokerState) -> tuple[Archive, dict[str, Any]]:
     """The merged archive, as ``solve._result``: a 100-plan archive fed in robot order
     (every archive re-evaluated here); robots without an archive add their last elites."""
+    t0, c0 = time.perf_counter(), time.thread_time()
     archive = Archive(size=100)
     rejected = 0
+    n = 0
     rs, heard = b.rs, b.heard
+    # a genotype several robots sent (the first plans of a large mission are in every
+    # archive) is evaluated once, and added as often as it came (the same archive)
+    seen: dict[Any, tuple[Any, float, float] | None] = {}
     for r in rs.roster:
         if r in heard.finals:
             items: list[Any] = [(e.routes, e.makespan, e.cost) for e in heard.finals[r].archive]
         else:
             items = heard.last_elites.get(r, [])
         for routes, _mk, _c in items:
-            got = evaluate_claim(rs.problem, rs.ev, routes)
+            n += 1
+            try:
+                key: Any = tuple(tuple(x) for x in routes)
+            except TypeError:
+                key = None
+            if key is not None and key in seen:
+                got = seen[key]
+            else:
+                got = evaluate_claim(rs.problem, rs.ev, routes)
+                if key is not None:
+                    seen[key] = got
             if got is None:
                 rejected += 1
                 continue
             archive.add(*got)
     if b.best.claim is not None:
         archive.add(*b.best.claim)
+    log.info("merged %d plans (%d distinct, %d rejected) in %.2f s (%.2f s of CPU)", n,
+             len(seen), rejected, time.perf_counter() - t0, time.thread_time() - c0)
     return archive, {"archive_rejected": rejected,
                      "archives_from": [r for r in rs.roster if r in heard.finals],
                      "elites_from": [r for r in rs.roster if r not in heard.finals
@@ -131,7 +150,10 @@ def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any]:
         if len(settled) > got:  # answers still coming: --ack-timeout from the last
             got = len(settled)
             deadline = max(deadline, now + b.planning.ack_timeout)
-        if not waiting or now > deadline:
+        # the deadline counts once the proposal went out (as "stop" above): measured, the
+        # broker's first poll took over --ack-timeout at 1,000 plants and 32 robots on 2
+        # cores, and the proposal never went out (0 of 32 acknowledgements)
+        if not waiting or (last and now > deadline):
             break
         if now - last >= REPEAT_S:
             b.net.publish(b.net.keys.proposal, proposal, block=True)
