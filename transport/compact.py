@@ -8,7 +8,8 @@ share most of their routes compress against each other) the three plans take 12 
 A large mission (a ``mission`` message's map) is packed the same way, whole.
 
 This happens inside :class:`transport.messages.Codec` and nowhere else: :func:`pack` turns
-the routes of every plan of a message (``elites``, ``final``, ``state``) into one
+the routes of every plan of a message (``elites``, ``final``, ``state``, a ``mission``'s
+first plans) into one
 ``routes_z`` field when they hold more than ``PACK_ABOVE`` action indices (small missions
 keep plain lists), and :func:`unpack` puts them back before the message is validated, so
 every receiver sees the same message as before and the schema's checks (every index in
@@ -29,7 +30,8 @@ import numpy as np
 #: the wire field of the packed routes
 FIELD = "routes_z"
 #: the lists of plans (each a map with ``routes``) of each kind that carries genotypes
-PLAN_LISTS = {"elites": ("elites",), "final": ("archive",), "state": ("elites", "archive")}
+PLAN_LISTS = {"elites": ("elites",), "final": ("archive",), "state": ("elites", "archive"),
+              "mission": ("first_plans",)}
 #: messages with more action indices than this in their plans are packed
 PACK_ABOVE = 2048
 #: maps packed whole (msgpack, then zlib) when their msgpack form is larger than

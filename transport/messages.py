@@ -186,6 +186,11 @@ class MissionMsg(_Msg):
     config: SearchConfig = Field(default_factory=SearchConfig)
     faults: Text | None = None
     repair: RepairSpec | None = None
+    #: the first plan (``agents.search.greedy.first_plan``) of each of ``alternatives``, in
+    #: their order, computed once by the broker for a large mission instead of by every
+    #: robot; claims like any genotype: a robot checks each against its own stage 1 and
+    #: evaluates it itself, and builds its own when they do not hold (``agents/robot/build``)
+    first_plans: Elites = Field(default_factory=list)
 
 
 class ElitesMsg(_Msg):

@@ -11,13 +11,16 @@ from __future__ import annotations
 import logging
 import time
 
-from mission.decompose import decompose
+from mission.decompose import Decomposition, decompose
 from mission.errors import MissionError
-from mission.schedule import Evaluator
-from transport.messages import MissionMsg, mission_digest
+from mission.problem import Problem
+from mission.schedule import OK, Evaluator
+from transport.messages import Elite, MissionMsg, mission_digest
 
 from ..roster import in_base_order, roster_mission, roster_problem
 from ..runtime import BROKER, alternatives_ids
+from ..search.cbm import CBMConfig
+from ..search.operators import freeze
 from .publish import publish_mission
 from .state import START_GRACE_S, BrokerState
 
@@ -45,6 +48,7 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
     rev = rs.revision + 1 if revision is None else revision
     if not rs.history and revision is None:
         rev = 0
+    ev = Evaluator(problem)
     msg = MissionMsg(
         sender=BROKER, mission_id=b.mid, seq=b.net.next_seq(), revision=rev,
         mission=data, source=b.base.source, criteria_override=b.criteria,
@@ -52,8 +56,11 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
         mu=pc.mu, k=pc.k, alternatives=alternatives_ids(problem, dec.alternatives),
         time_limit=pc.time_limit, iterations=pc.iterations, faults=pc.faults or None,
     )
+    t1 = time.perf_counter()
+    msg.first_plans = first_plans(problem, dec, ev, msg.config.given().get("big"))
+    first_s = time.perf_counter() - t1
     with b.lock:
-        rs.problem, rs.dec, rs.ev = problem, dec, Evaluator(problem)
+        rs.problem, rs.dec, rs.ev = problem, dec, ev
         rs.roster, rs.revision, rs.mission_msg = list(robots), rev, msg
         rs.digest = msg.digest
         rs.mission_bytes = b.net.encode(msg)
@@ -65,8 +72,31 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
                        "t_s": b.t(), "wall": time.time(),
                        "compile_s": round(time.perf_counter() - t0, 4),
                        "stage1_s": round(dec.elapsed_s, 4),
-                       "alternatives": len(dec.alternatives)})
+                       "alternatives": len(dec.alternatives),
+                       "first_plans": len(msg.first_plans), "first_plans_s": round(first_s, 4)})
     return True
+
+
+def first_plans(problem: Problem, dec: Decomposition, ev: Evaluator,
+                big: int | None = None) -> list[Elite]:
+    """The first plan of each stage 1 alternative, in their order, when the mission has
+    over ``big`` actions (the agents' ``CBMConfig.big``: a large mission, where building
+    them is most of a robot's initialisation); every robot would build the same ones.
+    Empty when the mission is small or an alternative has none (each robot builds its own)."""
+    from agents.search.greedy import first_plan
+
+    if problem.n_actions <= (CBMConfig.big if big is None else big):
+        return []
+    out: list[Elite] = []
+    for alt in dec.alternatives:
+        routes = first_plan(problem, alt.actions, ev)
+        if routes is None:
+            return []
+        st, mk, c = ev.evaluate(freeze(routes))
+        if st != OK:
+            return []
+        out.append(Elite(routes=[list(r) for r in routes], makespan=mk, cost=c))
+    return out
 
 
 def block(b: BrokerState, why: str) -> None:

@@ -98,6 +98,9 @@ def start_planning(b: BrokerState) -> None:
     b.rs.history[-1]["t_s"] = 0.0
     b.net.link_filter.start()
     publish_mission(b)
-    log.info("stage 1: %d alternatives in %.3f s; mission published (%d bytes); planning "
-             "for %s", len(dec.alternatives), dec.elapsed_s, len(b.rs.mission_bytes or b""),
+    h = b.rs.history[-1]
+    log.info("stage 1: %d alternatives in %.3f s (their first plans: %d in %.3f s); mission "
+             "published (%d bytes); planning for %s", len(dec.alternatives), dec.elapsed_s,
+             h.get("first_plans", 0), h.get("first_plans_s", 0.0),
+             len(b.rs.mission_bytes or b""),
              f"{b.planning.time_limit:g} s" if b.planning.time_limit is not None else "ever")

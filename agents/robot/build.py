@@ -10,10 +10,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mission.check import valid_genotype
 from mission.decompose import Decomposition, decompose
 from mission.errors import MissionError
 from mission.problem import Problem, compile_mission
-from mission.schedule import Evaluator
+from mission.schedule import Evaluator, Routes
 from transport.faults import LinkFilter, parse_faults
 from transport.messages import MissionMsg
 
@@ -46,6 +47,28 @@ def compile_checked(r: Robot, msg: MissionMsg) -> tuple[Problem, Decomposition]:
     return problem, dec
 
 
+def broker_first_plans(msg: MissionMsg, problem: Problem, dec: Decomposition,
+                       offset: int) -> list[Routes]:
+    """The broker's first plans of the alternatives (``MissionMsg.first_plans``), in the
+    order this robot's agent would have built them itself (from alternative ``offset`` on,
+    as ``CBMAgent.initialise`` does): the same population, without building them again.
+    Each must be a plan of this mission (``valid_genotype``) doing exactly its alternative's
+    actions; when any is not, none is taken (the agent builds them). Their objectives are
+    the agent's own evaluation's (``CBMAgent._consider``), never the claimed ones."""
+    plans, alts = msg.first_plans, dec.alternatives
+    if not plans or len(plans) != len(alts):
+        return []
+    out: list[Routes] = []
+    for plan, alt in zip(plans, alts):
+        routes = valid_genotype(problem, plan.routes)
+        if routes is None or sorted(a for r in routes for a in r) != sorted(alt.actions):
+            log.warning("the broker's first plans are not plans of my stage 1: building mine")
+            return []
+        out.append(routes)
+    n = len(out)
+    return [out[(offset + k) % n] for k in range(n)]
+
+
 def make_agent(r: Robot, msg: MissionMsg, problem: Problem, dec: Decomposition,
                salt: tuple[int, ...] = ()) -> tuple[CBMAgent, np.random.Generator]:
     """This robot's agent for ``msg``: seeded by its index in the roster (and ``salt``)."""
@@ -63,7 +86,7 @@ def make_agent(r: Robot, msg: MissionMsg, problem: Problem, dec: Decomposition,
 def build(r: Robot, msg: MissionMsg) -> None:
     """Compile the mission of ``msg`` (its digest checked by ``receive.on_mission``), check
     stage 1 against the broker's, make the agent."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     first = r.agent is None
     if first:
         r.t_mission = t0
@@ -81,7 +104,9 @@ def build(r: Robot, msg: MissionMsg) -> None:
     if old is not None:
         r.worker.pause()  # the old agent is read below: its cycle in flight ends first
     if old is None:
-        agent.initialise()
+        given = broker_first_plans(msg, problem, dec, index)
+        r.first_plans_taken = len(given)
+        agent.initialise(given)
     else:
         seeds = carried_seeds(old, agent.ctx, rng)
         quick_initialise(agent, seeds)
@@ -98,9 +123,11 @@ def build(r: Robot, msg: MissionMsg) -> None:
     r.worker.use(agent)
     took = time.perf_counter() - t0
     if first:
-        log.info("mission %s: %d actions, %d robots, %d alternatives; index %d, seed %d; "
-                 "ready in %.2f s", r.mid, problem.n_actions, problem.n_robots,
-                 len(dec.alternatives), index, seed, took)
+        r.build_cpu_s = time.thread_time() - c0
+        log.info("mission %s: %d actions, %d robots, %d alternatives (%d first plans from "
+                 "the broker); index %d, seed %d; ready in %.2f s (%.2f s of CPU)", r.mid,
+                 problem.n_actions, problem.n_robots, len(dec.alternatives),
+                 r.first_plans_taken, index, seed, took, r.build_cpu_s)
     else:
         r.rebuilds.append({"revision": msg.revision, "robots": list(msg.robots),
                               "seeds": len(seeds), "rebuild_s": round(took, 4),

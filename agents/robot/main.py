@@ -79,6 +79,10 @@ class Robot:
         self.t_mission = 0.0
         self.t_search0 = 0.0
         self.t_search_end = 0.0
+        #: how many of the broker's first plans the first agent took (``build``)
+        self.first_plans_taken = 0
+        #: CPU seconds the first build took (compile, stage 1, the population)
+        self.build_cpu_s = 0.0
         self.ignored = 0
         #: messages of another revision of the mission, and missions whose digest is wrong
         self.stale = 0

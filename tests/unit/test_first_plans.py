@@ -1,0 +1,80 @@
+"""The broker's first plans of a large mission (``MissionMsg.first_plans``): a robot's agent
+built from them has the population it would have built itself, and plans that are not
+its stage 1's are refused (it builds its own)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.broker.rosters import first_plans
+from agents.robot.build import broker_first_plans
+from agents.runtime import alternatives_ids
+from agents.search.cbm import CBMAgent, CBMConfig
+from mission.decompose import decompose
+from mission.problem import compile_mission
+from mission.schedule import Evaluator
+from scenarios.greenhouse import generate_greenhouse
+from transport.messages import Codec, Elite, MissionMsg, mission_digest
+
+
+@pytest.fixture(scope="module")
+def big():
+    data = generate_greenhouse(60, 15, {"ugv": 2, "mobile_manipulator": 1,
+                                        "stationary_manipulator": 1}, 1)
+    data["name"] = "fp"
+    problem = compile_mission(data, "fp")
+    dec = decompose(problem, mu=10, k=3)
+    return data, problem, dec
+
+
+def _msg(data, problem, dec, plans) -> MissionMsg:
+    return MissionMsg(sender="broker", mission_id="fp", revision=0, mission=data,
+                      digest=mission_digest(data, None), robots=list(problem.robot_ids),
+                      seed=1, mu=10, k=3, alternatives=alternatives_ids(problem, dec.alternatives),
+                      first_plans=plans)
+
+
+def _agent(problem, dec, index, seeds=()):
+    seq = np.random.SeedSequence(1).spawn(problem.n_robots)[index]
+    a = CBMAgent("a", problem, dec, np.random.default_rng(seq), CBMConfig(population=12),
+                 alternative_offset=index)
+    a.initialise(seeds)
+    return a
+
+
+def test_same_population_as_building_them(big):
+    data, problem, dec = big
+    assert problem.n_actions > CBMConfig.big
+    plans = first_plans(problem, dec, Evaluator(problem))
+    assert len(plans) == len(dec.alternatives) > 1
+    # through the wire (packed routes) as a robot gets them
+    codec = Codec("fp")
+    msg = codec.decode(codec.encode(_msg(data, problem, dec, plans)), ("mission",))
+    assert msg is not None and len(msg.first_plans) == len(plans)
+    for index in (0, 1):
+        given = broker_first_plans(msg, problem, dec, index)
+        own, taken = _agent(problem, dec, index), _agent(problem, dec, index, given)
+        assert taken.population == own.population
+        assert taken.objs == own.objs and taken.best_score == own.best_score
+
+
+def test_small_mission_gets_none(big):
+    _, problem, dec = big
+    assert first_plans(problem, dec, Evaluator(problem), big=problem.n_actions) == []
+
+
+def test_plans_not_of_its_stage1_are_refused(big):
+    data, problem, dec = big
+    plans = first_plans(problem, dec, Evaluator(problem))
+    # the first two swapped: plans, but not of the alternatives they stand for
+    swapped = [plans[1], plans[0], *plans[2:]]
+    assert broker_first_plans(_msg(data, problem, dec, swapped), problem, dec, 0) == []
+    # an action twice
+    r = [list(x) for x in plans[0].routes]
+    r[0] = r[0] + r[0][:1]
+    bad = [Elite(routes=r, makespan=1.0, cost=1.0), *plans[1:]]
+    assert broker_first_plans(_msg(data, problem, dec, bad), problem, dec, 0) == []
+    # too few
+    assert broker_first_plans(_msg(data, problem, dec, plans[:-1]), problem, dec, 0) == []
+    assert len(broker_first_plans(_msg(data, problem, dec, plans), problem, dec, 0)) == len(plans)
