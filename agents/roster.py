@@ -154,10 +154,13 @@ def carried_seeds(agent: CBMAgent | None, ctx: Context, rng: np.random.Generator
     return out
 
 
-def quick_initialise(agent: CBMAgent, seeds: Sequence[Routes], target: int = 12) -> None:
+def quick_initialise(agent: CBMAgent, seeds: Sequence[Routes], target: int = 12,
+                     built: Sequence[Routes] = ()) -> None:
     """Seeds, then the greedy plan of each stage 1 alternative, then greedy plans in random
     orders until ``target`` plans: the population grows to its full size while searching
-    (a rebuild costs a tenth of a full ``initialise``)."""
+    (a rebuild costs a tenth of a full ``initialise``). ``built``: the first plans of the
+    alternatives, in their order, already made (the broker's, checked by the robot:
+    ``agents.robot.build.broker_first_plans``), taken instead of building them again."""
     from agents.search.greedy import first_plan, greedy_insertion
 
     ev = agent.ctx.evaluator
@@ -173,9 +176,13 @@ def quick_initialise(agent: CBMAgent, seeds: Sequence[Routes], target: int = 12)
             agent._fill_by_mutation()  # a large mission: vary the plans there are instead
             break
         order = None if k < len(alts) else agent._random_order(alt.actions)
+        at = (agent._alt_offset + k) % len(alts)
         k += 1
-        made = (first_plan(agent.problem, alt.actions, ev) if order is None
-                else greedy_insertion(agent.problem, alt.actions, ev, order=order))
+        if order is None and len(built) == len(alts):
+            made: Any = built[at]
+        else:
+            made = (first_plan(agent.problem, alt.actions, ev) if order is None
+                    else greedy_insertion(agent.problem, alt.actions, ev, order=order))
         if made is not None:
             agent._consider(freeze(made))
     agent.initialised = True

@@ -55,6 +55,14 @@ def broker_first_plans(msg: MissionMsg, problem: Problem, dec: Decomposition,
     Each must be a plan of this mission (``valid_genotype``) doing exactly its alternative's
     actions; when any is not, none is taken (the agent builds them). Their objectives are
     the agent's own evaluation's (``CBMAgent._consider``), never the claimed ones."""
+    out = checked_first_plans(msg, problem, dec)
+    n = len(out)
+    return [out[(offset + k) % n] for k in range(n)]
+
+
+def checked_first_plans(msg: MissionMsg, problem: Problem, dec: Decomposition) -> list[Routes]:
+    """``msg.first_plans`` in the alternatives' order, if each is a genotype of this mission
+    doing exactly its alternative's actions; else none."""
     plans, alts = msg.first_plans, dec.alternatives
     if not plans or len(plans) != len(alts):
         return []
@@ -65,8 +73,7 @@ def broker_first_plans(msg: MissionMsg, problem: Problem, dec: Decomposition,
             log.warning("the broker's first plans are not plans of my stage 1: building mine")
             return []
         out.append(routes)
-    n = len(out)
-    return [out[(offset + k) % n] for k in range(n)]
+    return out
 
 
 def make_agent(r: Robot, msg: MissionMsg, problem: Problem, dec: Decomposition,
@@ -109,7 +116,7 @@ def build(r: Robot, msg: MissionMsg) -> None:
         agent.initialise(given)
     else:
         seeds = carried_seeds(old, agent.ctx, rng)
-        quick_initialise(agent, seeds)
+        quick_initialise(agent, seeds, built=checked_first_plans(msg, problem, dec))
     with r.state_lock:
         if old is not None:
             for key, v in (("iterations", old.iterations), ("cycles", old.cycles),

@@ -17,18 +17,41 @@ from procutil import Procs, wait_until
 from validator import check_plan
 
 
-def _mission(tmp: Path) -> tuple[Path, dict]:
+def _mission(tmp: Path, plants: int = 48, team: dict[str, int] | None = None,
+             name: str = "scale16") -> tuple[Path, dict]:
     from mission.plan import export_mission
     from mission.problem import compile_mission
     from scenarios.greenhouse import generate_greenhouse
 
-    plants = 48
-    team = {"ugv": 8, "mobile_manipulator": 5, "stationary_manipulator": 3}
+    team = team or {"ugv": 8, "mobile_manipulator": 5, "stationary_manipulator": 3}
     data = generate_greenhouse(plants, math.ceil(plants / 4), team, seed=1)
-    data["name"] = "scale16"
-    path = tmp / "scale16.json"
+    data["name"] = name
+    path = tmp / f"{name}.json"
     path.write_text(json.dumps(data))
-    return path, export_mission(compile_mission(data, "scale16"))
+    return path, export_mission(compile_mission(data, name))
+
+
+def test_a_large_missions_first_plans_come_from_the_broker(procs: Procs, tmp_path: Path) -> None:
+    """Over ``CBMConfig.big`` (400) actions the broker builds the first plan of each stage 1
+    alternative once and every robot takes them (after checking them) instead of building
+    them itself: 60 plants, 420 actions, 4 robots."""
+    mission, exported = _mission(tmp_path, 60, {"ugv": 2, "mobile_manipulator": 1,
+                                                 "stationary_manipulator": 1}, "big4")
+    out, logs = tmp_path / "plan.json", tmp_path / "logs"
+    procs.pid_files.append(logs / "pids.json")
+    run = procs.start("run", "run", str(mission), "--time-limit", "2", "--seed", "1",
+                      "--out", str(out), "--logs", str(logs), "--no-pictures")
+    wait_until(lambda: run.poll() is not None, 120, "mrplan run to end", procs.logs, poll=0.5)
+    assert run.returncode == 0, procs.logs()
+    plan = json.loads(out.read_text())
+    assert check_plan(exported, plan) == []
+    stats = plan["stats"]
+    robots = [r["id"] for r in exported["robots"]]
+    assert stats["consensus"]["acks"] == {r: "ok" for r in robots}
+    roster = stats["faults"]["rosters"][0]
+    assert roster["first_plans"] == roster["alternatives"] > 0
+    assert {r: stats["per_robot"][r]["first_plans_taken"] for r in robots} == \
+        {r: roster["alternatives"] for r in robots}
 
 
 def test_sixteen_robot_processes_end_with_a_valid_plan(procs: Procs, tmp_path: Path) -> None:

@@ -78,3 +78,24 @@ def test_plans_not_of_its_stage1_are_refused(big):
     # too few
     assert broker_first_plans(_msg(data, problem, dec, plans[:-1]), problem, dec, 0) == []
     assert len(broker_first_plans(_msg(data, problem, dec, plans), problem, dec, 0)) == len(plans)
+
+
+def test_rebuild_takes_them_too(big):
+    from agents.robot.build import checked_first_plans
+    from agents.roster import quick_initialise
+
+    data, problem, dec = big
+    msg = _msg(data, problem, dec, first_plans(problem, dec, Evaluator(problem)))
+    built = checked_first_plans(msg, problem, dec)
+    assert len(built) == len(dec.alternatives)
+
+    def agent(index, **kw):
+        seq = np.random.SeedSequence([1, 1]).spawn(problem.n_robots)[index]
+        a = CBMAgent("a", problem, dec, np.random.default_rng(seq), CBMConfig(population=12),
+                     alternative_offset=index)
+        quick_initialise(a, [], **kw)
+        return a
+
+    for index in (0, 2):
+        own, taken = agent(index), agent(index, built=built)
+        assert taken.population == own.population and taken.objs == own.objs
