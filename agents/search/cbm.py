@@ -68,6 +68,9 @@ class CBMConfig:
     epoch: int = 1000
     #: cycles without a better own best after which the walk restarts from a perturbed elite
     restart_after: int = 300
+    #: whether a cycle starts from the walk's current or from a tournament parent is learned
+    #: like an operator (two arms, reinforced by the cycle's success); False: always the walk
+    walk_learned: bool = True
 
     def __post_init__(self) -> None:
         if self.population < 2:
@@ -154,6 +157,11 @@ class CBMAgent:
         self.initialised = False
         #: the walk (its own, or the one the agents of a coalition on one core share)
         self.walk = Walk()
+        #: the two starts of a cycle (the walk's current, a tournament parent): learned
+        #: weights, and how often each was taken
+        self._start_w = np.ones(2)
+        self.start_uses = [0, 0]
+        self._from_walk = True
 
     # ------------------------------------------------------------------ set-up
 
@@ -278,6 +286,8 @@ class CBMAgent:
         used: list[tuple[int, int]] = []
         own_before = self.best_score
         coalition_before = min(self.coalition_best, own_before)
+        self._from_walk = self._pick_start()
+        self.start_uses[0 if self._from_walk else 1] += 1
         current = self._diversify(used)
         st, mk, c = self.ctx.evaluate(current)
         objs = (mk, c)
@@ -291,14 +301,28 @@ class CBMAgent:
         own = self.best_score < own_before - 1e-12
         coal = self.best_score < coalition_before - 1e-12
         self._reinforce(used, own, coal)
+        if (own or coal) and self.config.walk and self.config.walk_learned:
+            self._start_w[0 if self._from_walk else 1] += (
+                self.config.sigma1 * own + self.config.sigma2 * coal)
         self._stagnation(own)
         return CycleReport(len(used), own, coal, self.best_score)
 
     # ------------------------------------------------------------------ the walk
 
+    def _pick_start(self) -> bool:
+        """Whether this cycle starts from the walk's current (else a tournament parent): by
+        roulette over the two learned weights, with ``explore`` of the uniform choice."""
+        if not self.config.walk:
+            return False
+        if not self.config.walk_learned:
+            return True
+        w = self._start_w / self._start_w.sum()
+        p_walk = (1 - self.config.explore) * w[0] + self.config.explore / 2
+        return bool(self.rng.random() < p_walk)
+
     def _parent(self) -> Routes:
         """Where a cycle starts: the walk's current solution, or a tournament's winner."""
-        if self.config.walk:
+        if self.config.walk and self._from_walk:
             if self.walk.cur is None and self.best is not None:
                 b = self.best
                 self.walk.cur = (b[0], self.ctx.score(b[1], b[2]), (b[1], b[2]))

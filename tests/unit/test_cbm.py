@@ -153,18 +153,34 @@ def test_the_walk_cools_and_restarts_on_stagnation(greenhouse):
     cfg = CBMConfig(population=8, epoch=10, restart_after=3)
     a = CBMAgent("a", p, dec, np.random.default_rng(3), cfg)
     a.initialise()
-    for _ in range(12):
+    for _ in range(30):
         a.run_cycle()
         assert a.walk.cur is not None
         st, mk, c = a.ctx.evaluate(a.walk.cur[0])  # the current is always a valid plan
         assert st == 0 and abs(a.ctx.score(mk, c) - a.walk.cur[1]) <= 1e-9
-    assert a.restarts > 0  # 12 cycles cannot all improve the best
+    assert a.restarts > 0  # 30 cycles cannot all improve the best
     temps = []
     for k in range(21):  # cooled over an epoch of 10 cycles, then heated again
         a.walk.walked = k
         temps.append(a.temperature())
     assert temps[0] == cfg.t_start and temps[10] == cfg.t_start == temps[20]
     assert temps[:10] == sorted(temps[:10], reverse=True) and temps[9] < cfg.t_start / 10
+
+
+def test_the_walk_or_the_population_is_learned_as_a_cycle_start(greenhouse):
+    p = greenhouse[5]
+    dec = decompose(p)
+    learned = CBMAgent("a", p, dec, np.random.default_rng(1), CBMConfig(population=8))
+    always = CBMAgent("b", p, dec, np.random.default_rng(1),
+                      CBMConfig(population=8, walk_learned=False))
+    for a in (learned, always):
+        a.initialise()
+        for _ in range(40):
+            a.run_cycle()
+    assert always.start_uses == [40, 0] and always._start_w.tolist() == [1.0, 1.0]
+    assert min(learned.start_uses) > 0 and sum(learned.start_uses) == 40
+    # each start is reinforced by the improvements of the cycles that began from it
+    assert learned._start_w.sum() > 2.0 and (learned._start_w >= 1.0).all()
 
 
 def test_receive_rejects_bad_genotypes_and_lies(greenhouse):
