@@ -90,6 +90,8 @@ def _record(n: int, plants: int, robots: dict[str, int], mission: dict[str, Any]
         robot_rss_mb=max([s["rss_peak_mb"] for s in per if s.get("rss_peak_mb")], default=None),
         broker_rss_mb=(st.get("broker") or {}).get("rss_peak_mb"),
         iterations=_mean([s.get("iterations", 0) for s in per]),
+        robot_cpu_s=_mean([s["process_cpu_s"] for s in per if s.get("process_cpu_s") is not None]),
+        build_cpu_s=_mean([s["build_cpu_s"] for s in per if s.get("build_cpu_s")]),
     )
     return rec
 
@@ -118,11 +120,12 @@ def _runs(ctx: Context, teams: tuple[int, ...], limit: float, big: bool) -> list
 
 COLUMNS = ["robots", "plants", "team", "valid", "acks", "startup (s)", "consensus (s)",
            "msg/s out", "kB/s out", "msg/s in", "kB/s in", "elites/s out", "elites/s in",
-           "messaging CPU", "iterations", "robot peak RSS (MB)", "broker peak RSS (MB)",
-           "command wall (s)"]
+           "messaging CPU", "iterations", "robot CPU (s)", "build CPU (s)",
+           "robot peak RSS (MB)", "broker peak RSS (MB)", "command wall (s)"]
 FORMATS = {"startup (s)": ".1f", "consensus (s)": ".2f", "msg/s out": ".2f",
            "kB/s out": ".2f", "msg/s in": ".2f", "kB/s in": ".2f", "elites/s out": ".3f",
            "elites/s in": ".2f", "messaging CPU": ".1%", "iterations": ".0f",
+           "robot CPU (s)": ".2f", "build CPU (s)": ".2f",
            "robot peak RSS (MB)": ".0f", "broker peak RSS (MB)": ".0f",
            "command wall (s)": ".1f"}
 
@@ -138,7 +141,7 @@ def _row(r: dict[str, Any]) -> list[Any]:
             f"{r.get('acked', 0)}/{r['robots']}", r.get("startup_s"), r.get("consensus_s"),
             r.get("msgs_out"), kb(r.get("bytes_out")), r.get("msgs_in"), kb(r.get("bytes_in")),
             r.get("elites_out"), r.get("elites_in"), r.get("messaging_cpu"), r.get("iterations"),
-            r.get("robot_rss_mb"), r.get("broker_rss_mb"), r.get("command_wall_s")]
+            r.get("robot_cpu_s"), r.get("build_cpu_s"), r.get("robot_rss_mb"), r.get("broker_rss_mb"), r.get("command_wall_s")]
 
 
 def _growth(recs: list[dict[str, Any]], key: str) -> float | None:
@@ -186,7 +189,8 @@ def bench_distributed_at_scale(ctx: Context) -> Section:
               "published to every robot searching; *consensus*: proposal to the last "
               "acknowledgement; *peak RSS*: `VmHWM` of the largest robot process and of the "
               "broker. *messaging CPU*: (Zenoh threads' CPU + CPU in transport calls) / the "
-              "process's CPU."),
+              "process's CPU. *robot CPU*: a robot process's CPU seconds (mean), *build CPU*: "
+              "of which building its agent (compiling the mission, stage 1, the population)."),
         columns=COLUMNS, rows=[_row(r) for r in recs], formats=FORMATS, targets=targets,
         data={"time_limit_s": limit, "teams": list(teams), "runs": recs, "slopes": slopes},
         notes=[note, load_note(load0)],
