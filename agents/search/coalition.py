@@ -2,13 +2,21 @@
 
 What ``solve(problem, "cbm", ...)`` (:mod:`agents.search.solve`) runs.
 
-The agents take turns, one cycle each per round, and exchange their messages by direct
-calls after every round; the receivers re-evaluate every solution. Taking turns on one core,
-n agents hold one agent's population between them (``population // n`` each, at least
-``MIN_POPULATION``): with a whole population each, every population turns over n times
-slower and the coalition ended worse than one of its agents at the same time
-(docs/search.md). With a seed and an iteration limit (no time limit) the same plan comes
-out every run.
+The agents share one thread: a round is as many cycles as there are agents, and the
+messages are exchanged by direct calls after every round; the receivers re-evaluate every
+solution. Sharing one core, n agents hold one agent's population between them
+(``population // n`` each, at least ``MIN_POPULATION``): with a whole population each,
+every population turns over n times slower and the coalition ended worse than one of its
+agents at the same time (docs/search.md).
+
+Who gets a round's cycles is a race between the agents' walks (``CBMConfig.walk``; without
+it they take turns): after ``WARMUP`` rounds in turn, the walk whose current solution is
+the best gets the next cycle as long as it is not *stalled* (``STALL`` of its cycles without
+a new best of its own walk), so that at a short budget the coalition walks about as deep as
+one agent; stalled walks give their time to the others, and when all are stalled they take
+turns again; every agent keeps ``MIN_SHARE`` of the cycles, so that the walks stay apart.
+Elite exchange and imitation are as before. The rule reads cycle counts and scores, never a
+clock: with a seed and an iteration limit (no time limit) the same plan comes out every run.
 """
 
 from __future__ import annotations
@@ -35,6 +43,12 @@ log = logging.getLogger(__name__)
 
 #: the least population an agent of a coalition in one process keeps
 MIN_POPULATION = 10
+#: the racing rule (:meth:`Coalition.next_agent`): rounds in turn at the start, the least
+#: share of the cycles every agent keeps, the cycles without a new best of its own after
+#: which a walk is stalled
+WARMUP = 5
+MIN_SHARE = 0.05
+STALL = 60
 
 
 class Coalition:
@@ -65,6 +79,48 @@ class Coalition:
             for i, s in enumerate(seqs)
         ]
         self.messages = 0
+        #: the racing rule's state: cycles given to each agent, the best score each agent's
+        #: own walk reached, and the agent's cycles when that last improved
+        n = len(self.agents)
+        self.turns = [0] * n
+        self.walk_best = [math.inf] * n
+        self.gain_turn = [0] * n
+
+    def next_agent(self) -> int:
+        """The agent that runs the next cycle (the racing rule, module docstring): in the
+        first ``WARMUP`` rounds each in turn; then an agent below ``MIN_SHARE`` of the cycles
+        so far; else, of the walks that are not stalled, the one whose current solution is
+        the best; when all are stalled, the one that had the fewest cycles. Deterministic:
+        it reads cycle counts and scores, never a clock."""
+        n = len(self.agents)
+        if n == 1:
+            return 0
+        total = sum(self.turns)
+        if total < WARMUP * n or not self.agents[0].config.walk:  # no walks to race
+            return total % n
+        lag = min(range(n), key=lambda i: (self.turns[i] - MIN_SHARE * total, i))
+        if self.turns[lag] < MIN_SHARE * total:
+            return lag
+        return min(range(n), key=self._merit)
+
+    def stalled(self, i: int) -> bool:
+        """Whether agent ``i``'s walk has had ``STALL`` cycles without a new best of its own."""
+        return self.turns[i] - self.gain_turn[i] >= STALL
+
+    def _merit(self, i: int) -> tuple[bool, float, int]:
+        if self.stalled(i):
+            return (True, float(self.turns[i]), i)
+        cur = self.agents[i].walk.cur
+        return (False, cur[1] if cur is not None else self.agents[i].best_score, i)
+
+    def note_cycle(self, i: int) -> None:
+        """Count agent ``i``'s cycle, and whether its walk reached a best of its own."""
+        self.turns[i] += 1
+        cur = self.agents[i].walk.cur
+        score = cur[1] if cur is not None else self.agents[i].best_score
+        if score < self.walk_best[i] - 1e-12 * abs(score):
+            self.walk_best[i] = score
+            self.gain_turn[i] = self.turns[i]
 
     def exchange(self) -> None:
         for agent in self.agents:
@@ -162,10 +218,14 @@ def greedy_seeds(problem: Problem, dec: Decomposition, ev: Evaluator
 
 
 def coalition_round(coal: Coalition, stop: StoppingCriterion, deadline: float | None) -> bool:
-    """One cycle of each agent in turn, then the exchange; whether ``stop`` said so (it is
-    asked once per operator application)."""
-    for agent in coal.agents:
+    """One round: as many cycles as there are agents, each given to the agent the racing
+    rule picks (:meth:`Coalition.next_agent`), then the exchange; whether ``stop`` said so
+    (it is asked once per operator application)."""
+    for _ in range(len(coal.agents)):
+        i = coal.next_agent()
+        agent = coal.agents[i]
         rep = agent.run_cycle(deadline)
+        coal.note_cycle(i)
         for _ in range(max(rep.iterations, 1)):
             if stop(coal.best_score):
                 coal.exchange()
