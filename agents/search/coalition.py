@@ -9,11 +9,12 @@ solution. Sharing one core, n agents hold one agent's population between them
 every population turns over n times slower and the coalition ended worse than one of its
 agents at the same time (docs/search.md).
 
-Who gets a round's cycles is a race between the agents' walks (``CBMConfig.walk``; without
-it they take turns): after ``WARMUP`` rounds in turn, the walk whose current solution is
-the best gets the next cycle as long as it is not *stalled* (``STALL`` of its cycles without
-a new best of its own walk), so that at a short budget the coalition walks about as deep as
-one agent; stalled walks give their time to the others, and when all are stalled they take
+By default the agents take turns, one cycle each per round. With ``race=True`` (an option,
+off: docs/search.md, "The walk", has why) the agents' walks (``CBMConfig.walk``) race for
+the cycles: after ``WARMUP`` rounds in turn, the walk whose current solution is the best
+gets the next cycle as long as it is not *stalled* (``STALL`` of its cycles without a new
+best of its own walk), so that at a short budget the coalition walks about as deep as one
+agent; stalled walks give their time to the others, and when all are stalled they take
 turns again; every agent keeps ``MIN_SHARE`` of the cycles, so that the walks stay apart.
 Elite exchange and imitation are as before. The rule reads cycle counts and scores, never a
 clock: with a seed and an iteration limit (no time limit) the same plan comes out every run.
@@ -62,6 +63,7 @@ class Coalition:
         seed: int,
         config: CBMConfig | None = None,
         split: bool = True,
+        race: bool = False,
     ) -> None:
         if n_agents < 1:
             raise ValueError("a coalition needs at least one agent")
@@ -79,6 +81,8 @@ class Coalition:
             for i, s in enumerate(seqs)
         ]
         self.messages = 0
+        #: whether the walks race for the cycles (off: they take turns; module docstring)
+        self.race = race
         #: the racing rule's state: cycles given to each agent, the best score each agent's
         #: own walk reached, and the agent's cycles when that last improved
         n = len(self.agents)
@@ -87,8 +91,8 @@ class Coalition:
         self.gain_turn = [0] * n
 
     def next_agent(self) -> int:
-        """The agent that runs the next cycle (the racing rule, module docstring): in the
-        first ``WARMUP`` rounds each in turn; then an agent below ``MIN_SHARE`` of the cycles
+        """The agent that runs the next cycle: in turn, or with ``race`` (module docstring) in
+        the first ``WARMUP`` rounds each in turn; then an agent below ``MIN_SHARE`` of the cycles
         so far; else, of the walks that are not stalled, the one whose current solution is
         the best; when all are stalled, the one that had the fewest cycles. Deterministic:
         it reads cycle counts and scores, never a clock."""
@@ -96,7 +100,7 @@ class Coalition:
         if n == 1:
             return 0
         total = sum(self.turns)
-        if total < WARMUP * n or not self.agents[0].config.walk:  # no walks to race
+        if not self.race or not self.agents[0].config.walk or total < WARMUP * n:
             return total % n
         lag = min(range(n), key=lambda i: (self.turns[i] - MIN_SHARE * total, i))
         if self.turns[lag] < MIN_SHARE * total:

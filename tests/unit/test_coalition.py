@@ -8,11 +8,15 @@ agents, the issue's finding); three agents sharing one population's worth 647.2 
 The test allows the coalition +1 % over seeds 1-3, where the old coalition was +2.8 %.
 
 That holds for the population search (``walk=False``). With the walk (simulated annealing
-on each agent's current solution, the default since 2026-12-19) both are far better at 800
-applications (one agent 599.6, three 618.7, mean of seeds 1-3), but three walks a third as
-long each are behind one walk at short budgets; at 15 CPU-s the coalition is level (mean of
-seeds 1-4: three 579.35, one 582.90; docs/search.md). What is tested of the walk: it beats
-the population search at the same budget, for one agent and for three.
+on each agent's current solution, the default since 2026-12-19) both are far better.
+Measured at 800 applications over seeds 1-40 (docs/search.md, "The walk"): one agent
+613.7, three agents 620.7 (+1.1 %; with the walks racing for the cycles, ``race=True``,
+614.5, +0.1 %); the per-seed ratio three / one has a standard deviation of 3.9 %, so a mean
+of 8 seeds has about 1.4 %, and seeds 1-3 alone (+3.2 %, one agent lucky there) say little.
+The test takes seeds 1-8 (three / one 0.996; more seeds would pass 15 s) and allows the
+coalition +2.5 %: the 40-seed mean (+1.1 %) and one standard deviation of an 8-seed mean.
+The walk is also tested to beat the population search at the same budget, for one agent
+and for three.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import numpy as np
 import pytest
 
 from agents.search.cbm import CBMConfig
-from agents.search.coalition import Coalition
+from agents.search.coalition import STALL, Coalition
 from agents.search.solve import solve
 from agents.search.stop import MaxIterations
 from mission.decompose import decompose
@@ -29,6 +33,8 @@ from scenarios import load
 
 BUDGET = 800
 SEEDS = (1, 2, 3)
+#: the default config's seeds: its claim is tested over more (module docstring)
+WALK_SEEDS = tuple(range(1, 9))
 
 
 @pytest.fixture(scope="module")
@@ -44,14 +50,29 @@ def travel(problem, agents: int, seed: int, walk: bool = True) -> float:
 
 
 @pytest.fixture(scope="module")
-def runs(p01):
-    return {(n, walk): np.mean([travel(p01, n, s, walk) for s in SEEDS])
-            for n in (1, 3) for walk in (False, True)}
+def walks(p01):
+    """The default config's travel per seed, for one agent and for three."""
+    return {n: [travel(p01, n, s) for s in WALK_SEEDS] for n in (1, 3)}
+
+
+@pytest.fixture(scope="module")
+def runs(p01, walks):
+    """Mean travel over SEEDS, by (agents, walk)."""
+    out = {(n, False): np.mean([travel(p01, n, s, walk=False) for s in SEEDS]) for n in (1, 3)}
+    out.update({(n, True): np.mean([walks[n][WALK_SEEDS.index(s)] for s in SEEDS])
+                for n in (1, 3)})
+    return out
 
 
 def test_three_agents_are_not_worse_than_one_at_the_same_budget(runs):
     one, three = runs[1, False], runs[3, False]
     assert three <= one * 1.01, (one, three)
+
+
+def test_three_walks_are_not_worse_than_one_at_the_same_budget(walks):
+    # the default config (the walk on): margin +2.5 % over seeds 1-8 (module docstring)
+    one, three = np.mean(walks[1]), np.mean(walks[3])
+    assert three <= one * 1.025, (one, three, walks)
 
 
 def test_the_walk_beats_the_population_search_at_the_same_budget(runs):
@@ -83,3 +104,26 @@ def test_imitation_happens_on_large_scores(p01):
     a.receive(b.message())
     assert a.imitations == 1
     assert a.weights[1, j] > before
+
+
+def test_the_walks_race_for_the_cycles(p01):
+    dec = decompose(p01, mu=2, k=1)
+    coal = Coalition(p01, dec, 3, 1, race=True)
+    assert coal.next_agent() == 0  # in turn at the start
+    for agent, score in zip(coal.agents, (3.0, 1.0, 2.0)):
+        agent.walk.cur = ((), score, (0.0, score))
+    coal.turns, coal.gain_turn = [100, 100, 100], [100, 100, 100]
+    assert coal.next_agent() == 1  # the leading walk
+    coal.gain_turn[1] = 100 - STALL
+    assert coal.next_agent() == 2  # a stalled leader gives way to the next walk
+    coal.gain_turn = [100 - STALL] * 3
+    coal.turns = [101, 100, 102]
+    assert coal.next_agent() == 1  # all stalled: the fewest cycles
+    coal.turns, coal.gain_turn = [200, 200, 10], [200, 200, 10]
+    assert coal.next_agent() == 2  # below its least share (5 % of 410)
+    for off in (Coalition(p01, dec, 3, 1, config=CBMConfig(walk=False), race=True),
+                Coalition(p01, dec, 3, 1)):  # no walks, or no race: in turn
+        off.turns, off.gain_turn = [101, 100, 100], [101, 100, 100]
+        for agent, score in zip(off.agents, (3.0, 1.0, 2.0)):
+            agent.walk.cur = ((), score, (0.0, score))
+        assert off.next_agent() == 1
