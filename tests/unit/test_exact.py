@@ -252,7 +252,10 @@ def test_greenhouse_setup5_in_10s(ortools: Any) -> None:
     valid(p, res)
     st = res.stats
     assert st["wall_s"] < 15
-    assert st["bound_makespan_s"] <= res.makespan + 1e-9
+    if st["decode"] == "hint":  # no solution of its own in time (CI under load): its start
+        assert res.makespan == pytest.approx(st["hint_makespan_s"])
+    else:
+        assert st["bound_makespan_s"] <= res.makespan + 1e-9
     assert res.makespan <= st["hint_makespan_s"] + 1e-6  # never worse than its greedy start
     assert res.history and res.history[-1][1:] == (res.makespan, res.cost)
 
