@@ -52,6 +52,27 @@ MIN_SHARE = 0.05
 STALL = 60
 
 
+#: from this many agents on, where the makespan counts, the last agent searches its
+#: population without the walk (``agent_configs``)
+MIXED_FROM = 3
+
+
+def agent_configs(problem: Problem, config: CBMConfig, n_agents: int) -> list[CBMConfig]:
+    """Each agent's configuration: the same for all, except that where the makespan counts
+    (the greenhouse, the job shops) on missions below ``GRANULAR_FROM`` actions, a coalition
+    of ``MIXED_FROM`` or more keeps its last agent on the population search (no walk): one
+    trajectory misses the branch mixes a diverse population recombines (greenhouse setup 5
+    at 15 CPU-s, seeds 1-5: all walks 0.6111, one agent without 0.6039; docs/search.md).
+    With travel only (Cordeau's) every agent walks: there the walk is what pays."""
+    from .granular import GRANULAR_FROM
+
+    _, w_mk, _ = problem.criteria
+    if (n_agents < MIXED_FROM or not config.walk or w_mk <= 0
+            or problem.n_actions >= GRANULAR_FROM):
+        return [config] * n_agents
+    return [config] * (n_agents - 1) + [replace(config, walk=False)]
+
+
 class Coalition:
     """N agents in one process; what the distributed runtime does over Zenoh, by calls."""
 
@@ -75,8 +96,9 @@ class Coalition:
             # agents taking turns on one core hold one agent's population between them
             config = replace(config, population=max(MIN_POPULATION,
                                                     config.population // n_agents))
+        configs = agent_configs(problem, config, n_agents)
         self.agents = [
-            CBMAgent(f"agent-{i}", problem, decomposition, np.random.default_rng(s), config,
+            CBMAgent(f"agent-{i}", problem, decomposition, np.random.default_rng(s), configs[i],
                      alternative_offset=i)
             for i, s in enumerate(seqs)
         ]

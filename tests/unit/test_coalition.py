@@ -127,3 +127,21 @@ def test_the_walks_race_for_the_cycles(p01):
         for agent, score in zip(off.agents, (3.0, 1.0, 2.0)):
             agent.walk.cur = ((), score, (0.0, score))
         assert off.next_agent() == 1
+
+
+def test_where_the_makespan_counts_one_agent_keeps_the_population_search(p01):
+    """``agent_configs``: a coalition of three on the greenhouse (makespan weighted) keeps its
+    last agent without the walk; on Cordeau's (travel only) and below three agents every
+    agent walks."""
+    from agents.search.coalition import agent_configs
+    from mission.problem import compile_mission
+    from scenarios.greenhouse import build_greenhouse
+
+    gh = compile_mission(build_greenhouse(5))
+    walks = [c.walk for c in agent_configs(gh, CBMConfig(), 3)]
+    assert walks == [True, True, False]
+    assert [c.walk for c in agent_configs(gh, CBMConfig(), 2)] == [True, True]
+    assert [c.walk for c in agent_configs(p01, CBMConfig(), 3)] == [True, True, True]
+    assert not any(c.walk for c in agent_configs(gh, CBMConfig(walk=False), 3))
+    coal = Coalition(gh, decompose(gh, mu=10, k=5), 3, seed=1)
+    assert [a.config.walk for a in coal.agents] == [True, True, False]
