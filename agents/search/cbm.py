@@ -21,7 +21,7 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -69,8 +69,11 @@ class CBMConfig:
     #: cycles without a better own best after which the walk restarts from a perturbed elite
     restart_after: int = 300
     #: whether a cycle starts from the walk's current or from a tournament parent is learned
-    #: like an operator (two arms, reinforced by the cycle's success); False: always the walk
-    walk_learned: bool = True
+    #: like an operator (two arms, reinforced by the cycle's success); False: always the walk;
+    #: None: learned where the makespan is weighted (the greenhouse, the job shops), always
+    #: the walk where it is not (Cordeau's, travel only: p04 at 60 s 1009.1 -> 1037.7 with
+    #: the learned start, docs/search.md)
+    walk_learned: bool | None = None
 
     def __post_init__(self) -> None:
         if self.population < 2:
@@ -123,6 +126,8 @@ class CBMAgent:
         self.decomposition = decomposition
         self.rng = rng
         self.config = config or CBMConfig()
+        if self.config.walk_learned is None:
+            self.config = replace(self.config, walk_learned=bool(problem.criteria[1] > 0))
         self.ctx = Context.build(problem, evaluator, decomposition)
         self.ops = OPERATORS
         self.allowed = np.zeros((2, len(self.ops)))
