@@ -110,6 +110,12 @@ class CycleReport:
     best_score: float
 
 
+def makespan_weighted(problem: Problem) -> bool:
+    """Whether the mission's criteria weigh the makespan: where they do not (Cordeau's,
+    travel only) the walk alone searches best (``walk_learned``, ``agent_configs``)."""
+    return bool(problem.criteria[1] > 0)
+
+
 class CBMAgent:
     def __init__(
         self,
@@ -127,7 +133,7 @@ class CBMAgent:
         self.rng = rng
         self.config = config or CBMConfig()
         if self.config.walk_learned is None:
-            self.config = replace(self.config, walk_learned=bool(problem.criteria[1] > 0))
+            self.config = replace(self.config, walk_learned=makespan_weighted(problem))
         self.ctx = Context.build(problem, evaluator, decomposition)
         self.ops = OPERATORS
         self.allowed = np.zeros((2, len(self.ops)))
@@ -327,7 +333,7 @@ class CBMAgent:
 
     def _parent(self) -> Routes:
         """Where a cycle starts: the walk's current solution, or a tournament's winner."""
-        if self.config.walk and self._from_walk:
+        if self._from_walk:  # only ever True with the walk on (``_pick_start``)
             if self.walk.cur is None and self.best is not None:
                 b = self.best
                 self.walk.cur = (b[0], self.ctx.score(b[1], b[2]), (b[1], b[2]))

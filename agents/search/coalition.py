@@ -36,7 +36,7 @@ from mission.problem import Problem
 from mission.result import Result, SolveStatus
 from mission.schedule import OK, Evaluator, Schedule
 
-from .cbm import CBMAgent, CBMConfig
+from .cbm import CBMAgent, CBMConfig, makespan_weighted
 from .fitness import Archive
 from .stop import StoppingCriterion, deadline_of, start_clock
 
@@ -66,8 +66,7 @@ def agent_configs(problem: Problem, config: CBMConfig, n_agents: int) -> list[CB
     With travel only (Cordeau's) every agent walks: there the walk is what pays."""
     from .granular import GRANULAR_FROM
 
-    _, w_mk, _ = problem.criteria
-    if (n_agents < MIXED_FROM or not config.walk or w_mk <= 0
+    if (n_agents < MIXED_FROM or not config.walk or not makespan_weighted(problem)
             or problem.n_actions >= GRANULAR_FROM):
         return [config] * n_agents
     return [config] * (n_agents - 1) + [replace(config, walk=False)]

@@ -145,3 +145,7 @@ def test_where_the_makespan_counts_one_agent_keeps_the_population_search(p01):
     assert not any(c.walk for c in agent_configs(gh, CBMConfig(walk=False), 3))
     coal = Coalition(gh, decompose(gh, mu=10, k=5), 3, seed=1)
     assert [a.config.walk for a in coal.agents] == [True, True, False]
+    # the learned start where the makespan counts, the walk alone on travel only
+    assert all(a.config.walk_learned for a in coal.agents)
+    travel_only = Coalition(p01, decompose(p01, mu=10, k=5), 3, seed=1)
+    assert not any(a.config.walk_learned for a in travel_only.agents)
