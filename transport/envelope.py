@@ -329,6 +329,8 @@ class SignedCodec(Codec):
             assert member is not None  # screened
             if not verify(member.key, payload[-SIG_BYTES:], payload[:-SIG_BYTES]):
                 self._drop("bad_signature", f"{kind} claiming {sender}")
+                if chained and link is not None:  # its token is known to a forger: the link's next go on the budget
+                    self.commits.pop(link, None)
                 return None
             if not any_run and not self._run_ok(kind, member.role, run, seq, sender):
                 return None

@@ -181,3 +181,38 @@ def test_a_chained_sender_is_heard_through_a_flood_in_its_name(team, keys) -> No
     assert take(ugv.encode_on(event(action="d"), key))  # chained again: no budget needed
     # an envelope without a chain (5 fields) is still one
     assert broker.decode(ugv.encode(event(action="e")), ("event",)) is not None
+
+
+def test_a_forger_holding_an_expected_token_is_verified_once(team, keys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A token the receiver still expects (the message that carried it lost on the way
+    here, seen elsewhere) lets a forgery skip the budget once: the failed verification
+    drops the link's commitment, so the next forgeries spend the budget (empty here)."""
+    run = new_run_id()
+    key = "mrplan/m-1/events/ugv-1"
+    broker = codec(team, keys, "broker", run)
+    ugv = codec(team, keys, "ugv-1", run)
+    rogue = codec(team, keys, "ugv-1", run, key_of="rogue")
+    assert broker.open(ugv.encode_on(event(action="a"), key), ("event",), budget=True,
+                       chain=key) is not None
+    lost = ugv.encode_on(event(action="lost"), key)  # never reaches the broker
+    tok = msgpack.unpackb(lost[len(MAGIC):-envelope.SIG_BYTES])[5]
+    broker.budget = Budget(rate=1e-6, burst=1.0)
+    assert broker.budget.take("ugv-1")  # the budget spent
+    verified: list[bytes] = []
+    real = envelope.verify
+
+    def counting(key_, sig, data):  # type: ignore[no-untyped-def]
+        verified.append(sig)
+        return real(key_, sig, data)
+
+    monkeypatch.setattr(envelope, "verify", counting)
+    body = Codec.encode(rogue, event(action="f"))
+    for _ in range(20):
+        header = msgpack.packb(["event", "ugv-1", run, rogue.next_seq(), body, tok,
+                                envelope.commitment(b"x" * envelope.CHAIN_BYTES)],
+                               use_bin_type=True)
+        forged = MAGIC + header + rogue.identity.sign(MAGIC + header)
+        assert broker.open(forged, ("event",), budget=True, chain=key) is None
+    assert len(verified) == 1
+    assert broker.stats.dropped["bad_signature"] == 1
+    assert broker.stats.dropped["over_budget"] == 19
