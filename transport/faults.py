@@ -327,10 +327,12 @@ def _execution_fault(plan: FaultPlan, kind: str, rest: str, issues: list[Issue],
 class LinkFilter:
     """Applies the link faults of a plan to what one process receives.
 
-    ``process(sender, payload, channel)`` returns the (sender, payload) pairs to deliver now:
-    the message itself (maybe garbled), nothing (dropped, partitioned or delayed), plus any
-    delayed message of that channel (one per subscriber) whose time has come. Times count from :meth:`start` (planning start);
-    before it, nothing is filtered.
+    ``process(sender, payload, channel, key)`` returns the (sender, payload, key) triples to
+    deliver now: the message itself (maybe garbled), nothing (dropped, partitioned or
+    delayed), plus any delayed message of that channel (one per subscriber) whose time has
+    come, with the key it came on (a receiver screens it by that key, not the one of the
+    message that released it). Times count from :meth:`start` (planning start); before it,
+    nothing is filtered.
     """
 
     def __init__(self, me: str, plan: FaultPlan | None = None, seed: int = 0,
@@ -341,7 +343,7 @@ class LinkFilter:
         self.clock = clock
         self.t0: float | None = None
         #: delayed messages per channel (each inbox drains its own)
-        self._held: dict[str, list[tuple[float, int, str, bytes]]] = {}
+        self._held: dict[str, list[tuple[float, int, str, bytes, str]]] = {}
         self._n = itertools.count()
         self.dropped = 0
         self.delayed = 0
@@ -360,13 +362,14 @@ class LinkFilter:
     def elapsed(self) -> float | None:
         return None if self.t0 is None else self.clock() - self.t0
 
-    def process(self, sender: str, payload: bytes, channel: str = "") -> list[tuple[str, bytes]]:
+    def process(self, sender: str, payload: bytes, channel: str = "",
+                key: str = "") -> list[tuple[str, bytes, str]]:
         if not self.active:
-            return [(sender, payload)]
+            return [(sender, payload, key)]
         now = self.elapsed()
         out = self.due(channel)
         if now is None or sender == self.me:
-            out.append((sender, payload))
+            out.append((sender, payload, key))
             return out
         p = self.plan
         if any(pt.start <= now < pt.end and pt.separates(self.me, sender) for pt in p.partitions):
@@ -380,10 +383,10 @@ class LinkFilter:
             self.corrupted += 1
         if p.delay > 0:
             heapq.heappush(self._held.setdefault(channel, []),
-                           (self.clock() + p.delay, next(self._n), sender, payload))
+                           (self.clock() + p.delay, next(self._n), sender, payload, key))
             self.delayed += 1
             return out
-        out.append((sender, payload))
+        out.append((sender, payload, key))
         return out
 
     def loses(self, msg: object) -> bool:
@@ -399,14 +402,14 @@ class LinkFilter:
                 return True
         return False
 
-    def due(self, channel: str = "") -> list[tuple[str, bytes]]:
-        """Delayed messages of ``channel`` whose time has come."""
-        out: list[tuple[str, bytes]] = []
+    def due(self, channel: str = "") -> list[tuple[str, bytes, str]]:
+        """Delayed messages of ``channel`` whose time has come (sender, payload, key)."""
+        out: list[tuple[str, bytes, str]] = []
         held = self._held.get(channel)
         now = self.clock()
         while held and held[0][0] <= now:
-            _, _, s, pl = heapq.heappop(held)
-            out.append((s, pl))
+            _, _, s, pl, k = heapq.heappop(held)
+            out.append((s, pl, k))
         return out
 
     def _garble(self, payload: bytes) -> bytes:

@@ -137,21 +137,23 @@ class Inbox(_Subscribed):
                     att = s.attachment
                     sender = (att.to_bytes().decode("utf-8", "replace") if att is not None
                               else key.rsplit("/", 1)[-1])
-                    for _sender, p in node.link_filter.process(sender, payload, self.key):
-                        self._take(p, key)
+                    for _sender, p, k in node.link_filter.process(sender, payload, self.key,
+                                                                   key):
+                        self._take(p, k)
                 else:
                     self._take(payload, key)
                 node.busy_s += time.thread_time() - t0
         except Exception as exc:  # a callback must not die silently
             log.warning("inbox %s: %s", self.key, exc)
 
-    def _take(self, payload: bytes, key: str | None) -> None:
-        """Screen one payload and queue it (the caller holds ``node.rx_lock``)."""
+    def _take(self, payload: bytes, key: str) -> None:
+        """Screen one payload that came on ``key`` and queue it (the caller holds
+        ``node.rx_lock``)."""
         node = self.node
         signed = node.signed
         head = None
         if signed is not None:
-            owner = key.rsplit("/", 1)[-1] if key is not None and self.per_robot else None
+            owner = key.rsplit("/", 1)[-1] if self.per_robot else None
             head = signed.open(payload, self.kinds, key_owner=owner, budget=True, chain=key)
             if head is None:
                 return
@@ -194,8 +196,8 @@ class Inbox(_Subscribed):
         node = self.node
         with node.rx_lock:
             if self.filtered and node.link_filter.active:
-                for _sender, p in node.link_filter.due(self.key):
-                    self._take(p, None)
+                for _sender, p, k in node.link_filter.due(self.key):
+                    self._take(p, k)
             taken = [e for q in self._queues.values() for e in q]
             self._queues.clear()
         taken.sort(key=lambda e: e.n)

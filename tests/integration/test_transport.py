@@ -250,9 +250,9 @@ class FakeClock:
 
 def test_link_filter_passes_through_by_default() -> None:
     f = LinkFilter("me")
-    assert f.process("peer", b"x") == [("peer", b"x")]
+    assert f.process("peer", b"x", key="k") == [("peer", b"x", "k")]
     f.start()
-    assert f.process("peer", b"x") == [("peer", b"x")]
+    assert f.process("peer", b"x") == [("peer", b"x", "")]
 
 
 def test_link_filter_drop_is_seeded_and_about_right() -> None:
@@ -269,32 +269,32 @@ def test_link_filter_drop_is_seeded_and_about_right() -> None:
 def test_link_filter_delay_partition_corrupt() -> None:
     clock = FakeClock()
     f = LinkFilter("a", FaultPlan(delay=1.0), clock=clock)
-    assert f.process("b", b"early") == [("b", b"early")]  # before planning starts: untouched
+    assert f.process("b", b"early") == [("b", b"early", "")]  # before planning: untouched
     f.start()
     assert f.process("b", b"m1") == []
     clock.t = 0.5
     assert f.due() == []
-    assert f.process("b", b"c1", channel="control") == []
+    assert f.process("b", b"c1", channel="control", key="control/b") == []
     clock.t = 1.0
-    assert f.due() == [("b", b"m1")]  # each channel gets its own back
+    assert f.due() == [("b", b"m1", "")]  # each channel gets its own back
     assert f.due("control") == []
     clock.t = 1.5
-    assert f.due("control") == [("b", b"c1")]
+    assert f.due("control") == [("b", b"c1", "control/b")]  # with the key it came on
 
     clock = FakeClock()
     part = Partition((frozenset({"a"}), frozenset({"b"})), 1.0, 2.0)
     f = LinkFilter("a", FaultPlan(partitions=[part]), clock=clock)
     f.start()
-    assert f.process("b", b"x") == [("b", b"x")]
+    assert f.process("b", b"x") == [("b", b"x", "")]
     clock.t = 1.5
-    assert f.process("b", b"x") == [] and f.process("c", b"y") == [("c", b"y")]
+    assert f.process("b", b"x") == [] and f.process("c", b"y") == [("c", b"y", "")]
     clock.t = 2.0
-    assert f.process("b", b"x") == [("b", b"x")]
+    assert f.process("b", b"x") == [("b", b"x", "")]
 
     f = LinkFilter("a", FaultPlan(corrupt=1.0), seed=1)
     f.start()
     payload = Codec(MID).encode(_samples()[2])
-    [(_, garbled)] = f.process("b", payload)
+    [(_, garbled, _)] = f.process("b", payload)
     assert garbled != payload and len(garbled) == len(payload)
     Codec(MID).decode(garbled)  # whatever it decodes to, it does not raise
 

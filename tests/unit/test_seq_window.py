@@ -216,3 +216,45 @@ def test_a_forger_holding_an_expected_token_is_verified_once(team, keys, monkeyp
     assert len(verified) == 1
     assert broker.stats.dropped["bad_signature"] == 1
     assert broker.stats.dropped["over_budget"] == 19
+
+
+def test_a_delayed_message_is_screened_by_the_key_it_came_on(team, keys) -> None:  # type: ignore[no-untyped-def]
+    """``delay:`` holds messages and releases them with a later sample (maybe another
+    sender's) or at a drain: each is screened by its own key (ugv-1's event released with
+    mm-1's is no ``wrong_key``), and one released at a drain keeps its chain (no budget)."""
+    import threading
+    from types import SimpleNamespace
+
+    from transport.faults import FaultPlan, LinkFilter
+    from transport.keys import Keys
+    from transport.node import Inbox, Traffic
+
+    run = new_run_id()
+    clock = [0.0]
+    lf = LinkFilter("broker", FaultPlan(delay=1.0), clock=lambda: clock[0])
+    lf.start()
+    broker = codec(team, keys, "broker", run)
+    node = SimpleNamespace(
+        session=SimpleNamespace(declare_subscriber=lambda *a, **k: None), link_filter=lf,
+        rx_lock=threading.RLock(), traffic=Traffic(), busy_s=0.0, signed=broker,
+        codec=broker, report_drops=lambda: None)
+    box = Inbox(node, Keys(MID).events("*"), ("event",), 16)  # type: ignore[arg-type]
+    ugv, mm = codec(team, keys, "ugv-1", run), codec(team, keys, "mm-1", run)
+
+    def sample(c: SignedCodec, action: str) -> None:
+        key = Keys(MID).events(c.identity.id)
+        box._on_sample(SimpleNamespace(
+            payload=SimpleNamespace(to_bytes=lambda: c.encode_on(event(c.identity.id, action),
+                                                                 key)),
+            key_expr=key, attachment=None))
+
+    sample(ugv, "u1")
+    sample(mm, "m1")
+    clock[0] = 1.5
+    sample(mm, "m2")  # releases u1 and m1, holds m2
+    assert broker.stats.dropped["wrong_key"] == 0
+    broker.budget = Budget(rate=1e-6, burst=1.0)
+    assert broker.budget.take("mm-1")  # mm-1's budget spent: m2 must come on its chain
+    clock[0] = 3.0
+    assert [m.action for m in box.drain()] == ["u1", "m1", "m2"]
+    assert broker.stats.dropped["over_budget"] == 0
