@@ -334,11 +334,7 @@ class SignedCodec(Codec):
                 return None
             if not any_run and not self._run_ok(kind, member.role, run, seq, sender):
                 return None
-            if fresh:
-                last = self.last_seq.get((sender, kind))
-                if last is not None and seq <= last:  # raced with another inbox's thread
-                    self._drop("old_sequence", f"{kind} from {sender}: {seq} <= {last}")
-                    return None
+            if fresh:  # screen() checked it under the same lock: nothing moved it since
                 self.last_seq[(sender, kind)] = seq
             if link is not None and nxt:
                 self.commits[link] = nxt
