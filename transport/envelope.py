@@ -57,12 +57,12 @@ import secrets
 import threading
 import time
 from collections import OrderedDict
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgpack
 from pydantic import BaseModel
 
-from .identity import BROKER, LAUNCHER, ROBOT, Identity, Team, verify
+from .identity import BROKER, LAUNCHER, ROBOT, Identity, Member, Team, verify
 from .messages import MAX_BYTES, Codec
 
 log = logging.getLogger(__name__)
@@ -110,6 +110,16 @@ CHAIN_BYTES = 16
 
 def commitment(token: bytes) -> bytes:
     return hashlib.sha256(token).digest()[:CHAIN_BYTES]
+
+
+class Screened(NamedTuple):
+    """An envelope that passed the cheap checks: its fields, its sender's team entry and
+    its chain (token, commitment of the next; empty without one)."""
+
+    head: Head
+    member: Member
+    token: bytes
+    nxt: bytes
 
 
 class Budget:
@@ -173,8 +183,6 @@ class SignedCodec(Codec):
         #: inboxes open envelopes on Zenoh's threads: one at a time
         self._rx = threading.RLock()
         self.budget = Budget()
-        #: the chain fields of the envelope screen() parsed last (token, commitment)
-        self._chain: tuple[bytes, bytes] = (b"", b"")
         #: (sender, kind, key) -> the commitment of its next token (verified messages')
         self.commits: dict[tuple[str, str, str], bytes] = {}
         #: key -> the token this sender's next message on it carries
@@ -228,8 +236,8 @@ class SignedCodec(Codec):
     # ------------------------------------------------------------------ receiving
 
     def screen(self, payload: bytes, kinds: tuple[str, ...] | None, *, fresh: bool = True,
-               any_run: bool = False, key_owner: str | None = None) -> Head | None:
-        """The envelope's fields if every cheap check passes, else None (counted): size,
+               any_run: bool = False, key_owner: str | None = None) -> Screened | None:
+        """The envelope if every cheap check passes, else None (counted): size,
         form, kind, team, role, key, run and the sequence window, in that order; nothing
         verified, nothing decoded, nothing changed (``key_owner``: the robot whose key the
         message came on, for per-robot keys)."""
@@ -240,7 +248,7 @@ class SignedCodec(Codec):
         if full is None:
             self._drop("unsigned")
             return None
-        head, self._chain = full[0], full[1:]
+        head, tok, nxt = full
         kind, sender, run, seq, _body = head
         if kinds is not None and kind not in kinds:
             self._drop("unexpected_kind", repr(kind)[:100])
@@ -260,7 +268,7 @@ class SignedCodec(Codec):
             return None
         if fresh and not self._in_window(kind, sender, seq):
             return None
-        return head
+        return Screened(head, member, tok, nxt)
 
     def _may_be_new_run(self, kind: str, role: str, run: str, seq: int, sender: str) -> bool:
         """A message of another run: only a broker's mission above the run in force may
@@ -313,24 +321,22 @@ class SignedCodec(Codec):
         ``budget``: spend one of the sender's verifications (an inbox's messages), unless
         the message is the next of its ``chain`` (the key it came on: see :meth:`seal`)."""
         with self._rx:
-            head = self.screen(payload, kinds, fresh=fresh, any_run=any_run,
-                               key_owner=key_owner)
-            if head is None:
+            screened = self.screen(payload, kinds, fresh=fresh, any_run=any_run,
+                                   key_owner=key_owner)
+            if screened is None:
                 return None
+            head, member, tok, nxt = screened
             kind, sender, run, seq, _body = head
-            tok, nxt = self._chain
             link = (sender, kind, chain) if chain is not None else None
             chained = bool(tok) and link is not None and \
                 self.commits.get(link) == commitment(tok)
             if budget and not chained and not self.budget.take(sender):
                 self._drop("over_budget", f"{kind} claiming {sender}")
                 return None
-            member = self.team.member(sender)
-            assert member is not None  # screened
             if not verify(member.key, payload[-SIG_BYTES:], payload[:-SIG_BYTES]):
                 self._drop("bad_signature", f"{kind} claiming {sender}")
-                if chained and link is not None:  # its token is known to a forger: the link's next go on the budget
-                    self.commits.pop(link, None)
+                if chained and link is not None:  # a forger knows its token: the link's
+                    self.commits.pop(link, None)  # next messages go on the budget again
                 return None
             if not any_run and not self._run_ok(kind, member.role, run, seq, sender):
                 return None
