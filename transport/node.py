@@ -119,6 +119,8 @@ class Inbox(_Subscribed):
         self.phase_only = all(k in PHASE_KINDS for k in kinds)
         self._queues: dict[tuple[str, str], deque[_Queued]] = {}
         self._n = 0
+        #: messages waiting in the queues of kinds not in PHASE_KINDS (the inbox's size)
+        self._waiting = 0
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self.sub = node.session.declare_subscriber(key, self._on_sample, allowed_origin=origin)
 
@@ -166,10 +168,13 @@ class Inbox(_Subscribed):
         q = self._queues.setdefault(qkey, deque())
         self._n += 1
         q.append(_Queued(self._n, payload, head))
+        counted = qkey[1] not in PHASE_KINDS
+        self._waiting += counted
         kind = head[0] if head is not None else ""
         if kind in SUPERSEDED_KINDS:  # a mission repeated: the newest ones are enough
             while len(q) > self.size:
                 q.popleft()
+                self._waiting -= counted
                 node.codec._drop("superseded", f"{self.key}: an older {kind}")
             return
         # unsigned, nothing tells a phase change from its forgery before decoding: an inbox
@@ -177,20 +182,20 @@ class Inbox(_Subscribed):
         if (kind in PHASE_KINDS) if head is not None else self.phase_only:
             if len(q) > PHASE_QUEUE_MAX:
                 q.popleft()
+                self._waiting -= counted
                 node.codec._drop("overflow", f"{self.key}: over {PHASE_QUEUE_MAX} {kind}")
             return
         # the inbox's size in all, as a Zenoh ring of that size was: the longest queue (a
         # flooding sender's own) gives up its oldest
-        waiting = sum(len(x) for k, x in self._queues.items() if k[1] not in PHASE_KINDS)
-        while waiting > self.size:
+        while self._waiting > self.size:
             qk, longest = max(((k, x) for k, x in self._queues.items()
                                if k[1] not in PHASE_KINDS and x), key=lambda kx: len(kx[1]))
             longest.popleft()
-            waiting -= 1
+            self._waiting -= 1
             node.codec._drop("overflow", f"{self.key}: {qk[0] or 'a sender'}'s "
                              f"{qk[1] or 'messages'} over {self.size} waiting")
 
-    def drain(self, limit: int = 100_000) -> list[Any]:
+    def drain(self) -> list[Any]:
         """The messages queued since the last drain, decoded, in the order they came."""
         t0 = time.thread_time()
         node = self.node
@@ -200,12 +205,8 @@ class Inbox(_Subscribed):
                     self._take(p, k)
             taken = [e for q in self._queues.values() for e in q]
             self._queues.clear()
+            self._waiting = 0
         taken.sort(key=lambda e: e.n)
-        if len(taken) > limit:  # the rest waits for the next drain
-            with node.rx_lock:
-                for e in taken[limit:]:
-                    self._queues.setdefault(_qkey(e), deque()).append(e)
-            taken = taken[:limit]
         out: list[Any] = []
         signed = node.signed
         for e in taken:
@@ -229,10 +230,6 @@ class _Queued:
     n: int
     payload: bytes
     head: Head | None
-
-
-def _qkey(e: _Queued) -> tuple[str, str]:
-    return ("", "") if e.head is None else (e.head[1], e.head[0])
 
 
 class LivelinessWatch(_Subscribed):
@@ -364,11 +361,11 @@ class Node:
     def signed(self) -> SignedCodec | None:
         return self.codec if isinstance(self.codec, SignedCodec) else None
 
-    def report_drops(self, force: bool = False) -> None:
+    def report_drops(self) -> None:
         """Log, at most every DROPS_LOG_S, what was dropped since the last such line, by
         reason (a flood or a forgery shows in every process's log, not only in the plan)."""
         now = time.monotonic()
-        if not force and now - self._drops_at < DROPS_LOG_S:
+        if now - self._drops_at < DROPS_LOG_S:
             return
         self._drops_at = now
         with self.rx_lock:
