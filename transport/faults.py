@@ -26,8 +26,10 @@ import random
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import get_args
 
 from .errors import Issue, TransportError
+from .messages import KINDS, ControlMsg, ExecMsg
 
 #: the broker's sender id: it may be named in a partition's group
 BROKER = "broker"
@@ -74,10 +76,11 @@ class Fail:
     action: str
 
 
-#: what ``lose`` may name: the message kinds and the control and exec commands
-LOSABLE_KINDS = ("mission", "elites", "progress", "control", "final", "proposal", "ack",
-                 "plan", "state", "fault", "event", "exec", "amend")
-LOSABLE_COMMANDS = ("stop", "done", "hold", "go", "over")
+#: what ``lose`` may name: the message kinds and the control and exec commands (read from
+#: the messages, so that a new one can be lost at once)
+LOSABLE_KINDS: tuple[str, ...] = KINDS
+LOSABLE_COMMANDS: tuple[str, ...] = tuple(
+    c for m in (ControlMsg, ExecMsg) for c in get_args(m.model_fields["command"].annotation))
 
 
 @dataclass(frozen=True)
