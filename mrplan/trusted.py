@@ -5,7 +5,6 @@ not, makes the answer untrustworthy: refused, both named)."""
 from __future__ import annotations
 
 import json
-import secrets
 from typing import Any
 
 from mission.errors import Issue, MissionError
@@ -35,10 +34,12 @@ def read_answer(node: Any, key: str, kind: str, timeout: float) -> tuple[Any, st
     signature binds it is taken (issue 22: a reply captured in one run and served again
     by a rogue queryable in another is refused as ``stale_reply``); "who" names the run
     the broker signed."""
+    from transport.envelope import new_nonce
+
     signed = node.signed
     answers: list[tuple[Any, str]] = []
     repliers: set[str] = set()
-    nonce = secrets.token_bytes(16) if signed is not None else b""
+    nonce = new_nonce() if signed is not None else b""
     for a in node.replies(key, timeout=timeout, nonce=nonce):
         zid, body = a.zid, a.payload
         repliers.add(zid)

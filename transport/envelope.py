@@ -106,6 +106,8 @@ VERIFY_BURST = 50.0
 Head = tuple[str, str, str, int, bytes]
 #: bytes of a chain token and of its commitment
 CHAIN_BYTES = 16
+#: bytes of a query's nonce (the most a queryable binds into its reply's signature)
+NONCE_BYTES = 32
 
 
 def commitment(token: bytes) -> bytes:
@@ -148,6 +150,11 @@ class Budget:
 
 def new_run_id() -> str:
     return secrets.token_hex(8)
+
+
+def new_nonce() -> bytes:
+    """A query's nonce (its attachment), bound into a signed reply (:func:`reply_digest`)."""
+    return secrets.token_bytes(NONCE_BYTES)
 
 
 def clock_seq() -> int:
@@ -387,13 +394,13 @@ class SignedCodec(Codec):
         return self._raw.get(id(msg))
 
     def open_detached(self, body: bytes, attachment: bytes | None, kind: str,
-                      nonce: bytes = b"") -> bytes | None:
+                      nonce: bytes) -> bytes | None:
         """``body`` if ``attachment`` is a valid :meth:`seal_detached` signature of it as
-        ``kind`` for the query that sent ``nonce``, else None (counted; ``stale_reply``: a
-        signature of this body for another query, a replay). A process in no run yet
-        (``mrplan result``, the launcher) takes the broker's reply of any run: the
-        signature must still be the broker's, and the nonce its own query's (the run is
-        then :attr:`last_envelope`'s)."""
+        ``kind`` for the query that sent ``nonce`` (``b""``: a query that sent none), else
+        None (counted; ``stale_reply``: not signed for this query's nonce, a replay). A
+        process in no run yet (``mrplan result``, the launcher) takes the broker's reply of
+        any run: the signature must still be the broker's, and the nonce its own query's
+        (the run is then :attr:`last_envelope`'s)."""
         if attachment is None:
             self._drop("unsigned", f"{kind} reply without a signature")
             return None
@@ -404,19 +411,14 @@ class SignedCodec(Codec):
         if opened is None:
             return None
         if opened[4] != reply_digest(body, nonce):
-            if nonce and opened[4] == reply_digest(body, b""):
-                self._drop("stale_reply", f"{kind} reply without this query's nonce")
-            elif nonce:
-                self._drop("stale_reply", f"{kind} reply to another query, or of another body")
+            if nonce:
+                self._drop("stale_reply", f"{kind} reply not signed for this query's nonce "
+                           "(another query's, none, or another body)")
             else:
                 self._drop("bad_signature", f"{kind} reply: the signature is of another body")
             return None
         self._count_ok()
         return body
-
-
-#: the most bytes of a query's nonce a queryable binds into its reply's signature
-NONCE_BYTES = 32
 
 
 def reply_digest(body: bytes, nonce: bytes = b"") -> bytes:

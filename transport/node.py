@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import logging
-import secrets
 import threading
 import time
 from collections import Counter, deque
@@ -29,7 +28,7 @@ import zenoh
 from pydantic import BaseModel
 
 from .config import SessionSettings, make_config
-from .envelope import NONCE_BYTES, PHASE_KINDS, SUPERSEDED_KINDS, Head, SignedCodec
+from .envelope import PHASE_KINDS, SUPERSEDED_KINDS, Head, SignedCodec, new_nonce
 from .faults import LinkFilter
 from .identity import Identity
 from .keys import Keys
@@ -413,7 +412,7 @@ class Node:
         whose signature (the attachment) verifies (the others are counted and dropped)."""
         signed = self.signed
         out = []
-        nonce = secrets.token_bytes(16) if signed is not None else b""
+        nonce = new_nonce() if signed is not None else b""
         for a in self.replies(key, timeout, nonce):
             body = (a.payload if signed is None
                     else signed.open_detached(a.payload, a.attachment, kind, nonce))
@@ -449,7 +448,7 @@ class Node:
                 payload = answer()
                 if payload is not None and kind is not None and signed is not None:
                     att = query.attachment  # the asker's nonce, bound into the signature
-                    nonce = att.to_bytes()[:NONCE_BYTES] if att is not None else b""
+                    nonce = att.to_bytes() if att is not None else b""
                     query.reply(key, payload, encoding=encoding_of(payload),
                                 attachment=signed.seal_detached(kind, payload, nonce))
                 elif payload is not None:

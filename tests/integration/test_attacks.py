@@ -102,7 +102,7 @@ class Rogue:
 
     def signed_reply(self, key: str, kind: str) -> dict[str, Any] | None:
         for a in self.node.replies(key, timeout=1.0):
-            body = self.viewer.open_detached(a.payload, a.attachment, kind)
+            body = self.viewer.open_detached(a.payload, a.attachment, kind, b"")
             if body is not None:
                 return dict(json.loads(body))
         return None

@@ -103,7 +103,7 @@ class Insider:
     def ask(self, key: str, kind: str) -> dict[str, Any] | None:
         for a in self.node.replies(key, timeout=1.0):
             body = (a.payload if self.viewer is None
-                    else self.viewer.open_detached(a.payload, a.attachment, kind))
+                    else self.viewer.open_detached(a.payload, a.attachment, kind, b""))
             if body is not None:
                 return dict(json.loads(body))
         return None

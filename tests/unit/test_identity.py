@@ -93,10 +93,10 @@ def test_a_reply_is_signed_for_its_query(team, keys) -> None:  # type: ignore[no
     assert viewer.open_detached(body, att, "result", b"n1") == body
     assert viewer.last_envelope is not None and viewer.last_envelope[2] == broker.run
     assert viewer.open_detached(body, att, "result", b"n2") is None  # another query's
-    assert viewer.open_detached(body, att, "result") is None  # asked for none: not bound so
+    assert viewer.open_detached(body, att, "result", b"") is None  # asked for none: not bound so
     unbound = broker.seal_detached("result", body)
     assert viewer.open_detached(body, unbound, "result", b"n1") is None  # captured unbound
-    assert viewer.open_detached(body, unbound, "result") == body
+    assert viewer.open_detached(body, unbound, "result", b"") == body
     assert viewer.open_detached(b'{"plan": 2}', att, "result", b"n1") is None
     assert viewer.stats.dropped["stale_reply"] == 3, viewer.stats.dropped
     assert viewer.stats.dropped["bad_signature"] == 1, viewer.stats.dropped
@@ -109,13 +109,13 @@ def test_detached_signatures_of_replies(team, keys) -> None:  # type: ignore[no-
     viewer = codec(team, keys, "mm-1", run)
     body = b'{"plan": 1}'
     att = broker.seal_detached("result", body)
-    assert viewer.open_detached(body, att, "result") == body
-    assert viewer.open_detached(body, att, "result") == body  # a reply, not a push
-    assert viewer.open_detached(b'{"plan": 2}', att, "result") is None  # another body
-    assert viewer.open_detached(body, att, "status") is None  # another kind
-    assert viewer.open_detached(body, None, "result") is None
+    assert viewer.open_detached(body, att, "result", b"") == body
+    assert viewer.open_detached(body, att, "result", b"") == body  # a reply, not a push
+    assert viewer.open_detached(b'{"plan": 2}', att, "result", b"") is None  # another body
+    assert viewer.open_detached(body, att, "status", b"") is None  # another kind
+    assert viewer.open_detached(body, None, "result", b"") is None
     robot = codec(team, keys, "ugv-1", run)
-    assert viewer.open_detached(body, robot.seal_detached("result", body), "result") is None
+    assert viewer.open_detached(body, robot.seal_detached("result", body), "result", b"") is None
     d = viewer.stats.dropped
     assert (d["bad_signature"], d["unexpected_kind"], d["unsigned"], d["wrong_role"]) == (1, 1, 1, 1)
 
@@ -378,7 +378,8 @@ def test_kinds_are_ordered_on_their_own(team, keys) -> None:  # type: ignore[no-
 def test_viewer_takes_replies_of_any_run(team, keys) -> None:  # type: ignore[no-untyped-def]
     broker = codec(team, keys, "broker", new_run_id())
     viewer = SignedCodec(Identity("viewer", new_private_key(), team), MID)
-    assert viewer.open_detached(b"{}", broker.seal_detached("status", b"{}"), "status") == b"{}"
+    att = broker.seal_detached("status", b"{}")
+    assert viewer.open_detached(b"{}", att, "status", b"") == b"{}"
     forged = codec(team, keys, "broker", None, key_of="mm-1").seal_detached("status", b"{}")
-    assert viewer.open_detached(b"{}", forged, "status") is None
+    assert viewer.open_detached(b"{}", forged, "status", b"") is None
     assert viewer.stats.dropped["bad_signature"] == 1
