@@ -87,7 +87,8 @@ def cmd_keys_init(args: argparse.Namespace) -> int:
 
 def _ca_dir(args: argparse.Namespace, issues: list[Issue]) -> Path | None:
     """Where ``ca.key`` goes: ``--ca-dir``, else ``DIR-ca``; None with ``--no-ca-key``. It
-    may not be DIR nor inside it, nor hold a ca.key already."""
+    may not be DIR nor inside it, nor hold a ca.key already, nor anything else (a directory
+    of its own: ``--ca-dir ~`` would have made the home directory 0700)."""
     if args.no_ca_key:
         return None
     out = Path(args.dir).resolve()
@@ -98,4 +99,9 @@ def _ca_dir(args: argparse.Namespace, issues: list[Issue]) -> Path | None:
                             "apart from the members' files"))
     elif (full / "ca.key").exists():
         issues.append(Issue("--ca-dir", f"{d} holds a ca.key already (not overwritten)"))
+    elif full.exists() and not full.is_dir():
+        issues.append(Issue("--ca-dir", f"{d} is not a directory"))
+    elif full.is_dir() and any(full.iterdir()):
+        issues.append(Issue("--ca-dir", f"{d} is not empty: the CA's key goes in a "
+                            "directory of its own (name a new or an empty one)"))
     return d

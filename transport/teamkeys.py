@@ -7,8 +7,9 @@ For the broker, each robot, a viewer (the identity ``mrplan result`` uses) and t
   one too) and ``team.json`` with every public key (:mod:`transport.identity`);
 * ``tls/ca.pem`` and ``tls/<id>.pem`` / ``tls/<id>.tls.key``: a mission CA and a certificate
   per process whose common name is the process's identity; the CA's private key is kept
-  apart from the members' files: in its own directory (``KeysInit.ca_dir``, 0700, the key
-  0600; keep it offline, it is only needed to add a member), or not written at all;
+  apart from the members' files: in its own directory (``KeysInit.ca_dir``: new, made
+  0700, or empty, left as it is; the key 0600; keep it offline, it is only needed to add a
+  member), or not written at all;
 * ``users.txt``: one ``user:password`` a line, the user being the identity (0600);
 * ``<id>.json5``: the process's Zenoh config: TLS only, mutual, user/password, and
   ``access_control`` (below).
@@ -116,6 +117,10 @@ def write_keys(spec: KeysInit) -> dict[str, Any]:
     if (out / "team.json").exists():
         raise FileExistsError(f"{out / 'team.json'} exists: keys init does not overwrite a "
                               "team (use another directory)")
+    if spec.ca_dir is not None and spec.ca_dir.exists() and (
+            not spec.ca_dir.is_dir() or any(spec.ca_dir.iterdir())):
+        raise FileExistsError(f"{spec.ca_dir} is not an empty directory: the CA's key goes "
+                              "in a directory of its own")
     out.mkdir(parents=True, exist_ok=True)
     # the launcher of `mrplan run --team` signs the fault reports it sends the broker
     signing = {m: new_private_key() for m in spec.members}
@@ -184,8 +189,9 @@ def _make_ca(tls: Path, ca_dir: Path | None) -> tuple[ec.EllipticCurvePrivateKey
             .sign(key, hashes.SHA256()))
     pem = cert.public_bytes(serialization.Encoding.PEM)
     if ca_dir is not None:  # apart from the members' files, in a directory of its own
-        ca_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
-        os.chmod(ca_dir, 0o700)
+        if not ca_dir.exists():  # one the user made (empty) keeps the mode they gave it
+            ca_dir.mkdir(parents=True)
+            os.chmod(ca_dir, 0o700)  # not mkdir's mode: the umask would mask it
         write_secret(ca_dir / "ca.key", _ec_pem(key))
         (ca_dir / "ca.pem").write_bytes(pem)
     tls.mkdir(parents=True, exist_ok=True)

@@ -56,6 +56,27 @@ def test_a_ca_dir_inside_the_team_or_holding_a_key_is_refused(
     assert "holds a ca.key already" in capsys.readouterr().err
 
 
+def test_a_ca_dir_of_the_users_is_left_as_it_is(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """``--ca-dir ~`` made the home directory 0700; ``--ca-dir /tmp`` failed after the
+    team's files were written. A directory that holds anything is refused before anything
+    is written; an empty one is used, its mode left as it is."""
+    home = tmp_path / "home"
+    home.mkdir(mode=0o755)
+    (home / "notes.txt").write_text("x")
+    home.chmod(0o755)
+    assert _init(str(tmp_path / "f"), "--ca-dir", str(home)) == 2
+    err = capsys.readouterr().err
+    assert "--ca-dir" in err and "not empty" in err
+    assert _mode(home) == 0o755 and not (tmp_path / "f").exists()
+    assert [p.name for p in home.iterdir()] == ["notes.txt"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    empty.chmod(0o750)
+    assert _init(str(tmp_path / "g"), "--ca-dir", str(empty)) == 0
+    assert _mode(empty) == 0o750 and _mode(empty / "ca.key") == 0o600
+
+
 def test_a_runs_own_keys_are_private_and_removed(tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
