@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -133,6 +134,38 @@ class Problem:
 
     def capable_robots(self, a: int) -> np.ndarray:
         return np.flatnonzero(self.capable[a])
+
+    @cached_property
+    def least_trip(self) -> np.ndarray:
+        """Per action, the shortest time any robot able to do it needs for it alone (from its
+        start, the action, back to its end; 0 if nobody can): what a working-time limit
+        weighs against. Cached: the search orders actions by it at every step."""
+        trips = np.full(self.n_actions, math.inf)
+        for r in range(self.n_robots):
+            able = self.capable[:, r]
+            if not able.any():
+                continue
+            go = self._travel_times(r, int(self.start[r]), self.at, outward=True)
+            end = int(self.end[r])
+            back = (np.zeros(self.n_actions) if end < 0
+                    else self._travel_times(r, end, self.to, outward=False))
+            trip = go + np.where(able, self.duration[:, r], 0.0) + back
+            trips = np.where(able, np.minimum(trips, trip), trips)
+        trips[~self.capable.any(axis=1)] = 0.0
+        return trips
+
+    def _travel_times(self, r: int, i: int, js: np.ndarray, outward: bool) -> np.ndarray:
+        """``travel_time`` of robot ``r`` from place ``i`` to each of ``js`` (or from each of
+        ``js`` to ``i``), for many places at once."""
+        if self.dist.size:
+            d = self.dist[i, js] if outward else self.dist[js, i]
+        else:
+            d = np.hypot(self.loc_xy[js, 0] - self.loc_xy[i, 0],
+                         self.loc_xy[js, 1] - self.loc_xy[i, 1])
+        s = float(self.speed[r])
+        with np.errstate(divide="ignore"):
+            t = d / s if s > 0 else np.full(d.shape, math.inf)
+        return np.where(d <= EPS, 0.0, t)
 
 
 # --------------------------------------------------------------------------- compile

@@ -37,34 +37,6 @@ def _mean_duration(problem: Problem) -> np.ndarray:
     return np.where(cap, problem.duration, 0.0).sum(axis=1) / np.maximum(cap.sum(axis=1), 1)
 
 
-def _least_trip(problem: Problem) -> np.ndarray:
-    """Per action, the shortest time any robot able to do it needs for it alone (from its
-    start, the action, back to its end): what a working-time limit weighs against."""
-    trips = np.full(problem.n_actions, 0.0)
-    ev_travel = _straight_travel(problem)
-    for a in range(problem.n_actions):
-        able = np.flatnonzero(problem.capable[a])
-        if able.size:
-            trips[a] = min(ev_travel(r, int(problem.start[r]), int(problem.at[a]))
-                           + float(problem.duration[a, r])
-                           + ev_travel(r, int(problem.to[a]), int(problem.end[r]))
-                           for r in able.tolist())
-    return trips
-
-
-def _straight_travel(problem: Problem):  # type: ignore[no-untyped-def]
-    """Travel time of robot r from place i to place j (0 to no place: j < 0)."""
-    def travel(r: int, i: int, j: int) -> float:
-        if j < 0 or i == j:
-            return 0.0
-        if problem.dist.size:
-            d = float(problem.dist[i, j])
-        else:
-            d = float(np.hypot(*(problem.loc_xy[i] - problem.loc_xy[j])))
-        return d / float(problem.speed[r]) if problem.speed[r] > 0 else 0.0
-    return travel
-
-
 def topological_order(
     problem: Problem, actions: Sequence[int], rng: np.random.Generator | None = None
 ) -> list[int]:
@@ -88,7 +60,7 @@ def topological_order(
         # robots with a working-time limit: the actions farthest from every robot first,
         # while each robot still has the time to reach them (farthest-first insertion);
         # a random order only shuffles that a little
-        mean_d = mean_d + _least_trip(problem)
+        mean_d = mean_d + problem.least_trip
         if rng is not None:
             mean_d = mean_d * rng.uniform(0.5, 1.5, problem.n_actions)
     elif rng is not None:

@@ -85,6 +85,19 @@ def test_the_builder_enforces_the_limit(data: st.DataObject) -> None:
     assert got[0] == (OVERTIME if over else OK), (got, spans(p, ev, routes), p.max_busy)
 
 
+@given(m=missions(capacities=False))
+@settings(SETTINGS, max_examples=30)
+def test_least_trip_is_each_actions_shortest_trip_alone(m: dict[str, Any]) -> None:
+    """``Problem.least_trip`` (computed for all actions at once, what the greedy order weighs
+    against a limit) equals the trip robot by robot through ``travel_time``."""
+    p = compile_mission(m, "trip")
+    for a in range(p.n_actions):
+        want = min((p.travel_time(r, int(p.start[r]), int(p.at[a])) + float(p.duration[a, r])
+                    + (0.0 if p.end[r] < 0 else p.travel_time(r, int(p.to[a]), int(p.end[r])))
+                    for r in p.capable_robots(a).tolist()), default=0.0)
+        assert math.isclose(float(p.least_trip[a]), want, rel_tol=1e-12, abs_tol=1e-12), a
+
+
 @given(data=st.data())
 @settings(SETTINGS, max_examples=40)
 def test_incremental_agrees_with_the_builder_under_limits(data: st.DataObject) -> None:
