@@ -24,7 +24,6 @@ import json
 import logging
 import math
 import time
-from collections import Counter
 from typing import TYPE_CHECKING, Any
 
 from mission.arrivals import WAITS, Arrivals
@@ -117,8 +116,6 @@ class Executor:
         self.failed: set[str] = set()
         self.over = False
         self.next_ask = 0.0
-        #: others' events refused, by reason (the execution model's checks)
-        self.refused: Counter[str] = Counter()
         #: the capacities (of which problem), and the action last seen waiting for room
         self.caps: tuple[Problem, Capacities] | None = None
         self.full: str | None = None
@@ -158,7 +155,6 @@ class Executor:
         for m in self.r.events_box.drain():
             self._take_event(m)
         for late in self.arrivals.expire(self.now()) if self.arrivals is not None else []:
-            self.refused[late.why] += 1
             log.debug("event refused: %s %s %s: %s", late.robot, late.event, late.action,
                       late.why)
         for c in self.r.exec_box.drain():
@@ -234,17 +230,16 @@ class Executor:
         if m.event == "ack":
             return
         if m.sender == self.rid:  # not mine (the inbox takes only others'): my key is used
-            self.refused["sent in my name"] += 1
+            self.state.count(m.sender, "sent in my name")
             log.error("an event in my name that I did not send (%s %s): refused", m.event,
                       m.action)
             return
         if m.sender not in self.state.queues:
-            self.refused["not a robot of the plan"] += 1
+            self.state.count(m.sender, "not a robot of the plan")
             return
         assert self.arrivals is not None
         why = self.arrivals.receive(m.sender, m.event, m.action, m.mission_t, self.now())
         if why is not None and why != WAITS:
-            self.refused[why] += 1
             log.debug("event refused: %s %s %s: %s", m.sender, m.event, m.action, why)
 
     def _take_control(self, c: Any) -> None:
@@ -421,4 +416,4 @@ class Executor:
     def summary(self) -> dict[str, Any]:
         st = self.state
         return {} if st is None else {"revision": self.revision, **st.counts(self.rid),
-                                       "refused": dict(self.refused)}
+                                       "refused": dict(st.refused)}

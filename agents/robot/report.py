@@ -90,7 +90,7 @@ def reasons(counts: Mapping[str, int]) -> dict[str, int]:
 def refused(r: Robot) -> dict[str, int]:
     """The execution events this robot refused, by reason (none before it executes)."""
     ex = r.executor
-    state = getattr(ex, "state", None) if ex is not None else None
+    state = ex.state if ex is not None else None
     return {k: int(v) for k, v in state.refused.items()} if state is not None else {}
 
 

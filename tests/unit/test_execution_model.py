@@ -375,3 +375,27 @@ def test_a_robot_does_not_fill_a_place_whose_capacity_is_taken(cell: Problem) ->
     state.apply("arm-1", "finished", "out-a", 14.0)
     ex._advance()
     assert ("started", "in-b", 14.0) in sent and ex.step_name == "run"
+
+
+def test_a_robots_refusals_are_counted_once_and_said_alike(tiny: Problem) -> None:
+    """What a robot refused is one count: its progress (``report.refused``) and its state
+    reply (``Executor.summary``) say the same, the refusals of the execution model and the
+    executor's own (an event in my name, a sender outside the plan) alike."""
+    from types import SimpleNamespace
+
+    from agents.robot.execute import Executor
+    from agents.robot.report import refused
+
+    robot = SimpleNamespace(rid="arm-1", problem=tiny, mission=None, amended=None,
+                            plan=_three(), plan_revision=0)
+    ex = Executor(robot)  # type: ignore[arg-type]
+    robot.executor = ex
+    ex._publish = lambda event, action, t, quiet=False: None  # type: ignore[method-assign]
+    ex.now = lambda: 10.0  # type: ignore[method-assign]
+    ex._take_plan()
+    for sender, event, action in (("ugv-2", "started", "move-1"),
+                                  ("arm-1", "started", "weld"), ("ugv-9", "started", "scan")):
+        ex._take_event(SimpleNamespace(sender=sender, event=event, action=action,  # type: ignore[arg-type]
+                                       mission_t=1.0))
+    want = {"not its action": 1, "sent in my name": 1, "not a robot of the plan": 1}
+    assert refused(robot) == ex.summary()["refused"] == want  # type: ignore[arg-type]
