@@ -519,7 +519,8 @@ class Launcher:
             broker = self.children["broker"]
             rc = broker.poll()
             if plan is None:
-                if rc not in (0, None):
+                # a plan that breaks a rule is still the run's plan: reported, then status 7
+                if rc not in (0, EXIT_RULES, None):
                     print(f"mrplan run: the broker ended with status {rc}:\n{broker.tail()}",
                           file=sys.stderr)
                     # its own outcome, or (restarts used up) a process lost
@@ -535,9 +536,10 @@ class Launcher:
                     return 1
             self.report(plan)
             broken = execution_breaks_rules(plan)
-            if broken:  # never a silent 0 with a report that breaks a rule
+            if broken or rc == EXIT_RULES:  # never a silent 0 with a report that breaks a rule
                 print(f"mrplan run: the plan as executed breaks the mission's rules: "
-                      f"{', '.join(broken)} (the report's execution.rules lists them)",
+                      f"{', '.join(broken) or 'unnamed'} (the report's execution.rules lists "
+                      f"them)",
                       file=sys.stderr)
                 return EXIT_RULES
             if self.config.planning.serve:

@@ -289,6 +289,36 @@ def test_the_summary_line_and_the_exit_status_say_whether_the_rules_hold(
     assert "BREAKS the mission's rules: " in line and "precedence (1)" in line
 
 
+
+@pytest.mark.parametrize("rc", [0, 7])
+def test_the_launcher_reports_a_plan_that_breaks_a_rule_and_returns_7(
+        greenhouse: tuple[Problem, Plan], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        rc: int) -> None:
+    """A broker that ends with status 7 (its plan as executed breaks a rule) wrote its plan:
+    the launcher reports it and says which rules, as for status 0, and returns 7."""
+    from types import SimpleNamespace
+
+    import agents.launcher as launcher_mod
+    from agents.launcher import Launcher
+
+    _, plan = greenhouse
+    broken = plan.model_copy(update={"execution": {"rules": {
+        "hold": False, "broken": {"precedence": {"count": 1}}}}})
+    out = tmp_path / "plan.json"
+    out.write_text(broken.dumps())
+    monkeypatch.setattr(launcher_mod, "terminate_on_sigterm", lambda: None)
+    la = object.__new__(Launcher)
+    reported: list[Plan] = []
+    la.config = SimpleNamespace(planning=SimpleNamespace(serve=False))  # type: ignore[assignment]
+    la.children = {"broker": SimpleNamespace(poll=lambda: rc, tail=lambda n=20: "")}  # type: ignore[dict-item]
+    la.out = out
+    for name in ("start", "open", "cleanup"):
+        setattr(la, name, lambda: None)
+    la.watch = lambda: None  # type: ignore[method-assign]
+    la.report = reported.append  # type: ignore[method-assign]
+    assert la.run() == 7 and len(reported) == 1
+
+
 def test_the_repair_does_not_freeze_a_batch_action_a_plant_may_still_join(
         greenhouse: tuple[Problem, Plan]) -> None:
     """At 470 s ugv-1 brings plant 6.0.1 into the workspace (o_C, running); the arm's
