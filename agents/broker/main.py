@@ -17,6 +17,7 @@ from mission.problem import Problem
 from transport.faults import parse_faults
 
 from ..config import BrokerConfig
+from ..report import broken_rules
 from ..runtime import terminate_on_sigterm
 from .consensus import collect_acks, collect_finals, merge, propose
 from .execution import execute
@@ -71,7 +72,8 @@ class Broker:
                 serve_forever(b)
             else:
                 linger(b)
-            return EXIT_RULES if _rules_broken(b) else EXIT_OK
+            report = b.execution.report if b.execution is not None else None
+            return EXIT_RULES if report is not None and broken_rules(report) else EXIT_OK
         except BrokerFailure as exc:
             with b.lock:
                 b.phase = Phase.FAILED
@@ -103,13 +105,6 @@ class Broker:
             break
         consensus["at"] = round(time.time(), 3)
         finish(b, sched, archive, build_stats(b, extra, consensus))
-
-
-def _rules_broken(b: BrokerState) -> bool:
-    """Whether the execution's report says the plan as executed breaks a rule."""
-    report = b.execution.report if b.execution is not None else None
-    rules = report.get("rules") if isinstance(report, dict) else None
-    return isinstance(rules, dict) and rules.get("hold") is False
 
 
 def cmd_broker(config: BrokerConfig) -> int:
