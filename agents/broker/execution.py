@@ -33,11 +33,11 @@ from mission.plan import Plan
 from mission.rules import breaches, one_line, summary
 
 from .amending import take_amendments
-from .publish import remind
+from .publish import exec_control, remind
 from .receive import poll
 from .repair import repair, repair_cause
 from .state import EXIT_INFEASIBLE, EXIT_ROBOTS, REPEAT_S, BrokerFailure, BrokerState, Phase
-from .supervision import Supervision, exec_control, take_events, with_clock
+from .supervision import Supervision, take_events, with_clock
 
 log = logging.getLogger("mrplan.broker")
 

@@ -68,6 +68,15 @@ def send_plan(b: BrokerState) -> None:
                          plan=b.served.plan.to_json()), block=True)
 
 
+def exec_control(b: BrokerState, command: str, reason: str = "") -> None:
+    node = b.net
+    sup = b.execution
+    rev = sup.state.revision if sup is not None else 0
+    node.publish(node.keys.exec, ExecMsg(sender=BROKER, mission_id=b.mid, seq=node.next_seq(),
+                                         revision=b.rs.revision, command=command,  # type: ignore[arg-type]
+                                         plan_revision=rev, reason=reason), block=True)
+
+
 def remind(b: BrokerState, sup: Supervision, last: dict[str, float]) -> None:
     """While executing, outside a repair: every phase change a robot alive may have
     missed, again (``last``: when each was sent). ``done`` (every REPEAT_S) to robots of the
@@ -83,14 +92,12 @@ def remind(b: BrokerState, sup: Supervision, last: dict[str, float]) -> None:
     if idle and now - last.get("done", 0.0) >= REPEAT_S:
         control(b, "done", idle, "consensus reached (again)")
         last["done"] = now
-    behind = [r for r in present if sup.acks.get(r, -1) < sup.state.revision
-              and (b.served.plan is None or r in (b.served.plan.roster or b.robots))]
-    if behind and b.served.plan is not None and now - last.get("plan", 0.0) >= REMIND_S:
-        send_plan(b)
-        last["plan"] = now
+    plan = b.served.plan
+    if plan is not None and now - last.get("plan", 0.0) >= REMIND_S:
+        roster = plan.roster or b.robots
+        if any(sup.acks.get(r, -1) < sup.state.revision for r in present if r in roster):
+            send_plan(b)
+            last["plan"] = now
     if now - last.get("go", 0.0) >= REMIND_S:
-        node = b.net
-        node.publish(node.keys.exec, ExecMsg(
-            sender=BROKER, mission_id=b.mid, seq=node.next_seq(), revision=b.rs.revision,
-            command="go", plan_revision=sup.state.revision, reason="in force"), block=True)
+        exec_control(b, "go", "in force")
         last["go"] = now

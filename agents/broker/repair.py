@@ -41,9 +41,10 @@ from transport.messages import ExecMsg, PlanMsg
 from ..runtime import BROKER
 from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remainder, replan
 from .output import tidy_merged, with_every_robot
+from .publish import exec_control
 from .receive import poll
 from .state import REPEAT_S, BrokerState, Phase
-from .supervision import DELAY_QUIET_S, Supervision, exec_control, take_events, with_clock
+from .supervision import DELAY_QUIET_S, Supervision, take_events, with_clock
 from .teamrepair import team_plan
 
 if TYPE_CHECKING:

@@ -26,13 +26,13 @@ from transport.messages import StateMsg, mission_digest
 
 from ..roster import in_base_order, roster_mission
 from ..runtime import evaluate_claim
-from .publish import control, publish_mission, send_plan
+from .publish import control, exec_control, publish_mission, send_plan
 from .receive import ask_states, offer, poll
 from .records import take_records
 from .rosters import set_roster
 from .serving import serve
 from .state import EXIT_INFEASIBLE, REPEAT_S, BrokerFailure, BrokerState, Phase
-from .supervision import Supervision, exec_control, take_events
+from .supervision import Supervision, take_events
 from .trust import trusted_plans
 
 log = logging.getLogger("mrplan.broker")

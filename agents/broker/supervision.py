@@ -13,9 +13,7 @@ from typing import Any
 from mission.arrivals import WAITS, Arrivals, Refusal
 from mission.execution import Execution
 from mission.plan import Plan
-from transport.messages import ExecMsg
 
-from ..runtime import BROKER
 from .records import take_records
 from .state import BrokerState
 
@@ -119,15 +117,6 @@ def with_clock(plan: Plan, speedup: float, **extra: Any) -> Plan:
     ex = dict(old) if isinstance(old, dict) else {}
     ex.update(speedup=speedup, **extra)
     return plan.model_copy(update={"execution": ex})
-
-
-def exec_control(b: BrokerState, command: str, reason: str = "") -> None:
-    node = b.net
-    sup = b.execution
-    rev = sup.state.revision if sup is not None else 0
-    node.publish(node.keys.exec, ExecMsg(sender=BROKER, mission_id=b.mid, seq=node.next_seq(),
-                                         revision=b.rs.revision, command=command,  # type: ignore[arg-type]
-                                         plan_revision=rev, reason=reason), block=True)
 
 
 def take_events(b: BrokerState) -> None:
