@@ -213,13 +213,16 @@ def first_plan(
     found = [r for r in (construct(problem, actions, ev),) if r is not None]
     limited = problem.has_limits and len(actions) <= LIMITED_INSERTION_BELOW
     if len(actions) <= insertion_below or not found or limited:
-        ins = greedy_insertion(problem, actions, ev)
+        order = topological_order(problem, actions)
+        ins = _insert_all(problem, ev, None, order)
         if ins is not None:
             found.append(ins)
-    if limited:
-        bal = balanced_insertion(problem, ev, None, topological_order(problem, actions))
-        if bal is not None:
-            found.append(bal)
+        # weighing the makespan alone: when stuck by the weights (as greedy_insertion), and
+        # always when limited; never the same routes twice
+        if problem.has_limits and (ins is None or limited):
+            bal = balanced_insertion(problem, ev, None, order)
+            if bal is not None:
+                found.append(bal)
     scored = []
     for i, routes in enumerate(found):
         st, mk, c = ev.evaluate(routes)
