@@ -102,7 +102,8 @@ def _event(b: BrokerState, rid: str, event: str, **extra: Any) -> None:
 def _token(b: BrokerState, rid: str, alive: bool) -> None:
     team = b.team
     if alive:
-        if rid in team.out_of_service:
+        sup = b.execution
+        if sup is not None and rid in sup.out_of_service:  # lost for good, token or not
             team.present.add(rid)
             return
         if rid in team.lost:

@@ -93,9 +93,6 @@ class Team:
     lost: set[str] = field(default_factory=set)
     #: tokens of robots that are not the mission's
     ignored: set[str] = field(default_factory=set)
-    #: robots put out of service while executing (impossible events): lost for good, their
-    #: token notwithstanding
-    out_of_service: set[str] = field(default_factory=set)
     #: robots whose token (re)appeared since the last look
     arrivals: list[str] = field(default_factory=list)
     #: liveliness events: {"robot", "event" (lost/back/joined), "t_s", "wall", ...}

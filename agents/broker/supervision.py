@@ -193,7 +193,6 @@ def out_of_service(b: BrokerState, sup: Supervision, robot: str) -> None:
     refused = dict(sup.state.refused_from.get(robot, {}))
     sup.out_of_service[robot] = {"at_s": round(sup.now(), 3), "refused": refused}
     b.team.lost.add(robot)
-    b.team.out_of_service.add(robot)
     b.team.events.append({"robot": robot, "event": "lost", "t_s": b.t(), "wall": time.time(),
                           "phase": b.phase.value, "why": "out of service"})
     log.error("robot %s is out of service: %d impossible events (%s)", robot,
