@@ -127,10 +127,7 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
 
     pc = b.planning
     rev = sup.state.revision + 1
-    executed = with_frozen(sup.state.as_executed(at), frozen)
-    known = b.base.action_index  # an amendment may have cancelled some
-    executed.schedules = {r: [e for e in es if e.action in known]
-                          for r, es in executed.schedules.items()}
+    executed = executed_with(b.base, sup.state, at, frozen)
     by: dict[str, Any] = {"by": "broker"}
     try:
         rem = remainder(b.base, executed, at, alive, b.criteria, frozen=set(frozen),
@@ -210,14 +207,22 @@ def _freeze(b: BrokerState, sup: Supervision, at: float, alive: list[str],
     with while the revision is made, about as long as it takes), told to the robots with
     a new ``hold``. None after an amendment (the amended mission's precedence may reach
     into it)."""
-    keep = {} if cause.startswith("amend") else _frozen(b, sup, at, alive)
+    keep = {} if cause.startswith("amend") else \
+        frozen_keep(b.base, sup.state, at, alive, _horizon(b, sup), b.lock)
     _hold(b, sup, f"repairing; {len(keep)} actions go on", sorted(keep))
     return keep
 
 
-def _frozen(b: BrokerState, sup: Supervision, at: float, alive: list[str]
-            ) -> dict[str, tuple[float, float]]:
-    return frozen_keep(b.base, sup.state, at, alive, _horizon(b, sup), b.lock)
+def executed_with(base: Problem, state: Execution, at: float,
+                  frozen: dict[str, tuple[float, float]],
+                  lock: AbstractContextManager[Any] | None = None) -> Plan:
+    """The plan as executed at ``at`` with ``frozen`` kept as planned, of the actions the
+    mission still has (an amendment may have cancelled some): what a replan starts from."""
+    with lock if lock is not None else nullcontext():
+        out = with_frozen(state.as_executed(at), frozen)
+    known = base.action_index
+    out.schedules = {r: [e for e in es if e.action in known] for r, es in out.schedules.items()}
+    return out
 
 
 def frozen_keep(base: Problem, state: Execution, at: float, alive: list[str],
@@ -231,16 +236,7 @@ def frozen_keep(base: Problem, state: Execution, at: float, alive: list[str],
     known = base.action_index
     exclude: set[str] = set()
     caps = capacities(base)  # no new claim is frozen (mission.horizon)
-
-    def executed_with(frozen: dict[str, tuple[float, float]]) -> Plan:
-        with guard:
-            out = with_frozen(state.as_executed(at), frozen)
-        out.schedules = {r: [e for e in es if e.action in known]
-                         for r, es in out.schedules.items()}
-        return out
-
-    _, split = remaining_mission(base, executed_with({}), at, alive)
-    impossible = {i["task"] for i in split.impossible}  # without any frozen action
+    impossible: set[str] | None = None
     for _ in range(3):  # not what the replan would abandon (a branch nobody left can end)
         with guard:
             frozen = frozen_horizon(state, alive, at, horizon_s, exclude, caps)
@@ -252,7 +248,12 @@ def frozen_keep(base: Problem, state: Execution, at: float, alive: list[str],
             keep[a] = t
         if not keep:
             return {}
-        _, split = remaining_mission(base, executed_with(frozen), at, alive, set(keep))
+        if impossible is None:  # the tasks impossible without any frozen action
+            _, split = remaining_mission(base, executed_with(base, state, at, {}, lock), at,
+                                         alive)
+            impossible = {i["task"] for i in split.impossible}
+        _, split = remaining_mission(base, executed_with(base, state, at, frozen, lock), at,
+                                     alive, set(keep))
         bad = set(split.abandoned) & set(keep)
         bad |= {k for i in split.impossible if i["task"] not in impossible
                 for k in i["kept_successors"] if k in keep}
