@@ -43,6 +43,7 @@ from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remaind
 from .output import tidy_merged, with_every_robot
 from .publish import exec_control
 from .receive import poll
+from .serving import replan_failure, replan_options
 from .state import REPEAT_S, BrokerState, Phase
 from .supervision import DELAY_QUIET_S, Supervision, take_events, with_clock
 from .teamrepair import team_plan
@@ -123,9 +124,6 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
     """What is left at ``at`` planned for ``alive`` (by their agents together,
     ``teamrepair``; by the broker's own search if no valid plan came) and merged: the next
     revision, and who planned it."""
-    from agents.search.stop import MaxRuntime
-
-    pc = b.planning
     rev = sup.state.revision + 1
     executed = executed_with(b.base, sup.state, at, frozen)
     by: dict[str, Any] = {"by": "broker"}
@@ -133,7 +131,7 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
         rem = remainder(b.base, executed, at, alive, b.criteria, frozen=set(frozen),
                         not_before=at + _horizon(b, sup))
         rejected: list[dict[str, Any]] = []
-        if rem.rest is not None and pc.replan_time > 0:
+        if rem.rest is not None and b.planning.replan_time > 0:
             result, by = team_plan(b, rem, rev)
             if result is not None:
                 try:
@@ -146,16 +144,13 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
                     by = {**by, "by": "broker", "why": "the team's plan breaks a rule"}
             log.warning("repair: %s: the broker plans the rest itself", by.get("why"))
         t1 = time.perf_counter()
-        merged, info = replan(
-            b.base, executed, at, alive, solver="cbm" if pc.replan_time > 0 else "greedy",
-            stop=MaxRuntime(pc.replan_time) if pc.replan_time > 0 else None, seed=b.seed,
-            agents=max(1, min(3, len(alive))), mu=pc.mu, k=pc.k, criteria=b.criteria,
-            revision=rev, mission_id=b.mid, rem=rem, rejected=rejected)
+        merged, info = replan(b.base, executed, at, alive, **replan_options(b, alive),
+                              revision=rev, mission_id=b.mid, rem=rem, rejected=rejected)
         if rejected:
             by["rejected"] = rejected
         by["broker_s"] = round(time.perf_counter() - t1, 3)
     except MissionError as err:
-        raise ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible") from None
+        raise replan_failure(err) from None
     return _dressed(b, sup, merged, alive, rev, info.split.kept_actions), info, by
 
 
@@ -347,14 +342,11 @@ def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
     for _ in range(3):
         exec_control(b, "go", cause)
     split = done.split
-    info.update(at_s=round(at, 3), in_force_s=round(in_force, 3), solver=done.solver,
-                planned_by=by, frozen=sorted(frozen),
-                repair_s=round(time.perf_counter() - t0, 3),
-                fault_to_revision_s=round(time.time() - fault_wall, 3), acks=acks,
-                kept=len(split.kept_actions), lost_actions=list(split.lost),
-                abandoned=list(split.abandoned), impossible=list(split.impossible),
-                makespan_s=round(new.makespan_s, 3),
-                cost_kj=round(new.cost_kj, 3))
+    info.update({**done.as_dict(), **info, "at_s": round(at, 3),
+                 "in_force_s": round(in_force, 3), "planned_by": by, "frozen": sorted(frozen),
+                 "repair_s": round(time.perf_counter() - t0, 3),
+                 "fault_to_revision_s": round(time.time() - fault_wall, 3), "acks": acks,
+                 "makespan_s": round(new.makespan_s, 3), "cost_kj": round(new.cost_kj, 3)})
     _record(b, sup, info, dead)
     with b.lock:
         sup.failed_repairs, sup.last_in_force = 0, time.monotonic()

@@ -162,10 +162,8 @@ def replan_after(b: BrokerState, dead: list[str]) -> None:
             b.phase = Phase.DONE
         return
     split = done.split
-    info.update({"solver": done.solver, "replan_s": round(time.perf_counter() - t0, 3),
+    info.update({**done.as_dict(), **info, "replan_s": round(time.perf_counter() - t0, 3),
                  "detect_to_plan_s": round(time.time() - detect, 3),
-                 "kept": len(split.kept_actions), "lost_actions": list(split.lost),
-                 "abandoned": list(split.abandoned), "impossible": list(split.impossible),
                  **({"rejected": rejected} if rejected else {})})
     plan = _complete(b, problem, merged, info, alive)
     b.served.replans.append(info)
@@ -183,23 +181,34 @@ def _replan(b: BrokerState, problem: Problem, at_s: float, alive: list[str],
     """The pipeline on the plan in force (its robots of this roster): CBM for
     ``--replan-time`` seconds (greedy if 0, or if the CBM finds nothing or its plan breaks
     a rule: ``rejected`` records each plan refused)."""
-    from agents.search.stop import MaxRuntime
-
     assert b.served.plan is not None
     if not alive:
         raise ReplanFailed("nothing feasible")
     plan_in = b.served.plan.model_copy(update={"schedules": {
         r: s for r, s in b.served.plan.schedules.items() if r in problem.robot_index}})
-    pc = b.planning
     try:
-        return replan(problem, plan_in, at_s, alive,
-                      solver="cbm" if pc.replan_time > 0 else "greedy",
-                      stop=MaxRuntime(pc.replan_time) if pc.replan_time > 0 else None,
-                      seed=b.seed, agents=max(1, min(3, len(alive))), mu=pc.mu, k=pc.k,
-                      criteria=b.criteria, revision=b.served.revision + 1, mission_id=b.mid,
-                      rejected=rejected)
+        return replan(problem, plan_in, at_s, alive, **replan_options(b, alive),
+                      revision=b.served.revision + 1, mission_id=b.mid, rejected=rejected)
     except MissionError as err:
-        raise ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible") from None
+        raise replan_failure(err) from None
+
+
+def replan_options(b: BrokerState, alive: list[str]) -> dict[str, Any]:
+    """The broker's settings of a replan (``replan``'s keywords), after a loss and in a
+    repair alike: the CBM for ``--replan-time`` seconds (greedy if 0), up to 3 agents."""
+    from agents.search.stop import MaxRuntime
+
+    pc = b.planning
+    timed = pc.replan_time > 0
+    return {"solver": "cbm" if timed else "greedy",
+            "stop": MaxRuntime(pc.replan_time) if timed else None, "seed": b.seed,
+            "agents": max(1, min(3, len(alive))), "mu": pc.mu, "k": pc.k,
+            "criteria": b.criteria}
+
+
+def replan_failure(err: MissionError) -> ReplanFailed:
+    """A remaining mission that does not compile, as a failed replan (its first issue)."""
+    return ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible")
 
 
 def _complete(b: BrokerState, problem: Problem, merged: Plan, info: dict[str, Any],
