@@ -15,6 +15,7 @@ serves them again on a queryable of its own:
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -56,11 +57,14 @@ class Rogue:
         self.viewer = SignedCodec(Identity("viewer", new_private_key(), load_team(keys["team"])),
                                   MID)
 
-    def signed(self, key: str, kind: str, nonce: bytes) -> tuple[dict[str, Any], Answer] | None:
-        """The broker's reply to a query of the rogue's (with ``nonce``), checked."""
+    def signed(self, key: str, kind: str, nonce: bytes
+               ) -> tuple[dict[str, Any], Answer, str] | None:
+        """The broker's reply to a query of the rogue's (with ``nonce``), checked, and the
+        run its envelope names."""
         for a in self.node.replies(key, timeout=1.0, nonce=nonce):
             if self.viewer.open_detached(a.payload, a.attachment, kind, nonce) is not None:
-                return dict(json.loads(a.payload)), a
+                assert self.viewer.last_envelope is not None
+                return dict(json.loads(a.payload)), a, self.viewer.last_envelope[2]
         return None
 
     def serve(self, captured: dict[str, list[Answer]]) -> None:
@@ -93,11 +97,22 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=60)
 
 
-def _final(rogue: Rogue, ps: Procs) -> tuple[dict[str, Any], Answer]:
+#: a fresh nonce for each query of the rogue's: a nonce asked again would take a replay of
+#: the reply the broker signed for it in an earlier run
+_NONCES = (f"rogue-{i}".encode() for i in itertools.count(1))
+
+
+def _final(rogue: Rogue, ps: Procs, run: str | None = None) -> tuple[dict[str, Any], Answer]:
+    """The broker's consensus plan (of run ``run`` when given), by the rogue's queries."""
     k = rogue.node.keys
-    got = wait_until(lambda: (lambda r: r if r and "schedules" in r[0] else None)(
-        rogue.signed(k.result, "result", b"rogue-1")), 90, "the consensus plan", ps.logs)
-    return got
+
+    def attempt() -> tuple[dict[str, Any], Answer] | None:
+        r = rogue.signed(k.result, "result", next(_NONCES))
+        if r is None or "schedules" not in r[0] or run is not None and r[2] != run:
+            return None
+        return r[0], r[1]
+
+    return wait_until(attempt, 90, "the consensus plan", ps.logs)
 
 
 @pytest.mark.timeout(240)
@@ -111,9 +126,10 @@ def test_a_reply_of_another_run_is_refused(procs: Procs, tmp_path: Path) -> None
     try:
         plan_a, result_a = _final(rogue, procs)
         k = rogue.node.keys
-        st = wait_until(lambda: rogue.signed(k.status, "status", b"rogue-2"), 30,
+        st = wait_until(lambda: rogue.signed(k.status, "status", next(_NONCES)), 30,
                         "A's status", procs.logs)
         run_a = st[0]["run"]
+        assert st[2] == run_a
         captured = {k.result: [result_a], k.status: [st[1]]}
         for key in (k.result, k.status):  # and replies to queries without a nonce
             captured[key] += [a for a in rogue.node.replies(key, timeout=1.0)
@@ -152,14 +168,13 @@ def _run_b(procs: Procs, keys: dict[str, Path], tmp_path: Path,
     rogue = _joined(keys, ep_b, procs)
     try:
         rogue.serve(captured)
-        _final(rogue, procs)
-        st = wait_until(lambda: rogue.signed(rogue.node.keys.status, "status", b"rogue-3"),
+        st = wait_until(lambda: rogue.signed(rogue.node.keys.status, "status", next(_NONCES)),
                         30, "B's status", procs.logs)
         run_b = st[0]["run"]
-        assert run_b != run_a
+        assert run_b != run_a and st[2] == run_b
+        _final(rogue, procs, run_b)  # B's plan is final: result need not wait
         for _ in range(3):  # whatever the order of the replies, only B's is taken
-            # --wait: _final may have taken the rogue's copy of A's plan while B still plans
-            res = _cli("result", MID, "--connect", ep_b, "--team", team, "--wait", "45")
+            res = _cli("result", MID, "--connect", ep_b, "--team", team)
             assert res.returncode == 0, res.stderr
             assert f"run {run_b}" in res.stderr and run_a not in res.stderr, res.stderr
             assert check_plan(mission, json.loads(res.stdout)) == []
