@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import pytest
 from procutil import Procs, free_port, greenhouse_export, wait_until
 from test_faults import assert_clean_logs, logs_text
 from validator import check_plan
@@ -192,13 +193,17 @@ def test_the_mobile_manipulator_killed_mid_execution_every_rule_of_the_mission_h
     plan = run(procs, tmp_path, ["greenhouse", "--setup", "4", "--seed", "2"],
                "kill:mm-1@m150", 200)
     ex = assert_done_once(plan)
-    if ex["revisions"]:  # none when the plan of consensus left mm-1 nothing after 150 s
-        rev = ex["revisions"][0]
-        assert rev["cause"] == "lost mm-1" and "error" not in rev, rev
-        assert rev["impossible"] == ex["impossible"]
     assert_keeps_every_rule(greenhouse_export(4), plan)
     _starts_after_preds(ex, _greenhouse_pairs())
     assert "every rule of the mission holds" in procs.log("run"), procs.log("run")
+    if not ex["revisions"]:  # a run that never repaired is a skip with its reason, or fails
+        left = [e["action"] for e in plan["schedules"].get("mm-1", []) if e["finish_s"] > 150]
+        assert not left, f"mm-1 killed at 150 s with {left} to do, and no revision"
+        pytest.skip("the plan of consensus left mm-1 nothing after its kill at 150 s: "
+                    "no repair to check")
+    rev = ex["revisions"][0]
+    assert rev["cause"] == "lost mm-1" and "error" not in rev, rev
+    assert rev["impossible"] == ex["impossible"]
 
 
 def test_a_frozen_robot_that_comes_back_gets_work_again(procs, tmp_path):  # type: ignore[no-untyped-def]
