@@ -3,18 +3,22 @@ runs under seeded random fault schedules (greenhouse setups and a generated gree
 each checked by the independent validator against the mission in force and by the robots'
 reports. No run may hang, leave a process, lose or double an action, or break a rule.
 
-Findings of the soak that are known and still open (issue 21; docs/distributed.md, "Open
-findings of the fault soak") are listed in ``KNOWN``: when every failure is one of them the
-test is an expected failure naming the runs and their replay commands; any other failure
-fails it. A fixed finding leaves ``KNOWN``, so that it can never come back unseen.
+The findings still open (docs/distributed.md, "Open findings of the fault soak") are in
+``KNOWN``, each by a pattern of its own text (not a class's). A run whose every finding of
+the classes invalid, lost and doubled is one of them makes the test an expected failure
+naming the runs and their replay commands; any other finding fails it, and a hung, orphan
+or error run always does. A fixed finding leaves ``KNOWN``, so that it never comes back
+unseen.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -23,36 +27,74 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks.soak import FAILURES, line, soak  # noqa: E402
+from benchmarks.soak_check import CLASSES  # noqa: E402
 from benchmarks.soak_draw import KINDS, draw  # noqa: E402
 
 #: where the directories of failed runs are copied (out/ is not tracked)
 KEPT = ROOT / "out" / "soak" / "test-failures"
 #: nine cases of the setups that draw every fault kind between them, and a generated one
 SEEDS = range(354, 363)
-#: open findings (docs/distributed.md), by a piece of their text
-KNOWN = {
-    # seen in the 40-run soak of 2026-12-22 (docs/distributed.md, "Open findings")
-    "finished 2 times by the reports": "an action done by two robots: a repair gives away the "
-                                       "running action of a robot out of reach, which finishes "
-                                       "it when it is back",
-    "reported impossible": "a task reported impossible while a robot was away for a time, "
-                           "not taken up again when it is back",
-    "exceeds its capacity": "the workspace overfilled after lost or garbled events",
-    "not done in the plan": "an action finished by its robot's reports refused after a "
-                            "revision moved it: the work is not in the report",
-    "though no fault took a robot for good": "the broker ends 'nothing can move any more' "
-                                              "with every robot alive",
-    # fixed since they were seen, kept until a full soak shows them gone
-    "lasts 0 s": "a dropped 'started': start_s = finish_s",
-    "but by [": "a revision gives a done action to another robot",
-    "travel does not fit": "a revision gives a done action to another robot",
-    "precedence [": "a revision breaks precedence after a loss",
-    "differ from the mission amended as sent": "mrplan amend says not taken (exit 5), the "
-                                                "broker takes it later",
-    "tasks neither done nor reported": "plants left out of the plan with no reason in the "
-                                        "report (a robot benched at consensus and back)",
-    "still running after its bound": "the broker never ends when repairs fail",
-}
+#: the classes whose findings may be open ones: a hung, orphan or error run always fails
+MASKABLE = ("invalid", "lost", "doubled")
+_FINISH = r"\('[^']+', [-\d.]+, [-\d.]+\)"
+#: the open findings: (class, pattern of the finding's text, the fault kinds of which one
+#: must be in the run or None, what it is)
+KNOWN: tuple[tuple[str, str, tuple[str, ...] | None, str], ...] = (
+    ("doubled", r"^\S+ finished 2 times by the reports: \[\('([^']+)', [-\d.]+, [-\d.]+\), "
+                r"\('(?!\1')[^']+', [-\d.]+, [-\d.]+\)\]$", None,
+     "an action done by two robots: a repair gives away the running action of a robot out "
+     "of reach, which finishes it when it is back"),
+    ("invalid", r"^task \S+ reported impossible \(.*no robot alive can do .*\), but its way "
+                r"\S+ can still be done by the robots no fault took", None,
+     "a task reported impossible while a robot was away for a time, not taken up again "
+     "when it is back"),
+    ("invalid", r"^location '[^']+': occupancy \d+ exceeds its capacity \d+ ", ("drop", "corrupt"),
+     "the workspace overfilled after lost or garbled events"),
+    ("lost", rf"^\S+: finished by the reports \(\[{_FINISH}\]\), not done in the plan$", None,
+     "an action finished once by its robot's reports refused after a revision moved it: "
+     "the work is not in the report"),
+    ("invalid", r"^\d+ actions abandoned \(nothing can move any more: .*\) though no fault "
+                r"took a robot for good$", None,
+     "the broker ends 'nothing can move any more' with every robot alive, after a refused "
+     "finish"),
+)
+
+
+def _index(name: str) -> str:
+    """The plant index of an action or task name: 'l_E(7.1.1)' -> '(7.1.1)'."""
+    return name[name.rfind("("):]
+
+
+def _matches(kind: str, finding: str, run: dict[str, Any]) -> bool:
+    return any(k == kind and re.search(p, finding) and (ks is None or set(ks) & set(run["kinds"]))
+               for k, p, ks, _ in KNOWN)
+
+
+def known(kind: str, finding: str, run: dict[str, Any]) -> bool:
+    """Whether a finding is one of the open ones, or the direct echo of one in the same run:
+    the broker's own count of actions finished by two robots, its exit 7 (a rule broken) on
+    an open doubled or capacity finding, a plant left incomplete (nothing in the report)
+    whose action's finish was refused."""
+    found = run["findings"]
+    if kind == "doubled" and finding.startswith("report: done more than once ["):
+        twice = {f.split(" ", 1)[0] for f in found.get("doubled", [])
+                 if _matches("doubled", f, run)}
+        return bool(twice) and set(re.findall(r"'([^']+)'", finding)) <= twice
+    if kind == "invalid" and finding == "mrplan run exited 7 with a plan written":
+        return any(_matches(k, f, run) for k in ("doubled", "invalid") for f in found.get(k, [])
+                   if "exceeds its capacity" in f or k == "doubled")
+    if kind == "lost" and finding.startswith("tasks neither done nor reported not done: "):
+        tasks = finding.split(": ", 1)[1].split(";", 1)[0]
+        refused = {_index(f.split(":", 1)[0]) for f in found.get("lost", [])
+                   if _matches("lost", f, run)}
+        return " more" not in tasks and {_index(t) for t in tasks.split(", ")} <= refused
+    return _matches(kind, finding, run)
+
+
+def open_findings_only(run: dict[str, Any]) -> bool:
+    """Whether every finding of a failed run is an open one (never for hung, orphan, error)."""
+    return all(k in MASKABLE and all(known(k, f, run) for f in fs)
+               for k, fs in run["findings"].items() if k in FAILURES)
 
 
 @pytest.mark.timeout(600)
@@ -65,11 +107,10 @@ def test_a_short_soak_has_no_hung_lost_doubled_or_invalid_run(tmp_path: Path) ->
         c.time_limit = min(c.time_limit, 1.0)
     s = soak(cases, workers=3, root=tmp_path)
     runs = s["runs"]
-    assert len(runs) == 10 and all(r["class"] for r in runs)
+    assert len(runs) == 10 and all(r["class"] in CLASSES for r in runs)
     assert {k for r in runs for k in r["kinds"]} == set(KINDS)
     failed = [r for r in runs if r["class"] in FAILURES]
-    unknown = [r for r in failed if not all(
-        any(p in f for p in KNOWN) for k in FAILURES for f in r["findings"].get(k, []))]
+    unknown = [r for r in failed if not open_findings_only(r)]
     for r in failed:  # their logs, for whoever triages them (tmp_path does not last)
         shutil.copytree(r["dir"], KEPT / Path(r["dir"]).name, dirs_exist_ok=True)
     assert not unknown, "\n".join(line(r) + "\n    every finding: " + json.dumps(
