@@ -136,11 +136,18 @@ def test_insertions_and_route_moves_keep_the_limit(data: st.DataObject) -> None:
         ptr, act = ev.flatten(routes)
         w_mk, w_c = ev.weights
         allowed = np.ones(p.n_robots, np.int8)
-        for r, pos, mk, c in (
+        valid = any(ev.evaluate([rt[:i] + [x] + rt[i:] if k == r else rt
+                                 for k, rt in enumerate(routes)])[0] == OK
+                    for r in range(p.n_robots) if p.capable[x, r]
+                    for i in range(len(routes[r]) + 1))
+        for got in (
             insertion_kernel(ptr, act, x, allowed, w_mk, w_c, ev._P, ev._S, ev._I, 0),
-            screened_best_insertion(IncrementalEvaluator(ev), routes, x, allowed)
-            or (-1, -1, 0.0, 0.0),
+            screened_best_insertion(IncrementalEvaluator(ev), routes, x, allowed),
         ):
+            if got is None:  # the screened insertion leaves it to the full kernel
+                continue
+            r, pos, mk, c = got
+            assert (r >= 0) == valid, (got, valid)  # a place found iff one keeps the limits
             if r < 0:
                 continue
             cand = [list(rt) for rt in routes]
@@ -154,6 +161,13 @@ def test_insertions_and_route_moves_keep_the_limit(data: st.DataObject) -> None:
         return
     moves = np.array([(i, j) for i in range(n) for j in range(i + 1, n)], np.int64)
     m, sc, _ = ev.first_route_move(routes, r, SWAP, moves, math.inf, len(moves))
+
+    def swapped(i: int, j: int) -> list[list[int]]:
+        cand = [list(rt) for rt in routes]
+        cand[r][i], cand[r][j] = cand[r][j], cand[r][i]
+        return cand
+
+    assert (m >= 0) == any(ev.evaluate(swapped(i, j))[0] == OK for i, j in moves), m
     if m >= 0:
         cand = [list(rt) for rt in routes]
         i, j = moves[m]
@@ -171,8 +185,10 @@ def test_planners_keep_the_limit_and_the_validator_agrees(data: st.DataObject) -
 
     _, p, _ = data.draw(limited())
     res = solve_greedy(p)
-    if not res.feasible:
-        return
+    # the greedy is a heuristic: it may give up where a plan within the limits exists (it
+    # does, on some drawn missions); the property is on the plans it gives, and hypothesis
+    # fails the test as unsatisfiable if it never gives one
+    assume(res.feasible)
     assert res.schedule is not None and res.schedule.status == OK
     mission = export_mission(p)
     assert check_plan(mission, res.plan()) == []
