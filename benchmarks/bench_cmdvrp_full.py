@@ -126,14 +126,14 @@ def _targets(ctx: Context, data: list[dict[str, Any]]) -> list[Target]:
     valid = [d["valid"] for d in lim]
     nr = "not run (`--quick`)"
     return [
-        Target("mean gap at most 1 % over the 12 instances without a duration limit",
+        Target("mean gap at most 1 % over the 11 instances without a duration limit",
                nr if m_free is None else f"{m_free:+.2f} %",
                None if m_free is None else m_free <= 1.0),
         Target("no instance above 2 %", nr if worst is None else f"worst {worst:+.2f} %",
                None if worst is None else worst <= 2.0),
         Target("p21 at most 2 %", nr if p21 is None else f"{p21:+.2f} %",
                None if p21 is None else p21 <= 2.0),
-        Target("the 11 duration-limited instances all valid, mean gap at most 2 %",
+        Target("the 12 duration-limited instances all valid, mean gap at most 2 %",
                nr if m_lim is None else f"{sum(v is True for v in valid)}/{len(valid)} valid, "
                f"mean {m_lim:+.2f} %",
                None if m_lim is None else all(v is True for v in valid) and m_lim <= 2.0),

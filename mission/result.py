@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 from .decompose import Alternative
@@ -12,7 +12,7 @@ from .problem import Problem
 from .schedule import Schedule
 
 
-class SolveStatus(str, Enum):
+class SolveStatus(StrEnum):
     """How a solve ended (after PyJobShop's ``SolveStatus``); equal to its string value, which
     is what JSON carries."""
 
@@ -24,9 +24,6 @@ class SolveStatus(str, Enum):
     INFEASIBLE = "infeasible"
     #: the exact solver ran out of time before it found a plan or proved there is none
     UNKNOWN = "unknown"
-
-    def __str__(self) -> str:
-        return str(self.value)
 
     def __format__(self, spec: str) -> str:
         return format(str(self.value), spec)
