@@ -123,6 +123,15 @@ def assert_valid_plan(mission: dict, plan: dict, tol: float = 1e-6) -> None:
         )
 
 
+def unexcused(problems: list[str], impossible: list[str]) -> list[str]:
+    """The problems a report's impossible tasks do not excuse: only a tree line (a branch
+    incomplete, an action not chosen) that names one of those tasks is excused; any other
+    rule (precedence, capacity, travel, ...) never is."""
+    return [p for p in problems
+            if not (p.startswith("tree:") and any(f"'{t}'" in p or f"> {t}(" in p
+                                                    for t in impossible))]
+
+
 _PLAN_KEYS = ("makespan_s", "cost_kj", "actions", "schedules")
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from procutil import greenhouse_export
-from validator import check_plan
+from validator import check_plan, unexcused
 
 from agents.search.replan import replan
 from mission.execution import Execution, precedence
@@ -68,9 +68,11 @@ def _state(problem: Problem, plan: Plan, at: float) -> Execution:
     return ex
 
 
-def _precedence_problems(plan: Plan) -> list[str]:
-    return [p for p in check_plan(greenhouse_export(4), plan.to_json())
-            if p.startswith("precedence")]
+def _unexcused_problems(plan: Plan, impossible: list[dict]) -> list[str]:
+    """Every rule the revision breaks but the tree's incompleteness under a task it reports
+    impossible (the validator names that task on each such line)."""
+    return unexcused(check_plan(greenhouse_export(4), plan.to_json()),
+                     [i["task"] for i in impossible])
 
 
 @pytest.mark.parametrize("solver", ["greedy", "cbm"])
@@ -82,7 +84,7 @@ def test_a_replan_keeps_the_pairs_whose_successor_is_kept(
     executed = _executed(problem, plan)
     merged, info = replan(problem, executed, AT, ALIVE, solver=solver,
                           stop=MaxIterations(30), seed=1, agents=1)
-    assert _precedence_problems(merged) == []
+    assert _unexcused_problems(merged, info.split.impossible) == []
     # the plants of group C that mm-1 had not done: impossible now, and said why
     impossible = {i["task"]: i for i in info.split.impossible}
     for x in GROUP_C_ON_MM:
@@ -343,3 +345,15 @@ def test_the_repair_does_not_freeze_a_batch_action_a_plant_may_still_join(
     _, split = remaining_mission(problem, with_frozen(ex.as_executed(at), keep), at, ALIVE,
                                  set(keep))
     assert split.impossible == []
+
+
+
+def test_an_impossible_task_excuses_only_its_tree_lines() -> None:
+    """The helper the checks above use: a tree line under the task is excused, a tree line
+    of another task and a precedence line naming the task are not."""
+    lines = ["tree: XOR node 'plant(0.1.1)' has no chosen branch (mission(AND) > plant(0.1.1)(XOR))",
+             "tree: action 'r_C(0.1.1)' is required but not chosen (mission(AND) > "
+             "plant(0.1.1)(XOR) > mobile(0.1.1)(AND) > r_C(0.1.1))",
+             "tree: XOR node 'plant(0.1.10)' has no chosen branch (mission(AND) > plant(0.1.10)(XOR))",
+             "precedence: 'C_prep(0.1.1)' (plant(0.1.1)) finishes after 'C(2.1.0)' starts"]
+    assert unexcused(lines, ["plant(0.1.1)"]) == lines[2:]
