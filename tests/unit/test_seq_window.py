@@ -63,6 +63,11 @@ def test_max_sequence_is_refused_and_the_sender_still_heard(team, keys) -> None:
     ahead = clock_seq() + int(envelope.SEQ_AHEAD_S * 1e6)
     assert broker.decode(at_seq(ugv, event(action="c"), ahead + 2_000_000), ("event",)) is None
     assert broker.stats.dropped["future_sequence"] == 2
+    # and inside it a number ahead (a sender whose clock runs a little fast) is taken
+    other = codec(team, keys, "broker", run)
+    inside = at_seq(ugv, event(action="e"), ahead - 2_000_000)
+    assert other.decode(inside, ("event",)).action == "e"
+    assert other.stats.dropped["future_sequence"] == 0
 
 
 def test_a_restarted_sender_is_taken_and_old_numbers_refused(team, keys) -> None:  # type: ignore[no-untyped-def]
