@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any
+
+from agents.launcher import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEEDUP = 50.0
@@ -41,19 +42,13 @@ FAULTS: list[tuple[str, str, list[str] | None]] = [
 ]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def run_one(setup: int, faults: str, seed: int, limit: float, tmp: Path) -> dict[str, Any]:
     """One ``mrplan run --execute``: its execution figures (or its error)."""
     out, logs = tmp / "plan.json", tmp / "logs"
     cmd = [sys.executable, "-m", "mrplan", "run", "greenhouse", "--setup", str(setup),
            "--seed", str(seed), "--time-limit", str(limit), "--execute", "--speedup",
            str(SPEEDUP), "--replan-time", str(REPLAN_S), "--no-pictures", "--listen",
-           f"tcp/127.0.0.1:{_free_port()}", "--out", str(out), "--logs", str(logs)]
+           f"tcp/127.0.0.1:{free_port()}", "--out", str(out), "--logs", str(logs)]
     if faults:
         cmd += ["--faults", faults]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import statistics
 import subprocess
 import sys
@@ -23,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from agents.launcher import free_port
 
 from .common import validator
 
@@ -49,12 +50,6 @@ KINDS: list[tuple[str, int, str, list[str]]] = [
 ]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def run_one(setup: int, faults: str, extra: list[str], seed: int, limit: float,
             tmp: Path) -> dict[str, Any]:
     from mission.plan import export_mission
@@ -65,7 +60,7 @@ def run_one(setup: int, faults: str, extra: list[str], seed: int, limit: float,
     out, logs = tmp / "plan.json", tmp / "logs"
     cmd = [sys.executable, "-m", "mrplan", "run", "greenhouse", "--setup", str(setup),
            "--seed", str(seed), "--time-limit", str(limit), "--no-pictures",
-           "--listen", f"tcp/127.0.0.1:{_free_port()}", "--out", str(out), "--logs", str(logs),
+           "--listen", f"tcp/127.0.0.1:{free_port()}", "--out", str(out), "--logs", str(logs),
            *extra]
     if faults:
         cmd += ["--faults", faults]

@@ -8,13 +8,12 @@ import json
 import os
 import re
 import shlex
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from procutil import kill_groups
+from procutil import free_port, kill_groups
 from validator import check_plan
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,12 +23,6 @@ TINY = str(ROOT / "tests" / "data" / "tiny.yaml")
 def mrplan(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "mrplan", *argv], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_verbosity_after_the_subcommand() -> None:

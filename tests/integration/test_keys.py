@@ -7,7 +7,6 @@ Real Zenoh sessions in this process, on free ports, multicast scouting off."""
 from __future__ import annotations
 
 import json
-import socket
 import stat
 import time
 from collections.abc import Iterator
@@ -16,6 +15,7 @@ from typing import Any
 
 import pytest
 import zenoh
+from procutil import free_port
 
 from mrplan.cli import main
 from transport.config import SessionSettings, make_config, security_summary
@@ -24,12 +24,6 @@ from transport.keys import Keys
 
 MID = "gh-keys"
 ROBOTS = ("ugv-1", "mm-1")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="module")
