@@ -1,5 +1,5 @@
-"""Pictures from the command line: ``mrplan plot PLAN --mission M --out DIR`` draws a saved
-plan, ``mrplan plan ... --pictures DIR`` the plan it makes (``mission.plots.save_all``).
+"""Pictures from the command line: ``mrplan plot PLAN [--mission M] [--out DIR]`` draws a
+saved plan (of the mission it names, into its directory by default), ``mrplan plan ... --pictures DIR`` the plan it makes (``mission.plots.save_all``).
 
 Bad paths are found before any work: a plan file that cannot be read or is no plan, a
 mission that does not compile, an output directory that cannot be made -- each a message
@@ -69,16 +69,44 @@ def draw(problem: Problem, plan: Plan, out: Path) -> list[Path]:
     return paths
 
 
+def plans_mission(args: argparse.Namespace, plan: Plan) -> None:
+    """Without ``--mission``: the mission the plan names (``stats.mission_source``, which
+    ``mrplan run`` writes), else its ``mission`` as a scenario name (MissionError: neither)."""
+    src = (plan.stats.model_extra or {}).get("mission_source") if plan.stats else None
+    if isinstance(src, dict) and isinstance(src.get("mission"), str):
+        args.mission = src["mission"]
+        if args.setup is None and isinstance(src.get("setup"), int):
+            args.setup = src["setup"]
+        crit = src.get("criteria")
+        if args.criteria is None and isinstance(crit, dict) and crit:
+            args.criteria = ",".join(f"{k}={v}" for k, v in crit.items())
+        return
+    from scenarios import load
+
+    try:
+        load(plan.mission, plan.setup if args.setup is None else args.setup)
+    except (MissionError, ValueError, OSError):
+        raise MissionError([Issue("--mission", f"{args.plan} does not say where its mission "
+                                  f"{plan.mission!r} is: give --mission")]) from None
+    args.mission = plan.mission
+    if args.setup is None:
+        args.setup = plan.setup
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
-    """Draw a saved plan of the mission ``--mission``."""
+    """Draw a saved plan of the mission ``--mission`` (default: the one the plan names)
+    into ``--out`` (default: the plan's directory)."""
     from mission.plan import Plan
 
     from .args import mission_source
 
     plan = Plan.read(args.plan)
+    if args.mission is None:
+        plans_mission(args, plan)
     problem = mission_source(args).load()
     check_plan_fits(problem, plan, args.plan)
-    for path in draw(problem, plan, pictures_dir(args.out, "--out")):
+    out = args.out if args.out is not None else str(Path(args.plan).resolve().parent)
+    for path in draw(problem, plan, pictures_dir(out, "--out")):
         print(path)
     return 0
 
@@ -89,9 +117,11 @@ def add_plot_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
                        "into PNGs: " + ", ".join(PICTURES) + " (occupancy when a location "
                        "has a capacity or the mission has a `ws`).")
     p.add_argument("plan", help="the plan (JSON), as written by --out")
-    p.add_argument("--mission", required=True,
-                   help="the mission it is a plan of: file (JSON/YAML) or scenario name")
+    p.add_argument("--mission", default=None,
+                   help="the mission it is a plan of: file (JSON/YAML) or scenario name "
+                   "(default: the one the plan names, as `mrplan run` writes it)")
     p.add_argument("--setup", type=int, default=None, help="scenario setup (greenhouse: 1-5)")
     p.add_argument("--criteria", default=None, help="override weights: makespan=W,cost=W")
-    p.add_argument("--out", required=True, help="directory for the PNGs (made if needed)")
+    p.add_argument("--out", default=None,
+                   help="directory for the PNGs (made if needed; default: the plan's)")
     p.set_defaults(func=cmd_plot, strict=False)

@@ -215,7 +215,7 @@ def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
     serve(b, plan)
     log.info("execution over (%s) at %.1f s: %d revisions, %d actions not done", why,
              rep["completion_s"] or sup.now(), len(sup.revisions), len(rep["not_done"]))
-    write(b, plan, pictures=False)
+    write(b, plan)
     tell_over(b, why)
     serve_audited(b, plan)  # again: the robots' last counters (stats.audit) came in
 

@@ -23,7 +23,7 @@ from .consensus import collect_acks, collect_finals, merge, propose
 from .execution import execute
 from .planning import plan_until_done
 from .restore import restore, resume_execution
-from .serving import finish, linger, serve_forever, write
+from .serving import draw, finish, linger, serve_forever, write
 from .state import (
     EXIT_MISSION,
     EXIT_OK,
@@ -67,11 +67,13 @@ class Broker:
                 execute(b, resume_execution(b, states))
             elif not b.planning.serve:
                 assert b.served.plan is not None
-                write(b, b.served.plan, pictures=False)
+                write(b, b.served.plan)
             if b.planning.serve:
+                draw(b)
                 serve_forever(b)
             else:
-                linger(b)
+                linger(b)  # the robots released first, then the pictures
+                draw(b)
             report = b.execution.report if b.execution is not None else None
             return EXIT_RULES if report is not None and broken_rules(report) else EXIT_OK
         except BrokerFailure as exc:

@@ -1,10 +1,12 @@
 """The plan as written: every robot in ``schedules``, tidied after a merge, to ``--out``
-(with pictures beside it: ``mission.plots.write_pictures``) or standard output."""
+or standard output; its pictures beside it (``mission.plots.write_pictures``) once the
+robots are released, never on their way out."""
 
 from __future__ import annotations
 
 import logging
 import sys
+import time
 from pathlib import Path
 
 from mission.plan import Plan
@@ -32,17 +34,26 @@ def tidy_merged(problem: Problem, plan: Plan) -> Plan:
     return retotal(problem, plan)
 
 
-def write_plan(problem: Problem, plan: Plan, out: str | None, pictures: bool) -> None:
-    """To ``out`` (pictures of ``problem`` beside it if ``pictures``), else standard output."""
+def write_plan(problem: Problem, plan: Plan, out: str | None) -> None:
+    """To ``out``, else standard output (the pictures come later: :func:`write_pictures`)."""
     if out:
         path = Path(out)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(plan.dumps() + "\n", encoding="utf-8")
         log.info("wrote %s", path)
-        if pictures:
-            from mission.plots import write_pictures  # matplotlib only when drawing
-
-            write_pictures(problem, plan, path.parent)
     else:
         sys.stdout.write(plan.dumps() + "\n")
         sys.stdout.flush()
+
+
+def write_pictures(problem: Problem, plan: Plan, out: str | None) -> None:
+    """The plan's pictures beside ``out`` (none without it), once the robots are released:
+    bounded in time at any size (``mission.plots.write_pictures``: batched above a thousand
+    actions, none above its limit, with a note)."""
+    if not out:
+        return
+    from mission.plots import write_pictures as draw  # matplotlib only when drawing
+
+    t0 = time.perf_counter()
+    paths = draw(problem, plan, Path(out).parent)
+    log.info("pictures: %d drawn in %.2f s", len(paths), time.perf_counter() - t0)

@@ -22,7 +22,7 @@ from mission.schedule import Schedule
 from ..search.coalition import matching_alternative
 from ..search.fitness import Archive
 from ..search.replan import ReplanFailed, ReplanInfo, replan
-from .output import tidy_merged, with_every_robot, write_plan
+from .output import tidy_merged, with_every_robot, write_pictures, write_plan
 from .publish import control, send_plan
 from .receive import poll
 from .state import REPEAT_S, BrokerState, Phase
@@ -31,8 +31,15 @@ from .stats import post_faults, with_audit
 log = logging.getLogger("mrplan.broker")
 
 
-def write(b: BrokerState, plan: Plan, pictures: bool = True) -> None:
-    write_plan(b.base, plan, b.config.out, pictures and b.planning.pictures)
+def write(b: BrokerState, plan: Plan) -> None:
+    write_plan(b.base, plan, b.config.out)
+
+
+def draw(b: BrokerState) -> None:
+    """The pictures of the plan in force (unless ``--no-pictures``): after the robots are
+    released (``linger``), or before serving."""
+    if b.planning.pictures and b.served.plan is not None:
+        write_pictures(b.base, b.served.plan, b.config.out)
 
 
 def serve_audited(b: BrokerState, plan: Plan) -> Plan:
@@ -40,7 +47,7 @@ def serve_audited(b: BrokerState, plan: Plan) -> Plan:
     and ``result`` the same plan); what the end of a run hands out."""
     plan = with_audit(b, plan)
     serve(b, plan)
-    write(b, plan, pictures=False)
+    write(b, plan)
     return plan
 
 
@@ -82,7 +89,7 @@ def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, A
     log.info("phase: done (serving the plan on %s)", b.net.keys.result)
     send_plan(b)
     control(b, "done", None, "consensus reached")
-    write(b, plan)
+    write(b, plan)  # the pictures after the robots have gone (``draw``)
     log.info("%s: makespan %.1f s, cost %.2f kJ, %d agents, %d evaluations, %d messages",
              b.mid, plan.makespan_s, plan.cost_kj, stats["agents"],
              stats["evaluations"], stats["messages_total"])
@@ -93,15 +100,18 @@ def linger(b: BrokerState, limit: float = 3.0) -> None:
     so that none is left waiting for a broker that is gone."""
     t_end = time.perf_counter() + limit
     last = time.perf_counter()
+    still: list[str] = []
     while time.perf_counter() < t_end:
         poll(b)
         still = [r for r in b.rs.roster if r in b.team.present and r not in b.team.lost]
         if not still:
+            log.info("robots released: none of the roster is left")
             return
         if time.perf_counter() - last >= REPEAT_S:
             control(b, "done", still, "consensus reached")
             last = time.perf_counter()
         time.sleep(0.02)
+    log.info("robots released: %s still there after %g s", ", ".join(still), limit)
 
 
 def serve_forever(b: BrokerState) -> None:
@@ -169,7 +179,7 @@ def replan_after(b: BrokerState, dead: list[str]) -> None:
     b.served.replans.append(info)
     serve(b, plan, b.served.revision + 1)
     send_plan(b)
-    write(b, plan, pictures=False)
+    write(b, plan)
     log.warning("revision %d: makespan %.1f s, cost %.2f kJ (%s, %.2f s); %d actions kept, "
                 "%d lost, %d abandoned", b.served.revision, plan.makespan_s, plan.cost_kj,
                 done.solver, info["replan_s"], info["kept"], len(split.lost),

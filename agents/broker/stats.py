@@ -146,7 +146,23 @@ def build_stats(b: BrokerState, extra: dict[str, Any], consensus: dict[str, Any]
         "merge": extra,
         "faults": fault_stats(b),
         "per_robot": per,
+        "mission_source": mission_source(b),
     }
+
+
+def mission_source(b: BrokerState) -> dict[str, Any]:
+    """Where the plan's mission is (a file as an absolute path, or a scenario name), for
+    ``mrplan plot PLAN`` to draw it later without being told."""
+    from pathlib import Path
+
+    src = b.config.source
+    path = Path(src.mission)
+    out: dict[str, Any] = {"mission": str(path.resolve()) if path.is_file() else src.mission}
+    if src.setup is not None:
+        out["setup"] = src.setup
+    if src.criteria:
+        out["criteria"] = dict(src.criteria)
+    return out
 
 
 def audit(b: BrokerState) -> dict[str, Any]:

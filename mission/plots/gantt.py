@@ -4,6 +4,11 @@ A robot leaves as soon as it has finished its previous action (or at time 0), so
 hatched bar (travel, ``travel_s``) follows the previous finish, and the dotted line after it
 is the time it waits at the action's place (for a predecessor on another robot, typically)
 until ``start_s``.
+
+Above :data:`BATCH_ACTIONS` scheduled actions the same chart is drawn in batches (one
+collection per robot for its bars, one for its travel, one for every wait; no labels, which
+do not fit such bars anyway): one artist per bar took 61 s at 3,512 actions, the batches
+take about a second (docs/distributed.md, "Large teams and large missions").
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ _BAR_H = 0.62
 _TRAVEL_FACE = "#e6e6e6"
 _MAKESPAN = "#b2182b"
 _ARROW = "#444444"
+#: above this many scheduled actions the chart is drawn in batches (see the module's doc)
+BATCH_ACTIONS = 1000
 
 
 def gantt_size(n_rows: int) -> tuple[float, float]:
@@ -81,9 +88,17 @@ class _Gantt:
     travel: bool = False
     wait: bool = False
     arrows: int = 0
+    #: batched drawing: bars and travel of the robot being drawn, every wait (flushed)
+    batch: bool = False
+    bars: list[tuple[float, float, str]] = field(default_factory=list)
+    trips: list[tuple[float, float]] = field(default_factory=list)
+    waits: list[list[tuple[float, float]]] = field(default_factory=list)
 
     def travel_bar(self, row: int, t0: float, span: float) -> None:
         self.travel = True
+        if self.batch:
+            self.trips.append((t0, span))
+            return
         self.ax.broken_barh([(t0, span)], (row - 0.14, 0.28), facecolors=_TRAVEL_FACE,
                             edgecolors=TRAVEL, hatch="////", linewidth=0.5, zorder=2)
 
@@ -96,11 +111,18 @@ class _Gantt:
             self.travel_bar(row, t_arrive - travel, travel)
         if s - t_arrive > 1e-6:
             self.wait = True
-            self.ax.plot([t_arrive, s], [row, row], color=WAIT, lw=1.0, ls=(0, (1, 1.5)),
-                         zorder=1)
+            if self.batch:
+                self.waits.append([(t_arrive, row), (s, row)])
+            else:
+                self.ax.plot([t_arrive, s], [row, row], color=WAIT, lw=1.0,
+                             ls=(0, (1, 1.5)), zorder=1)
         kind = self.kinds.get(aid, "other")
         self.used.add(kind)
         colour = self.colours.get(kind, self.fallback)
+        self.where[aid] = (row, s, f)
+        if self.batch:
+            self.bars.append((s, f - s, colour))
+            return
         self.ax.broken_barh([(s, f - s)], (row - _BAR_H / 2, _BAR_H), facecolors=colour,
                             edgecolors="white", linewidth=0.4, zorder=3)
         text = _bar_label(aid, (f - s) * self.px, self.fontsize) if self.labels else None
@@ -108,7 +130,6 @@ class _Gantt:
             self.ax.text((s + f) / 2, row, text, ha="center", va="center",
                          fontsize=self.fontsize, color=text_colour(colour), zorder=4,
                          clip_on=True)
-        self.where[aid] = (row, s, f)
 
     def robot(self, row: int, rid: str, entries: list[ScheduledAction]) -> None:
         """A robot's row, with its final drive to its ``end`` if it has one."""
@@ -125,6 +146,29 @@ class _Gantt:
             back = problem.travel_time(r, last_to, int(problem.end[r]))
             if 0 < back < math.inf:
                 self.travel_bar(row, t_prev, back)
+        if self.batch:
+            self.flush(row)
+
+    def flush(self, row: int) -> None:
+        """A batched robot's travel and bars as one collection each."""
+        if self.trips:
+            # unhatched: thousands of hatched bars took seconds to render
+            self.ax.broken_barh(self.trips, (row - 0.14, 0.28), facecolors=_TRAVEL_FACE,
+                                edgecolors=TRAVEL, linewidth=0.5, zorder=2)
+        if self.bars:
+            self.ax.broken_barh([(s, w) for s, w, _ in self.bars], (row - _BAR_H / 2, _BAR_H),
+                                facecolors=[c for _, _, c in self.bars], edgecolors="white",
+                                linewidth=0.4, zorder=3)
+        self.trips, self.bars = [], []
+
+    def flush_waits(self) -> None:
+        """Every wait of a batched chart as one collection of dotted lines."""
+        if self.waits:
+            from matplotlib.collections import LineCollection
+
+            self.ax.add_collection(LineCollection(self.waits, colors=WAIT, linewidths=1.0,
+                                                  linestyles=[(0, (1, 1.5))], zorder=1))
+        self.waits = []
 
     def precedence(self) -> None:
         """Arrows from an action's finish to its successors' start on other robots."""
@@ -153,8 +197,8 @@ class _Gantt:
         handles: list[Any] = [Patch(facecolor=c, label=k) for k, c in self.colours.items()
                               if k in self.used]
         if self.travel:
-            handles.append(Patch(facecolor=_TRAVEL_FACE, edgecolor=TRAVEL, hatch="////",
-                                 label="travel"))
+            handles.append(Patch(facecolor=_TRAVEL_FACE, edgecolor=TRAVEL,
+                                 hatch=None if self.batch else "////", label="travel"))
         if self.wait:
             handles.append(Line2D([], [], color=WAIT, lw=1.0, ls=(0, (1, 1.5)),
                                   label="waiting"))
@@ -209,7 +253,8 @@ def plot_gantt(
 
     ``arrows``: precedence arrows between actions on different robots (default: when the plan
     has fewer than 40 actions). ``labels``: action ids inside the bars wide enough to hold them
-    (default: on). ``style``: the scenario's colours (default: the mission's own).
+    (default: on, up to :data:`BATCH_ACTIONS` actions; above, the chart is drawn in batches
+    and without labels). ``style``: the scenario's colours (default: the mission's own).
     """
     typed = as_plan(plan)
     robots = _rows(problem, typed)
@@ -220,11 +265,14 @@ def plot_gantt(
     kinds, colours = action_kinds(problem, typed, color_by, st)
     horizon = max([float(typed.makespan_s or 0.0)]
                   + [float(e.finish_s) for _, e in typed.entries()] + [1.0])
+    batch = n_actions > BATCH_ACTIONS
     chart = _Gantt(ax, problem, kinds, colours, px_per_unit(ax, horizon * 1.02),
-                   6.5 if n_actions > 40 else 8, True if labels is None else labels,
-                   st.palette[-1])
+                   6.5 if n_actions > 40 else 8,
+                   (not batch) if labels is None else labels and not batch,
+                   st.palette[-1], batch=batch)
     for row, rid in enumerate(robots):
         chart.robot(row, rid, typed.schedules.get(rid, []))
+    chart.flush_waits()
     if (n_actions < 40 if arrows is None else arrows):
         chart.precedence()
     _frame(ax, problem, typed, robots, horizon, n_actions)

@@ -79,9 +79,33 @@ def save_all(
     return paths
 
 
+#: above this many scheduled actions (or mission actions: the tree) :func:`write_pictures`
+#: draws nothing and says so: the batched Gantt chart takes about 1.5 s at 3,512 actions,
+#: so this bounds a run's pictures to some seconds at any size (``mrplan plot`` draws more)
+MAX_DRAWN_ACTIONS = 20_000
+
+
+def too_large(problem: Problem, plan: PlanLike) -> str | None:
+    """Why :func:`write_pictures` would not draw ``plan`` (None: it would)."""
+    n = sum(len(v) for v in as_plan(plan).schedules.values())
+    if max(n, problem.n_actions) > MAX_DRAWN_ACTIONS:
+        return (f"{n} scheduled actions of {problem.n_actions}: over {MAX_DRAWN_ACTIONS}, "
+                "not drawn here")
+    return None
+
+
 def write_pictures(problem: Problem, plan: PlanLike, out_dir: str | Path) -> list[Path]:
-    """:func:`save_all` for a process that must not fail on a picture: a missing matplotlib
-    or a drawing error is logged, and the paths written (maybe none) returned."""
+    """:func:`save_all` for a process that must not fail on a picture, bounded in time: a
+    missing matplotlib, a drawing error or a plan over :data:`MAX_DRAWN_ACTIONS` is logged,
+    and the paths written (maybe none) returned."""
+    try:
+        why = too_large(problem, plan)
+    except Exception as exc:  # noqa: BLE001 - not a plan: drawn as nothing, below
+        log.warning("pictures failed: %s: %s", type(exc).__name__, exc)
+        return []
+    if why is not None:
+        log.warning("no pictures: %s (mrplan plot PLAN --out DIR draws them)", why)
+        return []
     try:
         import matplotlib
 

@@ -40,13 +40,24 @@ def test_a_large_missions_first_plans_come_from_the_broker(procs: Procs, tmp_pat
     out, logs = tmp_path / "plan.json", tmp_path / "logs"
     procs.pid_files.append(logs / "pids.json")
     run = procs.start("run", "run", str(mission), "--time-limit", "2", "--seed", "1",
-                      "--out", str(out), "--logs", str(logs), "--no-pictures")
+                      "--out", str(out), "--logs", str(logs))
     wait_until(lambda: run.poll() is not None, 120, "mrplan run to end", procs.logs, poll=0.5)
     assert run.returncode == 0, procs.logs()
     plan = json.loads(out.read_text())
     assert check_plan(exported, plan) == []
     stats = plan["stats"]
     robots = [r["id"] for r in exported["robots"]]
+    # the robots are released before the pictures are drawn: every robot's last log line
+    # (its exit) and the broker's "released" come before the first picture is written
+    pictures = [tmp_path / n for n in ("gantt.png", "front.png", "tree.png")]
+    assert all(p.is_file() for p in pictures), procs.logs()
+    first_picture = min(p.stat().st_mtime for p in pictures)
+    for r in robots:
+        assert (logs / f"{r}.log").stat().st_mtime <= first_picture, (r, procs.logs())
+    broker_log = (logs / "broker.log").read_text()
+    drawn = broker_log.index("pictures: ")
+    assert broker_log.index("robots released") < drawn
+    assert all(broker_log.index(f"robot {r} left") < drawn for r in robots), broker_log
     assert stats["consensus"]["acks"] == {r: "ok" for r in robots}
     roster = stats["faults"]["rosters"][0]
     assert roster["first_plans"] == roster["alternatives"] > 0

@@ -85,3 +85,20 @@ def test_plan_pictures_bad_dir_fails_before_the_search(tmp_path, capsys):
     assert rc == 2
     assert f"--pictures: {f}: exists and is not a directory" in capsys.readouterr().err
     assert not plan.exists()
+
+
+def test_plot_finds_the_mission_the_plan_names(tmp_path, capsys):
+    """``mrplan plot PLAN``: the mission from ``stats.mission_source`` (as ``mrplan run``
+    writes it), the pictures beside the plan; a plan naming no loadable mission: exit 2."""
+    plan = tmp_path / "plan.json"
+    assert main(["plan", TINY, "--solver", "greedy", "--out", str(plan)]) == 0
+    data = json.loads(plan.read_text())
+    data["stats"]["mission_source"] = {"mission": str(Path(TINY).resolve())}
+    plan.write_text(json.dumps(data))
+    assert main(["plot", str(plan)]) == 0
+    assert _pngs(tmp_path) == ["front.png", "gantt.png", "occupancy.png", "tree.png"]
+    del data["stats"]["mission_source"]
+    plan.write_text(json.dumps(data))
+    capsys.readouterr()
+    assert main(["plot", str(plan), "--out", str(tmp_path / "x")]) == 2
+    assert "give --mission" in capsys.readouterr().err

@@ -381,3 +381,42 @@ def test_write_pictures_never_raises(tiny, tmp_path):
     assert [p.name for p in plots.write_pictures(tiny, TINY_PLAN, tmp_path)] == \
         ["gantt.png", "front.png", "tree.png", "occupancy.png"]
     assert plots.write_pictures(tiny, {"schedules": "nonsense"}, tmp_path / "x") == []
+
+
+def _big_plan(problem, n: int) -> dict:
+    """``n`` back-to-back entries of the tiny mission's fetch on ugv-1 (a chart of n bars:
+    what the Gantt chart draws, not a plan that keeps the rules)."""
+    return {"mission": "tiny-plots", "makespan_s": 2.0 * n, "cost_kj": 1.0,
+            "schedules": {"ugv-1": [{"action": "fetch", "start_s": 2.0 * i + 1,
+                                      "finish_s": 2.0 * i + 2, "travel_s": 0.5}
+                                     for i in range(n)], "ugv-2": [], "arm-1": []}}
+
+
+def test_gantt_above_the_batch_size_is_drawn_in_batches(tiny):
+    """Over BATCH_ACTIONS bars a robot's bars and travel are one collection each, the waits
+    one more, and no label is drawn: the same chart in a handful of artists."""
+    from mission.plots.gantt import BATCH_ACTIONS
+
+    small = plots.plot_gantt(tiny, _big_plan(tiny, 50), new_ax())
+    assert len(small.collections) >= 100  # one artist per bar and per travel
+    n = BATCH_ACTIONS + 1
+    ax = plots.plot_gantt(tiny, _big_plan(tiny, n), new_ax())
+    assert len(ax.collections) == 3  # ugv-1's travel, its bars, every wait
+    bars = max(ax.collections, key=lambda c: len(c.get_paths()))
+    assert len(bars.get_paths()) == n
+    assert not [t for t in ax.texts if t.get_text()]
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "travel" in legend and "waiting" in legend
+    render(ax)
+
+
+def test_write_pictures_skips_a_plan_over_its_limit_and_says_so(tiny, tmp_path, caplog,
+                                                                 monkeypatch):
+    from mission.plots import save
+
+    monkeypatch.setattr(save, "MAX_DRAWN_ACTIONS", 40)
+    assert save.too_large(tiny, _big_plan(tiny, 41)) is not None
+    assert save.too_large(tiny, _big_plan(tiny, 40)) is None
+    with caplog.at_level("WARNING"):
+        assert save.write_pictures(tiny, _big_plan(tiny, 41), tmp_path) == []
+    assert "mrplan plot" in caplog.text and not list(tmp_path.glob("*.png"))
