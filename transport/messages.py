@@ -195,6 +195,10 @@ class MissionMsg(_Msg):
     #: robot; claims like any genotype: a robot checks each against its own stage 1 and
     #: evaluates it itself, and builds its own when they do not hold (``agents/robot/build``)
     first_plans: Elites = Field(default_factory=list)
+    #: with a large mission, the relaxation's split as a plan (``agents.search.split``):
+    #: a balanced start whatever stage 1's alternatives are; checked and evaluated by every
+    #: robot like any genotype, and then not computed again by its agent
+    split_plans: Annotated[list[Elite], Field(max_length=4)] = Field(default_factory=list)
 
 
 class ElitesMsg(_Msg):

@@ -59,6 +59,8 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
     t1 = time.perf_counter()
     msg.first_plans = first_plans(problem, dec, ev, msg.config.given().get("big"))
     first_s = time.perf_counter() - t1
+    msg.split_plans = split_plans(problem, ev) if msg.first_plans else []
+    split_s = time.perf_counter() - t1 - first_s
     with b.lock:
         rs.problem, rs.dec, rs.ev = problem, dec, ev
         rs.roster, rs.revision, rs.mission_msg = list(robots), rev, msg
@@ -73,7 +75,10 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
                        "compile_s": round(time.perf_counter() - t0, 4),
                        "stage1_s": round(dec.elapsed_s, 4),
                        "alternatives": len(dec.alternatives),
-                       "first_plans": len(msg.first_plans), "first_plans_s": round(first_s, 4)})
+                       "first_plans": len(msg.first_plans), "first_plans_s": round(first_s, 4),
+                       "first_plans_makespan_s": [round(e.makespan, 1) for e in msg.first_plans],
+                       "split_plans": len(msg.split_plans), "split_plans_s": round(split_s, 4),
+                       "split_plans_makespan_s": [round(e.makespan, 1) for e in msg.split_plans]})
     return True
 
 
@@ -97,6 +102,20 @@ def first_plans(problem: Problem, dec: Decomposition, ev: Evaluator,
             return []
         out.append(Elite(routes=[list(r) for r in routes], makespan=mk, cost=c))
     return out
+
+
+def split_plans(problem: Problem, ev: Evaluator) -> list[Elite]:
+    """The relaxation's split as a plan (``agents.search.split.split_plan``) for a large
+    mission: with only stage 1's alternatives, a team that gets no search time keeps their
+    unbalanced greedy plans (1,000 plants: 7,679 s; the split's: 4,518 s)."""
+    from agents.search.split import split_plan
+
+    made = split_plan(problem, ev)
+    if made is None:
+        log.info("the relaxation's split makes no plan of this mission")
+        return []
+    routes, mk, c = made
+    return [Elite(routes=[list(r) for r in routes], makespan=mk, cost=c)]
 
 
 def block(b: BrokerState, why: str) -> None:

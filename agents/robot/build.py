@@ -14,7 +14,7 @@ from mission.check import valid_genotype
 from mission.decompose import Decomposition, decompose
 from mission.errors import MissionError
 from mission.problem import Problem, compile_mission
-from mission.schedule import Evaluator, Routes
+from mission.schedule import OK, Evaluator, Routes
 from transport.faults import LinkFilter, parse_faults
 from transport.messages import MissionMsg
 
@@ -76,6 +76,34 @@ def checked_first_plans(msg: MissionMsg, problem: Problem, dec: Decomposition) -
     return out
 
 
+def checked_split_plans(msg: MissionMsg, problem: Problem) -> list[Routes]:
+    """``msg.split_plans`` that are genotypes of this mission (the others dropped, said)."""
+    out: list[Routes] = []
+    for plan in msg.split_plans:
+        routes = valid_genotype(problem, plan.routes)
+        if routes is None:
+            log.warning("the broker's split plan is not a plan of this mission: dropped")
+            continue
+        out.append(routes)
+    return out
+
+
+def take_split_plans(agent: CBMAgent, plans: list[Routes]) -> int:
+    """The broker's split plans into the agent's population (evaluated by it); its
+    ``branch_shift`` then does not compute the split again. How many it took."""
+    from ..search.split import TRIED
+
+    taken = 0
+    for routes in plans:
+        st, mk, c = agent.ctx.evaluator.evaluate(routes)
+        if st == OK:  # its own evaluation, never the broker's claim
+            agent._consider(routes, (mk, c))
+            taken += 1
+    if taken:
+        agent.ctx.cache[TRIED] = True
+    return taken
+
+
 def make_agent(r: Robot, msg: MissionMsg, problem: Problem, dec: Decomposition,
                salt: tuple[int, ...] = ()) -> tuple[CBMAgent, np.random.Generator]:
     """This robot's agent for ``msg``: seeded by its index in the roster (and ``salt``)."""
@@ -110,12 +138,15 @@ def build(r: Robot, msg: MissionMsg) -> None:
     seeds = []
     if old is not None:
         r.worker.pause()  # the old agent is read below: its cycle in flight ends first
+    split = checked_split_plans(msg, problem)
     if old is None:
         given = broker_first_plans(msg, problem, dec, index)
         r.first_plans_taken = len(given)
+        r.split_plans_taken = take_split_plans(agent, split)
         agent.initialise(given)
     else:
         seeds = carried_seeds(old, agent.ctx, rng)
+        take_split_plans(agent, split)
         quick_initialise(agent, seeds, built=checked_first_plans(msg, problem, dec))
     with r.state_lock:
         if old is not None:

@@ -81,6 +81,7 @@ class Robot:
         self.t_search_end = 0.0
         #: how many of the broker's first plans the first agent took (``build``)
         self.first_plans_taken = 0
+        self.split_plans_taken = 0
         #: CPU seconds the first build took (compile, stage 1, the population)
         self.build_cpu_s = 0.0
         self.ignored = 0

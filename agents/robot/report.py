@@ -54,6 +54,7 @@ def stats(r: Robot) -> dict[str, Any]:
         "search_wall_s": round(search_wall, 4),
         "kernels_s": round(r.warm_s, 3),
         "first_plans_taken": r.first_plans_taken,
+        "split_plans_taken": r.split_plans_taken,
         "build_cpu_s": round(r.build_cpu_s, 4),
         "ignored": r.ignored,
         "stale": r.stale,

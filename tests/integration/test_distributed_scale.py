@@ -33,8 +33,9 @@ def _mission(tmp: Path, plants: int = 48, team: dict[str, int] | None = None,
 
 def test_a_large_missions_first_plans_come_from_the_broker(procs: Procs, tmp_path: Path) -> None:
     """Over ``CBMConfig.big`` (400) actions the broker builds the first plan of each stage 1
-    alternative once and every robot takes them (after checking them) instead of building
-    them itself: 60 plants, 420 actions, 4 robots."""
+    alternative once, and the relaxation's split as a plan, and every robot takes them
+    (after checking them) instead of building them itself: 60 plants, 420 actions, 4
+    robots. The robots are released before the pictures are drawn."""
     mission, exported = _mission(tmp_path, 60, {"ugv": 2, "mobile_manipulator": 1,
                                                  "stationary_manipulator": 1}, "big4")
     out, logs = tmp_path / "plan.json", tmp_path / "logs"
@@ -61,6 +62,9 @@ def test_a_large_missions_first_plans_come_from_the_broker(procs: Procs, tmp_pat
     assert stats["consensus"]["acks"] == {r: "ok" for r in robots}
     roster = stats["faults"]["rosters"][0]
     assert roster["first_plans"] == roster["alternatives"] > 0
+    assert roster["split_plans"] == 1  # the relaxation's split, taken by every robot
+    assert {r: stats["per_robot"][r]["split_plans_taken"] for r in robots} == \
+        {r: 1 for r in robots}
     assert {r: stats["per_robot"][r]["first_plans_taken"] for r in robots} == \
         {r: roster["alternatives"] for r in robots}
 

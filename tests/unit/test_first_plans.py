@@ -99,3 +99,38 @@ def test_rebuild_takes_them_too(big):
     for index in (0, 2):
         own, taken = agent(index), agent(index, built=built)
         assert taken.population == own.population and taken.objs == own.objs
+
+
+def test_the_split_plan_is_a_balanced_start_checked_by_the_robot(big):
+    """The broker's split plan (``MissionMsg.split_plans``) comes through the wire, enters
+    the agent's population with the agent's own objectives, and its ``branch_shift`` does
+    not compute it again; a split plan that is not a genotype of the mission is dropped."""
+    from agents.broker.rosters import split_plans
+    from agents.robot.build import checked_split_plans, take_split_plans
+    from agents.search.split import TRIED
+
+    data, problem, dec = big
+    ev = Evaluator(problem)
+    split = split_plans(problem, ev)
+    assert len(split) == 1
+    firsts = first_plans(problem, dec, ev)
+    # the split is balanced where stage 1's greedy plans are not: a better score
+    assert ev.score(split[0].makespan, split[0].cost) < \
+        min(ev.score(e.makespan, e.cost) for e in firsts)
+    lie = Elite(routes=split[0].routes, makespan=1.0, cost=1.0)  # a claim that is not true
+    codec = Codec("fp")
+    msg = codec.decode(codec.encode(_msg(data, problem, dec, firsts).model_copy(
+        update={"split_plans": [lie]})), ("mission",))
+    assert msg is not None
+    got = checked_split_plans(msg, problem)
+    assert [list(r) for r in got[0]] == split[0].routes
+    agent = _agent(problem, dec, 0)
+    assert take_split_plans(agent, got) == 1 and agent.ctx.cache[TRIED]
+    assert agent.best is not None and agent.best[1] == pytest.approx(split[0].makespan)
+    r = [list(x) for x in split[0].routes]
+    r[0] = r[0] + r[0][:1]  # an action twice
+    bad = _msg(data, problem, dec, firsts).model_copy(
+        update={"split_plans": [Elite(routes=r, makespan=1.0, cost=1.0)]})
+    assert checked_split_plans(bad, problem) == []
+    other = _agent(problem, dec, 0)
+    assert take_split_plans(other, []) == 0 and not other.ctx.cache.get(TRIED)
