@@ -40,7 +40,7 @@ from transport.links import listen_in_use
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .report import EXIT_RULES, StatusView, execution_breaks_rules, replan_line, report
 from .runkeys import private_run_keys, remove_run_keys, run_keys
-from .runtime import NICE_ENV, check_ids, terminate_on_sigterm, warm_all
+from .runtime import NICE_ENV, check_ids, crowding, terminate_on_sigterm, warm_all
 
 log = logging.getLogger("mrplan.run")
 
@@ -245,6 +245,9 @@ class Launcher:
 
     def start(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)
+        crowded = crowding(len(self.robots))
+        if crowded:
+            log.warning("%s", crowded)
         self._make_keys()
         # every kernel in numba's cache before the children start: they only load it
         log.info("schedule kernels ready in %.2f s", warm_all())

@@ -6,6 +6,7 @@ Nothing here imports zenoh.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import threading
 import time
@@ -181,3 +182,24 @@ def thread_count() -> int:
         return len(os.listdir("/proc/self/task"))
     except OSError:
         return threading.active_count()
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def crowding(robots: int, cores: int | None = None) -> str | None:
+    """What to tell the operator when the robot processes outnumber the cores (None: they
+    do not): each robot gets a fraction of a core, and its start-up and search slow down
+    by as much (docs/distributed.md, "Where the time goes")."""
+    cores = usable_cores() if cores is None else cores
+    if robots <= cores:
+        return None
+    return (f"{robots} robot processes and the broker on {cores} core{'s' if cores > 1 else ''}: "
+            f"each robot gets about 1/{math.ceil(robots / cores)} of a core, so it is ready "
+            f"and searches that much slower (one process, `mrplan plan`, uses the cores "
+            f"better here)")

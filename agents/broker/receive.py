@@ -65,6 +65,8 @@ def poll(b: BrokerState) -> None:
         for p in box.progress.drain():
             if p.sender in b.robots:
                 b.heard.progress[p.sender] = p
+                if p.phase == "searching" and p.sender not in b.heard.ready_s:
+                    b.heard.ready_s[p.sender] = b.t()
                 if p.phase == "error" and p.error:
                     log.error("robot %s: %s", p.sender, p.error)
         for m in box.elites.drain():

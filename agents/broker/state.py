@@ -116,6 +116,9 @@ class Heard:
     stale: int = 0
     #: the launcher's reports of the process faults it applied
     fault_events: list[dict[str, Any]] = field(default_factory=list)
+    #: when each robot first said it searches, seconds after the mission's publication
+    #: (its ready time, messaging included; the first revision's)
+    ready_s: dict[str, float] = field(default_factory=dict)
 
     def clear_revision(self) -> None:
         self.last_elites.clear()

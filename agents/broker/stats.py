@@ -83,6 +83,8 @@ def _per_robot(b: BrokerState, plan_wall: float) -> dict[str, Any]:
                       "receive_s": p.receive_s, "final": False}
         else:
             per[r] = {"final": False}
+        if r in b.heard.ready_s:
+            per[r]["ready_s"] = round(b.heard.ready_s[r], 3)
         if r in b.team.lost:
             per[r]["lost"] = True
         if r not in b.rs.roster:

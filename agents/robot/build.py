@@ -29,6 +29,10 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("mrplan.robot")
 
+#: a robot's first population on a large mission (``CBMConfig.big_fill``): it grows to the
+#: full size while searching, as a rebuild's does (``quick_initialise``)
+ROBOT_BIG_FILL = 12
+
 
 def compile_checked(r: Robot, msg: MissionMsg) -> tuple[Problem, Decomposition]:
     """The mission of ``msg`` compiled here, its robots and stage 1 checked against the
@@ -113,7 +117,7 @@ def make_agent(r: Robot, msg: MissionMsg, problem: Problem, dec: Decomposition,
         seq = np.random.SeedSequence(seed).spawn(len(msg.robots))[index]
     else:
         seq = np.random.SeedSequence([seed, msg.revision, *salt]).spawn(len(msg.robots))[index]
-    config = CBMConfig(**msg.config.given())
+    config = CBMConfig(**{"big_fill": ROBOT_BIG_FILL, **msg.config.given()})
     rng = np.random.default_rng(seq)
     return CBMAgent(r.rid, problem, dec, rng, config, alternative_offset=index), rng
 
@@ -162,6 +166,8 @@ def build(r: Robot, msg: MissionMsg) -> None:
     took = time.perf_counter() - t0
     if first:
         r.build_cpu_s = time.thread_time() - c0
+        r.build_s = took
+        r.ready_cpu_s = time.process_time()
         log.info("mission %s: %d actions, %d robots, %d alternatives (%d first plans from "
                  "the broker); index %d, seed %d; ready in %.2f s (%.2f s of CPU)", r.mid,
                  problem.n_actions, problem.n_robots, len(dec.alternatives),

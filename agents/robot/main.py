@@ -84,6 +84,10 @@ class Robot:
         self.split_plans_taken = 0
         #: CPU seconds the first build took (compile, stage 1, the population)
         self.build_cpu_s = 0.0
+        #: the first build's wall seconds, and the process's CPU seconds (imports, kernels,
+        #: Zenoh, the build) when it first searched: what being ready cost
+        self.build_s = 0.0
+        self.ready_cpu_s = 0.0
         self.ignored = 0
         #: messages of another revision of the mission, and missions whose digest is wrong
         self.stale = 0

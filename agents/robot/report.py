@@ -56,6 +56,8 @@ def stats(r: Robot) -> dict[str, Any]:
         "first_plans_taken": r.first_plans_taken,
         "split_plans_taken": r.split_plans_taken,
         "build_cpu_s": round(r.build_cpu_s, 4),
+        "build_s": round(r.build_s, 4),
+        "ready_cpu_s": round(r.ready_cpu_s, 4),
         "ignored": r.ignored,
         "stale": r.stale,
         "bad_missions": r.bad_missions,

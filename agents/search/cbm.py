@@ -58,6 +58,10 @@ class CBMConfig:
     explore: float = 0.05
     #: above this many actions the population is filled by mutation, not by greedy builds
     big: int = 400
+    #: on such a large mission, how many plans the first fill makes (None: ``population``);
+    #: the population grows to its size as the search adds plans. The robots of a team use
+    #: 12: 38 mutations and evaluations fewer each, before it searches (agents/robot/build)
+    big_fill: int | None = None
     #: the walk: a cycle starts from the agent's current solution instead of a tournament
     #: parent, and its result becomes the current one by simulated annealing (SISR's rule:
     #: taken if below current - T ln u); T relative to the best score, cooled from
@@ -221,7 +225,8 @@ class CBMAgent:
         from .operators import segment_reversal
 
         tries = 0
-        while len(self.population) < self.config.population and tries < 20 * self.config.population:
+        size = min(self.config.population, self.config.big_fill or self.config.population)
+        while len(self.population) < size and tries < 20 * self.config.population:
             tries += 1
             base = self.population[int(self.rng.integers(len(self.population)))]
             out = segment_reversal(base, self.ctx, self.rng)

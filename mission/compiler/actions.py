@@ -82,7 +82,11 @@ def drop_unreachable(acts: Actions, robots: Robots, places: Places) -> None:
     """A robot of speed 0 can do only the actions at its start that do not move it."""
     for j in np.flatnonzero(robots.speed <= 0):
         home = int(robots.start[j])
-        for k in np.flatnonzero(acts.capable[:, j]):
+        ks = np.flatnonzero(acts.capable[:, j])
+        # only the actions it cannot reach need a closer look (and a reason)
+        far = (places.distances(np.full(len(ks), home), acts.at[ks]) > EPS) | \
+            (places.distances(acts.at[ks], acts.to[ks]) > EPS)
+        for k in ks[far]:
             at, to = int(acts.at[k]), int(acts.to[k])
             if places.distance(home, at) > EPS:
                 why = (f"{robots.ids[j]} has speed 0 at {places.label(home)} and cannot reach "

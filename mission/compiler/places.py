@@ -55,6 +55,21 @@ class Places:
             return float(self.dist[i, j])
         return float(math.hypot(self.xy[i, 0] - self.xy[j, 0], self.xy[i, 1] - self.xy[j, 1]))
 
+    def distances(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """:meth:`distance` of each pair ``(i[n], j[n])``, at once."""
+        i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+        known = (i >= 0) & (j >= 0)
+        out = np.zeros(len(i))
+        if not known.any():
+            return out
+        a, b = i[known], j[known]
+        if self.dist.size:
+            out[known] = self.dist[a, b]
+        else:
+            d = self.xy[a] - self.xy[b]
+            out[known] = np.hypot(d[:, 0], d[:, 1])
+        return out
+
     def label(self, i: int) -> str:
         return self.names[i] if i >= 0 else "?"
 

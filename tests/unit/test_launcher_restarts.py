@@ -68,3 +68,13 @@ def test_a_dead_broker_is_restarted_a_bounded_number_of_times(
     assert la.restart_broker() is False
     assert "restarts used up" in capsys.readouterr().err
     assert len(FakeChild.started) == MAX_BROKER_RESTARTS + 1
+
+
+def test_the_launcher_says_when_the_robots_outnumber_the_cores():
+    from agents.runtime import crowding, usable_cores
+
+    assert usable_cores() >= 1
+    assert crowding(2, cores=2) is None and crowding(1, cores=4) is None
+    text = crowding(32, cores=2)
+    assert text is not None and "32 robot processes" in text and "2 cores" in text
+    assert "1/16 of a core" in text
