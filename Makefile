@@ -11,26 +11,31 @@ TIME_LIMIT ?= 20
 # `mrplan result greenhouse-$(SETUP)` asks by default
 SERVE ?=
 PORT ?= 7447
+# CONSOLE=1: the operator's console on http://127.0.0.1:8080/ (CONSOLE=PORT for another
+# port), its URL printed; EXECUTE=1 carries the plan out at speed-up $(SPEEDUP)
+CONSOLE ?=
+EXECUTE ?=
+SPEEDUP ?= 20
 
 .PHONY: install test test-fast run-greenhouse bench paper lint typecheck clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev,exact]'
+	$(BIN)/pip install --quiet -e '.[dev,exact,console]'
 	touch $(STAMP)
 
 install: $(STAMP)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=15 tests/unit tests/integration
+	$(BIN)/python -m pytest -q --durations=15 tests/unit tests/integration tests/console
 
 # the unit tests only (no process spawned, no Zenoh session): about a minute
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q tests/unit
 
 run-greenhouse: $(STAMP)
-	$(BIN)/mrplan run greenhouse --setup $(SETUP) --seed $(SEED) --time-limit $(TIME_LIMIT) $(if $(FAULTS),--faults '$(FAULTS)',) $(if $(SERVE),--serve --listen tcp/127.0.0.1:$(PORT),) --out out/greenhouse/setup-$(SETUP)/plan.json
+	$(BIN)/mrplan run greenhouse --setup $(SETUP) --seed $(SEED) --time-limit $(TIME_LIMIT) $(if $(FAULTS),--faults '$(FAULTS)',) $(if $(SERVE),--serve --listen tcp/127.0.0.1:$(PORT),) $(if $(EXECUTE),--execute --speedup $(SPEEDUP),) $(if $(CONSOLE),--console=$(if $(filter 1,$(CONSOLE)),8080,$(CONSOLE)),) --out out/greenhouse/setup-$(SETUP)/plan.json
 
 bench: $(STAMP)
 	$(BIN)/pip install --quiet -e '.[bench]' || echo "PyVRP not installed: cmdvrp_full runs mrplan alone"

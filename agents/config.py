@@ -243,3 +243,6 @@ class RunConfig:
     #: a ``mrplan keys init`` directory (``--keys``): TLS only, each process with its own
     #: Zenoh config (certificate, password, access control) and signing key from it
     keys: str | None = None
+    #: ``--console [PORT]``: the operator's console on this HTTP port (0: a free one),
+    #: a child process like the others (``mrplan console``)
+    console: int | None = None

@@ -259,12 +259,26 @@ class Launcher:
         for rid in self.robots:
             self.children[rid] = Child(rid, self.robot_cmd(rid), self.logs / f"{rid}.log",
                                        robot_env)
+        if self.config.console is not None:
+            self._start_console(env)
         self._write_pids()
         log.info("%s: broker on %s, %d robot processes (%s); logs in %s", self.mid,
                  ", ".join(self.listen), len(self.robots), ", ".join(self.robots), self.logs)
         if self.config.planning.serve:
             log.info("from another terminal: mrplan result %s --status --connect %s (while "
                      "planning), without --status for the plan", self.mid, self.broker_eps[0])
+
+    def _start_console(self, env: dict[str, str]) -> None:
+        """``--console``: ``mrplan console`` as a child (``agents.console_child``)."""
+        from .console_child import console_command
+
+        cmd, token, port = console_command(self.mid, self.config.console or free_port(),
+                                           self.proto, self.broker_eps + self.extra_connect,
+                                           self._signing("launcher"),
+                                           self._zenoh_config("launcher"))
+        self.children["console"] = Child("console", cmd, self.logs / "console.log",
+                                         {**env, "MRPLAN_CONSOLE_TOKEN": token})
+        log.info("console: http://127.0.0.1:%d/#token=%s", port, token)
 
     def _write_pids(self) -> None:
         (self.logs / "pids.json").write_text(json.dumps(
@@ -320,7 +334,7 @@ class Launcher:
         return Identity("launcher", new_private_key(), load_team(self.team_file))
 
     def cleanup(self) -> None:
-        robots = [c for n, c in self.children.items() if n != "broker"]
+        robots = [c for n, c in self.children.items() if n not in ("broker", "console")]
         deadline = time.monotonic() + 3.0
         while any(c.poll() is None for c in robots) and time.monotonic() < deadline \
                 and not self.config.planning.serve:

@@ -238,7 +238,7 @@ def broker_config(args: argparse.Namespace) -> BrokerConfig:
 def run_config(args: argparse.Namespace) -> RunConfig:
     return RunConfig(mission_source(args, robots=args.robots), planning_config(args), transport_config(args),
                      args.mission_id, args.out, args.logs, sign=not args.unsigned,
-                     keys=getattr(args, "keys", None))
+                     keys=getattr(args, "keys", None), console=getattr(args, "console", None))
 
 
 def robot_config(args: argparse.Namespace) -> RobotConfig:

@@ -210,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_plot_command(sub)
 
     add_keys_command(sub)
+    from mrplan.console.server import add_console_command
+
+    add_console_command(sub)
     finish_parser(parser)
     return parser
 

@@ -42,6 +42,9 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--keys", default=None, metavar="DIR",
                    help="a mrplan keys init directory: TLS only, every process with its own "
                    "Zenoh config, certificate and signing key from DIR")
+    p.add_argument("--console", type=non_negative_int, nargs="?", const=8080, default=None,
+                   metavar="PORT", help="also start the operator's console (mrplan console) "
+                   "on http://127.0.0.1:PORT/ (default 8080; 0: a free port) and print its URL")
     p.set_defaults(func=_run)
 
     p = sub.add_parser("broker", help="the mission broker (stage 1, end of planning, consensus)")

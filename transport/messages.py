@@ -376,13 +376,16 @@ class ExecMsg(_Msg):
 
 
 class AmendMsg(_Msg):
-    """Operator -> broker while executing (``mrplan amend``): tasks to add (a mission
-    fragment: tree, actions, precedence, locations) or a task to cancel."""
+    """Operator -> broker while executing (``mrplan amend``, the console): tasks to add (a
+    mission fragment: tree, actions, precedence, locations), a task to cancel, or a robot
+    to take out of service."""
 
     kind: Literal["amend"] = "amend"
     request: Annotated[str, Field(min_length=1, max_length=100)]
     add: dict[str, Any] | None = None
     cancel: Id | None = None
+    #: a robot the operator takes out of service (the console): lost for the execution
+    out_of_service: Id | None = None
 
 
 Message = Annotated[

@@ -40,6 +40,9 @@ def take_amendments(b: BrokerState, sup: Supervision) -> str | None:
                 or len(sup.amendments) >= MAX_AMENDMENTS:
             continue
         record: dict[str, Any] = {"request": m.request, "from": m.sender}
+        if m.out_of_service is not None:
+            _take_out(b, sup, m, record)
+            continue
         try:
             problem, added, cancelled = _amended(b, sup, m)
         except MissionError as err:
@@ -57,6 +60,23 @@ def take_amendments(b: BrokerState, sup: Supervision) -> str | None:
                     len(cancelled))
         taken.append(m.request)
     return f"amend {', '.join(taken)}" if taken else None
+
+
+def _take_out(b: BrokerState, sup: Supervision, m: AmendMsg, record: dict[str, Any]) -> None:
+    """An operator takes a robot out of service (the console): lost for the execution, and
+    the revision for a lost robot follows (``repair_cause``: cause ``lost R``)."""
+    from .supervision import out_of_service
+
+    robot = m.out_of_service
+    if robot not in b.robots or robot in sup.out_of_service:
+        why = "not a robot of the mission" if robot not in b.robots else "already out of service"
+        record.update(ok=False, out_of_service=robot, error=f"{robot}: {why}")
+        log.warning("amendment %s refused: %s: %s", m.request, robot, why)
+    else:
+        record.update(ok=True, out_of_service=robot, added=[], cancelled=[])
+        out_of_service(b, sup, robot, why=f"taken out by an operator ({m.request})")
+    with b.lock:
+        sup.amendments.append(record)
 
 
 def _amended(b: BrokerState, sup: Supervision, m: AmendMsg) -> tuple[Any, list[str], list[str]]:

@@ -186,14 +186,15 @@ def _refused(b: BrokerState, sup: Supervision, r: Refusal) -> None:
         out_of_service(b, sup, r.robot)
 
 
-def out_of_service(b: BrokerState, sup: Supervision, robot: str) -> None:
-    """``robot`` sent impossible events (a stolen key, a broken driver): it is lost for the
-    execution (its token present or not), and ``repair_cause`` makes the revision that
-    gives its work to the others."""
+def out_of_service(b: BrokerState, sup: Supervision, robot: str,
+                   why: str = "impossible events") -> None:
+    """``robot`` sent impossible events (a stolen key, a broken driver), or an operator
+    took it out (``why``): it is lost for the execution (its token present or not), and
+    ``repair_cause`` makes the revision that gives its work to the others."""
     refused = dict(sup.state.refused_from.get(robot, {}))
-    sup.out_of_service[robot] = {"at_s": round(sup.now(), 3), "refused": refused}
+    sup.out_of_service[robot] = {"at_s": round(sup.now(), 3), "refused": refused, "why": why}
     b.team.lost.add(robot)
     b.team.events.append({"robot": robot, "event": "lost", "t_s": b.t(), "wall": time.time(),
                           "phase": b.phase.value, "why": "out of service"})
-    log.error("robot %s is out of service: %d impossible events (%s)", robot,
+    log.error("robot %s is out of service (%s): %d impossible events (%s)", robot, why,
               sup.state.impossible(robot), refused)
