@@ -217,10 +217,13 @@ class Execution:
 
     def revise(self, plan: Plan) -> None:
         """A new revision: what it keeps on the same robot keeps its state; an action given
-        to another robot starts over; an action no longer planned is ``dropped``."""
-        old = {**self.dropped, **self.actions}
+        to another robot starts over; an action no longer planned is ``dropped``. A dropped
+        action planned again keeps its state only if it was done: one dropped while it ran
+        was stopped by its robot (or its robot was lost), so it starts over."""
+        old = {**{a: s for a, s in self.dropped.items() if s.status == DONE}, **self.actions}
         self._assign(plan, old)
-        self.dropped = {a: s for a, s in old.items() if a not in self.actions}
+        self.dropped = {a: s for a, s in {**self.dropped, **old}.items()
+                        if a not in self.actions}
 
     # ------------------------------------------------------------------ events
 

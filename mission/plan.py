@@ -127,7 +127,8 @@ class Stage1(_Part):
 
 class ReplanRecord(_Part):
     """How a replanned plan came about: what was kept, lost and abandoned at ``at_s``, and
-    the tasks that could no longer be done (``{"task", "why", "kept_successors"}``)."""
+    the tasks that could no longer be done (``{"task", "why", "kept_successors",
+    "no_robot"}``, ``mission.replan.Split.impossible``)."""
 
     at_s: float
     alive: list[str]

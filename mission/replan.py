@@ -55,7 +55,9 @@ class Split:
     lost: list[str] = field(default_factory=list)
     #: kept actions in branches the survivors cannot complete (done, but no longer counted)
     abandoned: list[str] = field(default_factory=list)
-    #: tasks nobody can do legally any more: {"task", "why", "kept_successors"}
+    #: tasks nobody can do legally any more: {"task", "why", "kept_successors",
+    #: "no_robot"}: the kept actions that must come after, the actions no robot alive can
+    #: do (a robot that comes back may: the next revision plans the task again)
     impossible: list[dict[str, Any]] = field(default_factory=list)
     #: kept action -> "done", "running" or "committed" (frozen, not started)
     status: dict[str, str] = field(default_factory=dict)
@@ -168,7 +170,9 @@ class _Pruner:
         leaves = _leaves(node)
         self.impossible.append({
             "task": _name(node), "why": self.why_not(node),
-            "kept_successors": sorted({k for a in leaves for k in self.blocked.get(a, [])})})
+            "kept_successors": sorted({k for a in leaves for k in self.blocked.get(a, [])}),
+            "no_robot": sorted(a for a in leaves if a not in self.kept
+                               and a not in self.able and a not in self.blocked)})
 
     def prune(self, node: dict[str, Any]) -> dict[str, Any] | None:
         """What is left to do of a subtree (it can be finished); None when it is complete

@@ -35,7 +35,7 @@ from mission.rules import breaches, one_line, summary
 from .amending import take_amendments
 from .publish import exec_control, remind
 from .receive import poll
-from .repair import repair, repair_cause
+from .repair import awaited, repair, repair_cause
 from .state import EXIT_INFEASIBLE, EXIT_ROBOTS, REPEAT_S, BrokerFailure, BrokerState, Phase
 from .supervision import Supervision, take_events, with_clock
 
@@ -80,7 +80,8 @@ def execute(b: BrokerState, sup: Supervision | None = None) -> None:
             continue
         remind(b, sup, sent)
         if sup.state.complete():
-            _finish(b, sup, "every action is done")
+            if not _awaiting(b, sup):
+                _finish(b, sup, "every action is done")
         elif _stuck(b, sup):
             for line in blocked(sup.state):
                 log.warning("stuck: %s", line)
@@ -91,6 +92,23 @@ def execute(b: BrokerState, sup: Supervision | None = None) -> None:
                 r: f"{c['done']} done, {c['running']} running, {c['waiting']} waiting"
                 for r, c in sup.summary()["robots"].items()})
         b.tick()
+
+
+def _awaiting(b: BrokerState, sup: Supervision) -> bool:
+    """The plan in force is done, but it left out a task for want of a robot alive that a
+    robot out of it could do (``repair.awaited``: frozen, cut off, restarting): wait for
+    one to come back (``repair_cause`` then makes the revision that plans the task again),
+    at most ``--wait-timeout`` seconds; then the task stays reported impossible."""
+    who = awaited(b, sup)
+    if not who:
+        sup.awaiting_since = None
+        return False
+    if sup.awaiting_since is None:
+        sup.awaiting_since = time.monotonic()
+        log.warning("execution: the plan in force is done, but %s could do what it left out "
+                    "as impossible: waiting %g s for one to come back", ", ".join(who),
+                    b.planning.wait_timeout)
+    return time.monotonic() - sup.awaiting_since <= b.planning.wait_timeout
 
 
 def _stuck(b: BrokerState, sup: Supervision) -> bool:

@@ -45,7 +45,7 @@ from .publish import exec_control
 from .receive import poll
 from .serving import replan_failure, replan_options
 from .state import REPEAT_S, BrokerState, Phase
-from .supervision import DELAY_QUIET_S, Supervision, take_events, with_clock
+from .supervision import DELAY_QUIET_S, Supervision, heal_now, take_events, with_clock
 from .teamrepair import team_plan
 
 if TYPE_CHECKING:
@@ -65,8 +65,10 @@ ALLOW_BYTES = 12 * 1024
 def repair_cause(b: BrokerState, sup: Supervision) -> str | None:
     """Why the plan in force cannot hold, or None."""
     st = sup.state
-    if st.complete():
-        return None
+    if st.complete():  # only a robot back for a task left out for want of it
+        back = [r for r in awaited(b, sup) if r in b.team.present and r not in b.team.lost
+                and _executing(b, r)]
+        return "back " + ", ".join(back) if back else None
     lost = [r for r in st.queues if r in b.team.lost and r not in sup.handled_lost]
     for r in lost:
         if st.next_for(r) is None:
@@ -86,6 +88,24 @@ def repair_cause(b: BrokerState, sup: Supervision) -> str | None:
         if end > planned * (1 + b.planning.repair_delay) and end != float("inf"):
             return f"delay: projected end {end:.1f} s against {planned:.1f} s"
     return None
+
+
+def awaited(b: BrokerState, sup: Supervision) -> list[str]:
+    """The robots of the mission out of the plan in force (lost, or back and not yet in
+    it), not out of service, that can do an action of a task the plan left out as
+    impossible because no robot alive could do it: their return makes the revision that
+    plans the task again, so the execution waits for them before it ends
+    (``execution.execute``, at most ``--wait-timeout``)."""
+    plan = b.served.plan
+    if plan is None or plan.replan is None:
+        return []
+    base = b.base
+    wanted = [base.action_index[a] for i in plan.replan.impossible
+              for a in i.get("no_robot") or () if a in base.action_index]
+    roster = set(plan.roster or b.robots)
+    return [r for r in b.robots if r not in roster and r not in sup.out_of_service
+            and r in base.robot_index
+            and any(base.capable[a, base.robot_index[r]] for a in wanted)]
 
 
 def _executing(b: BrokerState, r: str) -> bool:
@@ -297,8 +317,20 @@ def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
     fault_wall = _fault_wall(b, cause)
     dead = sorted(r for r in sup.state.queues if r in b.team.lost)
     log.warning("execution: the plan cannot hold (%s): repairing", cause)
+    with b.lock:
+        sup.repairing = True
+    try:
+        _repair(b, sup, cause, t0, fault_wall, dead)
+    finally:
+        with b.lock:
+            sup.repairing = False
+
+
+def _repair(b: BrokerState, sup: Supervision, cause: str, t0: float, fault_wall: float,
+            dead: list[str]) -> None:
     exec_control(b, "hold", cause)
     _settle(b, SETTLE_S)
+    heal_now(b, sup)  # what the robots did, with any event lost on its way
     alive = [r for r in b.robots if r in b.team.present and r not in b.team.lost]
     info: dict[str, Any] = {"revision": sup.state.revision + 1, "cause": cause,
                             "alive": alive, "dead": dead}

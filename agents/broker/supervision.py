@@ -62,6 +62,12 @@ class Supervision:
     last_in_force: float = field(default_factory=time.monotonic)
     #: since when nobody of the mission is alive with work left (monotonic), or None
     nobody_since: float | None = None
+    #: a repair is under way (the status says so: a robot that was out of touch waits for
+    #: its revision before it starts or ends anything, ``agents.robot.execute``)
+    repairing: bool = False
+    #: since when the plan in force is done while a robot out of it could still do a task
+    #: it left out as impossible (monotonic), or None (``execution.awaited``)
+    awaiting_since: float | None = None
 
     def __post_init__(self) -> None:
         #: events on their way (an event that a message still in flight may clear waits;
@@ -80,7 +86,8 @@ class Supervision:
                 "speedup": self.speedup, "t0": self.t0, "over": self.over,
                 "robots": {r: {**st.counts(r), "current": st.running(r)}
                            for r in st.queues},
-                "revisions": len(self.revisions), "refused": dict(st.refused),
+                "revisions": len(self.revisions), "repairing": self.repairing,
+                "refused": dict(st.refused),
                 "refused_from": {r: dict(c) for r, c in st.refused_from.items()},
                 "out_of_service": dict(self.out_of_service),
                 "amendments": list(self.amendments), "restarts": list(self.restarts)}
@@ -160,6 +167,18 @@ def _records_if_overdue(b: BrokerState, sup: Supervision) -> list[Any] | None:
 
     sup.last_heal = time.monotonic()
     return [s for s in ask_states(b) if s.sender not in sup.out_of_service]
+
+
+def heal_now(b: BrokerState, sup: Supervision) -> None:
+    """The robots' own records into the state now: before a repair takes its snapshot (a
+    ``started`` or ``finished`` lost on its way would let the revision give away an action
+    its robot runs or did, and both robots would do it)."""
+    from .receive import ask_states
+
+    states = [s for s in ask_states(b) if s.sender not in sup.out_of_service]
+    sup.last_heal = time.monotonic()
+    with b.lock:
+        _heal(b, sup, states)
 
 
 def _heal(b: BrokerState, sup: Supervision, states: list[Any]) -> None:

@@ -55,6 +55,13 @@ TIME_PLACES = 4
 #: waiting this long (wall) for a predecessor, the robot asks the broker's execution state
 #: (an event may have been lost)
 ASK_AFTER_S = 1.0
+#: out of touch: a step this long after the last (wall seconds: the process was frozen, or
+#: starved), or no control from the broker this long (it sends ``go`` every second; its
+#: messages may have been cut off): the robot checks in before it starts or ends an action
+GAP_S = 1.0
+SILENT_S = 3.0
+#: how often (wall seconds) a robot out of touch asks the broker again
+CHECK_EVERY_S = 0.5
 
 
 def _t(t: float | None) -> float | None:
@@ -119,6 +126,13 @@ class Executor:
         #: the capacities (of which problem), and the action last seen waiting for room
         self.caps: tuple[Problem, Capacities] | None = None
         self.full: str | None = None
+        #: out of touch (:meth:`_out_of_touch`): the last step, the last control from the
+        #: broker, whether I must check in, and when I may ask next (monotonic)
+        self.last_step = self.heard_at = time.monotonic()
+        self.unsure = False
+        self.next_check = 0.0
+        #: my first plan is a revision of an execution under way: I learn what is done
+        self.joining = False
 
     def now(self) -> float:
         return max((time.time() - self.t0) * self.speedup, 0.0)
@@ -149,6 +163,12 @@ class Executor:
 
     def step(self) -> bool:
         """Everything due now; True once the broker said the execution is over."""
+        now = time.monotonic()
+        if now - self.last_step > GAP_S and not self.unsure:
+            log.warning("%.1f s since my last step (frozen?): I check in with the broker "
+                        "before I start or end anything", now - self.last_step)
+            self.unsure = True
+        self.last_step = now
         self._take_plan()
         if self.state is None:
             return self.over
@@ -178,6 +198,9 @@ class Executor:
             self.arrivals = Arrivals(self.state)
             log.info("executing plan revision %d: %d actions for me, speed-up %g", rev,
                      len(self.state.queues.get(self.rid, [])), self.speedup)
+            # joining an execution under way (restarted, or benched and back): what is
+            # done already comes from the broker before anything starts (_out_of_touch)
+            self.joining = self.unsure = rev > 0
         else:
             self.state.revise(plan)
             self._take_preds(plan)
@@ -246,6 +269,7 @@ class Executor:
         if c.sender != BROKER:
             self.r.ignored += 1
             return
+        self.heard_at = time.monotonic()
         if c.command == "over":
             self.over = True
         elif c.command == "hold" and c.plan_revision >= self.revision:
@@ -305,10 +329,46 @@ class Executor:
         a = self.cur
         if self.step_name == "travel" and now >= self.t_end:
             self.step_name = "wait"
+        if self.step_name != "travel" and self._out_of_touch():
+            return
+        if self.step_name == "wait" and state.actions[a].status == DONE:
+            self.cur = None  # done already, as the broker told me (joining, or missed)
+            return
         if self.step_name == "wait":
             self._try_start(a, now)
         if self.step_name == "run" and now >= self.t_end:
             self._end(a)
+
+    def _out_of_touch(self) -> bool:
+        """Whether I may not start nor end an action now: I was frozen or cut off from the
+        broker (``GAP_S``, ``SILENT_S``) and have not checked in since. Out of reach, the
+        broker may have given my running action to another robot (a frozen robot looks
+        lost); its revision may still be on its way, behind messages that waited while I
+        was away. So I ask the broker's plan revision (a fresh answer), fetch the plan
+        when it is newer than mine (its revision then stops an action it gave away,
+        :meth:`_stale_current`), and go on only once I hold the revision in force. A robot
+        that joins an execution under way (restarted: it remembers nothing) checks in too,
+        and takes what is done from the broker's state first (else it would do it again)."""
+        now = time.monotonic()
+        if not self.unsure and now - self.heard_at > SILENT_S:
+            log.warning("no word from the broker for %.1f s: I check in before I start or "
+                        "end anything", now - self.heard_at)
+            self.unsure = True
+        if not self.unsure:
+            return False
+        if now < self.next_check:
+            return True
+        self.next_check = now + CHECK_EVERY_S
+        rev = self.r.check_in()
+        if rev is None or rev > self.r.plan_revision or self.r.plan_revision != self.revision:
+            return True  # no answer, or a newer plan to take first (the next step)
+        if self.joining:  # what the execution has done, from the broker's state
+            if not self._ask_broker(force=True):
+                return True
+            self.joining = False
+        log.info("checked in: revision %d is in force", rev)
+        self.unsure, self.heard_at = False, time.monotonic()
+        return False
 
     def _try_start(self, a: str, now: float) -> None:
         state = self.state
@@ -358,18 +418,21 @@ class Executor:
         self._publish("finished", a, t)
         self.cur = None
 
-    def _ask_broker(self) -> None:
-        """Waiting long for a predecessor: the broker's execution state fills in any
-        ``finished`` this robot missed (taken as the same events, checked the same way)."""
+    def _ask_broker(self, force: bool = False) -> bool:
+        """Waiting long for a predecessor (or, ``force``, joining an execution under way):
+        the broker's execution state fills in any ``finished`` this robot missed (taken as
+        the same events, checked the same way). Whether the broker answered."""
         state = self.state
         assert state is not None
         now = time.monotonic()
-        if now < self.next_ask:
-            return
-        if self.next_ask == 0.0:
-            self.next_ask = now + ASK_AFTER_S
-            return
+        if not force:
+            if now < self.next_ask:
+                return False
+            if self.next_ask == 0.0:
+                self.next_ask = now + ASK_AFTER_S
+                return False
         self.next_ask = now + ASK_AFTER_S
+        answered = False
         node = self.r.node
         for _, payload in node.get_raw(node.keys.execution, "execution", timeout=0.5):
             try:
@@ -379,6 +442,7 @@ class Executor:
             acts = obj.get("actions") if isinstance(obj, dict) else None
             if not isinstance(acts, dict):
                 continue
+            answered = True
             for aid, st in list(acts.items())[: len(state.actions) + 1]:
                 if isinstance(st, dict) and st.get("status") == DONE and aid in state.actions \
                         and state.actions[aid].status != DONE:
@@ -386,6 +450,7 @@ class Executor:
                     state.settle(str(st.get("robot")), aid,
                                  t0 if isinstance(t0, (int, float)) else None,
                                  t if isinstance(t, (int, float)) else self.now())
+        return answered
 
     def _publish(self, event: str, action: str, t: float, quiet: bool = False) -> None:
         node = self.r.node

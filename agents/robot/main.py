@@ -37,7 +37,16 @@ from .phase import (
     RobotPhase,
     elites_interval,
 )
-from .receive import ask_broker, check_alive, controls, on_mission, plans, proposals, take_elites
+from .receive import (
+    ask_broker,
+    check_alive,
+    check_in,
+    controls,
+    on_mission,
+    plans,
+    proposals,
+    take_elites,
+)
 from .report import answer_state, progress, publish_elites
 from .worker import SearchWorker
 
@@ -123,6 +132,10 @@ class Robot:
     @property
     def revision(self) -> int:
         return self.mission.revision if self.mission is not None else 0
+
+    def check_in(self) -> int | None:
+        """The broker's plan revision in force, asked now (``receive.check_in``)."""
+        return check_in(self)
 
     @property
     def search_s(self) -> float:

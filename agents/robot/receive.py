@@ -262,16 +262,38 @@ def ask_broker(r: Robot) -> None:
             log.info("the broker's status says the execution is over")
             r.executor.over = True
         if st.status in AFTER_CONSENSUS and rev is not None and rev > r.plan_revision:
-            for _, payload in r.node.get_raw(r.node.keys.result, "result", timeout=1.0):
-                try:
-                    plan = json.loads(payload)
-                except ValueError:
-                    continue
-                if isinstance(plan, dict):
-                    was = r.plan_revision
-                    keep_plan(r, plan, int(plan.get("revision", rev) or 0))
-                    if r.plan_revision != was:  # not from a signed PlanMsg: none to hand back
-                        r.plan_envelope = None
+            fetch_plan(r, rev)
+
+
+def fetch_plan(r: Robot, rev: int) -> None:
+    """The plan the broker serves on ``result`` (revision ``rev`` by its status), kept if it
+    is newer than mine and a plan of the mission (:func:`keep_plan`)."""
+    for _, payload in r.node.get_raw(r.node.keys.result, "result", timeout=1.0):
+        try:
+            plan = json.loads(payload)
+        except ValueError:
+            continue
+        if isinstance(plan, dict):
+            was = r.plan_revision
+            keep_plan(r, plan, int(plan.get("revision", rev) or 0))
+            if r.plan_revision != was:  # not from a signed PlanMsg: none to hand back
+                r.plan_envelope = None
+
+
+def check_in(r: Robot) -> int | None:
+    """The plan revision in force at the broker, asked now (a query: the answer is fresh,
+    where a message may have waited in a buffer), the plan fetched first when it is newer
+    than mine; None when no broker answers or it is making a revision
+    (``agents.robot.execute``: a robot out of touch starts and ends nothing until it has
+    checked in)."""
+    st = broker_status(r)
+    ex = (st.model_extra or {}).get("execution")
+    if st.status not in AFTER_CONSENSUS or st.revision is None or \
+            (isinstance(ex, dict) and ex.get("repairing") is True):
+        return None  # no answer, or a revision is being made: it may take my action
+    if st.revision > r.plan_revision:
+        fetch_plan(r, st.revision)
+    return st.revision
 
 
 def broker_status(r: Robot) -> StatusView:
