@@ -190,8 +190,10 @@ def test_the_mobile_manipulator_killed_mid_execution_every_rule_of_the_mission_h
     groups' batches may have run already. The plan as executed keeps every precedence pair
     of the exported mission: each such plant is planned a legal way (its group's batch not
     started yet) or reported impossible, with the kept batch actions named."""
+    # mm-1 does not come back: the broker waits --wait-timeout for it before it reports a
+    # task that only mm-1 could still do impossible (the default, 60 s, is long for a test)
     plan = run(procs, tmp_path, ["greenhouse", "--setup", "4", "--seed", "2"],
-               "kill:mm-1@m150", 200)
+               "kill:mm-1@m150", 200, "--wait-timeout", "15")
     ex = assert_done_once(plan)
     assert_keeps_every_rule(greenhouse_export(4), plan)
     _starts_after_preds(ex, _greenhouse_pairs())
