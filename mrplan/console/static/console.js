@@ -330,7 +330,10 @@ function addEvents(evs) {
   const ol = document.getElementById("events");
   for (const e of evs) {
     S.events.push(e); S.eventCount = (S.eventCount || 0) + 1;
-    const li = h("li", { class: e.why && e.why !== "waits" ? "refused" : "" },
+    // what an honest robot sends around a revision (a repeat) is not shown as an offence
+    const benign = !e.why || ["waits", "already done", "repeat", "not in the plan in force",
+                              "not its action"].includes(e.why);
+    const li = h("li", { class: benign ? (e.why ? "repeat" : "") : "refused" },
       `${fmt(e.mission_t)} s ${e.robot} ${e.event} ${e.action}${e.why ? " (" + e.why + ")" : ""}`);
     ol.insertBefore(li, ol.firstChild);
   }
