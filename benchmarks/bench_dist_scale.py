@@ -21,6 +21,9 @@ from typing import Any
 from .bench_scale import _cli, _loglog_exponent, _run_cli
 from .child import team, team_text
 from .common import ROOT, Context, Section, Target, benchmark, load_average, log
+from .dist_versus import table as versus_table
+from .dist_versus import targets as versus_targets
+from .dist_versus import versus
 from .records import load_note
 
 #: robot processes -> plants of the generated greenhouse they plan
@@ -96,26 +99,50 @@ def _record(n: int, plants: int, robots: dict[str, int], mission: dict[str, Any]
     return rec
 
 
-def _runs(ctx: Context, teams: tuple[int, ...], limit: float, big: bool) -> list[dict[str, Any]]:
+def _team_run(ctx: Context, tmpd: Path, mf: Path, name: str, limit: float,
+              pictures: bool = False) -> tuple[dict[str, Any] | None, float]:
+    res = tmpd / f"{name}-{limit:g}-plan.json"
+    plan, wall, _ = _run_cli(_cli("run", str(mf), "--time-limit", f"{limit:g}", "--seed",
+                                  str(ctx.seed), "--out", str(res),
+                                  *(() if pictures else ("--no-pictures",)),
+                                  "--logs", str(tmpd / f"logs-{name}-{limit:g}")), res, 900.0)
+    return plan, wall
+
+
+def _runs(ctx: Context, teams: tuple[int, ...], limit: float, big: bool
+          ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The gossip runs, then the team against one process (``dist_versus``): in quick
+    mode on the largest quick team's mission at its limit, else on the 1,000-plant one at
+    10 and 30 s (the team's 10-s run is the gossip table's, drawn with its pictures)."""
     jobs = [(n, PLANTS_PER_ROBOT * n, team(n)) for n in teams]
     if big:
         jobs.append((sum(BIG[1].values()), BIG[0], BIG[1]))
-    out = []
+    out, vs = [], []
     with tempfile.TemporaryDirectory(prefix="mrplan-bench-dscale-") as tmp:
         tmpd = Path(tmp)
-        for n, plants, robots in jobs:  # one at a time: each run takes both cores
+        for i, (n, plants, robots) in enumerate(jobs):  # one at a time: each takes both cores
             name = f"dscale-{plants}-{n}"
             mission = _mission(plants, robots, ctx.seed, name)
             mf = tmpd / f"{name}.json"
             mf.write_text(json.dumps(mission), encoding="utf-8")
-            res = tmpd / f"{name}-plan.json"
-            log(f"  mrplan run, {n} robot processes, {plants} plants")
-            plan, wall, _ = _run_cli(_cli("run", str(mf), "--time-limit", f"{limit:g}", "--seed",
-                                          str(ctx.seed), "--out", str(res), "--no-pictures",
-                                          "--logs", str(tmpd / f"logs-{name}")),
-                                     res, 900.0)
+            last = i == len(jobs) - 1
+            log(f"  mrplan run, {n} robot processes, {plants} plants, {load_text()}")
+            plan, wall = _team_run(ctx, tmpd, mf, name, limit, pictures=last)
             out.append(_record(n, plants, robots, mission, plan, wall, limit))
-    return out
+            if not last:
+                continue
+            vs.append(versus(mission, plants, mf, plan, wall, limit, ctx.seed, tmpd))
+            for more in () if ctx.quick else (30.0,):
+                log(f"  mrplan run, {n} robot processes, {plants} plants, --time-limit "
+                    f"{more:g}, {load_text()}")
+                plan, wall = _team_run(ctx, tmpd, mf, name, more, pictures=True)
+                vs.append(versus(mission, plants, mf, plan, wall, more, ctx.seed, tmpd))
+    return out, vs
+
+
+def load_text() -> str:
+    la = load_average()
+    return "load " + ("?" if la is None else ", ".join(f"{x:.1f}" for x in la))
 
 
 COLUMNS = ["robots", "plants", "team", "valid", "acks", "startup (s)", "consensus (s)",
@@ -155,7 +182,7 @@ def bench_distributed_at_scale(ctx: Context) -> Section:
     """Gossip per robot at 4, 16 and 32 robot processes, and the 1,000-plant run."""
     load0 = load_average()
     teams, limit = ((4, 16), 3.0) if ctx.quick else (TEAMS, 10.0)
-    recs = _runs(ctx, teams, limit, big=not ctx.quick)
+    recs, vs = _runs(ctx, teams, limit, big=not ctx.quick)
     slopes = {k: _growth(recs, k) for k in ("msgs_out", "bytes_out", "msgs_in", "bytes_in",
                                             "elites_out", "elites_in")}
     rss = [x for r in recs for x in (r.get("robot_rss_mb"), r.get("broker_rss_mb")) if x]
@@ -168,7 +195,7 @@ def bench_distributed_at_scale(ctx: Context) -> Section:
                None if slopes["msgs_out"] is None else slopes["msgs_out"] <= 0.2),
         Target("peak RSS of every process below 1 GB", f"{max(rss, default=0):.0f} MB",
                bool(rss) and max(rss) < 1024),
-    ]
+    ] + versus_targets(vs)
     note = ("Growth with the team, slope of log(per-robot rate) against log(robots) over the "
             "generated missions: " + ", ".join(
                 f"{k.replace('_', ' ')} {v:+.2f}" for k, v in slopes.items() if v is not None)
@@ -192,6 +219,12 @@ def bench_distributed_at_scale(ctx: Context) -> Section:
               "process's CPU. *robot CPU*: a robot process's CPU seconds (mean), *build CPU*: "
               "of which building its agent (compiling the mission, stage 1, the population)."),
         columns=COLUMNS, rows=[_row(r) for r in recs], formats=FORMATS, targets=targets,
-        data={"time_limit_s": limit, "teams": list(teams), "runs": recs, "slopes": slopes},
-        notes=[note, load_note(load0)],
+        data={"time_limit_s": limit, "teams": list(teams), "runs": recs, "slopes": slopes,
+              "versus": vs},
+        notes=[note, "The team against one process (`mrplan plan MISSION --time-limit L "
+               "--seed S`, three agents) on the same mission and limit; robot ready: "
+               "mission published to its first 'searching' (min-max, median over the "
+               "robots), robot CPU: each robot process's CPU seconds; wall: the command's, "
+               "to its end (the team's run draws its pictures):\n\n" + versus_table(vs),
+               load_note(load0)],
     )

@@ -152,6 +152,27 @@ class SearchConfig(BaseModel):
         return self.model_dump(exclude_none=True)
 
 
+#: stage 1's node alternatives of a mission (``agents.stage1wire``): one count per node,
+#: then per task alternative its estimates and (child position, child alternative) pairs
+MAX_NODES = 4 * MAX_ACTIONS
+_Ints = Annotated[list[Annotated[int, Field(ge=0, lt=2**31)]], Field(max_length=8 * MAX_NODES)]
+
+
+class Stage1(BaseModel):
+    """The broker's stage 1 of a large mission, flat: ``counts[i]`` alternatives of node i
+    (leaves' included, for the check); for each task alternative, in node order, four
+    estimates (quality, duration, cost, score) in ``est``, its number of pairs in
+    ``lengths`` and the pairs in ``pairs``. Checked whole by the robot before use."""
+
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
+
+    mu: Annotated[int, Field(ge=1, le=1_000)]
+    counts: Annotated[list[Annotated[int, Field(ge=0, le=1_000)]], Field(max_length=MAX_NODES)]
+    est: Annotated[list[Finite], Field(max_length=8 * MAX_NODES)]
+    lengths: _Ints
+    pairs: _Ints
+
+
 class RepairSpec(BaseModel):
     """What makes a mission message a repair problem (``--execute``): the remainder of the
     plan in force, to be planned by the robots alive for revision ``plan_revision``."""
@@ -199,6 +220,9 @@ class MissionMsg(_Msg):
     #: a balanced start whatever stage 1's alternatives are; checked and evaluated by every
     #: robot like any genotype, and then not computed again by its agent
     split_plans: Annotated[list[Elite], Field(max_length=4)] = Field(default_factory=list)
+    #: with a large mission, the broker's stage 1 (``agents.stage1wire``): a robot checks
+    #: it against its own compile and takes it instead of running stage 1 again
+    stage1: Stage1 | None = None
 
 
 class ElitesMsg(_Msg):

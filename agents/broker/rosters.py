@@ -60,6 +60,10 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
     msg.first_plans = first_plans(problem, dec, ev, msg.config.given().get("big"))
     first_s = time.perf_counter() - t1
     msg.split_plans = split_plans(problem, ev) if msg.first_plans else []
+    if msg.first_plans:  # a large mission: the robots take stage 1 too (agents.stage1wire)
+        from ..stage1wire import pack_stage1
+
+        msg.stage1 = pack_stage1(problem, dec)
     split_s = time.perf_counter() - t1 - first_s
     with b.lock:
         rs.problem, rs.dec, rs.ev = problem, dec, ev

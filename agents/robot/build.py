@@ -43,7 +43,11 @@ def compile_checked(r: Robot, msg: MissionMsg) -> tuple[Problem, Decomposition]:
         raise RobotFailure(f"the broker's mission does not compile here: {err}") from None
     if problem.robot_ids != msg.robots:
         raise RobotFailure(f"robots differ: here {problem.robot_ids}, broker {msg.robots}")
-    dec = decompose(problem, mu=msg.mu, k=msg.k)
+    from ..stage1wire import unpack_stage1
+
+    given = unpack_stage1(problem, msg.stage1, msg.mu, msg.k, msg.alternatives)
+    r.stage1_taken = given is not None
+    dec = given if given is not None else decompose(problem, mu=msg.mu, k=msg.k)
     mine = alternatives_ids(problem, dec.alternatives)
     if mine != msg.alternatives:
         raise RobotFailure(f"stage 1 differs from the broker's: {len(mine)} alternatives "

@@ -91,6 +91,8 @@ class Robot:
         #: how many of the broker's first plans the first agent took (``build``)
         self.first_plans_taken = 0
         self.split_plans_taken = 0
+        #: whether the last build took the broker's stage 1 (``agents.stage1wire``)
+        self.stage1_taken = False
         #: CPU seconds the first build took (compile, stage 1, the population)
         self.build_cpu_s = 0.0
         #: the first build's wall seconds, and the process's CPU seconds (imports, kernels,

@@ -55,6 +55,7 @@ def stats(r: Robot) -> dict[str, Any]:
         "kernels_s": round(r.warm_s, 3),
         "first_plans_taken": r.first_plans_taken,
         "split_plans_taken": r.split_plans_taken,
+        "stage1_taken": r.stage1_taken,
         "build_cpu_s": round(r.build_cpu_s, 4),
         "build_s": round(r.build_s, 4),
         "ready_cpu_s": round(r.ready_cpu_s, 4),

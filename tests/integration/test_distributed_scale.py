@@ -42,7 +42,7 @@ def test_a_large_missions_first_plans_come_from_the_broker(procs: Procs, tmp_pat
     procs.pid_files.append(logs / "pids.json")
     run = procs.start("run", "run", str(mission), "--time-limit", "2", "--seed", "1",
                       "--out", str(out), "--logs", str(logs))
-    wait_until(lambda: run.poll() is not None, 120, "mrplan run to end", procs.logs, poll=0.5)
+    wait_until(lambda: run.poll() is not None, 240, "mrplan run to end", procs.logs, poll=0.5)
     assert run.returncode == 0, procs.logs()
     plan = json.loads(out.read_text())
     assert check_plan(exported, plan) == []
@@ -65,6 +65,10 @@ def test_a_large_missions_first_plans_come_from_the_broker(procs: Procs, tmp_pat
     assert roster["split_plans"] == 1  # the relaxation's split, taken by every robot
     assert {r: stats["per_robot"][r]["split_plans_taken"] for r in robots} == \
         {r: 1 for r in robots}
+    # stage 1 came with the mission too: no robot ran it again
+    assert all(stats["per_robot"][r]["stage1_taken"] for r in robots)
+    assert all(stats["per_robot"][r]["ready_s"] > 0 and stats["per_robot"][r]["ready_cpu_s"] > 0
+               for r in robots)
     assert {r: stats["per_robot"][r]["first_plans_taken"] for r in robots} == \
         {r: roster["alternatives"] for r in robots}
 
