@@ -245,8 +245,7 @@ class Launcher:
 
     def start(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)
-        crowded = crowding(len(self.robots))
-        if crowded:
+        if crowded := crowding(len(self.robots)):  # more robot processes than cores
             log.warning("%s", crowded)
         self._make_keys()
         # every kernel in numba's cache before the children start: they only load it
