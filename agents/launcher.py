@@ -270,11 +270,9 @@ class Launcher:
     def _start_console(self, env: dict[str, str]) -> None:
         """``--console``: ``mrplan console`` as a child (``agents.console_child``)."""
         from .console_child import console_command
-
-        cmd, token, port = console_command(self.mid, self.config.console or free_port(),
-                                           self.proto, self.broker_eps + self.extra_connect,
-                                           self._signing("launcher"),
-                                           self._zenoh_config("launcher"))
+        cmd, token, port = console_command(
+            self.mid, self.config.console or free_port(), self.proto, self.broker_eps +
+            self.extra_connect, self._signing("launcher"), self._zenoh_config("launcher"))
         self.children["console"] = Child("console", cmd, self.logs / "console.log",
                                          {**env, "MRPLAN_CONSOLE_TOKEN": token})
         log.info("console: http://127.0.0.1:%d/#token=%s", port, token)
