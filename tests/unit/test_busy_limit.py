@@ -136,10 +136,13 @@ def test_insertions_and_route_moves_keep_the_limit(data: st.DataObject) -> None:
         ptr, act = ev.flatten(routes)
         w_mk, w_c = ev.weights
         allowed = np.ones(p.n_robots, np.int8)
-        valid = any(ev.evaluate([rt[:i] + [x] + rt[i:] if k == r else rt
-                                 for k, rt in enumerate(routes)])[0] == OK
-                    for r in range(p.n_robots) if p.capable[x, r]
-                    for i in range(len(routes[r]) + 1))
+
+        def some_place() -> bool:  # by the builder, over every place (only when none found)
+            return any(ev.evaluate([rt[:i] + [x] + rt[i:] if k == r else rt
+                                    for k, rt in enumerate(routes)])[0] == OK
+                       for r in range(p.n_robots) if p.capable[x, r]
+                       for i in range(len(routes[r]) + 1))
+
         for got in (
             insertion_kernel(ptr, act, x, allowed, w_mk, w_c, ev._P, ev._S, ev._I, 0),
             screened_best_insertion(IncrementalEvaluator(ev), routes, x, allowed),
@@ -147,8 +150,8 @@ def test_insertions_and_route_moves_keep_the_limit(data: st.DataObject) -> None:
             if got is None:  # the screened insertion leaves it to the full kernel
                 continue
             r, pos, mk, c = got
-            assert (r >= 0) == valid, (got, valid)  # a place found iff one keeps the limits
-            if r < 0:
+            if r < 0:  # no place found: there is none that keeps the limits
+                assert not some_place(), got
                 continue
             cand = [list(rt) for rt in routes]
             cand[int(r)].insert(int(pos), x)
@@ -167,7 +170,8 @@ def test_insertions_and_route_moves_keep_the_limit(data: st.DataObject) -> None:
         cand[r][i], cand[r][j] = cand[r][j], cand[r][i]
         return cand
 
-    assert (m >= 0) == any(ev.evaluate(swapped(i, j))[0] == OK for i, j in moves), m
+    # no move found: none keeps the limits (one found is checked below)
+    assert m >= 0 or not any(ev.evaluate(swapped(i, j))[0] == OK for i, j in moves), m
     if m >= 0:
         cand = [list(rt) for rt in routes]
         i, j = moves[m]
