@@ -87,10 +87,11 @@ PHASE_KINDS = frozenset({"control", "plan", "exec", "proposal"})
 #: kinds whose newest message supersedes the older ones (the broker repeats its mission):
 #: an inbox keeps the newest of its size, the older ones counted ``superseded``
 SUPERSEDED_KINDS = frozenset({"mission"})
-#: the reasons a signed codec adds to :class:`DecodeStats` (``overflow``: an inbox full)
+#: the reasons a signed codec adds to :class:`DecodeStats` (``overflow``: an inbox full;
+#: ``ring_full``: an inbox's Zenoh ring filled between two batches, see transport.node)
 REASONS = ("unsigned", "unknown_sender", "wrong_role", "wrong_key", "bad_signature",
            "other_run", "no_run", "old_sequence", "future_sequence", "sender_mismatch",
-           "over_budget", "overflow", "stale_reply")
+           "over_budget", "overflow", "ring_full", "stale_reply")
 #: how far ahead of this receiver's clock a sequence number may be (the hosts' clocks may
 #: differ by that much): a jump beyond it is refused, not adopted
 SEQ_AHEAD_S = 10.0

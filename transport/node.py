@@ -1,13 +1,14 @@
 """One process's Zenoh session for one mission: publish, drain, liveliness, queryables.
 
-The search loop never gets callbacks: subscribers put samples into a
-``zenoh.handlers.RingChannel`` and the loop drains it with ``try_recv()`` between search
-cycles (:meth:`Inbox.drain`). Draining passes every payload through the link filter (a
-pass-through unless faults are set) and the codec (size limit, garbage, other missions:
-counted and dropped). The CPU time of these calls (the calling thread's: a wait is not
-counted, so that the figure means the same on a crowded machine) is added to
-:attr:`Node.busy_s`, so that a process can report the share of its CPU that goes to
-messaging.
+No Python callback per sample: each subscriber puts its samples into a
+``zenoh.handlers.RingChannel``, and the inbox's own thread screens what waits there a
+batch at a time (:class:`Inbox`); the loop decodes what was kept between search cycles
+(:meth:`Inbox.drain`). Screening passes every payload through the link filter (a
+pass-through unless faults are set) and the cheap checks of the codec (size limit, form,
+team, window, budget: counted and dropped). The CPU time of these calls (the calling
+thread's: a wait is not counted, so that the figure means the same on a crowded machine) is
+added to :attr:`Node.busy_s`, so that a process can report the share of its CPU that goes
+to messaging.
 
 Only the broker's queryables use callbacks: the broker does no search, and a queryable
 must answer while the broker is busy.
@@ -15,10 +16,12 @@ must answer while the broker is busy.
 
 from __future__ import annotations
 
+import atexit
 import json
 import logging
 import threading
 import time
+import weakref
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -46,6 +49,12 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 PHASE_QUEUE_MAX = 10_000
 #: how often a process logs what it dropped since it last said (when it dropped anything)
 DROPS_LOG_S = 10.0
+#: a sample ring per inbox, between Zenoh's threads and the inbox's own (1,024 samples: a
+#: flood must put more than that in one batch's time to overflow it, about 100,000 a second)
+RING_SLOTS = 1024
+#: an inbox's thread screens what waits at most this often (a flood, a batch at a time): the
+#: most a message waits when they come faster
+BATCH_S = 0.01
 #: drops every run has (robots' "waiting" progress before they joined the run)
 BENIGN_DROPS = frozenset({"no_run", "superseded"})
 
@@ -96,15 +105,21 @@ class _Subscribed:
 
 
 class Inbox(_Subscribed):
-    """A subscriber whose messages are screened as they arrive and decoded when drained.
+    """A subscriber whose messages are screened in batches as they arrive and decoded when
+    drained.
 
-    Each sample is taken on Zenoh's thread (:meth:`_on_sample`): through the link filter,
-    then, signed, the envelope's cheap checks and the sender's verification budget
-    (:meth:`transport.envelope.SignedCodec.open`), so that a flood is dropped and counted
-    there, before anything is queued. What is left waits in a queue per sender and kind of
-    ``size`` messages; a full one drops its oldest (counted ``overflow``), except a
-    verified phase change of the broker's (``PHASE_KINDS``), which is never dropped.
-    :meth:`drain` decodes the bodies, in the order they came."""
+    Zenoh puts each sample into a ring of its own (``zenoh.handlers.RingChannel``, no Python
+    on Zenoh's threads); one thread per inbox (:meth:`_receive`) wakes on the first sample,
+    takes every sample waiting, and screens them in one go (:meth:`_take_samples`): through
+    the link filter, then, signed, the envelope's cheap checks and the sender's verification
+    budget (:meth:`transport.envelope.SignedCodec.open`), so that a flood is dropped and
+    counted there, before anything is queued. It wakes at most every :data:`BATCH_S`: a
+    flood is screened a batch at a time, with one handover of the GIL per batch instead of
+    one Python callback per sample (bench floods: 90 us a message, most of it that
+    handover). What is left waits in a queue per sender and kind of ``size`` messages; a
+    full one drops its oldest (counted ``overflow``), except a verified phase change of the
+    broker's (``PHASE_KINDS``), which is never dropped. :meth:`drain` decodes the bodies, in
+    the order they came."""
 
     def __init__(self, node: Node, key: str, kinds: tuple[str, ...], size: int,
                  remote_only: bool = True, filtered: bool = True) -> None:
@@ -121,31 +136,79 @@ class Inbox(_Subscribed):
         #: messages waiting in the queues of kinds not in PHASE_KINDS (the inbox's size)
         self._waiting = 0
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        self.sub = node.session.declare_subscriber(key, self._on_sample, allowed_origin=origin)
+        self.sub = node.session.declare_subscriber(key, zenoh.handlers.RingChannel(RING_SLOTS),
+                                                   allowed_origin=origin)
+        self._thread = threading.Thread(target=self._receive, args=(self.sub.handler,),
+                                        name=f"inbox {key}", daemon=True)
+        self._thread.start()
 
-    def _on_sample(self, s: Any) -> None:
-        """One sample, on Zenoh's thread: counted, filtered, screened, queued. Never raises
-        (an exception here would be Zenoh's to log)."""
+    def _receive(self, handler: Any) -> None:
+        """The inbox's thread: every sample waiting, a batch at a time, until the subscriber
+        is undeclared (its ring then says it is closed)."""
+        last = -BATCH_S
+        while True:
+            try:
+                first = handler.recv()  # blocks without the GIL
+            except Exception:  # closed: the subscriber was undeclared
+                return
+            batch = [first]
+            while len(batch) < RING_SLOTS:
+                s = handler.try_recv()
+                if s is None:
+                    break
+                batch.append(s)
+            self._take_samples(batch)
+            if len(batch) >= RING_SLOTS:  # the ring was full: Zenoh may have dropped some
+                self._ring_full(len(batch))
+                continue
+            now = time.monotonic()
+            if now - last < BATCH_S:  # samples come fast: let them gather for a batch
+                time.sleep(BATCH_S - (now - last))
+            last = time.monotonic()
+
+    def close(self) -> None:
+        """Undeclared, and its thread out of Zenoh's code before this returns (a thread
+        still in it when the interpreter ends aborts the process)."""
+        super().close()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+
+    def _ring_full(self, n: int) -> None:
+        """Counted and said: a ring that filled between two batches drops its oldest in
+        Zenoh, unseen (how many is unknown: ``ring_full`` counts the times it happened)."""
+        node = self.node
+        with node.rx_lock:
+            node.codec._drop("ring_full", f"{self.key}: {n} samples at once")
+        log.warning("inbox %s: %d samples waited at once (its ring's size): older ones may "
+                    "have been lost unseen", self.key, n)
+
+    def _take_samples(self, samples: list[Any]) -> None:
+        """Samples, on the inbox's thread: counted, filtered, screened, queued. Never raises
+        (the thread must go on)."""
+        t0 = time.thread_time()
+        node = self.node
         try:
-            t0 = time.thread_time()
-            node = self.node
-            payload = s.payload.to_bytes()
-            key = str(s.key_expr)
             with node.rx_lock:
-                node.traffic.msgs_in += 1
-                node.traffic.bytes_in += len(payload)
-                if self.filtered and node.link_filter.active:
-                    att = s.attachment
-                    sender = (att.to_bytes().decode("utf-8", "replace") if att is not None
-                              else key.rsplit("/", 1)[-1])
-                    for _sender, p, k in node.link_filter.process(sender, payload, self.key,
-                                                                   key):
-                        self._take(p, k)
-                else:
-                    self._take(payload, key)
-                node.busy_s += time.thread_time() - t0
-        except Exception as exc:  # a callback must not die silently
+                filtering = self.filtered and node.link_filter.active
+                traffic = node.traffic
+                for s in samples:
+                    payload = s.payload.to_bytes()
+                    traffic.msgs_in += 1
+                    traffic.bytes_in += len(payload)
+                    # a subscriber on a concrete key gets samples of that key only
+                    key = str(s.key_expr) if self.per_robot or filtering else self.key
+                    if filtering:
+                        att = s.attachment
+                        sender = (att.to_bytes().decode("utf-8", "replace") if att is not None
+                                  else key.rsplit("/", 1)[-1])
+                        for _sender, p, k in node.link_filter.process(sender, payload,
+                                                                       self.key, key):
+                            self._take(p, k)
+                    else:
+                        self._take(payload, key)
+        except Exception as exc:  # the inbox's thread must not die
             log.warning("inbox %s: %s", self.key, exc)
+        node.busy_s += time.thread_time() - t0
 
     def _take(self, payload: bytes, key: str) -> None:
         """Screen one payload that came on ``key`` and queue it (the caller holds
@@ -294,6 +357,17 @@ class Node:
         #: a --connect that reaches nobody is warned about (Zenoh keeps trying)
         self.connect_watch = ConnectWatch(self.session,
                                           settings.connect if warn_connect else ())
+        self._closed = False
+        # a session left open at exit aborts the process ("exception not rethrown": its
+        # subscribers' threads wake in Zenoh's code while the interpreter ends)
+        ref = weakref.ref(self)
+
+        def at_exit() -> None:
+            node = ref()
+            if node is not None:
+                node.close()
+        self._at_exit = at_exit
+        atexit.register(at_exit)
 
     @property
     def zid(self) -> str:
@@ -461,6 +535,10 @@ class Node:
         return q
 
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        atexit.unregister(self._at_exit)
         self.connect_watch.stop()
         for c in reversed(self._closeables):
             try:

@@ -239,8 +239,13 @@ def test_a_delayed_message_is_screened_by_the_key_it_came_on(team, keys) -> None
     lf = LinkFilter("broker", FaultPlan(delay=1.0), clock=lambda: clock[0])
     lf.start()
     broker = codec(team, keys, "broker", run)
+
+    def closed() -> None:  # the inbox's thread ends at once: the samples come by hand
+        raise RuntimeError("closed")
+
+    sub = SimpleNamespace(handler=SimpleNamespace(recv=closed))
     node = SimpleNamespace(
-        session=SimpleNamespace(declare_subscriber=lambda *a, **k: None), link_filter=lf,
+        session=SimpleNamespace(declare_subscriber=lambda *a, **k: sub), link_filter=lf,
         rx_lock=threading.RLock(), traffic=Traffic(), busy_s=0.0, signed=broker,
         codec=broker, report_drops=lambda: None)
     box = Inbox(node, Keys(MID).events("*"), ("event",), 16)  # type: ignore[arg-type]
@@ -248,10 +253,10 @@ def test_a_delayed_message_is_screened_by_the_key_it_came_on(team, keys) -> None
 
     def sample(c: SignedCodec, action: str) -> None:
         key = Keys(MID).events(c.identity.id)
-        box._on_sample(SimpleNamespace(
+        box._take_samples([SimpleNamespace(
             payload=SimpleNamespace(to_bytes=lambda: c.encode_on(event(c.identity.id, action),
                                                                  key)),
-            key_expr=key, attachment=None))
+            key_expr=key, attachment=None)])
 
     sample(ugv, "u1")
     sample(mm, "m1")
