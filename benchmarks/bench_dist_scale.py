@@ -195,7 +195,7 @@ def bench_distributed_at_scale(ctx: Context) -> Section:
                None if slopes["msgs_out"] is None else slopes["msgs_out"] <= 0.2),
         Target("peak RSS of every process below 1 GB", f"{max(rss, default=0):.0f} MB",
                bool(rss) and max(rss) < 1024),
-    ] + versus_targets(vs)
+    ] + versus_targets(vs, BIG[0])
     note = ("Growth with the team, slope of log(per-robot rate) against log(robots) over the "
             "generated missions: " + ", ".join(
                 f"{k.replace('_', ' ')} {v:+.2f}" for k, v in slopes.items() if v is not None)

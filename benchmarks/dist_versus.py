@@ -100,12 +100,14 @@ def table(recs: list[dict[str, Any]]) -> str:
     return "\n".join([head, *rows])
 
 
-def targets(recs: list[dict[str, Any]]) -> list[Target]:
-    """The issue's three targets over every comparison."""
+def targets(recs: list[dict[str, Any]], big_plants: int) -> list[Target]:
+    """The issue's three targets over every comparison (the idle one on the
+    ``big_plants`` mission only, the issue's: not checked in quick mode)."""
     walls = [(r["team_wall_s"], r["time_limit_s"]) for r in recs]
     ratios = [r["team_score"] / r["one_score"] - 1 for r in recs
               if r.get("team_ok") and r.get("one_ok") and r["one_score"] > 0]
-    idle = {f"{r['time_limit_s']:g} s": r.get("idle_mobile_manipulators") for r in recs}
+    idle = {f"{r['time_limit_s']:g} s": r.get("idle_mobile_manipulators") for r in recs
+            if r.get("plants") == big_plants}
     return [
         Target(f"the team's wall at most the time limit + {WALL_SLACK_S:g} s",
                ", ".join(f"{w:.0f} s at {lim:g} s" for w, lim in walls),
@@ -114,7 +116,8 @@ def targets(recs: list[dict[str, Any]]) -> list[Target]:
                ", ".join(f"{x:+.1%}" for x in ratios) or "—",
                all(x <= SCORE_SLACK for x in ratios) if len(ratios) == len(recs) else False),
         Target("no mobile manipulator idle for the last half of the makespan while an arm "
-               "works", "; ".join(f"{k}: {', '.join(v) if v else 'none'}"
-                                  for k, v in idle.items()),
-               all(v == [] for v in idle.values()) if recs else None),
+               f"works ({big_plants} plants)",
+               "; ".join(f"{k}: {', '.join(v) if v else 'none'}" for k, v in idle.items())
+               or "not run (quick mode)",
+               all(v == [] for v in idle.values()) if idle else None),
     ]
