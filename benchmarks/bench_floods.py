@@ -302,7 +302,11 @@ def bench_floods(ctx: Context) -> Section:
               f"session puts {n:,} messages in {seconds:g} s on `events/ugv-1` (the broker "
               "and every robot take them in), one run per kind. CPU: each process's share "
               "of a core over the flood's window, and in brackets less the same window of "
-              f"the run without a flood. Load average at the start: {load}."),
+              f"the run without a flood. Load average at the start: {load}. A load above "
+              "the cores hides part of the cost (a process starved of CPU takes its samples "
+              "in large batches and wakes less): such a figure is not a quiet machine's; "
+              "`ring_full` in the drops counts the batches that found an inbox's ring full "
+              "(how many were lost unseen there is not known)."),
         columns=cols, rows=table,
         targets=[
             Target(f"a flood costs at most {100 * MAX_CORE:.0f} % of a core per process",
