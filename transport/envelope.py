@@ -188,7 +188,7 @@ class SignedCodec(Codec):
         self._raw: OrderedDict[int, bytes] = OrderedDict()
         #: (sender, seq, run) of the last message decode accepted
         self.last_envelope: tuple[str, int, str] | None = None
-        #: inboxes open envelopes on Zenoh's threads: one at a time
+        #: inboxes open envelopes on their own threads: one at a time
         self._rx = threading.RLock()
         self.budget = Budget()
         #: (sender, kind, key) -> the commitment of its next token (verified messages')

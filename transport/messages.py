@@ -450,7 +450,7 @@ class Codec:
         self.mission_id = mission_id
         self.max_bytes = max_bytes
         self.stats = DecodeStats()
-        #: inboxes count on Zenoh's threads while the loop decodes: counts must not be lost
+        #: inboxes count on their own threads while the loop decodes: counts must not be lost
         self._stats_lock = threading.Lock()
 
     def limit(self, kinds: tuple[str, ...] | None) -> int:

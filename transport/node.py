@@ -115,8 +115,9 @@ class Inbox(_Subscribed):
     budget (:meth:`transport.envelope.SignedCodec.open`), so that a flood is dropped and
     counted there, before anything is queued. It wakes at most every :data:`BATCH_S`: a
     flood is screened a batch at a time, with one handover of the GIL per batch instead of
-    one Python callback per sample (bench floods: 90 us a message, most of it that
-    handover). What is left waits in a queue per sender and kind of ``size`` messages; a
+    one Python callback per sample (2,000 samples a second: 13-17 % of a core with the
+    callback, 10-14 % in batches, 8-11 % of it Zenoh's own receiving; docs/security.md).
+    What is left waits in a queue per sender and kind of ``size`` messages; a
     full one drops its oldest (counted ``overflow``), except a verified phase change of the
     broker's (``PHASE_KINDS``), which is never dropped. :meth:`drain` decodes the bodies, in
     the order they came."""
@@ -342,7 +343,7 @@ class Node:
         self._closeables: list[Any] = []
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
-        #: inboxes take samples on Zenoh's threads: counters, link filter and queues
+        #: inboxes take samples on their own threads: counters, link filter and queues
         self.rx_lock = threading.RLock()
         self._drops_said: Counter[str] = Counter()
         self._drops_at = time.monotonic()
