@@ -101,12 +101,31 @@ def merge(b: BrokerState) -> tuple[Archive, dict[str, Any]]:
             archive.add(*got)
     if b.best.claim is not None:
         archive.add(*b.best.claim)
+    own = _own_plans(b, archive)
     log.info("merged %d plans (%d distinct, %d rejected) in %.2f s (%.2f s of CPU)", n,
              len(seen), rejected, time.perf_counter() - t0, time.thread_time() - c0)
     return archive, {"archive_rejected": rejected,
                      "archives_from": [r for r in rs.roster if r in heard.finals],
                      "elites_from": [r for r in rs.roster if r not in heard.finals
-                                     and r in heard.last_elites]}
+                                     and r in heard.last_elites],
+                     "own_plans": own}
+
+
+def _own_plans(b: BrokerState, archive: Archive) -> int:
+    """The first plans the broker made and sent with this revision (stage 1's and the
+    split's, evaluated here again) into the archive: every robot's archive holds them
+    anyway, and a team whose archives did not come (robots starved of CPU past the ack
+    timeout) still ends with the balanced start rather than with no plan. How many."""
+    msg = b.rs.mission_msg
+    if msg is None:
+        return 0
+    n = 0
+    for e in [*msg.first_plans, *msg.split_plans]:
+        got = evaluate_claim(b.rs.problem, b.rs.ev, e.routes)
+        if got is not None:
+            archive.add(*got)
+            n += 1
+    return n
 
 
 def propose(b: BrokerState, archive: Archive) -> tuple[Schedule, ProposalMsg]:

@@ -134,3 +134,27 @@ def test_the_split_plan_is_a_balanced_start_checked_by_the_robot(big):
     assert checked_split_plans(bad, problem) == []
     other = _agent(problem, dec, 0)
     assert take_split_plans(other, []) == 0 and not other.ctx.cache.get(TRIED)
+
+
+def test_the_merge_holds_the_brokers_own_first_plans(big):
+    """A team whose archives did not come still ends with the broker's first plans (the
+    split's the best of them), each evaluated again; a plan that is not one is dropped."""
+    from types import SimpleNamespace
+
+    from agents.broker.consensus import _own_plans
+    from agents.broker.rosters import split_plans
+    from agents.search.fitness import Archive
+
+    data, problem, dec = big
+    ev = Evaluator(problem)
+    firsts, split = first_plans(problem, dec, ev), split_plans(problem, ev)
+    r = [list(x) for x in split[0].routes]
+    r[0] = r[0] + r[0][:1]  # an action twice: not a plan
+    msg = _msg(data, problem, dec, firsts).model_copy(
+        update={"split_plans": [*split, Elite(routes=r, makespan=1.0, cost=1.0)]})
+    archive = Archive(size=100)
+    b = SimpleNamespace(rs=SimpleNamespace(mission_msg=msg, problem=problem, ev=ev))
+    assert _own_plans(b, archive) == len(firsts) + 1  # type: ignore[arg-type]
+    pick = archive.pick(ev.weights)
+    assert pick is not None and pick.makespan == pytest.approx(split[0].makespan)
+    assert _own_plans(SimpleNamespace(rs=SimpleNamespace(mission_msg=None)), Archive()) == 0  # type: ignore[arg-type]
