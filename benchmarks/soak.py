@@ -178,9 +178,22 @@ def _register() -> None:
     @benchmark("soak")
     def bench_soak(ctx: Context) -> Section:
         """Fault soak: random fault schedules, every run checked by the validator."""
-        n, workers = (4, 2) if ctx.quick else (200, 4)
-        s = soak([draw(ctx.seed * 10_000 + i, GENERATED_SHARE) for i in range(n)], workers,
-                 log=lambda x: print(x, file=sys.stderr, flush=True))
+        reused = ""
+        if ctx.quick and SAVED.is_file():
+            # the quick run reuses the last full soak (as faults does): 200 mrplan runs take
+            # about an hour on this machine
+            s = json.loads(SAVED.read_text())
+            n, workers = s["n"], s["workers"]
+            reused = (f" Reused from `{SAVED.relative_to(ROOT)}` (the last full soak, "
+                      f"`{s['command']}`, at `{s.get('commit', '?')}`).")
+        else:
+            n, workers = (4, 2) if ctx.quick else (200, 4)
+            s = soak([draw(ctx.seed * 10_000 + i, GENERATED_SHARE) for i in range(n)], workers,
+                     log=lambda x: print(x, file=sys.stderr, flush=True))
+            if not ctx.quick:
+                save(s, f"python -m benchmarks.soak --runs {n} --first-seed "
+                        f"{ctx.seed * 10_000} --workers {workers} --generated "
+                        f"{GENERATED_SHARE:g}")
         c = s["classes"]
         bad = sum(c[k] for k in FAILURES)
         rows = [[k, v["runs"], *(v[x] for x in CLASSES)] for k, v in s["per_kind"].items()]
@@ -192,7 +205,7 @@ def _register() -> None:
                   f"--workers {workers} --generated {GENERATED_SHARE:g}`: `mrplan run --execute` under random fault schedules "
                   "(seeded; missions " + ", ".join(s["missions"]) + "); every run checked by "
                   "`tests/validator.py` against the mission in force and by the robots' "
-                  "reports. " + text.split("\n\n")[0]),
+                  "reports. " + text.split("\n\n")[0] + reused),
             columns=["fault kind", "runs", *CLASSES], rows=rows,
             targets=[Target(f">= {200 if not ctx.quick else n} runs, 0 invalid, 0 hung, 0 lost, "
                             "0 doubled, 0 orphan", f"{s['n']} runs, {bad} failing",
@@ -204,6 +217,26 @@ def _register() -> None:
                                                  "wall_s", "bound_s", "rc", "replay")}
                          for r in s["runs"]]},
             notes=text.split("\n\n")[1:])
+
+
+#: the last full soak, for the quick bench (``save``)
+SAVED = ROOT / "benchmarks" / "soak-runs.json"
+#: what a saved soak keeps of each run
+SAVED_FIELDS = ("seed", "mission", "faults", "inject", "kinds", "class", "wall_s", "bound_s",
+                "rc", "replay")
+
+
+def save(s: dict[str, Any], command: str, path: Path = SAVED) -> None:
+    """A soak's summary and its runs (their verdicts and revisions, not their findings in
+    full) for the quick bench to show again, with the command and commit that made it."""
+    import subprocess
+
+    commit = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip()
+    runs = [{k: r.get(k) for k in SAVED_FIELDS} | {"finding": (r.get("findings") or {}).get(
+        r["class"], [""])[0][:400] if r["class"] in FAILURES else ""} for r in s["runs"]]
+    path.write_text(json.dumps({**s, "runs": runs, "command": command, "commit": commit},
+                               indent=1) + "\n")
 
 
 def cases_of(args: argparse.Namespace) -> list[Case]:
@@ -231,7 +264,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speedup", type=float, default=400.0)
     ap.add_argument("--keep", action="store_true", help="keep every run's directory")
     ap.add_argument("--out", default=str(OUT / "soak-runs.json"))
+    ap.add_argument("--save", action="store_true",
+                    help=f"also save the soak for the quick bench ({SAVED.relative_to(ROOT)})")
+    ap.add_argument("--from-json", default=None, metavar="F",
+                    help="with --save: save the soak of an earlier --out instead of running")
     args = ap.parse_args(argv)
+    if args.from_json is not None:
+        s = json.loads(Path(args.from_json).read_text())
+        if args.save:
+            save(s, f"python -m benchmarks.soak --runs {s['n']} --first-seed "
+                    f"{min(r['seed'] for r in s['runs'])} --workers {s['workers']} "
+                    f"--generated {args.generated:g}")
+        print(markdown(s))
+        return 1 if any(s["classes"][k] for k in FAILURES) else 0
     try:
         cases = cases_of(args)
     except ValueError as exc:

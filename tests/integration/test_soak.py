@@ -5,9 +5,9 @@ reports. No run may hang, leave a process, lose or double an action, or break a 
 
 The findings still open (docs/distributed.md, "Open findings of the fault soak") are in
 ``KNOWN``, each by a pattern of its own text (not a class's). A run whose every finding of
-the classes invalid, lost and doubled is one of them makes the test an expected failure
-naming the runs and their replay commands; any other finding fails it, and a hung, orphan
-or error run always does. A fixed finding leaves ``KNOWN``, so that it never comes back
+the classes invalid and lost is one of them makes the test an expected failure naming the
+runs and their replay commands; any other finding fails it, and a hung, orphan, error or
+doubled run always does. A fixed finding leaves ``KNOWN``, so that it never comes back
 unseen.
 """
 
@@ -34,20 +34,13 @@ from benchmarks.soak_draw import KINDS, draw  # noqa: E402
 KEPT = ROOT / "out" / "soak" / "test-failures"
 #: nine cases of the setups that draw every fault kind between them, and a generated one
 SEEDS = range(354, 363)
-#: the classes whose findings may be open ones: a hung, orphan or error run always fails
-MASKABLE = ("invalid", "lost", "doubled")
+#: the classes whose findings may be open ones: a hung, orphan, error or doubled run always
+#: fails (an action done by two robots is fixed: a robot out of reach checks in first)
+MASKABLE = ("invalid", "lost")
 _FINISH = r"\('[^']+', [-\d.]+, [-\d.]+\)"
 #: the open findings: (class, pattern of the finding's text, the fault kinds of which one
 #: must be in the run or None, what it is)
 KNOWN: tuple[tuple[str, str, tuple[str, ...] | None, str], ...] = (
-    ("doubled", r"^\S+ finished 2 times by the reports: \[\('([^']+)', [-\d.]+, [-\d.]+\), "
-                r"\('(?!\1')[^']+', [-\d.]+, [-\d.]+\)\]$", None,
-     "an action done by two robots: a repair gives away the running action of a robot out "
-     "of reach, which finishes it when it is back"),
-    ("invalid", r"^task \S+ reported impossible \(.*no robot alive can do .*\), but its way "
-                r"\S+ can still be done by the robots no fault took", None,
-     "a task reported impossible while a robot was away for a time, not taken up again "
-     "when it is back"),
     ("invalid", r"^location '[^']+': occupancy \d+ exceeds its capacity \d+ ", ("drop", "corrupt"),
      "the workspace overfilled after lost or garbled events"),
     ("lost", rf"^\S+: finished by the reports \(\[{_FINISH}\]\), not done in the plan$", None,
@@ -72,17 +65,12 @@ def _matches(kind: str, finding: str, run: dict[str, Any]) -> bool:
 
 def known(kind: str, finding: str, run: dict[str, Any]) -> bool:
     """Whether a finding is one of the open ones, or the direct echo of one in the same run:
-    the broker's own count of actions finished by two robots, its exit 7 (a rule broken) on
-    an open doubled or capacity finding, a plant left incomplete (nothing in the report)
-    whose action's finish was refused."""
+    the broker's exit 7 (a rule broken) on an open capacity finding, a plant left incomplete
+    (nothing in the report) whose action's finish was refused."""
     found = run["findings"]
-    if kind == "doubled" and finding.startswith("report: done more than once ["):
-        twice = {f.split(" ", 1)[0] for f in found.get("doubled", [])
-                 if _matches("doubled", f, run)}
-        return bool(twice) and set(re.findall(r"'([^']+)'", finding)) <= twice
     if kind == "invalid" and finding == "mrplan run exited 7 with a plan written":
-        return any(_matches(k, f, run) for k in ("doubled", "invalid") for f in found.get(k, [])
-                   if "exceeds its capacity" in f or k == "doubled")
+        return any(_matches("invalid", f, run) for f in found.get("invalid", [])
+                   if "exceeds its capacity" in f)
     if kind == "lost" and finding.startswith("tasks neither done nor reported not done: "):
         tasks = finding.split(": ", 1)[1].split(";", 1)[0]
         refused = {_index(f.split(":", 1)[0]) for f in found.get("lost", [])
