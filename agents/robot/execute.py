@@ -131,6 +131,10 @@ class Executor:
         self.last_step = self.heard_at = time.monotonic()
         self.unsure = False
         self.next_check = 0.0
+        #: I must also wait out a revision under way: I was frozen (taken for lost, my
+        #: running action may be given away) or I join; a robot merely cut off goes on
+        #: once the broker answered (its records told the repair what I run)
+        self.wait_repair = False
         #: my first plan is a revision of an execution under way: I learn what is done
         self.joining = False
 
@@ -164,10 +168,10 @@ class Executor:
     def step(self) -> bool:
         """Everything due now; True once the broker said the execution is over."""
         now = time.monotonic()
-        if now - self.last_step > GAP_S and not self.unsure:
+        if now - self.last_step > GAP_S and not self.wait_repair:
             log.warning("%.1f s since my last step (frozen?): I check in with the broker "
                         "before I start or end anything", now - self.last_step)
-            self.unsure = True
+            self.unsure = self.wait_repair = True
         self.last_step = now
         self._take_plan()
         if self.state is None:
@@ -200,7 +204,7 @@ class Executor:
                      len(self.state.queues.get(self.rid, [])), self.speedup)
             # joining an execution under way (restarted, or benched and back): what is
             # done already comes from the broker before anything starts (_out_of_touch)
-            self.joining = self.unsure = rev > 0
+            self.joining = self.unsure = self.wait_repair = rev > 0
         else:
             self.state.revise(plan)
             self._take_preds(plan)
@@ -346,7 +350,10 @@ class Executor:
         lost); its revision may still be on its way, behind messages that waited while I
         was away. So I ask the broker's plan revision (a fresh answer), fetch the plan
         when it is newer than mine (its revision then stops an action it gave away,
-        :meth:`_stale_current`), and go on only once I hold the revision in force. A robot
+        :meth:`_stale_current`), and go on only once I hold the revision in force; frozen,
+        I also wait while the broker makes a revision (it may be giving my action away).
+        Only cut off (silence), I do not: the repair asked my records, it knows what I run,
+        and a robot held through every long repair would make the next one. A robot
         that joins an execution under way (restarted: it remembers nothing) checks in too,
         and takes what is done from the broker's state first (else it would do it again)."""
         now = time.monotonic()
@@ -359,7 +366,7 @@ class Executor:
         if now < self.next_check:
             return True
         self.next_check = now + CHECK_EVERY_S
-        rev = self.r.check_in()
+        rev = self.r.check_in(self.wait_repair)
         if rev is None or rev > self.r.plan_revision or self.r.plan_revision != self.revision:
             return True  # no answer, or a newer plan to take first (the next step)
         if self.joining:  # what the execution has done, from the broker's state
@@ -367,7 +374,8 @@ class Executor:
                 return True
             self.joining = False
         log.info("checked in: revision %d is in force", rev)
-        self.unsure, self.heard_at = False, time.monotonic()
+        self.unsure = self.wait_repair = False
+        self.heard_at = time.monotonic()
         return False
 
     def _try_start(self, a: str, now: float) -> None:

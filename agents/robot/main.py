@@ -135,9 +135,9 @@ class Robot:
     def revision(self) -> int:
         return self.mission.revision if self.mission is not None else 0
 
-    def check_in(self) -> int | None:
+    def check_in(self, wait_repair: bool = True) -> int | None:
         """The broker's plan revision in force, asked now (``receive.check_in``)."""
-        return check_in(self)
+        return check_in(self, wait_repair)
 
     @property
     def search_s(self) -> float:

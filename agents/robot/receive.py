@@ -280,16 +280,16 @@ def fetch_plan(r: Robot, rev: int) -> None:
                 r.plan_envelope = None
 
 
-def check_in(r: Robot) -> int | None:
+def check_in(r: Robot, wait_repair: bool = True) -> int | None:
     """The plan revision in force at the broker, asked now (a query: the answer is fresh,
     where a message may have waited in a buffer), the plan fetched first when it is newer
-    than mine; None when no broker answers or it is making a revision
+    than mine; None when no broker answers or (``wait_repair``) it is making a revision
     (``agents.robot.execute``: a robot out of touch starts and ends nothing until it has
     checked in)."""
     st = broker_status(r)
     ex = (st.model_extra or {}).get("execution")
     if st.status not in AFTER_CONSENSUS or st.revision is None or \
-            (isinstance(ex, dict) and ex.get("repairing") is True):
+            (wait_repair and isinstance(ex, dict) and ex.get("repairing") is True):
         return None  # no answer, or a revision is being made: it may take my action
     if st.revision > r.plan_revision:
         fetch_plan(r, st.revision)

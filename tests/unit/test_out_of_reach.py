@@ -78,7 +78,7 @@ def test_a_robot_frozen_mid_action_takes_the_revision_that_gave_it_away_before_e
     moved = _plan(1, **{"ugv-1": [("move-1", 0.0, 4.0), ("scan", 5.0, 10.0)], "ugv-2": [],
                         "arm-1": [("weld", 4.0, 14.0)]})
 
-    def check_in() -> int:  # the broker answers revision 1, and the robot fetches it
+    def check_in(wait_repair: bool = True) -> int:  # revision 1, and the robot fetches it
         robot.plan, robot.plan_revision = moved, 1
         return 1
 
@@ -97,7 +97,7 @@ def test_a_robot_that_checked_in_on_the_revision_in_force_ends_its_action(
     """No broker answers: the robot waits; the broker answers its own revision: it goes on
     and reports the scan finished."""
     answers: list[int | None] = [None, 0]
-    ex, robot, sent, clock = _scanning(tiny, lambda: answers.pop(0))
+    ex, robot, sent, clock = _scanning(tiny, lambda wait_repair=True: answers.pop(0))
     ex.last_step = time.monotonic() - 30.0
     clock["t"] = 60.0
     ex.step()
@@ -110,7 +110,7 @@ def test_a_robot_that_checked_in_on_the_revision_in_force_ends_its_action(
 def test_silence_from_the_broker_makes_a_robot_check_in(tiny: Problem) -> None:
     calls: list[int] = []
 
-    def check_in() -> None:  # nobody answers
+    def check_in(wait_repair: bool = True) -> None:  # nobody answers
         calls.append(1)
 
     ex, robot, sent, clock = _scanning(tiny, check_in)
@@ -118,6 +118,26 @@ def test_silence_from_the_broker_makes_a_robot_check_in(tiny: Problem) -> None:
     clock["t"] = 7.0
     ex.step()
     assert calls and not [s for s in sent if s[0] == "finished"]
+
+
+@pytest.mark.parametrize("frozen", [True, False])
+def test_only_a_robot_that_was_frozen_waits_out_a_repair_under_way(tiny: Problem,
+                                                                   frozen: bool) -> None:
+    """The broker is making a revision (its status: repairing). A robot that was frozen (it
+    may be taken for lost, its scan given away) waits for it; one that was only cut off
+    (no "go" for a while: the repair asked its records, it knows the scan runs) ends its
+    scan (held through every long repair, the robots made the next one: soak seed 10029)."""
+    def check_in(wait_repair: bool = True) -> int | None:  # revision 0, while repairing
+        return None if wait_repair else 0
+
+    ex, robot, sent, clock = _scanning(tiny, check_in)
+    if frozen:
+        ex.last_step = time.monotonic() - 30.0
+    else:
+        ex.heard_at = time.monotonic() - 10.0
+    clock["t"] = 7.0
+    ex.step()
+    assert bool([s for s in sent if s[0] == "finished"]) is not frozen, sent
 
 
 def _broker(problem: Problem, plan: Plan, lost: set[str], serving: set[str],
@@ -231,7 +251,7 @@ def test_a_robot_joining_an_execution_under_way_does_not_do_again_what_is_done(
     empty = SimpleNamespace(drain=lambda: [])
     robot = SimpleNamespace(rid="arm-1", problem=tiny, mission=None, amended=None, plan=plan,
                             plan_revision=2, events_box=empty, exec_box=empty, ignored=0,
-                            check_in=lambda: 2,
+                            check_in=lambda wait_repair=True: 2,
                             node=SimpleNamespace(get_raw=get_raw,
                                                  keys=SimpleNamespace(execution="ex")))
     ex = Executor(robot)  # type: ignore[arg-type]
