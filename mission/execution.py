@@ -433,6 +433,11 @@ class Execution:
 
     # ------------------------------------------------------------------ the plan as it went
 
+    def history(self) -> set[str]:
+        """The actions done that the plan in force no longer has (an earlier revision gave
+        their branch up): a replan must know them (``mission.replan.Split.history``)."""
+        return {a for a, s in self.dropped.items() if s.status == DONE}
+
     def as_executed(self, at_s: float) -> Plan:
         """The plan in force with the times as they went up to ``at_s``: done actions at
         their times (before ``at_s``), running ones from their start to their expected end

@@ -19,7 +19,10 @@ the mission becomes a smaller mission of its own (:func:`remaining_mission`):
 - the tree keeps every choice still open: a task none of whose actions is kept is planned
   afresh (a plant not yet started may switch branch); a branch of an XOR/OR that has kept
   actions must be completed, unless the live robots cannot complete it: then it is
-  abandoned (its kept actions are reported, not counted) and the choice is open again.
+  abandoned (its kept actions are reported, not counted) and the choice is open again;
+- what is done stays done, counted or not (``Split.history``: an abandoned branch's done
+  actions, and those an earlier revision dropped): it is never done again, and what had to
+  finish before it can no longer be done legally.
 
 :func:`merge` puts the kept entries and the new plan together into one plan of the contract.
 Everything here works on :class:`~mission.plan.Plan` objects. (Transition: a plan given as a
@@ -61,6 +64,10 @@ class Split:
     impossible: list[dict[str, Any]] = field(default_factory=list)
     #: kept action -> "done", "running" or "committed" (frozen, not started)
     status: dict[str, str] = field(default_factory=dict)
+    #: actions done but not counted: in a branch given up, by this split or an earlier
+    #: revision (``Execution.history``). They happened: they are never done again, and an
+    #: action that had to finish before one of them can no longer be done legally
+    history: set[str] = field(default_factory=set)
     #: the plan split (its mission id, seed, criteria... carry over when nothing is left)
     plan: Plan | None = None
     #: transition: the plan came as a JSON dict, and merge answers with one
@@ -68,9 +75,11 @@ class Split:
 
 
 def split_plan(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
-               alive: list[str], frozen: set[str] | frozenset[str] = frozenset()) -> Split:
+               alive: list[str], frozen: set[str] | frozenset[str] = frozenset(),
+               history: set[str] | frozenset[str] = frozenset()) -> Split:
     """``frozen``: actions of live robots kept though not started yet (a repair's frozen
-    horizon, ``mission.horizon``), at their times in ``plan``."""
+    horizon, ``mission.horizon``), at their times in ``plan``; ``history``: actions done
+    that ``plan`` no longer has (see :attr:`Split.history`)."""
     unknown = [r for r in alive if r not in problem.robot_index]
     if unknown:
         raise MissionError([Issue("--alive", f"unknown robot {r!r}") for r in unknown])
@@ -89,15 +98,19 @@ def split_plan(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
                 sp.lost.append(e.action)
         sp.kept[rid] = keep
         sp.kept_actions.update(e.action for e in keep)
+    planned = {e.action for _, e in typed.entries()}
+    sp.history = {a for a in history if a in problem.action_index and a not in planned}
     return sp
 
 
 def remaining_mission(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
-                      alive: list[str], frozen: set[str] | frozenset[str] = frozenset()
+                      alive: list[str], frozen: set[str] | frozenset[str] = frozenset(),
+                      history: set[str] | frozenset[str] = frozenset()
                       ) -> tuple[dict[str, Any], Split]:
     """The mission left at ``at_s`` for the robots ``alive`` (a mission dict, ``tree`` None
-    when nothing is left), and the split it came from (``frozen``: see :func:`split_plan`)."""
-    sp = split_plan(problem, plan, at_s, alive, frozen)
+    when nothing is left), and the split it came from (``frozen``, ``history``: see
+    :func:`split_plan`)."""
+    sp = split_plan(problem, plan, at_s, alive, frozen, history)
     data = problem.mission.model_dump(mode="json", exclude_none=True)
     tree = _tree_left(problem, sp, data["tree"])
     remaining = set(_leaves(tree)) if tree is not None else set()
@@ -126,8 +139,9 @@ class _Pruner:
     (``able``: a robot alive can do it and no kept action must come after it, ``blocked``)."""
 
     def __init__(self, kept: set[str], able: set[str], blocked: dict[str, list[str]],
-                 status: dict[str, str]) -> None:
+                 status: dict[str, str], history: set[str] | None = None) -> None:
         self.kept = kept
+        self.history = history or set()
         self.able = able
         self.blocked = blocked
         self.status = status
@@ -153,6 +167,8 @@ class _Pruner:
             after = self.blocked.get(a)
             if after:
                 return f"{a} must finish before {_few(after, self.status)}"
+            if a in self.history:
+                return f"{a} was done in a branch given up (it is not done twice)"
             return f"no robot alive can do {a}"
         bad = [c for c in node["children"] if not self.can_finish(c)]
         if node["q"].upper() in ("AND", "SEQ"):
@@ -171,8 +187,8 @@ class _Pruner:
         self.impossible.append({
             "task": _name(node), "why": self.why_not(node),
             "kept_successors": sorted({k for a in leaves for k in self.blocked.get(a, [])}),
-            "no_robot": sorted(a for a in leaves if a not in self.kept
-                               and a not in self.able and a not in self.blocked)})
+            "no_robot": sorted(a for a in leaves if a not in self.kept and a not in self.able
+                               and a not in self.blocked and a not in self.history)})
 
     def prune(self, node: dict[str, Any]) -> dict[str, Any] | None:
         """What is left to do of a subtree (it can be finished); None when it is complete
@@ -237,14 +253,19 @@ def _tree_left(problem: Problem, sp: Split, tree: dict[str, Any]) -> dict[str, A
                if any(problem.capable[problem.action_index[a.id], problem.robot_index[r]]
                       for r in sp.alive)}
     while True:
-        blocked = _blocked(problem, sp.kept_actions)
-        pruner = _Pruner(sp.kept_actions, capable - set(blocked), blocked, sp.status)
+        # what is done stays done, counted or not: what had to come before it cannot be
+        # done any more (a batch that has run with an abandoned plant in it)
+        blocked = _blocked(problem, sp.kept_actions | sp.history)
+        status = {**{h: "done, not counted" for h in sp.history}, **sp.status}
+        pruner = _Pruner(sp.kept_actions, capable - set(blocked) - sp.history, blocked,
+                         status, sp.history)
         left = pruner.root(tree)
         if not pruner.abandoned:
             break
         # abandoned actions are not counted: drop them from what is kept, and prune again
-        # (what waited on them may be done again)
+        # (what waited on them may be done again); those done join the history
         gone = set(pruner.abandoned)
+        sp.history |= {a for a in gone if sp.status.get(a) == "done"}
         sp.abandoned.extend(pruner.abandoned)
         for rid in sp.kept:
             sp.kept[rid] = [e for e in sp.kept[rid] if e.action not in gone]

@@ -149,7 +149,7 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
     by: dict[str, Any] = {"by": "broker"}
     try:
         rem = remainder(b.base, executed, at, alive, b.criteria, frozen=set(frozen),
-                        not_before=at + _horizon(b, sup))
+                        not_before=at + _horizon(b, sup), history=sup.state.history())
         rejected: list[dict[str, Any]] = []
         if rem.rest is not None and b.planning.replan_time > 0:
             result, by = team_plan(b, rem, rev)
@@ -265,10 +265,10 @@ def frozen_keep(base: Problem, state: Execution, at: float, alive: list[str],
             return {}
         if impossible is None:  # the tasks impossible without any frozen action
             _, split = remaining_mission(base, executed_with(base, state, at, {}, lock), at,
-                                         alive)
+                                         alive, history=state.history())
             impossible = {i["task"] for i in split.impossible}
         _, split = remaining_mission(base, executed_with(base, state, at, frozen, lock), at,
-                                     alive, set(keep))
+                                     alive, set(keep), state.history())
         bad = set(split.abandoned) & set(keep)
         bad |= {k for i in split.impossible if i["task"] not in impossible
                 for k in i["kept_successors"] if k in keep}

@@ -74,7 +74,28 @@ def check_revision(problem: Problem, plan: Plan, split: Split) -> list[Breach]:
     for b in found:
         if b.fixed:
             log.warning("revision: already broken before it (history): %s", b)
-    return [b for b in found if not b.fixed]
+    return [b for b in found if not b.fixed] + _before_history(problem, plan, split)
+
+
+def _before_history(problem: Problem, plan: Plan, split: Split) -> list[Breach]:
+    """An action planned anew that must finish before an action done but not counted
+    (``split.history``: it is not in the plan, so ``breaches`` cannot see the pair), or
+    an action of the history planned again."""
+    if not split.history:
+        return []
+    ids = problem.action_ids
+    planned = {e.action for _, e in plan.entries()}
+    out = [Breach("history", f"{h} was done in a branch given up and is planned again",
+                  (h,)) for h in sorted(split.history & planned)]
+    for a in range(problem.n_actions):
+        if ids[a] not in planned or split.status.get(ids[a]) in ("done", "running"):
+            continue
+        for b in problem.succs(a):
+            h = ids[int(b)]
+            if h in split.history:
+                out.append(Breach("precedence", f"{ids[a]} is planned, but must finish "
+                                  f"before {h}, done already (not counted)", (ids[a], h)))
+    return out
 
 
 @dataclass
@@ -118,14 +139,16 @@ class Remainder:
 def remainder(problem: Problem, plan: Plan | Mapping[str, Any], at_s: float,
               alive: list[str], criteria: dict[str, float] | None = None,
               frozen: set[str] | frozenset[str] = frozenset(),
-              not_before: float = 0.0) -> Remainder:
+              not_before: float = 0.0,
+              history: set[str] | frozenset[str] = frozenset()) -> Remainder:
     """The first half of :func:`replan`: what is left, compiled (MissionError if it does
     not compile; ReplanFailed when nobody is alive to do it). ``frozen``: actions kept
     though not started (``mission.replan.split_plan``); ``not_before``: no robot starts
-    anything left before then (when the new plan can be in force)."""
+    anything left before then (when the new plan can be in force); ``history``: actions
+    done that ``plan`` no longer has (``Execution.history``)."""
     t0 = time.perf_counter()
     typed = Plan.from_json(plan)
-    mission, split = remaining_mission(problem, typed, at_s, alive, frozen)
+    mission, split = remaining_mission(problem, typed, at_s, alive, frozen, history)
     for r in mission["robots"]:
         r["available_s"] = max(float(r.get("available_s", 0.0)), not_before)
     rest = None

@@ -357,3 +357,67 @@ def test_an_impossible_task_excuses_only_its_tree_lines() -> None:
              "tree: XOR node 'plant(0.1.10)' has no chosen branch (mission(AND) > plant(0.1.10)(XOR))",
              "precedence: 'C_prep(0.1.1)' (plant(0.1.1)) finishes after 'C(2.1.0)' starts"]
     assert unexcused(lines, ["plant(0.1.1)"]) == lines[2:]
+
+
+def test_what_a_revision_gave_up_stays_done_for_the_next() -> None:
+    """ugv-1 is lost at 445 s, after group B's batch has run with plant 5.0.0 in it
+    (``B(5.0.0)`` done) but before it brings the plant back (``i_B(5.0.0)``): the survivors
+    cannot finish that branch, so revision 1 gives it up (its done actions are not
+    counted) and the plant goes another way. ugv-1 is back at 460 s. Revision 2 used to
+    start from the plan in force alone, which no longer has ``B(5.0.0)``: a plant could go
+    to group B's batch again, ``B_prep(X)`` long after ``B(5.0.0)`` (the mission wants it
+    before), and the execution said the batch was done (a dropped action planned again
+    keeps its done state). What was done stays done now (``Execution.history``): no action
+    left must come before it, none of it is planned again."""
+    from agents.search.replan import check_revision, remainder
+    from mission.replan import remaining_mission
+
+    data, source = resolve("greenhouse", 4)
+    problem = compile_mission(data, source)
+    plan = Plan.model_validate_json(PLAN.read_text())
+    ex = Execution(plan, precedence(problem))
+    events = [(t, rid, ev, e.action) for rid, es in plan.schedules.items() for e in es
+              for t, ev in ((e.start_s, "started"), (e.finish_s, "finished")) if t <= 445.0]
+    for t, rid, ev, a in sorted(events, key=lambda x: (x[0], x[2] != "finished")):
+        assert ex.apply(rid, ev, a, t) is None
+    assert ex.actions["B(5.0.0)"].status == "done"
+    rev1, info = replan(problem, ex.as_executed(445.0), 445.0, ["mm-1", "arm-1"],
+                        solver="greedy", seed=1)
+    assert "B(5.0.0)" in info.split.history and "B(5.0.0)" in info.split.abandoned
+    ex.revise(rev1)
+    assert "B(5.0.0)" not in ex.actions and "B(5.0.0)" in ex.history()
+    later = ex.as_executed(460.0)
+    ids = problem.action_ids
+
+    def before_history(history: set[str]) -> list[str]:
+        mission, split = remaining_mission(problem, later, 460.0, ["ugv-1", "mm-1", "arm-1"],
+                                           history=history)
+        done = split.kept_actions | ex.history()
+        return [a["id"] for a in mission["actions"]
+                if a["id"] in done or any(ids[int(b)] in done for b in
+                                          problem.succs(problem.action_index[a["id"]]))]
+
+    assert before_history(set()), "without the history some action left precedes it"
+    assert before_history(ex.history()) == []
+    rem = remainder(problem, later, 460.0, ["ugv-1", "mm-1", "arm-1"], history=ex.history())
+    rev2, _ = replan(problem, later, 460.0, ["ugv-1", "mm-1", "arm-1"], solver="greedy",
+                     seed=1, rem=rem)
+    assert check_revision(problem, rev2, rem.split) == []
+    planned = {e.action for _, e in rev2.entries()}
+    assert not planned & ex.history()
+    # the check sees both: an action of the history planned again, one planned before it
+    again = rev2.model_copy(deep=True)
+    last = again.schedules["arm-1"][-1]
+    again.schedules["arm-1"].append(last.model_copy(update={
+        "action": "B(5.0.0)", "start_s": last.finish_s + 1.0, "finish_s": last.finish_s + 61.0}))
+    found = check_revision(problem, again, rem.split)
+    assert any(b.rule == "history" and b.actions == ("B(5.0.0)",) for b in found), found
+    # a pair of new actions p -> h: with h taken for done and not counted, p is a breach
+    new = [a for a in planned if a not in rem.split.status]
+    p, h = next((ids[x], ids[int(y)]) for x in (problem.action_index[a] for a in new)
+                for y in problem.succs(x) if ids[int(y)] in new)
+    rem.split.history.add(h)
+    late = rev2.model_copy(deep=True)
+    late.schedules = {r: [e for e in es if e.action != h] for r, es in late.schedules.items()}
+    assert any(b.rule == "precedence" and b.actions == (p, h)
+               for b in check_revision(problem, late, rem.split))
