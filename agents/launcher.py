@@ -40,7 +40,7 @@ from transport.links import listen_in_use
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .report import EXIT_RULES, StatusView, execution_breaks_rules, replan_line, report
 from .runkeys import private_run_keys, remove_run_keys, run_keys
-from .runtime import NICE_ENV, check_ids, crowding, terminate_on_sigterm, warm_all
+from .runtime import NICE_ENV, check_ids, crowding, mrplan_command, terminate_on_sigterm, warm_all
 
 log = logging.getLogger("mrplan.run")
 
@@ -264,8 +264,9 @@ class Launcher:
         log.info("%s: broker on %s, %d robot processes (%s); logs in %s", self.mid,
                  ", ".join(self.listen), len(self.robots), ", ".join(self.robots), self.logs)
         if self.config.planning.serve:
-            log.info("from another terminal: mrplan result %s --status --connect %s (while "
-                     "planning), without --status for the plan", self.mid, self.broker_eps[0])
+            log.info("from another terminal: %s result %s --status --connect %s (while "
+                     "planning), without --status for the plan", mrplan_command(), self.mid,
+                     self.broker_eps[0])
 
     def _start_console(self, env: dict[str, str]) -> None:
         """``--console``: ``mrplan console`` as a child (``agents.console_child``)."""
@@ -558,8 +559,8 @@ class Launcher:
                 return EXIT_RULES
             if self.config.planning.serve:
                 ep = ", ".join(self.broker_eps)
-                self._say(f"serving {self.mid} on {ep}: mrplan result {self.mid} --connect "
-                          f"{self.broker_eps[0]}   (Ctrl-C to stop)")
+                self._say(f"serving {self.mid} on {ep}: {mrplan_command()} result {self.mid} "
+                          f"--connect {self.broker_eps[0]}   (Ctrl-C to stop)")
                 self.serve_watch(plan)
                 if self.children["broker"].poll() not in BROKER_OUTCOMES:
                     return 4  # it died while serving, and its restarts are used up

@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -78,6 +79,33 @@ def warm_up() -> float:
     return time.perf_counter() - t0
 
 
+def mrplan_command() -> str:
+    """``mrplan`` as a user can paste it: the venv's own when ``mrplan`` on the PATH is not
+    this one (``make run-greenhouse`` runs ``.venv/bin/mrplan`` with no venv active)."""
+    import shutil
+    from pathlib import Path
+
+    mine = Path(sys.executable).parent / "mrplan"
+    found = shutil.which("mrplan")
+    if not mine.exists() or (found is not None and Path(found).resolve() == mine.resolve()):
+        return "mrplan"
+    try:
+        return str(mine.relative_to(Path.cwd()))
+    except ValueError:
+        return str(mine)
+
+
+def kernels_cold() -> bool:
+    """Whether numba's cache lacks the schedule kernels (a fresh clone or install): their
+    index files sit beside the sources, in ``mission/schedule/__pycache__``."""
+    from pathlib import Path
+
+    import mission.schedule as sched
+
+    cache = Path(sched.__file__).parent / "__pycache__"
+    return not any(cache.glob("kernels.*.nbi"))
+
+
 def warm_all(seed: int = 0) -> float:
     """Compile every kernel into numba's cache once, in this process: each operator once on
     a generated greenhouse of 406 actions (large enough for the operators of large
@@ -95,6 +123,9 @@ def warm_all(seed: int = 0) -> float:
     from scenarios.greenhouse import generate_greenhouse
 
     t0 = time.perf_counter()
+    if kernels_cold():
+        log.info("schedule kernels: compiling them into numba's cache, once per install "
+                 "(about a minute of CPU; `make install` does it beforehand)")
     warm_up()
     team = {"ugv": 2, "mobile_manipulator": 1, "stationary_manipulator": 1}
     p = compile_mission(generate_greenhouse(58, 15, team, seed=1), "warm-up")

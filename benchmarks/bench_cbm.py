@@ -24,13 +24,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from .common import (
-    PLOTS,
     Context,
     Section,
     Target,
     benchmark,
     load_results,
     log,
+    plots_dir,
     robots_text,
     save_plot,
     validator,
@@ -344,7 +344,7 @@ def _quality_plot(ctx: Context, sec: Section, data: list[dict[str, Any]], limit:
     axes[0, 0].legend(fontsize=8, frameon=False)
     fig.suptitle("Coalition's best plan over time (weights makespan/cost in brackets)",
                  fontsize=11)
-    save_plot(fig, PLOTS / "cbm-quality.png", sec)
+    save_plot(fig, plots_dir() / "cbm-quality.png", sec)
 
 
 # --------------------------------------------------------------------------- cbm_vs_greedy

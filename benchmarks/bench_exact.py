@@ -33,7 +33,16 @@ from .child import (
     team,
     team_text,
 )
-from .common import PLOTS, Context, Section, Target, benchmark, load_average, robots_text, save_plot
+from .common import (
+    Context,
+    Section,
+    Target,
+    benchmark,
+    load_average,
+    plots_dir,
+    robots_text,
+    save_plot,
+)
 from .records import (
     at,
     at_limit,
@@ -236,7 +245,7 @@ def _gh_plot(sec: Section, data: list[dict[str, Any]]) -> None:
     axes[0].legend(fontsize=8, frameon=False)
     fig.suptitle("Best plan over time, CBM against CP-SAT (lower is better; two runs at a time "
                  "on 2 cores)", fontsize=11)
-    save_plot(fig, PLOTS / "greenhouse-vs-cpsat.png", sec)
+    save_plot(fig, plots_dir() / "greenhouse-vs-cpsat.png", sec)
 
 
 def _gh_panel(ax: Any, d: dict[str, Any]) -> None:

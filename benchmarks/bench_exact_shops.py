@@ -32,7 +32,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 from .child import WORKERS, cbm_hard, cpsat_hard, run_jobs, run_logged
-from .common import PLOTS, Context, Section, Target, benchmark, load_average, save_plot
+from .common import Context, Section, Target, benchmark, load_average, plots_dir, save_plot
 from .records import (
     at,
     at_limit,
@@ -446,7 +446,7 @@ def _vrp_plot(sec: Section, data: list[dict[str, Any]], limit: float) -> None:
     ax.legend(fontsize=8, frameon=False, ncol=2)
     ax.set_title("C-MDVRP (capacitated, closed): CBM travel over time (3 agents, 1 thread)",
                  fontsize=10)
-    save_plot(fig, PLOTS / "cmdvrp-quality.png", sec)
+    save_plot(fig, plots_dir() / "cmdvrp-quality.png", sec)
 
 
 if __name__ == "__main__":

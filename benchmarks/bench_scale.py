@@ -39,7 +39,6 @@ from .bench_exact import (
     team_text,
 )
 from .common import (
-    PLOTS,
     ROOT,
     Context,
     Section,
@@ -48,6 +47,7 @@ from .common import (
     load_average,
     load_results,
     log,
+    plots_dir,
     save_plot,
 )
 
@@ -314,7 +314,7 @@ def _scaling_plot(sec: Section, data: list[dict[str, Any]], limit: float, cap: f
     ax2.grid(color="#e6e6e6", lw=0.6, which="both")
     ax2.legend(fontsize=8, frameon=False)
     ax2.set_title("Stage 1 and first plan against mission size", fontsize=10)
-    save_plot(fig, PLOTS / "scaling.png", sec)
+    save_plot(fig, plots_dir() / "scaling.png", sec)
 
 
 # =========================================================================== distributed

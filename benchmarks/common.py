@@ -31,6 +31,23 @@ ROOT = HERE.parent
 RESULTS_MD = HERE / "RESULTS.md"
 RESULTS_JSON = HERE / "results.json"
 PLOTS = HERE / "plots"
+#: where a ``--quick`` run writes its RESULTS.md, results.json and plots/: the committed ones
+#: in benchmarks/ are the full-length runs' figures, which a quick run must not overwrite
+QUICK_DIR = ROOT / "out" / "bench-quick"
+#: the directory the running harness writes to (:func:`use_output`)
+_OUT = {"dir": HERE}
+
+
+def use_output(quick: bool) -> Path:
+    """Write the results of this run to benchmarks/ (full length) or :data:`QUICK_DIR`."""
+    _OUT["dir"] = QUICK_DIR if quick else HERE
+    (_OUT["dir"] / "plots").mkdir(parents=True, exist_ok=True)
+    return _OUT["dir"]
+
+
+def plots_dir() -> Path:
+    """Where this run's pictures go (``plots/`` under :func:`use_output`'s directory)."""
+    return _OUT["dir"] / "plots"
 
 PASS, MISS, NOT_CHECKED, ERROR = "PASS", "MISS", "n/a", "ERROR"
 
@@ -86,7 +103,7 @@ class Context:
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
-        return fig, ax, PLOTS / f"{name}.png"
+        return fig, ax, plots_dir() / f"{name}.png"
 
 
 def save_plot(fig: Any, path: Path, section: Section) -> None:
@@ -96,7 +113,7 @@ def save_plot(fig: Any, path: Path, section: Section) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
-    section.plots.append(str(path.relative_to(HERE)))
+    section.plots.append(str(path.relative_to(_OUT["dir"])))
 
 
 #: short names of the robot types, for table cells ("2 ugv + 1 mm + 1 arm")
@@ -378,9 +395,11 @@ def section_record(name: str, sec: Section, ctx: Context, machine: dict[str, Any
     return rec
 
 
-def load_results() -> dict[str, Any]:
+def load_results(where: Path = HERE) -> dict[str, Any]:
+    """The results of the last run written to ``where`` (default: the committed, full-length
+    ones, which sections reuse as caches even in a quick run)."""
     try:
-        data = json.loads(RESULTS_JSON.read_text(encoding="utf-8"))
+        data = json.loads((where / RESULTS_JSON.name).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return {}
     return data if isinstance(data, dict) else {}
@@ -459,8 +478,10 @@ def _anchor(title: str) -> str:
 
 def write_results(results: dict[str, Any], order: Sequence[str]) -> None:
     results = _jsonable(results)
-    RESULTS_JSON.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
-    RESULTS_MD.write_text(render_markdown(results, order), encoding="utf-8")
+    out = _OUT["dir"]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / RESULTS_JSON.name).write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
+    (out / RESULTS_MD.name).write_text(render_markdown(results, order), encoding="utf-8")
 
 
 def update_results(fresh: dict[str, Any], machine: dict[str, Any], command: str,
@@ -477,7 +498,7 @@ def update_results(fresh: dict[str, Any], machine: dict[str, Any], command: str,
         fcntl.flock(fd, fcntl.LOCK_EX)
         sections: dict[str, Any] = {}
         if keep_others:
-            sections = {n: s for n, s in load_results().get("sections", {}).items()
+            sections = {n: s for n, s in load_results(_OUT["dir"]).get("sections", {}).items()
                         if n in order}
         sections.update(fresh)
         results = {"machine": machine, "command": command, "sections": sections,

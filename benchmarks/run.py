@@ -4,7 +4,8 @@ Runs the registered benchmarks (``@benchmark("name")`` in :mod:`benchmarks.commo
 rewrites ``benchmarks/RESULTS.md`` (the machine, then one section per benchmark: what was
 measured, a table, the command and the target with PASS/MISS) and ``benchmarks/results.json``
 (the same numbers, machine-readable). ``--only`` reruns some sections and keeps the others
-from their last run. ``--quick`` (``make bench QUICK=1``) finishes in about a minute.
+from their last run. ``--quick`` (``make bench QUICK=1``) writes to
+``out/bench-quick/`` instead (the committed files are the full-length runs'), in about 5 min.
 
 Single-threaded on purpose: NUMBA_NUM_THREADS is set to 1 before numba is imported.
 """
@@ -28,6 +29,7 @@ import numpy as np  # noqa: E402
 
 from .common import (  # noqa: E402
     REGISTRY,
+    ROOT,
     Context,
     Section,
     Target,
@@ -41,6 +43,7 @@ from .common import (  # noqa: E402
     section_record,
     timed,
     update_results,
+    use_output,
     validator,
 )
 from .genotypes import compile_times, perturbed, valid_pool  # noqa: E402
@@ -390,7 +393,8 @@ from . import (  # noqa: E402  the modules register their sections on import
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="smaller sizes, shorter timings")
+    ap.add_argument("--quick", action="store_true", help="smaller sizes, shorter timings "
+                    "(about 5 minutes); writes out/bench-quick/, not benchmarks/")
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks "
                     "(the other sections of RESULTS.md are kept from their last run)")
     ap.add_argument("--list", action="store_true", help="list the benchmarks and exit")
@@ -422,6 +426,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.filterwarnings("ignore", "Mean of empty slice", RuntimeWarning)
     machine = machine_info()
     fresh: dict[str, Any] = {}
+    out_dir = use_output(args.quick)
 
     t_all = time.perf_counter()
     for name in names:
@@ -446,7 +451,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     machine["load_avg_end"] = load_average()
     results = update_results(fresh, machine, command(args.only), bool(args.only),
                              list(REGISTRY), time.perf_counter() - t_all)
-    log(f"wrote benchmarks/RESULTS.md and benchmarks/results.json "
+    log(f"wrote {out_dir.relative_to(ROOT)}/RESULTS.md and results.json "
         f"({time.perf_counter() - t_all:.1f} s)")
     missed = [t for s in results["sections"].values() for t in s.get("targets", [])
               if t.get("passed") is False]

@@ -19,12 +19,13 @@ class Issue:
 class MissionError(ValueError):
     """A mission that cannot be planned; carries every problem found, not only the first."""
 
-    def __init__(self, issues: list[Issue], source: str = "") -> None:
+    def __init__(self, issues: list[Issue], source: str = "", subject: str = "the mission"
+                 ) -> None:
         self.issues = list(issues)
         self.source = source
         head = f"{source}: " if source else ""
         n = len(self.issues)
-        lines = [f"{head}{n} problem{'s' if n != 1 else ''} in the mission:"]
+        lines = [f"{head}{n} problem{'s' if n != 1 else ''} in {subject}:"]
         lines += [f"  - {i}" for i in self.issues]
         super().__init__("\n".join(lines))
 

@@ -234,13 +234,14 @@ class Plan(_Part):
         if isinstance(data, cls):
             return data
         if not isinstance(data, dict):
-            raise MissionError([Issue(source, "a plan is a JSON object")])
+            raise MissionError([Issue(source, "a plan is a JSON object")], subject="the plan")
         try:
             return cls.model_validate(data)
         except ValidationError as err:
             from .io import issues_from_validation
 
-            raise MissionError(issues_from_validation(err, data, source)) from None
+            raise MissionError(issues_from_validation(err, data, source),
+                               subject="the plan") from None
 
     @classmethod
     def read(cls, path: str | Path) -> Plan:
@@ -320,7 +321,7 @@ def plan_of_mission(data: Any, problem: Problem, source: str = "plan") -> Plan:
     plan = Plan.from_json(data, source)
     problems = plan_problems(problem, plan, source)
     if problems:
-        raise MissionError(problems)
+        raise MissionError(problems, subject="the plan")
     return plan
 
 

@@ -101,4 +101,7 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+    """The public API and the package's submodules, not the helpers this file imports."""
+    subs = {n for n, v in globals().items() if type(v).__name__ == "module"
+            and getattr(v, "__name__", "").startswith("mrplan.")}
+    return sorted(set(__all__) | subs)

@@ -54,7 +54,7 @@ def check_plan_fits(problem: Problem, plan: Plan, source: str) -> None:
         issues.append(Issue(f"{source}: schedules", f"actions not in the mission "
                             f"({problem.source}): {shown}"))
     if issues:
-        raise MissionError(issues)
+        raise MissionError(issues, subject="the plan")
 
 
 def draw(problem: Problem, plan: Plan, out: Path) -> list[Path]:
@@ -105,6 +105,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
         plans_mission(args, plan)
     problem = mission_source(args).load()
     check_plan_fits(problem, plan, args.plan)
+    if plan.setup is not None and args.setup is not None and plan.setup != args.setup:
+        raise MissionError([Issue(f"{args.plan}: setup", f"the plan is of setup {plan.setup}, "
+                                  f"--setup {args.setup} was given (leave it out to use the "
+                                  "plan's own)")], subject="the plan")
     out = args.out if args.out is not None else str(Path(args.plan).resolve().parent)
     for path in draw(problem, plan, pictures_dir(out, "--out")):
         print(path)

@@ -161,6 +161,9 @@ def test_the_facade_exports_what_it_lists_and_a_version() -> None:
     assert mrplan.Plan.model_validate(plan).makespan_s == plan["makespan_s"]
     with pytest.raises(AttributeError):
         mrplan.no_such_thing  # noqa: B018
+    # dir() shows the API, not the helpers the facade imports
+    assert not {"Any", "TYPE_CHECKING", "importlib", "PackageNotFoundError"} & set(dir(mrplan))
+    assert set(mrplan.__all__) <= set(dir(mrplan))
 
 
 def test_import_mrplan_is_light() -> None:

@@ -283,3 +283,15 @@ def test_plot_out_is_a_directory_and_may_exist(capsys: pytest.CaptureFixture[str
     code, _, err = run(capsys, "plot", str(plan), "--mission", TINY, "--out",
                        str(tmp_path / "pics"))
     assert code == 0, err
+
+
+def test_plot_refuses_a_plan_of_another_setup(capsys: pytest.CaptureFixture[str],
+                                              tmp_path: Path) -> None:
+    """A greenhouse-4 plan drawn as setup 5 (whose robots and actions include setup 4's) is
+    refused, headed as a problem in the plan, not in the mission."""
+    plan = ROOT / "tests" / "data" / "greenhouse4_plan.json"
+    code, _, err = run(capsys, "plot", str(plan), "--mission", "greenhouse", "--setup", "5",
+                       "--out", str(tmp_path))
+    assert code == 2, err
+    assert "1 problem in the plan:" in err and "the plan is of setup 4, --setup 5" in err
+    assert not list(tmp_path.glob("*.png"))
