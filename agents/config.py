@@ -155,6 +155,9 @@ class PlanningConfig:
     execute: bool = False
     speedup: float = 1.0
     repair_delay: float = 0.25
+    #: the fraction of its duration by which an action may finish sooner than planned
+    #: (``mission.execution.Tolerance.early``; robots read it from the plan)
+    early: float = 0.1
 
     def to_argv(self) -> list[str]:
         out = ["--seed", str(self.seed), "--mu", str(self.mu), "--k", str(self.k),
@@ -175,7 +178,7 @@ class PlanningConfig:
                 "now" if self.replan_at is None else _num(self.replan_at)]
         if self.execute:
             out += ["--execute", "--speedup", _num(self.speedup),
-                    "--repair-delay", _num(self.repair_delay)]
+                    "--repair-delay", _num(self.repair_delay), "--early", _num(self.early)]
         return out
 
 
@@ -212,10 +215,16 @@ class RobotConfig:
     transport: TransportConfig = field(default_factory=TransportConfig)
     #: after consensus, carry my schedule out on the broker's mission clock
     execute: bool = False
+    #: who carries my actions out (``agents.robot.driver``: sim, zenoh) and, zenoh, how
+    #: long (wall seconds) my controller may be silent before I count it lost
+    driver: str = "sim"
+    driver_lease: float = 1.0
 
     def to_argv(self) -> list[str]:
         out = ["robot", self.robot_id, "--mission-id", self.mission_id,
                "--wait-timeout", _num(self.wait_timeout)]
+        if self.driver != "sim":
+            out += ["--driver", self.driver, "--driver-lease", _num(self.driver_lease)]
         if self.seed is not None:
             out += ["--seed", str(self.seed)]
         if self.serve:
@@ -246,3 +255,38 @@ class RunConfig:
     #: ``--console [PORT]``: the operator's console on this HTTP port (0: a free one),
     #: a child process like the others (``mrplan console``)
     console: int | None = None
+    #: the robots' driver (``--driver``); zenoh: one ``mrplan controller`` per robot, with
+    #: this noise on its durations and these faults (``--controller-faults``)
+    driver: str = "sim"
+    noise: float = 0.0
+    controller_faults: str | None = None
+    driver_lease: float = 1.0
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """``mrplan controller``: the reference controller of one robot (docs/robots.md)."""
+
+    robot_id: str
+    mission_id: str
+    transport: TransportConfig = field(default_factory=TransportConfig)
+    #: durations drawn uniformly within +-noise of the expected (seeded)
+    noise: float = 0.0
+    seed: int = 1
+    #: ``--faults`` items for this controller (fail, refuse, kill at mT: die, stop: stall)
+    faults: str | None = None
+    #: how often (Hz) it says its state, and its heartbeat
+    state_hz: float = 5.0
+    heartbeat_hz: float = 4.0
+    #: leave after this long with no command (wall seconds; None: until interrupted)
+    idle_exit: float | None = None
+
+    def to_argv(self) -> list[str]:
+        out = ["controller", self.robot_id, "--mission-id", self.mission_id,
+               "--noise", _num(self.noise), "--seed", str(self.seed),
+               "--state-hz", _num(self.state_hz), "--heartbeat-hz", _num(self.heartbeat_hz)]
+        if self.faults:
+            out += ["--faults", self.faults]
+        if self.idle_exit is not None:
+            out += ["--idle-exit", _num(self.idle_exit)]
+        return out + self.transport.to_argv()

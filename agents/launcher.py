@@ -38,6 +38,7 @@ from transport.faults import FaultPlan, parse_faults
 from transport.links import listen_in_use
 
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
+from .launch_driver import controller_children, driver_fields, key_members
 from .report import EXIT_RULES, StatusView, execution_breaks_rules, replan_line, report
 from .runkeys import private_run_keys, remove_run_keys, run_keys
 from .runtime import NICE_ENV, check_ids, crowding, mrplan_command, terminate_on_sigterm, warm_all
@@ -192,7 +193,7 @@ class Launcher:
         team = self.run_keys.team if self.run_keys else c.transport.team
         if team:
             d = Path(team).parent
-            self.key_files = {m: d / f"{m}.key" for m in ("broker", *self.robots, "launcher")}
+            self.key_files = {m: d / f"{m}.key" for m in key_members(self.robots, d)}
             self.team_file = Path(team)
             missing = [str(p) for m, p in self.key_files.items()
                        if m != "launcher" and not p.is_file()]
@@ -235,7 +236,7 @@ class Launcher:
         return RobotConfig(rid, self.mid, serve=self.config.planning.serve,
                            execute=self.config.planning.execute,
                            wait_timeout=max(self.config.planning.wait_timeout, 30.0) + 30.0,
-                           transport=transport)
+                           transport=transport, **driver_fields(self.config))
 
     def broker_cmd(self) -> list[str]:
         return [sys.executable, "-m", "mrplan", *self.broker_config().to_argv()]
@@ -260,6 +261,7 @@ class Launcher:
                                        robot_env)
         if self.config.console is not None:
             self._start_console(env)
+        self.children.update(controller_children(self, env, Child))  # --driver zenoh
         self._write_pids()
         log.info("%s: broker on %s, %d robot processes (%s); logs in %s", self.mid,
                  ", ".join(self.listen), len(self.robots), ", ".join(self.robots), self.logs)
@@ -332,7 +334,7 @@ class Launcher:
         return Identity("launcher", new_private_key(), load_team(self.team_file))
 
     def cleanup(self) -> None:
-        robots = [c for n, c in self.children.items() if n not in ("broker", "console")]
+        robots = [c for n, c in self.children.items() if n in self.robots]
         deadline = time.monotonic() + 3.0
         while any(c.poll() is None for c in robots) and time.monotonic() < deadline \
                 and not self.config.planning.serve:

@@ -1,7 +1,8 @@
 """Execution under faults: time from the fault to the revision in force, and completion time
 against the fault-free plan and against a hindsight plan.
 
-``python -m benchmarks.bench_execution [--quick] [--seeds 1,2,3] [--time-limit S]`` runs
+``python -m benchmarks.bench_execution [--quick] [--seeds 1,2,3] [--time-limit S] [--only
+TEXT]`` runs
 ``mrplan run greenhouse --execute --speedup 50`` (one OS process per robot) per setup, seed
 and fault; registered as the ``execution`` section of ``benchmarks.run``.
 
@@ -39,11 +40,24 @@ FAULTS: list[tuple[str, str, list[str] | None]] = [
     ("kill mm-1 @m300", "kill:mm-1@m300", ["ugv-1", "arm-1"]),
     ("kill ugv-1 @m300", "kill:ugv-1@m300", ["mm-1", "arm-1"]),
     ("freeze mm-1 m300-m900", "stop:mm-1@m300-m900", None),
+    # robots in the loop (docs/robots.md): a controller process per robot, 10 % noise on
+    # the durations; its death is noticed by its robot (no launcher's signal to time from:
+    # fault -> revision counts from the broker seeing the robot withdraw)
+    ("zenoh, noise 0.1", "", None),
+    ("zenoh, noise 0.1, ugv-1's controller dies @m300", "", ["mm-1", "arm-1"]),
 ]
+#: the runs' own flags, by label (the driver's)
+EXTRA: dict[str, list[str]] = {
+    "zenoh, noise 0.1": ["--driver", "zenoh", "--noise", "0.1"],
+    "zenoh, noise 0.1, ugv-1's controller dies @m300": [
+        "--driver", "zenoh", "--noise", "0.1", "--controller-faults", "kill:ugv-1@m300"],
+}
 
 
-def run_one(setup: int, faults: str, seed: int, limit: float, tmp: Path) -> dict[str, Any]:
-    """One ``mrplan run --execute``: its execution figures (or its error)."""
+def run_one(setup: int, faults: str, seed: int, limit: float, tmp: Path,
+            extra: list[str] | None = None) -> dict[str, Any]:
+    """One ``mrplan run --execute`` (``extra``: more flags): its execution figures (or its
+    error)."""
     out, logs = tmp / "plan.json", tmp / "logs"
     cmd = [sys.executable, "-m", "mrplan", "run", "greenhouse", "--setup", str(setup),
            "--seed", str(seed), "--time-limit", str(limit), "--execute", "--speedup",
@@ -51,6 +65,7 @@ def run_one(setup: int, faults: str, seed: int, limit: float, tmp: Path) -> dict
            f"tcp/127.0.0.1:{free_port()}", "--out", str(out), "--logs", str(logs)]
     if faults:
         cmd += ["--faults", faults]
+    cmd += extra or []
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     rec: dict[str, Any] = {"setup": setup, "faults": faults, "seed": seed, "rc": res.returncode}
     rec["tracebacks"] = [f.name for f in logs.rglob("*.log")
@@ -96,7 +111,7 @@ def measure(setups: list[int], seeds: list[int], faults: list[tuple[str, str, li
     def one(job: tuple[int, int, str, str, list[str] | None]) -> dict[str, Any]:
         setup, seed, label, spec, _ = job
         with tempfile.TemporaryDirectory() as d:
-            rec = run_one(setup, spec, seed, limit, Path(d))
+            rec = run_one(setup, spec, seed, limit, Path(d), EXTRA.get(label))
         rec["label"] = label
         if log:
             log(f"  setup {setup} seed {seed} {label}: completion "
@@ -127,7 +142,10 @@ def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                    if r.get("completion_s") and free.get((r["setup"], r["seed"]))]
         vs_hind = [100 * (r["completion_s"] / r["hindsight_s"] - 1) for r in rs
                    if r.get("completion_s") and r.get("hindsight_s")]
-        rows.append({"setup": key[0], "fault": key[1],
+        vs_plan = [100 * (r["completion_s"] / r["planned_makespan_s"] - 1) for r in rs
+                   if r.get("completion_s") and r.get("planned_makespan_s")]
+        rows.append({"setup": key[0], "fault": key[1], "vs_plan_pct": _median(vs_plan),
+                     "revisions": _median([len(r.get("revisions") or []) for r in rs]),
                      "done": f"{sum(1 for r in rs if r.get('complete'))}/{len(rs)}",
                      "to_revision_s": _median([r.get("fault_to_revision_s") for r in rs]),
                      "completion_s": _median([r.get("completion_s") for r in rs]),
@@ -148,14 +166,15 @@ def _register() -> None:
         limit = 2.0 if ctx.quick else 5.0
         setups = [4] if ctx.quick else [4, 5]
         seeds = [ctx.seed] if ctx.quick else [1, 2, 3]
-        faults = [FAULTS[0], FAULTS[2]] if ctx.quick else FAULTS
+        faults = [FAULTS[0], FAULTS[2], FAULTS[4]] if ctx.quick else FAULTS
         workers = 1 if ctx.quick else 2
         runs = measure(setups, seeds, faults, limit, workers=workers)
         rows = summarise(runs)
-        cols = ["setup", "fault", "done", "fault -> revision (s)", "completion (s)",
-                "vs fault-free %", "vs hindsight %"]
-        table = [[r["setup"], r["fault"], r["done"], r["to_revision_s"], r["completion_s"],
-                  r["vs_fault_free_pct"], r["vs_hindsight_pct"]] for r in rows]
+        cols = ["setup", "fault", "done", "revisions", "fault -> revision (s)",
+                "completion (s)", "vs plan %", "vs fault-free %", "vs hindsight %"]
+        table = [[r["setup"], r["fault"], r["done"], r["revisions"], r["to_revision_s"],
+                  r["completion_s"], r["vs_plan_pct"], r["vs_fault_free_pct"],
+                  r["vs_hindsight_pct"]] for r in rows]
         to_rev = [r["to_revision_s"] for r in rows if r["to_revision_s"] is not None]
         hind = [r["vs_hindsight_pct"] for r in rows if r["vs_hindsight_pct"] is not None]
         worst_rev = max(to_rev) if to_rev else None
@@ -169,7 +188,8 @@ def _register() -> None:
                   "is the survivors planned alone from the start (one process, same limit)."),
             columns=cols, rows=table,
             formats={"fault -> revision (s)": ".2f", "completion (s)": ".1f",
-                     "vs fault-free %": "+.1f", "vs hindsight %": "+.1f"},
+                     "vs plan %": "+.1f", "vs fault-free %": "+.1f",
+                     "vs hindsight %": "+.1f"},
             targets=[
                 Target("every run ends with every action done once", "yes" if all(
                     r["done"].split("/")[0] == r["done"].split("/")[1] and r["clean"]
@@ -191,12 +211,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--setups", default="4,5")
     ap.add_argument("--quick", action="store_true", help="setup 4, seed 1, one fault")
     ap.add_argument("--time-limit", type=float, default=5.0)
+    ap.add_argument("--only", default=None, metavar="TEXT",
+                    help="only the faults whose label holds TEXT (e.g. zenoh)")
     ap.add_argument("--out", default=str(ROOT / "out" / "bench-execution.json"))
     args = ap.parse_args(argv)
     quick = args.quick
     seeds = [1] if quick else [int(x) for x in args.seeds.split(",")]
     setups = [4] if quick else [int(x) for x in args.setups.split(",")]
-    runs = measure(setups, seeds, [FAULTS[0], FAULTS[2]] if quick else FAULTS, args.time_limit,
+    ap_only = [f for f in FAULTS if args.only in f[0]] if args.only else None
+    runs = measure(setups, seeds, ap_only or ([FAULTS[0], FAULTS[2]] if quick else FAULTS),
+                   args.time_limit,
                    log=lambda s: print(s, file=sys.stderr, flush=True))
     rows = summarise(runs)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

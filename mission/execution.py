@@ -75,12 +75,13 @@ class Tolerance:
 
     @classmethod
     def for_speedup(cls, speedup: float, skew_wall_s: float = 0.05,
-                    wait_wall_s: float = 2.0) -> Tolerance:
+                    wait_wall_s: float = 2.0, early: float = 0.1) -> Tolerance:
         """The default tolerance on a mission clock running ``speedup`` times wall time:
         ``skew_wall_s`` wall seconds between two processes' clocks (one host: the same
         clock; hosts: NTP), ``wait_wall_s`` wall seconds of waiting for a message on its
-        way (a wall second is ``speedup`` mission seconds)."""
-        return cls(clock_s=max(0.5, skew_wall_s * speedup),
+        way (a wall second is ``speedup`` mission seconds); ``early``: as the class says
+        (the run's ``--early``: drivers whose actions may end sooner than planned)."""
+        return cls(early=early, clock_s=max(0.5, skew_wall_s * speedup),
                    wait_s=max(2.0, wait_wall_s * speedup))
 
 

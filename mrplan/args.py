@@ -7,6 +7,7 @@ Only the command line reads an ``argparse.Namespace``; the processes get the dat
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 from agents.config import (
     BrokerConfig,
@@ -165,6 +166,37 @@ def planning_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repair-delay", type=positive_float, default=0.25, metavar="F",
                    help="with --execute: make a new revision when the projected end is more "
                    "than F times the plan's makespan late")
+    p.add_argument("--early", type=fraction, default=None, metavar="F",
+                   help="with --execute: an action may be reported finished up to F of its "
+                   "duration sooner than planned (default 0.1; mrplan run --noise N: "
+                   "max(0.1, N + 0.05))")
+
+
+def fraction(text: str) -> float:
+    """A share in [0, 1) (``--early``, ``--noise``)."""
+    value = _number(text, float)
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 0 and < 1, not {text}")
+    return value
+
+
+def driver_args(p: argparse.ArgumentParser, *, run: bool) -> None:
+    """Who carries the actions out (``robot``, ``run``): docs/robots.md."""
+    p.add_argument("--driver", choices=("sim", "zenoh"), default="sim",
+                   help="with --execute: sim (the simulation in the robot process) or zenoh "
+                   "(the driver protocol of docs/robots.md, spoken with a controller process"
+                   + (": one mrplan controller per robot is started" if run else "") + ")")
+    p.add_argument("--driver-lease", type=positive_float, default=1.0, metavar="S",
+                   help="--driver zenoh: a controller silent this long (wall seconds) is "
+                   "lost, and its robot with it until it answers again")
+    if run:
+        p.add_argument("--noise", type=fraction, default=0.0, metavar="F",
+                       help="--driver zenoh: each controller's durations drawn within +-F "
+                       "of the plan's (seeded by --seed)")
+        p.add_argument("--controller-faults", default=None, metavar="SPEC",
+                       help="--driver zenoh: faults of the controllers: fail:ROBOT:ACTION, "
+                       "refuse:ROBOT:ACTION, kill:ROBOT@mT (it dies), stop:ROBOT@mT1-mT2 (it "
+                       "stops answering), late:ROBOT:ACTION+S, slow:ROBOT*F")
 
 
 def transport_args(p: argparse.ArgumentParser, *, listen_help: str, connect_help: str,
@@ -227,7 +259,7 @@ def planning_config(args: argparse.Namespace) -> PlanningConfig:
         serve=args.serve, wait_timeout=args.wait_timeout, ack_timeout=args.ack_timeout,
         pictures=not args.no_pictures, replan_time=args.replan_time,
         replan_at=_replan_at(args.replan_at), execute=args.execute, speedup=args.speedup,
-        repair_delay=args.repair_delay)
+        repair_delay=args.repair_delay, early=0.1 if args.early is None else args.early)
 
 
 def broker_config(args: argparse.Namespace) -> BrokerConfig:
@@ -236,12 +268,22 @@ def broker_config(args: argparse.Namespace) -> BrokerConfig:
 
 
 def run_config(args: argparse.Namespace) -> RunConfig:
-    return RunConfig(mission_source(args, robots=args.robots), planning_config(args), transport_config(args),
+    from agents.controller import controller_faults
+
+    controller_faults(args.controller_faults, "")  # a bad spec: exit 2, before anything
+    planning = planning_config(args)
+    if args.early is None and args.driver == "zenoh":  # the controllers' noise is allowed for
+        planning = replace(planning, early=max(0.1, args.noise + 0.05))
+    return RunConfig(mission_source(args, robots=args.robots), planning, transport_config(args),
                      args.mission_id, args.out, args.logs, sign=not args.unsigned,
-                     keys=getattr(args, "keys", None), console=getattr(args, "console", None))
+                     keys=getattr(args, "keys", None), console=getattr(args, "console", None),
+                     driver=args.driver, noise=args.noise,
+                     controller_faults=args.controller_faults,
+                     driver_lease=args.driver_lease)
 
 
 def robot_config(args: argparse.Namespace) -> RobotConfig:
     return RobotConfig(args.robot_id, args.mission_id, args.seed, args.serve,
                        args.wait_timeout, transport_config(args, mode=args.mode),
-                       execute=args.execute)
+                       execute=args.execute, driver=args.driver,
+                       driver_lease=args.driver_lease)

@@ -41,7 +41,21 @@ OUT_IS_A_DIRECTORY = frozenset({"plot"})
 
 
 def load_problem(args: argparse.Namespace) -> Problem:
-    return mission_source(args).load()
+    problem = mission_source(args).load()
+    if getattr(args, "durations", None):  # estimates learned from an execution's report
+        from mission.criteria import parse_criteria
+        from mission.learned import apply_durations, read_durations
+        from mission.problem import compile_mission
+
+        ratios = read_durations(args.durations)
+        types = dict(zip(problem.robot_ids, problem.robot_types, strict=True))
+        data = apply_durations(problem.mission.model_dump(mode="json", exclude_none=True),
+                               ratios, types)
+        problem = compile_mission(data, f"{problem.source} (durations of {args.durations})",
+                                  parse_criteria(args.criteria) if args.criteria else None)
+        log.info("durations learned from %s: %d robots, %d action types", args.durations,
+                 len(ratios), sum(len(t) for t in ratios.values()))
+    return problem
 
 
 # --------------------------------------------------------------------------- commands
@@ -174,6 +188,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--progress", action="store_true",
                    help="a progress line per second on standard error even when it is not a "
                    "terminal (on a terminal it is always shown)")
+    p.add_argument("--durations", default=None, metavar="REPORT.json",
+                   help="plan with the durations an execution learned: a plan as executed "
+                   "(mrplan run --execute), whose execution.durations scale each robot's "
+                   "estimates per action type (docs/robots.md)")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("replan", help="plan what is left of a plan with the robots alive")
@@ -204,10 +222,12 @@ def build_parser() -> argparse.ArgumentParser:
         extra = None
     if extra is not None:
         extra(sub)
+    from mrplan.controller_cmd import add_controller_command
     from mrplan.keys_cmd import add_keys_command
     from mrplan.pictures import add_plot_command
 
     add_plot_command(sub)
+    add_controller_command(sub)
 
     add_keys_command(sub)
     from mrplan.console.server import add_console_command

@@ -13,6 +13,7 @@ from typing import Any
 
 from .args import (
     broker_config,
+    driver_args,
     mission_args,
     non_negative_float,
     non_negative_int,
@@ -45,6 +46,7 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--console", type=non_negative_int, nargs="?", const=8080, default=None,
                    metavar="PORT", help="also start the operator's console (mrplan console) "
                    "on http://127.0.0.1:PORT/ (default 8080; 0: a free port) and print its URL")
+    driver_args(p, run=True)
     p.set_defaults(func=_run)
 
     p = sub.add_parser("broker", help="the mission broker (stage 1, end of planning, consensus)")
@@ -66,6 +68,7 @@ def add_commands(sub: Any) -> None:
                    help="after consensus, carry my schedule out on the broker's mission clock")
     p.add_argument("--wait-timeout", type=positive_float, default=120.0, metavar="S",
                    help="how long to wait for the mission")
+    driver_args(p, run=False)
     transport_args(p, listen_help="listen here (default tcp/127.0.0.1:0)",
                        connect_help="the broker's endpoint (default tcp/127.0.0.1:7447)",
                        mode="peer")

@@ -62,7 +62,7 @@ from typing import Any, NamedTuple
 import msgpack
 from pydantic import BaseModel
 
-from .identity import BROKER, LAUNCHER, ROBOT, Identity, Member, Team, verify
+from .identity import BROKER, CONTROLLER, LAUNCHER, ROBOT, Identity, Member, Team, verify
 from .messages import MAX_BYTES, Codec
 
 log = logging.getLogger(__name__)
@@ -80,6 +80,9 @@ ROLE_OF_KIND = {
     "elites": ROBOT, "progress": ROBOT, "final": ROBOT, "ack": ROBOT, "state": ROBOT,
     "schedule": ROBOT, "event": ROBOT,
     "fault": LAUNCHER, "amend": LAUNCHER,
+    # the driver protocol (docs/robots.md): a robot commands, its controller answers
+    "drive": ROBOT, "driver_event": CONTROLLER, "driver_state": CONTROLLER,
+    "heartbeat": CONTROLLER,
 }
 #: kinds whose message moves a receiver to another phase (done, go, a revision, exec over):
 #: once verified, an inbox never drops one to make room (``transport.node.Inbox``)

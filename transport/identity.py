@@ -11,8 +11,10 @@ team file is the list of those keys, the same file on every host:
      "robots": {"ugv-1": "<base64>", "mm-1": "<base64>"},
      "launcher": {"id": "launcher", "public_key": "<base64>"}}
 
-``mission_id`` and ``launcher`` are optional (the launcher of ``mrplan run`` reports the
-process faults it applies). Private keys are PKCS#8 PEM files, readable by their owner only.
+``mission_id``, ``launcher`` and ``controllers`` are optional (the launcher of ``mrplan
+run`` reports the process faults it applies; ``controllers``, robot id -> public key, are
+the robots' controllers of the driver protocol, docs/robots.md: member id
+:func:`controller_id`, e.g. ``ugv-1.controller``). Private keys are PKCS#8 PEM files, readable by their owner only.
 Every problem with a file is collected and raised at once as a :class:`TeamFileError`
 naming the file and the field, for the command line to print (exit 2).
 """
@@ -39,7 +41,15 @@ TEAM_VERSION = 1
 BROKER = "broker"
 ROBOT = "robot"
 LAUNCHER = "launcher"
-ROLES = (BROKER, ROBOT, LAUNCHER)
+CONTROLLER = "controller"
+ROLES = (BROKER, ROBOT, LAUNCHER, CONTROLLER)
+#: a controller's member id is its robot's id and this suffix
+CONTROLLER_SUFFIX = ".controller"
+
+
+def controller_id(robot_id: str) -> str:
+    """The member id of ``robot_id``'s controller (the driver protocol's other end)."""
+    return robot_id + CONTROLLER_SUFFIX
 
 
 class TeamFileError(ValueError):
@@ -142,12 +152,17 @@ class Team:
     launcher: Member | None = None
     mission_id: str | None = None
     source: str = "<team>"
+    #: robot id -> its controller (member id ``controller_id(robot id)``)
+    controllers: dict[str, Member] = field(default_factory=dict)
 
     def member(self, sender: str) -> Member | None:
         if sender == self.broker.id:
             return self.broker
         if self.launcher is not None and sender == self.launcher.id:
             return self.launcher
+        if sender.endswith(CONTROLLER_SUFFIX) and sender not in self.robots:
+            ctl = self.controllers.get(sender[: -len(CONTROLLER_SUFFIX)])
+            return ctl if ctl is not None and ctl.id == sender else None
         return self.robots.get(sender)
 
     @property
@@ -163,6 +178,8 @@ class Team:
         if self.launcher is not None:
             out["launcher"] = {"id": self.launcher.id,
                                "public_key": public_text(self.launcher.key)}
+        if self.controllers:
+            out["controllers"] = {r: public_text(m.key) for r, m in self.controllers.items()}
         return out
 
     def write(self, path: str | Path) -> Path:
@@ -174,16 +191,23 @@ class Team:
 
 def make_team(broker_key: Ed25519PublicKey, robots: dict[str, Ed25519PublicKey], *,
               mission_id: str | None = None, broker_id: str = BROKER,
-              launcher_key: Ed25519PublicKey | None = None) -> Team:
-    ids = [broker_id, *robots] + ([LAUNCHER] if launcher_key is not None else [])
+              launcher_key: Ed25519PublicKey | None = None,
+              controller_keys: dict[str, Ed25519PublicKey] | None = None) -> Team:
+    controllers = controller_keys or {}
+    ids = [broker_id, *robots] + ([LAUNCHER] if launcher_key is not None else []) \
+        + [controller_id(r) for r in controllers]
     problems = _check_ids(ids, "team")
+    problems += [f"team: controller of {r!r}, not a robot of the team"
+                 for r in controllers if r not in robots]
     if problems:
         raise TeamFileError(problems)
     return Team(broker=Member(broker_id, BROKER, broker_key),
                 robots={r: Member(r, ROBOT, k) for r, k in robots.items()},
                 launcher=(Member(LAUNCHER, LAUNCHER, launcher_key)
                           if launcher_key is not None else None),
-                mission_id=mission_id)
+                mission_id=mission_id,
+                controllers={r: Member(controller_id(r), CONTROLLER, k)
+                             for r, k in controllers.items()})
 
 
 def _check_ids(ids: list[str], place: str) -> list[str]:
@@ -218,7 +242,8 @@ def team_from_json(data: Any, source: str) -> Team:
     problems: list[str] = []
     if data.get("version", TEAM_VERSION) != TEAM_VERSION:
         problems.append(f"{source}: version: expected {TEAM_VERSION}, got {data.get('version')!r}")
-    unknown = sorted(set(data) - {"version", "mission_id", "broker", "robots", "launcher"})
+    unknown = sorted(set(data) - {"version", "mission_id", "broker", "robots", "launcher",
+                                  "controllers"})
     if unknown:
         problems.append(f"{source}: unknown fields {', '.join(unknown)}")
     mission_id = data.get("mission_id")
@@ -240,13 +265,35 @@ def team_from_json(data: Any, source: str) -> Team:
                 robots[rid] = Member(rid, ROBOT, parse_public(text, f"{source}: robots.{rid}"))
             except TeamFileError as exc:
                 problems.extend(exc.problems)
+    controllers = _controllers(data.get("controllers"), source, robots, problems)
     ids = ([broker.id] if broker else []) + list(raw_robots or {}) \
-        + ([launcher.id] if launcher else [])
+        + ([launcher.id] if launcher else []) + [m.id for m in controllers.values()]
     problems.extend(_check_ids(ids, source))
     if problems or broker is None:
         raise TeamFileError(problems)
     return Team(broker=broker, robots=robots, launcher=launcher,
-                mission_id=mission_id, source=source)
+                mission_id=mission_id, source=source, controllers=controllers)
+
+
+def _controllers(raw: Any, source: str, robots: dict[str, Member],
+                 problems: list[str]) -> dict[str, Member]:
+    """The team file's ``controllers`` (robot id -> public key), each of a robot of it."""
+    out: dict[str, Member] = {}
+    if raw is None:
+        return out
+    if not isinstance(raw, dict):
+        problems.append(f"{source}: controllers: expected an object robot id -> public key")
+        return out
+    for rid, text in raw.items():
+        if rid not in robots:
+            problems.append(f"{source}: controllers.{rid}: not a robot of the team")
+            continue
+        try:
+            out[rid] = Member(controller_id(rid), CONTROLLER,
+                              parse_public(text, f"{source}: controllers.{rid}"))
+        except TeamFileError as exc:
+            problems.extend(exc.problems)
+    return out
 
 
 def _member(raw: Any, place: str, role: str, problems: list[str],

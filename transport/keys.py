@@ -28,6 +28,11 @@ key                      who puts   what
 ``repair``               broker     a repair's remainder mission, for the robots alive
 ``repair-elites/<id>``   robot      elites of the repair's search (as ``elites``)
 ``repair-final/<id>``    robot      its best plans for the repair (as ``final``)
+``robots/<id>/driver/command``   robot       commands to its controller (docs/robots.md)
+``robots/<id>/driver/events``    controller  accepted, started, progress, finished, failed
+``robots/<id>/driver/state``     controller  pose, ready, battery, error (5 Hz)
+``robots/<id>/driver/heartbeat`` controller  alive and answering (4 Hz)
+``robots/<id>/driver/alive``     controller  its liveliness token
 ======================== ========== ==================================================
 
 Nothing here imports zenoh: these are strings.
@@ -36,6 +41,8 @@ Nothing here imports zenoh: these are strings.
 from __future__ import annotations
 
 ROOT = "mrplan"
+#: the keys of the driver protocol under ``robots/<robot_id>/driver/``
+DRIVER_KEYS = ("command", "events", "state", "heartbeat", "alive")
 _FORBIDDEN = set("*$?#/")
 
 
@@ -149,6 +156,13 @@ class Keys:
     def repair_final(self, robot_id: str = "*") -> str:
         return self._k("repair-final",
                        robot_id if robot_id == "*" else check_chunk(robot_id, "robot id"))
+
+    def driver(self, robot_id: str, what: str) -> str:
+        """A key of the driver protocol of a robot and its controller (``command``,
+        ``events``, ``state``, ``heartbeat``, ``alive``: docs/robots.md)."""
+        if what not in DRIVER_KEYS:
+            raise ValueError(f"driver key {what!r}: one of {', '.join(DRIVER_KEYS)}")
+        return self._k("robots", check_chunk(robot_id, "robot id"), "driver", what)
 
     @property
     def everything(self) -> str:

@@ -35,6 +35,7 @@ from pydantic import (
 )
 
 from . import compact
+from .driver_msgs import DriveMsg, DriverEventMsg, DriverStateMsg, HeartbeatMsg
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,11 @@ KIND_MAX_BYTES = {
     "event": 16 * 1024,
     "exec": 16 * 1024,
     "amend": 256 * 1024,
+    # the driver protocol (docs/robots.md): small, frequent, from outside the planner
+    "drive": 16 * 1024,
+    "driver_event": 4 * 1024,
+    "driver_state": 4 * 1024,
+    "heartbeat": 1024,
 }
 #: packed routes (``transport.compact``) inflate to at most this many times the kind's limit
 UNPACKED_FACTOR = 4
@@ -385,6 +391,8 @@ class EventMsg(_Msg):
     mission_t: Amount = 0.0
     #: the revision of the plan in force the robot executes
     plan_revision: Revision = 0
+    #: ``failed``: why (its driver's reason: a refusal, a fault, a driver lost)
+    reason: Text = ""
 
 
 class ExecMsg(_Msg):
@@ -414,12 +422,14 @@ class AmendMsg(_Msg):
 
 Message = Annotated[
     MissionMsg | ElitesMsg | ProgressMsg | ControlMsg | FinalMsg | ProposalMsg | AckMsg
-    | PlanMsg | StateMsg | FaultMsg | EventMsg | ExecMsg | AmendMsg,
+    | PlanMsg | StateMsg | FaultMsg | EventMsg | ExecMsg | AmendMsg
+    | DriveMsg | DriverEventMsg | DriverStateMsg | HeartbeatMsg,
     Field(discriminator="kind"),
 ]
 _ADAPTER: TypeAdapter[Any] = TypeAdapter(Message)
 KINDS = ("mission", "elites", "progress", "control", "final", "proposal", "ack", "plan",
-         "state", "fault", "event", "exec", "amend")
+         "state", "fault", "event", "exec", "amend", "drive", "driver_event", "driver_state",
+         "heartbeat")
 
 
 class DecodeStats:

@@ -123,8 +123,11 @@ class Inbox(_Subscribed):
     the order they came."""
 
     def __init__(self, node: Node, key: str, kinds: tuple[str, ...], size: int,
-                 remote_only: bool = True, filtered: bool = True) -> None:
+                 remote_only: bool = True, filtered: bool = True,
+                 any_run: bool = False) -> None:
         self.node = node
+        #: messages of any run (the driver protocol: a controller knows no broker's run)
+        self.any_run = any_run
         self.key = key
         self.kinds = kinds
         self.filtered = filtered
@@ -219,7 +222,8 @@ class Inbox(_Subscribed):
         head = None
         if signed is not None:
             owner = key.rsplit("/", 1)[-1] if self.per_robot else None
-            head = signed.open(payload, self.kinds, key_owner=owner, budget=True, chain=key)
+            head = signed.open(payload, self.kinds, key_owner=owner, budget=True, chain=key,
+                               any_run=self.any_run)
             if head is None:
                 return
             qkey = (head[1], head[0])
@@ -409,8 +413,8 @@ class Node:
     # ------------------------------------------------------------------ receiving
 
     def inbox(self, key: str, kinds: tuple[str, ...], size: int = 256,
-              remote_only: bool = True, filtered: bool = True) -> Inbox:
-        box = Inbox(self, key, kinds, size, remote_only, filtered)
+              remote_only: bool = True, filtered: bool = True, any_run: bool = False) -> Inbox:
+        box = Inbox(self, key, kinds, size, remote_only, filtered, any_run)
         self._closeables.append(box)
         return box
 

@@ -1,7 +1,8 @@
 """``mrplan keys init``: everything a mission team needs to trust each other, in one directory.
 
-For the broker, each robot, a viewer (the identity ``mrplan result`` uses) and the launcher
-(``mrplan run --keys``) it writes:
+For the broker, each robot, each robot's controller (``<robot>.controller``: the other end of
+the driver protocol, ``mrplan controller``, docs/robots.md), a viewer (the identity ``mrplan
+result`` uses) and the launcher (``mrplan run --keys``) it writes:
 
 * ``<id>.key``: the Ed25519 signing key (0600; the launcher of ``mrplan run --team`` gets
   one too) and ``team.json`` with every public key (:mod:`transport.identity`);
@@ -25,7 +26,8 @@ password); the rules deny what a member's role does not allow it to do:
   the broker's queryables (result, status, mission) or its liveliness token;
 * a robot may not put on another robot's keys, declare its queryables or its token;
 * the viewer may not put, declare a queryable or a token anywhere in the mission;
-* the launcher (``mrplan run --keys``) may put its fault reports only.
+* the launcher (``mrplan run --keys``) may put its fault reports only;
+* a controller may put on no broker's or robot's key (only its robot's ``driver/`` keys).
 
 Nothing here imports zenoh or any project package but this one.
 """
@@ -50,6 +52,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from .identity import (
     BROKER,
     LAUNCHER,
+    controller_id,
     make_team,
     new_private_key,
     write_private_key,
@@ -87,7 +90,8 @@ class KeysInit:
     def members(self) -> list[str]:
         """Every identity with a certificate and a Zenoh config (the launcher of ``mrplan
         run --keys`` included: it reports faults and watches progress)."""
-        return [self.broker_id, *self.robots, VIEWER, LAUNCHER]
+        return [self.broker_id, *self.robots, *map(controller_id, self.robots), VIEWER,
+                LAUNCHER]
 
 
 def parse_robots(text: str) -> list[str]:
@@ -129,7 +133,9 @@ def write_keys(spec: KeysInit) -> dict[str, Any]:
     team = make_team(signing[spec.broker_id].public_key(),
                      {r: signing[r].public_key() for r in spec.robots},
                      mission_id=spec.mission_id, broker_id=spec.broker_id,
-                     launcher_key=signing[LAUNCHER].public_key())
+                     launcher_key=signing[LAUNCHER].public_key(),
+                     controller_keys={r: signing[controller_id(r)].public_key()
+                                      for r in spec.robots})
     team.write(out / "team.json")
     tls = out / "tls"
     ca_key, ca_cert = _make_ca(tls, spec.ca_dir)
@@ -150,15 +156,16 @@ def write_keys(spec: KeysInit) -> dict[str, Any]:
 
 def write_signing_keys(out: Path, robots: Sequence[str], mission_id: str | None = None,
                        broker_id: str = BROKER) -> dict[str, Path]:
-    """Signing keys only (no TLS): ``<id>.key`` for the broker, each robot and the launcher,
-    and ``team.json``; what ``mrplan run`` makes for each run. Member id -> key file, and
-    ``"team"`` -> the team file."""
-    members = [broker_id, *robots, LAUNCHER]
+    """Signing keys only (no TLS): ``<id>.key`` for the broker, each robot, each robot's
+    controller (``<robot>.controller.key``) and the launcher, and ``team.json``; what ``mrplan
+    run`` makes for each run. Member id -> key file, and ``"team"`` -> the team file."""
+    members = [broker_id, *robots, *map(controller_id, robots), LAUNCHER]
     keys = {m: new_private_key() for m in members}
     paths: dict[str, Path] = {m: write_private_key(out / f"{m}.key", k) for m, k in keys.items()}
     team = make_team(keys[broker_id].public_key(), {r: keys[r].public_key() for r in robots},
                      mission_id=mission_id, broker_id=broker_id,
-                     launcher_key=keys[LAUNCHER].public_key())
+                     launcher_key=keys[LAUNCHER].public_key(),
+                     controller_keys={r: keys[controller_id(r)].public_key() for r in robots})
     paths["team"] = team.write(out / "team.json")
     return paths
 
@@ -303,6 +310,15 @@ def access_control(spec: KeysInit) -> dict[str, Any]:
         deny("launcher-declares", ["declare_queryable", "reply", "liveliness_token"],
              [f"{ROOT}/{mission}/**"])]
     policies.append({"rules": launcher_rules, "subjects": [LAUNCHER]})
+    # a controller puts on its robot's driver/ keys only (its events are signed: a
+    # controller's for another robot is dropped by the robot)
+    controllers = [controller_id(r) for r in spec.robots]
+    subjects += [_subject(c) for c in controllers]
+    controller_rules = [
+        deny("controller-puts", ["put", "delete"],
+             _keys(mission, BROKER_PUT) + _keys(mission, ROBOT_PUT, "*")),
+        deny("controller-declares", ["declare_queryable", "reply"], [f"{ROOT}/{mission}/**"])]
+    policies.append({"rules": controller_rules, "subjects": controllers})
     return {"enabled": True, "default_permission": "allow", "rules": rules,
             "subjects": subjects, "policies": policies}
 

@@ -29,6 +29,7 @@ from mission.execution import (
     planned_figures,
     precedence,
 )
+from mission.learned import duration_stats
 from mission.plan import Plan
 from mission.rules import breaches, one_line, summary
 
@@ -55,7 +56,8 @@ def execute(b: BrokerState, sup: Supervision | None = None) -> None:
     plan = b.served.plan
     if sup is None:
         sup = Supervision(Execution(plan, precedence(b.base),
-                                    tolerance=Tolerance.for_speedup(b.planning.speedup)),
+                                    tolerance=Tolerance.for_speedup(
+                                        b.planning.speedup, early=b.planning.early)),
                           b.planning.speedup,
                           plan.started_at or time.time(), plan.makespan_s)
     with b.lock:
@@ -220,7 +222,8 @@ def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
               "cancelled": [_cancelled(st, a) for a in cancelled],
               "refused_from": {r: dict(c) for r, c in st.refused_from.items()},
               "out_of_service": dict(sup.out_of_service),
-              "executed_once": not rep["done_more_than_once"]}
+              "executed_once": not rep["done_more_than_once"],
+              "durations": duration_stats(rep["executed"])}
     if any(a.get("ok") for a in sup.amendments):  # the mission in force, for whoever checks
         report["mission"] = b.base.mission.model_dump(mode="json", exclude_none=True)
     # the plan as executed over the whole mission: its figures are the execution's

@@ -222,7 +222,8 @@ def resume_execution(b: BrokerState, states: list[StateMsg]) -> Supervision:
     if amended is not None:  # the mission as amended before the restart
         b.base = amended
     sup = Supervision(Execution(plan, precedence(b.base),
-                                tolerance=Tolerance.for_speedup(float(speedup))),
+                                tolerance=Tolerance.for_speedup(
+                                    float(speedup), early=b.planning.early)),
                       float(speedup), t0, plan.makespan_s)
     taken = take_records(sup.state, states, b.robots)
     revision = sup.state.revision

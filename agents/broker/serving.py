@@ -83,7 +83,7 @@ def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, A
     if b.planning.execute:  # the robots' mission clock: started_at and the speed-up
         from .supervision import with_clock
 
-        plan = with_clock(plan, b.planning.speedup)
+        plan = with_clock(plan, b.planning.speedup, early=b.planning.early)
     plan = with_audit(b, plan)  # what was dropped until now (the file and result the same)
     serve(b, plan)
     log.info("phase: done (serving the plan on %s)", b.net.keys.result)

@@ -1,12 +1,14 @@
 """A robot carrying out its schedule on the mission clock (``mrplan robot --execute``).
 
-After consensus the robot executes the plan in force, simulated: it drives to its next action
-(its planned travel time), waits until every predecessor of the action has been *reported*
-finished (the others' ``events/<robot_id>``, never the plan's times) and, for an action that
-claims units of a place's capacity, until there is room there as the others' events tell
-(:meth:`mission.execution.Execution.room_for`: claims in the plan's order), then works for the
-action's planned duration (``late``/``slow``/``fail`` faults of ``--faults`` change that), and
-publishes ``started``, ``finished`` or ``failed`` with the mission time. The mission clock is
+After consensus the robot executes the plan in force through its driver
+(``agents.robot.driver``: ``--driver sim``, the simulation, or ``zenoh``, a controller
+process): it has the driver drive to its next action's place, waits until every predecessor
+of the action has been *reported* finished (the others' ``events/<robot_id>``, never the
+plan's times) and, for an action that claims units of a place's capacity, until there is
+room there as the others' events tell (:meth:`mission.execution.Execution.room_for`: claims
+in the plan's order), then has the driver do the action, and publishes ``started``,
+``finished`` or ``failed`` at the mission times the driver's events say (the actual
+durations are the driver's; ``agents.robot.driving``: a driver that stops answering). The mission clock is
 the plan's ``started_at`` (the broker's wall clock at consensus) times the broker's speed-up
 (``plan.execution.speedup``). A new revision of the plan (``plan``) is acknowledged
 (``ack``) and replaces the one in force (:meth:`mission.execution.Execution.revise`); while the
@@ -42,6 +44,8 @@ from transport.faults import FaultPlan, parse_faults
 from transport.messages import ActionRecord, EventMsg, mission_digest
 
 from ..runtime import BROKER
+from .driver import Driver, DriverEvent
+from .driving import MAX_REFUSALS, Liveness, make_driver, robot_speed, start_xy, step_of
 
 if TYPE_CHECKING:
     from .main import Robot
@@ -85,6 +89,17 @@ def amended_problem(r: Robot, data: dict[str, Any]) -> Problem | None:
     return problem
 
 
+def early_of(plan: Plan) -> float:
+    """The fraction of its duration by which an action may finish early, as the broker
+    put it in the plan (``execution.early``: its ``--early``; 0.1 when missing or bad)."""
+    extra = (plan.model_extra or {}).get("execution")
+    early = extra.get("early", 0.1) if isinstance(extra, dict) else 0.1
+    if not isinstance(early, (int, float)) or isinstance(early, bool) \
+            or not 0 <= early < 1:
+        return 0.1
+    return float(early)
+
+
 def clock_of(plan: Plan) -> tuple[float, float]:
     """(time origin, speed-up) of a plan's execution: its ``started_at`` and the broker's
     ``execution.speedup`` (1 when missing or not a positive finite number)."""
@@ -118,9 +133,19 @@ class Executor:
         #: my action in progress: its id, its step (travel, wait, run) and when that ends
         self.cur: str | None = None
         self.step_name = ""
+        #: when the robot got to the current action's place (mission time)
         self.t_end = 0.0
         self.waited = False
-        self.failed: set[str] = set()
+        #: the driver (made with the first plan: it runs on its clock), its command in
+        #: flight (id, step kind), a finish held to the tolerance's bound, refusals by action
+        self.driver: Driver | None = None
+        self.live = Liveness(r)
+        self.cmd: tuple[str, str] | None = None
+        self.finish_at: float | None = None
+        self.refusals: dict[str, int] = {}
+        #: where the robot is (its start place, then each step's end): a driver that does
+        #: not know its pose yet starts from there
+        self.where: tuple[float, float] | None = None
         self.over = False
         self.next_ask = 0.0
         #: the capacities (of which problem), and the action last seen waiting for room
@@ -198,7 +223,11 @@ class Executor:
         if self.state is None:
             self.t0, self.speedup = clock_of(plan)
             self.state = Execution(plan, precedence(self._problem()),
-                                   tolerance=Tolerance.for_speedup(self.speedup))
+                                   tolerance=Tolerance.for_speedup(self.speedup,
+                                                                   early=early_of(plan)))
+            self.driver = make_driver(r, (self.t0, self.speedup), self.faults,
+                                      robot_speed(self._problem(), self.rid))
+            self.where = start_xy(self._problem(), self.rid)
             self.arrivals = Arrivals(self.state)
             log.info("executing plan revision %d: %d actions for me, speed-up %g", rev,
                      len(self.state.queues.get(self.rid, [])), self.speedup)
@@ -211,7 +240,7 @@ class Executor:
             mine = self.state.queues.get(self.rid, [])
             if self.cur is not None and self._stale_current(mine):
                 log.warning("revision %d: %s is not my next action any more", rev, self.cur)
-                self.cur = None
+                self._cancel()
             log.info("revision %d in force: %d actions for me (%d done)", rev, len(mine),
                      self.state.counts(self.rid)[DONE])
         self.revision = rev
@@ -289,37 +318,43 @@ class Executor:
             self.hold_since = None
             self.allow = set()
 
-    # ------------------------------------------------------------------ the simulation
+    # ------------------------------------------------------------------ the driver
 
-    def _duration(self, action: str) -> float:
-        assert self.state is not None
-        st = self.state.actions[action]
-        d = st.planned_duration
-        for s in self.faults.slow:
-            if s.robot == self.rid:
-                d *= s.factor
-        for late in self.faults.late:
-            if late.robot == self.rid and late.action == action and st.attempts <= 1:
-                d += late.by
-        return d
+    def _mission_problem(self) -> Problem:
+        amended = self.r.amended
+        return amended[1] if amended is not None else self._problem()
+
+    def _drive(self, kind: str, a: str, start_at: float, expected: float) -> None:
+        assert self.driver is not None
+        step = step_of(self._mission_problem(), self.rid, kind, a,  # type: ignore[arg-type]
+                       expected, start_at, self.where)
+        self.cmd = (self.driver.start(step, self.now()), kind)
+        self.where = step.target_xy or self.where
+
+    def _cancel(self) -> None:
+        """My action in progress is not mine any more: the driver stops it."""
+        if self.cmd is not None and self.driver is not None:
+            self.driver.cancel(self.cmd[0], self.now())
+        self.cmd, self.cur, self.finish_at = None, None, None
 
     def _travel(self, action: str) -> float:
         assert self.state is not None
-        st = self.state.actions[action]
         entry = next((e for e in self.state.plan.schedules.get(self.rid, [])
                       if e.action == action), None)
-        t = entry.travel_s if entry is not None else 0.0
-        if st.status == RUNNING:
-            return 0.0
-        for s in self.faults.slow:
-            if s.robot == self.rid:
-                t *= s.factor
-        return t
+        return entry.travel_s if entry is not None else 0.0
 
     def _advance(self) -> None:
-        state = self.state
-        assert state is not None
+        state, driver = self.state, self.driver
+        assert state is not None and driver is not None
         now = self.now()
+        if self.cur is not None and self.step_name != "travel" and self._out_of_touch():
+            return  # nothing starts or ends: the driver's events wait
+        events = driver.poll(now)
+        if not self.live.ok(driver, now):
+            if self.cur is not None:
+                self._cancel()  # what it ran stays running: a revision decides
+            return
+        self._take_driver(events)
         if self.cur is None:
             a = state.next_for(self.rid)
             if a is None:
@@ -327,21 +362,42 @@ class Executor:
             st = state.actions[a]
             self.cur = a
             if st.status == RUNNING and st.start is not None:  # kept running across a revision
-                self.step_name, self.t_end = "run", st.start + self._duration(a)
-            else:
-                self.step_name, self.t_end, self.waited = "travel", now + self._travel(a), False
+                self.step_name = "run"
+                self._drive("work", a, st.start, st.planned_duration)
+                return
+            self.step_name, self.waited = "travel", False
+            self._drive("travel", a, now, self._travel(a))
+            self._take_driver(driver.poll(now))  # no drive at all: there at once
         a = self.cur
-        if self.step_name == "travel" and now >= self.t_end:
-            self.step_name = "wait"
-        if self.step_name != "travel" and self._out_of_touch():
+        if a is None or (self.step_name != "travel" and self._out_of_touch()):
             return
         if self.step_name == "wait" and state.actions[a].status == DONE:
             self.cur = None  # done already, as the broker told me (joining, or missed)
             return
         if self.step_name == "wait":
             self._try_start(a, now)
-        if self.step_name == "run" and now >= self.t_end:
-            self._end(a)
+            self._take_driver(driver.poll(now))  # an action of no duration ends at once
+        if self.step_name == "run" and self.finish_at is not None and now >= self.finish_at \
+                and self.cur is not None:
+            self._end(self.cur, self.finish_at)
+
+    def _take_driver(self, events: list[DriverEvent]) -> None:
+        """The driver's events of the command in flight (others' are stale: ignored)."""
+        for ev in events:
+            if self.cmd is None or ev.command != self.cmd[0] or self.cur is None:
+                continue
+            a, kind = self.cur, self.cmd[1]
+            if ev.event == "started" and kind == "work":
+                self._started(a, ev.t)
+            elif ev.event == "finished":
+                self.cmd = None
+                if kind == "travel":
+                    self.step_name, self.t_end = "wait", ev.t
+                else:
+                    self._end(a, ev.t)
+            elif ev.event == "failed":
+                self.cmd = None
+                self._failed(a, kind, ev.t, ev.reason)
 
     def _out_of_touch(self) -> bool:
         """Whether I may not start nor end an action now: I was frozen or cut off from the
@@ -398,28 +454,54 @@ class Executor:
             pred_ends = [state.actions[p].finish or 0.0 for p in state.preds.get(a, ())
                          if p in state.actions]
             start = min(max([self.t_end, *pred_ends, self.released_at]), now)
-        state.apply(self.rid, "started", a, start)
-        self._publish("started", a, start)
-        self.step_name, self.t_end = "run", start + self._duration(a)
+        self.step_name = "starting"
+        self._drive("work", a, start, state.actions[a].planned_duration)
 
-    def _end(self, a: str) -> None:
+    def _started(self, a: str, t: float) -> None:
         state = self.state
         assert state is not None
-        t = self.t_end
-        if a not in self.failed and any(f.robot == self.rid and f.action == a
-                                        for f in self.faults.fail):
-            self.failed.add(a)
-            state.apply(self.rid, "failed", a, t)
-            self._publish("failed", a, t)
-            log.warning("%s failed at %.1f s: doing it again", a, t)
-            self.step_name, self.waited = "wait", False
+        self.step_name = "run"
+        if state.actions[a].status == RUNNING:  # already reported (kept across a revision)
             return
+        state.apply(self.rid, "started", a, t)
+        self._publish("started", a, t)
+
+    def _failed(self, a: str, kind: str, t: float, reason: str) -> None:
+        """A step failed (the driver's reason): an action reported failed (started first
+        when the driver refused it before it started) and done again; a drive tried again;
+        the same action refused MAX_REFUSALS times: the driver is given up."""
+        state = self.state
+        assert state is not None
+        self.finish_at = None
+        self.refusals[a] = self.refusals.get(a, 0) + (kind == "travel")
+        if kind == "travel":
+            log.warning("the drive to %s failed at %.1f s (%s): trying again", a, t, reason)
+            self.step_name, self.cur = "travel", None
+        else:
+            if state.actions[a].status != RUNNING:  # refused before it started
+                self.refusals[a] = self.refusals.get(a, 0) + 1
+                state.apply(self.rid, "started", a, t)
+                self._publish("started", a, t, quiet=True)
+            state.apply(self.rid, "failed", a, t)
+            self._publish("failed", a, t, reason=reason)
+            log.warning("%s failed at %.1f s (%s): doing it again", a, t, reason)
+            self.step_name, self.waited, self.t_end = "wait", False, t
+        if self.refusals.get(a, 0) >= MAX_REFUSALS:
+            self.live.withdraw(t, f"my driver refused {a} {MAX_REFUSALS} times ({reason})",
+                               for_good=True)
+            self._cancel()
+
+    def _end(self, a: str, t: float) -> None:
+        state = self.state
+        assert state is not None
         soonest = state.earliest_finish(a)
         if t < soonest:  # my driver says sooner than the action can take: not believed
-            log.warning("%s: finished at %.1f s is sooner than its duration allows: "
-                        "reported at %.1f s", a, t, soonest)
-            self.t_end = soonest  # it ends there (a report ahead of the clock is refused)
+            if self.finish_at is None:
+                log.warning("%s: finished at %.1f s is sooner than its duration allows: "
+                            "reported at %.1f s", a, t, soonest)
+            self.finish_at = soonest  # it ends there (a report ahead of the clock is refused)
             return
+        self.finish_at = None
         why = state.apply(self.rid, "finished", a, t)
         if why is not None:
             log.error("my own finished %s at %.1f s refused here: %s", a, t, why)
@@ -460,13 +542,14 @@ class Executor:
                                  t if isinstance(t, (int, float)) else self.now())
         return answered
 
-    def _publish(self, event: str, action: str, t: float, quiet: bool = False) -> None:
+    def _publish(self, event: str, action: str, t: float, quiet: bool = False,
+                 reason: str = "") -> None:
         node = self.r.node
         node.publish(node.keys.events(self.rid),
                      EventMsg(sender=self.rid, mission_id=self.r.mid, seq=node.next_seq(),
                               revision=self.r.revision, event=event, action=action,  # type: ignore[arg-type]
                               mission_t=round(t, TIME_PLACES),
-                              plan_revision=max(self.revision, 0)),
+                              plan_revision=max(self.revision, 0), reason=reason[:1000]),
                      block=True)
         if event != "ack" and not quiet:
             log.info("%s %s at %.1f s (revision %d)", event, action, t, self.revision)
@@ -488,5 +571,14 @@ class Executor:
 
     def summary(self) -> dict[str, Any]:
         st = self.state
-        return {} if st is None else {"revision": self.revision, **st.counts(self.rid),
-                                       "refused": dict(st.refused)}
+        if st is None:
+            return {}
+        out = {"revision": self.revision, **st.counts(self.rid), "refused": dict(st.refused)}
+        if self.driver is not None:
+            ds = self.driver.state()
+            out["driver"] = {"name": self.driver.name, "alive": ds.alive,
+                             "pose": ds.pose, "status": ds.status,
+                             "refusals": dict(self.refusals), "lost": list(self.live.lost),
+                             "forged": getattr(self.driver, "forged", 0),
+                             "poses": getattr(self.driver, "poses", 0)}
+        return out

@@ -90,6 +90,21 @@ def samples() -> dict[str, BaseModel]:
         out["amend"] = M.AmendMsg(sender="launcher", mission_id=MID, request="r1",
                                   add={"tree": {"action": "x"}, "actions": [{"id": "x"}]},
                                   cancel=None)
+    if "drive" in KINDS:  # the driver protocol (docs/robots.md)
+        out["drive"] = M.DriveMsg(sender="ugv-1", mission_id=MID, command="start",
+                                  id="c0ffee01", action="a", step="work", place="depot",
+                                  place_xy=[0.0, 1.5], target="ws", target_xy=[2.0, 0.0],
+                                  expected_s=8.0, time_scale=20.0, mission_t=3.5,
+                                  speed_mps=0.5, params={"from_x": 0.0, "tool": "gripper"})
+        out["driver_event"] = M.DriverEventMsg(sender="ugv-1.controller", mission_id=MID,
+                                               command="c0ffee01", action="a",
+                                               event="failed", stamp=1.7e9,
+                                               reason="refused: busy")
+        out["driver_state"] = M.DriverStateMsg(sender="ugv-1.controller", mission_id=MID,
+                                               pose=[1.0, 2.0, 0.5], battery=0.8,
+                                               status="moving", command="c0ffee01",
+                                               stamp=1.7e9)
+        out["heartbeat"] = M.HeartbeatMsg(sender="ugv-1.controller", mission_id=MID, n=7)
     return out
 
 

@@ -87,7 +87,7 @@ def test_a_runs_own_keys_are_private_and_removed(tmp_path: Path,
     logs = tmp_path / "logs"
     d, team, keys = private_run_keys(logs, ROBOTS, "tiny")
     assert d.parent == tmp_path / "tmp" and _mode(d) == 0o700
-    assert set(keys) == {"broker", *ROBOTS, "launcher"}
+    assert set(keys) == {"broker", *ROBOTS, "launcher", *(f"{r}.controller" for r in ROBOTS)}
     assert all(p.parent == d and _mode(p) == 0o600 for p in keys.values())
     assert team == logs / "team.json" and [p.name for p in logs.iterdir()] == ["team.json"]
     assert load_identity(team, keys["broker"], "broker").id == "broker"

@@ -56,6 +56,19 @@ GOOD: dict[str, dict[str, Any]] = {
              "command": "hold", "plan_revision": 1, "reason": "mm-1 lost", "allow": ["a"]},
     "amend": {"v": 1, "kind": "amend", "sender": "launcher", "mission_id": MID,
               "request": "r1", "add": {"tree": {"action": "x"}}, "cancel": None},
+    # the driver protocol (docs/robots.md): from a controller, maybe another program
+    "drive": {"v": 1, "kind": "drive", "sender": "ugv-1", "mission_id": MID,
+              "command": "start", "id": "c0ffee01", "action": "a", "step": "travel",
+              "place": "ws", "place_xy": [2.0, 0.5], "expected_s": 4.0, "time_scale": 20.0,
+              "speed_mps": 0.5, "params": {"from_x": 0.0, "from_y": 0.0}},
+    "driver_event": {"v": 1, "kind": "driver_event", "sender": "ugv-1.controller",
+                     "mission_id": MID, "command": "c0ffee01", "action": "a",
+                     "event": "progress", "stamp": 1.7e9, "fraction": 0.5},
+    "driver_state": {"v": 1, "kind": "driver_state", "sender": "ugv-1.controller",
+                     "mission_id": MID, "pose": [1.0, 2.0, 0.0], "ready": True,
+                     "battery": 0.5, "status": "moving", "stamp": 1.7e9},
+    "heartbeat": {"v": 1, "kind": "heartbeat", "sender": "ugv-1.controller",
+                  "mission_id": MID, "n": 3, "command": ""},
 }
 LONG_ID, LONG_TEXT = "x" * (M.MAX_ID + 1), "x" * (M.MAX_TEXT + 1)
 COMMON: list[tuple[str, Any]] = [
@@ -114,6 +127,19 @@ BAD: list[tuple[str, str, Any]] = [
     ("exec", "reason", LONG_TEXT), ("exec", "allow", [""]), ("exec", "allow", "a"),
     ("exec", "allow", [LONG_ID]), ("amend", "request", ""), ("amend", "cancel", ""),
     ("amend", "add", [1]),
+    ("drive", "command", "explode"), ("drive", "id", ""), ("drive", "id", "a/b"),
+    ("drive", "id", "x" * 65), ("drive", "step", "fly"), ("drive", "place_xy", [1.0]),
+    ("drive", "place_xy", [math.nan, 0.0]), ("drive", "place_xy", [1e8, 0.0]),
+    ("drive", "expected_s", -1.0), ("drive", "expected_s", math.inf),
+    ("drive", "time_scale", 0.0), ("drive", "speed_mps", -1.0),
+    ("drive", "params", {"k": [1]}), ("drive", "params", {"k": "x" * 201}),
+    ("drive", "params", {str(i): 1 for i in range(33)}),
+    ("driver_event", "event", "exploded"), ("driver_event", "stamp", -1.0),
+    ("driver_event", "fraction", 1.5), ("driver_event", "reason", "x" * 1001),
+    ("driver_event", "command", ""),
+    ("driver_state", "pose", [1.0, 2.0]), ("driver_state", "pose", [1.0, math.inf, 0.0]),
+    ("driver_state", "battery", 2.0), ("driver_state", "status", "flying"),
+    ("driver_state", "ready", 1), ("heartbeat", "n", -1), ("heartbeat", "command", "x" * 65),
 ]
 CASES = BAD + [(kind, field, value) for kind in KINDS for field, value in COMMON]
 
