@@ -4,6 +4,7 @@ process, no network."""
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -13,6 +14,9 @@ from mission.problem import Problem, compile_mission
 from mission.replan import remaining_mission
 
 TINY = Path(__file__).resolve().parents[1] / "data" / "tiny.yaml"
+
+#: a robot's configuration as the executor reads it: the sim driver
+SIM = SimpleNamespace(driver="sim", driver_lease=1.0)
 
 
 @pytest.fixture(scope="module")
@@ -356,7 +360,7 @@ def test_a_robot_does_not_fill_a_place_whose_capacity_is_taken(cell: Problem) ->
         "arm-2": [ScheduledAction(action="in-b", start_s=10.0, finish_s=15.0),
                   ScheduledAction(action="out-b", start_s=15.0, finish_s=20.0)]})
     sent: list[tuple[str, str, float]] = []
-    robot = SimpleNamespace(rid="arm-2", problem=cell, mission=None, amended=None,
+    robot = SimpleNamespace(rid="arm-2", config=SIM, problem=cell, mission=None, amended=None,
                             plan=plan, plan_revision=0)
     ex = Executor(robot)  # type: ignore[arg-type]
     ex._publish = lambda event, action, t, quiet=False: sent.append((event, action, t))  # type: ignore[method-assign]
@@ -386,7 +390,7 @@ def test_a_robots_refusals_are_counted_once_and_said_alike(tiny: Problem) -> Non
     from agents.robot.execute import Executor
     from agents.robot.report import refused
 
-    robot = SimpleNamespace(rid="arm-1", problem=tiny, mission=None, amended=None,
+    robot = SimpleNamespace(rid="arm-1", config=SIM, problem=tiny, mission=None, amended=None,
                             plan=_three(), plan_revision=0)
     ex = Executor(robot)  # type: ignore[arg-type]
     robot.executor = ex

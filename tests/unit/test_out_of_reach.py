@@ -20,6 +20,9 @@ from mission.replan import remaining_mission
 
 TINY = Path(__file__).resolve().parents[1] / "data" / "tiny.yaml"
 
+#: a robot's configuration as the executor reads it: the sim driver
+SIM = SimpleNamespace(driver="sim", driver_lease=1.0)
+
 
 @pytest.fixture(scope="module")
 def tiny() -> Problem:
@@ -56,7 +59,7 @@ def _scanning(tiny: Problem, check_in: Any) -> tuple[Any, Any, list[tuple[str, s
     plan = _plan(0, **{"ugv-1": [("move-1", 0.0, 4.0)], "ugv-2": [("scan", 1.0, 6.0)],
                        "arm-1": [("weld", 4.0, 14.0)]})
     empty = SimpleNamespace(drain=lambda: [])
-    robot = SimpleNamespace(rid="ugv-2", problem=tiny, mission=None, amended=None, plan=plan,
+    robot = SimpleNamespace(rid="ugv-2", config=SIM, problem=tiny, mission=None, amended=None, plan=plan,
                             plan_revision=0, events_box=empty, exec_box=empty, ignored=0,
                             check_in=check_in)
     ex = Executor(robot)  # type: ignore[arg-type]
@@ -249,7 +252,7 @@ def test_a_robot_joining_an_execution_under_way_does_not_do_again_what_is_done(
         return [(None, json.dumps(state).encode())]
 
     empty = SimpleNamespace(drain=lambda: [])
-    robot = SimpleNamespace(rid="arm-1", problem=tiny, mission=None, amended=None, plan=plan,
+    robot = SimpleNamespace(rid="arm-1", config=SIM, problem=tiny, mission=None, amended=None, plan=plan,
                             plan_revision=2, events_box=empty, exec_box=empty, ignored=0,
                             check_in=lambda wait_repair=True: 2,
                             node=SimpleNamespace(get_raw=get_raw,
