@@ -543,8 +543,7 @@ class Launcher:
                     # its own outcome, or (restarts used up) a process lost
                     return int(rc) if rc in BROKER_OUTCOMES else 4
                 if rc is None:  # --serve, failed
-                    print(f"mrplan run: planning failed: {self.status.error}",
-                          file=sys.stderr)
+                    print(f"mrplan run: planning failed: {self.status.error}", file=sys.stderr)
                     return 4
                 try:
                     plan = Plan.read(self.out)
