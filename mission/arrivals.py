@@ -72,7 +72,7 @@ class Arrivals:
             self.pending.append((now + st.tolerance_of(robot).wait_s, robot, event, action, t))
             return WAITS
         if why is not None:
-            st.count(robot, why)
+            st.count(robot, why, action)
             return why
         st.take(robot, event, action, t)
         return None
@@ -97,7 +97,7 @@ class Arrivals:
                                               (self.heals and self.healed_at < until)):
                     keep.append(item)
                 else:
-                    st.count(robot, why)
+                    st.count(robot, why, action)
                     out.append(Refusal(robot, event, action, t, why))
             self.pending = keep
         return out

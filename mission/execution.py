@@ -48,6 +48,12 @@ MAX_EVENTS = 100_000
 IMPOSSIBLE = frozenset({
     "unknown event", "bad time", "not started", "too soon", "predecessors not done",
     "robot busy", "before its predecessors", "in the future"})
+#: the refusal of an event that waits on an action whose own event was refused (a lost
+#: ``finished`` of one robot refuses the next robot's ``started``, which refuses its
+#: ``finished``, which refuses its next ``started``...): one fault, counted once, at its root
+AFTER_REFUSAL = "after a refused event"
+_CASCADE = frozenset({"not started", "predecessors not done", "before its predecessors",
+                      "robot busy"})
 
 
 #: mission seconds of rounding between an event's two times (a robot's start and finish
@@ -194,6 +200,8 @@ class Execution:
     drivers: dict[str, Tolerance] = field(default_factory=dict)
     #: robot -> its refusals by reason (the refused events it sent, as far as it names it)
     refused_from: dict[str, Counter[str]] = field(default_factory=dict)
+    #: actions an event of which was refused as impossible (see :data:`AFTER_REFUSAL`)
+    refused_actions: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self._assign(self.plan, keep={})
@@ -234,15 +242,35 @@ class Execution:
         ``now``: the receiver's mission time (an event later than it is refused)."""
         why = self.check(robot, event, action, t, now)
         if why is not None:
-            self.count(robot, why)
+            self.count(robot, why, action)
             return why
         self.take(robot, event, action, t)
         return None
 
-    def count(self, robot: str, why: str) -> None:
-        """One refusal of an event naming ``robot``, for ``why``."""
+    def count(self, robot: str, why: str, action: str | None = None) -> None:
+        """One refusal of an event naming ``robot``, for ``why``; with the ``action`` it
+        names, an impossible refusal that only follows one already counted (what it waits
+        on had an event refused) is counted as :data:`AFTER_REFUSAL` instead."""
+        if action is not None and why in _CASCADE and self._after_refusal(action, why):
+            why = AFTER_REFUSAL
         self.refused[why] += 1
         self.refused_from.setdefault(robot, Counter())[why] += 1
+        if action is not None and (why in IMPOSSIBLE or why == AFTER_REFUSAL):
+            self.refused_actions.add(action)
+
+    def _after_refusal(self, action: str, why: str) -> bool:
+        """Whether what ``action``'s refused event waits on had an event refused: its own
+        start (``not started``), a predecessor not done, or its robot's running action."""
+        st = self.actions.get(action)
+        if st is None:
+            return False
+        if why == "not started":
+            return action in self.refused_actions
+        if why == "robot busy":
+            return any(self.actions[a].status == RUNNING and a in self.refused_actions
+                       for a in self.queues.get(st.robot, ()))
+        return any(p in self.refused_actions for p in self.preds.get(action, ())
+                   if p in self.actions and self.actions[p].status != DONE)
 
     def take(self, robot: str, event: str, action: str, t: float) -> None:
         """Take an event :meth:`check` has just passed, without checking it again."""

@@ -241,3 +241,27 @@ def test_a_forged_finish_waiting_for_the_true_start_is_refused_when_it_comes(
     assert ex.actions["move-1"].status == RUNNING and ex.impossible("ugv-1") == 1
     # a forged finish dated ahead of the clock: refused at once beyond the clock slack
     assert arr.receive("ugv-1", "finished", "move-1", 30.0, now=12.2) == "in the future"
+
+
+def test_a_lost_finish_counts_once_against_the_robot_whose_events_follow_it(
+        tiny: Problem) -> None:
+    """Measured in the soak (greenhouse 4, 7 % of messages dropped): ugv-1's ``finished``
+    lost and not healed, arm-1's next start refused, then its finish (never started, as
+    far as the broker knows), then every start after it: 13 refusals, and an honest arm-1
+    put out of service. What follows a refused event is counted as such, not as another
+    impossible event; a robot's own unrelated impossible events still count."""
+    from mission.arrivals import Arrivals
+    from mission.execution import AFTER_REFUSAL
+
+    ex = _ex(tiny, wait_s=2.0)
+    arr = Arrivals(ex)
+    assert ex.apply("ugv-1", "started", "move-1", 0.0) is None  # its finish is lost
+    arr.receive("arm-1", "started", "weld", 4.0, now=4.1)
+    arr.receive("arm-1", "finished", "weld", 14.0, now=14.0)
+    late = arr.expire(now=20.0)
+    assert [r.why for r in late] == ["predecessors not done", "not started"]
+    assert ex.refused[AFTER_REFUSAL] == 1 and ex.impossible("arm-1") == 1
+    assert ex.apply("arm-1", "finished", "weld", 15.0) == "not started"
+    assert ex.impossible("arm-1") == 1  # a repeat of the same: still after the refusal
+    _refused(ex, "ugv-1", "finished", "scan", 20.0, "not started")  # its own: counted
+    assert ex.impossible("ugv-1") == 1
