@@ -276,6 +276,8 @@ class Execution:
         """Take an event :meth:`check` has just passed, without checking it again."""
         st = self.actions[action]
         if event == "started":
+            if st.status == RUNNING:  # a new attempt: the failure was lost (``check``)
+                st.failures += 1
             st.status, st.start, st.finish = RUNNING, t, None
             st.attempts += 1
         elif event == "finished":
@@ -329,7 +331,17 @@ class Execution:
         if st.status == DONE:
             return "already done"
         if event == "started" and st.status == RUNNING:
-            return "repeat"
+            tol = self.tolerance_of(robot)
+            if st.start is None or t <= st.start + tol.clock_s:
+                return "repeat"
+            # a later start of a running action: a new attempt, whose robot's ``failed``
+            # was lost on its way (else the action's times would span both attempts)
+            if now is not None and t > now + tol.clock_s:
+                return "in the future"
+            if any(self.actions[a].status == RUNNING and a != action
+                   for a in self.queues.get(robot, ())):
+                return "robot busy"
+            return None
         if event == "failed" and st.status != RUNNING:
             return "not running"
         if len(self.events) >= MAX_EVENTS:

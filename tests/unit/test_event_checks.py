@@ -265,3 +265,21 @@ def test_a_lost_finish_counts_once_against_the_robot_whose_events_follow_it(
     assert ex.impossible("arm-1") == 1  # a repeat of the same: still after the refusal
     _refused(ex, "ugv-1", "finished", "scan", 20.0, "not started")  # its own: counted
     assert ex.impossible("ugv-1") == 1
+
+
+def test_a_later_start_of_a_running_action_is_a_new_attempt_whose_failure_was_lost(
+        tiny: Problem) -> None:
+    """Measured in the soak (greenhouse 5, 16 % dropped, seed 10017): mm-1 failed an action
+    at 1,371.7 s and started it again; the ``failed`` was lost, the new start refused as a
+    repeat, and the action done 'from 1,341.7 s': 60 s for a 30-s action in the report.
+    The new start is taken as a new attempt (a failure counted); the same start is a
+    repeat."""
+    ex = _ex(tiny)
+    assert ex.apply("ugv-1", "started", "move-1", 0.0) is None
+    assert ex.apply("ugv-1", "started", "move-1", 0.0) == "repeat"
+    assert ex.apply("ugv-1", "started", "move-1", 2.0) is None  # 'failed at 2.0' was lost
+    st = ex.actions["move-1"]
+    assert (st.status, st.start, st.attempts, st.failures) == (RUNNING, 2.0, 2, 1)
+    _refused(ex, "ugv-1", "finished", "move-1", 4.0, "too soon")  # 4 s from the new start
+    assert ex.apply("ugv-1", "finished", "move-1", 6.0) is None
+    assert ex.impossible("ugv-1") == 1
