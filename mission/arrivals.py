@@ -14,7 +14,9 @@ refusal is at once. No clock of its own: the caller gives the mission time ``now
 With ``heals`` (the broker), an event that waited in vain is refused only after the caller
 has tried to heal the state (:attr:`Arrivals.overdue`, then :meth:`Arrivals.healed`: the
 broker asks the robots' own signed records, as a restarted broker does): the message it
-waits for may be lost, not late (a ``drop``, a garbled one, a full inbox).
+waits for may be lost, not late (a ``drop``, a garbled one, a full inbox). A heal in which
+a robot did not answer may have missed the very record: the event is refused after a heal
+every robot answered, or after :data:`HEALS_TO_REFUSE` heals (a robot gone never answers).
 """
 
 from __future__ import annotations
@@ -29,6 +31,12 @@ WAIT_REASONS = frozenset({"predecessors not done", "not started", "robot busy"})
 MAX_PENDING = 1024
 #: what :meth:`Arrivals.receive` says of an event that waits
 WAITS = "waits"
+#: a waiting event is refused after this many heals later than its deadline, when none of
+#: them had every robot's answer (measured in the soak: one heal whose answer of the robot
+#: concerned was lost, and an honest robot's events were refused one after the other)
+HEALS_TO_REFUSE = 3
+#: the heals remembered (their mission times, and whether every robot answered)
+_HEAL_LOG = 8
 
 
 @dataclass(frozen=True)
@@ -53,15 +61,26 @@ class Arrivals:
     heals: bool = False
     #: mission time of the last heal
     healed_at: float = -1.0
+    #: the last heals: (mission time, whether every robot answered)
+    heal_log: list[tuple[float, bool]] = field(default_factory=list)
 
     def overdue(self, now: float) -> bool:
-        """Whether an event waited in vain and no heal came since (``heals`` only)."""
-        return self.heals and any(until < now and self.healed_at < until
+        """Whether an event waited in vain and no heal that settles it came since
+        (``heals`` only)."""
+        return self.heals and any(until < now and not self._settled(until)
                                   for until, *_ in self.pending)
 
-    def healed(self, now: float) -> None:
-        """The caller tried to heal the state at ``now`` (the robots' records taken)."""
+    def healed(self, now: float, complete: bool = True) -> None:
+        """The caller tried to heal the state at ``now`` (the robots' records taken);
+        ``complete``: every robot answered."""
         self.healed_at = now
+        self.heal_log = [*self.heal_log, (now, complete)][-_HEAL_LOG:]
+
+    def _settled(self, until: float) -> bool:
+        """Whether the heals after ``until`` settle a waiting event: one every robot
+        answered, or :data:`HEALS_TO_REFUSE` of them."""
+        after = [complete for t, complete in self.heal_log if t >= until]
+        return any(after) or len(after) >= HEALS_TO_REFUSE
 
     def receive(self, robot: str, event: str, action: str, t: float, now: float) -> str | None:
         """One event as it arrived: None when taken, :data:`WAITS` when it waits, else why
@@ -94,7 +113,7 @@ class Arrivals:
                     st.take(robot, event, action, t)
                     moved = True
                 elif why in WAIT_REASONS and (now <= until or
-                                              (self.heals and self.healed_at < until)):
+                                              (self.heals and not self._settled(until))):
                     keep.append(item)
                 else:
                     st.count(robot, why, action)

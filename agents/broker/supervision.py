@@ -189,9 +189,10 @@ def _heal(b: BrokerState, sup: Supervision, states: list[Any]) -> None:
     st = sup.state
     # a record refused is not an event the robot sent: nothing counted against it
     refused, by = Counter(st.refused), {r: Counter(c) for r, c in st.refused_from.items()}
-    moved = take_records(st, states, [r for r in b.robots if r not in sup.out_of_service])
+    asked = [r for r in b.robots if r not in sup.out_of_service]
+    moved = take_records(st, states, asked)
     st.refused, st.refused_from = refused, by
-    sup.arrivals.healed(now)
+    sup.arrivals.healed(now, complete=set(asked) <= {s.sender for s in states})
     if moved:
         log.warning("events lost on their way: %d actions taken from the robots' records",
                     moved)

@@ -283,3 +283,27 @@ def test_a_later_start_of_a_running_action_is_a_new_attempt_whose_failure_was_lo
     _refused(ex, "ugv-1", "finished", "move-1", 4.0, "too soon")  # 4 s from the new start
     assert ex.apply("ugv-1", "finished", "move-1", 6.0) is None
     assert ex.impossible("ugv-1") == 1
+
+
+def test_a_heal_some_robot_did_not_answer_does_not_refuse_what_waits(tiny: Problem) -> None:
+    """Measured in the soak (greenhouse 1, 4.4 % of messages garbled, seed 10004): arm-1's
+    events of one action and its answer to a heal were garbled; the heal without it refused
+    arm-1's next events one after the other. A heal refuses what waits only when every
+    robot answered it, or after three heals."""
+    from mission.arrivals import HEALS_TO_REFUSE, WAITS, Arrivals
+
+    ex = _ex(tiny, wait_s=2.0)
+    arr = Arrivals(ex, heals=True)
+    arr.receive("ugv-1", "started", "move-1", 0.0, now=0.1)
+    assert arr.receive("arm-1", "started", "weld", 4.0, now=4.1) == WAITS
+    for i in range(HEALS_TO_REFUSE - 1):
+        arr.healed(7.0 + i, complete=False)
+        assert arr.overdue(7.5 + i) and arr.expire(now=7.5 + i) == [] and arr.pending
+    arr.healed(7.0 + HEALS_TO_REFUSE, complete=False)
+    assert [r.why for r in arr.expire(now=7.5 + HEALS_TO_REFUSE)] == ["predecessors not done"]
+    # a complete heal refuses at once
+    assert arr.receive("ugv-1", "finished", "scan", 20.0, now=20.0) == WAITS
+    arr.healed(23.0, complete=False)
+    assert arr.expire(now=23.1) == []
+    arr.healed(24.0)
+    assert [r.why for r in arr.expire(now=24.1)] == ["not started"]
