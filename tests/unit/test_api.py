@@ -188,3 +188,18 @@ def test_the_readme_quick_start_runs(tmp_path: Path) -> None:
                          cwd=tmp_path, capture_output=True, text=True, timeout=120, check=True)
     status, makespan, cost = out.stdout.split()
     assert status in ("feasible", "optimal") and float(makespan) > 0 and float(cost) > 0
+
+
+def test_the_readme_python_api_goes_through_mrplan_alone(tmp_path: Path) -> None:
+    """The README's Python API section imports nothing but ``mrplan``, and runs."""
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Python API", 1)[1].split("\n## ", 1)[0]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    imports = [ln for ln in code.splitlines() if ln.startswith(("import ", "from "))]
+    assert imports == ["import mrplan"], imports
+    run = "import matplotlib\nmatplotlib.use('Agg')\n" + code.replace("MaxRuntime(10)",
+                                                                      "MaxRuntime(1)")
+    out = subprocess.run([sys.executable, "-c", run], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120, check=True)
+    status, makespan, _ = out.stdout.split()
+    assert status in ("feasible", "optimal") and float(makespan) > 0
