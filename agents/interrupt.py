@@ -17,13 +17,14 @@ import sys
 import threading
 from typing import Any
 
-EXIT_INTERRUPTED = 130
+from agents.exits import Exit
+
 SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 _got = threading.Event()
 
 
 def _early(signum: int, frame: Any) -> None:
-    sys.exit(EXIT_INTERRUPTED)
+    sys.exit(Exit.INTERRUPTED)
 
 
 def early() -> None:

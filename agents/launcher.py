@@ -29,6 +29,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
+from agents.exits import Exit
 from mission.errors import MissionError
 from mission.plan import Plan
 from mission.plan import mission_id as make_mission_id
@@ -39,7 +40,7 @@ from transport.links import listen_in_use
 
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .launch_driver import controller_children, driver_fields, key_members
-from .report import EXIT_RULES, StatusView, execution_breaks_rules, replan_line, report
+from .report import StatusView, execution_breaks_rules, replan_line, report
 from .runkeys import private_run_keys, remove_run_keys, run_keys
 from .runtime import NICE_ENV, check_ids, crowding, mrplan_command, terminate_on_sigterm, warm_all
 
@@ -68,7 +69,7 @@ def reachable(endpoint: str) -> str:
 MAX_BROKER_RESTARTS = 3
 #: the broker's own outcomes (plan written, bad input, no feasible plan, robots lost): passed
 #: on as the run's status; any other end (a signal, an internal error) is a dead broker
-BROKER_OUTCOMES = (0, 2, 3, 4, EXIT_RULES)
+BROKER_OUTCOMES = (Exit.OK, Exit.INPUT, Exit.NO_PLAN, Exit.LOST, Exit.RULES)
 
 
 class Child:
@@ -537,35 +538,34 @@ class Launcher:
             rc = broker.poll()
             if plan is None:
                 # a plan that breaks a rule is still the run's plan: reported, then status 7
-                if rc not in (0, EXIT_RULES, None):
+                if rc not in (Exit.OK, Exit.RULES, None):
                     print(f"mrplan run: the broker ended with status {rc}:\n{broker.tail()}",
                           file=sys.stderr)
                     # its own outcome, or (restarts used up) a process lost
-                    return int(rc) if rc in BROKER_OUTCOMES else 4
+                    return int(rc) if rc in BROKER_OUTCOMES else Exit.LOST
                 if rc is None:  # --serve, failed
                     print(f"mrplan run: planning failed: {self.status.error}", file=sys.stderr)
-                    return 4
+                    return Exit.LOST
                 try:
                     plan = Plan.read(self.out)
                 except MissionError as exc:
                     print(f"mrplan run: the broker wrote no plan ({exc})", file=sys.stderr)
-                    return 1
+                    return Exit.ERROR
             self.report(plan)
             broken = execution_breaks_rules(plan)
-            if broken or rc == EXIT_RULES:  # never a silent 0 with a report that breaks a rule
+            if broken or rc == Exit.RULES:  # never a silent 0 with a report that breaks a rule
                 print(f"mrplan run: the plan as executed breaks the mission's rules: "
                       f"{', '.join(broken) or 'unnamed'} (the report's execution.rules lists "
-                      f"them)",
-                      file=sys.stderr)
-                return EXIT_RULES
+                      f"them)", file=sys.stderr)
+                return Exit.RULES
             if self.config.planning.serve:
                 ep = ", ".join(self.broker_eps)
                 self._say(f"serving {self.mid} on {ep}: {mrplan_command()} result {self.mid} "
                           f"--connect {self.broker_eps[0]}   (Ctrl-C to stop)")
                 self.serve_watch(plan)
                 if self.children["broker"].poll() not in BROKER_OUTCOMES:
-                    return 4  # it died while serving, and its restarts are used up
-            return 0
+                    return Exit.LOST  # it died while serving, and its restarts are used up
+            return Exit.OK
         finally:
             self.cleanup()
 

@@ -16,9 +16,6 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mission.plan import Plan
 
-#: ``run`` / ``broker`` with ``--execute``: the plan as executed breaks a rule of the mission
-EXIT_RULES = 7
-
 
 def summary_line(plan: Plan | dict[str, Any]) -> str:
     """:meth:`Plan.summary` of a plan or of its JSON dict (read as it is, not validated:

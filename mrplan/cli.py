@@ -8,12 +8,12 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
+from agents.exits import Exit
 from mission.errors import Issue, MissionError, OptionError
 from transport.errors import TransportError
 
 from .args import mission_args, mission_source, non_negative_float, search_args
 from .conventions import (
-    EXIT_NOT_WRITTEN,
     BadFlag,
     HelpFormatter,
     Parser,
@@ -247,12 +247,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     logging.basicConfig(level=log_level(args), format="%(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
-    from agents.interrupt import EXIT_INTERRUPTED, install, interrupted
+    from agents.interrupt import install, interrupted
 
     install()
     rc = _run(args)
     # SIGTERM in any phase: 130, whatever the command made of its KeyboardInterrupt
-    return EXIT_INTERRUPTED if interrupted() else rc
+    return Exit.INTERRUPTED if interrupted() else rc
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -272,7 +272,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"mrplan {args.command}: {err}", file=sys.stderr)
         return 2
     except NotWritten:  # said on stderr, the JSON on stdout
-        return EXIT_NOT_WRITTEN
+        return Exit.NOT_WRITTEN
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

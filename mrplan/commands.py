@@ -11,6 +11,8 @@ import sys
 import time
 from typing import Any
 
+from agents.exits import Exit
+
 from .args import (
     broker_config,
     driver_args,
@@ -24,7 +26,6 @@ from .args import (
     transport_args,
     transport_config,
 )
-from .conventions import EXIT_NOBODY, EXIT_NOT_FINAL
 
 
 def add_commands(sub: Any) -> None:
@@ -244,7 +245,7 @@ def _result(args: argparse.Namespace) -> int:
                 print(f"mrplan result: nobody answers at {', '.join(settings.connect)} "
                       f"({str(exc).split(' at ')[0]}); is a broker for {args.mission_id!r} "
                       "running, with --serve?", file=sys.stderr)
-                return EXIT_NOBODY
+                return Exit.NOBODY
             time.sleep(0.2)
     try:
         key = keys.status if args.status else keys.result
@@ -256,7 +257,7 @@ def _result(args: argparse.Namespace) -> int:
                 obj, who = read_answer(node, key, key.rsplit("/", 1)[-1], args.timeout)
             except Untrusted as exc:
                 print(f"mrplan result: {exc}", file=sys.stderr)
-                return EXIT_NOBODY
+                return Exit.NOBODY
             now = time.monotonic()
             final = isinstance(obj, dict) and "schedules" in obj
             if obj is not None and (final or args.status or args.wait is None or now >= t_end):
@@ -265,7 +266,7 @@ def _result(args: argparse.Namespace) -> int:
                 print(f"mrplan result: nobody answers {key} (connect: "
                       f"{', '.join(settings.connect)}); is a broker for {args.mission_id!r} "
                       "running, with --serve?", file=sys.stderr)
-                return EXIT_NOBODY
+                return Exit.NOBODY
             time.sleep(0.1)
         print(f"mrplan result: answered by {who}", file=sys.stderr)
         write_json(obj, args.out)
@@ -292,7 +293,7 @@ def _status(args: argparse.Namespace) -> int:
     except Exception as exc:  # zenoh.ZError: nothing listens there
         print(f"mrplan status: nobody answers at {', '.join(settings.connect)} "
               f"({str(exc).split(' at ')[0]})", file=sys.stderr)
-        return EXIT_NOBODY
+        return Exit.NOBODY
     try:
         t_end = time.monotonic() + args.timeout
         obj: Any = None
@@ -301,14 +302,14 @@ def _status(args: argparse.Namespace) -> int:
                 obj, _who = read_answer(node, keys.status, "status", args.timeout)
             except Untrusted as exc:
                 print(f"mrplan status: {exc}", file=sys.stderr)
-                return EXIT_NOBODY
+                return Exit.NOBODY
             if obj is None:
                 time.sleep(0.1)
     finally:
         node.close()
     if not isinstance(obj, dict):
         print(f"mrplan status: nobody answers {keys.status}", file=sys.stderr)
-        return EXIT_NOBODY
+        return Exit.NOBODY
     print(json.dumps(obj, indent=1) if args.json else "\n".join(status_lines(obj)))
     return 0
 
@@ -355,7 +356,7 @@ def _amend(args: argparse.Namespace) -> int:
         node.close()
     print(f"mrplan amend: the broker of {args.mission_id} did not take the amendment within "
           f"{args.wait:g} s (is it executing?)", file=sys.stderr)
-    return EXIT_NOBODY
+    return Exit.NOBODY
 
 
 def _status_of(node: Any) -> dict[str, Any] | None:
@@ -396,4 +397,4 @@ def _result_status(obj: Any, args: argparse.Namespace) -> int:
         return 0
     why = f"no plan within {args.wait:g} s" if args.wait is not None else "the plan is not final"
     print(f"mrplan result: {why} (status {status!r})", file=sys.stderr)
-    return EXIT_NOT_FINAL
+    return Exit.NO_PLAN

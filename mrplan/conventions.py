@@ -11,30 +11,11 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import NoReturn
 
-#: every exit status of every command; the README's "Exit statuses" table says the same
-EXIT_STATUSES: tuple[tuple[int, str], ...] = (
-    (0, "done: the plan (or what was asked) is written"),
-    (1, "internal error (a bug: run with --debug for the traceback); run: the broker wrote "
-        "no plan"),
-    (2, "bad input: usage, a flag's value (the flag is named), the mission (every problem "
-        "listed), --out not writable, endpoints or Zenoh config, a --listen address in use"),
-    (3, "no plan: none feasible (plan, replan, broker, run); result: the plan is not final "
-        "yet (the status object is printed; also when --wait ran out)"),
-    (4, "a process lost: broker: the robots or the launcher gone; robot: the broker gone; "
-        "run: the broker died again after its 3 restarts; run --serve: planning failed"),
-    (5, "result: nobody answers for the mission at the endpoint (or, without --team, "
-        "several processes answer and nothing tells the broker's reply)"),
-    (6, "the plan is made but --out could not be written: it is printed on standard "
-        "output instead (plan, replan, export, schema, result)"),
-    (7, "run, broker with --execute: the plan as executed breaks a rule of the mission in "
-        "force (precedence, capacity, payload, an action done twice, a task left undone "
-        "that the report does not name): the plan is written, its execution.rules lists "
-        "each breach"),
-    (130, "interrupted: Ctrl-C, SIGTERM or SIGHUP, in every phase of every command"),
-)
-EXIT_NOT_FINAL = 3
-EXIT_NOBODY = 5
-EXIT_NOT_WRITTEN = 6
+from agents.exits import MEANING, Exit
+
+#: every exit status of every command (``agents.exits``: the one table); the README's "Exit
+#: statuses" table says the same
+EXIT_STATUSES: tuple[tuple[int, str], ...] = tuple((int(e), MEANING[e]) for e in Exit)
 
 
 def package_version() -> str:

@@ -11,6 +11,7 @@ import logging
 import time
 from typing import Any
 
+from agents.exits import Exit
 from mission.schedule import Schedule
 from transport.messages import EntryMsg, ProposalMsg
 
@@ -19,7 +20,7 @@ from ..search.fitness import Archive
 from .publish import control
 from .receive import poll
 from .rosters import reroster
-from .state import EXIT_INFEASIBLE, REPEAT_S, BrokerFailure, BrokerState, Phase, RosterChanged
+from .state import REPEAT_S, BrokerFailure, BrokerState, Phase, RosterChanged
 
 log = logging.getLogger("mrplan.broker")
 
@@ -133,7 +134,7 @@ def propose(b: BrokerState, archive: Archive) -> tuple[Schedule, ProposalMsg]:
     rs = b.rs
     pick = archive.pick(rs.ev.weights)
     if pick is None:
-        raise BrokerFailure("no feasible plan was found", EXIT_INFEASIBLE)
+        raise BrokerFailure("no feasible plan was found", Exit.NO_PLAN)
     sched = rs.ev.schedule(pick.routes)
     p = rs.problem
     schedules = {

@@ -12,7 +12,7 @@ move any more (what is left is then reported abandoned, with why); the report go
 the plan (``execution``), which is written to ``--out`` and served on ``result``. The plan
 as executed is checked then against the mission in force (amendments included) and what
 the report names (``mission.rules``): ``execution.rules`` says whether every rule holds,
-and which are broken if not (the run's exit status is then ``EXIT_RULES``).
+and which are broken if not (the run's exit status is then ``Exit.RULES``).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import logging
 import time
 from typing import Any
 
+from agents.exits import Exit
 from mission.execution import (
     DONE,
     Execution,
@@ -37,7 +38,7 @@ from .amending import take_amendments
 from .publish import exec_control, remind
 from .receive import poll
 from .repair import awaited, repair, repair_cause
-from .state import EXIT_INFEASIBLE, EXIT_ROBOTS, REPEAT_S, BrokerFailure, BrokerState, Phase
+from .state import REPEAT_S, BrokerFailure, BrokerState, Phase
 from .supervision import Supervision, take_events, with_clock
 
 log = logging.getLogger("mrplan.broker")
@@ -145,11 +146,11 @@ def no_progress(b: BrokerState, sup: Supervision) -> tuple[str, int] | None:
     now = time.monotonic()
     if _nobody(b, sup) and sup.nobody_since is not None and now - sup.nobody_since > STUCK_S:
         return (f"nobody is left: every robot of the mission is lost "
-                f"({', '.join(sorted(b.team.lost))})", EXIT_ROBOTS)
+                f"({', '.join(sorted(b.team.lost))})", Exit.LOST)
     if sup.failed_repairs >= MAX_FAILED_REPAIRS and sup.last_taken < sup.failing_since:
         last = next((r.get("error") for r in reversed(sup.revisions) if r.get("error")), "")
         return (f"no progress: {sup.failed_repairs} repairs in a row failed and no event was "
-                f"taken since the first ({last})", EXIT_INFEASIBLE)
+                f"taken since the first ({last})", Exit.NO_PLAN)
     return None
 
 

@@ -13,6 +13,7 @@ import sys
 import time
 from typing import Any
 
+from agents.exits import Exit
 from mission.problem import Problem
 from transport.faults import parse_faults
 
@@ -24,15 +25,7 @@ from .execution import execute
 from .planning import plan_until_done
 from .restore import restore, resume_execution
 from .serving import draw, finish, linger, serve_forever, write
-from .state import (
-    EXIT_MISSION,
-    EXIT_OK,
-    EXIT_RULES,
-    BrokerFailure,
-    BrokerState,
-    Phase,
-    RosterChanged,
-)
+from .state import BrokerFailure, BrokerState, Phase, RosterChanged
 from .stats import build_stats
 from .supervision import open_events
 from .waiting import open_session, start_planning, wait_robots
@@ -75,13 +68,13 @@ class Broker:
                 linger(b)  # the robots released first, then the pictures
                 draw(b)
             report = b.execution.report if b.execution is not None else None
-            return EXIT_RULES if report is not None and broken_rules(report) else EXIT_OK
+            return Exit.RULES if report is not None and broken_rules(report) else Exit.OK
         except BrokerFailure as exc:
             with b.lock:
                 b.phase = Phase.FAILED
                 b.error = str(exc)
             print(f"mrplan broker: {exc}", file=sys.stderr)
-            if b.planning.serve and b.node is not None and exc.code != EXIT_MISSION:
+            if b.planning.serve and b.node is not None and exc.code != Exit.INPUT:
                 try:
                     serve_forever(b)
                 except KeyboardInterrupt:

@@ -6,16 +6,11 @@ from __future__ import annotations
 import logging
 import time
 
+from agents.exits import Exit
+
 from .receive import poll
 from .rosters import check_resumed, reroster
-from .state import (
-    EXIT_MISSION,
-    EXIT_ROBOTS,
-    GRACE_TEAM,
-    START_GRACE_S,
-    BrokerFailure,
-    BrokerState,
-)
+from .state import GRACE_TEAM, START_GRACE_S, BrokerFailure, BrokerState
 
 log = logging.getLogger("mrplan.broker")
 
@@ -35,11 +30,11 @@ def plan_until_done(b: BrokerState) -> str:
         check_resumed(b, now)
         live = b.live()
         if not live:
-            raise BrokerFailure("every robot was lost", EXIT_ROBOTS)
+            raise BrokerFailure("every robot was lost", Exit.LOST)
         if b.rs.blocked:
             assert b.rs.blocked_since is not None
             if now - b.rs.blocked_since > b.planning.wait_timeout:
-                raise BrokerFailure(b.rs.blocked, EXIT_ROBOTS)
+                raise BrokerFailure(b.rs.blocked, Exit.LOST)
             b.tick()
             continue
         if not b.rs.resumed:
@@ -91,6 +86,6 @@ def _end_reason(b: BrokerState, now: float, live: list[str]) -> str:
     if all(ph in ("done", "error") for ph in phases):
         if all(ph == "error" for ph in phases):
             errs = {r: progress[r].error for r in live}
-            raise BrokerFailure(f"every robot failed: {errs}", EXIT_MISSION)
+            raise BrokerFailure(f"every robot failed: {errs}", Exit.INPUT)
         return "every agent is done"
     return ""

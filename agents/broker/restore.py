@@ -18,6 +18,7 @@ import time
 from collections import Counter
 from typing import Any
 
+from agents.exits import Exit
 from mission.errors import Issue, MissionError
 from mission.execution import DONE, RUNNING, Execution, Tolerance, precedence
 from mission.plan import Plan, plan_of_mission
@@ -31,7 +32,7 @@ from .receive import ask_states, offer, poll
 from .records import take_records
 from .rosters import set_roster
 from .serving import serve
-from .state import EXIT_INFEASIBLE, REPEAT_S, BrokerFailure, BrokerState, Phase
+from .state import REPEAT_S, BrokerFailure, BrokerState, Phase
 from .supervision import Supervision, take_events
 from .trust import trusted_plans
 
@@ -52,7 +53,7 @@ def restore(b: BrokerState, states: list[StateMsg]) -> bool:
     held = [s for s in good if isinstance(s.plan, dict) and "schedules" in s.plan]
     roster = in_base_order(b.robots, top.robots)
     if not set_roster(b, roster, "restored from the robots", revision=top.revision):
-        raise BrokerFailure(b.rs.blocked or "cannot restore the mission", EXIT_INFEASIBLE)
+        raise BrokerFailure(b.rs.blocked or "cannot restore the mission", Exit.NO_PLAN)
     b.served.restored = {"from": sorted(s.sender for s in good), "revision": top.revision,
                          "roster": roster, "wall": time.time()}
     plans = [(s, plan) for s in trusted_plans(b, held) if (plan := _plan_of(b, s)) is not None]

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import TYPE_CHECKING, Any
 
+from agents.exits import Exit
 from mission.decompose import Decomposition
 from mission.plan import Plan
 from mission.plan import mission_id as make_mission_id
@@ -27,7 +28,6 @@ from transport.faults import FaultPlan, parse_faults
 from transport.messages import AckMsg, FinalMsg, MissionMsg, ProgressMsg
 
 from ..config import BrokerConfig
-from ..report import EXIT_RULES as REPORT_EXIT_RULES
 from ..runtime import BROKER, ParentWatch, check_ids
 
 if TYPE_CHECKING:
@@ -38,9 +38,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("mrplan.broker")
 
-EXIT_OK, EXIT_MISSION, EXIT_INFEASIBLE, EXIT_ROBOTS = 0, 2, 3, 4
-#: ``--execute``: the plan as executed breaks a rule of the mission (``execution.rules``)
-EXIT_RULES = REPORT_EXIT_RULES
 #: everything the broker needs an answer to is sent again this often
 REPEAT_S = 0.5
 #: the time limit counts from when every robot has started its search, or from this long
@@ -291,5 +288,5 @@ class BrokerState:
     def tick(self) -> None:
         """Between two looks at the inboxes; ends the broker whose launcher died."""
         if self.parent.gone():
-            raise BrokerFailure("the launcher is gone", EXIT_ROBOTS)
+            raise BrokerFailure("the launcher is gone", Exit.LOST)
         time.sleep(0.02)

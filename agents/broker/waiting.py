@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import time
 
+from agents.exits import Exit
 from transport.envelope import new_run_id
 from transport.errors import TransportError
 from transport.faults import LinkFilter
@@ -15,7 +16,7 @@ from ..runtime import BROKER, warm_up
 from .publish import publish_mission
 from .receive import ask_states, open_inboxes, poll
 from .rosters import set_roster
-from .state import EXIT_INFEASIBLE, EXIT_ROBOTS, STATE_SETTLE_S, BrokerFailure, BrokerState, Phase
+from .state import STATE_SETTLE_S, BrokerFailure, BrokerState, Phase
 from .status import answer_mission, answer_result, answer_status
 
 log = logging.getLogger("mrplan.broker")
@@ -35,7 +36,7 @@ def open_session(b: BrokerState) -> None:
     except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
         raise BrokerFailure(f"cannot open the Zenoh session (listen {b.settings.listen}, "
                             f"connect {b.settings.connect}): {str(exc).split(' at ')[0]}",
-                            EXIT_ROBOTS) from None
+                            Exit.LOST) from None
     node = b.node
     k = node.keys
     b.inboxes = open_inboxes(b)
@@ -80,7 +81,7 @@ def wait_robots(b: BrokerState, states: bool = True) -> list[StateMsg]:
             raise BrokerFailure(
                 f"mission {b.mid}: robot{'s' if len(missing) > 1 else ''} "
                 f"{', '.join(missing)} did not show up within {timeout:g} s (present: "
-                f"{', '.join(sorted(b.team.present)) or 'none'})", EXIT_ROBOTS)
+                f"{', '.join(sorted(b.team.present)) or 'none'})", Exit.LOST)
         b.tick()
 
 
@@ -88,7 +89,7 @@ def start_planning(b: BrokerState) -> None:
     """Stage 1 for the whole team and the mission's publication: phase ``planning``."""
     if not set_roster(b, list(b.robots), "start"):
         raise BrokerFailure(b.rs.blocked or "stage 1 found no way to complete the mission",
-                            EXIT_INFEASIBLE)
+                            Exit.NO_PLAN)
     dec = b.rs.dec
     assert dec is not None
     with b.lock:

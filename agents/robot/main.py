@@ -13,6 +13,7 @@ import threading
 import time
 from typing import Any
 
+from agents.exits import Exit
 from mission.plan import Plan
 from mission.problem import Problem
 from mission.schedule import Evaluator
@@ -27,16 +28,7 @@ from ..runtime import ParentWatch, nice_from_env, terminate_on_sigterm, warm_up
 from ..search.cbm import CBMAgent, Message
 from . import repairing
 from .execute import Executor
-from .phase import (
-    EXIT_LOST,
-    EXIT_MISSION,
-    EXIT_OK,
-    SEARCHING,
-    Leave,
-    RobotFailure,
-    RobotPhase,
-    elites_interval,
-)
+from .phase import SEARCHING, Leave, RobotFailure, RobotPhase, elites_interval
 from .receive import (
     ask_broker,
     check_alive,
@@ -164,7 +156,7 @@ class Robot:
         except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
             raise RobotFailure(f"cannot open the Zenoh session (listen {self.settings.listen}, "
                                f"connect {self.settings.connect}): "
-                               f"{str(exc).split(' at ')[0]}", EXIT_LOST) from None
+                               f"{str(exc).split(' at ')[0]}", Exit.LOST) from None
         k = self.node.keys
         # the newest two: the broker repeats a mission (2 MB at 1,000 plants) until the
         # robot reports it, and a robot compiling one must not find a queue of copies
@@ -204,7 +196,7 @@ class Robot:
                     raise RobotFailure(f"robot {self.rid}: no mission {self.mid!r} from a "
                                        f"broker within {self.wait_timeout:g} s (connect: "
                                        f"{', '.join(self.settings.connect) or 'none'})",
-                                       EXIT_LOST)
+                                       Exit.LOST)
             elif self.agent is None and now > deadline:
                 raise RobotFailure(f"robot {self.rid} is in no roster of mission {self.mid} "
                                    f"within {self.wait_timeout:g} s (roster: "
@@ -283,9 +275,9 @@ class Robot:
         try:
             self.open()
             self.loop()
-            return EXIT_OK
+            return Exit.OK
         except Leave:
-            return EXIT_OK
+            return Exit.OK
         except RobotFailure as exc:
             self.error = str(exc)
             self.phase = RobotPhase.ERROR
@@ -308,5 +300,5 @@ def cmd_robot(config: RobotConfig) -> int:
         robot = Robot(config)
     except ValueError as exc:
         print(f"mrplan robot: {exc}", file=sys.stderr)
-        return EXIT_MISSION
+        return Exit.INPUT
     return robot.run()

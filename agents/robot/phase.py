@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+from agents.exits import Exit
+
 PROGRESS_HZ = 2.0
 #: gossip budget of the whole team: elites messages per second and bytes per second. Each
 #: robot of n sends at most one elites message every max(n / E, n * size / B) seconds (the
@@ -16,7 +18,6 @@ TEAM_ELITE_BYTES_PER_S = 128 * 1024
 #: (the best by the mission's criteria): the broker re-evaluates every one of them
 FINAL_PLANS = 200
 FINAL_MIN = 8
-EXIT_OK, EXIT_MISSION, EXIT_LOST = 0, 2, 4
 
 
 class RobotPhase(StrEnum):
@@ -40,7 +41,7 @@ SEARCHING = (RobotPhase.SEARCHING,)
 
 
 class RobotFailure(Exception):
-    def __init__(self, message: str, code: int = EXIT_MISSION) -> None:
+    def __init__(self, message: str, code: int = Exit.INPUT) -> None:
         super().__init__(message)
         self.code = code
 

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from agents.exits import Exit
 from mission.errors import Issue, MissionError
 from mission.plan import plan_of_mission
 from mission.schedule import OK
@@ -27,7 +28,7 @@ from ..runtime import BROKER
 from ..search.cbm import Message
 from .build import build
 from .execute import amended_problem
-from .phase import EXIT_LOST, SEARCHING, Leave, RobotFailure, RobotPhase
+from .phase import SEARCHING, Leave, RobotFailure, RobotPhase
 from .report import progress, send_final
 
 if TYPE_CHECKING:
@@ -38,7 +39,7 @@ log = logging.getLogger("mrplan.robot")
 
 def check_alive(r: Robot) -> None:
     if r.parent.gone():
-        raise RobotFailure("the launcher is gone", EXIT_LOST)
+        raise RobotFailure("the launcher is gone", Exit.LOST)
     for _key, alive in r.broker_watch.drain():
         if alive:
             if r.broker_lost_at is not None:
@@ -58,7 +59,7 @@ def check_alive(r: Robot) -> None:
             if r.proposal is not None and r.proposal_ok:
                 log.warning("no broker for %.0f s: leaving with my last consensus", gone)
                 raise Leave()
-            raise RobotFailure(f"the broker has been gone for {gone:.0f} s", EXIT_LOST)
+            raise RobotFailure(f"the broker has been gone for {gone:.0f} s", Exit.LOST)
 
 
 def on_mission(r: Robot, msg: MissionMsg) -> None:

@@ -18,6 +18,7 @@ import pytest
 from procutil import greenhouse_export
 from validator import check_plan, unexcused
 
+from agents.exits import Exit
 from agents.search.replan import replan
 from mission.execution import Execution, precedence
 from mission.plan import Plan
@@ -264,11 +265,11 @@ def test_the_summary_line_and_the_exit_status_say_whether_the_rules_hold(
         greenhouse: tuple[Problem, Plan]) -> None:
     """What the launcher says and returns of a plan as executed (``execution.rules``): a
     breach of a rule the report does not name is exit 7, never a silent 0."""
-    from agents.report import EXIT_RULES, executed_line, execution_breaks_rules
+    from agents.report import executed_line, execution_breaks_rules
     from mission.rules import breaches, summary
 
     problem, plan = greenhouse
-    assert EXIT_RULES == 7
+    assert Exit.RULES == 7
     report = {"complete": True, "not_done": [], "revisions": [], "planned_makespan_s": 1.0}
     imp = [{"task": "plant(0.1.1)", "why": "C_prep(0.1.1) must finish before C(6.0.1) (done)",
             "kept_successors": ["C(6.0.1)"]}]
