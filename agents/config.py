@@ -280,11 +280,15 @@ class ControllerConfig:
     heartbeat_hz: float = 4.0
     #: leave after this long with no command (wall seconds; None: until interrupted)
     idle_exit: float | None = None
+    #: speak the protocol as ROS 2 messages on the bridge's keys (``--driver ros2``)
+    ros2: bool = False
 
     def to_argv(self) -> list[str]:
         out = ["controller", self.robot_id, "--mission-id", self.mission_id,
                "--noise", _num(self.noise), "--seed", str(self.seed),
                "--state-hz", _num(self.state_hz), "--heartbeat-hz", _num(self.heartbeat_hz)]
+        if self.ros2:
+            out.append("--ros2")
         if self.faults:
             out += ["--faults", self.faults]
         if self.idle_exit is not None:

@@ -8,6 +8,9 @@ duration with seeded noise (``--noise F``: uniform within +-F, ``--seed``), movi
 action's place to its target place while it works (a carry), and ends with ``finished`` (or
 ``failed``). It publishes its pose and status at 5 Hz (``.../driver/state``), a heartbeat at
 4 Hz (``.../driver/heartbeat``), and holds a liveliness token (``.../driver/alive``).
+With ``--ros2`` it speaks the same as the ROS 2 driver node behind zenoh-bridge-ros2dds
+would (``mrplan robot --driver ros2``): CDR on the bridge's keys, ``ugv_1/driver/...``
+(:mod:`agents.controller_ros2`); the rest is the same.
 
 Faults (``--faults``, the grammar of ``mrplan run --faults`` where it fits; items for other
 robots are ignored): ``fail:ROBOT:ACTION`` (its first attempt fails at its end),
@@ -98,6 +101,45 @@ class Job:
     next_progress: float = 0.0
 
 
+class ZenohLink:
+    """The controller's end of the zenoh driver protocol (``robots/<id>/driver/...``)."""
+
+    name = "zenoh"
+
+    def __init__(self, node: Any, rid: str) -> None:
+        self.node, self.rid = node, rid
+        k = node.keys
+        self.box = node.inbox(k.driver(rid, "command"), ("drive",), size=64, filtered=False,
+                              any_run=True)
+        node.token(k.driver(rid, "alive"))
+
+    def _publish(self, what: str, msg: Any, block: bool = False) -> None:
+        self.node.publish(self.node.keys.driver(self.rid, what), msg, block=block)
+
+    def commands(self, ctl: Any) -> list[Any]:
+        return self.box.drain()
+
+    def event(self, cid: str, action: str, event: str, reason: str,
+              fraction: float | None) -> None:
+        n = self.node
+        self._publish("events", DriverEventMsg(
+            sender=n.me, mission_id=n.mission_id, seq=n.next_seq(), command=cid,
+            action=action, event=event,  # type: ignore[arg-type]
+            stamp=time.time(), reason=reason, fraction=fraction), block=True)
+
+    def state(self, pose: tuple[float, float, float] | None, status: str, command: str) -> None:
+        n = self.node
+        self._publish("state", DriverStateMsg(
+            sender=n.me, mission_id=n.mission_id, seq=n.next_seq(),
+            pose=None if pose is None else list(pose), ready=True,
+            status=status, command=command, stamp=time.time()))  # type: ignore[arg-type]
+
+    def beat(self, n_beats: int, command: str) -> None:
+        n = self.node
+        self._publish("heartbeat", HeartbeatMsg(sender=n.me, mission_id=n.mission_id,
+                                                seq=n.next_seq(), n=n_beats, command=command))
+
+
 class Controller:
     """One robot's reference controller (see the module's docstring)."""
 
@@ -127,12 +169,14 @@ class Controller:
         settings = self.config.transport.settings(default_listen=[DEFAULT_PEER_LISTEN],
                                                   default_connect=[DEFAULT_BROKER_ENDPOINT])
         self.node = Node(settings, self.me, self.config.mission_id, identity=self.identity)
-        k = self.node.keys
-        self.box = self.node.inbox(k.driver(self.rid, "command"), ("drive",), size=64,
-                                   filtered=False, any_run=True)
-        self.node.token(k.driver(self.rid, "alive"))
-        log.info("READY controller of %s, mission %s, noise %g, zid %s", self.rid,
-                 self.config.mission_id, self.config.noise, self.node.zid)
+        if self.config.ros2:
+            from .controller_ros2 import Ros2Link
+
+            self.link: Any = Ros2Link(self.node, self.rid)
+        else:
+            self.link = ZenohLink(self.node, self.rid)
+        log.info("READY controller of %s, mission %s, noise %g, %s, zid %s", self.rid,
+                 self.config.mission_id, self.config.noise, self.link.name, self.node.zid)
 
     # ------------------------------------------------------------------ time
 
@@ -154,26 +198,18 @@ class Controller:
 
     def _event(self, cid: str, action: str, event: str, reason: str = "",
                fraction: float | None = None) -> None:
-        self.node.publish(self.node.keys.driver(self.rid, "events"), DriverEventMsg(
-            sender=self.me, mission_id=self.config.mission_id, seq=self.node.next_seq(),
-            command=cid, action=action, event=event,  # type: ignore[arg-type]
-            stamp=time.time(), reason=reason, fraction=fraction), block=True)
+        self.link.event(cid, action, event, reason, fraction)
         if event != "progress":
             log.info("%s %s %s%s", event, cid, action, f" ({reason})" if reason else "")
 
     def _say_state(self) -> None:
         j = self.job
         status = "idle" if j is None else ("moving" if j.step == "travel" else "working")
-        self.node.publish(self.node.keys.driver(self.rid, "state"), DriverStateMsg(
-            sender=self.me, mission_id=self.config.mission_id, seq=self.node.next_seq(),
-            pose=None if self.pose is None else list(self.pose), ready=True, status=status,  # type: ignore[arg-type]
-            command="" if j is None else j.id, stamp=time.time()))
+        self.link.state(self.pose, status, "" if j is None else j.id)
 
     def _beat(self) -> None:
         self.beats += 1
-        self.node.publish(self.node.keys.driver(self.rid, "heartbeat"), HeartbeatMsg(
-            sender=self.me, mission_id=self.config.mission_id, seq=self.node.next_seq(),
-            n=self.beats, command="" if self.job is None else self.job.id))
+        self.link.beat(self.beats, "" if self.job is None else self.job.id)
 
     # ------------------------------------------------------------------ commands
 
@@ -283,7 +319,7 @@ class Controller:
             if stalled:
                 time.sleep(0.02)
                 continue
-            for m in self.box.drain():
+            for m in self.link.commands(self):
                 self.take(m)
             self.advance(now)
             if now >= next_state:

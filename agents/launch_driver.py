@@ -1,5 +1,5 @@
-"""``mrplan run --driver zenoh``: one ``mrplan controller`` per robot beside its robot
-process (docs/robots.md).
+"""``mrplan run --driver zenoh`` (or ``ros2``): one ``mrplan controller`` (``--ros2``) per
+robot beside its robot process (docs/robots.md).
 
 Each controller is a child of the launcher like the robots (its own session and log,
 ``<robot>.controller.log``), signs with its own key of the run's team (``<robot>.controller``:
@@ -43,15 +43,15 @@ def controller_config(run: Launcher, rid: str) -> ControllerConfig:
                                  "tls/127.0.0.1:0",), tuple(run.broker_eps + run.extra_connect),
                                 run._zenoh_config(me), **signing)
     return ControllerConfig(rid, run.mid, transport, noise=c.noise, seed=c.planning.seed,
-                            faults=c.controller_faults)
+                            faults=c.controller_faults, ros2=c.driver == "ros2")
 
 
 def controller_children(run: Launcher, env: dict[str, str], child: Any) -> dict[str, Any]:
-    """One controller per robot with ``--driver zenoh`` (none otherwise): name -> its
+    """One controller per robot with ``--driver zenoh`` or ``ros2`` (none otherwise): name -> its
     ``child(name, command, log file, env)`` (the launcher's ``Child``, started; not niced:
     its heartbeat must keep to the lease)."""
     out: dict[str, Any] = {}
-    if run.config.driver != "zenoh":
+    if run.config.driver not in ("zenoh", "ros2"):
         return out
     for rid in run.robots:
         name = controller_id(rid)

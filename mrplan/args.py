@@ -182,19 +182,21 @@ def fraction(text: str) -> float:
 
 def driver_args(p: argparse.ArgumentParser, *, run: bool) -> None:
     """Who carries the actions out (``robot``, ``run``): docs/robots.md."""
-    p.add_argument("--driver", choices=("sim", "zenoh"), default="sim",
-                   help="with --execute: sim (the simulation in the robot process) or zenoh "
+    p.add_argument("--driver", choices=("sim", "zenoh", "ros2"), default="sim",
+                   help="with --execute: sim (the simulation in the robot process), zenoh "
                    "(the driver protocol of docs/robots.md, spoken with a controller process"
-                   + (": one mrplan controller per robot is started" if run else "") + ")")
+                   + (": one mrplan controller per robot is started" if run else "") + ") or "
+                   "ros2 (the same as ROS 2 messages on zenoh-bridge-ros2dds's keys"
+                   + (": one mrplan controller --ros2 per robot" if run else "") + ")")
     p.add_argument("--driver-lease", type=positive_float, default=1.0, metavar="S",
-                   help="--driver zenoh: a controller silent this long (wall seconds) is "
+                   help="--driver zenoh or ros2: a controller silent this long (wall seconds) is "
                    "lost, and its robot with it until it answers again")
     if run:
         p.add_argument("--noise", type=fraction, default=0.0, metavar="F",
-                       help="--driver zenoh: each controller's durations drawn within +-F "
+                       help="--driver zenoh or ros2: each controller's durations drawn within +-F "
                        "of the plan's (seeded by --seed)")
         p.add_argument("--controller-faults", default=None, metavar="SPEC",
-                       help="--driver zenoh: faults of the controllers: fail:ROBOT:ACTION, "
+                       help="--driver zenoh or ros2: faults of the controllers: fail:ROBOT:ACTION, "
                        "refuse:ROBOT:ACTION, kill:ROBOT@mT (it dies), stop:ROBOT@mT1-mT2 (it "
                        "stops answering), late:ROBOT:ACTION+S, slow:ROBOT*F")
 
@@ -272,7 +274,7 @@ def run_config(args: argparse.Namespace) -> RunConfig:
 
     controller_faults(args.controller_faults, "")  # a bad spec: exit 2, before anything
     planning = planning_config(args)
-    if args.early is None and args.driver == "zenoh":  # the controllers' noise is allowed for
+    if args.early is None and args.driver in ("zenoh", "ros2"):  # the controllers' noise is allowed for
         planning = replace(planning, early=max(0.1, args.noise + 0.05))
     return RunConfig(mission_source(args, robots=args.robots), planning, transport_config(args),
                      args.mission_id, args.out, args.logs, sign=not args.unsigned,

@@ -28,6 +28,9 @@ def add_controller_command(sub: Any) -> None:
                    help="how often it says its state (pose)")
     p.add_argument("--heartbeat-hz", type=positive_float, default=4.0, metavar="HZ",
                    help="how often it says it is alive")
+    p.add_argument("--ros2", action="store_true",
+                   help="speak the protocol as ROS 2 messages (CDR) on the keys "
+                   "zenoh-bridge-ros2dds gives the driver node's topics (--driver ros2)")
     p.add_argument("--idle-exit", type=positive_float, default=None, metavar="S",
                    help="leave after S seconds without a command (default: until interrupted)")
     transport_args(p, listen_help="listen here (default tcp/127.0.0.1:0)",
@@ -43,7 +46,7 @@ def _controller(args: argparse.Namespace) -> int:
     config = ControllerConfig(args.robot_id, args.mission_id, transport_config(args),
                               noise=args.noise, seed=args.seed, faults=args.faults,
                               state_hz=args.state_hz, heartbeat_hz=args.heartbeat_hz,
-                              idle_exit=args.idle_exit)
+                              idle_exit=args.idle_exit, ros2=args.ros2)
     controller_faults(config.faults, config.robot_id)  # a bad spec: exit 2, named
     from .commands import _timestamps
 

@@ -47,7 +47,11 @@ def make_driver(r: Robot, clock: tuple[float, float], faults: FaultPlan,
         from .driver.zenoh_link import ZenohDriver
 
         return ZenohDriver(r.node, r.rid, clock, speed_mps, lease_s=r.config.driver_lease)
-    raise ValueError(f"--driver {name!r}: one of sim, zenoh")
+    if name == "ros2":
+        from .driver.ros2_link import Ros2Driver
+
+        return Ros2Driver(r.node, r.rid, clock, speed_mps, lease_s=r.config.driver_lease)
+    raise ValueError(f"--driver {name!r}: one of sim, zenoh, ros2")
 
 
 def step_of(problem: Problem, rid: str, kind: StepKind, action: str, expected_s: float,

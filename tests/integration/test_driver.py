@@ -2,12 +2,15 @@
 separate controller process (``mrplan controller``) over the driver protocol
 (docs/robots.md), with real processes and real signals.
 
-Two runs of greenhouse setup 4 at a high speed-up, each shared by the tests below it:
+Three runs of greenhouse setup 4 at a high speed-up, each shared by the tests below it:
 
 * *noisy*: ``--noise 0.2``, the controller of arm-1 refuses its first action, ugv-1's stops
   answering for a while mid-action (and answers again), and this test process, holding
   mm-1's controller's key, forges a ``finished`` for a command of ugv-1's;
-* *killed*: ugv-1's controller dies (SIGKILL) mid-action.
+* *killed*: ugv-1's controller dies (SIGKILL) mid-action;
+* *ros2*: ``--driver ros2``, the same protocol as ROS 2 messages on the keys
+  zenoh-bridge-ros2dds gives the driver node's topics (``ugv_1/driver/command``, ...), each
+  robot's controller ``mrplan controller --ros2``, with ``--noise 0.1``.
 
 Waits are on the processes, never fixed sleeps; ports are free ones; every process group is
 killed at teardown."""
@@ -100,21 +103,53 @@ class Watch:
         self.node.close()
 
 
-def _run(procs: Procs, tmp: Path, speedup: float, *extra: str,
-         watch: bool = False) -> tuple[dict[str, Any], Watch | None]:
+class BridgeWatch:
+    """A plain Zenoh session in a ``--driver ros2`` run, as a ROS 2 tool behind the bridge
+    would be: it counts the CDR payloads on each robot's bridge keys (``ugv_1/driver/...``).
+    It listens on ``ep`` and the run's processes connect to it (``mrplan run --connect``): in
+    the mesh from the first message on, however late its own connection attempts would be."""
+
+    def __init__(self, ep: str) -> None:
+        import zenoh
+
+        from transport.config import SessionSettings, make_config
+
+        self.ep = ep
+        self.session = zenoh.open(make_config(SessionSettings(listen=[ep])))
+        self.lock = threading.Lock()
+        self.seen: dict[str, int] = {}
+        self.sub = self.session.declare_subscriber("*/driver/*", self._sample)
+
+    def _sample(self, sample: Any) -> None:
+        with self.lock:
+            key = str(sample.key_expr)
+            self.seen[key] = self.seen.get(key, 0) + 1
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def _run(procs: Procs, tmp: Path, speedup: float, *extra: str, watch: bool = False,
+         driver: str = "zenoh") -> tuple[dict[str, Any], Any]:
     """``mrplan run greenhouse --setup 4 --execute --driver zenoh ...`` to its end (status
-    0): its final plan, and the watch that ran beside it."""
+    0): its final plan, and the watch that ran beside it (``--driver ros2``: a
+    :class:`BridgeWatch`)."""
     keys = tmp / "keys"
     write_signing_keys(keys, ROBOTS, MID)
     out, logs = tmp / "plan.json", tmp / "logs"
     procs.pid_files.append(logs / "pids.json")
     ep = f"tcp/127.0.0.1:{free_port()}"
-    w = Watch(ep, keys) if watch else None
+    w: Any = None
+    if watch:
+        w = Watch(ep, keys) if driver == "zenoh" else BridgeWatch(f"tcp/127.0.0.1:{free_port()}")
+    if isinstance(w, BridgeWatch):
+        extra = (*extra, "--connect", w.ep)
     try:
         p = procs.start("run", "run", "greenhouse", "--setup", "4", "--time-limit", "2",
                         "--execute", "--speedup", str(speedup), "--replan-time", "0.5",
                         "--no-pictures", "--listen", ep, "--out", str(out), "--logs",
-                        str(logs), "--team", str(keys / "team.json"), "--driver", "zenoh",
+                        str(logs), "--team", str(keys / "team.json"), "--driver", driver,
                         *extra)
         try:
             rc = p.wait(timeout=RUN_TIMEOUT)
@@ -148,6 +183,17 @@ def killed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[dict[str,
     try:
         plan, _ = _run(procs, tmp, 100, "--controller-faults", "kill:ugv-1@m200")
         yield plan, tmp
+    finally:
+        procs.kill_all()
+
+
+@pytest.fixture(scope="module")
+def ros2(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[dict[str, Any], Any, Path]]:
+    tmp = tmp_path_factory.mktemp("ros2")
+    procs = Procs(tmp)
+    try:
+        plan, w = _run(procs, tmp, 50, "--noise", "0.1", watch=True, driver="ros2")
+        yield plan, w, tmp
     finally:
         procs.kill_all()
 
@@ -263,3 +309,19 @@ def test_a_controller_killed_mid_action_gives_a_revision_the_survivors_finish(ki
     assert rev["cause"] == "lost ugv-1" and rev["alive"] == ["mm-1", "arm-1"], rev
     assert plan["roster"] == ["mm-1", "arm-1"]
     assert all(e["finish_s"] <= rev["at_s"] + 1e-6 for e in ex["executed"]["ugv-1"])
+
+
+def test_ros2_driver_run_ends_valid_with_every_action_done_once(ros2) -> None:  # type: ignore[no-untyped-def]
+    plan, w, tmp = ros2
+    off = valid_but_durations(plan)
+    assert off and max(off) > 0.01, off  # the controllers' noise shows
+    assert plan["execution"]["durations"]  # learned from the ROS 2 driver's events
+    # every robot's commands and its controller's answers went on the bridge's keys, as CDR
+    for rid in ROBOTS:
+        ns = rid.replace("-", "_")
+        for what in ("command", "events", "state", "pose", "heartbeat"):
+            assert w.seen.get(f"{ns}/driver/{what}", 0) >= 1, (rid, what, w.seen)
+        assert "READY controller of " + rid in _log(tmp, f"{rid}.controller")
+        assert ", ros2, zid" in _log(tmp, f"{rid}.controller")
+        assert "dropped a payload" not in _log(tmp, rid)
+    assert min(w.seen[f"{r.replace('-', '_')}/driver/pose"] for r in ROBOTS) >= 5, w.seen

@@ -9,6 +9,7 @@ import dataclasses
 import math
 from typing import Any
 
+import numpy as np
 import pytest
 
 from agents.robot.driver import ros2_cdr as C
@@ -40,6 +41,7 @@ def _theirs(ts: Any, typename: str, value: Any, schema: Any = None) -> Any:
     schema = C.TYPES[typename] if schema is None else schema
     cls = ts.types[typename]
     kwargs = {name: _theirs(ts, _NESTED[id(t)], value[name], t) if isinstance(t, list)
+              else np.frombuffer(value[name], dtype=np.uint8) if t == "bytes"
               else value[name] for name, t in schema}
     assert set(kwargs) == {f.name for f in dataclasses.fields(cls)} - {"__msgtype__"}
     return cls(**kwargs)
@@ -49,7 +51,13 @@ def _as_dict(obj: Any) -> Any:
     if dataclasses.is_dataclass(obj):
         return {f.name: _as_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
                 if f.name != "__msgtype__"}
+    if isinstance(obj, np.ndarray):
+        return obj.tobytes()
     return obj
+
+
+#: a signature's length (Ed25519) and bytes of every value
+SIG = bytes(range(64))
 
 
 def _samples() -> dict[str, list[dict[str, Any]]]:
@@ -58,18 +66,19 @@ def _samples() -> dict[str, list[dict[str, Any]]]:
                      target="ws", target_xy=[2.25, -0.5], expected_s=8.0, time_scale=50.0,
                      mission_t=123.456, speed_mps=0.5, params={"from_x": 0.0, "from_y": 1.5})
     cancel = DriveMsg(sender="ugv-1", mission_id="m", command="cancel", id="c0ffee01")
+    signed = dict(C.drive_command(drive), signature=SIG)
     return {
-        "mrplan_msgs/msg/DriveCommand": [C.drive_command(drive), C.drive_command(cancel)],
+        "mrplan_msgs/msg/DriveCommand": [signed, C.drive_command(cancel)],
         "mrplan_msgs/msg/DriverEvent": [
             {"stamp": C.stamp(1.7e9 + 0.125), "command": "c0ffee01", "action": "a",
-             "event": "progress", "fraction": 0.5, "reason": ""},
+             "event": "progress", "fraction": 0.5, "reason": "", "signature": b""},
             {"stamp": C.stamp(1.7e9), "command": "c", "action": "", "event": "failed",
-             "fraction": -1.0, "reason": "refused: busy with é1"}],
+             "fraction": -1.0, "reason": "refused: busy with é1", "signature": SIG}],
         "mrplan_msgs/msg/DriverStatus": [
             {"stamp": C.stamp(1.7e9 + 0.2), "ready": True, "battery": -1.0,
-             "status": "moving", "error": "", "command": "c0ffee01"},
+             "status": "moving", "error": "", "command": "c0ffee01", "signature": SIG},
             {"stamp": C.stamp(0.0), "ready": False, "battery": 0.25, "status": "error",
-             "error": "e-stop", "command": ""}],
+             "error": "e-stop", "command": "", "signature": b"x"}],
         "geometry_msgs/msg/PoseStamped": [C.pose_stamped(1.0, -2.5, 0.75, 1.7e9 + 0.5),
                                           C.pose_stamped(0.0, 0.0, -math.pi / 2, 0.0, "odom")],
         "std_msgs/msg/Header": [{"stamp": C.stamp(1.7e9 + 0.75), "frame_id": "c0ffee01"},
@@ -107,7 +116,7 @@ def test_a_pose_keeps_its_heading() -> None:
 def test_an_event_becomes_the_protocols_and_bad_bytes_are_refused_by_name() -> None:
     ev = C.decode("mrplan_msgs/msg/DriverEvent", C.encode("mrplan_msgs/msg/DriverEvent", {
         "stamp": C.stamp(1.7e9), "command": "c0ffee01", "action": "a", "event": "finished",
-        "fraction": -1.0, "reason": ""}))
+        "fraction": -1.0, "reason": "", "signature": b""}))
     msg = C.driver_event(ev, "ugv-1.controller", "m")
     assert msg.event == "finished" and msg.fraction is None and msg.stamp == 1.7e9
     good = C.encode("std_msgs/msg/Header", {"stamp": C.stamp(1.0), "frame_id": "abc"})

@@ -17,8 +17,9 @@ Drivers (``--driver``):
 * ``zenoh`` (:mod:`.zenoh_link`): the driver protocol of docs/robots.md, spoken with a
   controller process (``mrplan controller``, or any program that speaks it) under
   ``robots/<id>/driver/``;
-* ``ros2``: the same protocol as ROS 2 messages for zenoh-bridge-ros2dds (:mod:`.ros2_cdr`
-  encodes them; docs/robots.md).
+* ``ros2`` (:mod:`.ros2_link`): the same protocol as ROS 2 messages for zenoh-bridge-ros2dds:
+  on the keys the bridge gives the driver node's topics, CDR of the declared types
+  (:mod:`.ros2_cdr`), signed in the message (:mod:`.ros2_wire`; docs/robots.md).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 #: the drivers ``--driver`` takes
-DRIVERS = ("sim", "zenoh")
+DRIVERS = ("sim", "zenoh", "ros2")
 
 StepKind = Literal["travel", "work"]
 EventKind = Literal["accepted", "started", "progress", "finished", "failed"]

@@ -31,6 +31,8 @@ Schema = list[Field]
 
 _PRIM = {"bool": ("<?", 1), "int32": ("<i", 4), "uint32": ("<I", 4), "float32": ("<f", 4),
          "float64": ("<d", 8)}
+#: ``uint8[]`` (a byte sequence: its length as a uint32, then the bytes) is ``"bytes"`` here
+MAX_BYTES = 1024
 
 TIME: Schema = [("sec", "int32"), ("nanosec", "uint32")]
 HEADER: Schema = [("stamp", TIME), ("frame_id", "string")]
@@ -44,11 +46,13 @@ DRIVE_COMMAND: Schema = [
     ("place_y", "float64"), ("target", "string"), ("has_target_xy", "bool"),
     ("target_x", "float64"), ("target_y", "float64"), ("expected_s", "float64"),
     ("time_scale", "float64"), ("mission_t", "float64"), ("speed_mps", "float64"),
-    ("params_json", "string")]
+    ("params_json", "string"), ("stamp", TIME), ("signature", "bytes")]
 DRIVER_EVENT: Schema = [("stamp", TIME), ("command", "string"), ("action", "string"),
-                        ("event", "string"), ("fraction", "float32"), ("reason", "string")]
+                        ("event", "string"), ("fraction", "float32"), ("reason", "string"),
+                        ("signature", "bytes")]
 DRIVER_STATUS: Schema = [("stamp", TIME), ("ready", "bool"), ("battery", "float32"),
-                         ("status", "string"), ("error", "string"), ("command", "string")]
+                         ("status", "string"), ("error", "string"), ("command", "string"),
+                         ("signature", "bytes")]
 
 #: ROS 2 type name -> its schema
 TYPES: dict[str, Schema] = {
@@ -61,8 +65,11 @@ TYPES: dict[str, Schema] = {
 
 def _msg_text(schema: Schema) -> str:
     """A schema of ours as a ``.msg`` file (its only nested type is a time)."""
-    return "\n".join(f"{'builtin_interfaces/Time' if isinstance(t, list) else t} {n}"
+    return "\n".join(f"{'builtin_interfaces/Time' if isinstance(t, list) else _MSG.get(t, t)} {n}"
                      for n, t in schema)
+
+
+_MSG = {"bytes": "uint8[]"}
 
 
 #: the ``.msg`` definitions of the ``mrplan_msgs`` types (the same fields, in order)
@@ -87,6 +94,8 @@ class CdrError(ValueError):
 class _Writer:
     def __init__(self) -> None:
         self.buf = bytearray(ENCAPSULATION)
+        #: where each byte sequence's length word begins (a signature covers what is before)
+        self.marks: dict[str, int] = {}
 
     def align(self, n: int) -> None:
         self.buf += b"\x00" * ((-(len(self.buf) - 4)) % n)
@@ -105,6 +114,12 @@ class _Writer:
             data = v.encode("utf-8") + b"\x00"
             self.align(4)
             self.buf += struct.pack("<I", len(data)) + data
+        elif t == "bytes":
+            if not isinstance(v, (bytes, bytearray)):
+                raise CdrError(f"{where}: expected bytes")
+            self.align(4)
+            self.marks[where] = len(self.buf)
+            self.buf += struct.pack("<I", len(v)) + bytes(v)
         else:
             fmt, size = _PRIM[t]
             self.align(size)
@@ -121,6 +136,7 @@ class _Reader:
                            f"{data[:4].hex() or 'missing'})")
         self.data = data
         self.pos = 4
+        self.marks: dict[str, int] = {}
 
     def take(self, n: int, where: str) -> bytes:
         if self.pos + n > len(self.data):
@@ -135,6 +151,13 @@ class _Reader:
     def value(self, t: str | Schema, where: str) -> Any:
         if isinstance(t, list):
             return {name: self.value(sub, f"{where}.{name}") for name, sub in t}
+        if t == "bytes":
+            self.align(4)
+            self.marks[where] = self.pos
+            (n,) = struct.unpack("<I", self.take(4, where))
+            if n > MAX_BYTES:
+                raise CdrError(f"{where}: a byte sequence of {n} bytes")
+            return self.take(n, where)
         if t == "string":
             self.align(4)
             (n,) = struct.unpack("<I", self.take(4, where))
@@ -162,10 +185,26 @@ def encode(typename: str, value: dict[str, Any]) -> bytes:
 
 def decode(typename: str, data: bytes) -> dict[str, Any]:
     """The CDR payload of ``typename`` as a dict (CdrError naming the field)."""
+    return decode_marked(typename, data)[0]
+
+
+def decode_marked(typename: str, data: bytes) -> tuple[dict[str, Any], int | None]:
+    """:func:`decode`, and where its ``signature`` field's length word begins (None: it has
+    none): the signed bytes are the payload before it. Bytes after the message: refused."""
     r = _Reader(bytes(data))
     out = r.value(TYPES[typename], typename)
     assert isinstance(out, dict)
-    return out
+    rest = r.data[r.pos:]
+    if len(rest) > 3 or rest.strip(b"\x00"):  # a writer may pad the payload to 4 bytes
+        raise CdrError(f"{typename}: {len(rest)} bytes after the message")
+    return out, r.marks.get(f"{typename}.signature")
+
+
+def encode_marked(typename: str, value: dict[str, Any]) -> tuple[bytes, int | None]:
+    """:func:`encode`, and where its ``signature`` field's length word begins."""
+    w = _Writer()
+    w.value(TYPES[typename], value, typename)
+    return bytes(w.buf), w.marks.get(f"{typename}.signature")
 
 
 def stamp(t: float) -> dict[str, int]:
@@ -187,11 +226,18 @@ def pose_stamped(x: float, y: float, yaw: float, t: float, frame: str = "map") -
 
 
 def planar(pose: dict[str, Any]) -> tuple[float, float, float]:
-    """(x, y, heading) of a ``PoseStamped`` dict."""
+    """(x, y, heading) of a ``PoseStamped`` dict (CdrError: a position not finite or beyond
+    10^7 m, an orientation that is no rotation)."""
     p, q = pose["pose"]["position"], pose["pose"]["orientation"]
-    yaw = math.atan2(2 * (q["w"] * q["z"] + q["x"] * q["y"]),
-                     1 - 2 * (q["y"] ** 2 + q["z"] ** 2))
-    return float(p["x"]), float(p["y"]), yaw
+    x, y = float(p["x"]), float(p["y"])
+    if not all(math.isfinite(v) and abs(v) <= 1e7 for v in (x, y)):
+        raise CdrError(f"PoseStamped: position ({x}, {y}) out of bounds")
+    qx, qy, qz, qw = (float(q[k]) for k in ("x", "y", "z", "w"))
+    n = math.hypot(qx, qy, qz, qw)
+    if not math.isfinite(n) or n < 1e-9:
+        raise CdrError(f"PoseStamped: orientation ({qx}, {qy}, {qz}, {qw}) is no rotation")
+    qx, qy, qz, qw = qx / n, qy / n, qz / n, qw / n
+    return x, y, math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
 
 
 def drive_command(msg: Any) -> dict[str, Any]:
@@ -206,7 +252,8 @@ def drive_command(msg: Any) -> dict[str, Any]:
             "has_target_xy": msg.target_xy is not None, "target_x": float(tx),
             "target_y": float(ty), "expected_s": msg.expected_s, "time_scale": msg.time_scale,
             "mission_t": msg.mission_t, "speed_mps": msg.speed_mps,
-            "params_json": json.dumps(msg.params, sort_keys=True)}
+            "params_json": json.dumps(msg.params, sort_keys=True), "stamp": stamp(msg.t),
+            "signature": b""}
 
 
 def driver_event(ev: dict[str, Any], sender: str, mission_id: str) -> Any:

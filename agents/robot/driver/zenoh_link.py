@@ -72,15 +72,6 @@ class ZenohDriver:
         self.t0, self.speedup = clock
         self.speed = float(speed_mps)
         self.lease_s = lease_s
-        k = node.keys
-        self.cmd_key = k.driver(rid, "command")
-        self.events_box = node.inbox(k.driver(rid, "events"), ("driver_event",), size=256,
-                                     filtered=False, any_run=True)
-        self.state_box = node.inbox(k.driver(rid, "state"), ("driver_state",), size=BOX,
-                                    filtered=False, any_run=True)
-        self.beat_box = node.inbox(k.driver(rid, "heartbeat"), ("heartbeat",), size=BOX,
-                                   filtered=False, any_run=True)
-        self.token_watch = node.watch(k.driver(rid, "alive"))
         self.token = False
         self.heard: float | None = None
         self.cur: _Sent | None = None
@@ -89,6 +80,19 @@ class ZenohDriver:
         self.forged = 0
         self.events_taken = 0
         self.poses = 0
+        self._open()
+
+    def _open(self) -> None:
+        """The protocol's keys (a subclass speaks it on others)."""
+        k, rid = self.node.keys, self.rid
+        self.cmd_key = k.driver(rid, "command")
+        self.events_box = self.node.inbox(k.driver(rid, "events"), ("driver_event",), size=256,
+                                          filtered=False, any_run=True)
+        self.state_box = self.node.inbox(k.driver(rid, "state"), ("driver_state",), size=BOX,
+                                         filtered=False, any_run=True)
+        self.beat_box = self.node.inbox(k.driver(rid, "heartbeat"), ("heartbeat",), size=BOX,
+                                        filtered=False, any_run=True)
+        self.token_watch = self.node.watch(k.driver(rid, "alive"))
 
     # ------------------------------------------------------------------ commands
 
@@ -128,25 +132,36 @@ class ZenohDriver:
                     m.kind, m.sender, self.ctl)
         return False
 
-    def poll(self, now: float) -> list[DriverEvent]:
+    def _incoming(self) -> tuple[int, list[Any], list[Any]]:
+        """What came from my controller since the last poll: heartbeats (how many), states
+        and events (an event may be a text: garbage that was meant as one, and why)."""
         for key, alive in self.token_watch.drain():
             self.token = alive
             if not alive:
                 log.warning("my controller's token %s is gone", key)
-        for m in self.beat_box.drain():
-            if self._mine(m):
-                self.heard = time.monotonic()
-        for m in self.state_box.drain():
-            if self._mine(m):
-                self.heard = time.monotonic()
-                self._take_state(m)
+        beats = sum(1 for m in self.beat_box.drain() if self._mine(m))
+        states = [m for m in self.state_box.drain() if self._mine(m)]
+        events = [m for m in self.events_box.drain() if self._mine(m)]
+        return beats, states, events
+
+    def poll(self, now: float) -> list[DriverEvent]:
+        beats, states, events = self._incoming()
+        if beats or states:
+            self.heard = time.monotonic()
+        for m in states:
+            self._take_state(m)
         out: list[DriverEvent] = []
-        for m in self.events_box.drain():
-            if self._mine(m):
-                self.heard = time.monotonic()
-                ev = self._take_event(m, now)
-                if ev is not None:
-                    out.append(ev)
+        for m in events:
+            if isinstance(m, str):  # garbage on the events' key: the command fails at once
+                c = self.cur
+                if c is not None:
+                    self.cur = None
+                    out.append(DriverEvent(c.command, "failed", now, m))
+                continue
+            self.heard = time.monotonic()
+            ev = self._take_event(m, now)
+            if ev is not None:
+                out.append(ev)
         c = self.cur
         if c is not None and not c.accepted and time.monotonic() - c.sent_wall > ANSWER_S:
             self.cur = None
