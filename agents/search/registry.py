@@ -36,6 +36,7 @@ from .operators import (
     two_swap,
     xor_switch,
 )
+from .routing import route_search, routing_applicable
 from .ruin import branch_shift, branch_shift_applicable, ruin_recreate
 from .tabu import critical_tabu
 
@@ -67,6 +68,8 @@ class Operator:
             return granular_applicable(ctx)
         if self.name == "branch_shift":
             return branch_shift_applicable(ctx)
+        if self.name == "route_search":
+            return routing_applicable(ctx)
         if self.name in ("bcrc",):
             return p.n_robots >= 1
         return True
@@ -92,5 +95,8 @@ OPERATORS: tuple[Operator, ...] = (
     Operator("swap_star", "intensification", swap_star),
     # last, so that where it does not apply the roulette draws what it drew before
     Operator("branch_shift", "diversification", branch_shift),
+    # after it, for the same reason: where the routing fast path does not apply, nothing
+    # changes (docs/search.md, issue 26)
+    Operator("route_search", "intensification", route_search),
 )
 OPERATOR_NAMES = tuple(o.name for o in OPERATORS)

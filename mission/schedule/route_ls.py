@@ -1,0 +1,323 @@
+"""A granular local search on precedence-free routes, every move scored in O(1) (issue 26).
+
+The moves of HGS's local search (Vidal 2022) between an action u and each v of its near
+neighbours: u moved after or before v, u and v swapped, and 2-opt* (u's route goes on with
+what follows v, v's with what follows u, or the heads crossed the other way); on one route,
+u moved next to v, swapped with it, or the stretch between them reversed (2-opt); and u
+moved to an idle robot. Inter-route moves join stored prefixes and suffixes
+(``segments``) in O(1); moves inside one route are scored by folding the new route in O(its
+length). The first move that lowers the score (``w_mk`` makespan + ``w_c`` cost, every
+robot within its payload, limit and abilities) is taken, and the search goes on until no
+move of any action improves, or ``max_moves``.
+
+It never sees a plan the builder would refuse that it would take: the caller evaluates the
+result with the schedule builder, which has the last word (``tests/unit/test_segments.py``
+holds the O(1) values equal to the builder's).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .segments import _others_end, build_route, close, eval_seq, extend, pre_at, single, suf_at
+
+
+@njit(cache=True)
+def _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA):  # type: ignore[no-untyped-def]
+    """Change of the score when robots r1 and r2 end as prefixes p1 and p2 (inf if either
+    is infeasible)."""
+    f1, c1, ok1 = close(p1, r1, RA)
+    if not ok1:
+        return math.inf
+    f2, c2, ok2 = close(p2, r2, RA)
+    if not ok2:
+        return math.inf
+    d = w_c * (c1 + c2 - rcost[r1] - rcost[r2])
+    if w_mk > 0:
+        mk0 = max(_others_end(rend, -1, -1), 0.0)
+        d += w_mk * (max(_others_end(rend, r1, r2), f1, f2) - mk0)
+    return d
+
+
+@njit(cache=True)
+def _cat(pre, ploc, suf, sfirst, slast, r, k0, mid, rs, ks, RA):  # type: ignore[no-untyped-def]
+    """Robot r's first k0 actions, then action ``mid`` (if >= 0), then robot rs's actions
+    from ks on: the prefix of the whole route, in O(1)."""
+    p = pre_at(pre, ploc, r, k0)
+    if mid >= 0:
+        p = extend(p, single(mid, RA), r, RA)
+    s = suf_at(suf, sfirst, slast, rs, ks)
+    if s[0] >= 0:
+        p = extend(p, s, r, RA)
+    return p
+
+
+@njit(cache=True)
+def _tails_able(seq, lens, r_from, k, r_to, cap, all_cap):  # type: ignore[no-untyped-def]
+    if all_cap:
+        return True
+    for i in range(k, lens[r_from]):
+        if not cap[seq[r_from, i], r_to]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost,  # type: ignore[no-untyped-def]
+           w_mk, w_c, eps, RA, all_cap):
+    """The best-scoring inter-route move of u next to v that improves: (kind, delta);
+    kind 0 none, 1 u after v, 2 u before v, 3 swap, 4 / 5 the 2-opt* variants."""
+    cap = RA[15]
+    r1, i = rob[u], pos[u]
+    r2, j = rob[v], pos[v]
+    best = -eps
+    kind = 0
+    if cap[u, r2]:
+        p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r1, i + 1, RA)
+        d = _value2(r1, p1, r2, _cat(pre, ploc, suf, sfirst, slast, r2, j + 1, u, r2, j + 1, RA),
+                    rend, rcost, w_mk, w_c, RA)
+        if d < best:
+            best, kind = d, 1
+        d = _value2(r1, p1, r2, _cat(pre, ploc, suf, sfirst, slast, r2, j, u, r2, j, RA),
+                    rend, rcost, w_mk, w_c, RA)
+        if d < best:
+            best, kind = d, 2
+        if cap[v, r1]:
+            d = _value2(r1, _cat(pre, ploc, suf, sfirst, slast, r1, i, v, r1, i + 1, RA), r2,
+                        _cat(pre, ploc, suf, sfirst, slast, r2, j, u, r2, j + 1, RA),
+                        rend, rcost, w_mk, w_c, RA)
+            if d < best:
+                best, kind = d, 3
+    # 2-opt*: u then what followed v / v's head then what followed u
+    if (_tails_able(seq, lens, r2, j + 1, r1, cap, all_cap)
+            and _tails_able(seq, lens, r1, i + 1, r2, cap, all_cap)):
+        d = _value2(r1, _cat(pre, ploc, suf, sfirst, slast, r1, i + 1, -1, r2, j + 1, RA), r2,
+                    _cat(pre, ploc, suf, sfirst, slast, r2, j + 1, -1, r1, i + 1, RA),
+                    rend, rcost, w_mk, w_c, RA)
+        if d < best:
+            best, kind = d, 4
+    # the heads before u and v crossed: u's head then v and its tail, v's head then u's
+    if (_tails_able(seq, lens, r2, j, r1, cap, all_cap)
+            and _tails_able(seq, lens, r1, i, r2, cap, all_cap)):
+        d = _value2(r1, _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r2, j, RA), r2,
+                    _cat(pre, ploc, suf, sfirst, slast, r2, j, -1, r1, i, RA),
+                    rend, rcost, w_mk, w_c, RA)
+        if d < best:
+            best, kind = d, 5
+    return kind, best
+
+
+@njit(cache=True)
+def _apply_inter(kind, u, v, seq, lens, rob, pos, buf1, buf2):  # type: ignore[no-untyped-def]
+    """Write the routes of the move into buf1 (u's robot) and buf2 (v's): their lengths."""
+    r1, i = rob[u], pos[u]
+    r2, j = rob[v], pos[v]
+    n1 = 0
+    n2 = 0
+    if kind == 1 or kind == 2:
+        for k in range(lens[r1]):
+            if k != i:
+                buf1[n1] = seq[r1, k]
+                n1 += 1
+        at = j + 1 if kind == 1 else j
+        for k in range(lens[r2] + 1):
+            if k == at:
+                buf2[n2] = u
+                n2 += 1
+            if k < lens[r2]:
+                buf2[n2] = seq[r2, k]
+                n2 += 1
+    elif kind == 3:
+        for k in range(lens[r1]):
+            buf1[k] = v if k == i else seq[r1, k]
+        for k in range(lens[r2]):
+            buf2[k] = u if k == j else seq[r2, k]
+        n1, n2 = lens[r1], lens[r2]
+    else:
+        c1 = i + 1 if kind == 4 else i
+        c2 = j + 1 if kind == 4 else j
+        for k in range(c1):
+            buf1[n1] = seq[r1, k]
+            n1 += 1
+        for k in range(c2, lens[r2]):
+            buf1[n1] = seq[r2, k]
+            n1 += 1
+        for k in range(c2):
+            buf2[n2] = seq[r2, k]
+            n2 += 1
+        for k in range(c1, lens[r1]):
+            buf2[n2] = seq[r1, k]
+            n2 += 1
+    return n1, n2
+
+
+@njit(cache=True)
+def _intra(u, v, seq, lens, rob, pos, rend, rcost, w_mk, w_c, eps, RA, buf, best_buf):  # type: ignore[no-untyped-def]
+    """The best improving move of u next to v on their one route (u after v, u before v,
+    swap, the stretch between reversed), each folded in O(length): (found, delta, length);
+    the route is left in best_buf."""
+    r = rob[u]
+    i, j = pos[u], pos[v]
+    n = lens[r]
+    best = -eps
+    found = False
+    for kind in range(4):
+        m = 0
+        if kind <= 1:  # u after / before v
+            for k in range(n):
+                if k == i:
+                    continue
+                if kind == 1 and k == j:
+                    buf[m] = u
+                    m += 1
+                buf[m] = seq[r, k]
+                m += 1
+                if kind == 0 and k == j:
+                    buf[m] = u
+                    m += 1
+        else:
+            for k in range(n):
+                buf[k] = seq[r, k]
+            m = n
+            if kind == 2:
+                buf[i], buf[j] = seq[r, j], seq[r, i]
+            else:  # 2-opt: reverse from after the first of the two to the second
+                a, b = (i + 1, j) if i < j else (j + 1, i)
+                while a < b:
+                    buf[a], buf[b] = buf[b], buf[a]
+                    a += 1
+                    b -= 1
+        f, c, ok = eval_seq(r, buf, m, RA)
+        if not ok:
+            continue
+        d = w_c * (c - rcost[r])
+        if w_mk > 0:
+            d += w_mk * (max(_others_end(rend, r, r), f) - max(_others_end(rend, -1, -1), 0.0))
+        if d < best:
+            best = d
+            found = True
+            for k in range(m):
+                best_buf[k] = buf[k]
+    return found, best, n
+
+
+@njit(cache=True)
+def _write(r, buf, n, seq, lens, rob, pos):  # type: ignore[no-untyped-def]
+    for k in range(n):
+        seq[r, k] = buf[k]
+        rob[buf[k]] = r
+        pos[buf[k]] = k
+    lens[r] = n
+
+
+@njit(cache=True)
+def _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost,  # type: ignore[no-untyped-def]
+             w_mk, w_c, eps, RA):
+    """The idle robot u is best moved to, if that improves: (robot or -1, delta)."""
+    cap = RA[15]
+    r1, i = rob[u], pos[u]
+    p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r1, i + 1, RA)
+    best = -eps
+    to = -1
+    for r2 in range(lens.shape[0]):
+        if lens[r2] != 0 or r2 == r1 or not cap[u, r2]:
+            continue
+        d = _value2(r1, p1, r2, extend(pre_at(pre, ploc, r2, 0), single(u, RA), r2, RA),
+                    rend, rcost, w_mk, w_c, RA)
+        if d < best:
+            best, to = d, r2
+    return to, best
+
+
+@njit(cache=True)
+def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves):  # type: ignore[no-untyped-def]
+    """The local search on routes ``seq[r, :lens[r]]`` (changed in place; each row long
+    enough for every action): actions tried in ``order``, each against its neighbours
+    ``nb[u]`` (-1: none). Returns (moves taken, moves scored)."""
+    n_r = seq.shape[0]
+    m = seq.shape[1]
+    n_a = RA[8].shape[0]
+    cap = RA[15]
+    all_cap = True
+    for a in range(n_a):
+        for r in range(n_r):
+            if not cap[a, r]:
+                all_cap = False
+    rob = np.full(n_a, -1, np.int64)
+    pos = np.zeros(n_a, np.int64)
+    pre = np.zeros((n_r, m + 1, 6))
+    ploc = np.zeros((n_r, m + 1), np.int64)
+    suf = np.zeros((n_r, m + 1, 7))
+    sfirst = np.zeros((n_r, m + 1), np.int64)
+    slast = np.zeros((n_r, m + 1), np.int64)
+    rend = np.zeros(n_r)
+    rcost = np.zeros(n_r)
+    buf1 = np.zeros(m, np.int32)
+    buf2 = np.zeros(m, np.int32)
+    total = 0.0
+    for r in range(n_r):
+        for k in range(lens[r]):
+            rob[seq[r, k]] = r
+            pos[seq[r, k]] = k
+        rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf, sfirst, slast, RA)
+        total += rcost[r]
+    eps = 1e-9 * (w_c * total + w_mk * max(_others_end(rend, -1, -1), 0.0)) + 1e-12
+    moves = 0
+    scored = 0
+    improved = True
+    while improved and moves < max_moves:
+        improved = False
+        for u in order:
+            if rob[u] < 0 or moves >= max_moves:
+                continue
+            for e in range(nb.shape[1]):
+                v = nb[u, e]
+                if v < 0 or rob[v] < 0:
+                    continue
+                r1, r2 = rob[u], rob[v]
+                if r1 == r2:
+                    found, d, _ = _intra(u, v, seq, lens, rob, pos, rend, rcost, w_mk, w_c,
+                                         eps, RA, buf1, buf2)
+                    scored += 4
+                    if not found:
+                        continue
+                    _write(r1, buf2, lens[r1], seq, lens, rob, pos)
+                else:
+                    kind, d = _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
+                                     rend, rcost, w_mk, w_c, eps, RA, all_cap)
+                    scored += 6
+                    if kind == 0:
+                        continue
+                    n1, n2 = _apply_inter(kind, u, v, seq, lens, rob, pos, buf1, buf2)
+                    _write(r1, buf1, n1, seq, lens, rob, pos)
+                    _write(r2, buf2, n2, seq, lens, rob, pos)
+                    rend[r2], rcost[r2], _ = build_route(r2, seq, lens, pre, ploc, suf, sfirst,
+                                                         slast, RA)
+                rend[r1], rcost[r1], _ = build_route(r1, seq, lens, pre, ploc, suf, sfirst,
+                                                     slast, RA)
+                moves += 1
+                improved = True
+                break
+            if rob[u] >= 0 and moves < max_moves:
+                to, d = _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend,
+                                 rcost, w_mk, w_c, eps, RA)
+                scored += 1
+                if to >= 0:
+                    r1 = rob[u]
+                    n1 = 0
+                    for k in range(lens[r1]):
+                        if seq[r1, k] != u:
+                            buf1[n1] = seq[r1, k]
+                            n1 += 1
+                    _write(r1, buf1, n1, seq, lens, rob, pos)
+                    buf2[0] = u
+                    _write(to, buf2, 1, seq, lens, rob, pos)
+                    for r in (r1, to):
+                        rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf,
+                                                           sfirst, slast, RA)
+                    moves += 1
+                    improved = True
+    return moves, scored
