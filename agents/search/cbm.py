@@ -35,6 +35,7 @@ from mission.schedule import OK, Evaluator
 from .fitness import Archive, fitness
 from .operators import Context, Routes, freeze
 from .registry import OPERATORS, Operator
+from .routing import fast_arrays, fast_insertion
 
 log = logging.getLogger(__name__)
 
@@ -205,8 +206,10 @@ class CBMAgent:
                 break
             alt = alts[(self._alt_offset + k) % len(alts)]
             k += 1
-            if k > len(alts) and self.population and self.problem.n_actions > self.config.big:
+            if (k > len(alts) and self.population and self.problem.n_actions > self.config.big
+                    and fast_arrays(self.ctx) is None):
                 # a large mission: greedy builds are costly, vary the ones there are instead
+                # (not on pure routing: the fast path's builds are cheap at any size)
                 self._fill_by_mutation()
                 break
             if k <= len(alts):
@@ -214,11 +217,20 @@ class CBMAgent:
             else:
                 order = self._random_order(alt.actions)
             built = (first_plan(self.problem, alt.actions, ev) if order is None
-                     else greedy_insertion(self.problem, alt.actions, ev, order=order))
+                     else self._build(alt.actions, order))
             if built is not None:
                 self._consider(freeze(built))
         self.initialised = True
         log.debug("%s: population %d, best %.4f", self.name, len(self.population), self.best_score)
+
+    def _build(self, actions: Sequence[int], order: list[int]) -> Sequence[Sequence[int]] | None:
+        """A build of ``actions`` in ``order``: on pure routing the fast path's insertion
+        (each place in O(1)) and local search, else (or if it is stuck) the builder's best
+        insertion, which schedules the whole plan per place."""
+        fast = fast_insertion(self.ctx, order, self.rng)
+        if fast is not None:
+            return fast
+        return greedy_insertion(self.problem, actions, self.ctx.evaluator, order=order)
 
     def _fill_by_mutation(self) -> None:
         """Fill the population with cheap variations (segment reversals) of its members."""

@@ -23,6 +23,7 @@ from mission.problem import Problem
 from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator, Routes
 
 from .granular import evaluate_routes, size_budget
+from .routing import fast_arrays, fast_reinsert
 
 Rng = np.random.Generator
 
@@ -104,8 +105,12 @@ def insert_actions(
     robots: Sequence[int] | None = None,
 ) -> list[list[int]] | None:
     """Reinsert ``actions`` one by one at their best feasible place (BCRC's rule):
-    the constrained ones first, in topological order, then the rest in random order."""
+    the constrained ones first, in topological order, then the rest in random order. On
+    pure routing (``routing.fast_arrays``) each place is scored in O(1) instead of by
+    scheduling the whole plan; the caller's evaluation by the builder still decides."""
     acts = [int(a) for a in actions]
+    if robots is None and fast_arrays(ctx) is not None:
+        return fast_reinsert(routes, acts, ctx, rng, blink=0.0)
     constrained = {a for a in acts if ctx.has_prec[a]}
     free = [a for a in acts if not ctx.has_prec[a]]
     order: list[int] = []

@@ -24,10 +24,13 @@ from mission.schedule import OK, Routes
 
 from .construct import construct
 from .operators import Context, Rng, freeze, insert_actions, remove
+from .routing import fast_arrays, fast_reinsert
 from .split import relaxed_split
 
 #: how many actions one ruin removes at most (and at least 2)
 MAX_REMOVED = 15
+#: on pure routing, up to one action in this many is removed (if more than ``MAX_REMOVED``)
+FAST_SHARE = 12
 
 
 def relatedness(ctx: Context, routes: Routes, seed: int, cands: Sequence[int]) -> np.ndarray:
@@ -180,12 +183,15 @@ def ruin_recreate(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:
     the plan) and reinsert them by regret; None if nothing could be removed or reinserted,
     or the plan came back unchanged."""
     n = sum(len(r) for r in routes)
-    hi = min(MAX_REMOVED, max(2, n // 3))
+    fast = fast_arrays(ctx) is not None
+    # on pure routing the reinsertion is O(1) a place: the ruin grows with the plan
+    hi = min(max(MAX_REMOVED, n // FAST_SHARE) if fast else MAX_REMOVED, max(2, n // 3))
     if n < 2:
         return None
     k = int(rng.integers(2, hi + 1))
     ruined = related_set(routes, ctx, rng, k)
-    out = regret_insert(remove(routes, set(ruined)), ruined, ctx, rng)
+    out = (fast_reinsert(remove(routes, set(ruined)), ruined, ctx, rng) if fast
+           else regret_insert(remove(routes, set(ruined)), ruined, ctx, rng))
     if out is None:
         return None
     st, _, _ = ctx.evaluate(out)
