@@ -37,6 +37,8 @@ Routes = tuple[tuple[int, ...], ...]
 
 #: near neighbours each action's moves are tried with (HGS's granularity)
 NEIGHBOURS = 20
+#: SWAP* between route pairs linked by near neighbours, after each pass of the node moves
+SWAP_STAR = True
 #: moves a call may take, per action of the plan (a descent from a poor plan takes about
 #: one per action; the bound only stops a pathological one)
 MOVES_PER_ACTION = 20
@@ -79,7 +81,8 @@ def descend(routes: Sequence[Sequence[int]], ctx: Context, rng: Rng) -> tuple[Ro
     order = rng.permutation(placed)
     w_mk, w_c = ctx.evaluator.weights
     moves, scored = route_search_kernel(seq, lens, order, neighbours_of(p, NEIGHBOURS), RA,
-                                        w_mk, w_c, MOVES_PER_ACTION * max(len(placed), 1))
+                                        w_mk, w_c, MOVES_PER_ACTION * max(len(placed), 1),
+                                        SWAP_STAR)
     ctx.cache["route_moves"] = ctx.cache.get("route_moves", 0) + int(moves)
     ctx.cache["route_scored"] = ctx.cache.get("route_scored", 0) + int(scored)
     return _as_routes(seq, lens), int(moves)

@@ -1,18 +1,21 @@
 """A granular local search on precedence-free routes, every move scored in O(1) (issue 26).
 
 The moves of HGS's local search (Vidal 2022) between an action u and each v of its near
-neighbours: u moved after or before v, u and v swapped, and 2-opt* (u's route goes on with
-what follows v, v's with what follows u, or the heads crossed the other way); on one route,
-u moved next to v, swapped with it, or the stretch between them reversed (2-opt); and u
-moved to an idle robot. Inter-route moves join stored prefixes and suffixes
-(``segments``) in O(1); moves inside one route are scored by folding the new route in O(its
+neighbours: u, or u and the action after it (either way round), moved after or before v;
+u, or u and the action after it, swapped with v or with v and the action after it; and
+2-opt* (u's route goes on with what follows v, v's with what follows u, or the heads
+crossed the other way); on one route, u moved next to v, swapped with it, or the stretch
+between them reversed (2-opt); u moved to an idle robot; and after each pass over the
+actions, SWAP* between the route pairs that near neighbours link (``swap_star``).
+Inter-route moves join stored prefixes and suffixes (``segments``) in O(1); moves inside
+one route and SWAP*'s best exchange are scored by folding the new routes in O(their
 length). The first move that lowers the score (``w_mk`` makespan + ``w_c`` cost, every
 robot within its payload, limit and abilities) is taken, and the search goes on until no
 move of any action improves, or ``max_moves``.
 
 It never sees a plan the builder would refuse that it would take: the caller evaluates the
 result with the schedule builder, which has the last word (``tests/unit/test_segments.py``
-holds the O(1) values equal to the builder's).
+and ``test_route_moves.py`` hold the O(1) values equal to the builder's).
 """
 
 from __future__ import annotations
@@ -22,7 +25,18 @@ import math
 import numpy as np
 from numba import njit
 
-from .segments import _others_end, build_route, close, eval_seq, extend, pre_at, single, suf_at
+from .segments import (
+    _others_end,
+    build_route,
+    close,
+    eval_seq,
+    extend,
+    join,
+    pre_at,
+    single,
+    suf_at,
+)
+from .swap_star import swap_star_pass
 
 
 @njit(cache=True)
@@ -66,47 +80,95 @@ def _tails_able(seq, lens, r_from, k, r_to, cap, all_cap):  # type: ignore[no-un
 
 
 @njit(cache=True)
-def _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost,  # type: ignore[no-untyped-def]
-           w_mk, w_c, eps, RA, all_cap):
-    """The best-scoring inter-route move of u next to v that improves: (kind, delta);
-    kind 0 none, 1 u after v, 2 u before v, 3 swap, 4 / 5 the 2-opt* variants."""
+def _cat_seg(pre, ploc, suf, sfirst, slast, r, k0, mid, rs, ks, RA):  # type: ignore[no-untyped-def]
+    """Robot r's first k0 actions, then the segment ``mid``, then robot rs's actions from ks
+    on: the prefix of the whole route, in O(1)."""
+    p = extend(pre_at(pre, ploc, r, k0), mid, r, RA)
+    s = suf_at(suf, sfirst, slast, rs, ks)
+    if s[0] >= 0:
+        p = extend(p, s, r, RA)
+    return p
+
+
+#: the inter-route moves of u (robot r1, position i; x the action after it) next to v
+#: (robot r2, position j; y the action after it), HGS's numbering in brackets: 1 u after v
+#: (M1), 2 u before v, 3 u and v swapped (M4), 4 2-opt* (u's head with v's tail, M9), 5 the
+#: heads crossed (M8), 6 (u, x) after v (M2), 7 (x, u) after v (M3), 8 (u, x) and v swapped
+#: (M5), 9 (u, x) and (v, y) swapped (M6)
+N_INTER = 9
+
+
+@njit(cache=True)
+def _inter_value(kind, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,  # type: ignore[no-untyped-def]
+                 rend, rcost, w_mk, w_c, RA, all_cap):
+    """The change of the score by inter-route move ``kind`` (see ``N_INTER``) of u next to
+    v, in O(1); inf where it does not apply (an action on a robot unable, no x or y) or
+    leaves a robot infeasible."""
     cap = RA[15]
     r1, i = rob[u], pos[u]
     r2, j = rob[v], pos[v]
+    if kind <= 3:
+        if not cap[u, r2]:
+            return math.inf
+        if kind == 3:
+            if not cap[v, r1]:
+                return math.inf
+            p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, v, r1, i + 1, RA)
+            p2 = _cat(pre, ploc, suf, sfirst, slast, r2, j, u, r2, j + 1, RA)
+        else:
+            p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r1, i + 1, RA)
+            k = j + 1 if kind == 1 else j
+            p2 = _cat(pre, ploc, suf, sfirst, slast, r2, k, u, r2, k, RA)
+        return _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA)
+    if kind <= 5:
+        c1 = i + 1 if kind == 4 else i
+        c2 = j + 1 if kind == 4 else j
+        if not (_tails_able(seq, lens, r2, c2, r1, cap, all_cap)
+                and _tails_able(seq, lens, r1, c1, r2, cap, all_cap)):
+            return math.inf
+        return _value2(r1, _cat(pre, ploc, suf, sfirst, slast, r1, c1, -1, r2, c2, RA), r2,
+                       _cat(pre, ploc, suf, sfirst, slast, r2, c2, -1, r1, c1, RA),
+                       rend, rcost, w_mk, w_c, RA)
+    if i + 1 >= lens[r1]:
+        return math.inf
+    x = seq[r1, i + 1]
+    if not (cap[u, r2] and cap[x, r2]):
+        return math.inf
+    ux = join(single(u, RA), single(x, RA), RA)
+    if kind <= 7:
+        mid = ux if kind == 6 else join(single(x, RA), single(u, RA), RA)
+        p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r1, i + 2, RA)
+        p2 = _cat_seg(pre, ploc, suf, sfirst, slast, r2, j + 1, mid, r2, j + 1, RA)
+        return _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA)
+    if not cap[v, r1]:
+        return math.inf
+    if kind == 8:
+        p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, v, r1, i + 2, RA)
+        p2 = _cat_seg(pre, ploc, suf, sfirst, slast, r2, j, ux, r2, j + 1, RA)
+        return _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA)
+    if j + 1 >= lens[r2]:
+        return math.inf
+    y = seq[r2, j + 1]
+    if not cap[y, r1]:
+        return math.inf
+    vy = join(single(v, RA), single(y, RA), RA)
+    p1 = _cat_seg(pre, ploc, suf, sfirst, slast, r1, i, vy, r1, i + 2, RA)
+    p2 = _cat_seg(pre, ploc, suf, sfirst, slast, r2, j, ux, r2, j + 2, RA)
+    return _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA)
+
+
+@njit(cache=True)
+def _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost,  # type: ignore[no-untyped-def]
+           w_mk, w_c, eps, RA, all_cap):
+    """The best-scoring inter-route move of u next to v that improves: (kind, delta); kind
+    0 none, else as ``N_INTER``."""
     best = -eps
     kind = 0
-    if cap[u, r2]:
-        p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r1, i + 1, RA)
-        d = _value2(r1, p1, r2, _cat(pre, ploc, suf, sfirst, slast, r2, j + 1, u, r2, j + 1, RA),
-                    rend, rcost, w_mk, w_c, RA)
+    for k in range(1, N_INTER + 1):
+        d = _inter_value(k, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend,
+                         rcost, w_mk, w_c, RA, all_cap)
         if d < best:
-            best, kind = d, 1
-        d = _value2(r1, p1, r2, _cat(pre, ploc, suf, sfirst, slast, r2, j, u, r2, j, RA),
-                    rend, rcost, w_mk, w_c, RA)
-        if d < best:
-            best, kind = d, 2
-        if cap[v, r1]:
-            d = _value2(r1, _cat(pre, ploc, suf, sfirst, slast, r1, i, v, r1, i + 1, RA), r2,
-                        _cat(pre, ploc, suf, sfirst, slast, r2, j, u, r2, j + 1, RA),
-                        rend, rcost, w_mk, w_c, RA)
-            if d < best:
-                best, kind = d, 3
-    # 2-opt*: u then what followed v / v's head then what followed u
-    if (_tails_able(seq, lens, r2, j + 1, r1, cap, all_cap)
-            and _tails_able(seq, lens, r1, i + 1, r2, cap, all_cap)):
-        d = _value2(r1, _cat(pre, ploc, suf, sfirst, slast, r1, i + 1, -1, r2, j + 1, RA), r2,
-                    _cat(pre, ploc, suf, sfirst, slast, r2, j + 1, -1, r1, i + 1, RA),
-                    rend, rcost, w_mk, w_c, RA)
-        if d < best:
-            best, kind = d, 4
-    # the heads before u and v crossed: u's head then v and its tail, v's head then u's
-    if (_tails_able(seq, lens, r2, j, r1, cap, all_cap)
-            and _tails_able(seq, lens, r1, i, r2, cap, all_cap)):
-        d = _value2(r1, _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r2, j, RA), r2,
-                    _cat(pre, ploc, suf, sfirst, slast, r2, j, -1, r1, i, RA),
-                    rend, rcost, w_mk, w_c, RA)
-        if d < best:
-            best, kind = d, 5
+            best, kind = d, k
     return kind, best
 
 
@@ -117,25 +179,36 @@ def _apply_inter(kind, u, v, seq, lens, rob, pos, buf1, buf2):  # type: ignore[n
     r2, j = rob[v], pos[v]
     n1 = 0
     n2 = 0
-    if kind == 1 or kind == 2:
+    if kind <= 3 or kind >= 6:
+        # what leaves r1 (u, or u and x) and what enters it (nothing, v, or v and y)
+        out1 = 1 if kind <= 3 else 2
+        in1 = 1 if kind == 3 or kind == 8 else (2 if kind == 9 else 0)
+        out2 = 1 if kind == 3 or kind == 8 else (2 if kind == 9 else 0)
         for k in range(lens[r1]):
-            if k != i:
-                buf1[n1] = seq[r1, k]
-                n1 += 1
-        at = j + 1 if kind == 1 else j
+            if k == i:
+                for e in range(in1):
+                    buf1[n1] = seq[r2, j + e]
+                    n1 += 1
+            if i <= k < i + out1:
+                continue
+            buf1[n1] = seq[r1, k]
+            n1 += 1
+        # where the moved block goes in r2: after v (kinds 1, 6, 7), before it (2), in
+        # place of what leaves r2 (3, 8, 9)
+        at = j if kind == 2 or out2 > 0 else j + 1
         for k in range(lens[r2] + 1):
             if k == at:
-                buf2[n2] = u
-                n2 += 1
-            if k < lens[r2]:
+                if kind == 7:
+                    buf2[n2] = seq[r1, i + 1]
+                    buf2[n2 + 1] = u
+                    n2 += 2
+                else:
+                    for e in range(out1):
+                        buf2[n2] = seq[r1, i + e]
+                        n2 += 1
+            if k < lens[r2] and not (j <= k < j + out2):
                 buf2[n2] = seq[r2, k]
                 n2 += 1
-    elif kind == 3:
-        for k in range(lens[r1]):
-            buf1[k] = v if k == i else seq[r1, k]
-        for k in range(lens[r2]):
-            buf2[k] = u if k == j else seq[r2, k]
-        n1, n2 = lens[r1], lens[r2]
     else:
         c1 = i + 1 if kind == 4 else i
         c2 = j + 1 if kind == 4 else j
@@ -233,10 +306,35 @@ def _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost,
 
 
 @njit(cache=True)
-def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves):  # type: ignore[no-untyped-def]
+def _touch(stale, r):  # type: ignore[no-untyped-def]
+    """Robot r's route changed: every pair with it is to be screened again by SWAP*."""
+    stale[r, :] = True
+    stale[:, r] = True
+
+
+@njit(cache=True)
+def _linked(nb, rob, n_r):  # type: ignore[no-untyped-def]
+    """Route pairs some action of one has a near neighbour on the other (SWAP*'s pairs)."""
+    adj = np.zeros((n_r, n_r), np.bool_)
+    for u in range(nb.shape[0]):
+        if rob[u] < 0:
+            continue
+        for e in range(nb.shape[1]):
+            v = nb[u, e]
+            if v >= 0 and rob[v] >= 0 and rob[v] != rob[u]:
+                adj[rob[u], rob[v]] = True
+                adj[rob[v], rob[u]] = True
+    return adj
+
+
+@njit(cache=True)
+def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type: ignore[no-untyped-def]
+                        swap_star=True):
     """The local search on routes ``seq[r, :lens[r]]`` (changed in place; each row long
     enough for every action): actions tried in ``order``, each against its neighbours
-    ``nb[u]`` (-1: none). Returns (moves taken, moves scored)."""
+    ``nb[u]`` (-1: none); after each pass over the actions, SWAP* (``swap_star``) over the
+    route pairs linked by near neighbours and changed since they were last screened.
+    Returns (moves taken, moves scored)."""
     n_r = seq.shape[0]
     m = seq.shape[1]
     n_a = RA[8].shape[0]
@@ -265,6 +363,7 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves):  # type
         rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf, sfirst, slast, RA)
         total += rcost[r]
     eps = 1e-9 * (w_c * total + w_mk * max(_others_end(rend, -1, -1), 0.0)) + 1e-12
+    stale = np.ones((n_r, n_r), np.bool_)
     moves = 0
     scored = 0
     improved = True
@@ -288,7 +387,7 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves):  # type
                 else:
                     kind, d = _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
                                      rend, rcost, w_mk, w_c, eps, RA, all_cap)
-                    scored += 6
+                    scored += N_INTER
                     if kind == 0:
                         continue
                     n1, n2 = _apply_inter(kind, u, v, seq, lens, rob, pos, buf1, buf2)
@@ -298,6 +397,8 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves):  # type
                                                          slast, RA)
                 rend[r1], rcost[r1], _ = build_route(r1, seq, lens, pre, ploc, suf, sfirst,
                                                      slast, RA)
+                _touch(stale, r1)
+                _touch(stale, r2)
                 moves += 1
                 improved = True
                 break
@@ -318,6 +419,24 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves):  # type
                     for r in (r1, to):
                         rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf,
                                                            sfirst, slast, RA)
+                        _touch(stale, r)
                     moves += 1
                     improved = True
+        if not swap_star:
+            continue
+        adj = _linked(nb, rob, n_r)
+        while moves < max_moves:
+            r1, r2, n1, n2, screened = swap_star_pass(seq, lens, adj, stale, rend, rcost, w_mk,
+                                                      w_c, eps, RA, buf1, buf2)
+            scored += screened
+            if r1 < 0:
+                break
+            _write(r1, buf1, n1, seq, lens, rob, pos)
+            _write(r2, buf2, n2, seq, lens, rob, pos)
+            for r in (r1, r2):
+                rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf, sfirst,
+                                                   slast, RA)
+                _touch(stale, r)
+            moves += 1
+            improved = True
     return moves, scored

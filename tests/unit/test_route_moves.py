@@ -1,0 +1,173 @@
+"""The local search's inter-route moves (``mission.schedule.route_ls``) and SWAP*
+(``mission.schedule.swap_star``) against the schedule builder and brute force.
+
+On the random precedence-free missions of ``test_segments`` (a fleet that does each action
+alike): every inter-route move's O(1) value equals the change of the builder's score for the
+plan the move writes (or both say infeasible); the SWAP* screen's best exchange between two
+routes, found from three cheapest places per action, is the best of every exchange and every
+pair of places by travel, and the move it names changes the travel by what it says (the
+routes folded by ``segments``, themselves held equal to the builder's); and the local search
+ends where no screened exchange lowers the builder's score.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from hypothesis import assume, given
+from hypothesis import strategies as st
+from test_segments import SETTINGS, problem_of, random_routes
+
+from mission.schedule import OK, Evaluator
+from mission.schedule.route_ls import N_INTER, _apply_inter, _inter_value
+from mission.schedule.segments import build_route, eval_seq, routing_arrays
+from mission.schedule.swap_star import screen_pair, swapped
+
+
+def _cost(r, route, RA):
+    f, c, ok = eval_seq(r, np.asarray(route, np.int32), len(route), RA)
+    return c
+
+
+def _as_seq(routes, n_actions):
+    seq = np.zeros((len(routes), n_actions + 1), np.int32)
+    lens = np.zeros(len(routes), np.int64)
+    for r, route in enumerate(routes):
+        seq[r, : len(route)] = route
+        lens[r] = len(route)
+    return seq, lens
+
+
+@given(data=st.data())
+@SETTINGS
+def test_each_inter_route_move_in_o1_equals_the_builder(data: st.DataObject) -> None:
+    p = problem_of(data)
+    assume(p.n_robots >= 2)
+    ev = Evaluator(p)
+    RA = routing_arrays(p, ev.arrays)
+    assert RA is not None
+    routes = random_routes(data, p)
+    st0, mk0, c0 = ev.evaluate(routes)
+    assume(st0 == OK)
+    seq, lens = _as_seq(routes, p.n_actions)
+    n_r, m = p.n_robots, p.n_actions + 2
+    pre, ploc = np.zeros((n_r, m, 6)), np.zeros((n_r, m), np.int64)
+    suf = np.zeros((n_r, m, 7))
+    sfirst, slast = np.zeros((n_r, m), np.int64), np.zeros((n_r, m), np.int64)
+    rend, rcost = np.zeros(n_r), np.zeros(n_r)
+    rob, pos = np.full(p.n_actions, -1, np.int64), np.zeros(p.n_actions, np.int64)
+    for r, route in enumerate(routes):
+        rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf, sfirst, slast, RA)
+        for k, a in enumerate(route):
+            rob[a], pos[a] = r, k
+    pairs = [(u, v) for u in range(p.n_actions) for v in range(p.n_actions)
+             if rob[u] != rob[v]]
+    assume(pairs)
+    u, v = data.draw(st.sampled_from(pairs))
+    all_cap = bool(p.capable.all())
+    w_mk, w_c = ev.weights
+    base = ev.score(mk0, c0)
+    for kind in range(1, N_INTER + 1):
+        d = _inter_value(kind, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
+                         rend, rcost, w_mk, w_c, RA, all_cap)
+        r1, r2 = int(rob[u]), int(rob[v])
+        x = routes[r1][pos[u] + 1] if pos[u] + 1 < len(routes[r1]) else None
+        y = routes[r2][pos[v] + 1] if pos[v] + 1 < len(routes[r2]) else None
+        if kind >= 6 and x is None or kind == 9 and y is None:
+            assert d == np.inf, kind
+            continue
+        buf1 = np.zeros(m, np.int32)
+        buf2 = np.zeros(m, np.int32)
+        n1, n2 = _apply_inter(kind, u, v, seq, lens, rob, pos, buf1, buf2)
+        plan = [list(r) for r in routes]
+        plan[r1], plan[r2] = [int(a) for a in buf1[:n1]], [int(a) for a in buf2[:n2]]
+        assert sorted(a for r in plan for a in r) == sorted(a for r in routes for a in r)
+        able = all(p.capable[a, r] for r, route in enumerate(plan) for a in route)
+        st1, mk1, c1 = ev.evaluate(plan)
+        if not able or st1 != OK:
+            assert d == np.inf, (kind, st1, able)
+            continue
+        want = ev.score(mk1, c1) - base
+        assert abs(d - want) <= 1e-9 * max(1.0, abs(base)), (kind, d, want)
+
+
+@given(data=st.data())
+@SETTINGS
+def test_the_screen_finds_the_best_exchange_by_travel(data: st.DataObject) -> None:
+    p = problem_of(data)
+    assume(p.n_robots >= 2)
+    ev = Evaluator(p)
+    RA = routing_arrays(p, ev.arrays)
+    assert RA is not None
+    power = float(ev.arrays.power[0])
+    assume(power > 0)
+    routes = random_routes(data, p)
+    r1, r2 = data.draw(st.permutations(range(p.n_robots)))[:2]
+    a, b = routes[r1], routes[r2]
+    base = _cost(r1, a, RA) + _cost(r2, b, RA)
+    # brute force: u to every place of b without v, v to every place of a without u
+    best = np.inf
+    for i, j in itertools.product(range(len(a)), range(len(b))):
+        u, v = a[i], b[j]
+        if not (p.capable[u, r2] and p.capable[v, r1]):
+            continue
+        ra, rb = a[:i] + a[i + 1:], b[:j] + b[j + 1:]
+        for ka, kb in itertools.product(range(len(ra) + 1), range(len(rb) + 1)):
+            new = (_cost(r1, ra[:ka] + [v] + ra[ka:], RA)
+                   + _cost(r2, rb[:kb] + [u] + rb[kb:], RA))
+            best = min(best, (new - base) * 1000.0 / power)
+    seq, lens = _as_seq(routes, p.n_actions)
+    d, i, j, g1, g2 = screen_pair(r1, r2, seq, lens, RA)
+    if not np.isfinite(best):
+        assert i < 0
+        return
+    assert i >= 0
+    assert abs(d - best) <= 1e-7 * max(1.0, abs(best))
+    # the move it names changes the travel by what it says
+    buf1 = np.zeros(p.n_actions + 1, np.int32)
+    buf2 = np.zeros(p.n_actions + 1, np.int32)
+    n1 = swapped(seq, lens, r1, i, b[j], g1, buf1)
+    n2 = swapped(seq, lens, r2, j, a[i], g2, buf2)
+    new_a, new_b = [int(x) for x in buf1[:n1]], [int(x) for x in buf2[:n2]]
+    assert sorted(new_a + new_b) == sorted(a + b)
+    assert a[i] in new_b and b[j] in new_a
+    got = (_cost(r1, new_a, RA) + _cost(r2, new_b, RA) - base) * 1000.0 / power
+    assert abs(got - d) <= 1e-7 * max(1.0, abs(d))
+
+
+@given(data=st.data())
+@SETTINGS
+def test_the_local_search_ends_where_no_swap_star_improves(data: st.DataObject) -> None:
+    """After the O(1) local search (SWAP* on), no route pair's screened best exchange
+    lowers the builder's score (all actions are near neighbours on these small missions)."""
+    from agents.search.operators import Context
+    from agents.search.routing import descend
+
+    p = problem_of(data)
+    assume(p.n_robots >= 2)
+    ctx = Context.build(p)
+    routes = random_routes(data, p)
+    st0, _, _ = ctx.evaluator.evaluate(routes)
+    assume(st0 == OK)
+    RA = routing_arrays(p, ctx.evaluator.arrays)
+    out, _ = descend(routes, ctx, np.random.default_rng(data.draw(st.integers(0, 99))))
+    out = [list(r) for r in out]
+    st1, mk1, c1 = ctx.evaluator.evaluate(out)
+    assert st1 == OK
+    now = ctx.score(mk1, c1)
+    seq, lens = _as_seq(out, p.n_actions)
+    for r1, r2 in itertools.combinations(range(p.n_robots), 2):
+        d, i, j, g1, g2 = screen_pair(r1, r2, seq, lens, RA)
+        if i < 0 or not d < 0:
+            continue
+        buf1 = np.zeros(p.n_actions + 1, np.int32)
+        buf2 = np.zeros(p.n_actions + 1, np.int32)
+        n1 = swapped(seq, lens, r1, i, out[r2][j], g1, buf1)
+        n2 = swapped(seq, lens, r2, j, out[r1][i], g2, buf2)
+        plan = [list(r) for r in out]
+        plan[r1], plan[r2] = [int(x) for x in buf1[:n1]], [int(x) for x in buf2[:n2]]
+        st2, mk2, c2 = ctx.evaluator.evaluate(plan)
+        if st2 == OK:
+            after = ctx.score(mk2, c2)
+            assert after >= now - 1e-9 * max(1.0, abs(now)), (r1, r2, now, after)
