@@ -15,8 +15,13 @@ Measured at 800 applications over seeds 1-40 (docs/search.md, "The walk"): one a
 of 8 seeds has about 1.4 %, and seeds 1-3 alone (+3.2 %, one agent lucky there) say little.
 The test takes seeds 1-8 (three / one 0.996; more seeds would pass 15 s) and allows the
 coalition +2.5 %: the 40-seed mean (+1.1 %) and one standard deviation of an 8-seed mean.
-The walk is also tested to beat the population search at the same budget, for one agent
-and for three.
+The walk was also tested to beat the population search by 3 % at the same budget, for one
+agent and for three. Since the routing fast path (issue 26: the population filled by O(1)
+best insertion and the granular local search), p01 is at the ceiling before either search
+starts: seeds 1-3 at 800 applications, one agent 578.79 with the walk and 578.59 without,
+three agents 576.87 and 580.22 (at 200 applications: one agent 578.79 both, the fill's
+best; three 577.26 and 580.78). So the test now holds both within 1 % of the best known
+(576.87) and the walk not worse than the population search by more than 0.5 %.
 """
 
 from __future__ import annotations
@@ -75,10 +80,12 @@ def test_three_walks_are_not_worse_than_one_at_the_same_budget(walks):
     assert three <= one * 1.025, (one, three, walks)
 
 
-def test_the_walk_beats_the_population_search_at_the_same_budget(runs):
-    # 800 applications, seeds 1-3: one agent 663.9 -> 599.6, three 647.2 -> 618.7
+def test_the_walk_is_not_worse_than_the_population_search_at_the_same_budget(runs):
+    # 800 applications, seeds 1-3: before the fast path one agent 663.9 -> 599.6, three
+    # 647.2 -> 618.7; with it 578.59 -> 578.79, 580.22 -> 576.87 (module docstring)
     for n in (1, 3):
-        assert runs[n, True] <= runs[n, False] * 0.97, (n, runs)
+        assert runs[n, True] <= runs[n, False] * 1.005, (n, runs)
+        assert runs[n, True] <= 576.87 * 1.01, (n, runs)
 
 
 def test_agents_in_one_process_share_one_population(p01):
