@@ -35,7 +35,7 @@ from mission.execution import DONE, RUNNING, Execution, capacities, precedence
 from mission.horizon import frozen_horizon, with_frozen
 from mission.plan import Plan
 from mission.problem import Problem
-from mission.replan import remaining_mission
+from mission.replan import Split, remaining_mission
 from transport.messages import ExecMsg, PlanMsg
 
 from ..runtime import BROKER
@@ -295,18 +295,27 @@ def _hold(b: BrokerState, sup: Supervision, reason: str, allow: list[str]) -> No
 ATTEMPTS = 3
 
 
-def _conflicts(sup: Supervision, plan: Plan, alive: list[str]) -> list[str]:
+def _conflicts(sup: Supervision, plan: Plan, alive: list[str],
+               split: Split | None = None, preds: dict[str, set[str]] | None = None
+               ) -> list[str]:
     """Actions the execution has moved on with since the revision's snapshot that ``plan``
     gives to another robot: done (by the robot the state names), or running on a robot
     alive. A revision that moved them would say that robot did what another did (a late
-    report of a finish: the snapshot had the action waiting)."""
+    report of a finish: the snapshot had the action waiting). With the snapshot's ``split``
+    and the mission's ``preds``: also an action started since the snapshot (a hold that
+    came late) that must wait on one the revision plans anew: it would come after it."""
     owner = {e.action: r for r, es in plan.schedules.items() for e in es}
     out = []
     for a, st in sup.state.actions.items():
         new = owner.get(a)
-        if new is None or new == st.robot:
+        if new is None:
             continue
-        if st.status == DONE or (st.status == RUNNING and st.robot in alive):
+        moved_on = st.status == DONE or (st.status == RUNNING and st.robot in alive)
+        if new != st.robot and moved_on:
+            out.append(a)
+        elif split is not None and preds is not None and st.status in (DONE, RUNNING) \
+                and a not in split.kept_actions \
+                and any(p in owner and p not in split.kept_actions for p in preds.get(a, ())):
             out.append(a)
     return sorted(out)
 
@@ -341,7 +350,7 @@ def _repair(b: BrokerState, sup: Supervision, cause: str, t0: float, fault_wall:
             new, done, by = _new_plan(b, sup, at, alive, frozen)
             take_events(b)
             with b.lock:
-                moved = _conflicts(sup, new, alive)
+                moved = _conflicts(sup, new, alive, done.split, precedence(b.base))
             if not moved:
                 break
             log.warning("repair: %s started or finished meanwhile on the robot the revision "

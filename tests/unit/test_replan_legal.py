@@ -422,3 +422,30 @@ def test_what_a_revision_gave_up_stays_done_for_the_next() -> None:
     late.schedules = {r: [e for e in es if e.action != h] for r, es in late.schedules.items()}
     assert any(b.rule == "precedence" and b.actions == (p, h)
                for b in check_revision(problem, late, rem.split))
+
+
+def test_an_action_started_under_a_late_hold_before_a_new_predecessor_is_a_conflict() -> None:
+    """Measured in the soak (generated greenhouse of 140 plants, 0.28 s of delay, an
+    amendment, seed 10038): the hold came late, arm-1 ran group C's batch ``C(29.0.0)``
+    while the revision was made, and the revision put a plant's ``C_prep`` (a plant that
+    switched to group C) long after it. An action started since the snapshot that waits on
+    one the revision plans anew makes the revision be made again."""
+    from agents.broker.repair import _conflicts
+    from agents.broker.supervision import Supervision
+    from mission.plan import ScheduledAction
+    from mission.replan import split_plan
+
+    def entry(a: str, t: float, d: float = 10.0) -> ScheduledAction:
+        return ScheduledAction(action=a, start_s=t, finish_s=t + d)
+
+    problem = compile_mission(HOLDER, "holder")
+    in_force = Plan(mission="holder", makespan_s=25.0, cost_kj=0.0,
+                    schedules={"r1": [entry("out-1", 5.0, 20.0)], "r2": []})
+    sup = Supervision(Execution(in_force, precedence(problem)), 1.0, 0.0, 30.0)
+    split = split_plan(problem, in_force, 0.0, ["r1", "r2"])  # out-1 waiting then
+    new = Plan(mission="holder", makespan_s=40.0, cost_kj=0.0,
+               schedules={"r1": [entry("in-1", 1.0), entry("out-1", 12.0, 20.0)], "r2": []})
+    assert _conflicts(sup, new, ["r1", "r2"], split, precedence(problem)) == []
+    assert sup.state.apply("r1", "started", "out-1", 2.0) is None  # the hold came late
+    assert _conflicts(sup, new, ["r1", "r2"]) == []  # on its own robot: no move
+    assert _conflicts(sup, new, ["r1", "r2"], split, precedence(problem)) == ["out-1"]
