@@ -377,6 +377,7 @@ def bench_greedy(ctx: Context) -> Section:
 from . import (  # noqa: E402  the modules register their sections on import
     bench_cbm,  # noqa: F401  cbm_quality, cbm_vs_greedy, holders_cost
     bench_cmdvrp_full,  # noqa: F401  cmdvrp_full
+    bench_console,  # noqa: F401  console
     bench_dist_scale,  # noqa: F401  distributed_at_scale
     bench_exact,  # noqa: F401  greenhouse_vs_cpsat
     bench_exact_shops,  # noqa: F401  jobshop, cmdvrp

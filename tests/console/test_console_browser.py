@@ -151,7 +151,7 @@ def test_the_page_loads_for_a_running_run(run: Run, page: Any) -> None:
     assert page.is_visible("#controls")
     _wait_js(page, "['planning','consensus','executing','done'].includes("
              "document.getElementById('phase').textContent)", 60, "a phase", run)
-    _shot(page, "planning")
+    _shot(page, "loaded")
     assert not page.errors, page.errors
 
 

@@ -93,6 +93,7 @@ function drawGantt() {
   }
   S.clockLine = el("line", { x1: 0, x2: 0, y1: TOP - 2, y2: height, class: "clock", id: "clock-line" }, svg);
   moveClock();
+  S.drawnAt = performance.now();  // when the Gantt was last drawn whole (the bench reads it)
 }
 
 function niceStep(x) {
