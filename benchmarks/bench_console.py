@@ -139,20 +139,20 @@ class Feeder:
     def execution(self) -> dict[str, Any]:
         return {"revision": 0, "actions": {a: s.as_dict() for a, s in self.exe.actions.items()}}
 
-    def mission_t(self) -> float:
+    def mission_t(self) -> float:  # the console's mission clock
         return (time.time() - self.t0) * self.speedup
 
     def send_plan(self) -> None:
         self.node.publish(self.node.keys.plan, self.plan_msg, block=True)
 
-    def send_due(self, since: float) -> int:
-        """Every event whose time has come on a clock started at ``since`` (wall), sent
-        (signed by its robot). The console's clock (the plan's ``started_at``) is ahead of
-        this one: every event is in its past, none waits."""
+    def send_due(self, since: float, rate: float, first: int) -> int:
+        """The plan's events in their order, ``rate`` a second from ``since`` (wall), each
+        signed by its robot. The console's clock (the plan's ``started_at``, at a speed-up
+        above the pace's) is ahead of the events' times: every one is in its past."""
         from transport.messages import EventMsg
 
-        now, n = (time.time() - since) * self.speedup, 0
-        while self.sent < len(self.events) and self.events[self.sent][0] <= now:
+        due, n = first + int((time.time() - since) * rate), 0
+        while self.sent < min(due, len(self.events)):
             t, r, ev, a = self.events[self.sent]
             codec, key = self.codecs[r], self.node.keys.events(r)
             msg = EventMsg(sender=r, mission_id=MID, seq=codec.next_seq(), event=ev, action=a,
@@ -192,7 +192,8 @@ def measure(seconds: float, rate: float) -> dict[str, Any]:
     """One console on the fed mission: render time, CPU share at ``rate`` events/s."""
     data, plan = mission_and_plan()
     n_actions = sum(len(es) for es in plan["schedules"].values())
-    speedup = rate * plan["makespan_s"] / (2 * n_actions)
+    # the console's clock runs 4 times faster than the events' pace needs on average
+    speedup = 4 * rate * plan["makespan_s"] / (2 * n_actions)
     with tempfile.TemporaryDirectory(prefix="bench-console-") as tmp:
         port, http = _free_port(), _free_port()
         feeder = Feeder(Path(tmp), data, plan, port, speedup)
@@ -241,7 +242,7 @@ def _measure(feeder: Feeder, con: subprocess.Popen[bytes], url: str, n_actions: 
         c0, w0, s0 = cpu_s(con.pid), time.perf_counter(), feeder.sent
         since = time.time()
         while time.perf_counter() - w0 < seconds:
-            feeder.send_due(since)
+            feeder.send_due(since, rate, s0)
             time.sleep(0.02)
         c1, w1 = cpu_s(con.pid), time.perf_counter()
         out["events_per_s"] = round((feeder.sent - s0) / (w1 - w0), 1)
