@@ -268,6 +268,9 @@ class ProgressMsg(_Msg):
     search_s: Amount = 0.0
     transport_s: Amount = 0.0
     receive_s: Amount = 0.0
+    #: the process's CPU seconds so far (every thread, Zenoh's included): the console's
+    #: CPU share of a robot is its rise over ``elapsed_s``'s
+    cpu_s: Amount = 0.0
     error: Text | None = None
 
 

@@ -93,10 +93,12 @@ class Supervision:
                 "amendments": list(self.amendments), "restarts": list(self.restarts)}
 
     def answer(self) -> dict[str, Any]:
-        """The ``execution`` queryable: the report once over, else every action's state."""
+        """The ``execution`` queryable: the report once over, else every action's state
+        and every revision's record (cause, times, who planned it: a console started late
+        gets them)."""
         if self.report is not None:
             return self.report
-        return {**self.summary(),
+        return {**self.summary(), "revision_records": list(self.revisions),
                 "actions": {a: s.as_dict() for a, s in self.state.actions.items()}}
 
 

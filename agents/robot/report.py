@@ -142,7 +142,7 @@ def progress(r: Robot, force: bool = False, revision: int | None = None) -> None
         drops=reasons(r.node.codec.stats.dropped), refused=reasons(refused(r)),
         elapsed_s=(now - r.t_mission) if r.t_mission else 0.0,
         search_s=r.search_s, transport_s=r.node.busy_s, receive_s=r.receive_s,
-        error=r.error,
+        cpu_s=time.process_time(), error=r.error,
     )
     r.node.publish(r.node.keys.progress(r.rid), msg)
 

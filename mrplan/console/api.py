@@ -206,10 +206,13 @@ def _read_routes(app: FastAPI, m: ConsoleModel, control: bool, identity: str) ->
     def robots() -> dict[str, Any]:
         return views.robots(m)
 
-    @app.get("/api/events", summary="the events heard, after a cursor")
+    @app.get("/api/events", summary="the events heard, after a cursor (or the last N)")
     def events(after: Annotated[int, Query(ge=0, le=10**9)] = 0,
-               limit: Annotated[int, Query(ge=1, le=5000)] = 1000) -> dict[str, Any]:
+               limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
+               last: Annotated[int | None, Query(ge=1, le=5000)] = None) -> dict[str, Any]:
         with m.lock:
+            if last is not None:
+                after, limit = max(len(m.events) - last, 0), last
             got = m.events[after:after + limit]
             return {"events": got, "cursor": after + len(got), "total": len(m.events)}
 

@@ -38,19 +38,30 @@ from mission.execution import (
 from mission.plan import Plan, plan_of_mission
 from mission.problem import Problem, compile_mission
 
+from .planning import PlanningView
+
 log = logging.getLogger("mrplan.console")
 
 #: bounds of what is kept (a flood must not eat the console's memory)
 MAX_EVENTS = 200_000
 MAX_UPDATES = 50_000
-MAX_POINTS = 3_000
-MAX_FRONT_POINTS = 5_000
 MAX_ALERTS = 2_000
 MAX_REVISIONS = 1_000
-#: a robot's best is sampled at most this often (wall seconds) unless it changed
-SAMPLE_S = 1.0
 #: the reasons of the holds a repair sends after the one that names its cause
 FOLLOW_UP = re.compile(r"^(repairing;|revision \d+$)")
+
+
+def planned_by(by: Any) -> str | None:
+    """Who planned a revision, from the broker's record (``planned_by``): the team (whose
+    plan, of whom asked) or the broker itself (and why)."""
+    if not isinstance(by, dict):
+        return None
+    if by.get("by") == "team":
+        asked = by.get("asked")
+        names = ", ".join(map(str, asked)) if isinstance(asked, list) else ""
+        return (f"the team ({by.get('chosen')}'s plan, of {names})"
+                if by.get("chosen") else "the team")
+    return "the broker" + (f" ({by['why']})" if isinstance(by.get("why"), str) else "")
 
 
 @dataclass
@@ -104,7 +115,7 @@ class Mission:
         return cls(data, problem, capacities(problem), places, where)
 
 
-class ConsoleModel:
+class ConsoleModel(PlanningView):
     """The console's state of one mission (see the module's docstring). Every method takes
     the lock: the feed's thread writes while the HTTP handlers read."""
 
@@ -128,11 +139,7 @@ class ConsoleModel:
         self.events: list[dict[str, Any]] = []
         self.updates: deque[tuple[int, str, Any]] = deque(maxlen=MAX_UPDATES)
         self.n = 0
-        self.progress: dict[str, list[dict[str, Any]]] = {}
-        self.latest: dict[str, dict[str, Any]] = {}
-        self.front_points: list[dict[str, Any]] = []
-        self.consensus: dict[str, Any] = {"stop_at": None, "proposal": None, "acks": {},
-                                          "round": 0}
+        self._init_planning()
         self.alive: dict[str, bool] = {}
         self.broker_alive: bool | None = None
         self.revisions: list[dict[str, Any]] = []
@@ -161,10 +168,19 @@ class ConsoleModel:
         """Updates after ``cursor`` (at most ``limit``), the new cursor, and whether some
         were lost (the page should fetch everything again)."""
         with self.lock:
-            lost = bool(self.updates) and cursor < self.updates[0][0] - 1
-            out = [{"n": n, "kind": k, "data": d} for n, k, d in self.updates if n > cursor]
-            out = out[:limit]
-            return out, (out[-1]["n"] if out else max(cursor, 0) if not lost else self.n), lost
+            ups = self.updates
+            if not ups:
+                return [], max(cursor, 0), False
+            first = ups[0][0]  # the cursors in the ring are consecutive
+            lost = cursor < first - 1
+            start = max(cursor - first + 1, 0)
+            # by index from the ring's end (each stream asks 4 times a second: no walk over
+            # the whole ring for the few newest)
+            out: list[dict[str, Any]] = []
+            for i in range(start, min(start + limit, len(ups))):
+                n, kind, data = ups[i]
+                out.append({"n": n, "kind": kind, "data": data})
+            return out, (int(out[-1]["n"]) if out else max(cursor, 0)), lost
 
     def alert(self, kind: str, text: str, severity: str = "warning", cause: str = "",
               revision: int | None = None) -> Alert:
@@ -276,7 +292,8 @@ class ConsoleModel:
                   "makespan_s": new.makespan_s, "cost_kj": new.cost_kj,
                   "moved": moved, "added": added, "removed": removed,
                   "impossible": impossible,
-                  "abandoned": list(rep.abandoned) if rep is not None else []}
+                  "abandoned": list(rep.abandoned) if rep is not None else [],
+                  "planned_by": None}
         self.pending_cause = None
         if len(self.revisions) < MAX_REVISIONS:
             self.revisions.append(record)
@@ -343,6 +360,10 @@ class ConsoleModel:
                 if self.report is None:
                     self.report = answer
                     self._update("report", {"why": answer.get("why")})
+            recs = answer.get("revisions") if isinstance(answer.get("revisions"), list) \
+                else answer.get("revision_records")
+            if isinstance(recs, list):
+                self._broker_revisions(recs[:MAX_REVISIONS])
             acts = answer.get("actions")
             if self.exe is None or not isinstance(acts, dict):
                 return 0
@@ -360,71 +381,40 @@ class ConsoleModel:
                     self._update("action", self._action_state(a))
             return moved
 
-    # ------------------------------------------------------------------ planning, team
-
-    def on_progress(self, robot: str, p: dict[str, Any]) -> None:
-        """A robot's progress: its phase and best, sampled into its history."""
-        with self.lock:
-            prev = self.latest.get(robot)
-            p = {**p, "wall": time.time()}
-            self.latest[robot] = p
-            hist = self.progress.setdefault(robot, [])
-            best = (p.get("best_makespan"), p.get("best_cost"))
-            changed = prev is None or best != (prev.get("best_makespan"), prev.get("best_cost"))
-            if (changed or not hist or p["wall"] - hist[-1]["wall"] >= SAMPLE_S) and \
-                    len(hist) < MAX_POINTS:
-                hist.append({"wall": p["wall"], "t_s": round(p["wall"] - self.started, 3),
-                             "makespan": best[0], "cost": best[1],
-                             "iterations": p.get("iterations", 0)})
-                if changed and best[0] is not None and best[1] is not None:
-                    self._point(best[0], best[1], robot, "progress")
-            if prev is None or prev.get("phase") != p.get("phase"):
-                self._update("robot", {"robot": robot, "phase": p.get("phase")})
-
-    def _point(self, makespan: float, cost: float, who: str, source: str) -> None:
-        if len(self.front_points) < MAX_FRONT_POINTS:
-            pt = {"t_s": round(time.time() - self.started, 3), "makespan": makespan,
-                  "cost": cost, "who": who, "source": source}
-            self.front_points.append(pt)
-            self._update("point", pt)
-
-    def on_elites(self, robot: str, elites: list[tuple[float, float]]) -> None:
-        """A robot's elites: their objectives as it claims them (shown as claims)."""
-        with self.lock:
-            for mk, c in elites[:50]:
-                self._point(mk, c, robot, "elite")
-
-    def on_control(self, command: str, reason: str) -> None:
-        with self.lock:
-            if command == "stop":
-                if self.consensus["stop_at"] is None:
-                    self.consensus["stop_at"] = time.time()
-                    self.consensus["round"] += 1
-                    self.consensus["reason"] = reason
-                    self._update("consensus", self.consensus_view())
-            elif command == "done" and self.consensus.get("done_at") is None:
-                self.consensus["done_at"] = time.time()
-                self._update("consensus", self.consensus_view())
-
-    def on_proposal(self, seq: int, makespan: float, cost: float) -> None:
-        with self.lock:
-            prop = self.consensus.get("proposal")
-            if prop is not None and prop["seq"] == seq:
-                return
-            self.consensus["proposal"] = {"seq": seq, "makespan": makespan, "cost": cost,
-                                          "wall": time.time()}
-            self.consensus["acks"] = {}
-            self._point(makespan, cost, "broker", "proposal")
-            self._update("consensus", self.consensus_view())
-
-    def on_ack(self, robot: str, proposal_seq: int, ok: bool, reason: str) -> None:
-        with self.lock:
-            self.consensus["acks"][robot] = {"ok": ok, "reason": reason, "seq": proposal_seq}
-            self._update("consensus", self.consensus_view())
-
-    def consensus_view(self) -> dict[str, Any]:
-        with self.lock:
-            return {k: v for k, v in self.consensus.items()}
+    def _broker_revisions(self, recs: list[Any]) -> None:
+        """The broker's own revision records: who planned each (the team or the broker),
+        added to the console's record and its alert; a revision the console did not see
+        (it started later) recorded from them, its cause and time, without a diff."""
+        mine = {r["revision"]: r for r in self.revisions}
+        for rec in recs:
+            rev = rec.get("revision") if isinstance(rec, dict) else None
+            if not isinstance(rev, int) or isinstance(rev, bool) or "error" in rec:
+                continue
+            who = planned_by(rec.get("planned_by"))
+            r = mine.get(rev)
+            if r is None and rev <= self.plan_revision and len(self.revisions) < MAX_REVISIONS:
+                at = rec.get("in_force_s", rec.get("at_s"))
+                r = {"revision": rev, "cause": str(rec.get("cause") or "replan"),
+                     "wall": None, "mission_t": at if isinstance(at, (int, float)) else None,
+                     "makespan_s": rec.get("makespan_s"), "cost_kj": rec.get("cost_kj"),
+                     "moved": [], "added": [], "removed": [], "impossible": [],
+                     "abandoned": [], "planned_by": None, "heard_from": "the broker's record"}
+                self.revisions.append(r)
+                self.revisions.sort(key=lambda x: x["revision"])
+                mine[rev] = r
+                self._update("revision", {k: r[k] for k in ("revision", "cause", "mission_t")})
+                self.alert("revision", f"revision {rev} in force ({r['cause']}), from the "
+                           "broker's record (before this console heard it)", "info",
+                           r["cause"], rev)
+            if r is None or r.get("planned_by") is not None or who is None:
+                continue
+            r["planned_by"] = who
+            self._update("revision", {k: r[k] for k in ("revision", "cause", "mission_t")})
+            a = next((a for a in self.alerts if a.kind == "revision" and a.revision == rev),
+                     None)
+            if a is not None:
+                a.text += f"; planned by {who}"
+                self._update("alert", a.as_dict())
 
     def on_exec(self, command: str, reason: str, plan_revision: int) -> None:
         """The broker's execution control: the first ``hold`` for a revision names its

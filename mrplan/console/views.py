@@ -149,6 +149,8 @@ def robots(m: ConsoleModel) -> dict[str, Any]:
         ex = (m.status.get("execution") or {}) if isinstance(m.status, dict) else {}
         oos = ex.get("out_of_service") or {}
         ids = list(m.mission.problem.robot_ids) if m.mission is not None else sorted(m.alive)
+        starts = {r.id: r.start for r in m.mission.problem.mission.robots} \
+            if m.mission is not None else {}
         out = []
         for rid in ids:
             p = m.latest.get(rid, {})
@@ -158,13 +160,17 @@ def robots(m: ConsoleModel) -> dict[str, Any]:
                 "best_makespan": p.get("best_makespan"), "best_cost": p.get("best_cost"),
                 "msgs_in": p.get("msgs_in"), "msgs_out": p.get("msgs_out"),
                 "search_share": round(p["search_s"] / p["elapsed_s"], 3)
-                if p.get("elapsed_s") else None}
+                if p.get("elapsed_s") else None, "cpu_share": m.cpu_share(rid)}
             if m.exe is not None and m.plan is not None and m.mission is not None:
                 q = m.exe.queues.get(rid, [])
                 c = m.exe.counts(rid)
                 late = max((_late(m.exe.actions[a], now) for a in q), default=0.0)
                 row.update(current=m.exe.running(rid), done=c[DONE], total=len(q),
                            late_s=late, **_robot_place(m, rid, now))
+            elif m.mission is not None:  # planning: where it starts
+                start = starts.get(rid)
+                row.update(xy=m.mission.places.get(str(start), {}).get("xy"),
+                           state=f"at its start ({start})", route=[])
             out.append(row)
         return {"mission_t": now, "robots": out}
 

@@ -103,6 +103,9 @@ def test_read_routes(client: TestClient, model: ConsoleModel) -> None:
     assert all(r["xy"] is not None and "route" in r for r in rb)
     ev = client.get("/api/events", params={"after": 1, "limit": 2}).json()
     assert ev["total"] == 4 and [e["n"] for e in ev["events"]] == [2, 3] and ev["cursor"] == 3
+    ev = client.get("/api/events", params={"last": 3}).json()
+    assert [e["n"] for e in ev["events"]] == [2, 3, 4] and ev["cursor"] == 4
+    assert len(client.get("/api/events", params={"last": 50}).json()["events"]) == 4
     assert client.get("/api/revisions").json() == {"revisions": [], "plan_revision": 0}
     assert isinstance(client.get("/api/alerts").json()["alerts"], list)
     pl = client.get("/api/planning").json()
@@ -138,6 +141,7 @@ def test_bad_reads(client: TestClient) -> None:
     _problem(client.get("/api/events", params={"after": -1}), 422, "after")
     _problem(client.get("/api/events", params={"limit": 0}), 422, "limit")
     _problem(client.get("/api/events", params={"after": "x"}), 422, "after")
+    _problem(client.get("/api/events", params={"last": 0}), 422, "last")
     _problem(client.get("/api/actions/a*b"), 422, "action")
     _problem(client.get("/api/nothing"), 404, "not found")
     _problem(client.get("/api/requests/zz"), 422, "request")

@@ -5,11 +5,14 @@ The run: greenhouse setup 4 planned for 3 s, executed at speed-up 30, signed wit
 of ``mrplan keys init`` (``--team``), and the console the run starts (the launcher's key:
 controls). Beside it a second console holds the viewer's key
 only. The tests go in the order the run does: the page loads, the Gantt has every robot's
-actions, an event turns a bar from waiting to done without a reload, an amendment sent from
-the page is planned, a robot killed (SIGKILL) once that revision is in force shows an alert and
-then the revision for it, the viewer can send nothing, and the run ends with the amendment
-done. ``MRPLAN_SCREENSHOTS=DIR`` also saves the page at each stage
-(docs/console.md's pictures)."""
+actions, the planning panel each agent's best, the front and the consensus round, the map
+every robot, an event turns a bar from waiting to done without a reload, an amendment sent
+from the page is planned, a robot killed (SIGKILL) once that revision is in force shows an
+alert (acknowledged from the page) and then the revision for it, the viewer can send
+nothing, a console started only then gets the whole history, and the run ends with the
+amendment done. ``MRPLAN_SCREENSHOTS=DIR`` also saves the page at each stage
+(docs/console.md's pictures; the run then plans for 15 s so that the page is seen
+planning)."""
 
 from __future__ import annotations
 
@@ -39,6 +42,8 @@ SPEEDUP = 30
 #: from the start of the run to its end, on a loaded 2-core machine
 RUN_TIMEOUT = 240.0
 SHOTS = os.environ.get("MRPLAN_SCREENSHOTS")
+TIME_LIMIT = "15" if SHOTS else "3"
+ROBOTS = {"ugv-1", "mm-1", "arm-1"}
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"no {CHROMIUM} (apt-get install chromium; .ci/run does)",
@@ -56,6 +61,10 @@ class Run:
         self.token = ""
         #: the robot the kill test killed
         self.victim = ""
+        self.keys = tmp / "keys"
+        self.endpoint = ""
+        #: the port of the console the kill test starts
+        self.late_port = 0
 
     def logs(self) -> str:
         return self.procs.logs()
@@ -82,8 +91,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
                    check=True, capture_output=True, timeout=60)
     r = Run(tmp)
     broker, port, vport = free_port(), free_port(), free_port()
-    ep = f"tcp/127.0.0.1:{broker}"
-    r.procs.start("run", "run", "greenhouse", "--setup", "4", "--time-limit", "3",
+    ep = r.endpoint = f"tcp/127.0.0.1:{broker}"
+    r.procs.start("run", "run", "greenhouse", "--setup", "4", "--time-limit", TIME_LIMIT,
                   "--execute", "--speedup", str(SPEEDUP), "--replan-time", "1",
                   "--repair-delay", "100", "--listen", ep,
                   "--team", str(keys / "team.json"), "--no-pictures",
@@ -151,6 +160,11 @@ def test_the_page_loads_for_a_running_run(run: Run, page: Any) -> None:
     assert page.is_visible("#controls")
     _wait_js(page, "['planning','consensus','executing','done'].includes("
              "document.getElementById('phase').textContent)", 60, "a phase", run)
+    if SHOTS:  # the run plans for 15 s: the page while the team still plans
+        _wait_js(page, "document.getElementById('phase').textContent === 'planning' && "
+                 "document.querySelectorAll('#front circle.pt').length > 3", 60,
+                 "points on the front while planning", run)
+        _shot(page, "planning")
     _shot(page, "loaded")
     assert not page.errors, page.errors
 
@@ -165,8 +179,54 @@ def test_the_gantt_shows_every_robots_actions(run: Run, page: Any) -> None:
         return out; }""")
     want = {r: [e["action"] for e in es] for r, es in plan["schedules"].items() if es}
     assert {r: sorted(a) for r, a in drawn.items()} == {r: sorted(a) for r, a in want.items()}
-    assert set(want) == {"ugv-1", "mm-1", "arm-1"}
+    assert set(want) == ROBOTS
     assert page.locator("#team tbody tr").count() == 3
+
+
+def test_planning_shows_each_agents_best_the_front_and_the_consensus(run: Run,
+                                                                      page: Any) -> None:
+    """The plan is in force, so the team planned and agreed: each agent's best over time
+    (a line each), every plan heard as a point, the front through them, the proposal and
+    the consensus round, on the page as in the API."""
+    _wait_js(page, "document.querySelectorAll('#front circle.pt').length > 0 && "
+             "document.querySelector('#front polyline.frontline') !== null && "
+             "document.querySelectorAll('#front circle.prop').length === 1 && "
+             "/consensus round 1/.test(document.getElementById('consensus').textContent) && "
+             "document.querySelectorAll('#best polyline').length === 3", 60,
+             "the planning panel", run)
+    pl = run.get(run.url, "api/planning")
+    assert set(pl["agents"]) == ROBOTS
+    assert all(any(h["makespan"] is not None for h in hs) for hs in pl["agents"].values())
+    assert pl["consensus"]["round"] == 1 and pl["consensus"]["proposal"] is not None
+    front = [(p["makespan"], p["cost"]) for p in pl["front"]]
+    assert front == sorted(front) and all(c1 > c2 for (_, c1), (_, c2) in zip(front, front[1:]))
+    # every point heard is on the front or dominated by a point of it
+    for p in pl["points"]:
+        assert any(m <= p["makespan"] and c <= p["cost"] for m, c in front), p
+    plan = run.get(run.url, "api/plan")
+    assert (pl["consensus"]["proposal"]["makespan"], pl["consensus"]["proposal"]["cost"]) == \
+        pytest.approx((plan["makespan_s"], plan["cost_kj"]), rel=1e-6)
+
+
+def test_the_map_shows_the_places_and_every_robot_with_its_route(run: Run,
+                                                                  page: Any) -> None:
+    _wait_js(page, "document.querySelectorAll('#map circle.robot').length === 3", 30,
+             "the robots on the map", run)
+    on_map = set(page.evaluate("[...document.querySelectorAll('#map circle.robot')]"
+                               ".map(c => c.dataset.robot)"))
+    assert on_map == ROBOTS
+    assert page.locator("#map circle.place").count() == \
+        len(run.get(run.url, "api/mission")["places"])
+    # the workstation's occupancy against its capacity (4)
+    assert any(re.fullmatch(r"ws \d/4", t) for t in
+               page.locator("#map text.plabel").all_text_contents())
+    rb = run.get(run.url, "api/robots")["robots"]
+    assert all(r["xy"] is not None for r in rb), rb
+    # the routes drawn are those of the robots the page holds with work ahead
+    drawn, ahead = page.evaluate("[document.querySelectorAll('#map polyline.route').length, "
+                                 "window.mrconsole.robots.robots.filter(r => r.xy && "
+                                 "r.route && r.route.length).length]")
+    assert drawn == ahead >= 1
 
 
 def test_an_event_moves_a_bar_from_waiting_to_done_without_a_reload(run: Run,
@@ -234,8 +294,25 @@ def test_a_robot_killed_shows_an_alert_then_the_new_revision(run: Run, page: Any
     rows = run.get(run.url, "api/gantt")["rows"]
     assert not any(a["status"] == "waiting" for a in rows.get(rid, [])), \
         f"{rid} still has work in the revision"
+    # the revisions' boundaries on the Gantt, the robot lost in the team table
+    _wait_js(page, f"document.querySelector('#gantt line.rev[data-revision=\"{mine['revision']}\"]')"
+             " !== null", 30, "the revision's boundary on the Gantt", run)
+    _wait_js(page, f"document.querySelector('#team tr[data-robot=\"{rid}\"] td:nth-child(2)')"
+             ".textContent === 'lost'", 30, f"{rid} lost in the team table", run)
+    # the alert acknowledged from the page: every page of this console sees it so
+    page.click('#alerts li[data-kind="lost"] button')
+    _wait_js(page, "(document.querySelector('#alerts li[data-kind=\"lost\"]') || {})"
+             ".className === 'error acked'", 30, "the alert acknowledged", run)
+    assert "acknowledged by operator" in page.inner_text('#alerts li[data-kind="lost"]')
+    lost = next(a for a in run.get(run.url, "api/alerts")["alerts"] if a["kind"] == "lost")
+    assert lost["acked_by"] == "operator"
     _shot(page, "fault")
     assert not page.errors, page.errors
+    # a console started only now, with the viewer's key (the next tests read it)
+    run.late_port = free_port()
+    run.procs.start("late", "console", MID, "--connect", run.endpoint, "--port",
+                    str(run.late_port), "--team", str(run.keys / "team.json"), "--key",
+                    str(run.keys / "viewer.key"))
 
 
 def test_a_viewer_without_the_key_cannot_amend(run: Run, browser: Any) -> None:
@@ -255,6 +332,33 @@ def test_a_viewer_without_the_key_cannot_amend(run: Run, browser: Any) -> None:
     _wait_js(pg, "document.querySelectorAll('#gantt rect[data-status=\"done\"]').length > 0",
              30, "the viewer's Gantt", run)
     assert run.get(run.viewer_url, "api/events")["total"] > 0
+    assert pg.locator("#alerts button").count() == 0  # nothing to acknowledge with
+    pg.close()
+
+
+def test_a_console_started_late_gets_the_whole_history(run: Run, browser: Any) -> None:
+    """The console started after the kill heard neither revision's plan nor the events:
+    from the broker's records it has both revisions (their causes, who planned them) and
+    every action done so far."""
+    url = f"http://127.0.0.1:{run.late_port}/"
+    wait_until(lambda: _answers(url), 60, "the late console", run.logs, poll=0.2)
+    pg = browser.new_page()
+    pg.goto(url)
+    _wait_js(pg, "[...document.querySelectorAll('#revisions summary')].some("
+             "s => s.textContent.includes('amend')) && "
+             "[...document.querySelectorAll('#revisions summary')].some("
+             f"s => s.textContent.includes('lost {run.victim}'))", 60,
+             "the late console's revisions", run)
+    revs = run.get(url, "api/revisions")["revisions"]
+    assert [r["cause"] for r in revs] == \
+        [r["cause"] for r in run.get(run.url, "api/revisions")["revisions"]]
+    assert all(r["planned_by"] for r in revs), revs
+    # the same plan in force: at least the bars the run's console had done by now
+    rows = run.get(run.url, "api/gantt")["rows"]
+    done = sum(a["status"] == "done" for es in rows.values() for a in es)
+    assert done > 0
+    _wait_js(pg, f"document.querySelectorAll('#gantt rect[data-status=\"done\"]').length >= "
+             f"{done}", 30, "the late page's done bars", run)
     pg.close()
 
 

@@ -50,11 +50,18 @@ function missionNow() {
   return Math.max((Date.now() / 1000 - m.t0) * (m.speedup || 1), 0);
 }
 
+const ESC = { "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" };
+const esc = (x) => String(x).replace(/[&<>"']/g, (c) => ESC[c]);
+const r1 = (x) => Math.round(x * 10) / 10;
+
+// The Gantt is drawn whole as one piece of markup (a 1,000-plant mission has 3,500 bars:
+// one parse, not 10,000 element creations); hovering is one listener on the whole chart;
+// the bar of what was executed is made only for an action that started.
 function drawGantt() {
   const g = S.gantt, svg = document.getElementById("gantt");
-  svg.replaceChildren();
   S.bars = {};
   if (!g || g.revision === null) {
+    svg.replaceChildren();
     el("text", { x: 10, y: 20, class: "label" }, svg, "no plan in force yet: the team is planning");
     svg.setAttribute("width", WIDTH); svg.setAttribute("height", 30);
     return;
@@ -68,30 +75,50 @@ function drawGantt() {
   S.scale = { sx, end };
   const height = TOP + robots.length * ROW_H + 6;
   svg.setAttribute("width", WIDTH); svg.setAttribute("height", height);
+  const out = [];
   const step = niceStep(end / 10);
   for (let t = 0; t <= end; t += step) {
-    el("line", { x1: sx(t), x2: sx(t), y1: TOP, y2: height, class: "grid" }, svg);
-    el("text", { x: sx(t) + 2, y: 11, class: "axis" }, svg, `${Math.round(t)} s`);
+    out.push(`<line x1="${r1(sx(t))}" x2="${r1(sx(t))}" y1="${TOP}" y2="${height}" class="grid"/>`,
+             `<text x="${r1(sx(t) + 2)}" y="11" class="axis">${Math.round(t)} s</text>`);
   }
+  const now = missionNow() || 0;
   robots.forEach((r, i) => {
     const y = TOP + i * ROW_H;
-    const row = el("g", { "data-robot": r, class: "row" }, svg);
-    el("text", { x: 4, y: y + 14, class: "label" }, row, r);
-    for (const a of g.rows[r]) drawBar(row, a, r, y, sx);
+    out.push(`<g data-robot="${esc(r)}" class="row"><text x="4" y="${y + 14}" class="label">${esc(r)}</text>`);
+    // a row's travels are one path (a thousand lines fewer to lay out)
+    const travel = g.rows[r].filter((a) => a.travel_s > 0)
+      .map((a) => `M${r1(sx(a.planned_start_s - a.travel_s))} ${y + 8}H${r1(sx(a.planned_start_s))}`);
+    if (travel.length) out.push(`<path d="${travel.join("")}" class="travel"/>`);
+    for (const a of g.rows[r]) {
+      out.push(`<rect x="${r1(sx(a.planned_start_s))}" y="${y + 2}" ` +
+               `width="${r1(Math.max(sx(a.planned_finish_s) - sx(a.planned_start_s), 1))}" height="${ROW_H - 10}" ` +
+               `class="${barClass(a, now)}" data-status="${a.status}" ` +
+               `data-action="${esc(a.action)}" data-robot="${esc(r)}" data-y="${y}"/>`);
+    }
+    out.push("</g>");
   });
   for (const d of g.dropped || []) {
     const i = robots.indexOf(d.robot);
     if (i < 0 || d.start_s === null) continue;
-    el("rect", { x: sx(d.start_s), y: TOP + i * ROW_H + 2, width: Math.max(sx(d.finish_s || d.start_s) - sx(d.start_s), 1),
-                 height: ROW_H - 8, class: "dropped" }, svg);
+    out.push(`<rect x="${r1(sx(d.start_s))}" y="${TOP + i * ROW_H + 2}" ` +
+             `width="${r1(Math.max(sx(d.finish_s || d.start_s) - sx(d.start_s), 1))}" height="${ROW_H - 8}" class="dropped"/>`);
   }
   for (const rv of g.revisions || []) {
     if (rv.mission_t === null) continue;
-    el("line", { x1: sx(rv.mission_t), x2: sx(rv.mission_t), y1: TOP - 4, y2: height, class: "rev",
-                 "data-revision": rv.revision }, svg);
-    el("text", { x: sx(rv.mission_t) + 2, y: TOP - 6, class: "revlabel" }, svg, `r${rv.revision}`);
+    out.push(`<line x1="${r1(sx(rv.mission_t))}" x2="${r1(sx(rv.mission_t))}" y1="${TOP - 4}" y2="${height}" ` +
+             `class="rev" data-revision="${rv.revision}"/>`,
+             `<text x="${r1(sx(rv.mission_t) + 2)}" y="${TOP - 6}" class="revlabel">r${rv.revision}</text>`);
   }
-  S.clockLine = el("line", { x1: 0, x2: 0, y1: TOP - 2, y2: height, class: "clock", id: "clock-line" }, svg);
+  out.push(`<line x1="0" x2="0" y1="${TOP - 2}" y2="${height}" class="clock" id="clock-line"/>`);
+  svg.innerHTML = out.join("");
+  const states = {};
+  for (const r of robots) for (const a of g.rows[r]) states[a.action] = a;
+  for (const rect of svg.querySelectorAll("rect[data-action]")) {
+    const bar = { rect, exec: null, state: states[rect.dataset.action], y: Number(rect.dataset.y) };
+    S.bars[rect.dataset.action] = bar;
+    if (bar.state.start_s !== null && bar.state.start_s !== undefined) styleBar(bar);  // its mark
+  }
+  S.clockLine = document.getElementById("clock-line");
   moveClock();
   S.drawnAt = performance.now();  // when the Gantt was last drawn whole (the bench reads it)
 }
@@ -102,35 +129,28 @@ function niceStep(x) {
   return 10 * p;
 }
 
-function drawBar(row, a, robot, y, sx) {
-  if (a.travel_s > 0)
-    el("line", { x1: sx(a.planned_start_s - a.travel_s), x2: sx(a.planned_start_s), y1: y + 8, y2: y + 8,
-                 class: "travel" }, row);
-  const rect = el("rect", { x: sx(a.planned_start_s), y: y + 2,
-                            width: Math.max(sx(a.planned_finish_s) - sx(a.planned_start_s), 1),
-                            height: ROW_H - 10, "data-action": a.action, "data-robot": robot }, row);
-  const exec = el("rect", { y: y + ROW_H - 7, height: 3, class: "exec", "data-exec": a.action }, row);
-  const bar = { rect, exec, state: a };
-  S.bars[a.action] = bar;
-  styleBar(bar);
-  rect.addEventListener("mouseenter", (ev) => showTip(ev, a.action));
-  rect.addEventListener("mouseleave", hideTip);
+function barClass(a, now) {
+  let late = a.late_s > 0;
+  if (a.status === "running" && now > a.planned_finish_s + 5) late = true;
+  if (a.status === "done" && a.finish_s !== null && a.finish_s > a.planned_finish_s + 5) late = true;
+  return `bar ${a.status}${late ? " late" : ""}`;
 }
 
 function styleBar(bar) {
   const a = bar.state, now = missionNow() || 0;
-  let late = a.late_s > 0;
-  if (a.status === "running" && now > a.planned_finish_s + 5) late = true;
-  if (a.status === "done" && a.finish_s !== null && a.finish_s > a.planned_finish_s + 5) late = true;
-  bar.rect.setAttribute("class", `bar ${a.status}${late ? " late" : ""}`);
+  bar.rect.setAttribute("class", barClass(a, now));
   bar.rect.setAttribute("data-status", a.status);
   if (a.start_s !== null && a.start_s !== undefined && S.scale) {
+    if (!bar.exec) {
+      bar.exec = el("rect", { y: bar.y + ROW_H - 7, height: 3, class: "exec", "data-exec": a.action });
+      bar.rect.after(bar.exec);
+    }
     const fin = a.finish_s !== null && a.finish_s !== undefined ? a.finish_s : Math.max(now, a.start_s);
     bar.exec.setAttribute("x", S.scale.sx(a.start_s));
     bar.exec.setAttribute("width", Math.max(S.scale.sx(fin) - S.scale.sx(a.start_s), 1));
-    bar.exec.removeAttribute("visibility");
-  } else {
-    bar.exec.setAttribute("visibility", "hidden");
+  } else if (bar.exec) {
+    bar.exec.remove();
+    bar.exec = null;
   }
 }
 
@@ -173,45 +193,79 @@ async function showTip(ev, action) {
 
 function hideTip() { document.getElementById("tip").hidden = true; }
 
+function hovering() {  // one listener for every bar of the chart
+  const svg = document.getElementById("gantt");
+  svg.addEventListener("mouseover", (ev) => {
+    const a = ev.target.dataset && ev.target.dataset.action;
+    if (a && ev.target.tagName === "rect") showTip(ev, a);
+  });
+  svg.addEventListener("mouseout", (ev) => {
+    if (ev.target.dataset && ev.target.dataset.action) hideTip();
+  });
+}
+
 // ------------------------------------------------------------------ map
 
 const COLORS = ["#1d4f91", "#d9480f", "#2b8a3e", "#862e9c", "#c2255c", "#0b7285", "#5f3dc4", "#e67700"];
 
-function drawMap() {
-  const svg = document.getElementById("map"), m = S.mission, rb = S.robots;
-  svg.replaceChildren();
+// The places are drawn when the mission or an occupancy changes (a 1,000-plant mission has
+// 1,250 of them); the robots, their routes and poses twice a second on a layer of their own.
+function drawPlaces() {
+  const svg = document.getElementById("map"), m = S.mission;
   if (!m || !Object.keys(m.places).length) {
-    el("text", { x: 10, y: 20, class: "plabel" }, svg, "no places with coordinates"); return;
+    svg.replaceChildren();
+    el("text", { x: 10, y: 20, class: "plabel" }, svg, "no places with coordinates");
+    S.mapScale = null; S.placesKey = null;
+    return;
   }
+  const key = JSON.stringify([m.mission_revision, Object.entries(m.places).filter(([, p]) => p.capacity)
+    .map(([n, p]) => [n, p.occupancy])]);
+  if (key === S.placesKey && S.mapScale) return;  // nothing moved
+  S.placesKey = key;
   const xs = [], ys = [];
   for (const p of Object.values(m.places)) { xs.push(p.xy[0]); ys.push(p.xy[1]); }
   const x0 = Math.min(...xs), x1 = Math.max(...xs), y0 = Math.min(...ys), y1 = Math.max(...ys);
   const k = Math.min(560 / Math.max(x1 - x0, 1e-9), 360 / Math.max(y1 - y0, 1e-9));
   const px = (xy) => [20 + (xy[0] - x0) * k, 380 - (xy[1] - y0) * k];
-  const many = Object.keys(m.places).length > 200;
+  S.mapScale = px;
+  const n = Object.keys(m.places).length, many = n > 200, out = ['<g id="map-places">'];
   for (const [name, p] of Object.entries(m.places)) {
     const [x, y] = px(p.xy);
     const full = p.capacity !== null && p.capacity !== undefined && p.occupancy >= p.capacity;
-    el("circle", { cx: x, cy: y, r: p.capacity ? 6 : (many ? 1.5 : 3), class: `place${full ? " full" : ""}`,
-                   "data-place": name }, svg);
-    if (p.capacity || Object.keys(m.places).length <= 24)
-      el("text", { x: x + 5, y: y - 4, class: "plabel" }, svg,
-         p.capacity ? `${name} ${p.occupancy}/${p.capacity}` : name);
+    out.push(`<circle cx="${r1(x)}" cy="${r1(y)}" r="${p.capacity ? 6 : (many ? 1.5 : 3)}" ` +
+             `class="place${full ? " full" : ""}" data-place="${esc(name)}"/>`);
+    if (p.capacity || n <= 24)
+      out.push(`<text x="${r1(x + 5)}" y="${r1(y - 4)}" class="plabel">` +
+               `${esc(p.capacity ? `${name} ${p.occupancy}/${p.capacity}` : name)}</text>`);
   }
-  if (!rb) return;
+  out.push('</g><g id="map-robots"></g>');
+  svg.innerHTML = out.join("");
+  drawRobots();
+}
+
+function drawRobots() {
+  const layer = document.getElementById("map-robots"), rb = S.robots, px = S.mapScale;
+  if (!layer || !rb || !px) return;
+  const out = [];
   rb.robots.forEach((r, i) => {
     if (!r.xy) return;
     const c = COLORS[i % COLORS.length];
     if (r.route && r.route.length) {
-      const pts = [r.xy, ...r.route].map(px).map(([x, y]) => `${x},${y}`).join(" ");
-      el("polyline", { points: pts, class: "route", stroke: c }, svg);
+      const pts = [r.xy, ...r.route].map(px).map(([x, y]) => `${r1(x)},${r1(y)}`).join(" ");
+      out.push(`<polyline points="${pts}" class="route" stroke="${c}"/>`);
     }
     const [x, y] = px(r.xy);
-    el("circle", { cx: x, cy: y, r: 6, fill: r.alive === false ? "#999" : c, class: "robot",
-                   "data-robot": r.robot }, svg);
-    el("text", { x: x + 7, y: y + 4, class: "rlabel", fill: c }, svg, r.robot);
+    out.push(`<circle cx="${r1(x)}" cy="${r1(y)}" r="6" fill="${r.alive === false ? "#999" : c}" class="robot" ` +
+             `data-robot="${esc(r.robot)}" data-pose="${esc(r.pose_from || "events")}"/>`);
+    if (r.pose_from === "driver" && r.heading !== null && r.heading !== undefined)
+      out.push(`<line x1="${r1(x)}" y1="${r1(y)}" x2="${r1(x + 10 * Math.cos(r.heading))}" ` +
+               `y2="${r1(y - 10 * Math.sin(r.heading))}" class="heading" stroke="${c}"/>`);
+    out.push(`<text x="${r1(x + 7)}" y="${r1(y + 4)}" class="rlabel" fill="${c}">${esc(r.robot)}</text>`);
   });
+  layer.innerHTML = out.join("");
 }
+
+function drawMap() { drawPlaces(); drawRobots(); }
 
 // ------------------------------------------------------------------ team, planning
 
@@ -229,6 +283,7 @@ function drawTeam() {
     const cells = [r.robot, alive, r.phase || "–", r.current || "–",
                    r.total !== undefined ? `${r.done} / ${r.total}` : "–", r.late_s ? fmt(r.late_s) : "0",
                    `${r.msgs_in ?? "–"} / ${r.msgs_out ?? "–"}`,
+                   r.cpu_share !== null && r.cpu_share !== undefined ? `${Math.round(r.cpu_share * 100)} %` : "–",
                    r.search_share !== null && r.search_share !== undefined ? `${Math.round(r.search_share * 100)} %` : "–",
                    `${fmt(r.best_makespan)} / ${fmt(r.best_cost, 2)}`];
     cells.forEach((c, i) => {
@@ -317,7 +372,8 @@ function drawRevisions() {
     const d = h("details");
     d.appendChild(h("summary", {}, `revision ${r.revision} at ${fmt(r.mission_t)} s: ${r.cause} — ` +
       `${r.moved.length} moved, ${r.added.length} added, ${r.removed.length} removed; ` +
-      `makespan ${fmt(r.makespan_s)} s`));
+      `makespan ${fmt(r.makespan_s)} s` + (r.planned_by ? `; planned by ${r.planned_by}` : "") +
+      (r.heard_from ? ` (from ${r.heard_from})` : "")));
     const ul = h("ul");
     for (const x of r.moved.slice(0, 200)) ul.appendChild(h("li", {}, `${x.action}: ${x.from} → ${x.to}`));
     for (const x of r.added.slice(0, 200)) ul.appendChild(h("li", {}, `${x.action}: new, to ${x.to}`));
@@ -330,6 +386,8 @@ function drawRevisions() {
 function addEvents(evs) {
   const ol = document.getElementById("events");
   for (const e of evs) {
+    if (e.n <= (S.lastEvent || 0)) continue;  // already had (the load and the stream overlap)
+    S.lastEvent = e.n;
     S.events.push(e); S.eventCount = (S.eventCount || 0) + 1;
     // what an honest robot sends around a revision (a repeat) is not shown as an offence
     const benign = !e.why || ["waits", "already done", "repeat", "not in the plan in force",
@@ -352,36 +410,45 @@ function schedule(name, fn, ms) {
 }
 
 async function loadGantt() { S.gantt = await api("/api/gantt"); drawGantt(); }
-async function loadMission() {
-  S.mission = await api("/api/mission");
-  const m = S.mission;
+async function loadMission() { showMission(await api("/api/mission")); }
+function showMission(m, draw = true) {
+  S.mission = m;
   document.getElementById("mission").textContent = m.mission_id;
   document.getElementById("phase").textContent = m.phase || "?";
   document.getElementById("revision").textContent = m.plan_revision >= 0 ? `plan revision ${m.plan_revision}` : "no plan yet";
   const b = document.getElementById("broker");
   b.textContent = m.broker_alive === false ? "broker lost" : m.broker_alive ? "broker alive" : "broker ?";
   b.className = "pill " + (m.broker_alive === false ? "bad" : m.broker_alive ? "good" : "");
+  if (draw) drawPlaces();
 }
-async function loadRobots() { S.robots = await api("/api/robots"); drawMap(); drawTeam(); }
+async function loadRobots() { S.robots = await api("/api/robots"); drawRobots(); drawTeam(); }
 async function loadPlanning() { S.planning = await api("/api/planning"); drawPlanning(); }
 async function loadRevisions() { S.revisions = (await api("/api/revisions")).revisions; drawRevisions(); }
 async function loadAlerts() { S.alerts = (await api("/api/alerts")).alerts; drawAlerts(); }
-async function loadEvents() {
-  const first = await api("/api/events?after=0&limit=1");
-  const from = Math.max(first.total - 300, 0);
-  const got = await api(`/api/events?after=${from}&limit=300`);
+function showEvents(got) {  // the newest 300 events heard
   document.getElementById("events").replaceChildren();
-  S.events = []; S.eventCount = from;
+  S.events = []; S.lastEvent = got.cursor - got.events.length; S.eventCount = S.lastEvent;
   addEvents(got.events);
 }
 
+// Everything at once (the session's cursor first: what the stream sends after it may be
+// in these answers already, and taking it again changes nothing), drawn as it comes.
 async function loadAll() {
-  S.session = await api("/api/session");
+  const session = api("/api/session"), mission = api("/api/mission");
+  const rest = [api("/api/gantt"), api("/api/robots"), api("/api/planning"), api("/api/revisions"),
+                api("/api/alerts"), api("/api/events?last=300")];
+  S.session = await session;
   S.cursor = S.session.cursor;
   document.getElementById("who").textContent = S.session.identity + (S.session.control && S.token ? ", control" : ", view only");
   document.getElementById("controls").hidden = !(S.session.control && S.token);
-  await loadMission();
-  await Promise.all([loadGantt(), loadRobots(), loadPlanning(), loadRevisions(), loadAlerts(), loadEvents()]);
+  showMission(await mission, false);
+  const [gantt, robots, planning, revisions, alerts, events] = await Promise.all(rest);
+  S.gantt = gantt; drawGantt();  // the Gantt first: the map's thousand places after it
+  S.robots = robots; drawPlaces(); drawTeam();
+  S.planning = planning; drawPlanning();
+  S.revisions = revisions.revisions; drawRevisions();
+  S.alerts = alerts.alerts; drawAlerts();
+  showEvents(events);
   S.loaded = true;
 }
 
@@ -392,7 +459,7 @@ function take(batch) {
     if (u.kind === "action") actions.push(u.data);
     else if (u.kind === "event") evs.push(u.data);
     else if (u.kind === "plan") { schedule("gantt", loadGantt, 200); schedule("mission", loadMission, 200); }
-    else if (u.kind === "revision") schedule("revisions", loadRevisions, 200);
+    else if (u.kind === "revision") { schedule("revisions", loadRevisions, 200); schedule("gantt", loadGantt, 200); }
     else if (u.kind === "alert") upsertAlert(u.data);
     else if (u.kind === "point" || u.kind === "consensus") schedule("planning", loadPlanning, 700);
     else if (u.kind === "robot" || u.kind === "phase" || u.kind === "mission" || u.kind === "report") {
@@ -457,6 +524,7 @@ function controls() {
 
 S.token = tokenFromUrl();
 controls();
+hovering();
 setInterval(moveClock, 250);
 setInterval(() => { if (S.loaded) loadRobots().catch(() => {}); }, 500);
 setInterval(() => { if (S.loaded) loadMission().catch(() => {}); }, 2000);
