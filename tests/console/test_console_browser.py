@@ -165,7 +165,6 @@ def test_the_page_loads_for_a_running_run(run: Run, page: Any) -> None:
                  "document.querySelectorAll('#front circle.pt').length > 3", 60,
                  "points on the front while planning", run)
         _shot(page, "planning")
-    _shot(page, "loaded")
     assert not page.errors, page.errors
 
 
@@ -181,6 +180,7 @@ def test_the_gantt_shows_every_robots_actions(run: Run, page: Any) -> None:
     assert {r: sorted(a) for r, a in drawn.items()} == {r: sorted(a) for r, a in want.items()}
     assert set(want) == ROBOTS
     assert page.locator("#team tbody tr").count() == 3
+    _shot(page, "loaded")
 
 
 def test_planning_shows_each_agents_best_the_front_and_the_consensus(run: Run,
