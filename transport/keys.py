@@ -159,10 +159,12 @@ class Keys:
 
     def driver(self, robot_id: str, what: str) -> str:
         """A key of the driver protocol of a robot and its controller (``command``,
-        ``events``, ``state``, ``heartbeat``, ``alive``: docs/robots.md)."""
+        ``events``, ``state``, ``heartbeat``, ``alive``: docs/robots.md); robot ``*``:
+        every robot's (what the console subscribes to)."""
         if what not in DRIVER_KEYS:
             raise ValueError(f"driver key {what!r}: one of {', '.join(DRIVER_KEYS)}")
-        return self._k("robots", check_chunk(robot_id, "robot id"), "driver", what)
+        rid = robot_id if robot_id == "*" else check_chunk(robot_id, "robot id")
+        return self._k("robots", rid, "driver", what)
 
     @property
     def everything(self) -> str:

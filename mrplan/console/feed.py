@@ -2,7 +2,8 @@
 
 One session (a peer that listens on loopback by default, like the launcher; ``--mode
 client`` through a router), inboxes on the keys the page shows (events, progress, elites,
-control, proposal, acks, plan, exec, faults, mission), liveliness of the robots and the
+control, proposal, acks, plan, exec, faults, mission, every robot's ``driver/state``: its
+pose from its controller), liveliness of the robots and the
 broker, and queries of the broker's ``status`` (every second), ``mission`` and ``result``
 (until it has them) and ``execution`` (every few seconds: what the events missed, the final
 report). Inboxes are drained by one thread of the console's own, never in Zenoh's
@@ -17,6 +18,8 @@ import logging
 import threading
 import time
 from typing import Any
+
+from transport.identity import CONTROLLER_SUFFIX
 
 from .model import ConsoleModel
 
@@ -49,6 +52,10 @@ class Feed:
             node.inbox(keys.exec, ("exec",), size=256, filtered=False),
             node.inbox(keys.faults, ("fault",), size=64, filtered=False),
             node.inbox(keys.mission, ("mission",), size=2, filtered=False),
+            # the robots' poses from their drivers' controllers (``--driver zenoh``: 5 Hz
+            # each; a controller is another process, of another run id)
+            node.inbox(keys.driver("*", "state"), ("driver_state",), size=512,
+                       filtered=False, any_run=True),
         ]
         self.robots = node.watch(keys.robots)
         self.broker = node.watch(keys.broker, size=16)
@@ -111,6 +118,11 @@ class Feed:
             m.on_fault(msg.robot, msg.action, msg.at_s)
         elif k == "mission" and msg.repair is None:
             m.on_mission(msg.mission, msg.digest, msg.revision, msg.source)
+        elif k == "driver_state" and msg.sender.endswith(CONTROLLER_SUFFIX):
+            # whose pose: the controller's own id says (signed, its key; a state on another
+            # robot's key is still its own robot's)
+            if msg.pose is not None:
+                m.on_pose(msg.sender[: -len(CONTROLLER_SUFFIX)], msg.pose, msg.status)
 
     def _due(self, what: str, every: float) -> bool:
         now = time.monotonic()

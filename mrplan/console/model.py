@@ -18,6 +18,7 @@ also appended to ``updates`` (a cursor, a kind, a small payload) for the live st
 from __future__ import annotations
 
 import logging
+import math
 import re
 import threading
 import time
@@ -141,6 +142,8 @@ class ConsoleModel(PlanningView):
         self.n = 0
         self._init_planning()
         self.alive: dict[str, bool] = {}
+        #: robot -> its last pose from its driver ({"xy", "heading", "status", "wall"})
+        self.poses: dict[str, dict[str, Any]] = {}
         self.broker_alive: bool | None = None
         self.revisions: list[dict[str, Any]] = []
         self.alerts: list[Alert] = []
@@ -433,6 +436,15 @@ class ConsoleModel(PlanningView):
             elif command == "over" and not self.over_said:
                 self.over_said = True
                 self.alert("over", f"execution over: {reason}", "info", reason)
+
+    def on_pose(self, robot: str, pose: list[float], status: str) -> None:
+        """A robot's pose (x, y, heading) from its driver's controller (signed by it)."""
+        with self.lock:
+            if self.mission is None or robot not in self.mission.problem.robot_index:
+                return
+            if len(pose) == 3 and all(math.isfinite(v) for v in pose):
+                self.poses[robot] = {"xy": [pose[0], pose[1]], "heading": pose[2],
+                                     "status": status, "wall": time.time()}
 
     def on_fault(self, robot: str, action: str, at_s: float) -> None:
         self.alert("fault", f"the launcher applied {action} to {robot} at {at_s:.1f} s",

@@ -4,6 +4,7 @@ the model's lock."""
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from mission.execution import DONE, RUNNING, WAITING
@@ -13,6 +14,9 @@ from .model import ConsoleModel
 #: an action more than this many mission seconds past its planned time is late (the
 #: simulated clocks of robots and broker drift by a second or two over a mission)
 LATE_S = 5.0
+#: a pose from a robot's driver is where the map puts it for this long (wall seconds; its
+#: controller says it 5 times a second): after that, the events' interpolation again
+POSE_FRESH_S = 2.0
 
 
 def _late(st: Any, now: float) -> float:
@@ -142,10 +146,12 @@ def _robot_place(m: ConsoleModel, rid: str, now: float) -> dict[str, Any]:
 
 
 def robots(m: ConsoleModel) -> dict[str, Any]:
-    """Every robot: where it is and its route ahead (map), and its line of the team table:
-    phase, alive, current action, done/total, late, messages, CPU share of its search."""
+    """Every robot: where it is (its driver's pose when one came within POSE_FRESH_S, else
+    interpolated from the events: ``pose_from``) and its route ahead (map), and its line of
+    the team table: phase, alive, current action, done/total, late, messages, CPU share."""
     with m.lock:
-        now = m.mission_t() or 0.0
+        wall = time.time()
+        now = m.mission_t(wall) or 0.0
         ex = (m.status.get("execution") or {}) if isinstance(m.status, dict) else {}
         oos = ex.get("out_of_service") or {}
         ids = list(m.mission.problem.robot_ids) if m.mission is not None else sorted(m.alive)
@@ -171,6 +177,12 @@ def robots(m: ConsoleModel) -> dict[str, Any]:
                 start = starts.get(rid)
                 row.update(xy=m.mission.places.get(str(start), {}).get("xy"),
                            state=f"at its start ({start})", route=[])
+            pose = m.poses.get(rid)
+            if pose is not None and wall - pose["wall"] <= POSE_FRESH_S:
+                row.update(xy=pose["xy"], heading=pose["heading"], pose_from="driver",
+                           driver_status=pose["status"])
+            else:  # interpolated along its travel from the events (or its start)
+                row.update(pose_from="events" if row.get("xy") is not None else None)
             out.append(row)
         return {"mission_t": now, "robots": out}
 

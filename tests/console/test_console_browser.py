@@ -1,7 +1,8 @@
 """The console in a real browser: headless Chromium (Debian's) driven by Playwright, against
 one ``mrplan run --execute --console`` shared by every test of the module.
 
-The run: greenhouse setup 4 planned for 3 s, executed at speed-up 30, signed with the keys
+The run: greenhouse setup 4 planned for 3 s, executed at speed-up 30 by robots that drive
+a controller each (``--driver zenoh``: their poses come from it), signed with the keys
 of ``mrplan keys init`` (``--team``), and the console the run starts (the launcher's key:
 controls). Beside it a second console holds the viewer's key
 only. The tests go in the order the run does: the page loads, the Gantt has every robot's
@@ -95,7 +96,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
     r.procs.start("run", "run", "greenhouse", "--setup", "4", "--time-limit", TIME_LIMIT,
                   "--execute", "--speedup", str(SPEEDUP), "--replan-time", "1",
                   "--repair-delay", "100", "--listen", ep,
-                  "--team", str(keys / "team.json"), "--no-pictures",
+                  "--team", str(keys / "team.json"), "--no-pictures", "--driver", "zenoh",
                   "--out", str(tmp / "plan.json"), "--logs", str(tmp / "logs"),
                   "--console", str(port))
     r.procs.pid_files.append(tmp / "logs" / "pids.json")
@@ -222,6 +223,11 @@ def test_the_map_shows_the_places_and_every_robot_with_its_route(run: Run,
                page.locator("#map text.plabel").all_text_contents())
     rb = run.get(run.url, "api/robots")["robots"]
     assert all(r["xy"] is not None for r in rb), rb
+    # each robot where its controller says it is (signed by the controller's key)
+    _wait_js(page, "[...document.querySelectorAll('#map circle.robot')].every("
+             "c => c.dataset.pose === 'driver')", 30, "the drivers' poses on the map", run)
+    assert all(r["pose_from"] == "driver" and r["heading"] is not None
+               for r in run.get(run.url, "api/robots")["robots"])
     # the routes drawn are those of the robots the page holds with work ahead
     drawn, ahead = page.evaluate("[document.querySelectorAll('#map polyline.route').length, "
                                  "window.mrconsole.robots.robots.filter(r => r.xy && "

@@ -277,3 +277,22 @@ def test_a_console_started_after_a_revision_gets_it_from_the_broker() -> None:
     assert a.kind == "revision" and a.revision == 1 and "planned by the broker" in a.text
     assert views.gantt(m)["revisions"] == [{"revision": 1, "mission_t": 42.5,
                                             "cause": "lost mm-2"}]
+
+
+def test_the_map_takes_a_robots_pose_from_its_driver_while_it_is_fresh() -> None:
+    """A pose from ugv-1's controller puts it there on the map (with its heading), over
+    the events' interpolation; a pose gone stale gives the interpolation back; a pose of a
+    robot not in the mission, or not finite, is not taken."""
+    m, _, _ = _model(8.8)
+    before = next(r for r in views.robots(m)["robots"] if r["robot"] == "ugv-1")
+    assert before["pose_from"] == "events"
+    m.on_pose("ugv-1", [1.25, -0.5, 0.75], "moving")
+    m.on_pose("ugv-9", [0.0, 0.0, 0.0], "idle")
+    m.on_pose("mm-1", [float("nan"), 0.0, 0.0], "idle")
+    rb = {r["robot"]: r for r in views.robots(m)["robots"]}
+    assert (rb["ugv-1"]["xy"], rb["ugv-1"]["heading"], rb["ugv-1"]["pose_from"],
+            rb["ugv-1"]["driver_status"]) == ([1.25, -0.5], 0.75, "driver", "moving")
+    assert rb["mm-1"]["pose_from"] == "events" and "ugv-9" not in m.poses
+    m.poses["ugv-1"]["wall"] -= views.POSE_FRESH_S + 0.1
+    again = next(r for r in views.robots(m)["robots"] if r["robot"] == "ugv-1")
+    assert again["pose_from"] == "events" and math.dist(again["xy"], before["xy"]) < 0.5
