@@ -32,6 +32,8 @@ from .segments import (
     eval_seq,
     extend,
     join,
+    latest3,
+    others_top,
     pre_at,
     single,
     suf_at,
@@ -40,7 +42,7 @@ from .swap_star import swap_star_pass
 
 
 @njit(cache=True)
-def _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA):  # type: ignore[no-untyped-def]
+def _value2(r1, p1, r2, p2, rend, top, rcost, w_mk, w_c, RA):  # type: ignore[no-untyped-def]
     """Change of the score when robots r1 and r2 end as prefixes p1 and p2 (inf if either
     is infeasible)."""
     f1, c1, ok1 = close(p1, r1, RA)
@@ -51,8 +53,8 @@ def _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA):  # type: ignore[no-unty
         return math.inf
     d = w_c * (c1 + c2 - rcost[r1] - rcost[r2])
     if w_mk > 0:
-        mk0 = max(_others_end(rend, -1, -1), 0.0)
-        d += w_mk * (max(_others_end(rend, r1, r2), f1, f2) - mk0)
+        mk0 = others_top(rend, top, -1, -1)
+        d += w_mk * (max(others_top(rend, top, r1, r2), f1, f2) - mk0)
     return d
 
 
@@ -100,7 +102,7 @@ N_INTER = 9
 
 @njit(cache=True)
 def _inter_value(kind, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,  # type: ignore[no-untyped-def]
-                 rend, rcost, w_mk, w_c, RA, all_cap):
+                 rend, top, rcost, w_mk, w_c, RA, all_cap):
     """The change of the score by inter-route move ``kind`` (see ``N_INTER``) of u next to
     v, in O(1); inf where it does not apply (an action on a robot unable, no x or y) or
     leaves a robot infeasible."""
@@ -119,7 +121,7 @@ def _inter_value(kind, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
             p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r1, i + 1, RA)
             k = j + 1 if kind == 1 else j
             p2 = _cat(pre, ploc, suf, sfirst, slast, r2, k, u, r2, k, RA)
-        return _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA)
+        return _value2(r1, p1, r2, p2, rend, top, rcost, w_mk, w_c, RA)
     if kind <= 5:
         c1 = i + 1 if kind == 4 else i
         c2 = j + 1 if kind == 4 else j
@@ -128,7 +130,7 @@ def _inter_value(kind, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
             return math.inf
         return _value2(r1, _cat(pre, ploc, suf, sfirst, slast, r1, c1, -1, r2, c2, RA), r2,
                        _cat(pre, ploc, suf, sfirst, slast, r2, c2, -1, r1, c1, RA),
-                       rend, rcost, w_mk, w_c, RA)
+                       rend, top, rcost, w_mk, w_c, RA)
     if i + 1 >= lens[r1]:
         return math.inf
     x = seq[r1, i + 1]
@@ -139,13 +141,13 @@ def _inter_value(kind, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
         mid = ux if kind == 6 else join(single(x, RA), single(u, RA), RA)
         p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, -1, r1, i + 2, RA)
         p2 = _cat_seg(pre, ploc, suf, sfirst, slast, r2, j + 1, mid, r2, j + 1, RA)
-        return _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA)
+        return _value2(r1, p1, r2, p2, rend, top, rcost, w_mk, w_c, RA)
     if not cap[v, r1]:
         return math.inf
     if kind == 8:
         p1 = _cat(pre, ploc, suf, sfirst, slast, r1, i, v, r1, i + 2, RA)
         p2 = _cat_seg(pre, ploc, suf, sfirst, slast, r2, j, ux, r2, j + 1, RA)
-        return _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA)
+        return _value2(r1, p1, r2, p2, rend, top, rcost, w_mk, w_c, RA)
     if j + 1 >= lens[r2]:
         return math.inf
     y = seq[r2, j + 1]
@@ -154,11 +156,11 @@ def _inter_value(kind, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
     vy = join(single(v, RA), single(y, RA), RA)
     p1 = _cat_seg(pre, ploc, suf, sfirst, slast, r1, i, vy, r1, i + 2, RA)
     p2 = _cat_seg(pre, ploc, suf, sfirst, slast, r2, j, ux, r2, j + 2, RA)
-    return _value2(r1, p1, r2, p2, rend, rcost, w_mk, w_c, RA)
+    return _value2(r1, p1, r2, p2, rend, top, rcost, w_mk, w_c, RA)
 
 
 @njit(cache=True)
-def _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost,  # type: ignore[no-untyped-def]
+def _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, top, rcost,  # type: ignore[no-untyped-def]
            w_mk, w_c, eps, RA, all_cap):
     """The best-scoring inter-route move of u next to v that improves: (kind, delta); kind
     0 none, else as ``N_INTER``."""
@@ -166,7 +168,7 @@ def _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost
     kind = 0
     for k in range(1, N_INTER + 1):
         d = _inter_value(k, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend,
-                         rcost, w_mk, w_c, RA, all_cap)
+                         top, rcost, w_mk, w_c, RA, all_cap)
         if d < best:
             best, kind = d, k
     return kind, best
@@ -287,7 +289,7 @@ def _write(r, buf, n, seq, lens, rob, pos):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost,  # type: ignore[no-untyped-def]
+def _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, top, rcost,  # type: ignore[no-untyped-def]
              w_mk, w_c, eps, RA):
     """The idle robot u is best moved to, if that improves: (robot or -1, delta)."""
     cap = RA[15]
@@ -299,7 +301,7 @@ def _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, rcost,
         if lens[r2] != 0 or r2 == r1 or not cap[u, r2]:
             continue
         d = _value2(r1, p1, r2, extend(pre_at(pre, ploc, r2, 0), single(u, RA), r2, RA),
-                    rend, rcost, w_mk, w_c, RA)
+                    rend, top, rcost, w_mk, w_c, RA)
         if d < best:
             best, to = d, r2
     return to, best
@@ -362,6 +364,8 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
             pos[seq[r, k]] = k
         rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf, sfirst, slast, RA)
         total += rcost[r]
+    top = np.full(3, -1, np.int64)
+    latest3(rend, top)
     eps = 1e-9 * (w_c * total + w_mk * max(_others_end(rend, -1, -1), 0.0)) + 1e-12
     stale = np.ones((n_r, n_r), np.bool_)
     moves = 0
@@ -386,7 +390,7 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                     _write(r1, buf2, lens[r1], seq, lens, rob, pos)
                 else:
                     kind, d = _inter(u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
-                                     rend, rcost, w_mk, w_c, eps, RA, all_cap)
+                                     rend, top, rcost, w_mk, w_c, eps, RA, all_cap)
                     scored += N_INTER
                     if kind == 0:
                         continue
@@ -397,6 +401,7 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                                                          slast, RA)
                 rend[r1], rcost[r1], _ = build_route(r1, seq, lens, pre, ploc, suf, sfirst,
                                                      slast, RA)
+                latest3(rend, top)
                 _touch(stale, r1)
                 _touch(stale, r2)
                 moves += 1
@@ -404,7 +409,7 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                 break
             if rob[u] >= 0 and moves < max_moves:
                 to, d = _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend,
-                                 rcost, w_mk, w_c, eps, RA)
+                                 top, rcost, w_mk, w_c, eps, RA)
                 scored += 1
                 if to >= 0:
                     r1 = rob[u]
@@ -420,6 +425,7 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                         rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf,
                                                            sfirst, slast, RA)
                         _touch(stale, r)
+                    latest3(rend, top)
                     moves += 1
                     improved = True
         if not swap_star:
@@ -437,6 +443,7 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                 rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf, sfirst,
                                                    slast, RA)
                 _touch(stale, r)
+            latest3(rend, top)
             moves += 1
             improved = True
     return moves, scored

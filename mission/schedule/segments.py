@@ -223,6 +223,36 @@ def _others_end(rend, r1, r2):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
+def latest3(rend, top):  # type: ignore[no-untyped-def]
+    """The robots of the three latest returns, latest first, into ``top`` (-1: none)."""
+    for e in range(3):
+        top[e] = -1
+    for r in range(rend.shape[0]):
+        x = rend[r]
+        if top[2] < 0 or x > rend[top[2]]:
+            if top[1] < 0 or x > rend[top[1]]:
+                top[2] = top[1]
+                if top[0] < 0 or x > rend[top[0]]:
+                    top[1] = top[0]
+                    top[0] = r
+                else:
+                    top[1] = r
+            else:
+                top[2] = r
+
+
+@njit(cache=True, inline="always")
+def others_top(rend, top, r1, r2):  # type: ignore[no-untyped-def]
+    """``_others_end`` in O(1) from ``latest3``'s robots: the latest return among the robots
+    other than r1 and r2 (0 if none)."""
+    for e in range(3):
+        t = top[e]
+        if t >= 0 and t != r1 and t != r2:
+            return rend[t] if rend[t] > 0.0 else 0.0
+    return 0.0
+
+
+@njit(cache=True)
 def insert_all(order, n_r, w_mk, w_c, RA):  # type: ignore[no-untyped-def]
     """Best insertion of ``order``'s actions from empty routes: (seq, lens), lens[0] = -1
     if some action found no place."""

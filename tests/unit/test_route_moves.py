@@ -21,7 +21,7 @@ from test_segments import SETTINGS, problem_of, random_routes
 
 from mission.schedule import OK, Evaluator
 from mission.schedule.route_ls import N_INTER, _apply_inter, _inter_value
-from mission.schedule.segments import build_route, eval_seq, routing_arrays
+from mission.schedule.segments import build_route, eval_seq, latest3, routing_arrays
 from mission.schedule.swap_star import screen_pair, swapped
 
 
@@ -68,9 +68,11 @@ def test_each_inter_route_move_in_o1_equals_the_builder(data: st.DataObject) -> 
     all_cap = bool(p.capable.all())
     w_mk, w_c = ev.weights
     base = ev.score(mk0, c0)
+    top = np.full(3, -1, np.int64)
+    latest3(rend, top)
     for kind in range(1, N_INTER + 1):
         d = _inter_value(kind, u, v, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast,
-                         rend, rcost, w_mk, w_c, RA, all_cap)
+                         rend, top, rcost, w_mk, w_c, RA, all_cap)
         r1, r2 = int(rob[u]), int(rob[v])
         x = routes[r1][pos[u] + 1] if pos[u] + 1 < len(routes[r1]) else None
         y = routes[r2][pos[v] + 1] if pos[v] + 1 < len(routes[r2]) else None
@@ -171,3 +173,17 @@ def test_the_local_search_ends_where_no_swap_star_improves(data: st.DataObject) 
         if st2 == OK:
             after = ctx.score(mk2, c2)
             assert after >= now - 1e-9 * max(1.0, abs(now)), (r1, r2, now, after)
+
+
+@given(ends=st.lists(st.floats(-5.0, 50.0), min_size=1, max_size=8), data=st.data())
+@SETTINGS
+def test_the_other_robots_latest_return_from_the_three_latest(ends, data) -> None:
+    """``others_top`` (O(1) from ``latest3``) equals ``_others_end`` (over every robot)."""
+    from mission.schedule.segments import _others_end, others_top
+
+    rend = np.array(ends)
+    top = np.full(3, -1, np.int64)
+    latest3(rend, top)
+    r1 = data.draw(st.integers(-1, len(ends) - 1))
+    r2 = data.draw(st.integers(-1, len(ends) - 1))
+    assert others_top(rend, top, r1, r2) == _others_end(rend, r1, r2)
