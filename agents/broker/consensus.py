@@ -15,12 +15,13 @@ from agents.exits import Exit
 from mission.schedule import Schedule
 from transport.messages import EntryMsg, ProposalMsg
 
+from ..retransmit import retransmit_until
 from ..runtime import BROKER, evaluate_claim
 from ..search.fitness import Archive
 from .publish import control
 from .receive import poll
 from .rosters import reroster
-from .state import REPEAT_S, BrokerFailure, BrokerState, Phase, RosterChanged
+from .state import BrokerFailure, BrokerState, Phase, RosterChanged
 
 log = logging.getLogger("mrplan.broker")
 
@@ -44,28 +45,16 @@ def collect_finals(b: BrokerState, reason: str) -> None:
     b.clock.t_stop = time.perf_counter()
     log.info("planning ends: %s", reason)
     b.clock.end_reason = reason
-    deadline = b.clock.t_stop + b.planning.ack_timeout
-    last = 0.0
-    got = 0
-    while True:
-        _consensus_poll(b)
-        waiting = [r for r in b.live() if r not in b.heard.finals and _not_failed(b, r)]
-        if not waiting:
-            return
-        now = time.perf_counter()
-        if len(b.heard.finals) > got:  # archives still coming: --ack-timeout from the last
-            got = len(b.heard.finals)
-            deadline = max(deadline, now + b.planning.ack_timeout)
-        # the deadline counts once "stop" went out: a broker short of CPU (32 robots on
-        # 2 cores) can take longer than the timeout over its first poll
-        if last and now > deadline:
-            log.warning("no archive from %s within %g s: going on without", waiting,
-                        b.planning.ack_timeout)
-            return
-        if now - last >= REPEAT_S:
-            control(b, "stop", waiting, reason)
-            last = now
-        b.tick()
+    # the timeout counts from the last archive that came, and once "stop" went out: a
+    # broker short of CPU (32 robots on 2 cores) can take longer than it over its first poll
+    waiting = retransmit_until(
+        lambda: [r for r in b.live() if r not in b.heard.finals and _not_failed(b, r)],
+        lambda waiting: control(b, "stop", waiting, reason),
+        timeout=b.planning.ack_timeout, look=lambda: _consensus_poll(b), wait=b.tick,
+        answers=lambda: len(b.heard.finals))
+    if waiting:
+        log.warning("no archive from %s within %g s: going on without", waiting,
+                    b.planning.ack_timeout)
 
 
 def merge(b: BrokerState) -> tuple[Archive, dict[str, Any]]:
@@ -154,31 +143,27 @@ def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any]:
     it or the last robot that settled: an ok counts at once, a rejection when it comes
     twice (a garbled proposal or ack is answered again). What each robot answered."""
     t0 = time.perf_counter()
-    deadline = t0 + b.planning.ack_timeout
-    last = 0.0
     heard = b.heard
     with b.lock:
         heard.acks.clear()
         heard.ack_count.clear()
-    got = 0
-    while True:
-        _consensus_poll(b)
-        settled = {r for r, a in heard.acks.items() if a.proposal_seq == proposal.seq
-                   and (a.ok or heard.ack_count[r] >= 2)}
-        waiting = [r for r in b.live() if r not in settled and _not_failed(b, r)]
-        now = time.perf_counter()
-        if len(settled) > got:  # answers still coming: --ack-timeout from the last
-            got = len(settled)
-            deadline = max(deadline, now + b.planning.ack_timeout)
-        # the deadline counts once the proposal went out (as "stop" above): measured, the
-        # broker's first poll took over --ack-timeout at 1,000 plants and 32 robots on 2
-        # cores, and the proposal never went out (0 of 32 acknowledgements)
-        if not waiting or (last and now > deadline):
-            break
-        if now - last >= REPEAT_S:
-            b.net.publish(b.net.keys.proposal, proposal, block=True)
-            last = now
-        b.tick()
+
+    def settled() -> set[str]:
+        return {r for r, a in heard.acks.items() if a.proposal_seq == proposal.seq
+                and (a.ok or heard.ack_count[r] >= 2)}
+
+    def waiting() -> list[str]:
+        done = settled()
+        return [r for r in b.live() if r not in done and _not_failed(b, r)]
+
+    # the timeout counts from the last robot that settled, and once the proposal went out
+    # (as "stop" above): measured, the broker's first poll took over --ack-timeout at
+    # 1,000 plants and 32 robots on 2 cores, and the proposal never went out (0 of 32)
+    retransmit_until(
+        waiting,
+        lambda _waiting: b.net.publish(b.net.keys.proposal, proposal, block=True),
+        timeout=b.planning.ack_timeout, look=lambda: _consensus_poll(b), wait=b.tick,
+        answers=lambda: len(settled()))
     acks = _answers(b, proposal)
     missing = [r for r in b.rs.roster if acks[r] != "ok"]
     if missing:

@@ -34,12 +34,13 @@ from mission.learned import duration_stats
 from mission.plan import Plan
 from mission.rules import breaches, one_line, summary
 
+from ..retransmit import retransmit_until
 from .amending import take_amendments
 from .publish import exec_control, remind
 from .receive import poll
 from .repair import awaited, repair, repair_cause
-from .state import REPEAT_S, BrokerFailure, BrokerState, Phase
-from .supervision import Supervision, take_events, with_clock
+from .state import BrokerFailure, BrokerState, Phase
+from .supervision import Supervision, poll_events, with_clock
 
 log = logging.getLogger("mrplan.broker")
 
@@ -69,8 +70,7 @@ def execute(b: BrokerState, sup: Supervision | None = None) -> None:
     last_summary = 0.0
     sent: dict[str, float] = {"go": time.perf_counter()}
     while not sup.over:
-        poll(b)
-        take_events(b)
+        poll_events(b)
         hopeless = no_progress(b, sup)
         if hopeless is not None:
             why, code = hopeless
@@ -246,18 +246,17 @@ def tell_over(b: BrokerState, why: str) -> None:
     """``over`` (repeated) until every robot still there says it leaves (its progress:
     ``leaving``, or its token gone), for at least OVER_MIN_S and at most ``--ack-timeout``
     (a robot that missed every one asks the status: ``execution.over``)."""
-    t0 = time.perf_counter()
-    t_end = t0 + max(OVER_MIN_S, b.planning.ack_timeout)
-    last = 0.0
-    while time.perf_counter() < t_end:  # "over" again: it may have been lost
+
+    def staying() -> list[str]:
         progress = b.heard.progress
-        staying = [r for r in b.robots if r in b.team.present
-                   and (r not in progress or progress[r].phase != "leaving")]
-        if not staying and time.perf_counter() - t0 >= OVER_MIN_S:
-            return
-        if time.perf_counter() - last >= REPEAT_S:
-            exec_control(b, "over", why)
-            last = time.perf_counter()
-        poll(b)
-        b.tick()
-    log.warning("over: no word of leaving from %s", ", ".join(staying))
+        return [r for r in b.robots if r in b.team.present
+                and (r not in progress or progress[r].phase != "leaving")]
+
+    # "over" again (to every robot: it may have been lost), also to a team all leaving
+    # for the first OVER_MIN_S
+    still = retransmit_until(staying, lambda _staying: exec_control(b, "over", why),
+                             timeout=max(OVER_MIN_S, b.planning.ack_timeout),
+                             look=lambda: poll(b), wait=b.tick, at_least=OVER_MIN_S)
+    if not still:
+        return
+    log.warning("over: no word of leaving from %s", ", ".join(still))

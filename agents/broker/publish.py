@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING, Literal
 
 from transport.messages import ControlMsg, ExecMsg, PlanMsg
 
+from ..retransmit import REPEAT_S
 from ..runtime import BROKER
-from .state import REPEAT_S, BrokerState
+from .state import BrokerState
 
 if TYPE_CHECKING:
     from .supervision import Supervision

@@ -38,14 +38,14 @@ from mission.problem import Problem
 from mission.replan import Split, remaining_mission
 from transport.messages import ExecMsg, PlanMsg
 
+from ..retransmit import retransmit_until
 from ..runtime import BROKER
 from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remainder, replan
 from .output import tidy_merged, with_every_robot
 from .publish import exec_control
-from .receive import poll
 from .serving import replan_failure, replan_options
-from .state import REPEAT_S, BrokerState, Phase
-from .supervision import DELAY_QUIET_S, Supervision, heal_now, take_events, with_clock
+from .state import BrokerState, Phase
+from .supervision import DELAY_QUIET_S, Supervision, heal_now, poll_events, take_events, with_clock
 from .teamrepair import team_plan
 
 if TYPE_CHECKING:
@@ -134,8 +134,7 @@ def _fault_wall(b: BrokerState, cause: str) -> float:
 def _settle(b: BrokerState, seconds: float) -> None:
     t_end = time.perf_counter() + seconds
     while time.perf_counter() < t_end:
-        poll(b)
-        take_events(b)
+        poll_events(b)
         b.tick()
 
 
@@ -418,18 +417,13 @@ def _acknowledged(b: BrokerState, sup: Supervision, plan: Plan, alive: list[str]
     rev = plan.revision or 0
     msg = PlanMsg(sender=BROKER, mission_id=b.mid, seq=0, revision=b.rs.revision,
                   plan_revision=rev, plan=plan.to_json())
-    deadline = time.perf_counter() + b.planning.ack_timeout
-    last = 0.0
-    while True:
-        poll(b)
-        take_events(b)
-        waiting = [r for r in alive if sup.acks.get(r, -1) < rev and r not in b.team.lost]
-        if not waiting or time.perf_counter() > deadline:
-            break
-        if time.perf_counter() - last >= REPEAT_S:
-            node.publish(node.keys.plan, msg.model_copy(update={"seq": node.next_seq()}),
-                         block=True)
-            _hold(b, sup, f"revision {rev}", allow)
-            last = time.perf_counter()
-        b.tick()
+
+    def send(_waiting: list[str]) -> None:
+        node.publish(node.keys.plan, msg.model_copy(update={"seq": node.next_seq()}),
+                     block=True)
+        _hold(b, sup, f"revision {rev}", allow)
+
+    retransmit_until(
+        lambda: [r for r in alive if sup.acks.get(r, -1) < rev and r not in b.team.lost],
+        send, timeout=b.planning.ack_timeout, look=lambda: poll_events(b), wait=b.tick)
     return {r: ("ok" if sup.acks.get(r, -1) >= rev else "missing") for r in alive}

@@ -25,6 +25,7 @@ from mission.plan import Plan, plan_of_mission
 from mission.problem import Problem, compile_mission
 from transport.messages import StateMsg, mission_digest
 
+from ..retransmit import retransmit_until
 from ..roster import in_base_order, roster_mission
 from ..runtime import evaluate_claim
 from .publish import control, exec_control, publish_mission, send_plan
@@ -32,8 +33,8 @@ from .receive import ask_states, offer, poll
 from .records import take_records
 from .rosters import set_roster
 from .serving import serve
-from .state import REPEAT_S, BrokerFailure, BrokerState, Phase
-from .supervision import Supervision, take_events
+from .state import BrokerFailure, BrokerState, Phase
+from .supervision import Supervision, poll_events, take_events
 from .trust import trusted_plans
 
 log = logging.getLogger("mrplan.broker")
@@ -259,15 +260,15 @@ def _bring_up(b: BrokerState, sup: Supervision, behind: list[str]) -> None:
     force again until they acknowledge it or ``--ack-timeout``; then ``go`` to everyone (a
     robot held by the broker that died starts again)."""
     rev = sup.state.revision
-    deadline = time.perf_counter() + b.planning.ack_timeout
-    last = 0.0
-    while behind and time.perf_counter() < deadline:
-        poll(b)
-        take_events(b)
-        behind = [r for r in behind if sup.acks.get(r, -1) < rev and r not in b.team.lost]
-        if behind and time.perf_counter() - last >= REPEAT_S:
-            send_plan(b)
-            last = time.perf_counter()
-        b.tick()
+    left = list(behind)
+
+    def still_behind() -> list[str]:  # once up to date or lost, a robot is left out
+        left[:] = [r for r in left if sup.acks.get(r, -1) < rev and r not in b.team.lost]
+        return left
+
+    if left:
+        retransmit_until(still_behind, lambda _left: send_plan(b),
+                         timeout=b.planning.ack_timeout, look=lambda: poll_events(b),
+                         wait=b.tick)
     for _ in range(3):
         exec_control(b, "go", "the broker restarted")

@@ -19,13 +19,14 @@ from mission.result import Result
 from mission.rules import breaches, one_line
 from mission.schedule import Schedule
 
+from ..retransmit import retransmit_until
 from ..search.coalition import matching_alternative
 from ..search.fitness import Archive
 from ..search.replan import ReplanFailed, ReplanInfo, replan
 from .output import tidy_merged, with_every_robot, write_pictures, write_plan
 from .publish import control, send_plan
 from .receive import poll
-from .state import REPEAT_S, BrokerState, Phase
+from .state import BrokerState, Phase
 from .stats import post_faults, with_audit
 
 log = logging.getLogger("mrplan.broker")
@@ -98,19 +99,13 @@ def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, A
 def linger(b: BrokerState, limit: float = 3.0) -> None:
     """Before leaving: "done" again to robots still there ("done" may have been lost),
     so that none is left waiting for a broker that is gone."""
-    t_end = time.perf_counter() + limit
-    last = time.perf_counter()
-    still: list[str] = []
-    while time.perf_counter() < t_end:
-        poll(b)
-        still = [r for r in b.rs.roster if r in b.team.present and r not in b.team.lost]
-        if not still:
-            log.info("robots released: none of the roster is left")
-            return
-        if time.perf_counter() - last >= REPEAT_S:
-            control(b, "done", still, "consensus reached")
-            last = time.perf_counter()
-        time.sleep(0.02)
+    still = retransmit_until(
+        lambda: [r for r in b.rs.roster if r in b.team.present and r not in b.team.lost],
+        lambda still: control(b, "done", still, "consensus reached"),
+        timeout=limit, look=lambda: poll(b), wait=lambda: time.sleep(0.02), sent=True)
+    if not still:
+        log.info("robots released: none of the roster is left")
+        return
     log.info("robots released: %s still there after %g s", ", ".join(still), limit)
 
 

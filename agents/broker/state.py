@@ -38,8 +38,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("mrplan.broker")
 
-#: everything the broker needs an answer to is sent again this often
-REPEAT_S = 0.5
 #: the time limit counts from when every robot has started its search, or from this long
 #: after the mission's publication or the last robot that started searching (a large team
 #: on a few cores starts over minutes, one robot after another) if some robot never does

@@ -160,6 +160,14 @@ def take_events(b: BrokerState) -> None:
             sup.last_taken = time.monotonic()
 
 
+def poll_events(b: BrokerState) -> None:
+    """One look at the inboxes, then every execution event into the state."""
+    from .receive import poll
+
+    poll(b)
+    take_events(b)
+
+
 def _records_if_overdue(b: BrokerState, sup: Supervision) -> list[Any] | None:
     """The robots' own signed records (their ``state``), when an event waited in vain: the
     message it waits for may be lost (at most every HEAL_EVERY_S)."""

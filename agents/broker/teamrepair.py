@@ -26,13 +26,13 @@ from mission.result import Result
 from mission.schedule import Evaluator
 from transport.messages import FinalMsg, MissionMsg, RepairSpec, mission_digest
 
+from ..retransmit import retransmit_until
 from ..runtime import BROKER, alternatives_ids, evaluate_claim
 from ..search.fitness import Archive
 from ..search.operators import Context
 from ..search.reseed import plan_as_genotype
-from .receive import poll
-from .state import REPEAT_S, BrokerState
-from .supervision import take_events
+from .state import BrokerState
+from .supervision import poll_events
 
 if TYPE_CHECKING:
     from ..search.replan import Remainder
@@ -107,25 +107,22 @@ def _collect(b: BrokerState, tr: TeamRepairs, msg: MissionMsg, robots: list[str]
     node = b.net
     spec = msg.repair
     assert spec is not None
-    deadline = time.perf_counter() + float(msg.time_limit or 0.0) + GRACE_S
-    last = 0.0
     got: dict[str, FinalMsg] = {}
-    while True:
-        poll(b)
-        take_events(b)
+
+    def look() -> None:
+        poll_events(b)
         for f in tr.box.drain():  # this repair's, from a robot asked, the first of each
             if f.repair == spec.id and f.sender in robots:
                 got.setdefault(f.sender, f)
             else:
                 b.heard.stale += 1
-        waiting = [r for r in robots if r not in got and r not in b.team.lost]
-        if not waiting or time.perf_counter() > deadline:
-            return got
-        if time.perf_counter() - last >= REPEAT_S:
-            node.publish(node.keys.repair, msg.model_copy(update={"seq": node.next_seq()}),
-                         block=True)
-            last = time.perf_counter()
-        b.tick()
+
+    retransmit_until(
+        lambda: [r for r in robots if r not in got and r not in b.team.lost],
+        lambda _waiting: node.publish(
+            node.keys.repair, msg.model_copy(update={"seq": node.next_seq()}), block=True),
+        timeout=float(msg.time_limit or 0.0) + GRACE_S, look=look, wait=b.tick)
+    return got
 
 
 def pick_plan(rem: Remainder, robots: list[str], got: dict[str, FinalMsg], lost: set[str],
