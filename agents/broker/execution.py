@@ -62,11 +62,9 @@ def execute(b: BrokerState, sup: Supervision | None = None) -> None:
                                         b.planning.speedup, early=b.planning.early)),
                           b.planning.speedup,
                           plan.started_at or time.time(), plan.makespan_s)
-    with b.lock:
+    with b.phase_change(Phase.EXECUTING, f"speed-up {sup.speedup:g}; the plan ends at "
+                                         f"{plan.makespan_s:.1f} s"):
         b.execution = sup
-        b.phase = Phase.EXECUTING
-    log.info("phase: executing (speed-up %g; the plan ends at %.1f s)", sup.speedup,
-             plan.makespan_s)
     last_summary = 0.0
     sent: dict[str, float] = {"go": time.perf_counter()}
     while not sup.over:

@@ -1,9 +1,10 @@
 """The broker's run: its phases in order, and what ends it.
 
-``waiting`` -> ``planning`` -> ``consensus`` -> ``done`` (-> ``replanning`` -> ``done`` ...
-with ``--serve``), or ``failed``; a restarted broker may go from ``waiting`` straight to
-``planning`` or ``done`` (``restore``). Each phase lives in its module; this one strings them
-together.
+``waiting`` -> ``planning`` -> ``consensus`` -> ``done`` (-> ``executing`` -> ``done`` with
+``--execute``; -> ``replanning`` -> ``done`` ... with ``--serve``), or ``failed``; a restarted
+broker may go from ``waiting`` straight to ``planning``, ``done`` or ``executing``
+(``restore``). Each phase lives in its module; this one strings them together. The phase
+changes only through ``BrokerState.phase_change`` (the table in docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -70,8 +71,7 @@ class Broker:
             report = b.execution.report if b.execution is not None else None
             return Exit.RULES if report is not None and broken_rules(report) else Exit.OK
         except BrokerFailure as exc:
-            with b.lock:
-                b.phase = Phase.FAILED
+            with b.phase_change(Phase.FAILED, str(exc)):
                 b.error = str(exc)
             print(f"mrplan broker: {exc}", file=sys.stderr)
             if b.planning.serve and b.node is not None and exc.code != Exit.INPUT:

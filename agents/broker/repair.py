@@ -375,9 +375,7 @@ def _repair(b: BrokerState, sup: Supervision, cause: str, t0: float, fault_wall:
     acks = _acknowledged(b, sup, new, alive, sorted(frozen))
     from .serving import serve
 
-    serve(b, new, new.revision)
-    with b.lock:
-        b.phase = Phase.EXECUTING
+    serve(b, new, new.revision, phase=Phase.EXECUTING)
     in_force = sup.now()  # from here on, robots start what the revision gives them
     for _ in range(3):
         exec_control(b, "go", cause)

@@ -165,8 +165,7 @@ def _restore_search(b: BrokerState, good: list[StateMsg]) -> None:
     searched = max((s.search_s for s in good if s.revision == rs.revision), default=0.0)
     now = time.perf_counter()
     clock = b.clock
-    with b.lock:
-        b.phase = Phase.PLANNING
+    with b.phase_change(Phase.PLANNING, "the search taken back"):
         clock.t_plan = now - searched
         clock.t_search = now - searched
         clock.t_improved = now
@@ -230,9 +229,8 @@ def resume_execution(b: BrokerState, states: list[StateMsg]) -> Supervision:
     taken = take_records(sup.state, states, b.robots)
     revision = sup.state.revision
     behind = sorted(s.sender for s in states if s.plan_revision < revision)
-    with b.lock:
+    with b.phase_change(Phase.EXECUTING, "the execution taken back"):
         b.execution = sup
-        b.phase = Phase.EXECUTING
     take_events(b)  # what they reported since they answered
     _bring_up(b, sup, behind)
     restored = b.served.restored

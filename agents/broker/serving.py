@@ -52,15 +52,16 @@ def serve_audited(b: BrokerState, plan: Plan) -> Plan:
     return plan
 
 
-def serve(b: BrokerState, plan: Plan, revision: int | None = None) -> None:
+def serve(b: BrokerState, plan: Plan, revision: int | None = None,
+          phase: Phase = Phase.DONE) -> None:
     """Make ``plan`` the plan in force (``revision``: its revision number) and the answer
-    on ``result``; the phase is ``done``."""
-    with b.lock:
+    on ``result``; the phase is ``done`` (``executing`` for a revision made while
+    executing: the status never says ``done`` in between)."""
+    with b.phase_change(phase, f"serving the plan on {b.net.keys.result}"):
         if revision is not None:
             b.served.revision = revision
         b.served.plan = plan
         b.served.plan_bytes = plan.dumps().encode()
-        b.phase = Phase.DONE
 
 
 def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, Any]) -> None:
@@ -87,7 +88,6 @@ def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, A
         plan = with_clock(plan, b.planning.speedup, early=b.planning.early)
     plan = with_audit(b, plan)  # what was dropped until now (the file and result the same)
     serve(b, plan)
-    log.info("phase: done (serving the plan on %s)", b.net.keys.result)
     send_plan(b)
     control(b, "done", None, "consensus reached")
     write(b, plan)  # the pictures after the robots have gone (``draw``)
@@ -149,8 +149,7 @@ def replan_after(b: BrokerState, dead: list[str]) -> None:
         max(time.time() - (b.served.t_consensus_wall or time.time()), 0.0)
     info: dict[str, Any] = {"revision": b.served.revision + 1, "dead": sorted(dead),
                             "alive": alive, "at_s": round(at_s, 3)}
-    with b.lock:
-        b.phase = Phase.REPLANNING
+    b.set_phase(Phase.REPLANNING)
     log.warning("robot %s lost after consensus: replanning what is left at %.1f s for %s",
                 ", ".join(dead), at_s, ", ".join(alive) or "nobody")
     rejected: list[dict[str, Any]] = []
@@ -163,8 +162,7 @@ def replan_after(b: BrokerState, dead: list[str]) -> None:
         log.error("replan failed: %s; still serving revision %d", info["error"],
                   b.served.revision)
         b.served.replans.append(info)
-        with b.lock:
-            b.phase = Phase.DONE
+        b.set_phase(Phase.DONE, f"still serving revision {b.served.revision}")
         return
     split = done.split
     info.update({**done.as_dict(), **info, "replan_s": round(time.perf_counter() - t0, 3),

@@ -13,6 +13,8 @@ import math
 import threading
 import time
 from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import TYPE_CHECKING, Any
@@ -273,10 +275,22 @@ class BrokerState:
         """Robots of the roster that are present and not lost."""
         return [r for r in self.rs.roster if r in self.team.present and r not in self.team.lost]
 
-    def set_phase(self, phase: Phase) -> None:
+    def set_phase(self, phase: Phase, detail: str = "") -> None:
+        """Into ``phase`` (logged when it changes, with ``detail``)."""
+        with self.phase_change(phase, detail):
+            pass
+
+    @contextmanager
+    def phase_change(self, phase: Phase, detail: str = "") -> Iterator[None]:
+        """The one place the broker's phase changes: ``with b.phase_change(p): ...`` runs
+        the block and sets ``p`` under the lock, so that a status read sees the new phase
+        with what the block set (the execution, the clocks) or neither; then the change is
+        logged (``phase: p (detail)``), once, when the phase was another."""
         with self.lock:
-            self.phase = phase
-        log.info("phase: %s", phase)
+            yield
+            before, self.phase = self.phase, phase
+        if before != phase:
+            log.info("phase: %s%s", phase.value, f" ({detail})" if detail else "")
 
     def t(self) -> float:
         """Seconds since planning started (the faults' clock), 0 before."""

@@ -92,8 +92,7 @@ def start_planning(b: BrokerState) -> None:
                             Exit.NO_PLAN)
     dec = b.rs.dec
     assert dec is not None
-    with b.lock:
-        b.phase = Phase.PLANNING
+    with b.phase_change(Phase.PLANNING):
         b.clock.t_plan = time.perf_counter()
         b.clock.t_improved = b.clock.t_plan
     b.rs.history[-1]["t_s"] = 0.0

@@ -185,7 +185,7 @@ def build(r: Robot, msg: MissionMsg) -> None:
                     "elites and greedy seeds; best %s", msg.revision, ", ".join(msg.robots),
                     took, len(seeds), None if agent.best is None else
                     f"{agent.best[1]:.1f} s / {agent.best[2]:.2f} kJ")
-    r.phase = RobotPhase.SEARCHING
+    r.set_phase(RobotPhase.SEARCHING)
     if not r.t_search0:
         r.t_search0 = time.perf_counter()
     progress(r, force=True)

@@ -144,6 +144,13 @@ class Robot:
     def _budget(self) -> int | None:
         return self.mission.iterations if self.mission is not None else None
 
+    def set_phase(self, phase: RobotPhase) -> None:
+        """The one place the robot's phase changes (what its progress says); logged when
+        it does."""
+        if phase != self.phase:
+            log.info("phase: %s", phase.value)
+        self.phase = phase
+
     def open(self) -> None:
         from transport.node import Node
 
@@ -209,14 +216,14 @@ class Robot:
             plans(self)
             if self.done_seen:
                 if not self.serve:
-                    self.phase = RobotPhase.LEAVING
+                    self.set_phase(RobotPhase.LEAVING)
                     progress(self, force=True)
                     return
                 if not self._serving:
                     self._start_serving()
                 if self.executor is not None and self.executor.step():
                     log.info("the broker says the execution is over")
-                    self.phase = RobotPhase.LEAVING
+                    self.set_phase(RobotPhase.LEAVING)
                     progress(self, force=True)
                     return
             ask_broker(self)
@@ -231,7 +238,7 @@ class Robot:
         searching = self.phase in SEARCHING and self.agent is not None
         out = w.take_elites()
         if searching and w.budget_used:
-            self.phase = RobotPhase.DONE
+            self.set_phase(RobotPhase.DONE)
             progress(self, force=True)
             searching = False
         if out is not None:
@@ -254,7 +261,7 @@ class Robot:
         from transport.node import json_bytes
 
         self._serving = True
-        self.phase = RobotPhase.SERVING
+        self.set_phase(RobotPhase.SERVING)
         if self.t_search_end == 0.0:
             self.t_search_end = time.perf_counter()
 
@@ -280,7 +287,7 @@ class Robot:
             return Exit.OK
         except RobotFailure as exc:
             self.error = str(exc)
-            self.phase = RobotPhase.ERROR
+            self.set_phase(RobotPhase.ERROR)
             print(f"mrplan robot {self.rid}: {exc}", file=sys.stderr)
             if self.node is not None:
                 try:

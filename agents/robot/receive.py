@@ -52,7 +52,7 @@ def check_alive(r: Robot) -> None:
                         "going on" if r.phase != RobotPhase.SERVING else "serving still")
             if r.phase in (RobotPhase.FINAL, RobotPhase.ACKED, RobotPhase.REJECTED) and r.agent is not None:
                 # keep searching (and the last consensus) until a broker comes back
-                r.phase = RobotPhase.SEARCHING
+                r.set_phase(RobotPhase.SEARCHING)
     if r.broker_lost_at is not None and r.phase != RobotPhase.SERVING:
         gone = time.monotonic() - r.broker_lost_at
         if gone > r.wait_timeout:
@@ -87,7 +87,7 @@ def on_mission(r: Robot, msg: MissionMsg) -> None:
         # revision) or left out; a robot no roster ever has gives up at --wait-timeout
         with r.state_lock:
             r.mission = msg
-        r.phase = RobotPhase.BENCHED
+        r.set_phase(RobotPhase.BENCHED)
         log.warning("revision %d of the mission leaves me out (roster %s): waiting",
                     msg.revision, ", ".join(msg.robots))
         progress(r, force=True)
@@ -157,7 +157,7 @@ def proposals(r: Robot) -> None:
                 r.proposal = p
         if r.t_search_end == 0.0 or r.phase in SEARCHING:
             r.t_search_end = time.perf_counter()
-        r.phase = RobotPhase.ACKED if ok else RobotPhase.REJECTED
+        r.set_phase(RobotPhase.ACKED if ok else RobotPhase.REJECTED)
         r.next_ask = time.monotonic() + 1.0
         r.node.publish(r.node.keys.ack(r.rid),
                           AckMsg(sender=r.rid, mission_id=r.mid,

@@ -183,7 +183,7 @@ def send_final(r: Robot) -> None:
     if r.phase in SEARCHING or r.phase == RobotPhase.DONE:
         r.t_search_end = time.perf_counter()
     if r.phase not in (RobotPhase.ACKED, RobotPhase.REJECTED):
-        r.phase = RobotPhase.FINAL
+        r.set_phase(RobotPhase.FINAL)
     msg = FinalMsg(sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
                    revision=r.revision, archive=archive, stats=stats(r))
     r.node.publish(r.node.keys.final(r.rid), msg, block=True)
