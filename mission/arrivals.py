@@ -91,7 +91,7 @@ class Arrivals:
             self.pending.append((now + st.tolerance_of(robot).wait_s, robot, event, action, t))
             return WAITS
         if why is not None:
-            st.count(robot, why, action)
+            st.count(robot, why, action, event)
             return why
         st.take(robot, event, action, t)
         return None
@@ -116,7 +116,7 @@ class Arrivals:
                                               (self.heals and not self._settled(until))):
                     keep.append(item)
                 else:
-                    st.count(robot, why, action)
+                    st.count(robot, why, action, event)
                     out.append(Refusal(robot, event, action, t, why))
             self.pending = keep
         return out

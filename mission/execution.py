@@ -202,6 +202,9 @@ class Execution:
     refused_from: dict[str, Counter[str]] = field(default_factory=dict)
     #: actions an event of which was refused as impossible (see :data:`AFTER_REFUSAL`)
     refused_actions: set[str] = field(default_factory=set)
+    #: actions whose ``started`` was refused as impossible: only then is their ``finished``
+    #: refused as ``not started`` a consequence (a made-up finish repeated is not)
+    refused_starts: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self._assign(self.plan, keep={})
@@ -242,13 +245,14 @@ class Execution:
         ``now``: the receiver's mission time (an event later than it is refused)."""
         why = self.check(robot, event, action, t, now)
         if why is not None:
-            self.count(robot, why, action)
+            self.count(robot, why, action, event)
             return why
         self.take(robot, event, action, t)
         return None
 
-    def count(self, robot: str, why: str, action: str | None = None) -> None:
-        """One refusal of an event naming ``robot``, for ``why``; with the ``action`` it
+    def count(self, robot: str, why: str, action: str | None = None,
+              event: str | None = None) -> None:
+        """One refusal of an ``event`` naming ``robot``, for ``why``; with the ``action`` it
         names, an impossible refusal that only follows one already counted (what it waits
         on had an event refused) is counted as :data:`AFTER_REFUSAL` instead."""
         if action is not None and why in _CASCADE and self._after_refusal(action, why):
@@ -257,15 +261,18 @@ class Execution:
         self.refused_from.setdefault(robot, Counter())[why] += 1
         if action is not None and (why in IMPOSSIBLE or why == AFTER_REFUSAL):
             self.refused_actions.add(action)
+            if event == "started":
+                self.refused_starts.add(action)
 
     def _after_refusal(self, action: str, why: str) -> bool:
         """Whether what ``action``'s refused event waits on had an event refused: its own
-        start (``not started``), a predecessor not done, or its robot's running action."""
+        start (``not started``: its ``started`` refused), a predecessor not done, or its robot's
+        running action."""
         st = self.actions.get(action)
         if st is None:
             return False
         if why == "not started":
-            return action in self.refused_actions
+            return action in self.refused_starts
         if why == "robot busy":
             return any(self.actions[a].status == RUNNING and a in self.refused_actions
                        for a in self.queues.get(st.robot, ()))

@@ -156,12 +156,19 @@ class Inbox(_Subscribed):
             except Exception:  # closed: the subscriber was undeclared
                 return
             batch = [first]
+            closed = False
             while len(batch) < RING_SLOTS:
-                s = handler.try_recv()
+                try:
+                    s = handler.try_recv()
+                except Exception:  # undeclared between two samples: take what came
+                    closed = True
+                    break
                 if s is None:
                     break
                 batch.append(s)
             self._take_samples(batch)
+            if closed:
+                return
             if len(batch) >= RING_SLOTS:  # the ring was full: Zenoh may have dropped some
                 self._ring_full(len(batch))
                 continue

@@ -156,7 +156,8 @@ def test_a_robots_stolen_key_cannot_mark_its_actions_done(procs: Procs, tmp_path
         liar = ins.signer(robot, st["run"])
         now = ins.execution()["mission_t_s"]
         k = ins.node.keys
-        for event in ("finished", "started", "finished"):  # never started; before move-1
+        # a made-up finish twice (never started), then a start before move-1: each impossible
+        for event in ("finished", "finished", "started"):
             ins.node.session.put(k.events(robot), liar.encode(EventMsg(
                 sender=robot, mission_id=MID, event=event, action=action,  # type: ignore[arg-type]
                 mission_t=now, plan_revision=0)))

@@ -44,9 +44,13 @@ def _wait_for(path: Path, pattern: str, deadline: float) -> re.Match[str]:
 
 
 def _printed(command: str) -> list[str]:
+    """The command as pasted in the project's directory: ``mrplan`` where the one on the PATH
+    is this venv's, else the venv's own script, run as printed (``.venv/bin/mrplan``)."""
     argv = shlex.split(command)
-    assert argv[0] == "mrplan"
-    return [sys.executable, "-m", "mrplan", *argv[1:]]
+    if argv[0] == "mrplan":
+        return [sys.executable, "-m", "mrplan", *argv[1:]]
+    assert Path(argv[0]).name == "mrplan" and (ROOT / argv[0]).is_file(), argv[0]
+    return argv
 
 
 def test_run_serve_prints_result_commands_that_work(tmp_path: Path) -> None:
@@ -62,7 +66,7 @@ def test_run_serve_prints_result_commands_that_work(tmp_path: Path) -> None:
             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     try:
         deadline = time.monotonic() + 120
-        status_cmd = _wait_for(log_path, r"from another terminal: (mrplan result tiny "
+        status_cmd = _wait_for(log_path, r"from another terminal: (\S*mrplan result tiny "
                                r"--status --connect \S+) \(while planning\)", deadline).group(1)
         assert ep in status_cmd
         # while planning: the status object, exit 3 (asked until the broker answers)
@@ -83,9 +87,9 @@ def test_run_serve_prints_result_commands_that_work(tmp_path: Path) -> None:
         else:
             assert plain.returncode == 0 and "schedules" in json.loads(plain.stdout)
         # after it: the command printed once the plan is written reads the final plan
-        result_cmd = _wait_for(log_path, r"serving tiny on \S+: (mrplan result tiny "
+        result_cmd = _wait_for(log_path, r"serving tiny on \S+: (\S*mrplan result tiny "
                                r"--connect \S+)", deadline).group(1)
-        assert result_cmd == f"mrplan result tiny --connect {ep}"
+        assert result_cmd.endswith(f"mrplan result tiny --connect {ep}")
         res = subprocess.run(_printed(result_cmd), cwd=ROOT, capture_output=True, text=True,
                              timeout=60)
         assert res.returncode == 0, res.stderr

@@ -37,20 +37,22 @@ def team_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_files(team_dir: Path) -> None:
     team = load_team(team_dir / "team.json")
     assert team.mission_id == MID and team.robot_ids == list(ROBOTS)
-    for member in ("broker", *ROBOTS, "viewer", "launcher"):
+    # each robot's controller (the other end of the driver protocol) has its own identity
+    controllers = [f"{r}.controller" for r in ROBOTS]
+    for member in ("broker", *ROBOTS, *controllers, "viewer", "launcher"):
         for secret in (f"{member}.key", f"tls/{member}.tls.key", f"{member}.json5"):
             mode = stat.S_IMODE((team_dir / secret).stat().st_mode)
             assert mode == 0o600, (secret, oct(mode))
         assert (team_dir / f"tls/{member}.pem").is_file()
-        if member not in ("viewer", "launcher"):
+        if member not in ("viewer", "launcher", *controllers):
             assert load_identity(team_dir / "team.json", team_dir / f"{member}.key",
                                  member).id == member
     assert load_identity(team_dir / "team.json", team_dir / "launcher.key",
                          "launcher").role == "launcher"  # mrplan run --team's fault reports
     assert stat.S_IMODE((team_dir / "users.txt").stat().st_mode) == 0o600
     users = (team_dir / "users.txt").read_text().split()
-    assert sorted(u.split(":")[0] for u in users) == sorted(["broker", *ROBOTS, "viewer",
-                                                              "launcher"])
+    assert sorted(u.split(":")[0] for u in users) == sorted(["broker", *ROBOTS, *controllers,
+                                                              "viewer", "launcher"])
     from cryptography import x509
 
     cert = x509.load_pem_x509_certificate((team_dir / "tls/broker.pem").read_bytes())

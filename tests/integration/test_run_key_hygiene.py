@@ -16,6 +16,10 @@ from procutil import ROOT, Procs, free_port, wait_until
 from transport.identity import load_team
 
 TINY = str(ROOT / "tests" / "data" / "tiny.yaml")
+ROBOTS = ("ugv-1", "ugv-2", "arm-1")
+#: the run's members with a private key: the broker, each robot and its controller (the
+#: other end of the driver protocol, docs/robots.md), the launcher
+MEMBERS = {"broker", "launcher", *ROBOTS, *(f"{r}.controller" for r in ROBOTS)}
 
 
 def _start(procs: Procs, tmp: Path, monkeypatch: pytest.MonkeyPatch,
@@ -30,12 +34,12 @@ def _start(procs: Procs, tmp: Path, monkeypatch: pytest.MonkeyPatch,
                     "--logs", str(logs))
     def written() -> Path | None:
         d = next(iter(tmpdir.glob("mrplan-tiny-keys-*")), None)
-        return d if d is not None and len(list(d.glob("*.key"))) == 5 else None
+        return d if d is not None and len(list(d.glob("*.key"))) == len(MEMBERS) else None
 
     key_dir = wait_until(written, 120, "the run's key directory", procs.logs)
     assert stat.S_IMODE(key_dir.stat().st_mode) == 0o700
     keys = sorted(key_dir.glob("*.key"))
-    assert {k.stem for k in keys} == {"broker", "ugv-1", "ugv-2", "arm-1", "launcher"}
+    assert {k.stem for k in keys} == MEMBERS
     assert all(stat.S_IMODE(k.stat().st_mode) == 0o600 for k in keys)
     return p, key_dir, logs
 
@@ -44,7 +48,7 @@ def _only_the_team_is_left(key_dir: Path, logs: Path) -> None:
     assert not key_dir.exists(), sorted(key_dir.iterdir())
     assert not list(logs.rglob("*.key")) and not (logs / "keys").exists()
     team = load_team(logs / "team.json")
-    assert team.robot_ids == ["ugv-1", "ugv-2", "arm-1"] and team.launcher is not None
+    assert team.robot_ids == list(ROBOTS) and team.launcher is not None
 
 
 @pytest.mark.timeout(240)

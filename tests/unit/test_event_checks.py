@@ -267,6 +267,21 @@ def test_a_lost_finish_counts_once_against_the_robot_whose_events_follow_it(
     assert ex.impossible("ugv-1") == 1
 
 
+def test_a_made_up_finish_repeated_counts_each_time(tiny: Problem) -> None:
+    """A finish of an action never started is a consequence only of its refused start: a
+    robot (or a thief of its key) that repeats a made-up finish is counted each time, and
+    the third impossible event puts it out of service as before."""
+    ex = _ex(tiny)
+    for n in (1, 2):
+        _refused(ex, "arm-1", "finished", "weld", 5.0 * n, "not started")
+        assert ex.impossible("arm-1") == n
+    _refused(ex, "arm-1", "started", "weld", 11.0, "predecessors not done")
+    assert ex.impossible("arm-1") == 3
+    # its finish after that refused start is the start's consequence, not a fourth
+    _refused(ex, "arm-1", "finished", "weld", 21.0, "not started")
+    assert ex.impossible("arm-1") == 3
+
+
 def test_a_later_start_of_a_running_action_is_a_new_attempt_whose_failure_was_lost(
         tiny: Problem) -> None:
     """Measured in the soak (greenhouse 5, 16 % dropped, seed 10017): mm-1 failed an action
