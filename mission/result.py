@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import StrEnum
 from typing import Any
 
+from .compat import StrEnum
 from .decompose import Alternative
 from .plan import Plan, build_plan
 from .problem import Problem

@@ -182,7 +182,7 @@ def _make_ca(tls: Path, ca_dir: Path | None) -> tuple[ec.EllipticCurvePrivateKey
                                                       x509.Certificate]:
     key = ec.generate_private_key(ec.SECP256R1())
     name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "mrplan mission CA")])
-    now = datetime.datetime.now(datetime.UTC)
+    now = datetime.datetime.now(datetime.timezone.utc)
     cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name)
             .public_key(key.public_key()).serial_number(x509.random_serial_number())
             .not_valid_before(now - datetime.timedelta(minutes=5))
@@ -221,7 +221,7 @@ def _make_cert(tls: Path, member: str, ca_key: ec.EllipticCurvePrivateKey,
                ca_cert: x509.Certificate, hosts: Sequence[str]) -> None:
     """A certificate named after the member (common name), good for both sides of a link."""
     key = ec.generate_private_key(ec.SECP256R1())
-    now = datetime.datetime.now(datetime.UTC)
+    now = datetime.datetime.now(datetime.timezone.utc)
     cert = (x509.CertificateBuilder()
             .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, member)]))
             .issuer_name(ca_cert.subject).public_key(key.public_key())

@@ -16,10 +16,10 @@ from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from enum import StrEnum
 from typing import TYPE_CHECKING, Any
 
 from agents.exits import Exit
+from mission.compat import StrEnum
 from mission.decompose import Decomposition
 from mission.plan import Plan
 from mission.plan import mission_id as make_mission_id

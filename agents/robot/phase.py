@@ -3,9 +3,8 @@ statuses and failures."""
 
 from __future__ import annotations
 
-from enum import StrEnum
-
 from agents.exits import Exit
+from mission.compat import StrEnum
 
 PROGRESS_HZ = 2.0
 #: gossip budget of the whole team: elites messages per second and bytes per second. Each
