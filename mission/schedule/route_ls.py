@@ -308,6 +308,21 @@ def _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend, top, r
 
 
 @njit(cache=True)
+def _retop(rend, top, top_end):  # type: ignore[no-untyped-def]
+    """``latest3`` again, their return times into ``top_end``; True if the three latest
+    returns (robots or times) changed."""
+    t0, t1, t2 = top[0], top[1], top[2]
+    latest3(rend, top)
+    same = top[0] == t0 and top[1] == t1 and top[2] == t2
+    for e in range(3):
+        x = rend[top[e]] if top[e] >= 0 else 0.0
+        if x != top_end[e]:
+            same = False
+        top_end[e] = x
+    return not same
+
+
+@njit(cache=True)
 def _touch(stale, r):  # type: ignore[no-untyped-def]
     """Robot r's route changed: every pair with it is to be screened again by SWAP*."""
     stale[r, :] = True
@@ -331,12 +346,19 @@ def _linked(nb, rob, n_r):  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type: ignore[no-untyped-def]
-                        swap_star=True):
+                        swap_star=True, skip_unchanged=True):
     """The local search on routes ``seq[r, :lens[r]]`` (changed in place; each row long
     enough for every action): actions tried in ``order``, each against its neighbours
     ``nb[u]`` (-1: none); after each pass over the actions, SWAP* (``swap_star``) over the
     route pairs linked by near neighbours and changed since they were last screened.
-    Returns (moves taken, moves scored)."""
+    Returns (moves taken, moves scored).
+
+    After the first pass, u's moves with v are scored again only if u's or v's route (for
+    the move to an idle robot: u's route, or which robots are idle) changed since u was last
+    tried (HGS's ``whenLastModified``, ``skip_unchanged``), so that they would not improve
+    now either and the search takes the same moves as without the rule. With ``w_mk`` > 0
+    the three latest returns count too (all that the makespan part of a value reads of the
+    other robots)."""
     n_r = seq.shape[0]
     m = seq.shape[1]
     n_a = RA[8].shape[0]
@@ -368,6 +390,15 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
     latest3(rend, top)
     eps = 1e-9 * (w_c * total + w_mk * max(_others_end(rend, -1, -1), 0.0)) + 1e-12
     stale = np.ones((n_r, n_r), np.bool_)
+    # when (in moves taken) each route, the three latest returns and the idle robots last
+    # changed, and when each action's moves were last tried
+    changed = np.zeros(n_r, np.int64)
+    idle_changed = 0
+    top_end = np.zeros(3)
+    _retop(rend, top, top_end)
+    top_changed = 0
+    tried = np.zeros(n_a, np.int64)
+    first = True
     moves = 0
     scored = 0
     improved = True
@@ -376,11 +407,16 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
         for u in order:
             if rob[u] < 0 or moves >= max_moves:
                 continue
+            since = tried[u]
+            tried[u] = moves
+            retry = first or not skip_unchanged or (w_mk > 0 and top_changed > since)
             for e in range(nb.shape[1]):
                 v = nb[u, e]
                 if v < 0 or rob[v] < 0:
                     continue
                 r1, r2 = rob[u], rob[v]
+                if not retry and max(changed[r1], changed[r2]) <= since:
+                    continue
                 if r1 == r2:
                     found, d, _ = _intra(u, v, seq, lens, rob, pos, rend, rcost, w_mk, w_c,
                                          eps, RA, buf1, buf2)
@@ -401,13 +437,19 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                                                          slast, RA)
                 rend[r1], rcost[r1], _ = build_route(r1, seq, lens, pre, ploc, suf, sfirst,
                                                      slast, RA)
-                latest3(rend, top)
                 _touch(stale, r1)
                 _touch(stale, r2)
                 moves += 1
+                if _retop(rend, top, top_end):
+                    top_changed = moves
+                if lens[r1] == 0 or lens[r2] == 0:  # a route emptied
+                    idle_changed = moves
+                changed[r1] = moves
+                changed[r2] = moves
                 improved = True
                 break
-            if rob[u] >= 0 and moves < max_moves:
+            if (rob[u] >= 0 and moves < max_moves
+                    and (retry or max(changed[rob[u]], idle_changed) > since)):
                 to, d = _to_idle(u, seq, lens, rob, pos, pre, ploc, suf, sfirst, slast, rend,
                                  top, rcost, w_mk, w_c, eps, RA)
                 scored += 1
@@ -421,13 +463,17 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                     _write(r1, buf1, n1, seq, lens, rob, pos)
                     buf2[0] = u
                     _write(to, buf2, 1, seq, lens, rob, pos)
+                    moves += 1
                     for r in (r1, to):
                         rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf,
                                                            sfirst, slast, RA)
                         _touch(stale, r)
-                    latest3(rend, top)
-                    moves += 1
+                        changed[r] = moves
+                    if _retop(rend, top, top_end):
+                        top_changed = moves
+                    idle_changed = moves
                     improved = True
+        first = False
         if not swap_star:
             continue
         adj = _linked(nb, rob, n_r)
@@ -439,11 +485,13 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                 break
             _write(r1, buf1, n1, seq, lens, rob, pos)
             _write(r2, buf2, n2, seq, lens, rob, pos)
+            moves += 1
             for r in (r1, r2):
                 rend[r], rcost[r], _ = build_route(r, seq, lens, pre, ploc, suf, sfirst,
                                                    slast, RA)
                 _touch(stale, r)
-            latest3(rend, top)
-            moves += 1
+                changed[r] = moves
+            if _retop(rend, top, top_end):
+                top_changed = moves
             improved = True
     return moves, scored

@@ -15,7 +15,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from test_segments import SETTINGS, problem_of, random_routes
 
@@ -187,3 +187,34 @@ def test_the_other_robots_latest_return_from_the_three_latest(ends, data) -> Non
     r1 = data.draw(st.integers(-1, len(ends) - 1))
     r2 = data.draw(st.integers(-1, len(ends) - 1))
     assert others_top(rend, top, r1, r2) == _others_end(rend, r1, r2)
+
+
+@given(data=st.data())
+@settings(SETTINGS, max_examples=150)
+def test_skipping_unchanged_pairs_takes_the_same_moves(data: st.DataObject) -> None:
+    """The local search that scores u's moves with v again only when something they depend
+    on changed (``skip_unchanged``) takes the same moves, to the same plan, as the one that
+    scores every pair at every pass, and scores no more."""
+    from agents.search.neighbours import neighbour_lists
+    from mission.schedule.route_ls import route_search_kernel
+
+    p = problem_of(data, robots_max=6, actions_max=40, places_max=30, span=99, weights=True)
+    ev = Evaluator(p)
+    RA = routing_arrays(p, ev.arrays)
+    assert RA is not None
+    routes = random_routes(data, p)
+    nb = neighbour_lists(p, data.draw(st.integers(1, 6)))
+    order = np.asarray(data.draw(st.permutations([a for r in routes for a in r])), np.int64)
+    w_mk, w_c = ev.weights
+    if data.draw(st.booleans()):  # travel alone: only the routes' own changes count
+        w_mk = 0.0
+    swap = data.draw(st.booleans())
+    out = []
+    for skip in (False, True):
+        seq, lens = _as_seq(routes, p.n_actions)
+        moves, scored = route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, 10_000,
+                                            swap, skip)
+        out.append((seq, lens, moves, scored))
+    (s0, l0, m0, c0), (s1, l1, m1, c1) = out
+    assert m0 == m1 and np.array_equal(l0, l1) and np.array_equal(s0, s1)
+    assert c1 <= c0

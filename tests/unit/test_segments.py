@@ -36,16 +36,18 @@ SETTINGS = settings(max_examples=25, deadline=None,
 
 
 @st.composite
-def fleets(draw: st.DrawFn) -> dict[str, Any]:
-    """A precedence-free mission whose robots do each action alike."""
-    n_loc = draw(st.integers(2, 5))
-    coords = draw(st.lists(st.tuples(st.integers(0, 9), st.integers(0, 9)),
+def fleets(draw: st.DrawFn, robots_max: int = 4, actions_max: int = 10, places_max: int = 5,
+           span: int = 9, weights: bool = False) -> dict[str, Any]:
+    """A precedence-free mission whose robots do each action alike (larger with the
+    arguments; ``weights``: the criteria's weights drawn too, else half and half)."""
+    n_loc = draw(st.integers(2, places_max))
+    coords = draw(st.lists(st.tuples(st.integers(0, span), st.integers(0, span)),
                            min_size=n_loc, max_size=n_loc, unique=True))
     locs = [f"L{i}" for i in range(n_loc)]
     speed = draw(st.sampled_from([0.5, 1.0, 2.0]))
     power = float(draw(st.integers(0, 50)))
     robots = []
-    for i in range(draw(st.integers(1, 4))):
+    for i in range(draw(st.integers(1, robots_max))):
         r: dict[str, Any] = {"id": f"r{i}", "type": "t0" if i % 2 == 0 else "t1",
                              "start": draw(st.sampled_from(locs)), "speed_mps": speed,
                              "power_w": power}
@@ -60,7 +62,7 @@ def fleets(draw: st.DrawFn) -> dict[str, Any]:
         robots.append(r)
     types = sorted({r["type"] for r in robots})
     actions = []
-    for k in range(draw(st.integers(1, 10))):
+    for k in range(draw(st.integers(1, actions_max))):
         spec = {"duration_s": float(draw(st.integers(0, 9))),
                 "cost_kj": float(draw(st.integers(0, 3)))}
         able = draw(st.lists(st.sampled_from(types), min_size=1, unique=True))
@@ -73,13 +75,14 @@ def fleets(draw: st.DrawFn) -> dict[str, Any]:
         if draw(st.integers(0, 3)) == 0:
             a["earliest_s"] = float(draw(st.integers(0, 30)))
         actions.append(a)
+    w = draw(st.sampled_from([0.0, 0.5, 1e-6, 1.0])) if weights else 0.5
     return {"name": "seg", "robots": robots, "locations": dict(zip(locs, map(list, coords))),
             "tree": {"id": "root", "q": "AND", "children": [{"action": a["id"]} for a in actions]},
-            "actions": actions, "criteria": {"makespan": 0.5, "cost": 0.5}}
+            "actions": actions, "criteria": {"makespan": w, "cost": 1.0 - w}}
 
 
-def problem_of(data: st.DataObject) -> Any:
-    m = data.draw(fleets())
+def problem_of(data: st.DataObject, **size: Any) -> Any:
+    m = data.draw(fleets(**size))
     try:
         return compile_mission(m, "seg")
     except Exception:  # an impossible limit or an action nobody can do: not this test's case
