@@ -21,7 +21,9 @@ best insertion and the granular local search), p01 is at the ceiling before eith
 starts: seeds 1-3 at 800 applications, one agent 578.79 with the walk and 578.59 without,
 three agents 576.87 and 580.22 (at 200 applications: one agent 578.79 both, the fill's
 best; three 577.26 and 580.78). So the test now holds both within 1 % of the best known
-(576.87) and the walk not worse than the population search by more than 0.5 %.
+(576.87) and the walk not worse than the population search by more than 0.5 %. At the
+ceiling the seeds spread under 1 % (576.87-580.78), not the 3.9 % the 8 seeds were for:
+seeds 1-3 for the walk too (the module took 150 s of the suite with 8).
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ from scenarios import load
 
 BUDGET = 800
 SEEDS = (1, 2, 3)
-#: the default config's seeds: its claim is tested over more (module docstring)
-WALK_SEEDS = tuple(range(1, 9))
+#: the default config's seeds (module docstring: 1-8 before the routing fast path)
+WALK_SEEDS = SEEDS
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +77,7 @@ def test_three_agents_are_not_worse_than_one_at_the_same_budget(runs):
 
 
 def test_three_walks_are_not_worse_than_one_at_the_same_budget(walks):
-    # the default config (the walk on): margin +2.5 % over seeds 1-8 (module docstring)
+    # the default config (the walk on): margin +2.5 % (module docstring)
     one, three = np.mean(walks[1]), np.mean(walks[3])
     assert three <= one * 1.025, (one, three, walks)
 
