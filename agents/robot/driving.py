@@ -16,6 +16,7 @@ the robot back with a revision). A driver that refuses the same action
 from __future__ import annotations
 
 import logging
+import math
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -72,6 +73,18 @@ def step_of(problem: Problem, rid: str, kind: StepKind, action: str, expected_s:
     if kind == "travel":
         return Step(kind, action, place, xy(at), place, xy(at), expected_s, start_at, params)
     return Step(kind, action, place, xy(at), target, xy(to), expected_s, start_at, params)
+
+
+def work_duration(problem: Problem, rid: str, action: str, planned: float) -> float:
+    """How long robot ``rid`` takes for ``action`` by the mission: a revision's entry for
+    an action that was running at its snapshot spans from its start to the snapshot's
+    projection, not the work (soak seed 10128: a failed attempt redone under that revision
+    took the span, 93.8 s, for a 50-s action); ``planned`` where the mission does not say."""
+    i, j = problem.action_index.get(action), problem.robot_index.get(rid)
+    if i is None or j is None:
+        return planned
+    d = float(problem.duration[i, j])
+    return d if math.isfinite(d) else planned
 
 
 def robot_speed(problem: Problem, rid: str) -> float:

@@ -45,7 +45,15 @@ from transport.messages import ActionRecord, EventMsg, mission_digest
 
 from ..runtime import BROKER
 from .driver import Driver, DriverEvent
-from .driving import MAX_REFUSALS, Liveness, make_driver, robot_speed, start_xy, step_of
+from .driving import (
+    MAX_REFUSALS,
+    Liveness,
+    make_driver,
+    robot_speed,
+    start_xy,
+    step_of,
+    work_duration,
+)
 
 if TYPE_CHECKING:
     from .main import Robot
@@ -326,7 +334,10 @@ class Executor:
 
     def _drive(self, kind: str, a: str, start_at: float, expected: float) -> None:
         assert self.driver is not None
-        step = step_of(self._mission_problem(), self.rid, kind, a,  # type: ignore[arg-type]
+        problem = self._mission_problem()
+        if kind == "work":
+            expected = work_duration(problem, self.rid, a, expected)
+        step = step_of(problem, self.rid, kind, a,  # type: ignore[arg-type]
                        expected, start_at, self.where)
         self.cmd = (self.driver.start(step, self.now()), kind)
         self.where = step.target_xy or self.where

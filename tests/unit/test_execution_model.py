@@ -403,3 +403,30 @@ def test_a_robots_refusals_are_counted_once_and_said_alike(tiny: Problem) -> Non
                                        mission_t=1.0))
     want = {"not its action": 1, "sent in my name": 1, "not a robot of the plan": 1}
     assert refused(robot) == ex.summary()["refused"] == want  # type: ignore[arg-type]
+
+
+def test_an_action_is_driven_for_its_own_duration_not_its_entrys_span(tiny: Problem) -> None:
+    """A revision's entry for an action running at its snapshot spans from its start to the
+    snapshot's projection (soak seed 10128: 93.8 s for a 50-s action, whose failed attempt
+    was then redone for that span times the robot's slowness): the driver is asked for the
+    mission's duration of the action on this robot, from the start it kept."""
+    from types import SimpleNamespace
+
+    from agents.robot.execute import Executor
+
+    plan = _plan(1, **{"ugv-1": [("move-1", 0.0, 4.0)], "arm-1": [("weld", 4.0, 30.0)]})
+    robot = SimpleNamespace(rid="arm-1", config=SIM, problem=tiny, mission=None, amended=None,
+                            plan=plan, plan_revision=1)
+    ex = Executor(robot)  # type: ignore[arg-type]
+    ex._publish = lambda event, action, t, quiet=False: None  # type: ignore[method-assign]
+    ex._ask_broker = lambda: None  # type: ignore[method-assign]
+    ex._take_plan()
+    state = ex.state
+    assert state is not None
+    state.apply("ugv-1", "started", "move-1", 0.0)
+    state.apply("ugv-1", "finished", "move-1", 4.0)
+    state.apply("arm-1", "started", "weld", 4.0)  # kept running across the revision
+    ex.now = lambda: 5.0  # type: ignore[method-assign]
+    ex._advance()
+    cur = ex.driver.cur  # type: ignore[union-attr]
+    assert cur is not None and cur.step.expected_s == 10.0 and (cur.start, cur.end) == (4.0, 14.0)
