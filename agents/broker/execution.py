@@ -40,7 +40,7 @@ from .publish import exec_control, remind
 from .receive import poll
 from .repair import awaited, repair, repair_cause
 from .state import BrokerFailure, BrokerState, Phase
-from .supervision import Supervision, poll_events, with_clock
+from .supervision import Supervision, heal_now, poll_events, with_clock
 
 log = logging.getLogger("mrplan.broker")
 
@@ -83,7 +83,7 @@ def execute(b: BrokerState, sup: Supervision | None = None) -> None:
         if sup.state.complete():
             if not _awaiting(b, sup):
                 _finish(b, sup, "every action is done")
-        elif _stuck(b, sup):
+        elif _stuck(b, sup) and not _healed_stall(b, sup):
             for line in blocked(sup.state):
                 log.warning("stuck: %s", line)
             _finish(b, sup, "nothing can move any more")
@@ -121,6 +121,23 @@ def _stuck(b: BrokerState, sup: Supervision) -> bool:
         return False
     return time.monotonic() - sup.last_taken > STUCK_S and \
         time.monotonic() - sup.last_in_force > STUCK_S
+
+
+def _healed_stall(b: BrokerState, sup: Supervision) -> bool:
+    """Whether the robots' own records moved a stalled execution on: a robot's ``started``
+    and ``finished`` of one action both lost, and nothing waiting on it, leave the action
+    waiting with no event to wait for (soak seed 10093, 11 % of messages dropped: ugv-1 did
+    i_O(61.0.1) and the broker ended 'nothing can move any more' 0.2 s after the stall was
+    seen). What the heal took counts as an event taken."""
+    def moved() -> int:
+        return sum(1 for s in sup.state.actions.values() if s.status != "waiting")
+
+    before = moved()
+    heal_now(b, sup)
+    if moved() == before:
+        return False
+    sup.last_taken = time.monotonic()
+    return True
 
 
 def _nobody(b: BrokerState, sup: Supervision) -> bool:
