@@ -216,7 +216,7 @@ def _register() -> None:
                 "runs": [{k: r.get(k) for k in ("seed", "mission", "faults", "inject", "class",
                                                  "wall_s", "bound_s", "rc", "replay")}
                          for r in s["runs"]]},
-            notes=text.split("\n\n")[1:])
+            notes=[p for p in text.split("\n\n")[1:] if not p.startswith("|")])
 
 
 #: the last full soak, for the quick bench (``save``)
