@@ -30,7 +30,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=15 tests/unit tests/integration tests/console
+	$(BIN)/python -m pytest -q --durations=30 tests/unit tests/integration tests/console
 
 # the unit tests only (no process spawned, no Zenoh session): about a minute
 test-fast: $(STAMP)
