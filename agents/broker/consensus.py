@@ -16,6 +16,7 @@ from mission.schedule import Schedule
 from transport.messages import EntryMsg, ProposalMsg
 
 from ..retransmit import retransmit_until
+from ..robot.phase import RobotPhase
 from ..runtime import BROKER, evaluate_claim
 from ..search.fitness import Archive
 from .publish import control
@@ -35,7 +36,7 @@ def _consensus_poll(b: BrokerState) -> None:
 
 def _not_failed(b: BrokerState, r: str) -> bool:
     p = b.heard.progress.get(r)
-    return p is None or p.phase != "error"
+    return p is None or p.phase != RobotPhase.ERROR
 
 
 def collect_finals(b: BrokerState, reason: str) -> None:

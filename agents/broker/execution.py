@@ -35,6 +35,7 @@ from mission.plan import Plan
 from mission.rules import breaches, one_line, summary
 
 from ..retransmit import retransmit_until
+from ..robot.phase import RobotPhase
 from .amending import take_amendments
 from .publish import exec_control, remind
 from .receive import poll
@@ -265,7 +266,7 @@ def tell_over(b: BrokerState, why: str) -> None:
     def staying() -> list[str]:
         progress = b.heard.progress
         return [r for r in b.robots if r in b.team.present
-                and (r not in progress or progress[r].phase != "leaving")]
+                and (r not in progress or progress[r].phase != RobotPhase.LEAVING)]
 
     # "over" again (to every robot: it may have been lost), also to a team all leaving
     # for the first OVER_MIN_S

@@ -8,6 +8,7 @@ import time
 
 from agents.exits import Exit
 
+from ..robot.phase import RobotPhase
 from .receive import poll
 from .rosters import check_resumed, reroster
 from .state import GRACE_TEAM, START_GRACE_S, BrokerFailure, BrokerState
@@ -53,7 +54,7 @@ def _search_started(b: BrokerState, now: float) -> bool:
     clock, progress = b.clock, b.heard.progress
     assert clock.t_plan is not None
     live = b.live()
-    n = sum(1 for r in live if r in progress and progress[r].phase != "waiting"
+    n = sum(1 for r in live if r in progress and progress[r].phase != RobotPhase.WAITING
             and progress[r].revision == b.rs.revision)
     if clock.t_started is None or n > clock.started:
         clock.started, clock.t_started = n, (now if n else clock.t_plan)

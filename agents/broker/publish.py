@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Literal
 from transport.messages import ControlMsg, ExecMsg, PlanMsg
 
 from ..retransmit import REPEAT_S
+from ..robot.phase import RobotPhase
 from ..runtime import BROKER
 from .state import BrokerState
 
@@ -55,7 +56,7 @@ def resend_mission(b: BrokerState) -> None:
     out = [r for r in b.robots if r not in rs.roster and r in b.team.present
            and r not in b.team.lost and r in progress
            and progress[r].revision < rs.revision
-           and progress[r].phase not in ("benched", "error")]
+           and progress[r].phase not in (RobotPhase.BENCHED, RobotPhase.ERROR)]
     if behind or out:
         publish_mission(b)
 
@@ -89,7 +90,7 @@ def remind(b: BrokerState, sup: Supervision, last: dict[str, float]) -> None:
     present = [r for r in b.robots if r in b.team.present and r not in b.team.lost]
     progress = b.heard.progress
     idle = [r for r in present if r not in progress
-            or progress[r].phase not in ("serving", "leaving")]
+            or progress[r].phase not in (RobotPhase.SERVING, RobotPhase.LEAVING)]
     if idle and now - last.get("done", 0.0) >= REPEAT_S:
         control(b, "done", idle, "consensus reached (again)")
         last["done"] = now

@@ -17,6 +17,7 @@ from typing import Any
 
 from transport.messages import ElitesMsg, FaultMsg, StateMsg
 
+from ..robot.phase import RobotPhase
 from ..runtime import evaluate_claim
 from .publish import resend_mission
 from .state import SEARCH_PHASES, BrokerState, Claim, Phase
@@ -65,9 +66,9 @@ def poll(b: BrokerState) -> None:
         for p in box.progress.drain():
             if p.sender in b.robots:
                 b.heard.progress[p.sender] = p
-                if p.phase == "searching" and p.sender not in b.heard.ready_s:
+                if p.phase == RobotPhase.SEARCHING and p.sender not in b.heard.ready_s:
                     b.heard.ready_s[p.sender] = b.t()
-                if p.phase == "error" and p.error:
+                if p.phase == RobotPhase.ERROR and p.error:
                     log.error("robot %s: %s", p.sender, p.error)
         for m in box.elites.drain():
             if _current(b, m.revision):
@@ -139,7 +140,7 @@ def _left(b: BrokerState, rid: str) -> bool:
     if b.execution is not None:  # executing, a robot that goes is lost; after it, it left
         return b.execution.over
     return (rid not in b.rs.roster or not (b.planning.serve or b.planning.execute)
-            or (p is not None and p.phase == "leaving")
+            or (p is not None and p.phase == RobotPhase.LEAVING)
             or (f is not None and f.stats.get("serve") is False))
 
 

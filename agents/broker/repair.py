@@ -39,6 +39,7 @@ from mission.replan import Split, remaining_mission
 from transport.messages import ExecMsg, PlanMsg
 
 from ..retransmit import retransmit_until
+from ..robot.phase import RobotPhase
 from ..runtime import BROKER
 from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remainder, replan
 from .output import tidy_merged, with_every_robot
@@ -110,7 +111,7 @@ def awaited(b: BrokerState, sup: Supervision) -> list[str]:
 
 def _executing(b: BrokerState, r: str) -> bool:
     p = b.heard.progress.get(r)
-    return p is not None and p.phase == "serving"
+    return p is not None and p.phase == RobotPhase.SERVING
 
 
 def _fault_wall(b: BrokerState, cause: str) -> float:

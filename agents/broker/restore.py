@@ -26,6 +26,7 @@ from mission.problem import Problem, compile_mission
 from transport.messages import StateMsg, mission_digest
 
 from ..retransmit import retransmit_until
+from ..robot.phase import RobotPhase
 from ..roster import in_base_order, roster_mission
 from ..runtime import evaluate_claim
 from .publish import control, exec_control, publish_mission, send_plan
@@ -73,7 +74,7 @@ def _late_answers(b: BrokerState, good: list[StateMsg], roster: list[str]) -> li
     if all(r in answered or r not in b.team.present for r in roster):
         return []
     return [s for s in ask_states(b) if s.sender not in answered and s.digest
-            and s.phase not in ("waiting", "error")]
+            and s.phase not in (RobotPhase.WAITING, RobotPhase.ERROR)]
 
 
 def _same_mission(b: BrokerState, states: list[StateMsg]) -> list[StateMsg]:

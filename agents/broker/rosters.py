@@ -17,6 +17,7 @@ from mission.problem import Problem
 from mission.schedule import OK, Evaluator
 from transport.messages import Elite, MissionMsg, mission_digest
 
+from ..robot.phase import RobotPhase
 from ..roster import in_base_order, roster_mission, roster_problem
 from ..runtime import BROKER, alternatives_ids
 from ..search.cbm import CBMConfig
@@ -177,7 +178,8 @@ def check_resumed(b: BrokerState, now: float) -> None:
                      or progress[r].revision != rs.revision], START_GRACE_S)
         return
     if all(r in progress and progress[r].revision == rs.revision
-           and progress[r].phase in ("searching", "done", "error") for r in live):
+           and progress[r].phase in (RobotPhase.SEARCHING, RobotPhase.DONE, RobotPhase.ERROR)
+           for r in live):
         rs.resumed = True
         entry["resumed_s"] = round(time.time() - entry["wall"], 4)
         if b.clock.deadline is not None:

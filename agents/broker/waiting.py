@@ -12,6 +12,7 @@ from transport.errors import TransportError
 from transport.faults import LinkFilter
 from transport.messages import StateMsg
 
+from ..robot.phase import RobotPhase
 from ..runtime import BROKER, warm_up
 from .publish import publish_mission
 from .receive import ask_states, open_inboxes, poll
@@ -67,7 +68,7 @@ def wait_robots(b: BrokerState, states: bool = True) -> list[StateMsg]:
             last_q = now
             if states:
                 useful = [s for s in ask_states(b)
-                          if s.digest and s.phase not in ("waiting", "error")]
+                          if s.digest and s.phase not in (RobotPhase.WAITING, RobotPhase.ERROR)]
                 if useful:
                     return useful
             next_q = time.perf_counter() + 0.5
