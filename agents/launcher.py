@@ -40,7 +40,8 @@ from transport.links import listen_in_use
 
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .launch_driver import controller_children, driver_fields, key_members
-from .report import StatusView, execution_breaks_rules, replan_line, report
+from .phases import Phase
+from .report import StatusDoc, execution_breaks_rules, replan_line, report
 from .runkeys import private_run_keys, remove_run_keys, run_keys
 from .runtime import NICE_ENV, check_ids, crowding, mrplan_command, terminate_on_sigterm, warm_all
 
@@ -166,7 +167,7 @@ class Launcher:
         self.node: Any = None
         self.tty = sys.stderr.isatty()
         self.t_plan: float | None = None
-        self.status = StatusView()
+        self.status = StatusDoc()
         self.progress: dict[str, Any] = {}
         self.applied: set[str] = set()
         self.fault_log: list[dict[str, Any]] = []
@@ -371,9 +372,8 @@ class Launcher:
 
     def _mission_t(self) -> float | None:
         """Mission time of the execution (``--execute``), from the broker's status."""
-        ex = (self.status.model_extra or {}).get("execution")
-        if not isinstance(ex, dict) or not isinstance(ex.get("t0"), (int, float)) \
-                or not isinstance(ex.get("speedup"), (int, float)):
+        ex = self.status.execution or {}
+        if not all(isinstance(ex.get(k), (int, float)) for k in ("t0", "speedup")):
             return None
         return (time.time() - float(ex["t0"])) * float(ex["speedup"])
 
@@ -497,11 +497,11 @@ class Launcher:
                 if p.sender in self.robots:
                     self.progress[p.sender] = p
             if now >= next_status:
-                st = StatusView.of(self._get_json(self.node.keys.status, timeout=0.5))
+                st = StatusDoc.of(self._get_json(self.node.keys.status, timeout=0.5))
                 if st is not None:
                     self.status = st
-                    if self.t_plan is None and st.status not in (None, "waiting"):
-                        self.t_plan = now - st.planning_s
+                    if self.t_plan is None and st.status not in (None, Phase.WAITING):
+                        self.t_plan = now - (st.planning_s or 0.0)
                 next_status = now + (0.25 if self.t_plan is None else 0.5)
             self._faults(now)
             if now >= next_show:
@@ -514,8 +514,8 @@ class Launcher:
                     self._say(f"{name} exited with status {rc}:\n{c.tail(6)}")
             if self.children["broker"].poll() is not None and not self.restart_broker():
                 break
-            if self.config.planning.serve and self.status.status in ("done", "failed"):
-                if self.status.status == "done":
+            if self.config.planning.serve and self.status.status in (Phase.DONE, Phase.FAILED):
+                if self.status.status == Phase.DONE:
                     plan = self._get_plan()
                     if plan is not None:
                         return plan
@@ -578,9 +578,9 @@ class Launcher:
             self._faults(now)
             if now >= next_status:
                 next_status = now + 0.5
-                st = StatusView.of(self._get_json(self.node.keys.status, timeout=0.5))
+                st = StatusDoc.of(self._get_json(self.node.keys.status, timeout=0.5))
                 if st is not None and st.revision is not None and st.revision > rev and \
-                        st.status == "done":
+                        st.status == Phase.DONE:
                     new = self._get_plan()
                     if new is not None:
                         rev = new.revision if new.revision is not None else st.revision

@@ -12,6 +12,8 @@ import time
 from typing import Any
 
 from agents.exits import Exit
+from agents.phases import Phase
+from agents.report import StatusDoc
 
 from .args import (
     broker_config,
@@ -307,10 +309,11 @@ def _status(args: argparse.Namespace) -> int:
                 time.sleep(0.1)
     finally:
         node.close()
-    if not isinstance(obj, dict):
+    doc = StatusDoc.of(obj) if isinstance(obj, dict) else None
+    if doc is None:
         print(f"mrplan status: nobody answers {keys.status}", file=sys.stderr)
         return Exit.NOBODY
-    print(json.dumps(obj, indent=1) if args.json else "\n".join(status_lines(obj)))
+    print(json.dumps(obj, indent=1) if args.json else "\n".join(status_lines(doc)))
     return 0
 
 
@@ -341,13 +344,13 @@ def _amend(args: argparse.Namespace) -> int:
         t_end = time.monotonic() + args.wait
         while time.monotonic() < t_end:
             st = _status_of(node)
-            for a in (st or {}).get("execution", {}).get("amendments", []):
+            for a in ((st.execution if st is not None else None) or {}).get("amendments", []):
                 if isinstance(a, dict) and a.get("request") == request:
                     print(json.dumps(a, indent=1))
                     return 0 if a.get("ok") else 2
             if st is not None:
-                if node.signed is not None and isinstance(st.get("run"), str):
-                    node.signed.run = st["run"]
+                if node.signed is not None and st.run is not None:
+                    node.signed.run = st.run
                 node.publish(node.keys.amend, AmendMsg(
                     sender=node.me, mission_id=args.mission_id, seq=node.next_seq(),
                     request=request, add=add, cancel=args.cancel), block=True)
@@ -359,7 +362,7 @@ def _amend(args: argparse.Namespace) -> int:
     return Exit.NOBODY
 
 
-def _status_of(node: Any) -> dict[str, Any] | None:
+def _status_of(node: Any) -> StatusDoc | None:
     import json
 
     for _, payload in node.get_raw(node.keys.status, "status", timeout=1.0):
@@ -367,15 +370,16 @@ def _status_of(node: Any) -> dict[str, Any] | None:
             obj = json.loads(payload)
         except ValueError:
             continue
-        if isinstance(obj, dict):
-            return obj
+        doc = StatusDoc.of(obj)
+        if doc is not None:
+            return doc
     return None
 
 
-def status_lines(st: dict[str, Any]) -> list[str]:
+def status_lines(st: StatusDoc) -> list[str]:
     """The status in words: the phase, and per robot done / running / waiting."""
-    lines = [f"{st.get('mission_id')}: {st.get('status')} (plan revision {st.get('revision')})"]
-    ex = st.get("execution")
+    lines = [f"{st.mission_id}: {st.status} (plan revision {st.revision})"]
+    ex = st.execution
     if isinstance(ex, dict) and isinstance(ex.get("robots"), dict):
         lines[0] += f", mission time {ex.get('mission_t_s')} s"
         for rid, c in ex["robots"].items():
@@ -385,15 +389,18 @@ def status_lines(st: dict[str, Any]) -> list[str]:
                              f"{'running ' + str(run) if run else 'idle'}, "
                              f"{c.get('waiting')} waiting")
     else:
-        for rid, state in (st.get("robots") or {}).items():
+        for rid, state in st.robots.items():
             lines.append(f"  {rid}: {state}")
     return lines
 
 
 def _result_status(obj: Any, args: argparse.Namespace) -> int:
     """0 with the final plan (or, with --status, once the broker is done); else 3."""
-    status = obj.get("status") if isinstance(obj, dict) else None
-    if (isinstance(obj, dict) and "schedules" in obj) or (args.status and status == "done"):
+    if isinstance(obj, dict) and "schedules" in obj:
+        return 0
+    doc = StatusDoc.of(obj)
+    status = doc.status.value if doc is not None and doc.status is not None else None
+    if args.status and status == Phase.DONE:
         return 0
     why = f"no plan within {args.wait:g} s" if args.wait is not None else "the plan is not final"
     print(f"mrplan result: {why} (status {status!r})", file=sys.stderr)

@@ -15,8 +15,8 @@ from agents.exits import Exit
 from mission.schedule import Schedule
 from transport.messages import EntryMsg, ProposalMsg
 
+from ..phases import RobotPhase
 from ..retransmit import retransmit_until
-from ..robot.phase import RobotPhase
 from ..runtime import BROKER, evaluate_claim
 from ..search.fitness import Archive
 from .publish import control

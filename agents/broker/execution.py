@@ -34,8 +34,8 @@ from mission.learned import duration_stats
 from mission.plan import Plan
 from mission.rules import breaches, one_line, summary
 
+from ..phases import RobotPhase
 from ..retransmit import retransmit_until
-from ..robot.phase import RobotPhase
 from .amending import take_amendments
 from .publish import exec_control, remind
 from .receive import poll

@@ -8,7 +8,7 @@ import time
 
 from agents.exits import Exit
 
-from ..robot.phase import RobotPhase
+from ..phases import RobotPhase
 from .receive import poll
 from .rosters import check_resumed, reroster
 from .state import GRACE_TEAM, START_GRACE_S, BrokerFailure, BrokerState

@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING, Literal
 
 from transport.messages import ControlMsg, ExecMsg, PlanMsg
 
+from ..phases import RobotPhase
 from ..retransmit import REPEAT_S
-from ..robot.phase import RobotPhase
 from ..runtime import BROKER
 from .state import BrokerState
 

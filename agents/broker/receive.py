@@ -17,7 +17,7 @@ from typing import Any
 
 from transport.messages import ElitesMsg, FaultMsg, StateMsg
 
-from ..robot.phase import RobotPhase
+from ..phases import RobotPhase
 from ..runtime import evaluate_claim
 from .publish import resend_mission
 from .state import SEARCH_PHASES, BrokerState, Claim, Phase

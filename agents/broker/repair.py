@@ -38,8 +38,8 @@ from mission.problem import Problem
 from mission.replan import Split, remaining_mission
 from transport.messages import ExecMsg, PlanMsg
 
+from ..phases import RobotPhase
 from ..retransmit import retransmit_until
-from ..robot.phase import RobotPhase
 from ..runtime import BROKER
 from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remainder, replan
 from .output import tidy_merged, with_every_robot

@@ -25,8 +25,8 @@ from mission.plan import Plan, plan_of_mission
 from mission.problem import Problem, compile_mission
 from transport.messages import StateMsg, mission_digest
 
+from ..phases import RobotPhase
 from ..retransmit import retransmit_until
-from ..robot.phase import RobotPhase
 from ..roster import in_base_order, roster_mission
 from ..runtime import evaluate_claim
 from .publish import control, exec_control, publish_mission, send_plan

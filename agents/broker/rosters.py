@@ -17,7 +17,7 @@ from mission.problem import Problem
 from mission.schedule import OK, Evaluator
 from transport.messages import Elite, MissionMsg, mission_digest
 
-from ..robot.phase import RobotPhase
+from ..phases import RobotPhase
 from ..roster import in_base_order, roster_mission, roster_problem
 from ..runtime import BROKER, alternatives_ids
 from ..search.cbm import CBMConfig

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from agents.exits import Exit
-from mission.compat import StrEnum
 from mission.decompose import Decomposition
 from mission.plan import Plan
 from mission.plan import mission_id as make_mission_id
@@ -30,6 +29,7 @@ from transport.faults import FaultPlan, parse_faults
 from transport.messages import AckMsg, FinalMsg, MissionMsg, ProgressMsg
 
 from ..config import BrokerConfig
+from ..phases import Phase
 from ..runtime import BROKER, ParentWatch, check_ids
 
 if TYPE_CHECKING:
@@ -51,19 +51,6 @@ STATE_SETTLE_S = 0.3
 
 #: a re-evaluated genotype: (routes, makespan, cost)
 Claim = tuple[Any, float, float]
-
-
-class Phase(StrEnum):
-    """The broker's phase: the ``status`` of its status object (the same strings)."""
-
-    WAITING = "waiting"
-    PLANNING = "planning"
-    CONSENSUS = "consensus"
-    DONE = "done"
-    REPLANNING = "replanning"
-    #: the robots carry the plan out (``--execute``)
-    EXECUTING = "executing"
-    FAILED = "failed"
 
 
 #: phases in which the roster may change

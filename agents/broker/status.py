@@ -5,72 +5,51 @@ from __future__ import annotations
 
 import json
 import time
-from typing import Any
 
+from ..report import AgentStatus, BestView, StatusDoc
 from .state import SEARCH_PHASES, BrokerState, Phase
 
 
-def status(b: BrokerState) -> dict[str, Any]:
+def status(b: BrokerState) -> StatusDoc:
     """The phase, every robot's state, the best so far; the plan's objectives when done."""
     now = time.perf_counter()
-    rs, clock = b.rs, b.clock
-    st: dict[str, Any] = {
-        "status": b.phase.value,
-        "mission_id": b.mid,
-        "robots": {r: robot_state(b, r) for r in b.robots},
-        "roster": list(rs.roster),
-        "roster_revision": rs.revision,
-        "revision": b.served.revision,
-        "elapsed_s": round(now - clock.t0, 3),
-    }
-    if clock.t_plan is not None:
-        st["planning_s"] = round(now - clock.t_plan, 3)
-    if clock.t_search is not None:
-        st["search_s"] = round(now - clock.t_search, 3)
-    if b.planning.time_limit is not None:
-        st["time_limit_s"] = b.planning.time_limit
-    if b.best.claim is not None:
-        st["best"] = {"makespan_s": b.best.claim[1], "cost_kj": b.best.claim[2],
-                      "from": b.best.sender}
-    if b.heard.progress:
-        st["agents"] = {r: {"phase": p.phase, "revision": p.revision,
-                            "best_makespan_s": p.best_makespan,
-                            "best_cost_kj": p.best_cost, "iterations": p.iterations,
-                            "evaluations": p.evaluations, "msgs_out": p.msgs_out,
-                            "bytes_out": p.bytes_out}
-                        for r, p in sorted(b.heard.progress.items())}
-    st.update(_faults_part(b))
-    if b.execution is not None:
-        st["execution"] = b.execution.summary()
-    if b.served.plan is not None:
-        st["makespan_s"] = b.served.plan.makespan_s
-        st["cost_kj"] = b.served.plan.cost_kj
-    return st
-
-
-def _faults_part(b: BrokerState) -> dict[str, Any]:
-    st: dict[str, Any] = {}
-    if b.phase in (Phase.WAITING, Phase.FAILED):
-        st["missing"] = [r for r in b.robots if r not in b.team.present]
-    if b.team.lost:
-        st["lost"] = sorted(b.team.lost)
-    if b.team.ignored:
-        st["ignored"] = sorted(b.team.ignored)
-    if b.node is not None and b.node.signed is not None:
-        st["run"] = b.node.signed.run
-    if b.node is not None and b.node.codec.stats.total_dropped:
-        st["dropped"] = dict(b.node.codec.stats.dropped)
-    if b.heard.acks:
-        st["acks"] = {r: a.ok for r, a in b.heard.acks.items()}
-    if b.rs.blocked:
-        st["blocked"] = b.rs.blocked
-    if b.served.replans:
-        st["replanned"] = b.served.replans[-1]
-    if b.served.restored:
-        st["restored"] = b.served.restored
-    if b.error:
-        st["error"] = b.error
-    return st
+    rs, clock, heard, team = b.rs, b.clock, b.heard, b.team
+    node = b.node
+    claim = b.best.claim
+    plan = b.served.plan
+    return StatusDoc(
+        status=b.phase,
+        mission_id=b.mid,
+        robots={r: robot_state(b, r) for r in b.robots},
+        roster=list(rs.roster),
+        roster_revision=rs.revision,
+        revision=b.served.revision,
+        elapsed_s=round(now - clock.t0, 3),
+        planning_s=None if clock.t_plan is None else round(now - clock.t_plan, 3),
+        search_s=None if clock.t_search is None else round(now - clock.t_search, 3),
+        time_limit_s=b.planning.time_limit,
+        best=None if claim is None else BestView.model_validate(
+            {"makespan_s": claim[1], "cost_kj": claim[2], "from": b.best.sender}),
+        agents={r: AgentStatus(phase=p.phase, revision=p.revision,
+                               best_makespan_s=p.best_makespan, best_cost_kj=p.best_cost,
+                               iterations=p.iterations, evaluations=p.evaluations,
+                               msgs_out=p.msgs_out, bytes_out=p.bytes_out)
+                for r, p in sorted(heard.progress.items())} or None,
+        missing=[r for r in b.robots if r not in team.present]
+        if b.phase in (Phase.WAITING, Phase.FAILED) else None,
+        lost=sorted(team.lost) or None,
+        ignored=sorted(team.ignored) or None,
+        run=node.signed.run if node is not None and node.signed is not None else None,
+        dropped=dict(node.codec.stats.dropped)
+        if node is not None and node.codec.stats.total_dropped else None,
+        acks={r: a.ok for r, a in heard.acks.items()} or None,
+        blocked=rs.blocked or None,
+        replanned=b.served.replans[-1] if b.served.replans else None,
+        restored=b.served.restored or None,
+        error=b.error or None,
+        execution=b.execution.summary() if b.execution is not None else None,
+        makespan_s=plan.makespan_s if plan is not None else None,
+        cost_kj=plan.cost_kj if plan is not None else None)
 
 
 def robot_state(b: BrokerState, r: str) -> str:
@@ -88,12 +67,12 @@ def answer_result(b: BrokerState) -> bytes:
     with b.lock:
         if b.served.plan_bytes is not None:
             return b.served.plan_bytes
-        return json.dumps(status(b), indent=1).encode()
+        return json.dumps(status(b).dump(), indent=1).encode()
 
 
 def answer_status(b: BrokerState) -> bytes:
     with b.lock:
-        return json.dumps(status(b), indent=1).encode()
+        return json.dumps(status(b).dump(), indent=1).encode()
 
 
 def answer_mission(b: BrokerState) -> bytes | None:

@@ -12,7 +12,7 @@ from transport.errors import TransportError
 from transport.faults import LinkFilter
 from transport.messages import StateMsg
 
-from ..robot.phase import RobotPhase
+from ..phases import RobotPhase
 from ..runtime import BROKER, warm_up
 from .publish import publish_mission
 from .receive import ask_states, open_inboxes, poll

@@ -1,10 +1,11 @@
-"""A robot's phase (the ``phase`` of its progress messages: the same strings), its exit
-statuses and failures."""
+"""A robot's phase (:class:`RobotPhase`, from ``agents.phases``), the team's gossip budget,
+its exit statuses and failures."""
 
 from __future__ import annotations
 
 from agents.exits import Exit
-from mission.compat import StrEnum
+
+from ..phases import RobotPhase
 
 PROGRESS_HZ = 2.0
 #: gossip budget of the whole team: elites messages per second and bytes per second. Each
@@ -17,22 +18,6 @@ TEAM_ELITE_BYTES_PER_S = 128 * 1024
 #: (the best by the mission's criteria): the broker re-evaluates every one of them
 FINAL_PLANS = 200
 FINAL_MIN = 8
-
-
-class RobotPhase(StrEnum):
-    WAITING = "waiting"
-    SEARCHING = "searching"
-    #: its iteration budget is used
-    DONE = "done"
-    #: its archive is sent
-    FINAL = "final"
-    ACKED = "acked"
-    REJECTED = "rejected"
-    #: left out of the roster in force
-    BENCHED = "benched"
-    SERVING = "serving"
-    LEAVING = "leaving"
-    ERROR = "error"
 
 
 #: phases in which the robot searches

@@ -23,7 +23,8 @@ from mission.plan import plan_of_mission
 from mission.schedule import OK
 from transport.messages import AckMsg, MissionMsg, ProposalMsg, mission_digest
 
-from ..report import StatusView
+from ..phases import Phase
+from ..report import StatusDoc
 from ..runtime import BROKER
 from ..search.cbm import Message
 from .build import build
@@ -239,7 +240,7 @@ def keep_plan(r: Robot, data: Any, revision: int) -> None:
 
 
 #: the broker's phases after consensus: a robot that missed "done" takes any of them as it
-AFTER_CONSENSUS = ("done", "replanning", "executing")
+AFTER_CONSENSUS = (Phase.DONE, Phase.REPLANNING, Phase.EXECUTING)
 
 
 def ask_broker(r: Robot) -> None:
@@ -288,21 +289,21 @@ def check_in(r: Robot, wait_repair: bool = True) -> int | None:
     (``agents.robot.execute``: a robot out of touch starts and ends nothing until it has
     checked in)."""
     st = broker_status(r)
-    ex = (st.model_extra or {}).get("execution")
+    ex = st.execution
     if st.status not in AFTER_CONSENSUS or st.revision is None or \
-            (wait_repair and isinstance(ex, dict) and ex.get("repairing") is True):
+            (wait_repair and ex is not None and ex.get("repairing") is True):
         return None  # no answer, or a revision is being made: it may take my action
     if st.revision > r.plan_revision:
         fetch_plan(r, st.revision)
     return st.revision
 
 
-def broker_status(r: Robot) -> StatusView:
+def broker_status(r: Robot) -> StatusDoc:
     """The broker's status object (an empty view when nobody answers sensibly)."""
     for _, payload in r.node.get_raw(r.node.keys.status, "status", timeout=0.5):
         try:
             obj = json.loads(payload)
         except ValueError:
-            return StatusView()
-        return StatusView.of(obj) or StatusView()
-    return StatusView()
+            return StatusDoc()
+        return StatusDoc.of(obj) or StatusDoc()
+    return StatusDoc()
