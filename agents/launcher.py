@@ -41,9 +41,10 @@ from transport.links import listen_in_use
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .launch_driver import controller_children, driver_fields, key_members
 from .phases import Phase
-from .report import StatusDoc, execution_breaks_rules, replan_line, report
+from .report import execution_breaks_rules, replan_line, report
 from .runkeys import private_run_keys, remove_run_keys, run_keys
 from .runtime import NICE_ENV, check_ids, crowding, mrplan_command, terminate_on_sigterm, warm_all
+from .statusdoc import StatusDoc
 
 log = logging.getLogger("mrplan.run")
 
@@ -370,18 +371,11 @@ class Launcher:
                 return obj
         return None
 
-    def _mission_t(self) -> float | None:
-        """Mission time of the execution (``--execute``), from the broker's status."""
-        ex = self.status.execution or {}
-        if not all(isinstance(ex.get(k), (int, float)) for k in ("t0", "speedup")):
-            return None
-        return (time.time() - float(ex["t0"])) * float(ex["speedup"])
-
     def _faults(self, now: float) -> None:
         if self.t_plan is None or not (self.faults.kills or self.faults.stops):
             return
         t_plan = now - self.t_plan
-        t_m = self._mission_t()
+        t_m = self.status.mission_t(time.time())
         for k in self.faults.kills:
             t = t_plan if not k.mission else t_m
             tag = f"kill:{k.robot}@{k.at}"

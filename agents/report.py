@@ -16,8 +16,6 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mission.plan import Plan
 
-from .phases import Phase
-
 
 def summary_line(plan: Plan | dict[str, Any]) -> str:
     """:meth:`Plan.summary` of a plan or of its JSON dict (read as it is, not validated:
@@ -98,84 +96,6 @@ class RunStats(_View):
     @classmethod
     def of(cls, plan: Plan) -> RunStats:
         return cls.model_validate(plan.stats.model_dump())
-
-
-class BestView(_View):
-    """The coalition's best so far (``from``: the robot that found it, kept as extra data)."""
-
-    makespan_s: float
-    cost_kj: float
-
-
-class AgentStatus(_View):
-    """What a robot last said of its search (its progress message), as the status has it."""
-
-    #: the robot's own word (a :class:`~agents.phases.RobotPhase` string from an honest one)
-    phase: str
-    revision: int
-    best_makespan_s: float | None = None
-    best_cost_kj: float | None = None
-    iterations: int = 0
-    evaluations: int = 0
-    msgs_out: int = 0
-    bytes_out: int = 0
-
-
-class StatusDoc(_View):
-    """The broker's status object: written by ``agents.broker.status`` and read, through
-    :meth:`of`, by the launcher, the robots, ``mrplan result --status`` / ``mrplan status``
-    and the console. A field that is None is left out of the document (:meth:`dump`);
-    ``status`` is None only in a reader's empty doc (nobody answered yet). Unknown keys are
-    kept: a newer broker's document still reads."""
-
-    status: Phase | None = None
-    mission_id: str | None = None
-    #: robot -> lost / missing / joining / present / its phase
-    robots: dict[str, str] = Field(default_factory=dict)
-    roster: list[str] = Field(default_factory=list)
-    roster_revision: int = 0
-    #: the revision of the plan served
-    revision: int | None = None
-    elapsed_s: float = 0.0
-    planning_s: float | None = None
-    search_s: float | None = None
-    time_limit_s: float | None = None
-    best: BestView | None = None
-    agents: dict[str, AgentStatus] | None = None
-    #: while waiting (or failed): robots whose token never came
-    missing: list[str] | None = None
-    lost: list[str] | None = None
-    ignored: list[str] | None = None
-    #: the run id of a signed team
-    run: str | None = None
-    dropped: dict[str, int] | None = None
-    acks: dict[str, bool] | None = None
-    blocked: str | None = None
-    #: the last replan after consensus
-    replanned: dict[str, Any] | None = None
-    restored: dict[str, Any] | None = None
-    error: str | None = None
-    #: ``--execute``: the execution's summary (``Supervision.summary``)
-    execution: dict[str, Any] | None = None
-    makespan_s: float | None = None
-    cost_kj: float | None = None
-
-    @property
-    def over(self) -> bool:
-        """Executing, the execution is over (``execution.over``)."""
-        return isinstance(self.execution, dict) and self.execution.get("over") is True
-
-    def dump(self) -> dict[str, Any]:
-        """The document as a dict for ``json.dumps``, its None fields left out."""
-        return self.model_dump(exclude={k for k, v in self if v is None})
-
-    @classmethod
-    def of(cls, data: object) -> StatusDoc | None:
-        """The doc of a status payload, or None if it is not one."""
-        try:
-            return cls.model_validate(data)
-        except ValueError:
-            return None
 
 
 def report(plan: Plan, log: logging.Logger) -> None:

@@ -9,11 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents.exits import Exit
 from agents.phases import Phase
-from agents.report import StatusDoc
 
 from .args import (
     broker_config,
@@ -28,6 +27,9 @@ from .args import (
     transport_args,
     transport_config,
 )
+
+if TYPE_CHECKING:
+    from agents.statusdoc import StatusDoc
 
 
 def add_commands(sub: Any) -> None:
@@ -309,6 +311,8 @@ def _status(args: argparse.Namespace) -> int:
                 time.sleep(0.1)
     finally:
         node.close()
+    from agents.statusdoc import StatusDoc
+
     doc = StatusDoc.of(obj) if isinstance(obj, dict) else None
     if doc is None:
         print(f"mrplan status: nobody answers {keys.status}", file=sys.stderr)
@@ -365,6 +369,8 @@ def _amend(args: argparse.Namespace) -> int:
 def _status_of(node: Any) -> StatusDoc | None:
     import json
 
+    from agents.statusdoc import StatusDoc
+
     for _, payload in node.get_raw(node.keys.status, "status", timeout=1.0):
         try:
             obj = json.loads(payload)
@@ -398,6 +404,8 @@ def _result_status(obj: Any, args: argparse.Namespace) -> int:
     """0 with the final plan (or, with --status, once the broker is done); else 3."""
     if isinstance(obj, dict) and "schedules" in obj:
         return 0
+    from agents.statusdoc import StatusDoc
+
     doc = StatusDoc.of(obj)
     status = doc.status.value if doc is not None and doc.status is not None else None
     if args.status and status == Phase.DONE:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 
-from ..report import AgentStatus, BestView, StatusDoc
+from ..statusdoc import AgentStatus, BestView, StatusDoc
 from .state import SEARCH_PHASES, BrokerState, Phase
 
 

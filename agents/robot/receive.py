@@ -24,9 +24,9 @@ from mission.schedule import OK
 from transport.messages import AckMsg, MissionMsg, ProposalMsg, mission_digest
 
 from ..phases import Phase
-from ..report import StatusDoc
 from ..runtime import BROKER
 from ..search.cbm import Message
+from ..statusdoc import StatusDoc
 from .build import build
 from .execute import amended_problem
 from .phase import SEARCHING, Leave, RobotFailure, RobotPhase

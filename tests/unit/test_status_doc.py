@@ -13,7 +13,7 @@ import pytest
 from agents.broker.state import BrokerState
 from agents.broker.status import answer_result, answer_status, status
 from agents.phases import Phase
-from agents.report import StatusDoc
+from agents.statusdoc import StatusDoc
 from mrplan.args import broker_config
 from mrplan.cli import build_parser
 from mrplan.commands import status_lines
@@ -83,3 +83,10 @@ def test_a_robot_phase_the_broker_never_heard_of_still_gives_a_status():
                                                              "revision": 0,
                                                              "best_makespan_s": math.inf}})
     assert doc.dump()["agents"]["ugv-1"]["phase"] == "dreaming"
+
+
+def test_mission_time_from_the_execution_clock():
+    doc = StatusDoc(status=Phase.EXECUTING, execution={"t0": 1000.0, "speedup": 4})
+    assert doc.mission_t(1010.0) == 40.0
+    assert StatusDoc(status=Phase.DONE).mission_t(1010.0) is None
+    assert StatusDoc(execution={"t0": "soon", "speedup": 4}).mission_t(1010.0) is None
