@@ -41,7 +41,7 @@ from .segments import (
 from .swap_star import swap_star_pass
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _value2(r1, p1, r2, p2, rend, top, rcost, w_mk, w_c, RA):  # type: ignore[no-untyped-def]
     """Change of the score when robots r1 and r2 end as prefixes p1 and p2 (inf if either
     is infeasible)."""
@@ -58,7 +58,7 @@ def _value2(r1, p1, r2, p2, rend, top, rcost, w_mk, w_c, RA):  # type: ignore[no
     return d
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cat(pre, ploc, suf, sfirst, slast, r, k0, mid, rs, ks, RA):  # type: ignore[no-untyped-def]
     """Robot r's first k0 actions, then action ``mid`` (if >= 0), then robot rs's actions
     from ks on: the prefix of the whole route, in O(1)."""
@@ -71,7 +71,7 @@ def _cat(pre, ploc, suf, sfirst, slast, r, k0, mid, rs, ks, RA):  # type: ignore
     return p
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tails_able(seq, lens, r_from, k, r_to, cap, all_cap):  # type: ignore[no-untyped-def]
     if all_cap:
         return True
@@ -81,7 +81,7 @@ def _tails_able(seq, lens, r_from, k, r_to, cap, all_cap):  # type: ignore[no-un
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cat_seg(pre, ploc, suf, sfirst, slast, r, k0, mid, rs, ks, RA):  # type: ignore[no-untyped-def]
     """Robot r's first k0 actions, then the segment ``mid``, then robot rs's actions from ks
     on: the prefix of the whole route, in O(1)."""

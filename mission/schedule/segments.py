@@ -120,14 +120,14 @@ def close(p, r, RA):  # type: ignore[no-untyped-def]
     return fin, cost, ok
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pre_at(pre, ploc, r, k):  # type: ignore[no-untyped-def]
     """The stored prefix of robot r's first k actions, as a tuple."""
     return (ploc[r, k], pre[r, k, 0], pre[r, k, 1], pre[r, k, 2], pre[r, k, 3],
             pre[r, k, 4], pre[r, k, 5])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def suf_at(suf, sfirst, slast, r, k):  # type: ignore[no-untyped-def]
     """The stored suffix of robot r from its k-th action, as a tuple (first -1: empty)."""
     return (sfirst[r, k], slast[r, k], suf[r, k, 0], suf[r, k, 1], suf[r, k, 2],
