@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import pytest
 
@@ -30,6 +31,23 @@ def _plan(revision: int = 0, **schedules: list[tuple[str, float, float]]) -> Pla
     return Plan(mission="tiny", makespan_s=14.0, cost_kj=1.0, revision=revision,
                 schedules={r: [ScheduledAction(action=a, start_s=s, finish_s=f)
                                for a, s, f in es] for r, es in schedules.items()})
+
+
+def _executor(rid: str, problem: Problem, plan: Plan,
+              sent: list[tuple[str, str, float]] | None = None) -> Any:
+    """An executor of robot ``rid`` on a stand-in robot (the sim driver), its plan taken;
+    what it publishes into ``sent``."""
+    from agents.robot.execute import Executor
+
+    robot = SimpleNamespace(rid=rid, config=SIM, problem=problem, mission=None, amended=None,
+                            plan=plan, plan_revision=plan.revision or 0)
+    ex = Executor(robot)  # type: ignore[arg-type]
+    out = sent if sent is not None else []
+    ex._publish = lambda event, action, t, quiet=False: out.append((event, action, t))  # type: ignore[method-assign, misc, assignment]
+    ex._ask_broker = lambda: None  # type: ignore[method-assign, misc, assignment]
+    ex._take_plan()
+    assert ex.state is not None
+    return ex
 
 
 def _three(revision: int = 0) -> Plan:
@@ -350,24 +368,14 @@ def test_an_action_starts_only_when_its_place_has_room_in_the_plans_order(cell: 
 def test_a_robot_does_not_fill_a_place_whose_capacity_is_taken(cell: Problem) -> None:
     """The executor's wait: arm-2 arrives at in-b while a's part is in the cell; it starts
     only once arm-1's out-a is reported finished, at that moment."""
-    from types import SimpleNamespace
-
-    from agents.robot.execute import Executor
-
     plan = Plan(mission="cell", makespan_s=20.0, cost_kj=0.4, started_at=0.0, schedules={
         "arm-1": [ScheduledAction(action="in-a", start_s=0.0, finish_s=5.0),
                   ScheduledAction(action="out-a", start_s=5.0, finish_s=10.0)],
         "arm-2": [ScheduledAction(action="in-b", start_s=10.0, finish_s=15.0),
                   ScheduledAction(action="out-b", start_s=15.0, finish_s=20.0)]})
     sent: list[tuple[str, str, float]] = []
-    robot = SimpleNamespace(rid="arm-2", config=SIM, problem=cell, mission=None, amended=None,
-                            plan=plan, plan_revision=0)
-    ex = Executor(robot)  # type: ignore[arg-type]
-    ex._publish = lambda event, action, t, quiet=False: sent.append((event, action, t))  # type: ignore[method-assign]
-    ex._ask_broker = lambda: None  # type: ignore[method-assign]
-    ex._take_plan()
+    ex = _executor("arm-2", cell, plan, sent)
     state = ex.state
-    assert state is not None
     state.apply("arm-1", "started", "in-a", 0.0)
     state.apply("arm-1", "finished", "in-a", 5.0)
     state.apply("arm-1", "started", "out-a", 5.0)
@@ -410,23 +418,13 @@ def test_an_action_is_driven_for_its_own_duration_not_its_entrys_span(tiny: Prob
     snapshot's projection (soak seed 10128: 93.8 s for a 50-s action, whose failed attempt
     was then redone for that span times the robot's slowness): the driver is asked for the
     mission's duration of the action on this robot, from the start it kept."""
-    from types import SimpleNamespace
-
-    from agents.robot.execute import Executor
-
     plan = _plan(1, **{"ugv-1": [("move-1", 0.0, 4.0)], "arm-1": [("weld", 4.0, 30.0)]})
-    robot = SimpleNamespace(rid="arm-1", config=SIM, problem=tiny, mission=None, amended=None,
-                            plan=plan, plan_revision=1)
-    ex = Executor(robot)  # type: ignore[arg-type]
-    ex._publish = lambda event, action, t, quiet=False: None  # type: ignore[method-assign]
-    ex._ask_broker = lambda: None  # type: ignore[method-assign]
-    ex._take_plan()
+    ex = _executor("arm-1", tiny, plan)
     state = ex.state
-    assert state is not None
     state.apply("ugv-1", "started", "move-1", 0.0)
     state.apply("ugv-1", "finished", "move-1", 4.0)
     state.apply("arm-1", "started", "weld", 4.0)  # kept running across the revision
     ex.now = lambda: 5.0  # type: ignore[method-assign]
     ex._advance()
-    cur = ex.driver.cur  # type: ignore[union-attr]
+    cur = ex.driver.cur
     assert cur is not None and cur.step.expected_s == 10.0 and (cur.start, cur.end) == (4.0, 14.0)
