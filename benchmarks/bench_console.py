@@ -36,6 +36,8 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
+from agents.launcher import free_port
+
 from .common import Context, Section, Target, benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,14 +48,6 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-net
 RENDER_S = 2.0
 MAX_CORE = 0.10
 TICK = os.sysconf("SC_CLK_TCK")
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def cpu_s(pid: int) -> float:
@@ -195,7 +189,7 @@ def measure(seconds: float, rate: float) -> dict[str, Any]:
     # the console's clock runs 4 times faster than the events' pace needs on average
     speedup = 4 * rate * plan["makespan_s"] / (2 * n_actions)
     with tempfile.TemporaryDirectory(prefix="bench-console-") as tmp:
-        port, http = _free_port(), _free_port()
+        port, http = free_port(), free_port()
         feeder = Feeder(Path(tmp), data, plan, port, speedup)
         con = subprocess.Popen(
             [sys.executable, "-m", "mrplan", "console", MID, "--connect",

@@ -33,6 +33,8 @@ from typing import Any
 
 import msgpack
 
+from agents.launcher import free_port
+
 from .common import Context, Section, Target, benchmark, validator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,14 +44,6 @@ KINDS = ("unsigned", "made_up_key", "stolen_key", "replay")
 #: the target: a flood costs at most this share of a core per process
 MAX_CORE = 0.10
 TICK = os.sysconf("SC_CLK_TCK")
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def cpu_s(pid: int) -> float | None:
@@ -191,7 +185,7 @@ def run_one(kind: str | None, n: int, seconds: float, limit: float, speedup: flo
 
     keys = tmp / "keys"
     write_signing_keys(keys, ROBOTS, MID)
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     logs, out = tmp / "logs", tmp / "plan.json"
     cmd = [sys.executable, "-m", "mrplan", "run", "greenhouse", "--setup", "4", "--time-limit",
            str(limit), "--execute", "--speedup", str(speedup), "--listen", ep, "--team",

@@ -253,7 +253,7 @@ def machine_info() -> dict[str, Any]:
         "memory_gib": round(int(mem.group(1)) / 1024**2, 1) if mem else None,
         "os": f"{platform.system()} {platform.release()}",
         "versions": versions,
-        "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "git": git_commit(),
         "env": {k: os.environ.get(k) for k in ("OPENBLAS_CORETYPE", "NUMBA_NUM_THREADS",
                                                 "OMP_NUM_THREADS")},

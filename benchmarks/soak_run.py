@@ -15,13 +15,14 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from agents.launcher import free_port
 
 from .soak_draw import Case, mission_data
 
@@ -33,12 +34,6 @@ WAIT_TIMEOUT_S = 15.0
 PER_FAULT_S = 8.0
 PER_BROKER_KILL_S = 25.0
 FIXED_S = 45.0
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def bound_s(case: Case, est: float, scale: float = 1.0) -> float:
