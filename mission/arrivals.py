@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .execution import Execution
+from .execution import WAITING, Execution
 
 #: refusals that an event still on its way may clear: such an event waits
 WAIT_REASONS = frozenset({"predecessors not done", "not started", "robot busy"})
@@ -82,10 +82,21 @@ class Arrivals:
         after = [complete for t, complete in self.heal_log if t >= until]
         return any(after) or len(after) >= HEALS_TO_REFUSE
 
-    def receive(self, robot: str, event: str, action: str, t: float, now: float) -> str | None:
+    def receive(self, robot: str, event: str, action: str, t: float, now: float,
+                started: float | None = None) -> str | None:
         """One event as it arrived: None when taken, :data:`WAITS` when it waits, else why
-        it was refused (counted)."""
+        it was refused (counted). ``started``: a ``finished`` event's own start time; when
+        the action is not reported started here (its ``started`` lost on the way), that
+        start is received first, as the robot's own ``started`` would have been (the same
+        checks: its predecessors, its robot free), and the finish waits on it."""
         st = self.state
+        if event == "finished" and started is not None and 0.0 <= started <= t:
+            cur = st.actions.get(action)
+            if cur is not None and cur.robot == robot and cur.status == WAITING \
+                    and not self._waiting_start(robot, action):
+                why = self.receive(robot, "started", action, started, now)
+                if why is not None and why != WAITS:
+                    return why
         why = st.check(robot, event, action, t, now)
         if why in WAIT_REASONS and len(self.pending) < MAX_PENDING:
             self.pending.append((now + st.tolerance_of(robot).wait_s, robot, event, action, t))
@@ -95,6 +106,10 @@ class Arrivals:
             return why
         st.take(robot, event, action, t)
         return None
+
+    def _waiting_start(self, robot: str, action: str) -> bool:
+        return any(r == robot and e == "started" and a == action
+                   for _, r, e, a, _ in self.pending)
 
     def expire(self, now: float) -> list[Refusal]:
         """Every waiting event that fits now taken (again and again, as one clears the way

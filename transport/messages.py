@@ -396,6 +396,9 @@ class EventMsg(_Msg):
     plan_revision: Revision = 0
     #: ``failed``: why (its driver's reason: a refusal, a fault, a driver lost)
     reason: Text = ""
+    #: ``finished``: when this attempt started (mission seconds), so that a receiver that
+    #: lost the ``started`` takes both, the start checked as its own event would be
+    started_t: Amount | None = None
 
 
 class ExecMsg(_Msg):

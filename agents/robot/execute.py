@@ -264,7 +264,7 @@ class Executor:
             if st.status in (RUNNING, DONE) and st.start is not None:
                 self._publish("started", a, st.start, quiet=True)
             if st.status == DONE and st.finish is not None:
-                self._publish("finished", a, st.finish, quiet=True)
+                self._publish("finished", a, st.finish, quiet=True, started=st.start)
 
     def _take_preds(self, plan: Plan) -> None:
         """A revision's precedence (``execution.preds``: an amendment may add actions this
@@ -302,7 +302,8 @@ class Executor:
             self.state.count(m.sender, "not a robot of the plan")
             return
         assert self.arrivals is not None
-        why = self.arrivals.receive(m.sender, m.event, m.action, m.mission_t, self.now())
+        why = self.arrivals.receive(m.sender, m.event, m.action, m.mission_t, self.now(),
+                                    m.started_t)
         if why is not None and why != WAITS:
             log.debug("event refused: %s %s %s: %s", m.sender, m.event, m.action, why)
 
@@ -513,10 +514,11 @@ class Executor:
             self.finish_at = soonest  # it ends there (a report ahead of the clock is refused)
             return
         self.finish_at = None
+        began = state.actions[a].start
         why = state.apply(self.rid, "finished", a, t)
         if why is not None:
             log.error("my own finished %s at %.1f s refused here: %s", a, t, why)
-        self._publish("finished", a, t)
+        self._publish("finished", a, t, started=began)
         self.cur = None
 
     def _ask_broker(self, force: bool = False) -> bool:
@@ -554,13 +556,15 @@ class Executor:
         return answered
 
     def _publish(self, event: str, action: str, t: float, quiet: bool = False,
-                 reason: str = "") -> None:
+                 reason: str = "", started: float | None = None) -> None:
         node = self.r.node
         node.publish(node.keys.events(self.rid),
                      EventMsg(sender=self.rid, mission_id=self.r.mid, seq=node.next_seq(),
                               revision=self.r.revision, event=event, action=action,  # type: ignore[arg-type]
                               mission_t=round(t, TIME_PLACES),
-                              plan_revision=max(self.revision, 0), reason=reason[:1000]),
+                              plan_revision=max(self.revision, 0), reason=reason[:1000],
+                              started_t=None if started is None
+                              else round(min(started, t), TIME_PLACES)),
                      block=True)
         if event != "ack" and not quiet:
             log.info("%s %s at %.1f s (revision %d)", event, action, t, self.revision)

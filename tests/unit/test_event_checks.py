@@ -322,3 +322,55 @@ def test_a_heal_some_robot_did_not_answer_does_not_refuse_what_waits(tiny: Probl
     assert arr.expire(now=23.1) == []
     arr.healed(24.0)
     assert [r.why for r in arr.expire(now=24.1)] == ["not started"]
+
+
+def test_a_finish_carrying_its_start_is_taken_when_the_start_was_lost(tiny: Problem) -> None:
+    """Soak seed 10166: a robot's ``started`` lost on the way, its ``finished`` arrives, and
+    the robot freezes before anyone can ask its record. The finish carries its start: taken
+    as the robot's own ``started`` would have been, then the finish."""
+    from mission.arrivals import Arrivals
+
+    ex = _ex(tiny, wait_s=2.0)
+    arr = Arrivals(ex, heals=True)
+    assert arr.receive("ugv-1", "finished", "move-1", 4.0, now=4.1, started=0.0) is None
+    st = ex.actions["move-1"]
+    assert (st.status, st.start, st.finish) == (DONE, 0.0, 4.0) and not ex.refused
+    # the start on its way after all: a repeat of a done action, not an impossible event
+    assert arr.receive("ugv-1", "started", "move-1", 0.0, now=4.2) == "already done"
+    assert ex.impossible("ugv-1") == 0
+
+
+def test_a_finish_carrying_its_start_keeps_the_starts_checks(tiny: Problem) -> None:
+    """The start a finish carries is checked as a ``started``: before its predecessors'
+    finish it is refused; one that waits on a predecessor's finish still on its way is
+    taken with it; a finish shorter than the duration from it is too soon."""
+    from mission.arrivals import WAITS, Arrivals
+
+    ex = _ex(tiny, wait_s=2.0)
+    arr = Arrivals(ex)
+    assert arr.receive("ugv-1", "started", "move-1", 0.0, now=0.1) is None
+    # weld's start waits for move-1's finish, and weld's finish waits for weld's start
+    assert arr.receive("arm-1", "finished", "weld", 14.0, now=14.0, started=4.0) == WAITS
+    assert ex.actions["weld"].status == WAITING
+    assert arr.receive("ugv-1", "finished", "move-1", 4.0, now=14.1) is None
+    assert arr.expire(now=14.2) == [] and not arr.pending
+    assert (ex.actions["weld"].status, ex.actions["weld"].start) == (DONE, 4.0)
+    ex2 = _ex(tiny, wait_s=2.0)
+    arr2 = Arrivals(ex2)
+    arr2.receive("ugv-1", "started", "move-1", 0.0, now=0.1)
+    arr2.receive("ugv-1", "finished", "move-1", 4.0, now=4.0)
+    assert arr2.receive("arm-1", "finished", "weld", 6.0, now=6.0, started=2.0) == \
+        "before its predecessors"
+    assert arr2.receive("arm-1", "finished", "weld", 6.0, now=6.0, started=4.0) == "too soon"
+    assert ex2.actions["weld"].status == RUNNING  # the start was true, the finish is not
+
+
+def test_a_finish_without_its_start_is_still_the_insiders_event(tiny: Problem) -> None:
+    """A start later than the finish, or none, proves nothing: refused as before."""
+    from mission.arrivals import WAITS, Arrivals
+
+    ex = _ex(tiny, wait_s=1.0)
+    arr = Arrivals(ex)
+    assert arr.receive("ugv-1", "finished", "move-1", 4.0, now=4.0, started=5.0) == WAITS
+    assert [r.why for r in arr.expire(now=5.1)] == ["not started"]
+    assert ex.actions["move-1"].status == WAITING and ex.impossible("ugv-1") == 1
