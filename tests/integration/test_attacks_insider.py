@@ -173,8 +173,10 @@ def test_a_robots_stolen_key_cannot_mark_its_actions_done(procs: Procs, tmp_path
                 "refused", {}).get("not started"), 20, f"{r}'s refusals",
                 lambda: logs_text(tmp_path), poll=0.3)
             assert refused == 2
-        assert (ins.state_stats(robot).get("execution") or {}).get("refused", {}).get(
-            "sent in my name") == 3
+        mine = wait_until(lambda: (ins.state_stats(robot).get("execution") or {}).get(
+            "refused", {}).get("sent in my name"), 20, f"{robot}'s own refusals",
+            lambda: logs_text(tmp_path), poll=0.3)
+        assert mine == 3
     finally:
         ins.close()
     assert _ended(p, tmp_path) == 0, logs_text(tmp_path)

@@ -43,7 +43,7 @@ def _executor(rid: str, problem: Problem, plan: Plan,
                             plan=plan, plan_revision=plan.revision or 0)
     ex = Executor(robot)  # type: ignore[arg-type]
     out = sent if sent is not None else []
-    ex._publish = lambda event, action, t, quiet=False: out.append((event, action, t))  # type: ignore[method-assign, misc, assignment]
+    ex._publish = lambda event, action, t, quiet=False, **kw: out.append((event, action, t))  # type: ignore[method-assign, misc, assignment]
     ex._ask_broker = lambda: None  # type: ignore[method-assign, misc, assignment]
     ex._take_plan()
     assert ex.state is not None
@@ -402,13 +402,13 @@ def test_a_robots_refusals_are_counted_once_and_said_alike(tiny: Problem) -> Non
                             plan=_three(), plan_revision=0)
     ex = Executor(robot)  # type: ignore[arg-type]
     robot.executor = ex
-    ex._publish = lambda event, action, t, quiet=False: None  # type: ignore[method-assign]
+    ex._publish = lambda event, action, t, quiet=False, **kw: None  # type: ignore[method-assign]
     ex.now = lambda: 10.0  # type: ignore[method-assign]
     ex._take_plan()
     for sender, event, action in (("ugv-2", "started", "move-1"),
                                   ("arm-1", "started", "weld"), ("ugv-9", "started", "scan")):
         ex._take_event(SimpleNamespace(sender=sender, event=event, action=action,  # type: ignore[arg-type]
-                                       mission_t=1.0))
+                                       mission_t=1.0, started_t=None))
     want = {"not its action": 1, "sent in my name": 1, "not a robot of the plan": 1}
     assert refused(robot) == ex.summary()["refused"] == want  # type: ignore[arg-type]
 

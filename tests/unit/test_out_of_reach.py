@@ -64,7 +64,7 @@ def _scanning(tiny: Problem, check_in: Any) -> tuple[Any, Any, list[tuple[str, s
                             check_in=check_in)
     ex = Executor(robot)  # type: ignore[arg-type]
     sent: list[tuple[str, str, float]] = []
-    ex._publish = lambda event, action, t, quiet=False: sent.append((event, action, t))  # type: ignore[method-assign]
+    ex._publish = lambda event, action, t, quiet=False, **kw: sent.append((event, action, t))  # type: ignore[method-assign]
     clock = {"t": 1.0}
     ex.now = lambda: clock["t"]  # type: ignore[method-assign]
     ex.step()
@@ -259,7 +259,7 @@ def test_a_robot_joining_an_execution_under_way_does_not_do_again_what_is_done(
                                                  keys=SimpleNamespace(execution="ex")))
     ex = Executor(robot)  # type: ignore[arg-type]
     sent: list[tuple[str, str, float]] = []
-    ex._publish = lambda event, action, t, quiet=False: sent.append((event, action, t))  # type: ignore[method-assign]
+    ex._publish = lambda event, action, t, quiet=False, **kw: sent.append((event, action, t))  # type: ignore[method-assign]
     ex.now = lambda: 20.0  # type: ignore[method-assign]
     for _ in range(3):
         ex.step()
