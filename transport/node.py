@@ -57,6 +57,16 @@ RING_SLOTS = 1024
 BATCH_S = 0.01
 #: drops every run has (robots' "waiting" progress before they joined the run)
 BENIGN_DROPS = frozenset({"no_run", "superseded"})
+#: drops that are not a sample screened out (a queue's policy, a ring that filled, a shed)
+_NOT_SCREENED = BENIGN_DROPS | {"overflow", "ring_full", "shed"}
+#: a flood: an inbox that screened out this many samples within :data:`SHED_WINDOW_S`
+#: (no run sends a process anything near it: a robot's events are a few a second) stops
+#: being sent them: its subscriber is undeclared for :data:`SHED_S`, twice as long each time
+#: the flood is still there when it comes back (up to :data:`SHED_MAX_S`)
+SHED_AT = 200
+SHED_WINDOW_S = 1.0
+SHED_S = 1.0
+SHED_MAX_S = 8.0
 
 
 def encoding_of(payload: bytes) -> zenoh.Encoding:
@@ -116,8 +126,9 @@ class Inbox(_Subscribed):
     counted there, before anything is queued. It wakes at most every :data:`BATCH_S`: a
     flood is screened a batch at a time, with one handover of the GIL per batch instead of
     one Python callback per sample (2,000 samples a second: 13-17 % of a core with the
-    callback, 10-14 % in batches, 8-11 % of it Zenoh's own receiving; docs/security.md).
-    What is left waits in a queue per sender and kind of ``size`` messages; a
+    callback, 10-14 % in batches, 8-11 % of it Zenoh's own receiving; docs/security.md),
+    and past :data:`SHED_AT` screened out in a second it is not subscribed for a while
+    (:meth:`_shed`), so that Zenoh stops sending it the flood. What is left waits in a queue per sender and kind of ``size`` messages; a
     full one drops its oldest (counted ``overflow``), except a verified phase change of the
     broker's (``PHASE_KINDS``), which is never dropped. :meth:`drain` decodes the bodies, in
     the order they came."""
@@ -139,16 +150,25 @@ class Inbox(_Subscribed):
         self._n = 0
         #: messages waiting in the queues of kinds not in PHASE_KINDS (the inbox's size)
         self._waiting = 0
-        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        self.sub = node.session.declare_subscriber(key, zenoh.handlers.RingChannel(RING_SLOTS),
-                                                   allowed_origin=origin)
+        self._origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        #: closing and shedding undeclare the subscriber from two threads
+        self._sub_lock = threading.Lock()
+        self._closed = False
+        #: the flood's window: its start and the samples screened out since
+        self._window = (time.monotonic(), 0)
+        self._shed_for = SHED_S
+        self.sub = self._declare()
         self._thread = threading.Thread(target=self._receive, args=(self.sub.handler,),
                                         name=f"inbox {key}", daemon=True)
         self._thread.start()
 
+    def _declare(self) -> Any:
+        return self.node.session.declare_subscriber(
+            self.key, zenoh.handlers.RingChannel(RING_SLOTS), allowed_origin=self._origin)
+
     def _receive(self, handler: Any) -> None:
         """The inbox's thread: every sample waiting, a batch at a time, until the subscriber
-        is undeclared (its ring then says it is closed)."""
+        is undeclared (its ring then says it is closed); shed for a while in a flood."""
         last = -BATCH_S
         while True:
             try:
@@ -166,9 +186,14 @@ class Inbox(_Subscribed):
                 if s is None:
                     break
                 batch.append(s)
-            self._take_samples(batch)
+            flooded = self._flooded(self._take_samples(batch))
             if closed:
                 return
+            if flooded:
+                handler = self._shed()
+                if handler is None:
+                    return
+                continue
             if len(batch) >= RING_SLOTS:  # the ring was full: Zenoh may have dropped some
                 self._ring_full(len(batch))
                 continue
@@ -177,10 +202,56 @@ class Inbox(_Subscribed):
                 time.sleep(BATCH_S - (now - last))
             last = time.monotonic()
 
+    def _flooded(self, screened_out: int) -> bool:
+        """Whether the samples screened out in the window make a flood (see
+        :data:`SHED_AT`); a window that ends calm makes the next shed short again."""
+        now = time.monotonic()
+        start, n = self._window
+        if now - start > SHED_WINDOW_S:
+            if n < SHED_AT:
+                self._shed_for = SHED_S
+            start, n = now, 0
+        n += screened_out
+        self._window = (start, n)
+        return n >= SHED_AT
+
+    def _shed(self) -> Any:
+        """Not subscribed for a while: Zenoh does not send a session what it has no
+        subscriber for (measured: 2,000 samples a second cost a process nothing then), so a
+        flood stops costing this process; what honest senders put meanwhile is lost here and
+        comes again as everything lost does (repeated until acknowledged, or fetched by
+        query: the execution's records, the broker's state). The new subscriber's ring, or
+        None once the inbox is closed."""
+        node = self.node
+        with self._sub_lock:
+            if self._closed:
+                return None
+            super().close()
+        period, n = self._shed_for, self._window[1]
+        self._shed_for = min(2.0 * period, SHED_MAX_S)
+        with node.rx_lock:
+            node.codec._drop("shed", f"{self.key}: {n} screened out")
+            node.shed_s += period
+        log.warning("inbox %s: %d messages screened out in %.1f s (a flood): not subscribed "
+                    "for %.0f s", self.key, n, SHED_WINDOW_S, period)
+        until = time.monotonic() + period
+        while time.monotonic() < until:
+            if self._closed:
+                return None
+            time.sleep(min(0.1, max(until - time.monotonic(), 0.0)))
+        with self._sub_lock:
+            if self._closed:
+                return None
+            self.sub = self._declare()
+        self._window = (time.monotonic(), 0)
+        return self.sub.handler
+
     def close(self) -> None:
         """Undeclared, and its thread out of Zenoh's code before this returns (a thread
         still in it when the interpreter ends aborts the process)."""
-        super().close()
+        with self._sub_lock:
+            self._closed = True
+            super().close()
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
 
@@ -193,13 +264,15 @@ class Inbox(_Subscribed):
         log.warning("inbox %s: %d samples waited at once (its ring's size): older ones may "
                     "have been lost unseen", self.key, n)
 
-    def _take_samples(self, samples: list[Any]) -> None:
-        """Samples, on the inbox's thread: counted, filtered, screened, queued. Never raises
-        (the thread must go on)."""
+    def _take_samples(self, samples: list[Any]) -> int:
+        """Samples, on the inbox's thread: counted, filtered, screened, queued; how many the
+        screening dropped. Never raises (the thread must go on)."""
         t0 = time.thread_time()
         node = self.node
+        out = 0
         try:
             with node.rx_lock:
+                before = node.codec.stats.dropped.total() - _not_screened(node)
                 filtering = self.filtered and node.link_filter.active
                 traffic = node.traffic
                 for s in samples:
@@ -217,9 +290,11 @@ class Inbox(_Subscribed):
                             self._take(p, k)
                     else:
                         self._take(payload, key)
+                out = node.codec.stats.dropped.total() - _not_screened(node) - before
         except Exception as exc:  # the inbox's thread must not die
             log.warning("inbox %s: %s", self.key, exc)
         node.busy_s += time.thread_time() - t0
+        return out
 
     def _take(self, payload: bytes, key: str) -> None:
         """Screen one payload that came on ``key`` and queue it (the caller holds
@@ -297,6 +372,11 @@ class Inbox(_Subscribed):
         return out
 
 
+def _not_screened(node: Node) -> int:
+    d = node.codec.stats.dropped
+    return sum(d.get(k, 0) for k in _NOT_SCREENED)
+
+
 @dataclass
 class _Queued:
     """A payload waiting in an inbox: its arrival number and, signed, its verified head."""
@@ -347,6 +427,8 @@ class Node:
         self.link_filter = link_filter or LinkFilter(me)
         self.traffic = Traffic()
         self.busy_s = 0.0
+        #: seconds its inboxes were not subscribed, shed in a flood (:meth:`Inbox._shed`)
+        self.shed_s = 0.0
         self.seq = 0
         self._attachment = me.encode()
         self._publishers: dict[tuple[str, bool], Any] = {}

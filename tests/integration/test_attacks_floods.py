@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +33,15 @@ from validator import check_plan
 from benchmarks.bench_floods import Rogue
 from transport.envelope import MAGIC
 from transport.messages import Codec, EventMsg
+from transport.node import SHED_WINDOW_S
 from transport.teamkeys import write_signing_keys
 
 MID = "greenhouse-4"
 ROBOTS = ("ugv-1", "mm-1", "arm-1")
-#: messages per cheap flood
-N = 1500
+#: messages per cheap flood: each under the flood that sheds an inbox (``SHED_AT`` screened
+#: out in a second, shown by its own test below), a second apart, so that every process
+#: screens and counts them all
+N = 150
 
 
 def _max_sequence_event(rogue: Rogue, run: str) -> bytes:
@@ -61,8 +65,10 @@ def _attack(rogue: Rogue, p: subprocess.Popen[str], ps: Procs) -> dict[str, Any]
     at = float(rogue.status().get("execution", {}).get("mission_t_s", 0.0))
     for _ in range(3):
         rogue.node.session.put(rogue.node.keys.events("ugv-1"), _max_sequence_event(rogue, run))
-    sent = {kind: rogue.flood(kind, run, N, 0.75)["sent"]
-            for kind in ("unsigned", "stolen_key", "replay")}
+    sent = {}
+    for kind in ("unsigned", "stolen_key", "replay"):
+        sent[kind] = rogue.flood(kind, run, N, 0.75)["sent"]
+        time.sleep(SHED_WINDOW_S + 0.1)  # a window of its own
     sent["made_up_key"] = rogue.flood("made_up_key", run, 50, 0.5)["sent"]
     return {"sent": sent, "at_mission_s": at}
 
@@ -197,3 +203,44 @@ def test_unsigned_an_inbox_of_phase_changes_keeps_them_all() -> None:
     finally:
         ugv.close()
         broker.close()
+
+
+def test_a_flood_sheds_the_inbox_and_it_listens_again(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """2,000 unsigned events a second on ugv-1's key: once an inbox has screened out
+    ``SHED_AT`` in a second it is no longer subscribed for a while, so Zenoh stops sending
+    it the flood (most of the flood never reaches the process), counted ``shed``; it is
+    subscribed again after it and hears mm-1's honest event."""
+    import transport.node as node_mod
+    from transport.config import SessionSettings
+    from transport.identity import load_identity
+    from transport.node import Node
+
+    monkeypatch.setattr(node_mod, "SHED_S", 0.5)
+    keys = write_signing_keys(tmp_path / "keys", ROBOTS, MID)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    ugv = Node(SessionSettings(listen=[ep]), "ugv-1", MID,
+               identity=load_identity(keys["team"], keys["ugv-1"], "ugv-1"), run="r1")
+    mm = Node(SessionSettings(listen=["tcp/127.0.0.1:0"], connect=[ep]), "mm-1", MID,
+              identity=load_identity(keys["team"], keys["mm-1"], "mm-1"), run="r1")
+    rogue = Rogue(ep, keys["team"].parent, victim="mm-1")
+    try:
+        events = ugv.inbox(ugv.keys.events("*"), ("event",), size=64)
+        wait_until(lambda: _heard(mm, mm.keys.events("mm-1"), events, _event("probe")), 20,
+                   "mm-1 -> ugv-1")
+        rogue.flood("unsigned", "r1", 3000, 1.5)
+        d = ugv.codec.stats.dropped
+        assert d["shed"] >= 1 and ugv.shed_s >= 0.5, d
+        assert node_mod.SHED_AT <= d["unsigned"] < 2000, d  # most never sent to it
+        got = wait_until(lambda: [m for m in events.drain() if m.action == "after"] or
+                         (mm.publish(mm.keys.events("mm-1"), _event("after")) and None),
+                         20, "mm-1's event after the shed", poll=0.2)
+        assert got and got[0].sender == "mm-1"
+    finally:
+        for n in (rogue, mm, ugv):
+            n.close()
+
+
+def _event(action: str) -> Any:
+    return EventMsg(sender="mm-1", mission_id=MID, event="started", action=action,
+                    mission_t=1.0)
