@@ -22,11 +22,14 @@ every robot answered, or after :data:`HEALS_TO_REFUSE` heals (a robot gone never
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
-from .execution import WAITING, Execution
+from .execution import DONE, WAITING, Execution
 
 #: refusals that an event still on its way may clear: such an event waits
 WAIT_REASONS = frozenset({"predecessors not done", "not started", "robot busy"})
+#: an action a robot did, as its next event carries it: (action, start, finish)
+Done = tuple[str, float | None, float]
 #: at most this many events wait at once (more: refused at once, as a flood is)
 MAX_PENDING = 1024
 #: what :meth:`Arrivals.receive` says of an event that waits
@@ -83,17 +86,31 @@ class Arrivals:
         return any(after) or len(after) >= HEALS_TO_REFUSE
 
     def receive(self, robot: str, event: str, action: str, t: float, now: float,
-                started: float | None = None) -> str | None:
+                started: float | None = None,
+                prev: Done | None = None) -> str | None:
         """One event as it arrived: None when taken, :data:`WAITS` when it waits, else why
-        it was refused (counted). ``started``: a ``finished`` event's own start time; when
-        the action is not reported started here (its ``started`` lost on the way), that
-        start is received first, as the robot's own ``started`` would have been (the same
-        checks: its predecessors, its robot free), and the finish waits on it."""
+        it was refused (counted). What an event carries of the robot's own earlier events,
+        for a receiver that lost them on the way (each taken first, as that event would
+        have been, with the same checks):
+
+        * ``started``, of a ``finished``: the attempt's start, when the action is not
+          reported started here; the finish then waits on it;
+        * ``prev``, of a ``started``: the robot's action done before it (action, start,
+          finish), when it is not reported done here (the robot would look busy, or its
+          successor's predecessor not done)."""
         st = self.state
+        if event == "started" and prev is not None and 0.0 <= prev[2] <= t:
+            done, began, ended = prev
+            cur = st.actions.get(done)
+            if cur is not None and cur.robot == robot and cur.status != DONE \
+                    and not self._waiting(robot, "finished", done):
+                # checked on its own: a refusal of it is counted, the start is still tried
+                self.receive(robot, "finished", done, ended, now,
+                             started=began if began is not None and began <= ended else None)
         if event == "finished" and started is not None and 0.0 <= started <= t:
             cur = st.actions.get(action)
             if cur is not None and cur.robot == robot and cur.status == WAITING \
-                    and not self._waiting_start(robot, action):
+                    and not self._waiting(robot, "started", action):
                 why = self.receive(robot, "started", action, started, now)
                 if why is not None and why != WAITS:
                     return why
@@ -107,8 +124,13 @@ class Arrivals:
         st.take(robot, event, action, t)
         return None
 
-    def _waiting_start(self, robot: str, action: str) -> bool:
-        return any(r == robot and e == "started" and a == action
+    def receive_msg(self, m: Any, now: float) -> str | None:
+        """:meth:`receive` of an ``EventMsg`` (what it carries of earlier events too)."""
+        return self.receive(m.sender, m.event, m.action, m.mission_t, now,
+                            getattr(m, "started_t", None), carried_prev(m))
+
+    def _waiting(self, robot: str, event: str, action: str) -> bool:
+        return any(r == robot and e == event and a == action
                    for _, r, e, a, _ in self.pending)
 
     def expire(self, now: float) -> list[Refusal]:
@@ -135,3 +157,28 @@ class Arrivals:
                     out.append(Refusal(robot, event, action, t, why))
             self.pending = keep
         return out
+
+
+def carried_prev(m: Any) -> Done | None:
+    """What an ``EventMsg`` carries of its robot's action done before (``prev`` of
+    :meth:`Arrivals.receive`), or None."""
+    done = getattr(m, "prev_action", "")
+    ended = getattr(m, "prev_finished_t", None)
+    if not done or ended is None:
+        return None
+    return done, getattr(m, "prev_started_t", None), ended
+
+
+def carried_fields(t: float, started: float | None, prev: Done | None,
+                   places: int) -> dict[str, Any]:
+    """An event's fields for what it carries (``EventMsg.started_t`` of a ``finished``,
+    ``prev_*`` of a ``started``), its times rounded to ``places``: the dual of
+    :func:`carried_prev`."""
+    out: dict[str, Any] = {}
+    if started is not None:
+        out["started_t"] = round(min(started, t), places)
+    if prev is not None and prev[2] <= t:
+        done, began, ended = prev
+        out.update(prev_action=done, prev_finished_t=round(ended, places),
+                   prev_started_t=None if began is None else round(min(began, ended), places))
+    return out

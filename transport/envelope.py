@@ -85,7 +85,7 @@ ROLE_OF_KIND = {
     "heartbeat": CONTROLLER,
 }
 #: kinds whose message moves a receiver to another phase (done, go, a revision, exec over):
-#: once verified, an inbox never drops one to make room (``transport.node.Inbox``)
+#: once verified, an inbox never drops one to make room (``transport.inbox.Inbox``)
 PHASE_KINDS = frozenset({"control", "plan", "exec", "proposal"})
 #: kinds whose newest message supersedes the older ones (the broker repeats its mission):
 #: an inbox keeps the newest of its size, the older ones counted ``superseded``

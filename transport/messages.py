@@ -399,6 +399,11 @@ class EventMsg(_Msg):
     #: ``finished``: when this attempt started (mission seconds), so that a receiver that
     #: lost the ``started`` takes both, the start checked as its own event would be
     started_t: Amount | None = None
+    #: ``started``: the robot's action done before this one, with its start and finish, so
+    #: that a receiver that lost that ``finished`` (the robot then looks busy) takes it first
+    prev_action: Annotated[str, Field(max_length=MAX_ID)] = ""
+    prev_started_t: Amount | None = None
+    prev_finished_t: Amount | None = None
 
 
 class ExecMsg(_Msg):

@@ -148,8 +148,7 @@ def take_events(b: BrokerState) -> None:
             if m.sender in sup.out_of_service:
                 sup.state.refused["out of service"] += 1
                 continue
-            why = sup.arrivals.receive(m.sender, m.event, m.action, m.mission_t, sup.now(),
-                                       m.started_t)
+            why = sup.arrivals.receive_msg(m, sup.now())
             if why is None and m.event == "failed":
                 log.warning("%s failed on %s at %.1f s: it does it again", m.action,
                             m.sender, m.mission_t)

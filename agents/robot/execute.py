@@ -28,7 +28,7 @@ import math
 import time
 from typing import TYPE_CHECKING, Any
 
-from mission.arrivals import WAITS, Arrivals
+from mission.arrivals import WAITS, Arrivals, Done, carried_fields
 from mission.execution import (
     DONE,
     RUNNING,
@@ -143,6 +143,8 @@ class Executor:
         self.step_name = ""
         #: when the robot got to the current action's place (mission time)
         self.t_end = 0.0
+        #: my last action done (action, start, finish), carried by my next ``started``
+        self.last_done: Done | None = None
         self.waited = False
         #: the driver (made with the first plan: it runs on its clock), its command in
         #: flight (id, step kind), a finish held to the tolerance's bound, refusals by action
@@ -302,8 +304,7 @@ class Executor:
             self.state.count(m.sender, "not a robot of the plan")
             return
         assert self.arrivals is not None
-        why = self.arrivals.receive(m.sender, m.event, m.action, m.mission_t, self.now(),
-                                    m.started_t)
+        why = self.arrivals.receive_msg(m, self.now())
         if why is not None and why != WAITS:
             log.debug("event refused: %s %s %s: %s", m.sender, m.event, m.action, why)
 
@@ -476,7 +477,7 @@ class Executor:
         if state.actions[a].status == RUNNING:  # already reported (kept across a revision)
             return
         state.apply(self.rid, "started", a, t)
-        self._publish("started", a, t)
+        self._publish("started", a, t, prev=self.last_done)
 
     def _failed(self, a: str, kind: str, t: float, reason: str) -> None:
         """A step failed (the driver's reason): an action reported failed (started first
@@ -519,6 +520,7 @@ class Executor:
         if why is not None:
             log.error("my own finished %s at %.1f s refused here: %s", a, t, why)
         self._publish("finished", a, t, started=began)
+        self.last_done = (a, began, t)
         self.cur = None
 
     def _ask_broker(self, force: bool = False) -> bool:
@@ -556,15 +558,14 @@ class Executor:
         return answered
 
     def _publish(self, event: str, action: str, t: float, quiet: bool = False,
-                 reason: str = "", started: float | None = None) -> None:
+                 reason: str = "", started: float | None = None, prev: Done | None = None) -> None:
         node = self.r.node
         node.publish(node.keys.events(self.rid),
                      EventMsg(sender=self.rid, mission_id=self.r.mid, seq=node.next_seq(),
                               revision=self.r.revision, event=event, action=action,  # type: ignore[arg-type]
                               mission_t=round(t, TIME_PLACES),
                               plan_revision=max(self.revision, 0), reason=reason[:1000],
-                              started_t=None if started is None
-                              else round(min(started, t), TIME_PLACES)),
+                              **carried_fields(t, started, prev, TIME_PLACES)),
                      block=True)
         if event != "ack" and not quiet:
             log.info("%s %s at %.1f s (revision %d)", event, action, t, self.revision)

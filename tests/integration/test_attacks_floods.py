@@ -32,8 +32,8 @@ from validator import check_plan
 
 from benchmarks.bench_floods import Rogue
 from transport.envelope import MAGIC
+from transport.inbox import SHED_WINDOW_S
 from transport.messages import Codec, EventMsg
-from transport.node import SHED_WINDOW_S
 from transport.teamkeys import write_signing_keys
 
 MID = "greenhouse-4"
@@ -211,7 +211,7 @@ def test_a_flood_sheds_the_inbox_and_it_listens_again(tmp_path: Path,
     ``SHED_AT`` in a second it is no longer subscribed for a while, so Zenoh stops sending
     it the flood (most of the flood never reaches the process), counted ``shed``; it is
     subscribed again after it and hears mm-1's honest event."""
-    import transport.node as node_mod
+    import transport.inbox as node_mod
     from transport.config import SessionSettings
     from transport.identity import load_identity
     from transport.node import Node

@@ -374,3 +374,41 @@ def test_a_finish_without_its_start_is_still_the_insiders_event(tiny: Problem) -
     assert arr.receive("ugv-1", "finished", "move-1", 4.0, now=4.0, started=5.0) == WAITS
     assert [r.why for r in arr.expire(now=5.1)] == ["not started"]
     assert ex.actions["move-1"].status == WAITING and ex.impossible("ugv-1") == 1
+
+
+def test_a_start_carrying_the_robots_last_finish_is_taken_when_that_finish_was_lost(
+        tiny: Problem) -> None:
+    """Soak seed 10078 (23 % of messages dropped): a robot's ``finished`` lost, its next
+    ``started`` refused as ``robot busy`` three heals later, the robot put out of service and
+    its work done again. A start carries the robot's action done before it: taken first."""
+    from mission.arrivals import Arrivals
+
+    ex = _ex(tiny, wait_s=2.0)
+    arr = Arrivals(ex, heals=True)
+    assert arr.receive("ugv-1", "started", "move-1", 0.0, now=0.1) is None
+    assert arr.receive("ugv-1", "started", "scan", 8.0, now=8.1,
+                       prev=("move-1", 0.0, 4.0)) is None
+    assert ex.actions["move-1"].status == DONE and ex.actions["move-1"].finish == 4.0
+    assert ex.actions["scan"].status == RUNNING and not ex.refused
+    # the start and the finish of move-1 both lost: the start carries both
+    ex2 = _ex(tiny, wait_s=2.0)
+    arr2 = Arrivals(ex2, heals=True)
+    assert arr2.receive("ugv-1", "started", "scan", 8.0, now=8.1,
+                        prev=("move-1", 0.0, 4.0)) is None
+    assert [ex2.actions[a].status for a in ("move-1", "scan")] == [DONE, RUNNING]
+    assert arr2.receive("arm-1", "started", "weld", 4.5, now=8.2) is None  # move-1 done
+    assert not ex2.refused
+
+
+def test_a_carried_finish_is_checked_as_a_finish(tiny: Problem) -> None:
+    """The finish a start carries passes the checks of a ``finished``: one sooner than its
+    duration allows is refused and counted, and the start is then refused on its own."""
+    from mission.arrivals import WAITS, Arrivals
+
+    ex = _ex(tiny, wait_s=1.0)
+    arr = Arrivals(ex)
+    assert arr.receive("ugv-1", "started", "move-1", 0.0, now=0.1) is None
+    assert arr.receive("ugv-1", "started", "scan", 8.0, now=8.1,
+                       prev=("move-1", 0.0, 1.0)) == WAITS  # robot busy: it may come
+    assert ex.refused["too soon"] == 1 and ex.actions["move-1"].status == RUNNING
+    assert [r.why for r in arr.expire(now=9.2)] == ["robot busy"]
