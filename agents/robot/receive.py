@@ -20,6 +20,7 @@ import numpy as np
 from agents.exits import Exit
 from mission.errors import Issue, MissionError
 from mission.plan import plan_of_mission
+from mission.problem import compile_mission
 from mission.schedule import OK
 from transport.messages import AckMsg, MissionMsg, ProposalMsg, mission_digest
 
@@ -81,7 +82,7 @@ def on_mission(r: Robot, msg: MissionMsg) -> None:
         log.debug("a mission whose digest does not match its content: ignored")
         return
     if r.phase == RobotPhase.SERVING:
-        r.stale += 1
+        serve_revision(r, msg)
         return
     if r.rid not in msg.robots:
         # not in this roster: joining late (the broker takes it in with the next
@@ -97,6 +98,28 @@ def on_mission(r: Robot, msg: MissionMsg) -> None:
     # robots that do not say so), then the robot compiles it (seconds at 1,000 plants)
     progress(r, force=True, revision=msg.revision)
     build(r, msg)
+
+
+def serve_revision(r: Robot, msg: MissionMsg) -> None:
+    """A roster revision that comes after consensus: one this robot had no time to take
+    while it built the one before (soak seed 10158, at load 60: a 64-s rebuild, the team
+    agreed meanwhile on the next roster, and every plan, giving work to a robot this one's
+    roster did not have, was refused). No search any more, but the plans to come are of
+    it: compiled, it is the mission in force here."""
+    cur = r.mission
+    if cur is None or msg.revision <= cur.revision or r.rid not in msg.robots:
+        r.stale += 1
+        return
+    try:
+        problem = compile_mission(msg.mission, msg.source or r.mid, msg.criteria_override)
+    except MissionError as err:
+        r.bad_missions += 1
+        log.warning("revision %d of the mission does not compile here: %s", msg.revision, err)
+        return
+    with r.state_lock:
+        r.mission, r.problem = msg, problem
+    log.warning("revision %d of the mission (roster %s) came after consensus: the plans to "
+                "come are checked against it", msg.revision, ", ".join(msg.robots))
 
 
 def take_elites(r: Robot) -> None:
@@ -224,7 +247,8 @@ def keep_plan(r: Robot, data: Any, revision: int) -> None:
     try:
         # the mission the plan carries (amended, or the whole one when the plan gives work
         # to a robot out of the roster: this one, benched at consensus and back), else ours
-        problem = amended_problem(r, data) or (agent.problem if agent is not None else None)
+        problem = amended_problem(r, data) or r.problem or \
+            (agent.problem if agent is not None else None)
         if problem is None:
             raise MissionError([Issue("the broker's plan", "no mission in force here yet")])
         plan = plan_of_mission(data, problem, "the broker's plan")

@@ -73,7 +73,7 @@ def _robot(with_mission: bool = True) -> SimpleNamespace:
 
     agent = SimpleNamespace(problem=compile_mission(copy.deepcopy(MISSION), "test"))
     return SimpleNamespace(rid="ugv-1", plan=None, plan_revision=-1, own_schedule=[],
-                           ignored=0, state_lock=threading.Lock(),
+                           ignored=0, state_lock=threading.Lock(), problem=None,
                            agent=agent if with_mission else None)
 
 
@@ -151,3 +151,42 @@ def test_a_robot_benched_at_consensus_keeps_a_revision_that_carries_the_whole_mi
     assert [e["action"] for e in r.own_schedule] == ["a"]
     keep_plan(r, dict(GOOD, revision=2), 2)  # type: ignore[arg-type]  # no mission: no check
     assert r.plan_revision == 1 and r.ignored == 1
+
+
+def test_a_roster_revision_after_consensus_is_the_mission_the_plans_are_checked_against(
+        ) -> None:
+    """Soak seed 10158 (load 60): ugv-1 rebuilt its agent for roster revision 1 (mm-1
+    lost) for 64 s, the team agreed meanwhile on revision 2 (mm-1 back), and ugv-1, serving,
+    refused every plan: mm-1 was no robot of its mission. A newer revision while serving is
+    compiled and in force for the plans to come; an older one, or a garbled one, is not."""
+    from agents.robot.phase import RobotPhase
+    from agents.robot.receive import on_mission
+    from mission.problem import compile_mission
+    from transport.messages import mission_digest
+
+    alone = copy.deepcopy(MISSION)
+    alone["robots"] = alone["robots"][:1]
+    alone["actions"] = alone["actions"][:1]
+    alone["tree"] = {"id": "root", "q": "AND", "children": [{"action": "a"}]}
+    r = _robot()
+    r.agent = SimpleNamespace(problem=compile_mission(copy.deepcopy(alone), "test"))
+    r.mid, r.amended, r.stale, r.bad_missions = "m", None, 0, 0
+    r.phase = RobotPhase.SERVING
+    r.mission = SimpleNamespace(revision=1, digest="d1", mission=alone)
+    both = dict(GOOD, schedules={"ugv-1": [_entry("a", 0, 2.5)], "mm-1": [_entry("b", 0, 1)]})
+    keep_plan(r, both, 1)  # type: ignore[arg-type]
+    assert r.plan_revision == -1 and r.ignored == 1  # mm-1 is no robot of revision 1
+
+    def msg(revision: int, mission: dict[str, Any], digest: str | None = None) -> Any:
+        return SimpleNamespace(sender="broker", revision=revision, mission=mission,
+                               criteria_override=None, robots=["ugv-1", "mm-1"], source="m",
+                               digest=digest or mission_digest(mission, None))
+
+    on_mission(r, msg(2, copy.deepcopy(MISSION), digest="garbled"))  # type: ignore[arg-type]
+    assert r.mission.revision == 1 and r.bad_missions == 1
+    on_mission(r, msg(2, copy.deepcopy(MISSION)))  # type: ignore[arg-type]
+    assert r.mission.revision == 2 and r.problem.robot_ids == ["ugv-1", "mm-1"]
+    keep_plan(r, both, 2)  # type: ignore[arg-type]
+    assert r.plan_revision == 2 and [e["action"] for e in r.own_schedule] == ["a"]
+    on_mission(r, msg(1, copy.deepcopy(alone)))  # type: ignore[arg-type]
+    assert r.mission.revision == 2 and r.stale == 1
