@@ -300,7 +300,10 @@ def bench_floods(ctx: Context) -> Section:
               "the cores hides part of the cost (a process starved of CPU takes its samples "
               "in large batches and wakes less): such a figure is not a quiet machine's; "
               "`ring_full` in the drops counts the batches that found an inbox's ring full "
-              "(how many were lost unseen there is not known)."),
+              "(how many were lost unseen there is not known); `shed` counts the times an "
+              "inbox, having screened out 200 samples in a second, undeclared its subscriber "
+              "for 1-8 s so that Zenoh stopped sending it the flood (what it missed meanwhile "
+              "came by query)."),
         columns=cols, rows=table,
         targets=[
             Target(f"a flood costs at most {100 * MAX_CORE:.0f} % of a core per process",
