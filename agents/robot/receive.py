@@ -102,10 +102,10 @@ def on_mission(r: Robot, msg: MissionMsg) -> None:
 
 def serve_revision(r: Robot, msg: MissionMsg) -> None:
     """A roster revision that comes after consensus: one this robot had no time to take
-    while it built the one before (soak seed 10158, at load 60: a 64-s rebuild, the team
-    agreed meanwhile on the next roster, and every plan, giving work to a robot this one's
-    roster did not have, was refused). No search any more, but the plans to come are of
-    it: compiled, it is the mission in force here."""
+    while it built the one before (a rebuild slower than the team's agreement on the next
+    roster; every plan, giving work to a robot of that roster, would be refused here). No
+    search any more, but the plans to come are of it: compiled, it is the mission in force
+    here (docs/distributed.md, the soak's findings)."""
     cur = r.mission
     if cur is None or msg.revision <= cur.revision or r.rid not in msg.robots:
         r.stale += 1
