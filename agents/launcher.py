@@ -38,6 +38,7 @@ from transport.errors import TransportError
 from transport.faults import FaultPlan, parse_faults
 from transport.links import listen_in_use
 
+from . import forkstart, preload, runtime
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .launch_driver import controller_children, driver_fields, key_members
 from .phases import Phase
@@ -76,13 +77,12 @@ BROKER_OUTCOMES = (Exit.OK, Exit.INPUT, Exit.NO_PLAN, Exit.LOST, Exit.RULES)
 
 class Child:
     def __init__(self, name: str, cmd: list[str], log_path: Path, env: dict[str, str],
-                 mode: str = "w") -> None:
+                 mode: str = "w", fork: bool = False) -> None:
         self.name = name
         self.cmd = cmd
         self.log_path = log_path
         self.log_file = open(log_path, mode, encoding="utf-8")  # noqa: SIM115 (closed in stop)
-        self.proc = subprocess.Popen(cmd, stdout=self.log_file, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        self.proc = forkstart.start(cmd, self.log_file, env, fork)  # fork: agents/forkstart.py
         self.reported = False
         self.killed = False
         self.stopped = False
@@ -184,7 +184,7 @@ class Launcher:
         env["MRPLAN_PARENT_PID"] = str(os.getpid())
         env["PYTHONUNBUFFERED"] = "1"
         env.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
-        return env
+        return runtime.crowded_env(env, len(self.robots))  # a longer lease when crowded
 
     def _make_keys(self) -> None:
         """The run's signing keys: the ``--team`` directory's (``<id>.key`` beside the team
@@ -254,14 +254,17 @@ class Launcher:
         self._make_keys()
         # every kernel in numba's cache before the children start: they only load it
         log.info("schedule kernels ready in %.2f s", warm_all())
+        if forkstart.can_fork():  # the forked robots take this compile (agents/preload.py)
+            preload.prepare(self.problem, self.robots, self.config.source.criteria)
         env = self._env()
-        self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log", env)
+        self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log", env,
+                                        fork=True)  # at the start (a restart: Popen)
         # the broker first when the cores are crowded (32 robots on 2 cores): every robot
         # waits on it at consensus
         robot_env = {**env, NICE_ENV: env.get(NICE_ENV, str(ROBOT_NICE))}
         for rid in self.robots:
             self.children[rid] = Child(rid, self.robot_cmd(rid), self.logs / f"{rid}.log",
-                                       robot_env)
+                                       robot_env, fork=True)
         if self.config.console is not None:
             self._start_console(env)
         self.children.update(controller_children(self, env, Child))  # --driver zenoh

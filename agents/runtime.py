@@ -174,13 +174,32 @@ NICE_ENV = "MRPLAN_ROBOT_NICE"
 
 
 def nice_from_env() -> None:
-    """Lower this process's priority by ``$MRPLAN_ROBOT_NICE`` (unset: unchanged)."""
+    """Lower this process's priority by ``$MRPLAN_ROBOT_NICE`` (unset: unchanged); its
+    session's scheduling group takes the process's niceness (:func:`group_nice`)."""
     value = os.environ.get(NICE_ENV, "")
     if value.isdigit() and int(value) > 0:
         try:
             os.nice(min(int(value), 19))
         except OSError:
             pass
+    group_nice(os.getpriority(os.PRIO_PROCESS, 0))
+
+
+def group_nice(value: int) -> None:
+    """The niceness of this process's scheduling group (``/proc/self/autogroup``), when it
+    leads a session of its own (as ``mrplan run`` starts its children; never a terminal's
+    session). With the kernel's autogroups on, CPU is shared between sessions first, and a
+    process's own niceness only counts within its session: 32 robots niced 5 still took
+    32/33 of the CPU from the broker (its merge: 19 s of wall for 0.3 s of CPU), and
+    ``nice mrplan run`` niced none of its children's sessions. Lowering it again is not
+    allowed without privileges; errors are ignored."""
+    try:
+        if os.getsid(0) != os.getpid():
+            return
+        with open("/proc/self/autogroup", "w", encoding="ascii") as f:
+            f.write(str(int(value)))
+    except OSError:
+        pass
 
 
 def terminate_on_sigterm() -> None:
@@ -223,6 +242,36 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: processes per core up to which the links keep their 1-s lease (``crowded_lease_ms``)
+LEASE_CROWD = 4
+
+
+def crowded_lease_ms(robots: int, cores: int | None = None) -> int | None:
+    """The lease every process of a run takes (``transport.config.LEASE_ENV``) when its
+    robot processes and broker crowd the cores more than LEASE_CROWD to one: a second per
+    LEASE_CROWD processes a core (33 on 2 cores: 5 s). Starved of CPU for over a second, a
+    process missed its keep-alives and the whole team lost its tokens at consensus
+    (1,000 plants, 32 robots on 2 cores: twice in one run, every robot "lost"). None: the
+    cores are not that crowded, the 1-s lease stays."""
+    from transport.config import LEASE_MS, ZENOH_DEFAULT_LEASE_MS
+
+    cores = usable_cores() if cores is None else cores
+    per_core = (robots + 1) / cores
+    if per_core <= LEASE_CROWD:
+        return None
+    return min(LEASE_MS * math.ceil(per_core / LEASE_CROWD), ZENOH_DEFAULT_LEASE_MS)
+
+
+def crowded_env(env: dict[str, str], robots: int) -> dict[str, str]:
+    """``env`` with the crowded cores' lease (:func:`crowded_lease_ms`) for every child of
+    a run alike, unless it names one already."""
+    from transport.config import LEASE_ENV
+
+    if (lease := crowded_lease_ms(robots)) is not None:
+        env.setdefault(LEASE_ENV, str(lease))
+    return env
+
+
 def crowding(robots: int, cores: int | None = None) -> str | None:
     """What to tell the operator when the robot processes outnumber the cores (None: they
     do not): each robot gets a fraction of a core, and its start-up and search slow down
@@ -233,4 +282,5 @@ def crowding(robots: int, cores: int | None = None) -> str | None:
     return (f"{robots} robot processes and the broker on {cores} core{'s' if cores > 1 else ''}: "
             f"each robot gets about 1/{math.ceil(robots / cores)} of a core, so it is ready "
             f"and searches that much slower (one process, `mrplan plan`, uses the cores "
-            f"better here)")
+            f"better here)" + (f"; links' lease {lease / 1000:g} s, not 1 s"
+                               if (lease := crowded_lease_ms(robots, cores)) else ""))

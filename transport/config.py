@@ -30,6 +30,9 @@ DEFAULT_BROKER_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_PEER_LISTEN = "tcp/127.0.0.1:0"
 LEASE_MS = 1000
 KEEP_ALIVE = 4
+#: a longer lease than LEASE_MS for every process of a run (``mrplan run`` sets it in its
+#: children's environment when they crowd the cores: ``agents.runtime.crowded_lease_ms``)
+LEASE_ENV = "MRPLAN_LEASE_MS"
 ZENOH_DEFAULT_LEASE_MS = 10000
 ZENOH_DEFAULT_KEEP_ALIVE = 4
 AUTOCONNECT = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
@@ -64,9 +67,18 @@ class SessionSettings:
             "scouting/gossip/autoconnect_strategy": AUTOCONNECT,
             "listen/endpoints": list(self.listen),
             "connect/endpoints": list(self.connect),
-            "transport/link/tx/lease": LEASE_MS,
+            "transport/link/tx/lease": lease_ms(),
             "transport/link/tx/keep_alive": KEEP_ALIVE,
         }
+
+
+def lease_ms() -> int:
+    """The lease of this process's links: LEASE_MS, or ``$MRPLAN_LEASE_MS`` when that is a
+    longer one (at most Zenoh's default, 10 s)."""
+    value = os.environ.get(LEASE_ENV, "")
+    if value.isdigit():
+        return min(max(int(value), LEASE_MS), ZENOH_DEFAULT_LEASE_MS)
+    return LEASE_MS
 
 
 def check_endpoint(text: str) -> str:
@@ -106,7 +118,7 @@ def make_config(settings: SessionSettings) -> Any:
         if settings.mode != "peer":
             keep["mode"] = settings.mode  # `mrplan router`, `--mode client`, `mrplan result`
         if _get(cfg, "transport/link/tx/lease") in (None, ZENOH_DEFAULT_LEASE_MS):
-            keep["transport/link/tx/lease"] = LEASE_MS
+            keep["transport/link/tx/lease"] = lease_ms()
         if _get(cfg, "transport/link/tx/keep_alive") in (None, ZENOH_DEFAULT_KEEP_ALIVE):
             keep["transport/link/tx/keep_alive"] = KEEP_ALIVE
         entries = keep

@@ -233,6 +233,8 @@ class Inbox(_Subscribed):
                 out = node.codec.stats.dropped.total() - _not_screened(node) - before
         except Exception as exc:  # the inbox's thread must not die
             log.warning("inbox %s: %s", self.key, exc)
+        if self._waiting or any(self._queues.values()):
+            node.arrived.set()  # the loop naps on it
         node.busy_s += time.thread_time() - t0
         return out
 

@@ -112,6 +112,10 @@ class Node:
     it takes in is verified (:class:`transport.envelope.SignedCodec`); ``run`` is the
     broker's run id (a robot leaves it None and takes the first mission's)."""
 
+    #: sessions this process has opened (a process with one is not forked from:
+    #: ``agents.forkstart``)
+    opened = 0
+
     def __init__(self, settings: SessionSettings, me: str, mission_id: str,
                  link_filter: LinkFilter | None = None, max_bytes: int = MAX_BYTES,
                  identity: Identity | None = None, run: str | None = None,
@@ -126,6 +130,9 @@ class Node:
         self.busy_s = 0.0
         #: seconds its inboxes were not subscribed, shed in a flood (:meth:`Inbox._shed`)
         self.shed_s = 0.0
+        #: set by every inbox when it queues a message (and by :meth:`nudge`): a loop with
+        #: nothing to do waits on it (:meth:`nap`) instead of polling its inboxes
+        self.arrived = threading.Event()
         self.seq = 0
         self._attachment = me.encode()
         self._publishers: dict[tuple[str, bool], Any] = {}
@@ -139,6 +146,7 @@ class Node:
         self._drops_at = time.monotonic()
         self.config = make_config(settings)
         try:
+            Node.opened += 1
             self.session = zenoh.open(self.config)
         except Exception as exc:  # a --listen address in use is the operator's input: exit 2
             in_use = open_error(exc, settings.listen)
@@ -159,6 +167,17 @@ class Node:
                 node.close()
         self._at_exit = at_exit
         atexit.register(at_exit)
+
+    def nap(self, timeout: float) -> None:
+        """Wait until a message is queued in an inbox (or :meth:`nudge`), at most
+        ``timeout`` seconds; cleared on the way out, so that what is queued from now on wakes
+        the next nap (the caller drains its inboxes after this)."""
+        self.arrived.wait(timeout)
+        self.arrived.clear()
+
+    def nudge(self) -> None:
+        """Wake a :meth:`nap` (another thread has something for the loop)."""
+        self.arrived.set()
 
     @property
     def zid(self) -> str:

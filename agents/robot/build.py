@@ -37,8 +37,14 @@ ROBOT_BIG_FILL = 12
 def compile_checked(r: Robot, msg: MissionMsg) -> tuple[Problem, Decomposition]:
     """The mission of ``msg`` compiled here, its robots and stage 1 checked against the
     broker's (RobotFailure says what differs)."""
+    from ..preload import take
+
+    # the launcher's compile of this very mission, made before it forked this robot
+    problem = take(msg.digest, msg.source) if msg.source else None
+    r.preloaded = problem is not None
     try:
-        problem = compile_mission(msg.mission, msg.source or r.mid, msg.criteria_override)
+        if problem is None:
+            problem = compile_mission(msg.mission, msg.source or r.mid, msg.criteria_override)
     except MissionError as err:
         raise RobotFailure(f"the broker's mission does not compile here: {err}") from None
     if problem.robot_ids != msg.robots:
@@ -186,6 +192,7 @@ def build(r: Robot, msg: MissionMsg) -> None:
                     took, len(seeds), None if agent.best is None else
                     f"{agent.best[1]:.1f} s / {agent.best[2]:.2f} kJ")
     r.set_phase(RobotPhase.SEARCHING)
+    r.worker.resume()  # it waits for the phase to say so
     if not r.t_search0:
         r.t_search0 = time.perf_counter()
     progress(r, force=True)

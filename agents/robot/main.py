@@ -44,6 +44,12 @@ from .worker import SearchWorker
 
 log = logging.getLogger("mrplan.robot")
 
+#: the longest a robot's loop naps with nothing to do (``Robot._nap``): messages and the
+#: search's elites wake it at once; its own clock needs no more (progress is 2 Hz). It was
+#: 20 looks a second at every inbox while searching and 50 while not: 32 robots on 2 cores
+#: spent about 4 % of a core each on looking
+NAP_S = 0.25
+
 
 class Robot:
     """``mrplan robot ROBOT_ID``: one robot's CBM agent, gossiping over Zenoh."""
@@ -70,7 +76,8 @@ class Robot:
         self.phase: RobotPhase = RobotPhase.WAITING
         self.idle_s = 0.0
         #: the agent's search, on a thread of its own (started with the first agent)
-        self.worker = SearchWorker(lambda: self.phase in SEARCHING, self._budget)
+        self.worker = SearchWorker(lambda: self.phase in SEARCHING, self._budget,
+                                   self._nudge)
         #: this (main) thread's evaluator, for checking proposals (the agent's is the
         #: search thread's: an evaluator is not thread-safe)
         self.check_ev: Evaluator | None = None
@@ -83,8 +90,10 @@ class Robot:
         #: how many of the broker's first plans the first agent took (``build``)
         self.first_plans_taken = 0
         self.split_plans_taken = 0
-        #: whether the last build took the broker's stage 1 (``agents.stage1wire``)
+        #: whether the last build took the broker's stage 1 (``agents.stage1wire``), and the
+        #: launcher's compile of the mission (``agents.preload``)
         self.stage1_taken = False
+        self.preloaded = False
         #: CPU seconds the first build took (compile, stage 1, the population)
         self.build_cpu_s = 0.0
         #: the first build's wall seconds, and the process's CPU seconds (imports, kernels,
@@ -140,6 +149,11 @@ class Robot:
     def receive_s(self) -> float:
         """Seconds in ``agent.receive``: re-evaluating peers' elites (search thread)."""
         return self.worker.receive_s
+
+    def _nudge(self) -> None:
+        """The search has elites out, or its budget is used: the loop wakes."""
+        if self.node is not None:
+            self.node.nudge()
 
     def _budget(self) -> int | None:
         return self.mission.iterations if self.mission is not None else None
@@ -252,10 +266,20 @@ class Robot:
             team = len(self.mission.robots) if self.mission is not None else 1
             self.next_elites = now + elites_interval(team, size)
         t0 = time.perf_counter()
-        # searching: 20 looks a second at the inboxes (the search thread has the CPU)
-        time.sleep(0.05 if searching or self.mission is None else 0.02)
+        self._nap(searching)
         if not searching:
             self.idle_s += time.perf_counter() - t0
+
+    def _nap(self, searching: bool) -> None:
+        """Until something is for this loop: a message in an inbox, the search's elites, a
+        phase change (``Node.nap``), or :data:`NAP_S` for what the loop does on its own
+        clock (progress at 2 Hz, the parent's watch, asking for the mission). A robot that
+        executes, or whose links are faulted (held messages come due on the clock), looks at
+        its inboxes 20 (searching) or 50 times a second as before."""
+        if self.executor is not None or self.node.link_filter.active:
+            time.sleep(0.05 if searching or self.mission is None else 0.02)
+        else:
+            self.node.nap(NAP_S)
 
     def _start_serving(self) -> None:
         from transport.node import json_bytes

@@ -38,6 +38,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("mrplan.robot")
 
+#: status queries a second the whole team sends while it waits for "done" (``ask_broker``)
+ASKS_PER_S = 8.0
+
 
 def check_alive(r: Robot) -> None:
     if r.parent.gone():
@@ -55,6 +58,7 @@ def check_alive(r: Robot) -> None:
             if r.phase in (RobotPhase.FINAL, RobotPhase.ACKED, RobotPhase.REJECTED) and r.agent is not None:
                 # keep searching (and the last consensus) until a broker comes back
                 r.set_phase(RobotPhase.SEARCHING)
+                r.worker.resume()
     if r.broker_lost_at is not None and r.phase != RobotPhase.SERVING:
         gone = time.monotonic() - r.broker_lost_at
         if gone > r.wait_timeout:
@@ -276,7 +280,10 @@ def ask_broker(r: Robot) -> None:
         return
     if r.phase in (RobotPhase.ACKED, RobotPhase.REJECTED, RobotPhase.FINAL) \
             and not r.done_seen:
-        r.next_ask = now + 1.0
+        # each robot once a second up to 8 of them, then the team 8 times a second: the
+        # broker answers on its own time, while it merges 32 archives
+        team = len(r.mission.robots) if r.mission is not None else 1
+        r.next_ask = now + max(1.0, team / ASKS_PER_S)
         if broker_status(r).status in AFTER_CONSENSUS:
             log.info("the broker is past consensus (its status): done")
             r.done_seen = True

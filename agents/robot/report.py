@@ -13,6 +13,7 @@ import numpy as np
 
 from transport.messages import Elite, ElitesMsg, FinalMsg, ProgressMsg, StateMsg
 
+from ..forkstart import forked
 from ..runtime import cpu_times, peak_rss_mb, thread_count
 from ..search.cbm import CBMAgent, Message
 from ..search.fitness import Entry
@@ -56,6 +57,8 @@ def stats(r: Robot) -> dict[str, Any]:
         "first_plans_taken": r.first_plans_taken,
         "split_plans_taken": r.split_plans_taken,
         "stage1_taken": r.stage1_taken,
+        "preloaded": r.preloaded,
+        "forked": forked(),
         "build_cpu_s": round(r.build_cpu_s, 4),
         "build_s": round(r.build_s, 4),
         "ready_cpu_s": round(r.ready_cpu_s, 4),
@@ -184,6 +187,7 @@ def send_final(r: Robot) -> None:
         r.t_search_end = time.perf_counter()
     if r.phase not in (RobotPhase.ACKED, RobotPhase.REJECTED):
         r.set_phase(RobotPhase.FINAL)
+        r.worker.lower()  # the cycle in flight gives way to consensus
     msg = FinalMsg(sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
                    revision=r.revision, archive=archive, stats=stats(r))
     r.node.publish(r.node.keys.final(r.rid), msg, block=True)

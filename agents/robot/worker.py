@@ -26,6 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..runtime import group_nice
 from ..search.cbm import CBMAgent, Message
 from ..search.fitness import Entry
 
@@ -36,6 +37,11 @@ log = logging.getLogger("mrplan.robot")
 CYCLE_SLICE_S = 1.0
 #: the elites in the snapshot (what a restarted broker gets) are refreshed this often
 ELITES_EVERY_S = 0.5
+#: the longest the idle search thread waits before it looks again whether to search (the
+#: robot wakes it when it may: :meth:`SearchWorker.wake`); it looked 20 times a second
+IDLE_WAIT_S = 0.5
+#: the search thread's niceness while the robot does not search (:meth:`SearchWorker.lower`)
+IDLE_NICE = 19
 
 
 @dataclass
@@ -51,9 +57,12 @@ class Snapshot:
 class SearchWorker:
     """Runs ``agent.run_cycle`` while ``searching()`` says so; see the module docstring."""
 
-    def __init__(self, searching: Callable[[], bool], budget: Callable[[], int | None]) -> None:
+    def __init__(self, searching: Callable[[], bool], budget: Callable[[], int | None],
+                 nudge: Callable[[], None] | None = None) -> None:
         self._searching = searching
         self._budget = budget
+        #: called when a cycle left something for the main thread (elites, the budget used)
+        self._nudge = nudge
         self._agent: CBMAgent | None = None
         #: the ``searching`` and ``budget`` of the agent in use, if it has its own
         self._for_agent: tuple[Callable[[], bool] | None, Callable[[], int | None] | None] = \
@@ -75,6 +84,8 @@ class SearchWorker:
         self.budget_used = False
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="mrplan-search", daemon=True)
+        #: the thread's niceness before :meth:`lower`, while lowered
+        self._nice: int | None = None
 
     # ------------------------------------------------------------------ main thread
 
@@ -107,6 +118,36 @@ class SearchWorker:
     def wake(self) -> None:
         with self._cond:
             self._cond.notify_all()
+
+    def lower(self) -> None:
+        """The search is over for now (its archive sent): the cycle in flight, whose result
+        nobody takes, runs at :data:`IDLE_NICE` so that consensus (this robot's checks, the
+        broker's merge) gets the CPU. One operator application in flight is seconds of CPU
+        at 1,000 plants: 32 robots on 2 cores spent 2.8 CPU-s each on them during
+        consensus, and the broker's merge took 20 s of wall for 0.3 s of CPU."""
+        tid = self._thread.native_id
+        if tid is None or self._nice is not None:
+            return
+        try:
+            self._nice = os.getpriority(os.PRIO_PROCESS, tid)
+            os.setpriority(os.PRIO_PROCESS, tid, max(self._nice, IDLE_NICE))
+        except OSError:
+            self._nice = None
+        group_nice(IDLE_NICE)  # the robot's session, against the broker's (autogroups)
+
+    def resume(self) -> None:
+        """Searching again: the thread's niceness back (where the system allows lowering
+        it: otherwise it stays low) and the thread woken."""
+        tid, nice = self._thread.native_id, self._nice
+        if tid is not None and nice is not None:
+            self._nice = None
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+                group_nice(os.getpriority(os.PRIO_PROCESS, 0))
+            except OSError:
+                log.info("the search goes on at niceness %d (lowering it is not allowed)",
+                         IDLE_NICE)
+        self.wake()
 
     def offer(self, msg: Message) -> None:
         """A peer's message, for the agent to take in before its next cycle."""
@@ -154,8 +195,8 @@ class SearchWorker:
                 with self._cond:
                     self._busy = False
                     self._cond.notify_all()
-                    while not self._ready():
-                        self._cond.wait(0.05)
+                    while not self._ready():  # notified by use, pause, wake and close
+                        self._cond.wait(IDLE_WAIT_S)
                     if self._closed:
                         return
                     self._busy = True
@@ -193,6 +234,8 @@ class SearchWorker:
         if budget is not None and agent.iterations >= budget:
             self.budget_used = True
             log.info("iteration budget %d used", budget)
+        if (out or self.budget_used) and self._nudge is not None:
+            self._nudge()
         snap = self._snap
         elites = snap.elites
         if time.perf_counter() - snap.t >= ELITES_EVERY_S or self.budget_used or not elites:

@@ -78,3 +78,24 @@ def test_the_launcher_says_when_the_robots_outnumber_the_cores():
     text = crowding(32, cores=2)
     assert text is not None and "32 robot processes" in text and "2 cores" in text
     assert "1/16 of a core" in text
+
+
+def test_crowded_cores_give_every_process_a_longer_lease(monkeypatch):
+    """Above LEASE_CROWD processes a core (robots and the broker) the launcher's children
+    take a lease of a second per LEASE_CROWD processes a core (starved of CPU, a process
+    misses its keep-alives); the robot processes' crowding message says so."""
+    from agents.runtime import crowded_lease_ms, crowding
+    from transport.config import LEASE_ENV, LEASE_MS, SessionSettings, lease_ms
+
+    assert crowded_lease_ms(3, cores=2) is None and crowded_lease_ms(7, cores=2) is None
+    assert crowded_lease_ms(16, cores=2) == 3000 and crowded_lease_ms(32, cores=2) == 5000
+    assert crowded_lease_ms(500, cores=2) == 10000  # at most Zenoh's default
+    assert "lease 5 s" in (crowding(32, cores=2) or "")
+    assert "lease" not in (crowding(4, cores=2) or "")
+    monkeypatch.delenv(LEASE_ENV, raising=False)
+    assert lease_ms() == LEASE_MS
+    for value, want in (("5000", 5000), ("10", LEASE_MS), ("99999", 10000), ("x", LEASE_MS)):
+        monkeypatch.setenv(LEASE_ENV, value)
+        assert lease_ms() == want
+    monkeypatch.setenv(LEASE_ENV, "5000")
+    assert SessionSettings().entries()["transport/link/tx/lease"] == 5000
