@@ -29,8 +29,9 @@ from .records import load_note
 #: robot processes -> plants of the generated greenhouse they plan
 TEAMS = (4, 16, 32)
 PLANTS_PER_ROBOT = 3
-#: the issue's mission: 1,000 plants, 32 robots (full mode only)
+#: the issue's mission: 1,000 plants, 32 robots (full mode only), generated with seed 7
 BIG = (1000, {"ugv": 16, "mobile_manipulator": 10, "stationary_manipulator": 6})
+BIG_SEED = 7
 
 
 def _mission(plants: int, robots: dict[str, int], seed: int, name: str) -> dict[str, Any]:
@@ -122,7 +123,7 @@ def _runs(ctx: Context, teams: tuple[int, ...], limit: float, big: bool
         tmpd = Path(tmp)
         for i, (n, plants, robots) in enumerate(jobs):  # one at a time: each takes both cores
             name = f"dscale-{plants}-{n}"
-            mission = _mission(plants, robots, ctx.seed, name)
+            mission = _mission(plants, robots, BIG_SEED if plants == BIG[0] else ctx.seed, name)
             mf = tmpd / f"{name}.json"
             mf.write_text(json.dumps(mission), encoding="utf-8")
             last = i == len(jobs) - 1
@@ -228,3 +229,46 @@ def bench_distributed_at_scale(ctx: Context) -> Section:
                "to its end (the team's run draws its pictures):\n\n" + versus_table(vs),
                load_note(load0)],
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone, writing nothing under benchmarks/: the team against one process on the
+    issue's 1,000-plant mission (``--quick``: the 16-robot one) at each ``--limits``, the
+    table and the three targets on standard output, the records as JSON to ``--json``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.bench_dist_scale",
+                                 description=main.__doc__)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--limits", type=float, nargs="+", default=[10.0, 30.0])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json", default=None, help="write the records here")
+    a = ap.parse_args(argv)
+    ctx = Context(quick=a.quick, seed=a.seed)
+    n, plants, robots = ((16, 3 * 16, team(16)) if a.quick
+                         else (sum(BIG[1].values()), BIG[0], BIG[1]))
+    vs = []
+    with tempfile.TemporaryDirectory(prefix="mrplan-bench-dscale-") as tmp:
+        tmpd = Path(tmp)
+        name = f"dscale-{plants}-{n}"
+        mission = _mission(plants, robots, ctx.seed if a.quick else BIG_SEED, name)
+        mf = tmpd / f"{name}.json"
+        mf.write_text(json.dumps(mission), encoding="utf-8")
+        for limit in a.limits:
+            log(f"  mrplan run, {n} robot processes, {plants} plants, --time-limit {limit:g}, "
+                f"{load_text()}")
+            plan, wall = _team_run(ctx, tmpd, mf, name, limit, pictures=True)
+            rec = versus(mission, plants, mf, plan, wall, limit, ctx.seed, tmpd)
+            rec["load_after"] = load_text()
+            vs.append(rec)
+            log(f"  {load_text()}")
+    print(versus_table(vs))
+    for t in versus_targets(vs, BIG[0]):
+        print(f"{t.word}: {t.what}: {t.value}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(vs, indent=1), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

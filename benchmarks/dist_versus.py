@@ -86,15 +86,16 @@ def _trio(r: dict[str, Any], who: str) -> str:
 def table(recs: list[dict[str, Any]]) -> str:
     """The comparison as a markdown table (a note of the section)."""
     head = ("| plants / robots | limit (s) | team wall (s) | one wall (s) | robot ready (s) | "
-            "robot CPU (s) | consensus (s) | team makespan / cost / score | "
-            "one makespan / cost / score |\n| --- | ---: | ---: | ---: | --- | --- | ---: | "
-            "--- | --- |")
+            "robot CPU when ready (s) | robot CPU (s) | consensus (s) | "
+            "team makespan / cost / score | one makespan / cost / score |\n"
+            "| --- | ---: | ---: | ---: | --- | --- | --- | ---: | --- | --- |")
     rows = []
     for r in recs:
         cons = r.get("consensus_s")
         rows.append(f"| {r.get('plants')} / {r['robots']} | {r['time_limit_s']:g} | "
                     f"{r['team_wall_s']:.1f} | {r['one_wall_s']:.1f} | "
-                    f"{_spread(r.get('ready_s'))} | {_spread(r.get('robot_cpu_s'))} | "
+                    f"{_spread(r.get('ready_s'))} | {_spread(r.get('ready_cpu_s'))} | "
+                    f"{_spread(r.get('robot_cpu_s'))} | "
                     f"{'—' if cons is None else f'{cons:.2f}'} | {_trio(r, 'team')} | "
                     f"{_trio(r, 'one')} |")
     return "\n".join([head, *rows])
