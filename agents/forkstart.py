@@ -102,6 +102,7 @@ def _child(argv: list[str], log_fd: int, env: Mapping[str, str]) -> None:
         import signal
 
         os.setsid()
+        _name(argv)
         from agents.runtime import group_nice
 
         group_nice(os.getpriority(os.PRIO_PROCESS, 0))  # the launcher's niceness, here too
@@ -148,6 +149,17 @@ def _child(argv: list[str], log_fd: int, env: Mapping[str, str]) -> None:
         except BaseException:
             pass
         os._exit(rc & 0xFF if rc >= 0 else 1)
+
+
+def _name(argv: list[str]) -> None:
+    """The thread name ``top`` and ``ps -o comm`` show: ``mrplan ugv-1``, ``mrplan broker``
+    (its command line stays the launcher's: ``ps -o args`` shows ``mrplan run ...``)."""
+    who = argv[1] if argv[:1] == ["robot"] and len(argv) > 1 else (argv[0] if argv else "")
+    try:
+        with open("/proc/self/comm", "w", encoding="utf-8") as f:
+            f.write(f"mrplan {who}"[:15])
+    except OSError:
+        pass
 
 
 def start(cmd: Sequence[str], log_file: IO[str], env: Mapping[str, str],

@@ -2,8 +2,9 @@
 
 The launcher checks the mission and ``--faults`` first (bad input: a message, exit 2), picks
 a free port for the broker (unless ``--listen``), starts ``mrplan broker`` and one
-``mrplan robot`` per robot with ``subprocess`` (each in its own session, so that Ctrl-C
-reaches the launcher only and a fault can stop a robot's whole process group; output in
+``mrplan robot`` per robot, forked from itself once its kernels are loaded
+(``agents.forkstart``; else with ``subprocess``), each in its own session, so that Ctrl-C
+reaches the launcher only and a fault can stop a robot's whole process group (output in
 ``out/<mission_id>/logs/<name>.log``), then opens its own Zenoh session to show progress on
 standard error (the broker's status and each agent's best, messages per second). It ends with
 the plan: a summary line, the JSON on standard output or in ``--out``. With ``--serve`` the

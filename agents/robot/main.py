@@ -49,6 +49,9 @@ log = logging.getLogger("mrplan.robot")
 #: 20 looks a second at every inbox while searching and 50 while not: 32 robots on 2 cores
 #: spent about 4 % of a core each on looking
 NAP_S = 0.25
+#: how often a robot waiting for the mission asks the broker for it once the broker's
+#: token is there (0.5 s before)
+MISSION_ASK_S = 2.0
 
 
 class Robot:
@@ -107,6 +110,8 @@ class Robot:
         self.error: str | None = None
         self.last_progress = 0.0
         self.broker_lost_at: float | None = None
+        #: the broker's token is there (it may still be preparing the mission)
+        self.broker_present = False
         self.proposal_ok: bool | None = None
         #: the last proposal acknowledged (the last consensus) and the plan in force
         self.proposal: ProposalMsg | None = None
@@ -212,7 +217,13 @@ class Robot:
                     m = self.node.get_message(k.mission, ("mission",), timeout=1.0)
                     if m is not None:
                         on_mission(self, m)
-                    next_get = time.monotonic() + 0.5
+                    # the broker there repeats its mission to whoever lacks it: asking
+                    # is for a broker not heard of yet (32 robots asking a broker that
+                    # prepares a large mission took its GIL 30 times a second)
+                    next_get = time.monotonic() + (MISSION_ASK_S if self.broker_present
+                                                   else 0.5)
+                if self.broker_present:  # alive, preparing: --wait-timeout counts from
+                    deadline = now + self.wait_timeout  # when it was last there
                 if self.mission is None and now > deadline:
                     raise RobotFailure(f"robot {self.rid}: no mission {self.mid!r} from a "
                                        f"broker within {self.wait_timeout:g} s (connect: "

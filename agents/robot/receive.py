@@ -46,6 +46,7 @@ def check_alive(r: Robot) -> None:
     if r.parent.gone():
         raise RobotFailure("the launcher is gone", Exit.LOST)
     for _key, alive in r.broker_watch.drain():
+        r.broker_present = alive
         if alive:
             if r.broker_lost_at is not None:
                 log.warning("the broker is back after %.2f s",

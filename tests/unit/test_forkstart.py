@@ -54,6 +54,7 @@ def test_a_forked_child_runs_the_command_in_its_own_session_with_its_log(tmp_pat
         assert time.monotonic() < deadline, log_path.read_text(encoding="utf-8")
         time.sleep(0.05)
     assert os.getsid(p.pid) == p.pid  # its own session, as start_new_session
+    assert Path(f"/proc/{p.pid}/comm").read_text().strip() == "mrplan r1"
     assert os.getpriority(os.PRIO_PROCESS, p.pid) == min(os.getpriority(os.PRIO_PROCESS, 0)
                                                           + 3, 19)
     with pytest.raises(subprocess.TimeoutExpired):
