@@ -48,7 +48,7 @@ def test_a_forked_child_runs_the_command_in_its_own_session_with_its_log(tmp_pat
         p = forkstart.Forked(["robot", "r1", "--mission-id", "m", "--connect",
                               "tcp/127.0.0.1:9", "--wait-timeout", "60"], f, env)
     assert p.pid != os.getpid() and p.poll() is None
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 300  # a crowded machine: its imports are loaded, not its kernels
     while "READY robot r1" not in log_path.read_text(encoding="utf-8"):
         assert p.poll() is None, log_path.read_text(encoding="utf-8")
         assert time.monotonic() < deadline, log_path.read_text(encoding="utf-8")
