@@ -112,8 +112,7 @@ class Node:
     it takes in is verified (:class:`transport.envelope.SignedCodec`); ``run`` is the
     broker's run id (a robot leaves it None and takes the first mission's)."""
 
-    #: sessions this process has opened (a process with one is not forked from:
-    #: ``agents.forkstart``)
+    #: sessions this process opened (one, and it is not forked from: ``agents.forkstart``)
     opened = 0
 
     def __init__(self, settings: SessionSettings, me: str, mission_id: str,
@@ -130,8 +129,7 @@ class Node:
         self.busy_s = 0.0
         #: seconds its inboxes were not subscribed, shed in a flood (:meth:`Inbox._shed`)
         self.shed_s = 0.0
-        #: set by every inbox when it queues a message (and by :meth:`nudge`): a loop with
-        #: nothing to do waits on it (:meth:`nap`) instead of polling its inboxes
+        #: set by every inbox that queues a message: a loop with nothing to do waits on it
         self.arrived = threading.Event()
         self.seq = 0
         self._attachment = me.encode()
@@ -167,17 +165,6 @@ class Node:
                 node.close()
         self._at_exit = at_exit
         atexit.register(at_exit)
-
-    def nap(self, timeout: float) -> None:
-        """Wait until a message is queued in an inbox (or :meth:`nudge`), at most
-        ``timeout`` seconds; cleared on the way out, so that what is queued from now on wakes
-        the next nap (the caller drains its inboxes after this)."""
-        self.arrived.wait(timeout)
-        self.arrived.clear()
-
-    def nudge(self) -> None:
-        """Wake a :meth:`nap` (another thread has something for the loop)."""
-        self.arrived.set()
 
     @property
     def zid(self) -> str:

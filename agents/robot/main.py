@@ -158,7 +158,7 @@ class Robot:
     def _nudge(self) -> None:
         """The search has elites out, or its budget is used: the loop wakes."""
         if self.node is not None:
-            self.node.nudge()
+            self.node.arrived.set()
 
     def _budget(self) -> int | None:
         return self.mission.iterations if self.mission is not None else None
@@ -282,15 +282,16 @@ class Robot:
             self.idle_s += time.perf_counter() - t0
 
     def _nap(self, searching: bool) -> None:
-        """Until something is for this loop: a message in an inbox, the search's elites, a
-        phase change (``Node.nap``), or :data:`NAP_S` for what the loop does on its own
+        """Until something is for this loop: a message in an inbox or the search's elites
+        (``Node.arrived``), or :data:`NAP_S` for what the loop does on its own
         clock (progress at 2 Hz, the parent's watch, asking for the mission). A robot that
         executes, or whose links are faulted (held messages come due on the clock), looks at
         its inboxes 20 (searching) or 50 times a second as before."""
         if self.executor is not None or self.node.link_filter.active:
             time.sleep(0.05 if searching or self.mission is None else 0.02)
-        else:
-            self.node.nap(NAP_S)
+        else:  # cleared on the way out: what is queued from now on wakes the next nap
+            self.node.arrived.wait(NAP_S)
+            self.node.arrived.clear()
 
     def _start_serving(self) -> None:
         from transport.node import json_bytes
