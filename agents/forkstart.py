@@ -103,9 +103,6 @@ def _child(argv: list[str], log_fd: int, env: Mapping[str, str]) -> None:
 
         os.setsid()
         _name(argv)
-        from agents.runtime import group_nice
-
-        group_nice(os.getpriority(os.PRIO_PROCESS, 0))  # the launcher's niceness, here too
         devnull = os.open(os.devnull, os.O_RDONLY)
         os.dup2(devnull, 0)
         os.dup2(log_fd, 1)

@@ -174,32 +174,13 @@ NICE_ENV = "MRPLAN_ROBOT_NICE"
 
 
 def nice_from_env() -> None:
-    """Lower this process's priority by ``$MRPLAN_ROBOT_NICE`` (unset: unchanged); its
-    session's scheduling group takes the process's niceness (:func:`group_nice`)."""
+    """Lower this process's priority by ``$MRPLAN_ROBOT_NICE`` (unset: unchanged)."""
     value = os.environ.get(NICE_ENV, "")
     if value.isdigit() and int(value) > 0:
         try:
             os.nice(min(int(value), 19))
         except OSError:
             pass
-    group_nice(os.getpriority(os.PRIO_PROCESS, 0))
-
-
-def group_nice(value: int) -> None:
-    """The niceness of this process's scheduling group (``/proc/self/autogroup``), when it
-    leads a session of its own (as ``mrplan run`` starts its children; never a terminal's
-    session). With the kernel's autogroups on, CPU is shared between sessions first, and a
-    process's own niceness only counts within its session: 32 robots niced 5 still took
-    32/33 of the CPU from the broker (its merge: 19 s of wall for 0.3 s of CPU), and
-    ``nice mrplan run`` niced none of its children's sessions. Lowering it again is not
-    allowed without privileges; errors are ignored."""
-    try:
-        if os.getsid(0) != os.getpid():
-            return
-        with open("/proc/self/autogroup", "w", encoding="ascii") as f:
-            f.write(str(int(value)))
-    except OSError:
-        pass
 
 
 def terminate_on_sigterm() -> None:

@@ -26,7 +26,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..runtime import group_nice
 from ..search.cbm import CBMAgent, Message
 from ..search.fitness import Entry
 
@@ -121,10 +120,12 @@ class SearchWorker:
 
     def lower(self) -> None:
         """The search is over for now (its archive sent): the cycle in flight, whose result
-        nobody takes, runs at :data:`IDLE_NICE` so that consensus (this robot's checks, the
-        broker's merge) gets the CPU. One operator application in flight is seconds of CPU
-        at 1,000 plants: 32 robots on 2 cores spent 2.8 CPU-s each on them during
-        consensus, and the broker's merge took 20 s of wall for 0.3 s of CPU."""
+        nobody takes, runs at :data:`IDLE_NICE`, behind this robot's own loop and Zenoh
+        threads (its proposal check, its keep-alives). One operator application in flight
+        is seconds of CPU at 1,000 plants: 32 robots on 2 cores spent 2.8 CPU-s each on
+        them during consensus. Against the broker it does not help where the kernel's
+        autogroups are on (CPU is shared between sessions first, and each robot leads its
+        own: docs/distributed.md)."""
         tid = self._thread.native_id
         if tid is None or self._nice is not None:
             return
@@ -133,7 +134,6 @@ class SearchWorker:
             os.setpriority(os.PRIO_PROCESS, tid, max(self._nice, IDLE_NICE))
         except OSError:
             self._nice = None
-        group_nice(IDLE_NICE)  # the robot's session, against the broker's (autogroups)
 
     def resume(self) -> None:
         """Searching again: the thread's niceness back (where the system allows lowering
@@ -143,7 +143,6 @@ class SearchWorker:
             self._nice = None
             try:
                 os.setpriority(os.PRIO_PROCESS, tid, nice)
-                group_nice(os.getpriority(os.PRIO_PROCESS, 0))
             except OSError:
                 log.info("the search goes on at niceness %d (lowering it is not allowed)",
                          IDLE_NICE)

@@ -100,28 +100,3 @@ def test_the_launchers_compile_is_taken_for_that_mission_only() -> None:
     preload.prepare(base, robots, {"makespan": 1.0, "cost": 0.0})  # another override
     assert preload.take(digest, base.source) is None
 
-
-@pytest.mark.skipif(not Path("/proc/self/autogroup").exists(), reason="no autogroups here")
-def test_a_session_leaders_scheduling_group_takes_its_niceness() -> None:
-    """``group_nice`` sets the autogroup's niceness of a process leading its own session
-    (what ``mrplan run`` makes of each child), never of a session it does not lead."""
-    from agents.runtime import group_nice
-
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # a child: not leading a session, then in a session of its own
-        try:
-            before = Path("/proc/self/autogroup").read_bytes()
-            if os.getsid(0) != os.getpid():
-                group_nice(5)
-                assert Path("/proc/self/autogroup").read_bytes() == before
-            os.setsid()
-            group_nice(7)
-            os.write(w, Path("/proc/self/autogroup").read_bytes())
-        finally:
-            os._exit(0)
-    os.close(w)
-    got = os.read(r, 200).decode()
-    os.close(r)
-    os.waitpid(pid, 0)
-    assert got.strip().endswith("nice 7"), got
