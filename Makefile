@@ -41,7 +41,7 @@ run-greenhouse: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/pip install --quiet -e '.[bench]' || echo "PyVRP not installed: cmdvrp_full runs mrplan alone"
-	$(BIN)/python -m benchmarks.run $(if $(QUICK),--quick,)
+	$(BIN)/python -m benchmarks.run $(if $(QUICK),--quick,) $(if $(LONG),--long,)
 
 paper: $(STAMP)
 	$(BIN)/python -m benchmarks.paper

@@ -65,7 +65,7 @@ def run_instances(insts: list[str], seconds: float, seed: int, agents: int = 3
     return out
 
 
-@benchmark("cmdvrp_full")
+@benchmark("cmdvrp_full", long=True)
 def bench_cmdvrp_full(ctx: Context) -> Section:
     """All 23 Cordeau instances at 60 s: mrplan against the best known, PyVRP beside it.
 

@@ -160,7 +160,7 @@ def _register() -> None:
     except ImportError:
         return
 
-    @benchmark("execution")
+    @benchmark("execution", long=True)
     def bench_execution(ctx: Context) -> Section:
         """Execution: fault -> revision in force, completion against fault-free and hindsight."""
         limit = 2.0 if ctx.quick else 5.0

@@ -270,7 +270,7 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-@benchmark("floods")
+@benchmark("floods", long=True)
 def bench_floods(ctx: Context) -> Section:
     """Floods on an executing signed run: CPU per process, time to the end, a valid plan."""
     n, seconds = (4000, 2.0) if ctx.quick else (20000, 10.0)

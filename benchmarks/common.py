@@ -170,13 +170,17 @@ class Benchmark:
     name: str
     fn: BenchFn
     doc: str
+    #: a long section (tens of minutes at full length): ``make bench`` shows its last run,
+    #: ``make bench LONG=1`` (``--long``) runs it
+    long: bool = False
 
 
 REGISTRY: dict[str, Benchmark] = {}
 
 
-def benchmark(name: str) -> Callable[[BenchFn], BenchFn]:
-    """Register ``fn(ctx) -> Section`` under ``name`` (the ``--only`` name and json key)."""
+def benchmark(name: str, long: bool = False) -> Callable[[BenchFn], BenchFn]:
+    """Register ``fn(ctx) -> Section`` under ``name`` (the ``--only`` name and json key);
+    ``long``: see :attr:`Benchmark.long`."""
     if not re.fullmatch(r"[a-z][a-z0-9_]*", name):
         raise ValueError(f"benchmark names are lower_snake_case, got {name!r}")
 
@@ -184,7 +188,7 @@ def benchmark(name: str) -> Callable[[BenchFn], BenchFn]:
         if name in REGISTRY:
             raise ValueError(f"benchmark {name!r} registered twice")
         REGISTRY[name] = Benchmark(name, fn, (fn.__doc__ or "").strip().splitlines()[0]
-                                   if fn.__doc__ else "")
+                                   if fn.__doc__ else "", long)
         return fn
 
     return deco

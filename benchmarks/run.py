@@ -4,8 +4,11 @@ Runs the registered benchmarks (``@benchmark("name")`` in :mod:`benchmarks.commo
 rewrites ``benchmarks/RESULTS.md`` (the machine, then one section per benchmark: what was
 measured, a table, the command and the target with PASS/MISS) and ``benchmarks/results.json``
 (the same numbers, machine-readable). ``--only`` reruns some sections and keeps the others
-from their last run. ``--quick`` (``make bench QUICK=1``) writes to
-``out/bench-quick/`` instead (the committed files are the full-length runs'), in about 5 min.
+from their last run; the long sections (``@benchmark(..., long=True)``: the fault soak, the
+execution and flood runs, all of Cordeau's instances) run at full length only with
+``--long`` (``make bench LONG=1``), so that ``make bench`` stays within about 45 minutes.
+``--quick`` (``make bench QUICK=1``) writes to ``out/bench-quick/`` instead (the committed
+files are the full-length runs'), in about 5 min, the long sections in their short form.
 
 Single-threaded on purpose: NUMBA_NUM_THREADS is set to 1 before numba is imported.
 """
@@ -398,15 +401,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "(about 5 minutes); writes out/bench-quick/, not benchmarks/")
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks "
                     "(the other sections of RESULTS.md are kept from their last run)")
+    ap.add_argument("--long", action="store_true", help="also the long sections (" + ", ".join(
+        n for n, b in REGISTRY.items() if b.long) + "; about 95 minutes more at full length: "
+        "without it, RESULTS.md shows their last run)")
     ap.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     args = ap.parse_args(argv)
     if args.list:
         for b in REGISTRY.values():
-            print(f"{b.name:20s} {b.doc}")
+            print(f"{b.name:20s} {'(long) ' if b.long else ''}{b.doc}")
         return 0
-    names = list(REGISTRY)
+    # at full length the long sections only with --long (make bench stays within 45 min)
+    names = [n for n, b in REGISTRY.items() if args.long or args.quick or not b.long]
     if args.only:
         unknown = [n for n in args.only if n not in REGISTRY]
         if unknown:
@@ -419,6 +426,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             cmd += " --quick"
         if args.seed != 1:
             cmd += f" --seed {args.seed}"
+        if args.long and not selected:
+            cmd += " --long"
         if selected:
             cmd += " --only " + " ".join(selected)
         return cmd
@@ -450,7 +459,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for t in sec.targets:
             log(f"  {t.word}: {t.what} — {t.value}  ({dt:.1f} s)")
     machine["load_avg_end"] = load_average()
-    results = update_results(fresh, machine, command(args.only), bool(args.only),
+    results = update_results(fresh, machine, command(args.only),
+                             bool(args.only) or len(names) < len(REGISTRY),
                              list(REGISTRY), time.perf_counter() - t_all)
     log(f"wrote {out_dir.relative_to(ROOT)}/RESULTS.md and results.json "
         f"({time.perf_counter() - t_all:.1f} s)")

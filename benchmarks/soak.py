@@ -175,7 +175,7 @@ def _txt(t: dict[str, Any]) -> str:
 def _register() -> None:
     from .common import Context, Section, Target, benchmark
 
-    @benchmark("soak")
+    @benchmark("soak", long=True)
     def bench_soak(ctx: Context) -> Section:
         """Fault soak: random fault schedules, every run checked by the validator."""
         reused = ""
