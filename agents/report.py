@@ -14,7 +14,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from mission.plan import Plan
+from mission.plan import Plan, PlanExecution
 
 
 def summary_line(plan: Plan | dict[str, Any]) -> str:
@@ -166,23 +166,23 @@ def audit_text(audit: dict[str, Any]) -> str:
 def executed_line(plan: Plan) -> str | None:
     """The summary of a plan as executed (``--execute``: its ``execution`` report), with
     what was planned beside it; None for a plan that was not executed."""
-    ex = (plan.model_extra or {}).get("execution")
-    if not isinstance(ex, dict) or "complete" not in ex:
+    ex = plan.execution
+    if ex is None or ex.complete is None:
         return None
     per = ", ".join(f"{r}: {len(s)}" for r, s in plan.schedules.items())
-    done = (f"executed in {plan.makespan_s:.1f} s" if ex.get("complete")
-            else f"executed in part ({len(ex.get('not_done') or [])} actions not done), "
+    done = (f"executed in {plan.makespan_s:.1f} s" if ex.complete
+            else f"executed in part ({len(ex.not_done or [])} actions not done), "
                  f"{plan.makespan_s:.1f} s")
     lb, gap = plan.stats.lower_bound_s, plan.stats.gap
     bound = f" (lower bound {lb:.1f} s, gap {100 * gap:.1f} %)" \
         if lb is not None and gap is not None else ""
     line = (f"{plan.mission_id}: {done}{bound}, cost {plan.cost_kj:.2f} kJ, "
             f"{len(plan.actions)} actions done ({per})")
-    first = ex.get("planned_makespan_s")
-    if isinstance(first, (int, float)):
+    first = ex.planned_makespan_s
+    if first is not None:
         line += f"; planned {first:.1f} s at consensus"
-    revs = [r for r in ex.get("revisions") or [] if isinstance(r, dict) and "error" not in r]
-    planned = ex.get("planned")
+    revs = [r for r in ex.revisions or [] if "error" not in r]
+    planned = ex.planned
     if revs and isinstance(planned, dict) and isinstance(planned.get("makespan_s"), (int, float)) \
             and isinstance(planned.get("cost_kj"), (int, float)):
         line += (f", {planned['makespan_s']:.1f} s and {planned['cost_kj']:.2f} kJ in "
@@ -191,28 +191,26 @@ def executed_line(plan: Plan) -> str | None:
     return line + _rules_part(ex)
 
 
-def _rules_part(ex: dict[str, Any]) -> str:
+def _rules_part(ex: PlanExecution) -> str:
     """What the executed line says of the mission's rules (``execution.rules``) and of the
     tasks that could not be done (``execution.impossible``)."""
     out = ""
-    imp = [i for i in ex.get("impossible") or [] if isinstance(i, dict)]
+    imp = ex.impossible or []
     if imp:
         out += (f"; {len(imp)} task{'s' if len(imp) != 1 else ''} impossible: "
                 + ", ".join(str(i.get("task")) for i in imp[:5])
                 + (" ..." if len(imp) > 5 else ""))
-    rules = ex.get("rules")
-    if not isinstance(rules, dict):
+    if ex.rules is None:
         return out
-    broken = broken_rules(ex)
+    broken = broken_rules(ex.rules)
     if not broken:
         return out + "; every rule of the mission holds"
     return out + "; BREAKS the mission's rules: " + ", ".join(broken)
 
 
-def broken_rules(ex: dict[str, Any]) -> list[str]:
-    """The rules an execution report (``execution``) says its plan breaks, each as
-    ``rule (count)``; empty when they hold or the report has no check."""
-    rules = ex.get("rules")
+def broken_rules(rules: dict[str, Any] | None) -> list[str]:
+    """The rules an execution report's check (``execution.rules``) says its plan breaks,
+    each as ``rule (count)``; empty when they hold or the report has no check."""
     if not isinstance(rules, dict) or rules.get("hold") is not False:
         return []
     broken = rules.get("broken")
@@ -224,8 +222,7 @@ def broken_rules(ex: dict[str, Any]) -> list[str]:
 
 def execution_breaks_rules(plan: Plan) -> list[str]:
     """:func:`broken_rules` of a plan's execution report."""
-    ex = (plan.model_extra or {}).get("execution")
-    return broken_rules(ex) if isinstance(ex, dict) else []
+    return broken_rules(plan.execution.rules) if plan.execution is not None else []
 
 
 def replan_line(plan: Plan) -> str:

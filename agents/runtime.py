@@ -22,6 +22,30 @@ log = logging.getLogger(__name__)
 
 BROKER = "broker"
 
+def amended_in(data: Any) -> dict[str, Any] | None:
+    """The amended mission a plan's JSON carries (``execution.mission``, a revision after
+    ``mrplan amend``), read before the plan is checked against it; None when it has none."""
+    ex = data.get("execution") if isinstance(data, dict) else None
+    mission = ex.get("mission") if isinstance(ex, dict) else None
+    return mission if isinstance(mission, dict) else None
+
+
+def compile_amended(mission: dict[str, Any], source: str,
+                    criteria: dict[str, float] | None,
+                    last: tuple[str, Problem] | None = None) -> tuple[str, Problem]:
+    """(digest, problem) of an amended mission compiled as every process compiles it (the
+    robots and a restarted broker: ``source (amended)``, the run's criteria override);
+    ``last`` again when it is the same content. A mission that does not compile is a
+    :class:`~mission.errors.MissionError`."""
+    from mission.problem import compile_mission
+    from transport.messages import mission_digest
+
+    digest = mission_digest(mission, criteria)
+    if last is not None and last[0] == digest:
+        return last
+    return digest, compile_mission(mission, f"{source} (amended)", criteria)
+
+
 def evaluate_claim(problem: Problem, ev: Evaluator, routes: Any) -> tuple[Routes, float, float] | None:
     """Re-evaluate a claimed genotype: (routes, makespan, cost) or None if it is not a plan."""
     fr = valid_genotype(problem, routes)

@@ -1,7 +1,7 @@
 """The broker's status object as one typed document, :class:`StatusDoc`: written by
 ``agents.broker.status`` (the ``status`` queryable, and ``result`` until the plan is final)
 and read, through :meth:`StatusDoc.of`, by the launcher, the robots, ``mrplan result``,
-``status`` and ``amend``. Only pydantic and the phases: a command that reads a status
+``status`` and ``amend``. Only pydantic, the phases and the mission clock: a command that reads a status
 (``mrplan status``) does not load the planning core for it."""
 
 from __future__ import annotations
@@ -9,6 +9,8 @@ from __future__ import annotations
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from mission.clock import MissionClock
 
 from .phases import Phase
 
@@ -89,7 +91,7 @@ class StatusDoc(_Doc):
         ex = self.execution or {}
         if not all(isinstance(ex.get(k), (int, float)) for k in ("t0", "speedup")):
             return None
-        return (now - float(ex["t0"])) * float(ex["speedup"])
+        return MissionClock(float(ex["t0"]), float(ex["speedup"])).since(now)
 
     def dump(self) -> dict[str, Any]:
         """The document as a dict for ``json.dumps``, its None fields left out."""

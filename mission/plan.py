@@ -23,6 +23,7 @@ fields (``plan.stats.model_extra``, or ``getattr``).
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,7 @@ from pydantic import (
 )
 
 from .bounds import lower_bound
+from .clock import MissionClock, speedup_or_none
 from .decompose import Alternative
 from .errors import Issue, MissionError
 from .export import export_mission
@@ -49,9 +51,9 @@ from .problem import Problem
 from .schedule import Schedule
 
 __all__ = [
-    "FrontPoint", "HistoryPoint", "Plan", "ReplanRecord", "Resources", "ScheduledAction",
-    "Stage1", "Stats", "build_plan", "export_mission", "plan_dict", "plan_of_mission",
-    "plan_problems",
+    "FrontPoint", "HistoryPoint", "Plan", "PlanExecution", "ReplanRecord", "Resources",
+    "ScheduledAction", "Stage1", "Stats", "build_plan", "export_mission", "plan_dict",
+    "plan_of_mission", "plan_problems",
 ]
 
 
@@ -138,10 +140,34 @@ class ReplanRecord(_Part):
     impossible: list[dict[str, Any]] = Field(default_factory=list)
 
 
-class Stats(_Part):
+class _Written(_Part):
+    """A part written as it was given: only the fields set, in the writer's order."""
+
+    _order: tuple[str, ...] = PrivateAttr(default=())
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _remember_order(cls, data: Any, handler: ValidatorFunctionWrapHandler) -> Any:
+        part = handler(data)
+        if isinstance(data, dict):
+            part._order = tuple(data)
+        return part
+
+    @model_serializer(mode="wrap")
+    def _only_set(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """The fields set, in the writer's order (the JSON as it was written)."""
+        out: dict[str, Any] = handler(self)
+        declared = type(self).model_fields
+        keep = [k for k in out if k not in declared or k in self.model_fields_set]
+        rank = {k: i for i, k in enumerate(self._order)}
+        keep.sort(key=lambda k: rank.get(k, len(rank)))
+        return {k: out[k] for k in keep}
+
+
+class Stats(_Written):
     """What the search did. The common counters are typed; each solver adds its own
     figures (CP-SAT's bounds, the broker's messages and faults...) as extra fields.
-    Only the fields a solver set are written."""
+    Only the fields a solver set are written, in its order."""
 
     agents: int | None = None
     evaluations: int | None = None
@@ -156,30 +182,64 @@ class Stats(_Part):
     lower_bound_s: float | None = None
     gap: float | None = None
 
-    _order: tuple[str, ...] = PrivateAttr(default=())
 
-    @model_validator(mode="wrap")
+class PlanExecution(_Written):
+    """A plan's ``execution`` (``--execute``): the protocol the broker sends the robots with
+    every revision (the clock's speed-up, how early an action may finish, the revision's
+    precedence, the amended mission after ``mrplan amend``) and, in the plan as executed,
+    the execution's report (these fields typed, the rest of it extra fields). Only the
+    fields set are written. The protocol's fields are taken as the robots always took
+    them: a value that is not one (a speed-up of 0, an early finish of 2, a precedence that
+    is not lists of ids) is None, its default, rather than a plan refused."""
+
+    #: mission seconds per wall second (None: not given; the clock's default, 1)
+    speedup: float | None = None
+    #: the fraction of its duration by which an action may finish early (None: 0.1)
+    early: float | None = None
+    #: each planned action's predecessors among the planned ones (a revision)
+    preds: dict[str, list[str]] | None = None
+    #: the mission in force, amended (a revision after ``mrplan amend``; the report)
+    mission: dict[str, Any] | None = None
+    # the report (agents.broker.execution)
+    complete: bool | None = None
+    not_done: list[str] | None = None
+    planned_makespan_s: float | None = None
+    planned: dict[str, Any] | None = None
+    revisions: list[dict[str, Any]] | None = None
+    impossible: list[dict[str, Any]] | None = None
+    rules: dict[str, Any] | None = None
+
+    @field_validator("speedup", mode="before")
     @classmethod
-    def _remember_order(cls, data: Any, handler: ValidatorFunctionWrapHandler) -> Stats:
-        stats: Stats = handler(data)
-        if isinstance(data, dict):
-            stats._order = tuple(data)
-        return stats
+    def _a_speedup(cls, v: Any) -> Any:
+        return speedup_or_none(v)
 
-    @model_serializer(mode="wrap")
-    def _only_set(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
-        """The fields set, in the solver's order (the JSON as the solver wrote it)."""
-        out: dict[str, Any] = handler(self)
-        declared = type(self).model_fields
-        keep = [k for k in out if k not in declared or k in self.model_fields_set]
-        rank = {k: i for i, k in enumerate(self._order)}
-        keep.sort(key=lambda k: rank.get(k, len(rank)))
-        return {k: out[k] for k in keep}
+    @field_validator("early", mode="before")
+    @classmethod
+    def _an_early(cls, v: Any) -> Any:
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1
+        return float(v) if ok else None
+
+    @field_validator("preds", mode="before")
+    @classmethod
+    def _some_preds(cls, v: Any) -> Any:
+        if not isinstance(v, dict):
+            return None
+        return {a: [p for p in ps if isinstance(p, str)] for a, ps in v.items()
+                if isinstance(a, str) and isinstance(ps, list)}
+
+    @field_validator("mission", mode="before")
+    @classmethod
+    def _a_mission(cls, v: Any) -> Any:
+        return v if isinstance(v, dict) else None
+
+    def early_or(self, default: float = 0.1) -> float:
+        return self.early if self.early is not None else default
 
 
 #: parts of a plan that only some plans have: left out of the JSON while None
 _OPTIONAL = ("mission_id", "branches", "resources", "stage1", "history", "revision", "roster",
-             "started_at", "replan")
+             "started_at", "replan", "execution")
 
 
 class Plan(_Part):
@@ -209,6 +269,14 @@ class Plan(_Part):
     roster: list[str] | None = Field(default=None, description="the robots the plan was made for")
     started_at: float | None = Field(default=None, description="wall clock (Unix s) of time 0")
     replan: ReplanRecord | None = None
+    execution: PlanExecution | None = Field(
+        default=None, description="--execute: the execution protocol, then its report")
+
+    @field_validator("execution", mode="before")
+    @classmethod
+    def _an_execution(cls, v: Any) -> Any:
+        # as the robots always took it: an execution that is not an object is none
+        return v if isinstance(v, (dict, PlanExecution)) else None
 
     @model_serializer(mode="wrap")
     def _drop_unset_parts(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
@@ -257,6 +325,20 @@ class Plan(_Part):
         for rid, entries in self.schedules.items():
             for e in entries:
                 yield rid, e
+
+    def clock(self, speedup: float = 1.0) -> MissionClock:
+        """The execution's mission clock: from ``started_at`` (now, before it is set) at
+        the execution's speed-up (``speedup`` when the plan carries none)."""
+        ex = self.execution
+        t0 = self.started_at if self.started_at is not None else time.time()
+        return MissionClock(float(t0), ex.speedup if ex is not None and ex.speedup is not None
+                            else float(speedup))
+
+    def with_execution(self, **fields: Any) -> Plan:
+        """The plan with these fields of its ``execution`` set (the others kept)."""
+        old = self.execution.model_dump() if self.execution is not None else {}
+        return self.model_copy(update={"execution": PlanExecution.model_validate(
+            {**old, **fields})})
 
     def label(self) -> str:
         return self.mission_id or self.mission or "plan"

@@ -41,7 +41,7 @@ from .publish import exec_control, remind
 from .receive import poll
 from .repair import awaited, repair, repair_cause
 from .state import BrokerFailure, BrokerState, Phase
-from .supervision import Supervision, heal_now, poll_events, with_clock
+from .supervision import Supervision, heal_now, poll_events
 
 log = logging.getLogger("mrplan.broker")
 
@@ -246,7 +246,7 @@ def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
     # the plan as executed over the whole mission: its figures are the execution's
     executed = executed_plan(b.base, st)
     report.update(_checked(b, sup, executed, in_force))
-    plan = with_clock(executed, sup.speedup, **report)
+    plan = executed.with_execution(speedup=sup.speedup, **report)
     with b.lock:
         sup.report = {"speedup": sup.speedup, **report}
         sup.over = True

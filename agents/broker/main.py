@@ -69,7 +69,8 @@ class Broker:
                 linger(b)  # the robots released first, then the pictures
                 draw(b)
             report = b.execution.report if b.execution is not None else None
-            return Exit.RULES if report is not None and broken_rules(report) else Exit.OK
+            return Exit.RULES if report is not None and broken_rules(report.get("rules")) \
+                else Exit.OK
         except BrokerFailure as exc:
             with b.phase_change(Phase.FAILED, str(exc)):
                 b.error = str(exc)

@@ -46,7 +46,7 @@ from .output import tidy_merged, with_every_robot
 from .publish import exec_control
 from .serving import replan_failure, replan_options
 from .state import BrokerState, Phase
-from .supervision import DELAY_QUIET_S, Supervision, heal_now, poll_events, take_events, with_clock
+from .supervision import DELAY_QUIET_S, Supervision, heal_now, poll_events, take_events
 from .teamrepair import team_plan
 
 if TYPE_CHECKING:
@@ -196,7 +196,7 @@ def _dressed(b: BrokerState, sup: Supervision, merged: Plan, alive: list[str],
     outside = any(es for r, es in merged.schedules.items() if r not in b.rs.roster)
     if outside or any(a.get("ok") for a in sup.amendments):
         extra["mission"] = b.base.mission.model_dump(mode="json", exclude_none=True)
-    return with_clock(merged, sup.speedup, **extra)
+    return merged.with_execution(speedup=sup.speedup, **extra)
 
 
 def _revision_preds(mission: dict[str, set[str]], planned: set[str], kept: set[str]
@@ -371,7 +371,7 @@ def _repair(b: BrokerState, sup: Supervision, cause: str, t0: float, fault_wall:
         return
     with b.lock:
         sup.state.revise(new)
-        sent = ((new.model_extra or {}).get("execution") or {}).get("preds") or {}
+        sent = (new.execution.preds if new.execution is not None else None) or {}
         sup.state.preds = {**precedence(b.base), **{a: set(ps) for a, ps in sent.items()}}
     acks = _acknowledged(b, sup, new, alive, sorted(frozen))
     from .serving import serve

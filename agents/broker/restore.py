@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from collections import Counter
 from typing import Any
@@ -22,13 +21,13 @@ from agents.exits import Exit
 from mission.errors import Issue, MissionError
 from mission.execution import DONE, RUNNING, Execution, Tolerance, precedence
 from mission.plan import Plan, plan_of_mission
-from mission.problem import Problem, compile_mission
+from mission.problem import Problem
 from transport.messages import StateMsg, mission_digest
 
 from ..phases import RobotPhase
 from ..retransmit import retransmit_until
 from ..roster import in_base_order, roster_mission
-from ..runtime import evaluate_claim
+from ..runtime import amended_in, compile_amended, evaluate_claim
 from .publish import control, exec_control, publish_mission, send_plan
 from .receive import ask_states, offer, poll
 from .records import take_records
@@ -111,11 +110,10 @@ def amended_of(b: BrokerState, data: dict[str, Any]) -> Problem | None:
     ``mrplan amend``), compiled as the broker compiled it; None when it carries none. One
     that does not compile, or changes the robots, is a MissionError (the plan is not
     restored from)."""
-    extra = data.get("execution") if b.planning.execute else None
-    mission = extra.get("mission") if isinstance(extra, dict) else None
-    if not isinstance(mission, dict):
+    mission = amended_in(data) if b.planning.execute else None
+    if mission is None:
         return None
-    problem = compile_mission(mission, f"{b.base.source} (amended)", b.criteria)
+    _, problem = compile_amended(mission, b.base.source, b.criteria)
     if problem.robot_ids != b.base.robot_ids:
         raise MissionError([Issue("the amended mission", "its robots are not the mission's")])
     return problem
@@ -212,21 +210,15 @@ def resume_execution(b: BrokerState, states: list[StateMsg]) -> Supervision:
     """The execution taken back (see the module's docstring)."""
     plan = b.served.plan
     assert plan is not None
-    extra = (plan.model_extra or {}).get("execution")
-    extra = extra if isinstance(extra, dict) else {}
-    speedup = extra.get("speedup")
-    if not isinstance(speedup, (int, float)) or isinstance(speedup, bool) \
-            or not math.isfinite(speedup) or speedup <= 0:
-        speedup = b.planning.speedup
-    t0 = float(plan.started_at) if plan.started_at is not None else time.time()
+    clock = plan.clock(b.planning.speedup)
     amended = amended_of(b, plan.to_json())  # compiled before: it does
     before = set(b.base.action_ids)
     if amended is not None:  # the mission as amended before the restart
         b.base = amended
     sup = Supervision(Execution(plan, precedence(b.base),
                                 tolerance=Tolerance.for_speedup(
-                                    float(speedup), early=b.planning.early)),
-                      float(speedup), t0, plan.makespan_s)
+                                    clock.speedup, early=b.planning.early)),
+                      clock.speedup, clock.t0, plan.makespan_s)
     taken = take_records(sup.state, states, b.robots)
     revision = sup.state.revision
     behind = sorted(s.sender for s in states if s.plan_revision < revision)

@@ -83,9 +83,7 @@ def finish(b: BrokerState, sched: Schedule, archive: Archive, stats: dict[str, A
     b.served.t_consensus_wall = time.time()
     plan.started_at = round(b.served.t_consensus_wall, 3)
     if b.planning.execute:  # the robots' mission clock: started_at and the speed-up
-        from .supervision import with_clock
-
-        plan = with_clock(plan, b.planning.speedup, early=b.planning.early)
+        plan = plan.with_execution(speedup=b.planning.speedup, early=b.planning.early)
     plan = with_audit(b, plan)  # what was dropped until now (the file and result the same)
     serve(b, plan)
     send_plan(b)

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from mission.arrivals import WAITS, Arrivals, Refusal
+from mission.clock import MissionClock
 from mission.execution import Execution
-from mission.plan import Plan
 
 from .records import take_records
 from .state import BrokerState
@@ -76,8 +76,12 @@ class Supervision:
         #: when the robots' records were last asked (monotonic)
         self.last_heal = 0.0
 
+    @property
+    def clock(self) -> MissionClock:
+        return MissionClock(self.t0, self.speedup)
+
     def now(self) -> float:
-        return max((time.time() - self.t0) * self.speedup, 0.0)
+        return self.clock.now()
 
     def summary(self) -> dict[str, Any]:
         """The status object's ``execution``: per robot done / running / waiting."""
@@ -117,15 +121,6 @@ def _answer(b: BrokerState) -> bytes | None:
         return None
     with b.lock:
         return json.dumps(sup.answer(), indent=1).encode()
-
-
-def with_clock(plan: Plan, speedup: float, **extra: Any) -> Plan:
-    """The plan with its execution clock (``execution.speedup``; the origin is
-    ``started_at``) for the robots."""
-    old = (plan.model_extra or {}).get("execution")
-    ex = dict(old) if isinstance(old, dict) else {}
-    ex.update(speedup=speedup, **extra)
-    return plan.model_copy(update={"execution": ex})
 
 
 def take_events(b: BrokerState) -> None:

@@ -26,6 +26,7 @@ from .driver import Driver, Step, StepKind
 from .driver.sim import SimDriver
 
 if TYPE_CHECKING:
+    from mission.clock import MissionClock
     from mission.problem import Problem
 
     from .main import Robot
@@ -38,7 +39,7 @@ GRACE_S = 20.0
 MAX_REFUSALS = 3
 
 
-def make_driver(r: Robot, clock: tuple[float, float], faults: FaultPlan,
+def make_driver(r: Robot, clock: MissionClock, faults: FaultPlan,
                 speed_mps: float) -> Driver:
     """The driver ``--driver`` names, for robot ``r`` on the mission clock ``clock``."""
     name = r.config.driver

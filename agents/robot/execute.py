@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from typing import TYPE_CHECKING, Any
 
 from mission.arrivals import WAITS, Arrivals, Done, carried_fields
+from mission.clock import MissionClock
 from mission.execution import (
     DONE,
     RUNNING,
@@ -41,9 +41,9 @@ from mission.execution import (
 from mission.plan import Plan
 from mission.problem import Problem, compile_mission
 from transport.faults import FaultPlan, parse_faults
-from transport.messages import ActionRecord, EventMsg, mission_digest
+from transport.messages import ActionRecord, EventMsg
 
-from ..runtime import BROKER
+from ..runtime import BROKER, amended_in, compile_amended
 from .driver import Driver, DriverEvent
 from .driving import (
     MAX_REFUSALS,
@@ -84,40 +84,12 @@ def amended_problem(r: Robot, data: dict[str, Any]) -> Problem | None:
     """The amended mission a revision carries (``execution.mission``, after ``mrplan
     amend``), compiled here (once per content); None when it carries none. A mission that
     does not compile is a MissionError, as a bad plan is."""
-    extra = data.get("execution")
-    mission = extra.get("mission") if isinstance(extra, dict) else None
-    if not isinstance(mission, dict) or r.mission is None:
+    mission = amended_in(data)
+    if mission is None or r.mission is None:
         return None
-    digest = mission_digest(mission, r.mission.criteria_override)
-    if r.amended is not None and r.amended[0] == digest:
-        return r.amended[1]
-    problem = compile_mission(mission, f"{r.mission.source or r.mid} (amended)",
-                              r.mission.criteria_override)
-    r.amended = (digest, problem)
-    return problem
-
-
-def early_of(plan: Plan) -> float:
-    """The fraction of its duration by which an action may finish early, as the broker
-    put it in the plan (``execution.early``: its ``--early``; 0.1 when missing or bad)."""
-    extra = (plan.model_extra or {}).get("execution")
-    early = extra.get("early", 0.1) if isinstance(extra, dict) else 0.1
-    if not isinstance(early, (int, float)) or isinstance(early, bool) \
-            or not 0 <= early < 1:
-        return 0.1
-    return float(early)
-
-
-def clock_of(plan: Plan) -> tuple[float, float]:
-    """(time origin, speed-up) of a plan's execution: its ``started_at`` and the broker's
-    ``execution.speedup`` (1 when missing or not a positive finite number)."""
-    extra = (plan.model_extra or {}).get("execution")
-    speedup = extra.get("speedup", 1.0) if isinstance(extra, dict) else 1.0
-    if not isinstance(speedup, (int, float)) or isinstance(speedup, bool) \
-            or not math.isfinite(speedup) or speedup <= 0:
-        speedup = 1.0
-    t0 = plan.started_at if plan.started_at is not None else time.time()
-    return float(t0), float(speedup)
+    r.amended = compile_amended(mission, r.mission.source or r.mid,
+                                r.mission.criteria_override, r.amended)
+    return r.amended[1]
 
 
 class Executor:
@@ -131,7 +103,7 @@ class Executor:
         #: others' events on their way into the state (``mission.arrivals``)
         self.arrivals: Arrivals | None = None
         self.faults: FaultPlan = FaultPlan()
-        self.t0, self.speedup = time.time(), 1.0
+        self.clock = MissionClock(time.time())
         self.revision = -1
         self.hold_since: float | None = None
         #: held: the actions it may still start (the broker's frozen horizon)
@@ -174,7 +146,7 @@ class Executor:
         self.joining = False
 
     def now(self) -> float:
-        return max((time.time() - self.t0) * self.speedup, 0.0)
+        return self.clock.now()
 
     def _capacities(self) -> Capacities:
         """The locations' capacities of the mission in force (amended, if a revision
@@ -231,16 +203,17 @@ class Executor:
             return
         rev = r.plan_revision
         if self.state is None:
-            self.t0, self.speedup = clock_of(plan)
+            self.clock = plan.clock()
+            early = plan.execution.early_or() if plan.execution is not None else 0.1
             self.state = Execution(plan, precedence(self._problem()),
-                                   tolerance=Tolerance.for_speedup(self.speedup,
-                                                                   early=early_of(plan)))
-            self.driver = make_driver(r, (self.t0, self.speedup), self.faults,
+                                   tolerance=Tolerance.for_speedup(self.clock.speedup,
+                                                                   early=early))
+            self.driver = make_driver(r, self.clock, self.faults,
                                       robot_speed(self._problem(), self.rid))
             self.where = start_xy(self._problem(), self.rid)
             self.arrivals = Arrivals(self.state)
             log.info("executing plan revision %d: %d actions for me, speed-up %g", rev,
-                     len(self.state.queues.get(self.rid, [])), self.speedup)
+                     len(self.state.queues.get(self.rid, [])), self.clock.speedup)
             # joining an execution under way (restarted, or benched and back): what is
             # done already comes from the broker before anything starts (_out_of_touch)
             self.joining = self.unsure = self.wait_repair = rev > 0
@@ -272,14 +245,10 @@ class Executor:
         """A revision's precedence (``execution.preds``: an amendment may add actions this
         robot's mission does not have), for the actions of the plan only."""
         assert self.state is not None
-        extra = (plan.model_extra or {}).get("execution")
-        preds = extra.get("preds") if isinstance(extra, dict) else None
-        if not isinstance(preds, dict):
-            return
-        for a, ps in preds.items():
-            if a in self.state.actions and isinstance(ps, list):
-                self.state.preds[a] = {p for p in ps if isinstance(p, str)
-                                       and p in self.state.actions}
+        preds = plan.execution.preds if plan.execution is not None else None
+        for a, ps in (preds or {}).items():
+            if a in self.state.actions:
+                self.state.preds[a] = {p for p in ps if p in self.state.actions}
 
     def _stale_current(self, mine: list[str]) -> bool:
         """After a revision: whether my action in progress is no longer mine to go on with

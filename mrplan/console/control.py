@@ -92,7 +92,7 @@ class Sender:
     def _send_due(self) -> None:
         from transport.messages import AmendMsg
 
-        amendments = (self.model.status.get("execution") or {}).get("amendments") or []
+        amendments = (self.model.status.execution or {}).get("amendments") or []
         answers = {str(a.get("request")): a for a in amendments if isinstance(a, dict)}
         with self.lock:
             due = []

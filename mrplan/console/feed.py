@@ -19,6 +19,7 @@ import threading
 import time
 from typing import Any
 
+from agents.phases import Phase
 from transport.identity import CONTROLLER_SUFFIX
 
 from .model import ConsoleModel
@@ -141,22 +142,20 @@ class Feed:
         try:
             if self._due("status", STATUS_EVERY_S):
                 st, _ = read_answer(self.node, keys.status, "status", QUERY_S)
-                if isinstance(st, dict):
-                    m.on_status(st)
-                    if m.signed_run is None and isinstance(st.get("run"), str):
-                        m.signed_run = st["run"]
+                m.on_status(st)
             if m.mission is None and self._due("mission", 1.0):
                 msg = self.node.get_message(keys.mission, ("mission",), timeout=QUERY_S)
                 if msg is not None:
                     m.on_mission(msg.mission, msg.digest, msg.revision, msg.source)
-            phase = m.status.get("status")
+            phase = m.status.status
             if m.mission is not None and m.plan is None and phase not in (
-                    None, "waiting", "planning", "consensus") and self._due("result", 1.0):
+                    None, Phase.WAITING, Phase.PLANNING, Phase.CONSENSUS) \
+                    and self._due("result", 1.0):
                 plan, _ = read_answer(self.node, keys.result, "result", QUERY_S)
                 if isinstance(plan, dict) and "schedules" in plan:
                     m.on_plan(plan, int(plan.get("revision") or 0))
-            executing = phase == "executing" or (m.exe is not None and m.report is None
-                                                  and phase == "done")
+            executing = phase == Phase.EXECUTING or (m.exe is not None and m.report is None
+                                                      and phase == Phase.DONE)
             if executing and self._due("execution", EXECUTION_EVERY_S):
                 ex, _ = read_answer(self.node, keys.execution, "execution", QUERY_S)
                 if isinstance(ex, dict):

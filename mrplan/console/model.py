@@ -26,7 +26,10 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from agents.runtime import amended_in
+from agents.statusdoc import StatusDoc
 from mission.arrivals import Arrivals
+from mission.clock import MissionClock
 from mission.errors import MissionError
 from mission.execution import (
     IMPOSSIBLE,
@@ -133,9 +136,11 @@ class ConsoleModel(PlanningView):
         self.first_plan: dict[str, Any] | None = None
         self.exe: Execution | None = None
         self.arrivals: Arrivals | None = None
-        self.t0: float | None = None
+        #: the execution's mission clock, once a plan gave its origin; its speed-up
+        self.clock: MissionClock | None = None
         self.speedup = 1.0
-        self.status: dict[str, Any] = {}
+        #: the broker's last status (empty until it answered)
+        self.status = StatusDoc()
         self.report: dict[str, Any] | None = None
         self.events: list[dict[str, Any]] = []
         self.updates: deque[tuple[int, str, Any]] = deque(maxlen=MAX_UPDATES)
@@ -158,9 +163,14 @@ class ConsoleModel(PlanningView):
 
     def mission_t(self, now: float | None = None) -> float | None:
         """Mission seconds now (None before the plan's clock is known)."""
-        if self.t0 is None:
+        if self.clock is None:
             return None
-        return max(((now if now is not None else time.time()) - self.t0) * self.speedup, 0.0)
+        return self.clock.at(now if now is not None else time.time())
+
+    @property
+    def t0(self) -> float | None:
+        """Wall time of mission time 0 (None before the plan's clock is known)."""
+        return self.clock.t0 if self.clock is not None else None
 
     def _update(self, kind: str, data: Any) -> None:
         self.n += 1
@@ -230,10 +240,9 @@ class ConsoleModel(PlanningView):
         with self.lock:
             if revision <= self.plan_revision:
                 return "not newer"
-            ex = data.get("execution")
-            carried = ex.get("mission") if isinstance(ex, dict) else None
+            carried = amended_in(data)
             try:
-                if isinstance(carried, dict):
+                if carried is not None:
                     self.mission = Mission.of(carried, f"{self.mission_id} (amended)")
                 if self.mission is None:
                     return "no mission yet"
@@ -246,26 +255,23 @@ class ConsoleModel(PlanningView):
             self.plan, self.plan_json, self.plan_revision = plan, data, revision
             if self.first_plan is None:
                 self.first_plan = data
-            self._clock(plan, data)
-            self._execution(plan, data)
+            self._clock(plan)
+            self._execution(plan)
             if old is not None:
                 self._revision(old, plan, revision)
             self._update("plan", {"revision": revision, "makespan_s": plan.makespan_s,
                                   "cost_kj": plan.cost_kj})
             return None
 
-    def _clock(self, plan: Plan, data: dict[str, Any]) -> None:
-        ex = data.get("execution")
-        speed = ex.get("speedup") if isinstance(ex, dict) else None
-        if isinstance(speed, (int, float)) and speed > 0:
-            self.speedup = float(speed)
+    def _clock(self, plan: Plan) -> None:
+        if plan.execution is not None and plan.execution.speedup is not None:
+            self.speedup = plan.execution.speedup
         if plan.started_at is not None:
-            self.t0 = plan.started_at
+            self.clock = plan.clock(self.speedup)
 
-    def _execution(self, plan: Plan, data: dict[str, Any]) -> None:
+    def _execution(self, plan: Plan) -> None:
         """The execution model on the new plan (a revision keeps what it keeps)."""
-        ex = data.get("execution")
-        preds = ex.get("preds") if isinstance(ex, dict) else None
+        preds = plan.execution.preds if plan.execution is not None else None
         assert self.mission is not None
         if self.exe is None:
             base = precedence(self.mission.problem)
@@ -274,10 +280,8 @@ class ConsoleModel(PlanningView):
         else:
             self.exe.revise(plan)
             self.exe.preds = precedence(self.mission.problem)
-        if isinstance(preds, dict):
-            for a, ps in preds.items():
-                if isinstance(a, str) and isinstance(ps, list):
-                    self.exe.preds[a] = {p for p in ps if isinstance(p, str)}
+        for a, ps in (preds or {}).items():
+            self.exe.preds[a] = set(ps)
 
     def _revision(self, old: Plan, new: Plan, revision: int) -> None:
         """A new revision: its cause (the broker's ``hold`` said it), when, what moved."""
@@ -468,14 +472,20 @@ class ConsoleModel(PlanningView):
                 self.alert("back", f"robot {robot} is back", "info", f"back {robot}")
             self._update("robot", {"robot": robot, "alive": alive})
 
-    def on_status(self, st: dict[str, Any]) -> None:
-        """The broker's status (signed JSON): the phase, and what it refused and why."""
+    def on_status(self, st: Any) -> None:
+        """The broker's status (signed JSON, read as a :class:`StatusDoc`; anything else is
+        no status): the phase, its run, and what it refused and why."""
+        doc = StatusDoc.of(st)
+        if doc is None:
+            return
         with self.lock:
-            old = self.status.get("status")
-            self.status = dict(st)
-            if st.get("status") != old:
-                self._update("phase", {"status": st.get("status")})
-            ex = st.get("execution")
+            old = self.status.status
+            self.status = doc
+            if doc.status != old:
+                self._update("phase", {"status": doc.status})
+            if self.signed_run is None and doc.run is not None:
+                self.signed_run = doc.run
+            ex = doc.execution
             if isinstance(ex, dict):
                 self._refusals(ex)
                 self._amendments(ex)

@@ -152,7 +152,7 @@ def robots(m: ConsoleModel) -> dict[str, Any]:
     with m.lock:
         wall = time.time()
         now = m.mission_t(wall) or 0.0
-        ex = (m.status.get("execution") or {}) if isinstance(m.status, dict) else {}
+        ex = m.status.execution or {}
         oos = ex.get("out_of_service") or {}
         ids = list(m.mission.problem.robot_ids) if m.mission is not None else sorted(m.alive)
         starts = {r.id: r.start for r in m.mission.problem.mission.robots} \
@@ -207,7 +207,7 @@ def mission_view(m: ConsoleModel) -> dict[str, Any]:
         robots_ = ([{"id": r.id, "type": r.type, "start": r.start}
                     for r in m.mission.problem.mission.robots] if m.mission else [])
         return {"mission_id": m.mission_id, "name": m.mission.problem.name if m.mission
-                else None, "phase": m.status.get("status"), "mission_revision":
+                else None, "phase": m.status.status, "mission_revision":
                 m.mission_revision, "plan_revision": m.plan_revision,
                 "mission_t": m.mission_t(), "speedup": m.speedup, "t0": m.t0,
                 "places": places, "robots": robots_, "broker_alive": m.broker_alive,
@@ -225,4 +225,4 @@ def planning(m: ConsoleModel) -> dict[str, Any]:
                 front.append(p)
         return {"agents": {r: list(h) for r, h in m.progress.items()}, "points": pts,
                 "front": front, "consensus": m.consensus_view(),
-                "phase": m.status.get("status")}
+                "phase": m.status.status}

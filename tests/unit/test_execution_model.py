@@ -272,9 +272,9 @@ def test_the_runs_summary_says_what_was_executed_and_what_was_planned(tiny: Prob
         ex.apply(robot, "finished", a, f)
     plan = executed_plan(tiny, ex)
     assert executed_line(plan) is None  # no report: not a plan as executed
-    plan = plan.model_copy(update={"mission_id": "tiny", "execution": {
-        **ex.report(), "planned_makespan_s": 14.0, "planned": planned_figures(ex.plan),
-        "revisions": [{"revision": 1, "cause": "lost arm-1", "error": "none feasible"}]}})
+    plan = plan.model_copy(update={"mission_id": "tiny"}).with_execution(
+        **ex.report(), planned_makespan_s=14.0, planned=planned_figures(ex.plan),
+        revisions=[{"revision": 1, "cause": "lost arm-1", "error": "none feasible"}])
     line = executed_line(plan)
     assert line is not None and line.startswith("tiny: executed in 19.0 s (lower bound ")
     assert "3 actions done (ugv-1: 1, ugv-2: 1, arm-1: 1)" in line

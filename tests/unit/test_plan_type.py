@@ -134,3 +134,36 @@ def test_one_summary_for_plans_and_their_json():
     line = summary_line(written)
     assert line == summary_line(Plan.from_json(written)) == Plan.from_json(written).summary()
     assert line.startswith("greenhouse-4: makespan ") and "ugv-1: " in line
+
+
+def test_the_execution_part_is_typed_written_as_given_and_read_as_the_robots_read_it():
+    """``Plan.execution`` (``--execute``): the protocol's fields typed, a bad value None
+    (the plan taken, as the robots always took it), the report's other fields kept, only
+    the fields set written, in their order; the mission clock from it."""
+    from mission.clock import MissionClock
+    from mission.plan import PlanExecution
+
+    base = _json_plan("greenhouse", 1)
+    data = {**base, "started_at": 1000.0, "execution": {
+        "early": 0.2, "speedup": 4, "preds": {"b": ["a"]}, "executed": {"r": []}}}
+    plan = Plan.model_validate(data)
+    assert isinstance(plan.execution, PlanExecution)
+    assert plan.execution.speedup == 4.0 and plan.execution.early_or() == 0.2
+    assert plan.execution.preds == {"b": ["a"]}
+    assert plan.to_json()["execution"] == data["execution"]  # as given, in its order
+    assert list(plan.to_json()["execution"]) == ["early", "speedup", "preds", "executed"]
+    assert plan.clock() == MissionClock(1000.0, 4.0)
+    assert plan.clock().at(1010.0) == 40.0 and plan.clock().at(900.0) == 0.0
+    assert plan.clock().since(999.0) == -4.0
+    for bad in (0, -1, True, "4", float("inf"), float("nan"), None):
+        p = Plan.model_validate({**data, "execution": {"speedup": bad, "early": 1.5,
+                                                        "preds": {"b": "a", "c": ["a", 3]}}})
+        assert p.execution is not None and p.execution.speedup is None
+        assert p.clock(2.0).speedup == 2.0 and p.execution.early_or() == 0.1
+        assert p.execution.preds == {"c": ["a"]}
+    assert Plan.model_validate({**base, "execution": 5}).execution is None
+    assert "execution" not in Plan.model_validate(base).to_json()
+    later = plan.with_execution(speedup=2.0, complete=True)
+    assert later.to_json()["execution"] == {**data["execution"], "speedup": 2.0,
+                                            "complete": True}
+    assert plan.execution.speedup == 4.0  # a copy

@@ -273,8 +273,8 @@ def test_the_summary_line_and_the_exit_status_say_whether_the_rules_hold(
     report = {"complete": True, "not_done": [], "revisions": [], "planned_makespan_s": 1.0}
     imp = [{"task": "plant(0.1.1)", "why": "C_prep(0.1.1) must finish before C(6.0.1) (done)",
             "kept_successors": ["C(6.0.1)"]}]
-    ok = plan.model_copy(update={"mission_id": "greenhouse-4", "execution": {
-        **report, "impossible": imp, "rules": summary([])}})
+    ok = plan.model_copy(update={"mission_id": "greenhouse-4"}).with_execution(
+        **report, impossible=imp, rules=summary([]))
     line = executed_line(ok)
     assert line is not None and "1 task impossible: plant(0.1.1)" in line
     assert "every rule of the mission holds" in line and execution_breaks_rules(ok) == []
@@ -283,8 +283,8 @@ def test_the_summary_line_and_the_exit_status_say_whether_the_rules_hold(
     prep = next(e for e in arm if e.action == "C_prep(6.0.1)")
     prep.start_s, prep.finish_s = 900.0, 910.0
     found = breaches(problem, bad)
-    broken = bad.model_copy(update={"mission_id": "greenhouse-4", "execution": {
-        **report, "rules": summary(found)}})
+    broken = bad.model_copy(update={"mission_id": "greenhouse-4"}).with_execution(
+        **report, rules=summary(found))
     assert execution_breaks_rules(broken) == [f"{r} ({n})" for r, n in
                                               {b.rule: sum(x.rule == b.rule for x in found)
                                                for b in found}.items()]
@@ -305,8 +305,8 @@ def test_the_launcher_reports_a_plan_that_breaks_a_rule_and_returns_7(
     from agents.launcher import Launcher
 
     _, plan = greenhouse
-    broken = plan.model_copy(update={"execution": {"rules": {
-        "hold": False, "broken": {"precedence": {"count": 1}}}}})
+    broken = plan.with_execution(rules={
+        "hold": False, "broken": {"precedence": {"count": 1}}})
     out = tmp_path / "plan.json"
     out.write_text(broken.dumps())
     monkeypatch.setattr(launcher_mod, "terminate_on_sigterm", lambda: None)

@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from mission.clock import MissionClock
 from transport.driver_msgs import DriveMsg
 from transport.identity import controller_id
 
@@ -60,16 +61,18 @@ class _Sent:
 
 class ZenohDriver:
     """The zenoh driver of robot ``rid`` over the robot's own session ``node``; ``clock``:
-    (origin, speed-up) of the mission clock; ``speed_mps``: the robot's speed."""
+    the mission clock (or its origin and speed-up); ``speed_mps``: the robot's speed."""
 
     name = "zenoh"
 
-    def __init__(self, node: Any, rid: str, clock: tuple[float, float], speed_mps: float,
+    def __init__(self, node: Any, rid: str, clock: MissionClock | tuple[float, float],
+                 speed_mps: float,
                  lease_s: float = 1.0) -> None:
         self.node = node
         self.rid = rid
         self.ctl = controller_id(rid)
-        self.t0, self.speedup = clock
+        self.clock = clock if isinstance(clock, MissionClock) else MissionClock(*clock)
+        self.speedup = self.clock.speedup
         self.speed = float(speed_mps)
         self.lease_s = lease_s
         self.token = False
@@ -97,7 +100,7 @@ class ZenohDriver:
     # ------------------------------------------------------------------ commands
 
     def _mission(self, stamp: float, now: float) -> float:
-        return min(max((stamp - self.t0) * self.speedup, 0.0), now)
+        return min(self.clock.at(stamp), now)
 
     def _send(self, msg: DriveMsg) -> None:
         self.node.publish(self.cmd_key, msg, block=True)
