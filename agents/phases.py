@@ -7,7 +7,12 @@ drawn in docs/architecture.md."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
 from mission.compat import StrEnum
+
+if TYPE_CHECKING:
+    from transport.messages import RobotPhaseName
 
 
 class Phase(StrEnum):
@@ -39,3 +44,8 @@ class RobotPhase(StrEnum):
     SERVING = "serving"
     LEAVING = "leaving"
     ERROR = "error"
+
+    @property
+    def wire(self) -> RobotPhaseName:
+        """The phase as the messages' typed ``phase`` carries it."""
+        return cast("RobotPhaseName", self.value)

@@ -7,7 +7,8 @@ unknown kind or version, a schema violation, or a message for another mission is
 in :class:`DecodeStats` and dropped (``decode`` returns None).
 
 Genotypes travel as lists of action indices per robot (the mission is compiled identically
-by every process; ``digest`` identifies the mission), weights as a 2 x n_ops matrix. The
+by every process; ``digest`` identifies the mission), the CBM weights by search state and
+operator name (a receiver takes them only if they name exactly its own operators). The
 plans of large missions are packed on the wire (``transport.compact``: one zlib stream per
 message, put back before validation, so that the schema checks them as before).
 """
@@ -87,8 +88,16 @@ Amount = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Id = Annotated[str, Field(min_length=1, max_length=MAX_ID)]
 #: free text for people (reasons, errors)
 Text = Annotated[str, Field(max_length=MAX_TEXT)]
-#: a phase's name (waiting, searching, ...)
-PhaseName = Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[a-z][a-z_-]*$")]
+#: a robot's phase: the values of ``agents.phases.RobotPhase`` (transport imports no
+#: project package; ``tests/unit/test_phase_change.py`` holds the two equal)
+RobotPhaseName = Literal["waiting", "searching", "done", "final", "acked", "rejected",
+                         "benched", "serving", "leaving", "error"]
+#: the CBM weights by name: search state -> operator -> weight (not negative)
+Weights = Annotated[dict[Annotated[str, Field(min_length=1, max_length=64)],
+                         Annotated[dict[Annotated[str, Field(min_length=1, max_length=64)],
+                                        Annotated[float, Field(ge=0, allow_inf_nan=False)]],
+                                   Field(max_length=1000)]],
+                    Field(max_length=8)]
 #: a mission digest (:func:`mission_digest`: 16 hex digits; compared, never parsed)
 Digest = Annotated[str, Field(min_length=1, max_length=64)]
 #: a genotype: one route per robot, each a list of action indices
@@ -237,16 +246,14 @@ class ElitesMsg(_Msg):
     kind: Literal["elites"] = "elites"
     best_score: Score
     elites: Elites
-    weights: Annotated[list[Annotated[list[Finite], Field(max_length=1000)]],
-                       Field(max_length=64)] | None = None
+    weights: Weights | None = None
     #: the repair (``RepairSpec.id``) these genotypes are of; None: the planning phase
     repair: Count | None = None
 
 
 class ProgressMsg(_Msg):
     kind: Literal["progress"] = "progress"
-    #: waiting, searching, done (iteration budget used), final, acked, error
-    phase: PhaseName
+    phase: RobotPhaseName
     best_makespan: Amount | None = None
     best_cost: Amount | None = None
     best_score: Finite | None = None
@@ -352,7 +359,7 @@ class StateMsg(_Msg):
     """Robot -> a (restarted) broker, on its ``state/<robot_id>`` queryable: what it holds."""
 
     kind: Literal["state"] = "state"
-    phase: PhaseName
+    phase: RobotPhaseName
     #: digest and roster of the mission revision it plans for (None: no mission yet)
     digest: Digest | None = None
     robots: RobotIds = Field(default_factory=list)

@@ -15,8 +15,6 @@ import logging
 import time
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from agents.exits import Exit
 from mission.errors import Issue, MissionError
 from mission.plan import plan_of_mission
@@ -139,9 +137,9 @@ def take_elites(r: Robot) -> None:
             r.stale += 1
             continue
         elites = [(e.routes, e.makespan, e.cost) for e in m.elites]
-        weights = None if m.weights is None else np.asarray(m.weights, float)
-        # re-evaluated by the agent on its own thread, before its next cycle
-        r.worker.offer(Message(m.sender, m.best_score, elites, weights))
+        # re-evaluated by the agent on its own thread, before its next cycle (the weights
+        # taken only if they name its operators)
+        r.worker.offer(Message(m.sender, m.best_score, elites, m.weights))
 
 
 def controls(r: Robot) -> None:

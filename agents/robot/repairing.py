@@ -22,15 +22,13 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from mission.problem import Problem
 from mission.schedule import OK
 from transport.messages import Elite, ElitesMsg, FinalMsg, MissionMsg, RepairSpec, mission_digest
 
 from ..roster import quick_initialise
 from ..runtime import BROKER
-from ..search.cbm import CBMAgent, Message
+from ..search.cbm import CBMAgent, Message, wire_weights
 from .build import compile_checked, make_agent
 from .phase import RobotFailure, elites_interval
 from .report import final_archive
@@ -164,8 +162,7 @@ def _take_peer(r: Robot, job: RepairJob, m: ElitesMsg) -> None:
         r.stale += 1
         return
     elites: list[Any] = [(e.routes, e.makespan, e.cost) for e in m.elites]
-    weights = None if m.weights is None else np.asarray(m.weights, float)
-    r.worker.offer(Message(m.sender, m.best_score, elites, weights))  # re-evaluated there
+    r.worker.offer(Message(m.sender, m.best_score, elites, m.weights))  # re-evaluated there
 
 
 def _publish_elites(r: Robot, job: RepairJob, msg: Message) -> int:
@@ -174,7 +171,7 @@ def _publish_elites(r: Robot, job: RepairJob, msg: Message) -> int:
         best_score=float(msg.best_score), repair=job.spec.id,
         elites=[Elite(routes=[list(rt) for rt in routes], makespan=mk, cost=c)
                 for routes, mk, c in msg.elites],
-        weights=None if msg.weights is None else np.asarray(msg.weights).tolist())
+        weights=wire_weights(msg))
     return int(r.node.publish(r.node.keys.repair_elites(r.rid), out))
 
 

@@ -9,13 +9,11 @@ import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from transport.messages import Elite, ElitesMsg, FinalMsg, ProgressMsg, StateMsg
 
 from ..forkstart import forked
 from ..runtime import cpu_times, peak_rss_mb, thread_count
-from ..search.cbm import CBMAgent, Message
+from ..search.cbm import CBMAgent, Message, wire_weights
 from ..search.fitness import Entry
 from .phase import PROGRESS_HZ, SEARCHING, RobotPhase, final_plans
 from .worker import Snapshot
@@ -132,7 +130,7 @@ def progress(r: Robot, force: bool = False, revision: int | None = None) -> None
     msg = ProgressMsg(
         sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
         revision=r.revision if revision is None else revision,
-        phase=str(r.phase if revision is None else RobotPhase.WAITING),
+        phase=(r.phase if revision is None else RobotPhase.WAITING).wire,
         best_makespan=None if best is None else best[1],
         best_cost=None if best is None else best[2],
         best_score=None if best is None or a is None or not math.isfinite(a.best_score)
@@ -158,7 +156,7 @@ def publish_elites(r: Robot, msg: Message) -> int:
         revision=r.revision, best_score=float(msg.best_score),
         elites=[Elite(routes=[list(rt) for rt in routes], makespan=mk, cost=c)
                 for routes, mk, c in msg.elites],
-        weights=None if msg.weights is None else np.asarray(msg.weights).tolist(),
+        weights=wire_weights(msg),
     )
     return r.node.publish(r.node.keys.elites(r.rid), out)
 
@@ -213,7 +211,7 @@ def answer_state(r: Robot) -> bytes:
         search_s = (time.perf_counter() - r.t_search0) if r.t_search0 else 0.0
         msg = StateMsg(
             sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
-            revision=r.revision, phase=str(r.phase),
+            revision=r.revision, phase=r.phase.wire,
             digest=None if m is None else m.digest,
             robots=[] if m is None else list(m.robots),
             elites=elites, archive=archive, search_s=search_s,

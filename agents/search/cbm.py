@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -87,14 +87,20 @@ class CBMConfig:
             raise ValueError("rho must lie in [0, 1]")
 
 
+#: weights by name, as agents share them: state (``STATE_NAMES``) -> operator -> weight
+WeightTable = Mapping[str, Mapping[str, float]]
+
+
 @dataclass
 class Message:
-    """What an agent shares: elite genotypes (with claimed objectives) and its weights."""
+    """What an agent shares: elite genotypes (with claimed objectives) and its weights, by
+    state and operator name (:meth:`CBMAgent.named_weights`; a matrix in this agent's own
+    operator order is taken too, from an agent of the same process)."""
 
     sender: str
     best_score: float
     elites: list[tuple[Routes, float, float]] = field(default_factory=list)
-    weights: np.ndarray | None = None
+    weights: WeightTable | np.ndarray | None = None
 
 
 @dataclass
@@ -497,7 +503,30 @@ class CBMAgent:
         return out
 
     def message(self) -> Message:
-        return Message(self.name, self.best_score, self.elites(), self.weights.copy())
+        return Message(self.name, self.best_score, self.elites(), self.named_weights())
+
+    def named_weights(self, w: np.ndarray | None = None) -> dict[str, dict[str, float]]:
+        """The weights ``w`` (this agent's, normalised, by default) by name: per state, each
+        operator allowed in it (what the elites message carries)."""
+        w = self.weights if w is None else w
+        return {STATE_NAMES[s]: {op.name: float(w[s, j]) for j, op in enumerate(self.ops)
+                                 if self.allowed[s, j]}
+                for s in (DIVERSIFICATION, INTENSIFICATION)}
+
+    def weights_of(self, table: WeightTable) -> np.ndarray | None:
+        """A peer's weights by name as this agent's matrix, or None unless they name exactly
+        the operators allowed here in each state (another registry, a forged message)."""
+        if set(table) != set(STATE_NAMES):
+            return None
+        out = np.zeros_like(self._w)
+        for s, state in enumerate(STATE_NAMES):
+            row = table[state]
+            col = {op.name: j for j, op in enumerate(self.ops) if self.allowed[s, j]}
+            if not isinstance(row, Mapping) or set(row) != set(col):
+                return None
+            for name, v in row.items():
+                out[s, col[name]] = v
+        return out
 
     def valid_genotype(self, routes: Any) -> Routes | None:
         """A peer's genotype, if it is well-formed and completes the tree; else None."""
@@ -525,7 +554,7 @@ class CBMAgent:
             self.adopted += routes in self.population
             peer_best = min(peer_best, self.ctx.score(mk, c))
         self.coalition_best = min(self.coalition_best, peer_best)
-        w = msg.weights
+        w = self.weights_of(msg.weights) if isinstance(msg.weights, Mapping) else msg.weights
         # imitate only an agent whose best, as re-evaluated here, beats ours: its claim is not
         # believed
         # (relative: an absolute 1e-12 is below the spacing of floats of large scores, and
@@ -539,11 +568,20 @@ class CBMAgent:
                 self._w = self._normalise(mixed) * self._w.sum(axis=1, keepdims=True)
 
     def weights_table(self) -> dict[str, dict[str, float]]:
-        return {
-            STATE_NAMES[s]: {op.name: round(float(self.weights[s, j]), 4)
-                             for j, op in enumerate(self.ops) if self.allowed[s, j]}
-            for s in (DIVERSIFICATION, INTENSIFICATION)
-        }
+        """:meth:`named_weights` rounded, for the run's statistics."""
+        return {s: {op: round(v, 4) for op, v in row.items()}
+                for s, row in self.named_weights().items()}
+
+
+def wire_weights(msg: Message) -> dict[str, dict[str, float]] | None:
+    """A message's weights as the elites message carries them: by name (an agent's own
+    message has them so, :meth:`CBMAgent.message`)."""
+    w = msg.weights
+    if w is None:
+        return None
+    if not isinstance(w, Mapping):
+        raise TypeError("weights travel by name (CBMAgent.named_weights)")
+    return {s: dict(row) for s, row in w.items()}
 
 
 def _claim_holds(item: Any, makespan: float, cost: float) -> bool:

@@ -2,8 +2,9 @@
 
 Kept apart from the operators themselves so that operators written in their own modules
 (:mod:`.ruin`, ...) register here without an import cycle. The CBM agent's weight matrix
-(state x operator) is sized from ``OPERATORS`` and the weights message carries a
-``2 x len(OPERATORS)`` matrix, so every process of a run must have the same registry.
+(state x operator) is sized from ``OPERATORS``; the weights travel by state and operator
+name (``CBMAgent.named_weights``), and a peer's are imitated only if they name exactly the
+operators allowed here, so a process with another registry is simply not imitated.
 """
 
 from __future__ import annotations

@@ -174,7 +174,7 @@ class Probe:
         codec = Codec(MID)
         self.node.session.put(k.progress("ugv-1"), b"\xc1garbage-from-" + tag.encode())
         self.node.session.put(k.progress("ugv-1"), codec.encode(ProgressMsg(
-            sender="ugv-1", mission_id=MID, phase=f"injected-{tag}")))
+            sender="ugv-1", mission_id=MID, phase="searching", error=f"injected-{tag}")))
         self.node.session.put(k.control, codec.encode(ControlMsg(
             sender="broker", mission_id=MID, command="stop", reason=f"injected-{tag}")))
 
@@ -233,10 +233,10 @@ def test_only_members_read_and_write_the_mission_keys(pki: Pki) -> None:
             before = broker.codec.stats.as_dict()
             probe.inject(name)
             broker.publish(k.status, ProgressMsg(sender="broker", mission_id=MID,
-                                                 phase="status"))
+                                                 phase="waiting", error="status"))
             got = probe.read()
             time.sleep(0.3)
-            got["received"] = [m.phase for m in progress.drain()] + \
+            got["received"] = [m.error for m in progress.drain()] + \
                 [m.reason for m in control.drain()]
             got["broker_decode"] = {key: v - before.get(key, 0)
                                     for key, v in broker.codec.stats.as_dict().items()}

@@ -239,3 +239,32 @@ def test_a_valid_plan_with_lying_objectives_is_dropped_and_counted(greenhouse):
     assert a.lies == 1 and a.accepted == 0
     a.receive(Message("honest", 0.0, [(routes, mk, c)], None))
     assert a.accepted == 1
+
+
+def test_weights_travel_by_name_and_other_operators_are_not_imitated(greenhouse):
+    """The weights an agent shares name their state and operator: taken as the same
+    matrix by an agent of the same registry, and not at all when they name other
+    operators (another registry, a forged message) or leave some out."""
+    p = greenhouse[5]
+    a, twin = _agent(p), _agent(p)
+    named = a.message().weights
+    assert isinstance(named, dict) and set(named) == {"diversification", "intensification"}
+    assert np.array_equal(a.weights_of(named), a.weights)
+    wrong = {**named, "intensification": {**named["intensification"], "no-such-op": 1.0}}
+    assert a.weights_of(wrong) is None
+    short = {**named, "diversification": dict(list(named["diversification"].items())[1:])}
+    assert a.weights_of(short) is None and a.weights_of({"diversification": {}}) is None
+    b = _agent(p, seed=3)
+    for _ in range(40):
+        b.run_cycle()
+    if b.best_score >= a.best_score:
+        pytest.skip("b did not get better than a with this seed")
+    target = np.where(a.allowed > 0, 1.0, 0.0)
+    target[DIVERSIFICATION] = 0
+    target[DIVERSIFICATION, 0] = 1.0
+    a.receive(Message("b", b.best_score, b.elites(), target))
+    twin.receive(Message("b", b.best_score, b.elites(), twin.named_weights(target)))
+    assert twin.imitations == a.imitations == 1 and np.array_equal(twin.weights, a.weights)
+    before = twin.weights.copy()
+    twin.receive(Message("b", b.best_score, b.elites(), wrong))
+    assert twin.imitations == 1 and np.array_equal(twin.weights, before)

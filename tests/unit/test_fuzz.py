@@ -59,7 +59,7 @@ def samples() -> dict[str, BaseModel]:
             robots=["ugv-1", "arm-1"], seed=3, mu=10, k=5, alternatives=[["a", "b"], ["c"]],
             time_limit=8.0, iterations=None, config={"population": 8}, faults="drop:0.1"),
         "elites": M.ElitesMsg(sender="ugv-1", mission_id=MID, seq=2, best_score=0.5,
-                              elites=[_elite(), _elite(2)], weights=[[0.5, 0.5], [1.0, 0.0]]),
+                              elites=[_elite(), _elite(2)], weights={"diversification": {"swap": 0.5}, "intensification": {"swap": 1.0}}),
         "progress": M.ProgressMsg(sender="arm-1", mission_id=MID, seq=3, phase="searching",
                                   best_makespan=100.0, best_cost=20.0, best_score=0.7,
                                   iterations=40, evaluations=1000),
@@ -561,7 +561,7 @@ def test_robot_receive_path_drops_what_is_not_a_plan(greenhouse: Any) -> None:
         return Codec(MID).encode(M.ElitesMsg(
             sender=sender, mission_id=MID, best_score=-1e9,
             elites=[M.Elite(routes=routes, makespan=claim, cost=claim)],
-            weights=np.full_like(a.weights, 5.0).tolist()))
+            weights=a.named_weights(np.full_like(a.weights, 5.0))))
 
     w = a.weights.copy()
     best = a.best_score

@@ -50,3 +50,23 @@ def test_robot_set_phase_logs_each_change_once(caplog):
             Robot.set_phase(r, p)  # type: ignore[arg-type]
     assert r.phase == RobotPhase.FINAL
     assert [x.getMessage() for x in caplog.records] == ["phase: searching", "phase: final"]
+
+
+def test_the_wire_knows_the_robots_phases_and_no_other():
+    """``ProgressMsg.phase`` and ``StateMsg.phase`` are typed: the robot's phases exactly
+    (transport's ``RobotPhaseName`` equal to ``RobotPhase``), anything else dropped by the
+    codec as a bad message."""
+    from typing import get_args
+
+    from transport.messages import Codec, ProgressMsg, RobotPhaseName, StateMsg
+
+    assert set(get_args(RobotPhaseName)) == {p.value for p in RobotPhase}
+    for p in RobotPhase:
+        assert ProgressMsg(sender="ugv-1", mission_id="m", phase=p).phase == p
+    codec = Codec("m")
+    good = codec.encode(ProgressMsg(sender="ugv-1", mission_id="m", phase="searching"))
+    assert codec.decode(good) is not None
+    bad = good.replace(b"searching", b"searchinx")
+    assert codec.decode(bad) is None
+    with pytest.raises(ValueError):
+        StateMsg(sender="ugv-1", mission_id="m", revision=0, phase="injected")
