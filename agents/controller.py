@@ -40,6 +40,7 @@ from transport.faults import FaultPlan, parse_faults
 from transport.identity import controller_id
 
 from .config import ControllerConfig
+from .exits import Exit
 from .runtime import ParentWatch, terminate_on_sigterm
 
 log = logging.getLogger("mrplan.controller")
@@ -339,7 +340,7 @@ class Controller:
         try:
             self.open()
             self.loop()
-            return 0
+            return Exit.OK
         finally:
             if self.node is not None:
                 self.node.close()
@@ -350,4 +351,4 @@ def cmd_controller(config: ControllerConfig) -> int:
         return Controller(config).run()
     except ValueError as exc:
         print(f"mrplan controller: {exc}", file=sys.stderr)
-        return 2
+        return Exit.INPUT

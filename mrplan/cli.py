@@ -66,7 +66,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     problem = load_problem(args)
     write_json(export_mission(problem), args.out)
-    return 0
+    return Exit.OK
 
 
 def search_stop(args: argparse.Namespace) -> StoppingCriterion | None:
@@ -115,13 +115,13 @@ def cmd_plan(args: argparse.Namespace) -> int:
         result = solve_args(problem, args, progress)
     if not result.feasible:
         log.error("no feasible plan found (%s)", result.status)
-        return 3
+        return Exit.NO_PLAN
     plan = result.to_plan(args.mission_id)
     write_json(plan.to_json(), args.out)
     log.info("%s", plan.summary())
     if pictures is not None:
         draw(problem, plan, pictures)
-    return 0
+    return Exit.OK
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
@@ -135,7 +135,7 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
         schema = mission_schema()
     write_json(schema, args.out)
-    return 0
+    return Exit.OK
 
 
 def cmd_replan(args: argparse.Namespace) -> int:
@@ -160,10 +160,10 @@ def cmd_replan(args: argparse.Namespace) -> int:
             criteria=parse_criteria(args.criteria), fallback=False, mission_id=args.mission_id)
     except ReplanFailed as exc:
         log.error("%s", exc.reason)
-        return 3
+        return Exit.NO_PLAN
     write_json(merged.to_json(), args.out)
     log.info("revision %d: %s", info.revision, merged.summary())
-    return 0
+    return Exit.OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -263,25 +263,25 @@ def _run(args: argparse.Namespace) -> int:
         return int(args.func(args) or 0)
     except (MissionError, TransportError) as err:
         print(str(err), file=sys.stderr)
-        return 2
+        return Exit.INPUT
     except OptionError as err:  # a bad flag value: name the flag
         print(f"mrplan {args.command}: --{err.option.replace('_', '-')}: {err.message}",
               file=sys.stderr)
-        return 2
+        return Exit.INPUT
     except BadFlag as err:
         print(f"mrplan {args.command}: {err}", file=sys.stderr)
-        return 2
+        return Exit.INPUT
     except NotWritten:  # said on stderr, the JSON on stdout
         return Exit.NOT_WRITTEN
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return Exit.INTERRUPTED
     except Exception as exc:  # a message, not a traceback, unless --debug
         if debug(args):
             raise
         print(f"mrplan: internal error: {type(exc).__name__}: {exc} (run with --debug for "
               "the traceback)", file=sys.stderr)
-        return 1
+        return Exit.ERROR
 
 
 if __name__ == "__main__":

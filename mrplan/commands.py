@@ -188,7 +188,7 @@ def _router(args: argparse.Namespace) -> int:
         settings = transport_config(args).settings(default_listen=["tcp/0.0.0.0:7447"])
     except ValueError as exc:
         print(f"mrplan router: {exc}", file=sys.stderr)
-        return 2
+        return Exit.INPUT
     settings.mode = "router"
     _timestamps()
     terminate_on_sigterm()
@@ -209,7 +209,7 @@ def _router(args: argparse.Namespace) -> int:
     finally:
         watch.stop()
         session.close()
-    return 0
+    return Exit.OK
 
 
 def _viewer_link(args: argparse.Namespace, command: str) -> tuple[Any, Any] | None:
@@ -231,7 +231,7 @@ def _result(args: argparse.Namespace) -> int:
 
     link = _viewer_link(args, "result")
     if link is None:
-        return 2
+        return Exit.INPUT
     keys, settings = link
     from transport.node import Node
 
@@ -289,7 +289,7 @@ def _status(args: argparse.Namespace) -> int:
 
     link = _viewer_link(args, "status")
     if link is None:
-        return 2
+        return Exit.INPUT
     keys, settings = link
     identity = viewer_identity(args.team)  # a bad team file: exit 2, not "nobody answers"
     try:
@@ -318,7 +318,7 @@ def _status(args: argparse.Namespace) -> int:
         print(f"mrplan status: nobody answers {keys.status}", file=sys.stderr)
         return Exit.NOBODY
     print(json.dumps(obj, indent=1) if args.json else "\n".join(status_lines(doc)))
-    return 0
+    return Exit.OK
 
 
 def _amend(args: argparse.Namespace) -> int:
@@ -351,7 +351,7 @@ def _amend(args: argparse.Namespace) -> int:
             for a in ((st.execution if st is not None else None) or {}).get("amendments", []):
                 if isinstance(a, dict) and a.get("request") == request:
                     print(json.dumps(a, indent=1))
-                    return 0 if a.get("ok") else 2
+                    return Exit.OK if a.get("ok") else Exit.INPUT
             if st is not None:
                 if node.signed is not None and st.run is not None:
                     node.signed.run = st.run
@@ -403,13 +403,13 @@ def status_lines(st: StatusDoc) -> list[str]:
 def _result_status(obj: Any, args: argparse.Namespace) -> int:
     """0 with the final plan (or, with --status, once the broker is done); else 3."""
     if isinstance(obj, dict) and "schedules" in obj:
-        return 0
+        return Exit.OK
     from agents.statusdoc import StatusDoc
 
     doc = StatusDoc.of(obj)
     status = doc.status.value if doc is not None and doc.status is not None else None
     if args.status and status == Phase.DONE:
-        return 0
+        return Exit.OK
     why = f"no plan within {args.wait:g} s" if args.wait is not None else "the plan is not final"
     print(f"mrplan result: {why} (status {status!r})", file=sys.stderr)
     return Exit.NO_PLAN

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from agents.exits import Exit
 from mission.errors import Issue, MissionError
 
 log = logging.getLogger("mrplan")
@@ -82,7 +83,7 @@ def cmd_keys_init(args: argparse.Namespace) -> int:
                          "keep it offline)\n")
     else:
         sys.stdout.write("no CA private key written (--no-ca-key)\n")
-    return 0
+    return Exit.OK
 
 
 def _ca_dir(args: argparse.Namespace, issues: list[Issue]) -> Path | None:

@@ -13,6 +13,7 @@ import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from agents.exits import Exit
 from mission.errors import Issue, MissionError
 
 if TYPE_CHECKING:
@@ -112,7 +113,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else str(Path(args.plan).resolve().parent)
     for path in draw(problem, plan, pictures_dir(out, "--out")):
         print(path)
-    return 0
+    return Exit.OK
 
 
 def add_plot_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -18,6 +18,8 @@ import secrets
 import sys
 from typing import Any
 
+from agents.exits import Exit
+
 log = logging.getLogger("mrplan.console")
 
 TOKEN_ENV = "MRPLAN_CONSOLE_TOKEN"
@@ -129,7 +131,7 @@ def _serve(server: Any, args: argparse.Namespace, token: str | None, who: str) -
         server.lifespan = config.lifespan_class(config)
         await server.startup()
         if server.should_exit:
-            raise SystemExit(2)  # the port is in use: uvicorn said which
+            raise SystemExit(Exit.INPUT)  # the port is in use: uvicorn said which
         port = server.servers[0].sockets[0].getsockname()[1]
         url = f"http://{args.host}:{port}/" + (f"#token={token}" if token else "")
         print(f"mrplan console: {args.mission_id} at {url} ({who}"
