@@ -14,9 +14,8 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from mission.check import valid_genotype
 from mission.problem import Problem
-from mission.schedule import OK, Evaluator, Routes
+from mission.schedule import Evaluator
 
 log = logging.getLogger(__name__)
 
@@ -44,17 +43,6 @@ def compile_amended(mission: dict[str, Any], source: str,
     if last is not None and last[0] == digest:
         return last
     return digest, compile_mission(mission, f"{source} (amended)", criteria)
-
-
-def evaluate_claim(problem: Problem, ev: Evaluator, routes: Any) -> tuple[Routes, float, float] | None:
-    """Re-evaluate a claimed genotype: (routes, makespan, cost) or None if it is not a plan."""
-    fr = valid_genotype(problem, routes)
-    if fr is None:
-        return None
-    st, mk, c = ev.evaluate(fr)
-    if st != OK:
-        return None
-    return fr, mk, c
 
 
 def check_ids(mission_id: str, robot_ids: Sequence[str]) -> None:

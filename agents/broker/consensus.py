@@ -17,8 +17,9 @@ from transport.messages import EntryMsg, ProposalMsg
 
 from ..phases import RobotPhase
 from ..retransmit import retransmit_until
-from ..runtime import BROKER, evaluate_claim
+from ..runtime import BROKER
 from ..search.fitness import Archive
+from ..search.merge import evaluate_claim, merge_plans, pick_plan
 from .publish import control
 from .receive import poll
 from .rosters import reroster
@@ -62,40 +63,20 @@ def merge(b: BrokerState) -> tuple[Archive, dict[str, Any]]:
     """The merged archive, as ``solve._result``: a 100-plan archive fed in robot order
     (every archive re-evaluated here); robots without an archive add their last elites."""
     t0, c0 = time.perf_counter(), time.thread_time()
-    archive = Archive(size=100)
-    rejected = 0
-    n = 0
     rs, heard = b.rs, b.heard
     # a genotype several robots sent (the first plans of a large mission are in every
     # archive) is evaluated once, and added as often as it came (the same archive)
-    seen: dict[Any, tuple[Any, float, float] | None] = {}
-    for r in rs.roster:
-        if r in heard.finals:
-            items: list[Any] = [(e.routes, e.makespan, e.cost) for e in heard.finals[r].archive]
-        else:
-            items = heard.last_elites.get(r, [])
-        for routes, _mk, _c in items:
-            n += 1
-            try:
-                key: Any = tuple(tuple(x) for x in routes)
-            except TypeError:
-                key = None
-            if key is not None and key in seen:
-                got = seen[key]
-            else:
-                got = evaluate_claim(rs.problem, rs.ev, routes)
-                if key is not None:
-                    seen[key] = got
-            if got is None:
-                rejected += 1
-                continue
-            archive.add(*got)
+    merged = merge_plans(((r, [(e.routes, e.makespan, e.cost) for e in heard.finals[r].archive]
+                           if r in heard.finals else heard.last_elites.get(r, []))
+                          for r in rs.roster), (rs.problem, rs.ev))
+    archive = merged.archive
     if b.best.claim is not None:
         archive.add(*b.best.claim)
     own = _own_plans(b, archive)
-    log.info("merged %d plans (%d distinct, %d rejected) in %.2f s (%.2f s of CPU)", n,
-             len(seen), rejected, time.perf_counter() - t0, time.thread_time() - c0)
-    return archive, {"archive_rejected": rejected,
+    log.info("merged %d plans (%d distinct, %d rejected) in %.2f s (%.2f s of CPU)",
+             merged.offered, merged.distinct, merged.rejected, time.perf_counter() - t0,
+             time.thread_time() - c0)
+    return archive, {"archive_rejected": merged.rejected,
                      "archives_from": [r for r in rs.roster if r in heard.finals],
                      "elites_from": [r for r in rs.roster if r not in heard.finals
                                      and r in heard.last_elites],
@@ -122,10 +103,10 @@ def _own_plans(b: BrokerState, archive: Archive) -> int:
 def propose(b: BrokerState, archive: Archive) -> tuple[Schedule, ProposalMsg]:
     """The plan picked by the criteria, as a proposal with every robot's schedule."""
     rs = b.rs
-    pick = archive.pick(rs.ev.weights)
-    if pick is None:
+    picked = pick_plan(archive, rs.ev)
+    if picked is None:
         raise BrokerFailure("no feasible plan was found", Exit.NO_PLAN)
-    sched = rs.ev.schedule(pick.routes)
+    entry, sched = picked
     p = rs.problem
     schedules = {
         rid: [EntryMsg(action=p.action_ids[e.action], start_s=e.start, finish_s=e.finish)
@@ -134,7 +115,7 @@ def propose(b: BrokerState, archive: Archive) -> tuple[Schedule, ProposalMsg]:
     }
     msg = ProposalMsg(sender=BROKER, mission_id=b.mid, seq=b.net.next_seq(),
                       revision=rs.revision, digest=rs.digest,
-                      routes=[list(r) for r in pick.routes],
+                      routes=[list(r) for r in entry.routes],
                       makespan=sched.makespan, cost=sched.cost, schedules=schedules)
     return sched, msg
 

@@ -18,7 +18,7 @@ from typing import Any
 from transport.messages import ElitesMsg, FaultMsg, StateMsg
 
 from ..phases import RobotPhase
-from ..runtime import evaluate_claim
+from ..search.merge import evaluate_claim
 from .publish import resend_mission
 from .state import SEARCH_PHASES, BrokerState, Claim, Phase
 

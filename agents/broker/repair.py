@@ -41,10 +41,9 @@ from transport.messages import ExecMsg, PlanMsg
 from ..phases import RobotPhase
 from ..retransmit import retransmit_until
 from ..runtime import BROKER
-from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remainder, replan
-from .output import tidy_merged, with_every_robot
+from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remainder
 from .publish import exec_control
-from .serving import replan_failure, replan_options
+from .serving import as_revision, broker_replan, replan_failure
 from .state import BrokerState, Phase
 from .supervision import DELAY_QUIET_S, Supervision, heal_now, poll_events, take_events
 from .teamrepair import team_plan
@@ -164,8 +163,8 @@ def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
                     by = {**by, "by": "broker", "why": "the team's plan breaks a rule"}
             log.warning("repair: %s: the broker plans the rest itself", by.get("why"))
         t1 = time.perf_counter()
-        merged, info = replan(b.base, executed, at, alive, **replan_options(b, alive),
-                              revision=rev, mission_id=b.mid, rem=rem, rejected=rejected)
+        merged, info = broker_replan(b, b.base, executed, at, alive, rev, rem=rem,
+                                     rejected=rejected)
         if rejected:
             by["rejected"] = rejected
         by["broker_s"] = round(time.perf_counter() - t1, 3)
@@ -180,13 +179,9 @@ def _dressed(b: BrokerState, sup: Supervision, merged: Plan, alive: list[str],
     fields, its precedence and clock (and the amended mission) for the robots. A kept
     action (done, running, frozen) waits on no action planned again: the remainder makes an
     action that must come before a kept one impossible (``mission.replan``)."""
-    old = b.served.plan
-    assert old is not None
-    merged = with_every_robot(b.robots, tidy_merged(b.base, merged))
-    merged = merged.model_copy(update={
-        "mission_id": b.mid, "seed": b.seed, "setup": old.setup, "criteria": old.criteria,
-        "solver": "cbm-distributed+repair", "stats": old.stats, "roster": list(alive),
-        "started_at": old.started_at, "revision": rev})
+    assert b.served.plan is not None
+    merged = as_revision(b, b.base, merged, alive, "cbm-distributed+repair",
+                         b.served.plan.stats, rev)
     planned = {e.action for _, e in merged.entries()}
     preds = _revision_preds(precedence(b.base), planned, kept)
     extra: dict[str, Any] = {"preds": preds}

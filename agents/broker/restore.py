@@ -27,7 +27,8 @@ from transport.messages import StateMsg, mission_digest
 from ..phases import RobotPhase
 from ..retransmit import retransmit_until
 from ..roster import in_base_order, roster_mission
-from ..runtime import amended_in, compile_amended, evaluate_claim
+from ..runtime import amended_in, compile_amended
+from ..search.merge import evaluate_claim
 from .publish import control, exec_control, publish_mission, send_plan
 from .receive import ask_states, offer, poll
 from .records import take_records

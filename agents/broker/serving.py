@@ -13,7 +13,7 @@ import time
 from typing import Any
 
 from mission.errors import MissionError
-from mission.plan import HistoryPoint, Plan
+from mission.plan import HistoryPoint, Plan, Stats
 from mission.problem import Problem
 from mission.result import Result
 from mission.rules import breaches, one_line
@@ -187,24 +187,27 @@ def _replan(b: BrokerState, problem: Problem, at_s: float, alive: list[str],
         raise ReplanFailed("nothing feasible")
     plan_in = b.served.plan.model_copy(update={"schedules": {
         r: s for r, s in b.served.plan.schedules.items() if r in problem.robot_index}})
-    try:
-        return replan(problem, plan_in, at_s, alive, **replan_options(b, alive),
-                      revision=b.served.revision + 1, mission_id=b.mid, rejected=rejected)
-    except MissionError as err:
-        raise replan_failure(err) from None
+    return broker_replan(b, problem, plan_in, at_s, alive, b.served.revision + 1,
+                         rejected=rejected)
 
 
-def replan_options(b: BrokerState, alive: list[str]) -> dict[str, Any]:
-    """The broker's settings of a replan (``replan``'s keywords), after a loss and in a
-    repair alike: the CBM for ``--replan-time`` seconds (greedy if 0), up to 3 agents."""
+def broker_replan(b: BrokerState, problem: Problem, plan: Plan, at_s: float,
+                  alive: list[str], revision: int, **more: Any) -> tuple[Plan, ReplanInfo]:
+    """The broker's own replan of ``plan`` at ``at_s`` for ``alive`` (``agents.search.replan``,
+    after a loss and in a repair alike): the CBM for ``--replan-time`` seconds (greedy if
+    0), up to 3 agents; ``more``: ``replan``'s other keywords (``rem``, ``rejected``). A
+    remaining mission that does not compile is a failed replan."""
     from agents.search.stop import MaxRuntime
 
     pc = b.planning
     timed = pc.replan_time > 0
-    return {"solver": "cbm" if timed else "greedy",
-            "stop": MaxRuntime(pc.replan_time) if timed else None, "seed": b.seed,
-            "agents": max(1, min(3, len(alive))), "mu": pc.mu, "k": pc.k,
-            "criteria": b.criteria}
+    try:
+        return replan(problem, plan, at_s, alive, solver="cbm" if timed else "greedy",
+                      stop=MaxRuntime(pc.replan_time) if timed else None, seed=b.seed,
+                      agents=max(1, min(3, len(alive))), mu=pc.mu, k=pc.k,
+                      criteria=b.criteria, revision=revision, mission_id=b.mid, **more)
+    except MissionError as err:
+        raise replan_failure(err) from None
 
 
 def replan_failure(err: MissionError) -> ReplanFailed:
@@ -212,19 +215,31 @@ def replan_failure(err: MissionError) -> ReplanFailed:
     return ReplanFailed(f"- {err.issues[0]}" if err.issues else "nothing feasible")
 
 
+def as_revision(b: BrokerState, problem: Problem, merged: Plan, alive: list[str],
+                solver: str, stats: Stats, revision: int | None = None) -> Plan:
+    """A merged plan as the next revision of the plan in force: made true to itself
+    (``tidy_merged``), every robot of the mission, the run's fields (mission id, seed,
+    setup, criteria, clock origin), made for ``alive``, with ``stats``."""
+    old = b.served.plan
+    assert old is not None
+    merged = tidy_merged(problem, merged)
+    update: dict[str, Any] = {
+        "mission_id": b.mid, "seed": b.seed, "setup": old.setup, "criteria": old.criteria,
+        "solver": solver, "stats": stats, "roster": list(alive), "started_at": old.started_at}
+    if revision is not None:
+        update["revision"] = revision
+    return with_every_robot(b.robots, merged.model_copy(update=update))
+
+
 def _complete(b: BrokerState, problem: Problem, merged: Plan, info: dict[str, Any],
               alive: list[str]) -> Plan:
-    """The merged plan made true to itself, with the run's fields, its stats (replans,
-    faults) and every robot of the mission; ``info`` gets its objectives."""
+    """The merged plan as the next revision (:func:`as_revision`), its stats with this
+    replan and the faults so far; ``info`` gets its objectives."""
     old = b.served.plan
     assert old is not None
     stats = old.stats.model_copy(deep=True)
-    merged = tidy_merged(problem, merged)
-    info["makespan_s"], info["cost_kj"] = merged.makespan_s, merged.cost_kj
     stats.replans = [*(stats.replans or []), info]
     stats.faults = post_faults(b, stats.faults)
-    merged = merged.model_copy(update={
-        "mission_id": b.mid, "seed": b.seed, "setup": old.setup,
-        "solver": "cbm-distributed+replan", "criteria": old.criteria, "stats": stats,
-        "roster": alive, "started_at": old.started_at})
-    return with_every_robot(b.robots, merged)
+    plan = as_revision(b, problem, merged, alive, "cbm-distributed+replan", stats)
+    info["makespan_s"], info["cost_kj"] = plan.makespan_s, plan.cost_kj
+    return plan

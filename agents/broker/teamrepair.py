@@ -27,8 +27,8 @@ from mission.schedule import Evaluator
 from transport.messages import FinalMsg, MissionMsg, RepairSpec, mission_digest
 
 from ..retransmit import retransmit_until
-from ..runtime import BROKER, alternatives_ids, evaluate_claim
-from ..search.fitness import Archive
+from ..runtime import BROKER, alternatives_ids
+from ..search import merge
 from ..search.operators import Context
 from ..search.reseed import plan_as_genotype
 from .state import BrokerState
@@ -133,35 +133,26 @@ def pick_plan(rem: Remainder, robots: list[str], got: dict[str, FinalMsg], lost:
     rest = rem.rest
     assert rest is not None
     ev = Evaluator(rest)
-    archive = Archive(size=100)
-    origin: dict[Any, str] = {}
+    merged = merge.merge_plans(((r, [(e.routes, e.makespan, e.cost) for e in got[r].archive])
+                          for r in robots if r in got), (rest, ev))
     proposals: dict[str, dict[str, Any]] = {}
     for r in robots:
         f = got.get(r)
         if f is None:
             proposals[r] = {"plans": 0, "why": "lost" if r in lost else "missing"}
             continue
-        valid = 0
-        best = None
-        for e in f.archive:
-            claim = evaluate_claim(rest, ev, e.routes)
-            if claim is None:
-                continue
-            valid += 1
-            origin.setdefault(claim[0], r)
-            archive.add(*claim)
-            s = ev.score(claim[1], claim[2])
-            best = s if best is None else min(best, s)
-        proposals[r] = {"plans": len(f.archive), "valid": valid,
-                        "best_score": None if best is None else round(best, 6),
+        t = merged.per[r]
+        proposals[r] = {"plans": t.offered, "valid": t.valid,
+                        "best_score": None if t.best_score is None else round(t.best_score, 6),
                         **{k: f.stats[k] for k in ("iterations", "evaluations", "accepted", "seeded")
                            if k in f.stats}}
-    pick = archive.pick(ev.weights)
-    if pick is None:
+    picked = merge.pick_plan(merged.archive, ev)
+    if picked is None:
         return None, {"by": "broker", "proposals": proposals,
                       "why": "no valid plan from the robots alive"}
-    sched = ev.schedule(pick.routes)
+    entry, sched = picked
     result = Result(rest, "cbm-team", "feasible", sched, None,
                     [(sched.makespan, sched.cost)], {"proposals": proposals}, seed)
-    return result, {"by": "team", "proposals": proposals, "chosen": origin.get(pick.routes),
+    return result, {"by": "team", "proposals": proposals,
+                    "chosen": merged.origin.get(entry.routes),
                     "makespan_s": round(sched.makespan, 3)}

@@ -21,7 +21,7 @@ from typing import Any
 
 from transport.messages import StateMsg
 
-from ..runtime import evaluate_claim
+from ..search.merge import evaluate_claim
 from .state import BrokerState
 
 log = logging.getLogger("mrplan.broker")

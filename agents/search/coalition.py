@@ -34,10 +34,11 @@ from agents.search.greedy import first_plan
 from mission.decompose import Alternative, Decomposition, decompose
 from mission.problem import Problem
 from mission.result import Result, SolveStatus
-from mission.schedule import OK, Evaluator, Schedule
+from mission.schedule import OK, Evaluator
 
 from .cbm import CBMAgent, CBMConfig, makespan_weighted
 from .fitness import Archive
+from .merge import merge_plans, pick_plan
 from .stop import StoppingCriterion, deadline_of, start_clock
 
 log = logging.getLogger(__name__)
@@ -161,11 +162,10 @@ class Coalition:
         return min(a.best_score for a in self.agents)
 
     def archive(self) -> Archive:
-        merged = Archive(size=100)
-        for a in self.agents:
-            for e in a.archive.entries:
-                merged.add(e.routes, e.makespan, e.cost)
-        return merged
+        """The agents' archives merged, in their order (their own plans: not checked)."""
+        return merge_plans(((a.name, [(e.routes, e.makespan, e.cost)
+                                      for e in a.archive.entries]) for a in self.agents),
+                           None).archive
 
     def evaluations(self) -> int:
         return sum(a.ctx.evaluator.evaluations for a in self.agents)
@@ -265,7 +265,7 @@ def _result(
 ) -> Result:
     ev = Evaluator(problem)
     archive = coal.archive()
-    pick = archive.pick(ev.weights)
+    picked = pick_plan(archive, ev)
     stats = {
         "agents": len(coal.agents),
         "evaluations": coal.evaluations(),
@@ -277,10 +277,10 @@ def _result(
         "stage1_s": round(dec.elapsed_s, 4),
         "weights": {a.name: a.weights_table() for a in coal.agents},
     }
-    if pick is None:
+    if picked is None:
         return Result(problem, "cbm", SolveStatus.INFEASIBLE, None, stats=stats, seed=seed)
-    sched: Schedule = ev.schedule(pick.routes)
-    actions = sorted(a for r in pick.routes for a in r)
+    entry, sched = picked
+    actions = sorted(a for r in entry.routes for a in r)
     alt = matching_alternative(dec, actions)
     return Result(problem, "cbm", SolveStatus.FEASIBLE, sched, alt, archive.front(), stats, seed, history)
 
