@@ -37,6 +37,7 @@ from mission.rules import breaches, one_line, summary
 from ..phases import RobotPhase
 from ..retransmit import retransmit_until
 from .amending import take_amendments
+from .loop import AGAIN, Again, run_until
 from .publish import exec_control, remind
 from .receive import poll
 from .repair import awaited, repair, repair_cause
@@ -66,34 +67,42 @@ def execute(b: BrokerState, sup: Supervision | None = None) -> None:
     with b.phase_change(Phase.EXECUTING, f"speed-up {sup.speedup:g}; the plan ends at "
                                          f"{plan.makespan_s:.1f} s"):
         b.execution = sup
-    last_summary = 0.0
     sent: dict[str, float] = {"go": time.perf_counter()}
-    while not sup.over:
-        poll_events(b)
-        hopeless = no_progress(b, sup)
-        if hopeless is not None:
-            why, code = hopeless
-            log.error("execution: %s", why)
-            _finish(b, sup, why)
-            raise BrokerFailure(f"the execution cannot go on: {why}", code)
-        cause = None if _nobody(b, sup) else repair_cause(b, sup) or take_amendments(b, sup)
-        if cause is not None:
-            repair(b, sup, cause)
-            continue
-        remind(b, sup, sent)
-        if sup.state.complete():
-            if not _awaiting(b, sup):
-                _finish(b, sup, "every action is done")
-        elif _stuck(b, sup) and not _healed_stall(b, sup):
-            for line in blocked(sup.state):
-                log.warning("stuck: %s", line)
-            _finish(b, sup, "nothing can move any more")
-        if time.monotonic() - last_summary > 5.0:
-            last_summary = time.monotonic()
-            log.info("execution at %.1f s: %s", sup.now(), {
-                r: f"{c['done']} done, {c['running']} running, {c['waiting']} waiting"
-                for r, c in sup.summary()["robots"].items()})
-        b.tick()
+    logged = [0.0]
+    if not sup.over:
+        run_until(b, lambda: _executing_step(b, sup, sent, logged),
+                  look=lambda: poll_events(b))
+
+
+def _executing_step(b: BrokerState, sup: Supervision, sent: dict[str, float],
+                    logged: list[float]) -> bool | Again | None:
+    """One look at the execution: a repair when one is due (then a look again at once),
+    the reminders (``sent``: when each was last sent), its end, a summary line every 5 s
+    (``logged``: when the last was); True once it is over."""
+    hopeless = no_progress(b, sup)
+    if hopeless is not None:
+        why, code = hopeless
+        log.error("execution: %s", why)
+        _finish(b, sup, why)
+        raise BrokerFailure(f"the execution cannot go on: {why}", code)
+    cause = None if _nobody(b, sup) else repair_cause(b, sup) or take_amendments(b, sup)
+    if cause is not None:
+        repair(b, sup, cause)
+        return AGAIN
+    remind(b, sup, sent)
+    if sup.state.complete():
+        if not _awaiting(b, sup):
+            _finish(b, sup, "every action is done")
+    elif _stuck(b, sup) and not _healed_stall(b, sup):
+        for line in blocked(sup.state):
+            log.warning("stuck: %s", line)
+        _finish(b, sup, "nothing can move any more")
+    if time.monotonic() - logged[0] > 5.0:
+        logged[0] = time.monotonic()
+        log.info("execution at %.1f s: %s", sup.now(), {
+            r: f"{c['done']} done, {c['running']} running, {c['waiting']} waiting"
+            for r, c in sup.summary()["robots"].items()})
+    return True if sup.over else None
 
 
 def _awaiting(b: BrokerState, sup: Supervision) -> bool:

@@ -9,7 +9,7 @@ import time
 from agents.exits import Exit
 
 from ..phases import RobotPhase
-from .receive import poll
+from .loop import run_until
 from .rosters import check_resumed, reroster
 from .state import GRACE_TEAM, START_GRACE_S, BrokerFailure, BrokerState
 
@@ -20,31 +20,28 @@ def plan_until_done(b: BrokerState) -> str:
     """Until the time limit, ``--stall`` seconds without a better best, or every agent is
     done; the reason planning ends. BrokerFailure when every robot is lost, or the
     survivors stay blocked for ``--wait-timeout``."""
-    while True:
-        poll(b)
-        if b.rs.dirty:
-            reroster(b)
-        now = time.perf_counter()
-        if b.clock.t_search is None and not _search_started(b, now):
-            b.tick()
-            continue
-        check_resumed(b, now)
-        live = b.live()
-        if not live:
-            raise BrokerFailure("every robot was lost", Exit.LOST)
-        if b.rs.blocked:
-            assert b.rs.blocked_since is not None
-            if now - b.rs.blocked_since > b.planning.wait_timeout:
-                raise BrokerFailure(b.rs.blocked, Exit.LOST)
-            b.tick()
-            continue
-        if not b.rs.resumed:
-            b.tick()
-            continue
-        reason = _end_reason(b, now, live)
-        if reason:
-            return reason
-        b.tick()
+    return run_until(b, lambda: _planning_step(b))
+
+
+def _planning_step(b: BrokerState) -> str | None:
+    """One look at planning: the reason it ends, or None."""
+    if b.rs.dirty:
+        reroster(b)
+    now = time.perf_counter()
+    if b.clock.t_search is None and not _search_started(b, now):
+        return None
+    check_resumed(b, now)
+    live = b.live()
+    if not live:
+        raise BrokerFailure("every robot was lost", Exit.LOST)
+    if b.rs.blocked:
+        assert b.rs.blocked_since is not None
+        if now - b.rs.blocked_since > b.planning.wait_timeout:
+            raise BrokerFailure(b.rs.blocked, Exit.LOST)
+        return None
+    if not b.rs.resumed:
+        return None
+    return _end_reason(b, now, live) or None
 
 
 def _search_started(b: BrokerState, now: float) -> bool:
@@ -84,8 +81,8 @@ def _end_reason(b: BrokerState, now: float, live: list[str]) -> str:
     progress = b.heard.progress
     phases = [progress[r].phase if r in progress and progress[r].revision == b.rs.revision
               else "" for r in live]
-    if all(ph in ("done", "error") for ph in phases):
-        if all(ph == "error" for ph in phases):
+    if all(ph in (RobotPhase.DONE, RobotPhase.ERROR) for ph in phases):
+        if all(ph == RobotPhase.ERROR for ph in phases):
             errs = {r: progress[r].error for r in live}
             raise BrokerFailure(f"every robot failed: {errs}", Exit.INPUT)
         return "every agent is done"

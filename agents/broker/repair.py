@@ -42,6 +42,7 @@ from ..phases import RobotPhase
 from ..retransmit import retransmit_until
 from ..runtime import BROKER
 from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remainder
+from .loop import run_until
 from .publish import exec_control
 from .serving import as_revision, broker_replan, replan_failure
 from .state import BrokerState, Phase
@@ -133,9 +134,8 @@ def _fault_wall(b: BrokerState, cause: str) -> float:
 
 def _settle(b: BrokerState, seconds: float) -> None:
     t_end = time.perf_counter() + seconds
-    while time.perf_counter() < t_end:
-        poll_events(b)
-        b.tick()
+    run_until(b, lambda: True if time.perf_counter() >= t_end else None,
+              look=lambda: poll_events(b))
 
 
 def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],

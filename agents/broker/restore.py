@@ -29,8 +29,9 @@ from ..retransmit import retransmit_until
 from ..roster import in_base_order, roster_mission
 from ..runtime import amended_in, compile_amended
 from ..search.merge import evaluate_claim
+from .loop import run_until
 from .publish import control, exec_control, publish_mission, send_plan
-from .receive import ask_states, offer, poll
+from .receive import ask_states, offer
 from .records import take_records
 from .rosters import set_roster
 from .serving import serve
@@ -190,9 +191,8 @@ def _await_tokens(b: BrokerState, robots: list[str], answered: set[str],
     with b.lock:
         b.team.present |= {r for r in answered if r in b.robots}
     t_end = time.perf_counter() + grace
-    while any(r not in b.team.present for r in robots) and time.perf_counter() < t_end:
-        poll(b)
-        time.sleep(0.02)
+    run_until(b, lambda: True if all(r in b.team.present for r in robots)
+              or time.perf_counter() >= t_end else None, wait=lambda: time.sleep(0.02))
 
 
 def _lose_absent(b: BrokerState, robots: list[str]) -> None:

@@ -23,6 +23,7 @@ from ..retransmit import retransmit_until
 from ..search.coalition import matching_alternative
 from ..search.fitness import Archive
 from ..search.replan import ReplanFailed, ReplanInfo, replan
+from .loop import run_until
 from .output import tidy_merged, with_every_robot, write_pictures, write_plan
 from .publish import control, send_plan
 from .receive import poll
@@ -112,25 +113,28 @@ def serve_forever(b: BrokerState) -> None:
     log.info("serving %s until interrupted", b.net.keys.result)
     b.team.arrivals.clear()
     handled: set[str] = set(b.team.lost)
-    while True:
-        poll(b)
-        if b.team.arrivals:
-            # a robot (re)started after the end: planning is over, it may leave
-            late, b.team.arrivals = b.team.arrivals, []
-            in_force = b.served.plan.roster if b.served.plan is not None else None
-            late = [r for r in late if r not in (in_force or [])]
-            if late:
-                log.info("robot %s arrived after the end: told it is over", ", ".join(late))
-                control(b, "done", late, "consensus reached")
-        if b.served.plan is not None and b.phase == Phase.DONE:
-            in_plan = set(b.served.plan.roster or b.rs.roster)
-            dead = sorted(r for r in b.team.lost if r in in_plan and r not in handled)
-            if dead:
-                handled.update(dead)
-                replan_after(b, dead)
-        if b.parent.gone():
-            return
-        time.sleep(0.05)
+    run_until(b, lambda: _serving_step(b, handled), wait=lambda: time.sleep(0.05))
+
+
+def _serving_step(b: BrokerState, handled: set[str]) -> bool | None:
+    """One look while serving: robots arriving after the end told it is over, a replan
+    after each loss of the plan's robots (``handled``: those replanned for); True once the
+    launcher is gone."""
+    if b.team.arrivals:
+        # a robot (re)started after the end: planning is over, it may leave
+        late, b.team.arrivals = b.team.arrivals, []
+        in_force = b.served.plan.roster if b.served.plan is not None else None
+        late = [r for r in late if r not in (in_force or [])]
+        if late:
+            log.info("robot %s arrived after the end: told it is over", ", ".join(late))
+            control(b, "done", late, "consensus reached")
+    if b.served.plan is not None and b.phase == Phase.DONE:
+        in_plan = set(b.served.plan.roster or b.rs.roster)
+        dead = sorted(r for r in b.team.lost if r in in_plan and r not in handled)
+        if dead:
+            handled.update(dead)
+            replan_after(b, dead)
+    return True if b.parent.gone() else None
 
 
 def replan_after(b: BrokerState, dead: list[str]) -> None:

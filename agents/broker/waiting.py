@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass, field
 
 from agents.exits import Exit
 from transport.envelope import new_run_id
@@ -14,8 +15,9 @@ from transport.messages import StateMsg
 
 from ..phases import RobotPhase
 from ..runtime import BROKER, warm_up
+from .loop import run_until
 from .publish import publish_mission
-from .receive import ask_states, open_inboxes, poll
+from .receive import ask_states, open_inboxes
 from .rosters import set_roster
 from .state import STATE_SETTLE_S, BrokerFailure, BrokerState, Phase
 from .status import answer_mission, answer_result, answer_status
@@ -53,37 +55,55 @@ def open_session(b: BrokerState) -> None:
 def wait_robots(b: BrokerState, states: bool = True) -> list[StateMsg]:
     """Until every robot is present (fresh start: []), or robots that already plan this
     mission answer (a restart: their states; not asked with ``states=False``)."""
-    timeout = b.planning.wait_timeout
-    deadline = time.perf_counter() + timeout
-    next_q = 0.0
-    last_arrival = time.perf_counter()
-    last_q = 0.0
-    n_present = 0
-    while True:
-        poll(b)
+    return run_until(b, WaitingRound(b, states).step)
+
+
+@dataclass
+class WaitingRound:
+    """The waiting phase's state: when the robots' states were last asked and the last
+    robot arrived (monotonic), how many are there."""
+
+    b: BrokerState
+    #: ask the robots' states (a restart: robots that already plan this mission answer)
+    states: bool
+    deadline: float = 0.0
+    next_q: float = 0.0
+    last_q: float = 0.0
+    last_arrival: float = field(default_factory=time.perf_counter)
+    n_present: int = 0
+
+    def __post_init__(self) -> None:
+        self.deadline = time.perf_counter() + self.b.planning.wait_timeout
+
+    def step(self) -> list[StateMsg] | None:
+        """One look: the useful states (a restart), [] once everyone is present and
+        settled, None to wait on; BrokerFailure at ``--wait-timeout``."""
+        b = self.b
         now = time.perf_counter()
-        if len(b.team.present) != n_present:
-            n_present, last_arrival = len(b.team.present), now
-        if now >= next_q:
-            last_q = now
-            if states:
+        if len(b.team.present) != self.n_present:
+            self.n_present, self.last_arrival = len(b.team.present), now
+        if now >= self.next_q:
+            self.last_q = now
+            if self.states:
                 useful = [s for s in ask_states(b)
                           if s.digest and s.phase not in (RobotPhase.WAITING, RobotPhase.ERROR)]
                 if useful:
                     return useful
-            next_q = time.perf_counter() + 0.5
+            self.next_q = time.perf_counter() + 0.5
         if all(r in b.team.present for r in b.robots) and \
-                now - last_arrival >= STATE_SETTLE_S and last_q - last_arrival >= STATE_SETTLE_S:
+                now - self.last_arrival >= STATE_SETTLE_S \
+                and self.last_q - self.last_arrival >= STATE_SETTLE_S:
             log.info("all %d robots present after %.2f s", len(b.robots),
                      time.perf_counter() - b.clock.t0)
             return []
-        if now > deadline:
+        if now > self.deadline:
             missing = [r for r in b.robots if r not in b.team.present]
             raise BrokerFailure(
                 f"mission {b.mid}: robot{'s' if len(missing) > 1 else ''} "
-                f"{', '.join(missing)} did not show up within {timeout:g} s (present: "
+                f"{', '.join(missing)} did not show up within "
+                f"{b.planning.wait_timeout:g} s (present: "
                 f"{', '.join(sorted(b.team.present)) or 'none'})", Exit.LOST)
-        b.tick()
+        return None
 
 
 def start_planning(b: BrokerState) -> None:
