@@ -76,6 +76,10 @@ MAX_BROKER_RESTARTS = 3
 BROKER_OUTCOMES = (Exit.OK, Exit.INPUT, Exit.NO_PLAN, Exit.LOST, Exit.RULES)
 
 
+#: how long a child told to end (SIGTERM) has before it is killed, when a ``with`` ends
+STOP_GRACE_S = 3.0
+
+
 class Child:
     def __init__(self, name: str, cmd: list[str], log_path: Path, env: dict[str, str],
                  mode: str = "w", fork: bool = False) -> None:
@@ -108,6 +112,12 @@ class Child:
                 self.signal(signal.SIGCONT)
                 self.stopped = False
             self.signal(signal.SIGTERM)
+
+    def __enter__(self) -> Child:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop(grace=STOP_GRACE_S)
 
     def stop(self, grace: float) -> None:
         if self.proc.poll() is None:
@@ -339,6 +349,12 @@ class Launcher:
         if key is not None and key.exists():
             return load_identity(self.team_file, key, "launcher")
         return Identity("launcher", new_private_key(), load_team(self.team_file))
+
+    def __enter__(self) -> Launcher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.cleanup()
 
     def cleanup(self) -> None:
         robots = [c for n, c in self.children.items() if n in self.robots]

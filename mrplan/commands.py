@@ -251,7 +251,7 @@ def _result(args: argparse.Namespace) -> int:
                       "running, with --serve?", file=sys.stderr)
                 return Exit.NOBODY
             time.sleep(0.2)
-    try:
+    with node:
         key = keys.status if args.status else keys.result
         # a fresh session may not have heard the broker's declarations yet: ask a few times
         t_first = time.monotonic() + max(args.timeout, 0.5)
@@ -275,8 +275,6 @@ def _result(args: argparse.Namespace) -> int:
         print(f"mrplan result: answered by {who}", file=sys.stderr)
         write_json(obj, args.out)
         return _result_status(obj, args)
-    finally:
-        node.close()
 
 
 def _status(args: argparse.Namespace) -> int:
@@ -298,7 +296,7 @@ def _status(args: argparse.Namespace) -> int:
         print(f"mrplan status: nobody answers at {', '.join(settings.connect)} "
               f"({str(exc).split(' at ')[0]})", file=sys.stderr)
         return Exit.NOBODY
-    try:
+    with node:
         t_end = time.monotonic() + args.timeout
         obj: Any = None
         while obj is None and time.monotonic() < t_end:
@@ -309,8 +307,6 @@ def _status(args: argparse.Namespace) -> int:
                 return Exit.NOBODY
             if obj is None:
                 time.sleep(0.1)
-    finally:
-        node.close()
     from agents.statusdoc import StatusDoc
 
     doc = StatusDoc.of(obj) if isinstance(obj, dict) else None
@@ -344,7 +340,7 @@ def _amend(args: argparse.Namespace) -> int:
     node = Node(settings, "launcher" if identity else "operator", args.mission_id,
                 identity=identity)
     request = secrets.token_hex(4)
-    try:
+    with node:
         t_end = time.monotonic() + args.wait
         while time.monotonic() < t_end:
             st = _status_of(node)
@@ -359,8 +355,6 @@ def _amend(args: argparse.Namespace) -> int:
                     sender=node.me, mission_id=args.mission_id, seq=node.next_seq(),
                     request=request, add=add, cancel=args.cancel), block=True)
             time.sleep(0.3)
-    finally:
-        node.close()
     print(f"mrplan amend: the broker of {args.mission_id} did not take the amendment within "
           f"{args.wait:g} s (is it executing?)", file=sys.stderr)
     return Exit.NOBODY

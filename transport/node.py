@@ -331,6 +331,12 @@ class Node:
         self._closeables.append(q)
         return q
 
+    def __enter__(self) -> Node:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         if self._closed:
             return

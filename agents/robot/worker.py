@@ -175,6 +175,12 @@ class SearchWorker:
                 pass
         return self.cpu_s
 
+    def __enter__(self) -> SearchWorker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         with self._cond:
             self._closed = True
