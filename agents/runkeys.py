@@ -8,8 +8,8 @@ signing key (``<id>.key``) and the team file; the launcher's own session uses
 
 Without ``--team``/``--keys``, the run's own keys (:func:`private_run_keys`) live in a
 private temporary directory (0700, its files 0600) that the launcher removes when the run
-ends, on an error or an interrupt too (issue 22: the launcher's key left in the logs could
-amend a live mission); only the team file, public keys alone, is kept in the logs.
+ends, on an error or an interrupt too (the launcher's key left in the logs could amend a
+live mission); only the team file, public keys alone, is kept in the logs.
 """
 
 from __future__ import annotations

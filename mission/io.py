@@ -184,8 +184,8 @@ def _field_ok(model: type[BaseModel], name: str, value: Any) -> tuple[bool, Any]
 
 def _salvage(model: type[BaseModel], raw: Any, broken: Broken) -> BaseModel | None:
     """An item that failed the schema, built from its fields that pass on their own, so
-    that the whole-mission checks still see the rest of it (issue 21: every problem of an
-    item in one pass). A broken place reference becomes :data:`BROKEN`, a broken
+    that the whole-mission checks still see the rest of it (every problem of an item in one
+    pass). A broken place reference becomes :data:`BROKEN`, a broken
     number NaN (every comparison with it is false, so no check fires on it), a broken
     entry of ``by``/``claim``/``release`` is left out. None without a usable ``id``."""
     if model is Place and isinstance(raw, (list, tuple)):

@@ -31,7 +31,7 @@ def read_answer(node: Any, key: str, kind: str, timeout: float) -> tuple[Any, st
     """The JSON object answered on ``key`` and who answered it (None, None: nobody).
 
     With ``--team`` the query carries a fresh random nonce and only a reply whose broker
-    signature binds it is taken (issue 22: a reply captured in one run and served again
+    signature binds it is taken (a reply captured in one run and served again
     by a rogue queryable in another is refused as ``stale_reply``); "who" names the run
     the broker signed."""
     from transport.envelope import new_nonce

@@ -428,8 +428,8 @@ class SignedCodec(Codec):
 def reply_digest(body: bytes, nonce: bytes = b"") -> bytes:
     """What a detached reply signature covers: the body's SHA-256, and with a query's nonce
     SHA-256(nonce-tag, nonce, SHA-256(body)), so that a reply signed for one query (of
-    this run or another) is no answer to the next (issue 22: a rogue replaying run A's
-    signed replies in run B)."""
+    this run or another) is no answer to the next (a rogue replaying run A's signed
+    replies in run B)."""
     inner = hashlib.sha256(body).digest()
     if not nonce:
         return inner

@@ -136,9 +136,8 @@ def _stuck(b: BrokerState, sup: Supervision) -> bool:
 def _healed_stall(b: BrokerState, sup: Supervision) -> bool:
     """Whether the robots' own records moved a stalled execution on: a robot's ``started``
     and ``finished`` of one action both lost, and nothing waiting on it, leave the action
-    waiting with no event to wait for (soak seed 10093, 11 % of messages dropped: ugv-1 did
-    i_O(61.0.1) and the broker ended 'nothing can move any more' 0.2 s after the stall was
-    seen). What the heal took counts as an event taken."""
+    waiting with no event to wait for (docs/distributed.md, the soak's seed 10093). What the
+    heal took counts as an event taken."""
     def moved() -> int:
         return sum(1 for s in sup.state.actions.values() if s.status != "waiting")
 

@@ -79,8 +79,9 @@ def step_of(problem: Problem, rid: str, kind: StepKind, action: str, expected_s:
 def work_duration(problem: Problem, rid: str, action: str, planned: float) -> float:
     """How long robot ``rid`` takes for ``action`` by the mission: a revision's entry for
     an action that was running at its snapshot spans from its start to the snapshot's
-    projection, not the work (soak seed 10128: a failed attempt redone under that revision
-    took the span, 93.8 s, for a 50-s action); ``planned`` where the mission does not say."""
+    projection, not the work (a failed attempt redone under that revision would take the
+    span: docs/distributed.md, the soak's seed 10128); ``planned`` where the mission does
+    not say."""
     i, j = problem.action_index.get(action), problem.robot_index.get(rid)
     if i is None or j is None:
         return planned

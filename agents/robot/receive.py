@@ -241,7 +241,7 @@ def plans(r: Robot) -> None:
 def keep_plan(r: Robot, data: Any, revision: int) -> None:
     """A plan from the broker (its JSON, the first plan or a replanned one): kept only if
     it is newer than the one in force and a valid plan of the mission in force
-    (:func:`mission.plan.plan_of_mission`: shaped like a plan, issue 12's ``"notalist"``
+    (:func:`mission.plan.plan_of_mission`: shaped like a plan, a ``"notalist"``
     schedule refused; the mission's actions, on robots of the team that can do them, at
     finite times); this robot's entries are what it serves."""
     if not isinstance(data, dict) or revision <= r.plan_revision:

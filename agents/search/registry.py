@@ -97,7 +97,7 @@ OPERATORS: tuple[Operator, ...] = (
     # last, so that where it does not apply the roulette draws what it drew before
     Operator("branch_shift", "diversification", branch_shift),
     # after it, for the same reason: where the routing fast path does not apply, nothing
-    # changes (docs/search.md, issue 26)
+    # changes (docs/search.md)
     Operator("route_search", "intensification", route_search),
 )
 OPERATOR_NAMES = tuple(o.name for o in OPERATORS)

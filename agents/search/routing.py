@@ -1,4 +1,4 @@
-"""The routing fast path in the search: O(1) moves where a mission is pure routing (issue 26).
+"""The routing fast path in the search: O(1) moves where a mission is pure routing.
 
 Where a mission has no precedence and no location capacities, and its fleet does each
 action alike (``mission.schedule.segments``), the search gets:

@@ -1,4 +1,4 @@
-"""Best insertion on a large plan, from what it touches (issue 13.2/13.3).
+"""Best insertion on a large plan, from what it touches.
 
 The full insertion kernel (``moves.insertion_kernel``) schedules the whole plan for every
 place it tries. Here, against a base plan loaded in an

@@ -1,4 +1,4 @@
-"""A granular local search on precedence-free routes, every move scored in O(1) (issue 26).
+"""A granular local search on precedence-free routes, every move scored in O(1).
 
 The moves of HGS's local search (Vidal 2022) between an action u and each v of its near
 neighbours: u, or u and the action after it (either way round), moved after or before v;

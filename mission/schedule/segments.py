@@ -1,4 +1,4 @@
-"""Route segments concatenated in O(1): the routing fast path (issue 26).
+"""Route segments concatenated in O(1): the routing fast path.
 
 Where a mission has no precedence and no location capacities, each robot's route is
 scheduled on its own: an action starts when its robot has arrived (and not before its

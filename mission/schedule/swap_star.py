@@ -1,4 +1,4 @@
-"""SWAP* between two routes, screened in O(1) a pair (Vidal 2022, HGS-CVRP; issue 26).
+"""SWAP* between two routes, screened in O(1) a pair (Vidal 2022, HGS-CVRP).
 
 An action u of robot r1 and an action v of robot r2 change robots, each going to its best
 place in the other's route rather than to the other's place. As in HGS, a route pair is
