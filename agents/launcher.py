@@ -23,7 +23,6 @@ import logging
 import os
 import signal
 import socket
-import subprocess
 import sys
 import time
 from dataclasses import replace
@@ -40,6 +39,7 @@ from transport.faults import FaultPlan, parse_faults
 from transport.links import listen_in_use
 
 from . import forkstart, preload, runtime
+from .child import Child
 from .config import BrokerConfig, RobotConfig, RunConfig, TransportConfig
 from .launch_driver import controller_children, driver_fields, key_members
 from .phases import Phase
@@ -74,74 +74,6 @@ MAX_BROKER_RESTARTS = 3
 #: the broker's own outcomes (plan written, bad input, no feasible plan, robots lost): passed
 #: on as the run's status; any other end (a signal, an internal error) is a dead broker
 BROKER_OUTCOMES = (Exit.OK, Exit.INPUT, Exit.NO_PLAN, Exit.LOST, Exit.RULES)
-
-
-#: how long a child told to end (SIGTERM) has before it is killed, when a ``with`` ends
-STOP_GRACE_S = 3.0
-
-
-class Child:
-    def __init__(self, name: str, cmd: list[str], log_path: Path, env: dict[str, str],
-                 mode: str = "w", fork: bool = False) -> None:
-        self.name = name
-        self.cmd = cmd
-        self.log_path = log_path
-        self.log_file = open(log_path, mode, encoding="utf-8")  # noqa: SIM115 (closed in stop)
-        self.proc = forkstart.start(cmd, self.log_file, env, fork)  # fork: agents/forkstart.py
-        self.reported = False
-        self.killed = False
-        self.stopped = False
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def poll(self) -> int | None:
-        return self.proc.poll()
-
-    def signal(self, sig: int) -> None:
-        try:
-            os.killpg(self.proc.pid, sig)
-        except (ProcessLookupError, PermissionError):
-            pass
-
-    def terminate(self) -> None:
-        """SIGTERM to a child still running (woken first if frozen); ``stop`` waits."""
-        if self.proc.poll() is None:
-            if self.stopped:
-                self.signal(signal.SIGCONT)
-                self.stopped = False
-            self.signal(signal.SIGTERM)
-
-    def __enter__(self) -> Child:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop(grace=STOP_GRACE_S)
-
-    def stop(self, grace: float) -> None:
-        if self.proc.poll() is None:
-            if self.stopped:
-                self.signal(signal.SIGCONT)
-            self.signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                pass
-        # the group too: anything the child left behind
-        self.signal(signal.SIGKILL)
-        try:
-            self.proc.wait(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            pass
-        self.log_file.close()
-
-    def tail(self, n: int = 12) -> str:
-        try:
-            lines = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
-        except OSError:
-            return ""
-        return "\n".join(f"  {self.name}| {line}" for line in lines[-n:])
 
 
 class Launcher:
