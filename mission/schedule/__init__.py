@@ -12,7 +12,8 @@ becomes ready the order deadlocks, which is reported (status DEADLOCK), never lo
 
 The package: ``status`` (status codes), ``kernels`` (the schedule kernels), ``moves``
 (insertion and route-move kernels), ``arrays`` (named views of the kernels' tuples) and
-``evaluator`` (`Evaluator`, `Schedule`), ``incremental`` (a move scored from what it
+``evaluator`` (`Evaluator`, `Schedule`), ``incremental`` (its kernels in
+``incremental_kernels``: a move scored from what it
 touches: `IncrementalEvaluator`). Every name is re-exported here.
 """
 
