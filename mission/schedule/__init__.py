@@ -12,9 +12,9 @@ becomes ready the order deadlocks, which is reported (status DEADLOCK), never lo
 
 The package: ``status`` (status codes), ``kernels`` (the schedule kernels), ``moves``
 (insertion and route-move kernels), ``arrays`` (named views of the kernels' tuples) and
-``evaluator`` (`Evaluator`, `Schedule`), ``incremental`` (its kernels in
-``incremental_kernels``: a move scored from what it
-touches: `IncrementalEvaluator`). Every name is re-exported here.
+``evaluator`` (`Evaluator`, `Schedule`), ``incremental`` (a move scored from what it
+touches: `IncrementalEvaluator`; its kernels in ``incremental_kernels``). Every name is
+re-exported here.
 """
 
 from .arrays import InsertScratch, ProblemArrays, RouteLists, Routes, Scratch
