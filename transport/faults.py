@@ -237,21 +237,7 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
         elif kind == "delay":
             plan.delay = _num(rest, "delay", issues, item)
         elif kind == "partition":
-            groups_text, at_sep, t = rest.partition("@")
-            if not at_sep:
-                issues.append(Issue("--faults", f"{item!r}: expected partition:A+B|C@T1-T2"))
-                continue
-            groups = tuple(frozenset(x for x in g.split("+") if x) for g in groups_text.split("|"))
-            if len(groups) < 2 or any(not g for g in groups):
-                issues.append(Issue("--faults", f"{item!r}: a partition needs two or more "
-                                    "non-empty groups separated by '|'"))
-                continue
-            seen: set[str] = set()
-            for g in groups:
-                if seen & g:
-                    issues.append(Issue("--faults", f"{item!r}: {sorted(seen & g)} in two groups"))
-                seen |= g
-            plan.partitions.append(Partition(groups, *_interval(t, issues, item)))
+            _partition(plan, rest, issues, item)
         elif kind in ("late", "slow", "fail"):
             _execution_fault(plan, kind, rest, issues, item)
         elif kind == "lose":
@@ -261,19 +247,43 @@ def parse_faults(spec: str | None, robots: Iterable[str] | None = None) -> Fault
                                 "stop, drop, delay, partition, corrupt, late, slow, fail, "
                                 "lose)"))
     if robots is not None:
-        known = set(robots)
-        named = {k.robot for k in plan.kills} | {s.robot for s in plan.stops}
-        named |= plan.execution_robots
-        named |= {x.to for x in plan.lose} - {BROKER}
-        for part in plan.partitions:
-            for g in part.groups:
-                named |= g - {BROKER}  # the broker may sit in a partition's group
-        for r in sorted(named - known):
-            issues.append(Issue("--faults", f"{r!r} is not a robot of the mission "
-                                f"({', '.join(sorted(known))})"))
+        _known_robots(plan, set(robots), issues)
     if issues:
         raise TransportError(issues)
     return plan
+
+
+def _partition(plan: FaultPlan, rest: str, issues: list[Issue], item: str) -> None:
+    """``partition:A+B|C@T1-T2``."""
+    groups_text, at_sep, t = rest.partition("@")
+    if not at_sep:
+        issues.append(Issue("--faults", f"{item!r}: expected partition:A+B|C@T1-T2"))
+        return
+    groups = tuple(frozenset(x for x in g.split("+") if x) for g in groups_text.split("|"))
+    if len(groups) < 2 or any(not g for g in groups):
+        issues.append(Issue("--faults", f"{item!r}: a partition needs two or more "
+                            "non-empty groups separated by '|'"))
+        return
+    seen: set[str] = set()
+    for g in groups:
+        if seen & g:
+            issues.append(Issue("--faults", f"{item!r}: {sorted(seen & g)} in two groups"))
+        seen |= g
+    plan.partitions.append(Partition(groups, *_interval(t, issues, item)))
+
+
+def _known_robots(plan: FaultPlan, known: set[str], issues: list[Issue]) -> None:
+    """Every robot the faults name is one of ``known`` (the broker may sit in a partition's
+    group and be lost messages to)."""
+    named = {k.robot for k in plan.kills} | {s.robot for s in plan.stops}
+    named |= plan.execution_robots
+    named |= {x.to for x in plan.lose} - {BROKER}
+    for part in plan.partitions:
+        for g in part.groups:
+            named |= g - {BROKER}
+    for r in sorted(named - known):
+        issues.append(Issue("--faults", f"{r!r} is not a robot of the mission "
+                            f"({', '.join(sorted(known))})"))
 
 
 def _lose(plan: FaultPlan, rest: str, issues: list[Issue], item: str) -> None:
