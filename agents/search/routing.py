@@ -17,6 +17,7 @@ a plan it refuses is never kept (``CBMAgent._consider`` and ``_intensify`` evalu
 from __future__ import annotations
 
 import logging
+from collections import OrderedDict
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -42,6 +43,9 @@ SWAP_STAR = True
 #: moves a call may take, per action of the plan (a descent from a poor plan takes about
 #: one per action; the bound only stops a pathological one)
 MOVES_PER_ACTION = 20
+#: the latest local optima a context keeps, for the warm start and to know one when it
+#: comes again (a descent from one takes no move)
+OPTIMA = 24
 
 
 def fast_arrays(ctx: Context) -> tuple[Any, ...] | None:
@@ -70,22 +74,71 @@ def _as_routes(seq: np.ndarray, lens: np.ndarray) -> Routes:
     return tuple(tuple(int(a) for a in seq[r, : lens[r]]) for r in range(seq.shape[0]))
 
 
-def descend(routes: Sequence[Sequence[int]], ctx: Context, rng: Rng) -> tuple[Routes, int]:
-    """The local search from ``routes`` to a local optimum: (routes, moves taken)."""
+Optima = OrderedDict[Routes, tuple[np.ndarray, float]]
+
+
+def _optima(ctx: Context) -> Optima:
+    """The context's latest local optima of the search (their routes' return times and the
+    search's eps), the latest last."""
+    got: Optima = ctx.cache.setdefault("route_optima", OrderedDict())
+    return got
+
+
+def _nearest(routes: Routes, optima: Optima) -> Routes | None:
+    """The local optimum with the most routes (robot by robot) equal to ``routes``'s, the
+    latest of those (None if none shares one)."""
+    best, most = None, 0
+    for opt in optima:
+        same = sum(a == b for a, b in zip(routes, opt))
+        if same >= most and same > 0:
+            best, most = opt, same
+    return best
+
+
+def descend(routes: Sequence[Sequence[int]], ctx: Context, rng: Rng,
+            warm: bool = True) -> tuple[Routes, int]:
+    """The local search from ``routes`` to a local optimum: (routes, moves taken).
+
+    With ``warm``, from the nearest of the latest local optima it ended at (``OPTIMA``),
+    it scores in its first pass only the pairs a changed route takes part in (the kernel's
+    warm start), and a plan that is one of them is returned as it is, with no move."""
+    from .operators import freeze  # operators imports this module
+
     RA = fast_arrays(ctx)
     assert RA is not None
     p = ctx.problem
-    seq, lens = _as_arrays(routes, p.n_actions)
-    placed = np.concatenate([np.asarray(r, np.int64) for r in routes if len(r)] or
+    key = freeze(routes)
+    optima = _optima(ctx)
+    if warm and key in optima:
+        optima.move_to_end(key)
+        return key, 0
+    seq, lens = _as_arrays(key, p.n_actions)
+    placed = np.concatenate([np.asarray(r, np.int64) for r in key if len(r)] or
                             [np.zeros(0, np.int64)])
     order = rng.permutation(placed)
     w_mk, w_c = ctx.evaluator.weights
+    ref = _nearest(key, optima) if warm else None
+    n_r = len(key)
+    fresh, rend0, idle_same, eps = None, None, False, 0.0
+    if ref is not None:
+        fresh = np.array([a != b for a, b in zip(key, ref)], np.bool_)
+        rend0, eps = optima[ref]
+        idle_same = all((len(a) == 0) == (len(b) == 0) for a, b in zip(key, ref))
+    rend = np.zeros(n_r)
+    eps_out = np.zeros(1)
+    max_moves = MOVES_PER_ACTION * max(len(placed), 1)
     moves, scored = route_search_kernel(seq, lens, order, neighbours_of(p, NEIGHBOURS), RA,
-                                        w_mk, w_c, MOVES_PER_ACTION * max(len(placed), 1),
-                                        SWAP_STAR)
+                                        w_mk, w_c, max_moves, SWAP_STAR, True, fresh, rend0,
+                                        idle_same, rend, eps, eps_out)
     ctx.cache["route_moves"] = ctx.cache.get("route_moves", 0) + int(moves)
     ctx.cache["route_scored"] = ctx.cache.get("route_scored", 0) + int(scored)
-    return _as_routes(seq, lens), int(moves)
+    out = _as_routes(seq, lens)
+    if moves < max_moves:  # a local optimum (not stopped by the bound)
+        optima[out] = (rend, float(eps_out[0]))
+        optima.move_to_end(out)
+        while len(optima) > OPTIMA:
+            optima.popitem(last=False)
+    return out, int(moves)
 
 
 def route_search(routes: Routes, ctx: Context, rng: Rng) -> Routes | None:

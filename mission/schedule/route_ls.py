@@ -344,9 +344,9 @@ def _linked(nb, rob, n_r):  # type: ignore[no-untyped-def]
     return adj
 
 
-@njit(cache=True)
 def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type: ignore[no-untyped-def]
-                        swap_star=True, skip_unchanged=True):
+                        swap_star=True, skip_unchanged=True, fresh=None, rend0=None,
+                        idle_same=False, rend_out=None, eps=0.0, eps_out=None):
     """The local search on routes ``seq[r, :lens[r]]`` (changed in place; each row long
     enough for every action): actions tried in ``order``, each against its neighbours
     ``nb[u]`` (-1: none); after each pass over the actions, SWAP* (``swap_star``) over the
@@ -358,7 +358,40 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
     tried (HGS's ``whenLastModified``, ``skip_unchanged``), so that they would not improve
     now either and the search takes the same moves as without the rule. With ``w_mk`` > 0
     the three latest returns count too (all that the makespan part of a value reads of the
-    other robots)."""
+    other robots).
+
+    The warm start: given ``fresh`` (per robot, its route differs from a local optimum's,
+    one this search ended at), ``rend0`` (that optimum's return times) and ``idle_same``
+    (its idle robots are these routes' idle robots), the first pass too scores only the
+    pairs with a fresh route (all, if the three latest returns differ from the optimum's;
+    the moves to an idle robot of every action, if the idle robots differ): the same rule,
+    as if this search had gone on from the one that ended there; SWAP* screens only the
+    pairs with a fresh route. ``rend_out`` (if given) gets the return times of the routes it
+    ends at.
+
+    A move is taken if it lowers the score by more than ``eps`` (if > 0; else 1e-9 of the
+    score it starts from); ``eps_out`` (if given) gets the one used. A warm start is exact
+    with the eps of the search that ended at the optimum it starts from: a pair that did
+    not improve by more than that eps there does not now."""
+    n_r = seq.shape[0]
+    if fresh is None:
+        fresh, rend0, idle_same = np.ones(n_r, np.bool_), np.zeros(n_r), False
+    if rend_out is None:
+        rend_out = np.zeros(n_r)
+    moves, scored, used = _route_search(seq, lens, order, nb, RA, w_mk, w_c, max_moves,
+                                        bool(swap_star), bool(skip_unchanged),
+                                        np.asarray(fresh, np.bool_),
+                                        np.asarray(rend0, np.float64), bool(idle_same),
+                                        rend_out, float(eps))
+    if eps_out is not None:
+        eps_out[0] = used
+    return moves, scored
+
+
+@njit(cache=True)
+def _route_search(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type: ignore[no-untyped-def]
+                  swap_star, skip_unchanged, fresh, rend0, idle_same, rend_out, eps):
+    """``route_search_kernel``'s search (see there)."""
     n_r = seq.shape[0]
     m = seq.shape[1]
     n_a = RA[8].shape[0]
@@ -388,17 +421,30 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
         total += rcost[r]
     top = np.full(3, -1, np.int64)
     latest3(rend, top)
-    eps = 1e-9 * (w_c * total + w_mk * max(_others_end(rend, -1, -1), 0.0)) + 1e-12
-    stale = np.ones((n_r, n_r), np.bool_)
+    if not eps > 0:
+        eps = 1e-9 * (w_c * total + w_mk * max(_others_end(rend, -1, -1), 0.0)) + 1e-12
     # when (in moves taken) each route, the three latest returns and the idle robots last
-    # changed, and when each action's moves were last tried
-    changed = np.zeros(n_r, np.int64)
-    idle_changed = 0
+    # changed, and when each action's moves were last tried: -1 at the optimum the warm
+    # start is from (a cold start: every route fresh)
+    stale = np.zeros((n_r, n_r), np.bool_)
+    changed = np.full(n_r, -1, np.int64)
+    idle_changed = -1
+    if not idle_same:
+        idle_changed = 0
+    for r in range(n_r):
+        if fresh[r]:
+            changed[r] = 0
+            _touch(stale, r)
     top_end = np.zeros(3)
     _retop(rend, top, top_end)
-    top_changed = 0
-    tried = np.zeros(n_a, np.int64)
-    first = True
+    top0 = np.full(3, -1, np.int64)
+    top0_end = np.zeros(3)
+    _retop(rend0, top0, top0_end)
+    top_changed = -1
+    for e in range(3):
+        if top0[e] != top[e] or top0_end[e] != top_end[e]:
+            top_changed = 0
+    tried = np.full(n_a, -1, np.int64)
     moves = 0
     scored = 0
     improved = True
@@ -409,7 +455,7 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                 continue
             since = tried[u]
             tried[u] = moves
-            retry = first or not skip_unchanged or (w_mk > 0 and top_changed > since)
+            retry = not skip_unchanged or (w_mk > 0 and top_changed > since)
             for e in range(nb.shape[1]):
                 v = nb[u, e]
                 if v < 0 or rob[v] < 0:
@@ -473,7 +519,6 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
                         top_changed = moves
                     idle_changed = moves
                     improved = True
-        first = False
         if not swap_star:
             continue
         adj = _linked(nb, rob, n_r)
@@ -494,4 +539,6 @@ def route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, max_moves,  # type:
             if _retop(rend, top, top_end):
                 top_changed = moves
             improved = True
-    return moves, scored
+    for r in range(n_r):
+        rend_out[r] = rend[r]
+    return moves, scored, eps

@@ -19,6 +19,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from test_segments import SETTINGS, problem_of, random_routes
 
+from agents.search.routing import _as_arrays as _as_seq
 from mission.schedule import OK, Evaluator
 from mission.schedule.route_ls import N_INTER, _apply_inter, _inter_value
 from mission.schedule.segments import build_route, eval_seq, latest3, routing_arrays
@@ -28,15 +29,6 @@ from mission.schedule.swap_star import screen_pair, swapped
 def _cost(r, route, RA):
     f, c, ok = eval_seq(r, np.asarray(route, np.int32), len(route), RA)
     return c
-
-
-def _as_seq(routes, n_actions):
-    seq = np.zeros((len(routes), n_actions + 1), np.int32)
-    lens = np.zeros(len(routes), np.int64)
-    for r, route in enumerate(routes):
-        seq[r, : len(route)] = route
-        lens[r] = len(route)
-    return seq, lens
 
 
 @given(data=st.data())
@@ -218,3 +210,67 @@ def test_skipping_unchanged_pairs_takes_the_same_moves(data: st.DataObject) -> N
     (s0, l0, m0, c0), (s1, l1, m1, c1) = out
     assert m0 == m1 and np.array_equal(l0, l1) and np.array_equal(s0, s1)
     assert c1 <= c0
+
+
+@given(data=st.data())
+@settings(SETTINGS, max_examples=150)
+def test_the_warm_start_from_a_local_optimum_takes_the_cold_starts_moves(
+        data: st.DataObject) -> None:
+    """From a local optimum the search ended at, with some routes changed (a few actions
+    moved at random), the warm start (``fresh``: the changed routes) takes the same moves, to
+    the same plan, as the cold start from the changed plan, and scores no more; from the
+    optimum itself it scores nothing (both with the eps of the search that ended there).
+    With the makespan weighted and SWAP* on, SWAP*'s exact check reads the other robots'
+    returns, which a pair screened before does not see again (as in the cold search): there
+    the plan it ends at is checked to be a local optimum of the node moves, and valid."""
+    from agents.search.neighbours import neighbour_lists
+    from mission.schedule.route_ls import route_search_kernel
+
+    p = problem_of(data, robots_max=6, actions_max=40, places_max=30, span=99, weights=True)
+    ev = Evaluator(p)
+    RA = routing_arrays(p, ev.arrays)
+    assert RA is not None
+    routes = random_routes(data, p)
+    nb = neighbour_lists(p, data.draw(st.integers(1, 6)))
+    w_mk, w_c = ev.weights
+    if data.draw(st.booleans()):
+        w_mk = 0.0
+    swap = data.draw(st.booleans())
+    placed = [a for r in routes for a in r]
+    orders = [np.asarray(data.draw(st.permutations(placed)), np.int64) for _ in range(2)]
+    eps = np.zeros(1)
+
+    def search(plan, order, fresh=None, rend0=None, idle_same=False, swap=swap):
+        seq, lens = _as_seq(plan, p.n_actions)
+        rend = np.zeros(p.n_robots)
+        moves, scored = route_search_kernel(seq, lens, order, nb, RA, w_mk, w_c, 10_000,
+                                            swap, True, fresh, rend0, idle_same, rend,
+                                            eps[0], eps)
+        out = [[int(a) for a in seq[r, : lens[r]]] for r in range(p.n_robots)]
+        return out, moves, scored, rend
+
+    opt, _, _, rend0 = search(routes, orders[0])
+    # from the optimum itself: nothing to score
+    same = np.zeros(p.n_robots, np.bool_)
+    assert search(opt, orders[1], same, rend0, True)[:3] == (opt, 0, 0)
+    # a few actions moved to random places of robots able to do them
+    plan = [list(r) for r in opt]
+    for _ in range(data.draw(st.integers(1, 4))):
+        a = data.draw(st.sampled_from(placed))
+        for r in plan:
+            if a in r:
+                r.remove(a)
+        r = data.draw(st.sampled_from([int(x) for x in p.capable_robots(a)]))
+        plan[r].insert(data.draw(st.integers(0, len(plan[r]))), a)
+    fresh = np.array([a != b for a, b in zip(plan, opt)], np.bool_)
+    idle_same = all((len(a) == 0) == (len(b) == 0) for a, b in zip(plan, opt))
+    cold = search(plan, orders[1])
+    warm = search(plan, orders[1], fresh, rend0, idle_same)
+    st0, _, _ = ev.evaluate(plan)
+    st1, _, _ = ev.evaluate(warm[0])
+    assert st1 == OK or st0 != OK
+    if w_mk == 0.0 or not swap:
+        assert warm[0] == cold[0] and warm[1] == cold[1]
+        assert warm[2] <= cold[2]
+    else:  # a local optimum of the node moves: the search without SWAP* takes none
+        assert search(warm[0], orders[0], swap=False)[1] == 0
