@@ -27,7 +27,8 @@ def _plans(n_plans: int, n_actions: int, n_robots: int, seed: int = 0) -> list[l
 
 
 def _elites(plans: list[list[list[int]]]) -> ElitesMsg:
-    return ElitesMsg(sender="r", mission_id="m", best_score=0.5, weights=[[0.5, 0.5]],
+    return ElitesMsg(sender="r", mission_id="m", best_score=0.5,
+                     weights={"diversification": {"swap": 0.5}, "intensification": {"swap": 0.5}},
                      elites=[Elite(routes=p, makespan=10.0 + i, cost=1.0)
                              for i, p in enumerate(plans)])
 
