@@ -23,13 +23,9 @@ from mission.problem import Problem
 from mission.schedule import MOVE, OK, REVERSE, SWAP, Evaluator, Routes
 
 from .granular import evaluate_routes, size_budget
-from .routing import fast_arrays, fast_reinsert
+from .routing import fast_arrays, fast_reinsert, freeze
 
 Rng = np.random.Generator
-
-
-def freeze(routes: Sequence[Sequence[int]]) -> Routes:
-    return tuple(tuple(int(a) for a in r) for r in routes)
 
 
 @dataclass

@@ -95,6 +95,11 @@ def _nearest(routes: Routes, optima: Optima) -> Routes | None:
     return best
 
 
+def freeze(routes: Sequence[Sequence[int]]) -> Routes:
+    """A plan as the nested tuples the search keys its plans by."""
+    return tuple(tuple(int(a) for a in r) for r in routes)
+
+
 def descend(routes: Sequence[Sequence[int]], ctx: Context, rng: Rng,
             warm: bool = True) -> tuple[Routes, int]:
     """The local search from ``routes`` to a local optimum: (routes, moves taken).
@@ -102,8 +107,6 @@ def descend(routes: Sequence[Sequence[int]], ctx: Context, rng: Rng,
     With ``warm``, from the nearest of the latest local optima it ended at (``OPTIMA``),
     it scores in its first pass only the pairs a changed route takes part in (the kernel's
     warm start), and a plan that is one of them is returned as it is, with no move."""
-    from .operators import freeze  # operators imports this module
-
     RA = fast_arrays(ctx)
     assert RA is not None
     p = ctx.problem
