@@ -203,8 +203,12 @@ def test_the_mobile_manipulator_killed_mid_execution_every_rule_of_the_mission_h
         assert not left, f"mm-1 killed at 150 s with {left} to do, and no revision"
         pytest.skip("the plan of consensus left mm-1 nothing after its kill at 150 s: "
                     "no repair to check")
-    rev = ex["revisions"][0]
-    assert rev["cause"] == "lost mm-1" and "error" not in rev, rev
+    # the first revision for the loss in force; an attempt before it may have failed and not
+    # been published (it says why), as a revision that fails the checks must not be
+    assert ex["revisions"][0]["cause"] == "lost mm-1", ex["revisions"]
+    failed = [r for r in ex["revisions"] if "error" in r]
+    assert all(r["cause"] == "lost mm-1" and r["error"] for r in failed), failed
+    rev = next(r for r in ex["revisions"] if r["cause"] == "lost mm-1" and "error" not in r)
     assert rev["impossible"] == ex["impossible"]
 
 
