@@ -246,12 +246,11 @@ def keep_plan(r: Robot, data: Any, revision: int) -> None:
     finite times); this robot's entries are what it serves."""
     if not isinstance(data, dict) or revision <= r.plan_revision:
         return
-    agent = r.agent
     try:
         # the mission the plan carries (amended, or the whole one when the plan gives work
         # to a robot out of the roster: this one, benched at consensus and back), else ours
-        problem = amended_problem(r, data) or r.problem or \
-            (agent.problem if agent is not None else None)
+        # (the agent's, or the roster revision that came after consensus: serve_revision)
+        problem = amended_problem(r, data) or r.problem
         if problem is None:
             raise MissionError([Issue("the broker's plan", "no mission in force here yet")])
         plan = plan_of_mission(data, problem, "the broker's plan")

@@ -71,10 +71,9 @@ MISSION: dict[str, Any] = {
 def _robot(with_mission: bool = True) -> SimpleNamespace:
     from mission.problem import compile_mission
 
-    agent = SimpleNamespace(problem=compile_mission(copy.deepcopy(MISSION), "test"))
+    problem = compile_mission(copy.deepcopy(MISSION), "test") if with_mission else None
     return SimpleNamespace(rid="ugv-1", plan=None, plan_revision=-1, own_schedule=[],
-                           ignored=0, state_lock=threading.Lock(), problem=None,
-                           agent=agent if with_mission else None)
+                           ignored=0, state_lock=threading.Lock(), problem=problem)
 
 
 def test_the_robot_keeps_a_plan_and_refuses_a_malformed_one_after_it() -> None:
@@ -115,7 +114,7 @@ def test_a_replanned_plan_not_of_the_mission_is_not_kept(plan: dict[str, Any],
     keep_plan(r, dict(plan, revision=1), 1)  # type: ignore[arg-type]
     assert r.plan_revision == 0 and r.ignored == 1
     assert [e["action"] for e in r.own_schedule] == ["a"]
-    problems = [str(i) for i in plan_problems(r.agent.problem, Plan.from_json(plan))]
+    problems = [str(i) for i in plan_problems(r.problem, Plan.from_json(plan))]
     assert any(named in p for p in problems), problems
 
 
@@ -169,7 +168,7 @@ def test_a_roster_revision_after_consensus_is_the_mission_the_plans_are_checked_
     alone["actions"] = alone["actions"][:1]
     alone["tree"] = {"id": "root", "q": "AND", "children": [{"action": "a"}]}
     r = _robot()
-    r.agent = SimpleNamespace(problem=compile_mission(copy.deepcopy(alone), "test"))
+    r.problem = compile_mission(copy.deepcopy(alone), "test")
     r.mid, r.amended, r.stale, r.bad_missions = "m", None, 0, 0
     r.phase = RobotPhase.SERVING
     r.mission = SimpleNamespace(revision=1, digest="d1", mission=alone)
