@@ -210,11 +210,10 @@ def test_receive_rejects_bad_genotypes_and_lies(greenhouse):
     assert np.allclose(a.weights, w_before)  # its claimed best score is not believed
 
 
-def test_mimetism_moves_weights_towards_a_better_agent(greenhouse):
-    p = greenhouse[5]
-    a = _agent(p)
+def _better_with_target(p, a):
+    """An agent made clearly better than ``a`` (a few cycles more), and weights for ``a`` to
+    imitate: its allowed operators, diversification all on the first one."""
     b = _agent(p, seed=3)
-    # make b clearly better: give it a's best plus a few cycles
     for _ in range(40):
         b.run_cycle()
     if b.best_score >= a.best_score:
@@ -222,6 +221,13 @@ def test_mimetism_moves_weights_towards_a_better_agent(greenhouse):
     target = np.where(a.allowed > 0, 1.0, 0.0)
     target[DIVERSIFICATION] = 0
     target[DIVERSIFICATION, 0] = 1.0
+    return b, target
+
+
+def test_mimetism_moves_weights_towards_a_better_agent(greenhouse):
+    p = greenhouse[5]
+    a = _agent(p)
+    b, target = _better_with_target(p, a)
     w0 = a.weights.copy()
     a.receive(Message("b", b.best_score, b.elites(), target))
     rho = a.config.rho
@@ -254,14 +260,7 @@ def test_weights_travel_by_name_and_other_operators_are_not_imitated(greenhouse)
     assert a.weights_of(wrong) is None
     short = {**named, "diversification": dict(list(named["diversification"].items())[1:])}
     assert a.weights_of(short) is None and a.weights_of({"diversification": {}}) is None
-    b = _agent(p, seed=3)
-    for _ in range(40):
-        b.run_cycle()
-    if b.best_score >= a.best_score:
-        pytest.skip("b did not get better than a with this seed")
-    target = np.where(a.allowed > 0, 1.0, 0.0)
-    target[DIVERSIFICATION] = 0
-    target[DIVERSIFICATION, 0] = 1.0
+    b, target = _better_with_target(p, a)
     a.receive(Message("b", b.best_score, b.elites(), target))
     twin.receive(Message("b", b.best_score, b.elites(), twin.named_weights(target)))
     assert twin.imitations == a.imitations == 1 and np.array_equal(twin.weights, a.weights)

@@ -13,6 +13,7 @@ ends where no screened exchange lowers the builder's score.
 from __future__ import annotations
 
 import itertools
+from typing import Any
 
 import numpy as np
 from hypothesis import assume, given, settings
@@ -181,14 +182,12 @@ def test_the_other_robots_latest_return_from_the_three_latest(ends, data) -> Non
     assert others_top(rend, top, r1, r2) == _others_end(rend, r1, r2)
 
 
-@given(data=st.data())
-@settings(SETTINGS, max_examples=150)
-def test_skipping_unchanged_pairs_takes_the_same_moves(data: st.DataObject) -> None:
-    """The local search that scores u's moves with v again only when something they depend
-    on changed (``skip_unchanged``) takes the same moves, to the same plan, as the one that
-    scores every pair at every pass, and scores no more."""
+def _search_case(data: st.DataObject) -> tuple[Any, ...]:
+    """A random routing mission, its routing arrays, random routes, granular neighbours,
+    the weights (travel alone, half the time: only the routes' own changes count) and
+    whether SWAP* is on: (problem, evaluator, arrays, routes, neighbours, w_mk, w_c,
+    swap)."""
     from agents.search.neighbours import neighbour_lists
-    from mission.schedule.route_ls import route_search_kernel
 
     p = problem_of(data, robots_max=6, actions_max=40, places_max=30, span=99, weights=True)
     ev = Evaluator(p)
@@ -196,11 +195,22 @@ def test_skipping_unchanged_pairs_takes_the_same_moves(data: st.DataObject) -> N
     assert RA is not None
     routes = random_routes(data, p)
     nb = neighbour_lists(p, data.draw(st.integers(1, 6)))
-    order = np.asarray(data.draw(st.permutations([a for r in routes for a in r])), np.int64)
     w_mk, w_c = ev.weights
-    if data.draw(st.booleans()):  # travel alone: only the routes' own changes count
+    if data.draw(st.booleans()):
         w_mk = 0.0
-    swap = data.draw(st.booleans())
+    return p, ev, RA, routes, nb, w_mk, w_c, data.draw(st.booleans())
+
+
+@given(data=st.data())
+@settings(SETTINGS, max_examples=150)
+def test_skipping_unchanged_pairs_takes_the_same_moves(data: st.DataObject) -> None:
+    """The local search that scores u's moves with v again only when something they depend
+    on changed (``skip_unchanged``) takes the same moves, to the same plan, as the one that
+    scores every pair at every pass, and scores no more."""
+    from mission.schedule.route_ls import route_search_kernel
+
+    p, ev, RA, routes, nb, w_mk, w_c, swap = _search_case(data)
+    order = np.asarray(data.draw(st.permutations([a for r in routes for a in r])), np.int64)
     out = []
     for skip in (False, True):
         seq, lens = _as_seq(routes, p.n_actions)
@@ -223,19 +233,9 @@ def test_the_warm_start_from_a_local_optimum_takes_the_cold_starts_moves(
     With the makespan weighted and SWAP* on, SWAP*'s exact check reads the other robots'
     returns, which a pair screened before does not see again (as in the cold search): there
     the plan it ends at is checked to be a local optimum of the node moves, and valid."""
-    from agents.search.neighbours import neighbour_lists
     from mission.schedule.route_ls import route_search_kernel
 
-    p = problem_of(data, robots_max=6, actions_max=40, places_max=30, span=99, weights=True)
-    ev = Evaluator(p)
-    RA = routing_arrays(p, ev.arrays)
-    assert RA is not None
-    routes = random_routes(data, p)
-    nb = neighbour_lists(p, data.draw(st.integers(1, 6)))
-    w_mk, w_c = ev.weights
-    if data.draw(st.booleans()):
-        w_mk = 0.0
-    swap = data.draw(st.booleans())
+    p, ev, RA, routes, nb, w_mk, w_c, swap = _search_case(data)
     placed = [a for r in routes for a in r]
     orders = [np.asarray(data.draw(st.permutations(placed)), np.int64) for _ in range(2)]
     eps = np.zeros(1)
