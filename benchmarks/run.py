@@ -402,7 +402,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks "
                     "(the other sections of RESULTS.md are kept from their last run)")
     ap.add_argument("--long", action="store_true", help="also the long sections (" + ", ".join(
-        n for n, b in REGISTRY.items() if b.long) + "; about 95 minutes more at full length: "
+        n for n, b in REGISTRY.items() if b.long) + "; over an hour more at full length: "
         "without it, RESULTS.md shows their last run)")
     ap.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     ap.add_argument("--seed", type=int, default=1)
