@@ -2,7 +2,8 @@
 (exactly as the one-process coalition: ``agents.search.coalition._result``), the proposal, and
 every live robot's acknowledgement of its own schedule.
 
-A roster change during consensus sends everyone back to planning (:class:`RosterChanged`).
+A roster change during consensus sends everyone back to planning: the steps end with a
+:class:`RosterChanged` outcome, which ``main`` takes as the transition back.
 """
 
 from __future__ import annotations
@@ -16,10 +17,11 @@ from mission.schedule import Schedule
 from transport.messages import EntryMsg, ProposalMsg
 
 from ..phases import RobotPhase
-from ..retransmit import retransmit_until
+from ..retransmit import Retransmit
 from ..runtime import BROKER
 from ..search.fitness import Archive
 from ..search.merge import evaluate_claim, merge_plans, pick_plan
+from .loop import run_until
 from .publish import control
 from .receive import poll
 from .rosters import reroster
@@ -28,11 +30,20 @@ from .state import BrokerFailure, BrokerState, Phase, RosterChanged
 log = logging.getLogger("mrplan.broker")
 
 
-def _consensus_poll(b: BrokerState) -> None:
+def _consensus_poll(b: BrokerState) -> RosterChanged | None:
+    """A look at the inboxes in consensus: a roster change (published now, or the mission
+    blocked) takes the broker back to planning."""
     poll(b)
     if (b.rs.dirty and reroster(b)) or b.rs.blocked:
         b.set_phase(Phase.PLANNING)
-        raise RosterChanged()
+        return RosterChanged(b.rs.revision)
+    return None
+
+
+def _until_answered(b: BrokerState, r: Retransmit[str]) -> list[str] | RosterChanged:
+    """``r`` as a step of the broker's loop, each after a look at the inboxes that checks
+    the roster: who is still pending at its end, or the roster change."""
+    return run_until(b, lambda: _consensus_poll(b) or r.step(), look=lambda: None)
 
 
 def _not_failed(b: BrokerState, r: str) -> bool:
@@ -40,23 +51,26 @@ def _not_failed(b: BrokerState, r: str) -> bool:
     return p is None or p.phase != RobotPhase.ERROR
 
 
-def collect_finals(b: BrokerState, reason: str) -> None:
+def collect_finals(b: BrokerState, reason: str) -> RosterChanged | None:
     """"stop" (repeated) until every live robot sent its archive, or ``--ack-timeout``
-    after the stop or the last archive that came (a large team answers over seconds)."""
+    after the stop or the last archive that came (a large team answers over seconds); a
+    roster change meanwhile is the outcome."""
     b.set_phase(Phase.CONSENSUS)
     b.clock.t_stop = time.perf_counter()
     log.info("planning ends: %s", reason)
     b.clock.end_reason = reason
     # the timeout counts from the last archive that came, and once "stop" went out: a
     # broker short of CPU (32 robots on 2 cores) can take longer than it over its first poll
-    waiting = retransmit_until(
+    waiting = _until_answered(b, Retransmit(
         lambda: [r for r in b.live() if r not in b.heard.finals and _not_failed(b, r)],
         lambda waiting: control(b, "stop", waiting, reason),
-        timeout=b.planning.ack_timeout, look=lambda: _consensus_poll(b), wait=b.tick,
-        answers=lambda: len(b.heard.finals))
+        timeout=b.planning.ack_timeout, answers=lambda: len(b.heard.finals)))
+    if isinstance(waiting, RosterChanged):
+        return waiting
     if waiting:
         log.warning("no archive from %s within %g s: going on without", waiting,
                     b.planning.ack_timeout)
+    return None
 
 
 def merge(b: BrokerState) -> tuple[Archive, dict[str, Any]]:
@@ -120,10 +134,11 @@ def propose(b: BrokerState, archive: Archive) -> tuple[Schedule, ProposalMsg]:
     return sched, msg
 
 
-def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any]:
+def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any] | RosterChanged:
     """The proposal (repeated) until every live robot settled, or ``--ack-timeout`` after
     it or the last robot that settled: an ok counts at once, a rejection when it comes
-    twice (a garbled proposal or ack is answered again). What each robot answered."""
+    twice (a garbled proposal or ack is answered again). What each robot answered, or a
+    roster change meanwhile."""
     t0 = time.perf_counter()
     heard = b.heard
     with b.lock:
@@ -141,11 +156,12 @@ def collect_acks(b: BrokerState, proposal: ProposalMsg) -> dict[str, Any]:
     # the timeout counts from the last robot that settled, and once the proposal went out
     # (as "stop" above): measured, the broker's first poll took over --ack-timeout at
     # 1,000 plants and 32 robots on 2 cores, and the proposal never went out (0 of 32)
-    retransmit_until(
+    changed = _until_answered(b, Retransmit(
         waiting,
         lambda _waiting: b.net.publish(b.net.keys.proposal, proposal, block=True),
-        timeout=b.planning.ack_timeout, look=lambda: _consensus_poll(b), wait=b.tick,
-        answers=lambda: len(settled()))
+        timeout=b.planning.ack_timeout, answers=lambda: len(settled())))
+    if isinstance(changed, RosterChanged):
+        return changed
     acks = _answers(b, proposal)
     missing = [r for r in b.rs.roster if acks[r] != "ok"]
     if missing:

@@ -1,29 +1,23 @@
-"""The broker's one loop (:func:`run_until`): every phase that waits on the network is a
-step (what to do after the inboxes were read, and whether the phase is over) run by it,
-never a ``while`` of its own; the resends are :func:`agents.retransmit.retransmit_until`'s.
-A step returns None to be taken again after the broker's tick, :data:`AGAIN` to be taken
-again at once (after the inboxes), or the phase's outcome."""
+"""The broker's loop (:func:`run_until`): every phase that waits on the network is a step
+(what to do after the inboxes were read, and whether the phase is over) run by
+:func:`agents.loop.run` with the broker's inboxes and tick, never a ``while`` of its own; the
+resends are :func:`agents.retransmit.retransmit_until`'s, steps of the same loop. A step
+returns None to be taken again after the broker's tick, :data:`AGAIN` to be taken again at
+once (after the inboxes), or the phase's outcome."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Final, TypeVar
+from typing import TYPE_CHECKING, TypeVar
+
+from ..loop import AGAIN, Again, run
 
 if TYPE_CHECKING:
     from .state import BrokerState
 
 T = TypeVar("T")
 
-
-class Again:
-    """The type of :data:`AGAIN`."""
-
-    def __repr__(self) -> str:
-        return "AGAIN"
-
-
-#: a step's answer: look at the inboxes again at once, without the tick
-AGAIN: Final = Again()
+__all__ = ["AGAIN", "Again", "run_until"]
 
 
 def run_until(b: BrokerState, step: Callable[[], T | Again | None], *,
@@ -36,10 +30,4 @@ def run_until(b: BrokerState, step: Callable[[], T | Again | None], *,
 
     reading = look if look is not None else (lambda: poll(b))
     pause = b.tick if wait is None else wait
-    while True:
-        reading()
-        out = step()
-        if out is None:
-            pause()
-        elif not isinstance(out, Again):
-            return out
+    return run(step, look=reading, wait=pause)

@@ -16,11 +16,13 @@ from typing import Any
 
 from agents.exits import Exit
 from mission.problem import Problem
+from mission.schedule import Schedule
 from transport.faults import parse_faults
 
 from ..config import BrokerConfig
 from ..report import broken_rules
 from ..runtime import terminate_on_sigterm
+from ..search.fitness import Archive
 from .consensus import collect_acks, collect_finals, merge, propose
 from .execution import execute
 from .planning import plan_until_done
@@ -87,20 +89,32 @@ class Broker:
 
     @staticmethod
     def _plan(b: BrokerState) -> None:
-        """Planning and consensus (again after a roster change during consensus)."""
+        """Planning and consensus; a roster change during consensus (its outcome,
+        :class:`RosterChanged`) is the transition back to planning."""
         while True:
-            try:
-                reason = plan_until_done(b)
-                collect_finals(b, reason)
-                archive, extra = merge(b)
-                sched, proposal = propose(b, archive)
-                consensus: dict[str, Any] = collect_acks(b, proposal)
-            except RosterChanged:
-                log.warning("the roster changed during consensus: planning again")
-                continue
-            break
+            out = _consensus(b, plan_until_done(b))
+            if not isinstance(out, RosterChanged):
+                break
+            log.warning("the roster changed during consensus: planning again (revision %d)",
+                        out.revision)
+        sched, archive, extra, consensus = out
         consensus["at"] = round(time.time(), 3)
         finish(b, sched, archive, build_stats(b, extra, consensus))
+
+
+def _consensus(b: BrokerState, reason: str
+               ) -> tuple[Schedule, Archive, dict[str, Any], dict[str, Any]] | RosterChanged:
+    """Phase ``consensus`` after planning ended for ``reason``: the archives, the merge,
+    the proposal and the acknowledgements; or a roster change meanwhile."""
+    changed = collect_finals(b, reason)
+    if changed is not None:
+        return changed
+    archive, extra = merge(b)
+    sched, proposal = propose(b, archive)
+    consensus = collect_acks(b, proposal)
+    if isinstance(consensus, RosterChanged):
+        return consensus
+    return sched, archive, extra, consensus
 
 
 def cmd_broker(config: BrokerConfig) -> int:

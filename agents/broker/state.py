@@ -65,8 +65,13 @@ class BrokerFailure(Exception):
         self.code = code
 
 
-class RosterChanged(Exception):
-    """A new roster was published during consensus: back to planning."""
+@dataclass(frozen=True)
+class RosterChanged:
+    """A consensus step's outcome (a transition, not an exception): a new roster was
+    published during consensus (a robot lost or joining, or the mission blocked): the
+    broker is back in ``planning`` and plans the new revision."""
+
+    revision: int
 
 
 @dataclass

@@ -24,6 +24,7 @@ from transport.keys import check_chunk
 from transport.messages import MissionMsg, ProposalMsg
 
 from ..config import RobotConfig
+from ..loop import run
 from ..runtime import ParentWatch, nice_from_env, terminate_on_sigterm, warm_up
 from ..search.cbm import CBMAgent, Message
 from . import repairing
@@ -203,56 +204,61 @@ class Robot:
                  self.settings.connect, self.warm_s)
 
     def loop(self) -> None:
-        """Everything until the broker says "done" (or, with --serve, until interrupted)."""
+        """Everything until the broker says "done" (or, with --serve, until interrupted):
+        :meth:`_step` run by the processes' one loop (``agents.loop.run``; it naps itself)."""
+        self._deadline = time.monotonic() + self.wait_timeout
+        self._next_get = 0.0
+        run(self._step)
+
+    def _step(self) -> bool | None:
+        """One look at everything: True when the robot leaves."""
         k = self.node.keys
-        deadline = time.monotonic() + self.wait_timeout
-        next_get = 0.0
-        while True:
-            check_alive(self)
-            for m in self.mission_box.drain():
-                on_mission(self, m)
-            now = time.monotonic()
-            if self.mission is None:
-                if now >= next_get:
-                    m = self.node.get_message(k.mission, ("mission",), timeout=1.0)
-                    if m is not None:
-                        on_mission(self, m)
-                    # the broker there repeats its mission to whoever lacks it: asking
-                    # is for a broker not heard of yet (32 robots asking a broker that
-                    # prepares a large mission took its GIL 30 times a second)
-                    next_get = time.monotonic() + (MISSION_ASK_S if self.broker_present
-                                                   else 0.5)
-                if self.broker_present:  # alive, preparing: --wait-timeout counts from
-                    deadline = now + self.wait_timeout  # when it was last there
-                if self.mission is None and now > deadline:
-                    raise RobotFailure(f"robot {self.rid}: no mission {self.mid!r} from a "
-                                       f"broker within {self.wait_timeout:g} s (connect: "
-                                       f"{', '.join(self.settings.connect) or 'none'})",
-                                       Exit.LOST)
-            elif self.agent is None and now > deadline:
-                raise RobotFailure(f"robot {self.rid} is in no roster of mission {self.mid} "
-                                   f"within {self.wait_timeout:g} s (roster: "
-                                   f"{', '.join(self.mission.robots)})")
-            if not repairing.step(self):  # a repair's search paces the loop itself
-                self._search_step()
-            take_elites(self)
-            controls(self)
-            proposals(self)
-            plans(self)
-            if self.done_seen:
-                if not self.serve:
-                    self.set_phase(RobotPhase.LEAVING)
-                    progress(self, force=True)
-                    return
-                if not self._serving:
-                    self._start_serving()
-                if self.executor is not None and self.executor.step():
-                    log.info("the broker says the execution is over")
-                    self.set_phase(RobotPhase.LEAVING)
-                    progress(self, force=True)
-                    return
-            ask_broker(self)
-            progress(self)
+        check_alive(self)
+        for m in self.mission_box.drain():
+            on_mission(self, m)
+        now = time.monotonic()
+        if self.mission is None:
+            if now >= self._next_get:
+                m = self.node.get_message(k.mission, ("mission",), timeout=1.0)
+                if m is not None:
+                    on_mission(self, m)
+                # the broker there repeats its mission to whoever lacks it: asking
+                # is for a broker not heard of yet (32 robots asking a broker that
+                # prepares a large mission took its GIL 30 times a second)
+                self._next_get = time.monotonic() + (MISSION_ASK_S if self.broker_present
+                                                     else 0.5)
+            if self.broker_present:  # alive, preparing: --wait-timeout counts from
+                self._deadline = now + self.wait_timeout  # when it was last there
+            if self.mission is None and now > self._deadline:
+                raise RobotFailure(f"robot {self.rid}: no mission {self.mid!r} from a "
+                                   f"broker within {self.wait_timeout:g} s (connect: "
+                                   f"{', '.join(self.settings.connect) or 'none'})",
+                                   Exit.LOST)
+        elif self.agent is None and now > self._deadline:
+            raise RobotFailure(f"robot {self.rid} is in no roster of mission {self.mid} "
+                               f"within {self.wait_timeout:g} s (roster: "
+                               f"{', '.join(self.mission.robots)})")
+        if not repairing.step(self):  # a repair's search paces the loop itself
+            self._search_step()
+        take_elites(self)
+        controls(self)
+        proposals(self)
+        plans(self)
+        if self.done_seen:
+            if not self.serve:
+                self.set_phase(RobotPhase.LEAVING)
+                progress(self, force=True)
+                return True
+            if not self._serving:
+                self._start_serving()
+            if self.executor is not None and self.executor.step():
+                log.info("the broker says the execution is over")
+                self.set_phase(RobotPhase.LEAVING)
+                progress(self, force=True)
+                return True
+        ask_broker(self)
+        progress(self)
+        return None
 
     def _search_step(self) -> None:
         """The search runs on the worker's thread: here its elites go out, its budget ends
