@@ -1,5 +1,5 @@
 """Robot processes forked from the launcher, which has already imported mrplan and loaded
-its kernels: ``mrplan run`` on one machine (issue 27).
+its kernels: ``mrplan run`` on one machine.
 
 A robot started as ``python -m mrplan robot ...`` spends about 1.3 s of CPU importing
 numpy, numba, pydantic, Zenoh and mrplan and loading the schedule kernels before it says

@@ -75,7 +75,7 @@ def cmd_console(args: argparse.Namespace) -> int:
     except ImportError as exc:
         print(f"mrplan console: the console's dependencies are missing ({exc}): "
               "pip install 'mrplan[console]'", file=sys.stderr)
-        return 2
+        return Exit.INPUT
     from mrplan.args import transport_config
     from transport.config import DEFAULT_BROKER_ENDPOINT
     from transport.keys import check_chunk
@@ -92,10 +92,10 @@ def cmd_console(args: argparse.Namespace) -> int:
             default_connect=[DEFAULT_BROKER_ENDPOINT])
     except ValueError as exc:
         print(f"mrplan console: {exc}", file=sys.stderr)
-        return 2
+        return Exit.INPUT
     if not 0 <= args.port <= 65535:
         print(f"mrplan console: --port {args.port}: not a port", file=sys.stderr)
-        return 2
+        return Exit.INPUT
     identity, may_control, who = _identity(args)
     node = Node(settings, identity.id if identity is not None else "console",
                 args.mission_id, identity=identity, warn_connect=True)
@@ -117,7 +117,7 @@ def cmd_console(args: argparse.Namespace) -> int:
         if sender is not None:
             sender.stop()
         node.close()
-    return 0
+    return Exit.OK
 
 
 def _serve(server: Any, args: argparse.Namespace, token: str | None, who: str) -> None:
