@@ -40,6 +40,9 @@ SHED_AT = 200
 SHED_WINDOW_S = 1.0
 SHED_S = 1.0
 SHED_MAX_S = 8.0
+#: an inbox shed is *stale* while shed and this long after it listens again: what honest
+#: senders put meanwhile was lost here, and its reader fetches it by query until then
+STALE_AFTER_S = 1.0
 
 
 class _Subscribed:
@@ -97,6 +100,8 @@ class Inbox(_Subscribed):
         #: the flood's window: its start and the samples screened out since
         self._window = (time.monotonic(), 0)
         self._shed_for = SHED_S
+        #: until when (monotonic) what was put on the key may have been lost here (:meth:`stale`)
+        self.stale_until = 0.0
         self.sub = self._declare()
         self._thread = threading.Thread(target=self._receive, args=(self.sub.handler,),
                                         name=f"inbox {key}", daemon=True)
@@ -175,6 +180,7 @@ class Inbox(_Subscribed):
         log.warning("inbox %s: %d messages screened out in %.1f s (a flood): not subscribed "
                     "for %.0f s", self.key, n, SHED_WINDOW_S, period)
         until = time.monotonic() + period
+        self.stale_until = until + STALE_AFTER_S
         while time.monotonic() < until:
             if self._closed:
                 return None
@@ -185,6 +191,12 @@ class Inbox(_Subscribed):
             self.sub = self._declare()
         self._window = (time.monotonic(), 0)
         return self.sub.handler
+
+    def stale(self) -> bool:
+        """Whether messages put on the key may have been lost here in a shed (while shed and
+        :data:`STALE_AFTER_S` after): a reader that must not miss one fetches what it needs by
+        query meanwhile, at its fast pace, instead of waiting for a message to be overdue."""
+        return time.monotonic() < self.stale_until
 
     def close(self) -> None:
         """Undeclared, and its thread out of Zenoh's code before this returns (a thread

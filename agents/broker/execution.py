@@ -40,7 +40,7 @@ from .amending import take_amendments
 from .loop import AGAIN, Again, run_until
 from .publish import exec_control, remind
 from .receive import poll
-from .repair import awaited, repair, repair_cause
+from .repair import awaited, confirmed_cause, repair
 from .state import BrokerFailure, BrokerState, Phase
 from .supervision import Supervision, heal_now, poll_events
 
@@ -85,7 +85,7 @@ def _executing_step(b: BrokerState, sup: Supervision, sent: dict[str, float],
         log.error("execution: %s", why)
         _finish(b, sup, why)
         raise BrokerFailure(f"the execution cannot go on: {why}", code)
-    cause = None if _nobody(b, sup) else repair_cause(b, sup) or take_amendments(b, sup)
+    cause = None if _nobody(b, sup) else confirmed_cause(b, sup) or take_amendments(b, sup)
     if cause is not None:
         repair(b, sup, cause)
         return AGAIN

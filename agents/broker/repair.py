@@ -46,7 +46,14 @@ from .loop import run_until
 from .publish import exec_control
 from .serving import as_revision, broker_replan, replan_failure
 from .state import BrokerState, Phase
-from .supervision import DELAY_QUIET_S, Supervision, heal_now, poll_events, take_events
+from .supervision import (
+    DELAY_QUIET_S,
+    HEAL_EVERY_S,
+    Supervision,
+    heal_now,
+    poll_events,
+    take_events,
+)
 from .teamrepair import team_plan
 
 if TYPE_CHECKING:
@@ -54,6 +61,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("mrplan.broker")
 
+#: the cause of a revision for a projected end too late
+DELAY = "delay"
 #: after "hold", this long (wall) for the events already on their way
 SETTLE_S = 0.15
 #: the frozen horizon covers the repair's search time and this many wall seconds more,
@@ -87,8 +96,22 @@ def repair_cause(b: BrokerState, sup: Supervision) -> str | None:
     if time.monotonic() - sup.last_revision > DELAY_QUIET_S and planned > 0:
         end = st.projected_end(now)
         if end > planned * (1 + b.planning.repair_delay) and end != float("inf"):
-            return f"delay: projected end {end:.1f} s against {planned:.1f} s"
+            return f"{DELAY}: projected end {end:.1f} s against {planned:.1f} s"
     return None
+
+
+def confirmed_cause(b: BrokerState, sup: Supervision) -> str | None:
+    """:func:`repair_cause`, with a delay judged on the robots' own records: what looks late
+    here may be events lost on their way (an inbox shed in a flood, a lossy link), so the
+    records are fetched first unless they were within :data:`HEAL_EVERY_S`; a delay still
+    there after that is the robots'. A revision for a delay that was not is a search on
+    every robot and a plan changed for nothing."""
+    cause = repair_cause(b, sup)
+    if cause is not None and cause.startswith(DELAY) \
+            and time.monotonic() - sup.last_heal > HEAL_EVERY_S:
+        heal_now(b, sup)
+        cause = repair_cause(b, sup)
+    return cause
 
 
 def awaited(b: BrokerState, sup: Supervision) -> list[str]:

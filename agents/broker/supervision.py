@@ -27,6 +27,10 @@ DELAY_QUIET_S = 2.0
 OUT_OF_SERVICE_AFTER = 3
 #: the robots' records are asked at most this often (wall seconds) to heal lost events
 HEAL_EVERY_S = 1.0
+#: while the events inbox is stale (shed in a flood: ``Inbox.stale``), the robots' records
+#: are fetched this often whether or not an event is overdue, so that the state the broker
+#: judges delays by and serves to the robots (``execution``) misses nothing for long
+HEAL_STALE_S = 0.25
 
 
 @dataclass
@@ -165,8 +169,13 @@ def poll_events(b: BrokerState) -> None:
 
 def _records_if_overdue(b: BrokerState, sup: Supervision) -> list[Any] | None:
     """The robots' own signed records (their ``state``), when an event waited in vain: the
-    message it waits for may be lost (at most every HEAL_EVERY_S)."""
-    if not sup.arrivals.overdue(sup.now()) or time.monotonic() - sup.last_heal < HEAL_EVERY_S:
+    message it waits for may be lost (at most every HEAL_EVERY_S), or while the events inbox
+    is stale (at most every HEAL_STALE_S)."""
+    since = time.monotonic() - sup.last_heal
+    if b.exec_box is not None and b.exec_box.stale():
+        if since < HEAL_STALE_S:
+            return None
+    elif not sup.arrivals.overdue(sup.now()) or since < HEAL_EVERY_S:
         return None
     from .receive import ask_states
 

@@ -67,6 +67,10 @@ TIME_PLACES = 4
 #: waiting this long (wall) for a predecessor, the robot asks the broker's execution state
 #: (an event may have been lost)
 ASK_AFTER_S = 1.0
+#: the same while this robot's events inbox is stale (shed in a flood: ``Inbox.stale``): the
+#: others' ``finished`` may have been lost here, and the broker's state has them (it fetches
+#: the robots' records meanwhile, ``supervision.HEAL_STALE_S``)
+ASK_STALE_S = 0.25
 #: out of touch: a step this long after the last (wall seconds: the process was frozen, or
 #: starved), or no control from the broker this long (it sends ``go`` every second; its
 #: messages may have been cut off): the robot checks in before it starts or ends an action
@@ -499,13 +503,15 @@ class Executor:
         state = self.state
         assert state is not None
         now = time.monotonic()
+        box = self.r.events_box
+        every = ASK_STALE_S if box is not None and box.stale() else ASK_AFTER_S
         if not force:
             if now < self.next_ask:
                 return False
             if self.next_ask == 0.0:
-                self.next_ask = now + ASK_AFTER_S
+                self.next_ask = now + every
                 return False
-        self.next_ask = now + ASK_AFTER_S
+        self.next_ask = now + every
         answered = False
         node = self.r.node
         for _, payload in node.get_raw(node.keys.execution, "execution", timeout=0.5):

@@ -210,7 +210,8 @@ def test_a_flood_sheds_the_inbox_and_it_listens_again(tmp_path: Path,
     """2,000 unsigned events a second on ugv-1's key: once an inbox has screened out
     ``SHED_AT`` in a second it is no longer subscribed for a while, so Zenoh stops sending
     it the flood (most of the flood never reaches the process), counted ``shed``; it is
-    subscribed again after it and hears mm-1's honest event."""
+    subscribed again after it and hears mm-1's honest event; stale (``Inbox.stale``: its
+    reader fetches what it must not miss by query) while shed and a moment after."""
     import transport.inbox as node_mod
     from transport.config import SessionSettings
     from transport.identity import load_identity
@@ -232,10 +233,12 @@ def test_a_flood_sheds_the_inbox_and_it_listens_again(tmp_path: Path,
         d = ugv.codec.stats.dropped
         assert d["shed"] >= 1 and ugv.shed_s >= 0.5, d
         assert node_mod.SHED_AT <= d["unsigned"] < 2000, d  # most never sent to it
+        assert events.stale()  # what was put meanwhile may be lost: its reader asks for it
         got = wait_until(lambda: [m for m in events.drain() if m.action == "after"] or
                          (mm.publish(mm.keys.events("mm-1"), _event("after")) and None),
                          20, "mm-1's event after the shed", poll=0.2)
         assert got and got[0].sender == "mm-1"
+        wait_until(lambda: not events.stale(), 20, "the inbox no longer stale")
     finally:
         for n in (rogue, mm, ugv):
             n.close()

@@ -58,7 +58,7 @@ def _scanning(tiny: Problem, check_in: Any) -> tuple[Any, Any, list[tuple[str, s
 
     plan = _plan(0, **{"ugv-1": [("move-1", 0.0, 4.0)], "ugv-2": [("scan", 1.0, 6.0)],
                        "arm-1": [("weld", 4.0, 14.0)]})
-    empty = SimpleNamespace(drain=lambda: [])
+    empty = SimpleNamespace(drain=lambda: [], stale=lambda: False)
     robot = SimpleNamespace(rid="ugv-2", config=SIM, problem=tiny, mission=None, amended=None, plan=plan,
                             plan_revision=0, events_box=empty, exec_box=empty, ignored=0,
                             check_in=check_in)
@@ -251,7 +251,7 @@ def test_a_robot_joining_an_execution_under_way_does_not_do_again_what_is_done(
         asked.append(kind)
         return [(None, json.dumps(state).encode())]
 
-    empty = SimpleNamespace(drain=lambda: [])
+    empty = SimpleNamespace(drain=lambda: [], stale=lambda: False)
     robot = SimpleNamespace(rid="arm-1", config=SIM, problem=tiny, mission=None, amended=None, plan=plan,
                             plan_revision=2, events_box=empty, exec_box=empty, ignored=0,
                             check_in=lambda wait_repair=True: 2,
