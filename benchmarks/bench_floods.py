@@ -279,7 +279,7 @@ def bench_floods(ctx: Context) -> Section:
     rows = measure(KINDS, n, seconds, 3.0, speedup)
     procs = ["launcher", "broker", *ROBOTS]
     cols = ["flood", "sent", *[f"{p} CPU % (+flood)" for p in procs], "to the end (s)",
-            "exit", "valid", "dropped (all processes)"]
+            "executed in (mission s)", "revisions", "exit", "valid", "dropped (all processes)"]
     table = []
     for r in rows:
         drops = sum(sum(v.values()) for v in r.get("dropped", {}).values()
@@ -287,7 +287,8 @@ def bench_floods(ctx: Context) -> Section:
         table.append([r["kind"], r.get("sent", 0),
                       *[f"{100 * r['cpu'].get(p, 0):.1f} ({100 * r['extra_cpu'].get(p, 0):+.1f})"
                         for p in procs],
-                      r["wall_s"], r["rc"], r.get("valid"), drops])
+                      r["wall_s"], r.get("completion_s"), r.get("revisions"), r["rc"],
+                      r.get("valid"), drops])
     worst = max((v for r in rows[1:] for v in r["extra_cpu"].values()), default=0.0)
     return Section(
         title="Floods",
@@ -303,7 +304,10 @@ def bench_floods(ctx: Context) -> Section:
               "(how many were lost unseen there is not known); `shed` counts the times an "
               "inbox, having screened out 200 samples in a second, undeclared its subscriber "
               "for 1-8 s so that Zenoh stopped sending it the flood (what it missed meanwhile "
-              "came by query)."),
+              "came by query, the broker fetching the robots' records and the robots the broker's "
+              "execution state four times a second while an inbox is stale). A revision in a "
+              "flooded run that the run without one did not need is a delay the flood "
+              "made."),
         columns=cols, rows=table,
         targets=[
             Target(f"a flood costs at most {100 * MAX_CORE:.0f} % of a core per process",
