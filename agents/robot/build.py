@@ -41,7 +41,7 @@ def compile_checked(r: Robot, msg: MissionMsg) -> tuple[Problem, Decomposition]:
 
     # the launcher's compile of this very mission, made before it forked this robot
     problem = take(msg.digest, msg.source) if msg.source else None
-    r.preloaded = problem is not None
+    r.record.preloaded = problem is not None
     try:
         if problem is None:
             problem = compile_mission(msg.mission, msg.source or r.mid, msg.criteria_override)
@@ -52,7 +52,7 @@ def compile_checked(r: Robot, msg: MissionMsg) -> tuple[Problem, Decomposition]:
     from ..stage1wire import unpack_stage1
 
     given = unpack_stage1(problem, msg.stage1, msg.mu, msg.k, msg.alternatives)
-    r.stage1_taken = given is not None
+    r.record.stage1_taken = given is not None
     dec = given if given is not None else decompose(problem, mu=msg.mu, k=msg.k)
     mine = alternatives_ids(problem, dec.alternatives)
     if mine != msg.alternatives:
@@ -138,7 +138,7 @@ def build(r: Robot, msg: MissionMsg) -> None:
     t0, c0 = time.perf_counter(), time.thread_time()
     first = r.agent is None
     if first:
-        r.t_mission = t0
+        r.record.t_mission = t0
     problem, dec = compile_checked(r, msg)
     index = msg.robots.index(r.rid)
     seed = msg.seed if r.config.seed is None else r.config.seed
@@ -155,8 +155,8 @@ def build(r: Robot, msg: MissionMsg) -> None:
     split = checked_split_plans(msg, problem)
     if old is None:
         given = broker_first_plans(msg, problem, dec, index)
-        r.first_plans_taken = len(given)
-        r.split_plans_taken = take_split_plans(agent, split)
+        r.record.first_plans_taken = len(given)
+        r.record.split_plans_taken = take_split_plans(agent, split)
         agent.initialise(given)
     else:
         seeds = carried_seeds(old, agent.ctx, rng)
@@ -167,23 +167,23 @@ def build(r: Robot, msg: MissionMsg) -> None:
             for key, v in (("iterations", old.iterations), ("cycles", old.cycles),
                            ("evaluations", old.ctx.evaluator.evaluations),
                            ("accepted", old.accepted), ("rejected", old.rejected)):
-                r.totals[key] += int(v)
+                r.record.totals[key] += int(v)
         r.agent, r.problem, r.mission = agent, problem, msg
-        r.check_ev = Evaluator(problem)
-        r.proposal_ok = None
-        r.acked_seq = None
+        r.agreed.check_ev = Evaluator(problem)
+        r.agreed.ok = None
+        r.agreed.acked_seq = None
     r.worker.use(agent)
     took = time.perf_counter() - t0
     if first:
-        r.build_cpu_s = time.thread_time() - c0
-        r.build_s = took
-        r.ready_cpu_s = time.process_time()
+        r.record.build_cpu_s = time.thread_time() - c0
+        r.record.build_s = took
+        r.record.ready_cpu_s = time.process_time()
         log.info("mission %s: %d actions, %d robots, %d alternatives (%d first plans from "
                  "the broker); index %d, seed %d; ready in %.2f s (%.2f s of CPU)", r.mid,
                  problem.n_actions, problem.n_robots, len(dec.alternatives),
-                 r.first_plans_taken, index, seed, took, r.build_cpu_s)
+                 r.record.first_plans_taken, index, seed, took, r.record.build_cpu_s)
     else:
-        r.rebuilds.append({"revision": msg.revision, "robots": list(msg.robots),
+        r.record.rebuilds.append({"revision": msg.revision, "robots": list(msg.robots),
                               "seeds": len(seeds), "rebuild_s": round(took, 4),
                               "best_score": None if not math.isfinite(agent.best_score)
                               else round(agent.best_score, 6)})
@@ -193,6 +193,6 @@ def build(r: Robot, msg: MissionMsg) -> None:
                     f"{agent.best[1]:.1f} s / {agent.best[2]:.2f} kJ")
     r.set_phase(RobotPhase.SEARCHING)
     r.worker.resume()  # it waits for the phase to say so
-    if not r.t_search0:
-        r.t_search0 = time.perf_counter()
+    if not r.record.t_search0:
+        r.record.t_search0 = time.perf_counter()
     progress(r, force=True)

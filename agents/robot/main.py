@@ -16,17 +16,13 @@ from typing import Any
 from agents.exits import Exit
 from mission.plan import Plan
 from mission.problem import Problem
-from mission.schedule import Evaluator
-from transport.config import DEFAULT_BROKER_ENDPOINT, DEFAULT_PEER_LISTEN
-from transport.errors import TransportError
-from transport.faults import LinkFilter
 from transport.keys import check_chunk
-from transport.messages import MissionMsg, ProposalMsg
+from transport.messages import MissionMsg
 
 from ..config import RobotConfig
 from ..loop import run
-from ..runtime import ParentWatch, nice_from_env, terminate_on_sigterm, warm_up
-from ..search.cbm import CBMAgent, Message
+from ..runtime import nice_from_env, terminate_on_sigterm
+from ..search.cbm import CBMAgent
 from . import repairing
 from .execute import Executor
 from .phase import SEARCHING, Leave, RobotFailure, RobotPhase, elites_interval
@@ -41,6 +37,8 @@ from .receive import (
     take_elites,
 )
 from .report import answer_state, progress, publish_elites
+from .session import RobotSession
+from .state import Agreement, BrokerContact, Gossip, RunRecord
 from .worker import SearchWorker
 
 log = logging.getLogger("mrplan.robot")
@@ -62,81 +60,63 @@ class Robot:
         self.rid = check_chunk(config.robot_id, "robot id")
         self.mid = check_chunk(config.mission_id, "mission id")
         self.config = config
-        #: executing keeps the robot after consensus, as serving does
-        self.serve = config.serve or config.execute
-        self.executor: Executor | None = None
-        #: the amended mission of the plan in force (``mrplan amend``): its digest, compiled
-        self.amended: tuple[str, Problem] | None = None
-        self.wait_timeout = config.wait_timeout
-        self.settings = config.transport.settings(default_listen=[DEFAULT_PEER_LISTEN],
-                                                  default_connect=[DEFAULT_BROKER_ENDPOINT])
-        #: signing on (``--team``/``--key``): this robot's identity in the team
-        self.identity = config.transport.identity(self.rid)
-        self.parent = ParentWatch()
-        self.node: Any = None
-        self.agent: CBMAgent | None = None
-        self.problem: Problem | None = None
-        self.mission: MissionMsg | None = None
+        #: the Zenoh session, the inboxes, signing (``session``)
+        self.session = RobotSession(config, self.rid, self.mid)
         self.phase: RobotPhase = RobotPhase.WAITING
-        self.idle_s = 0.0
+        #: the mission's revision in force, compiled, and its agent
+        self.mission: MissionMsg | None = None
+        self.problem: Problem | None = None
+        self.agent: CBMAgent | None = None
         #: the agent's search, on a thread of its own (started with the first agent)
         self.worker = SearchWorker(lambda: self.phase in SEARCHING, self._budget,
                                    self._nudge)
-        #: this (main) thread's evaluator, for checking proposals (the agent's is the
-        #: search thread's: an evaluator is not thread-safe)
-        self.check_ev: Evaluator | None = None
-        #: the newest elites message not sent yet, and when the gossip budget allows one
-        self.pending_elites: Message | None = None
-        self.next_elites = 0.0
-        self.t_mission = 0.0
-        self.t_search0 = 0.0
-        self.t_search_end = 0.0
-        #: how many of the broker's first plans the first agent took (``build``)
-        self.first_plans_taken = 0
-        self.split_plans_taken = 0
-        #: whether the last build took the broker's stage 1 (``agents.stage1wire``), and the
-        #: launcher's compile of the mission (``agents.preload``)
-        self.stage1_taken = False
-        self.preloaded = False
-        #: CPU seconds the first build took (compile, stage 1, the population)
-        self.build_cpu_s = 0.0
-        #: the first build's wall seconds, and the process's CPU seconds (imports, kernels,
-        #: Zenoh, the build) when it first searched: what being ready cost
-        self.build_s = 0.0
-        self.ready_cpu_s = 0.0
-        self.ignored = 0
-        #: messages of another revision of the mission, and missions whose digest is wrong
-        self.stale = 0
-        self.bad_missions = 0
-        self.error: str | None = None
-        self.last_progress = 0.0
-        self.broker_lost_at: float | None = None
-        #: the broker's token is there (it may still be preparing the mission)
-        self.broker_present = False
-        self.proposal_ok: bool | None = None
-        #: the last proposal acknowledged (the last consensus) and the plan in force
-        self.proposal: ProposalMsg | None = None
+        self.gossip = Gossip()
+        #: the plan in force (the last consensus or revision), its revision, and my entries
+        #: of it, as served on ``schedules/<robot_id>``
         self.plan: Plan | None = None
         self.plan_revision = -1
-        #: the plan in force as the broker signed it (signing on), for a restarted broker
-        self.plan_envelope: bytes | None = None
-        self.done_seen = False
-        self.acked_seq: int | None = None
-        self.next_ask = 0.0
-        #: my entries of the plan in force, as served on ``schedules/<robot_id>``
         self.own_schedule: list[dict[str, Any]] = []
-        #: counters of the agents replaced by a rebuild
-        self.totals = {"iterations": 0, "cycles": 0, "evaluations": 0, "accepted": 0,
-                       "rejected": 0}
-        self.rebuilds: list[dict[str, Any]] = []
+        #: the amended mission of the plan in force (``mrplan amend``): its digest, compiled
+        self.amended: tuple[str, Problem] | None = None
+        self.agreed = Agreement()
+        self.contact = BrokerContact()
+        #: ``--execute``: carrying out my schedule (from "done" on)
+        self.executor: Executor | None = None
+        #: messages ignored (malformed, not for me), of another revision of the mission,
+        #: and missions whose digest is wrong
+        self.ignored = 0
+        self.stale = 0
+        self.bad_missions = 0
+        self.record = RunRecord()
         self.state_lock = threading.Lock()
-        self._serving = False
-        #: the repair by the team this robot searches or searched for (``repairing``), and
-        #: the ids of repairs it could not take part in
-        self.repair_job: Any = None
-        self.repair_box: Any = None
-        self.repair_elites_box: Any = None
-        self.repair_refused: set[int] = set()
+        #: the repairs by the team it searches or searched for (``repairing``)
+        self.repairs = repairing.Repairs()
+
+    @property
+    def serve(self) -> bool:
+        """Whether the robot stays after consensus: serving, or executing."""
+        return self.config.serve or self.config.execute
+
+    @property
+    def node(self) -> Any:
+        """The session's node (None before :meth:`open`)."""
+        return self.session.node
+
+    @property
+    def events_box(self) -> Any:
+        return self.session.boxes.events
+
+    @property
+    def exec_box(self) -> Any:
+        return self.session.boxes.exec
+
+    @property
+    def elites_box(self) -> Any:
+        return self.session.boxes.elites
+
+    @elites_box.setter
+    def elites_box(self, box: Any) -> None:
+        self.session.boxes.elites = box
 
     @property
     def revision(self) -> int:
@@ -172,71 +152,48 @@ class Robot:
         self.phase = phase
 
     def open(self) -> None:
-        from transport.node import Node
-
-        self.warm_s = warm_up()
-        try:
-            self.node = Node(self.settings, self.rid, self.mid, LinkFilter(self.rid, seed=0),
-                             identity=self.identity)
-        except TransportError:  # a --listen address in use: exit 2, the endpoint named
-            raise
-        except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
-            raise RobotFailure(f"cannot open the Zenoh session (listen {self.settings.listen}, "
-                               f"connect {self.settings.connect}): "
-                               f"{str(exc).split(' at ')[0]}", Exit.LOST) from None
+        self.session.open()
         k = self.node.keys
-        # the newest two: the broker repeats a mission (2 MB at 1,000 plants) until the
-        # robot reports it, and a robot compiling one must not find a queue of copies
-        self.mission_box = self.node.inbox(k.mission, ("mission",), size=2)
-        self.control_box = self.node.inbox(k.control, ("control",), size=64)
-        self.proposal_box = self.node.inbox(k.proposal, ("proposal",), size=16)
-        self.plan_box = self.node.inbox(k.plan, ("plan",), size=8)
-        self.elites_box = self.node.inbox(k.elites("*"), ("elites",), size=512)
-        self.broker_watch = self.node.watch(k.broker)
-        if self.config.execute:  # from the start: an early event must not be missed
-            self.events_box = self.node.inbox(k.events("*"), ("event",), size=4096)
-            self.exec_box = self.node.inbox(k.exec, ("exec",), size=64)
-            repairing.open_boxes(self)
         self.node.queryable(k.state(self.rid), lambda: answer_state(self))
         self.node.token(k.robot(self.rid))
         log.info("READY robot %s mission %s zid %s listen %s connect %s (kernels %.2f s)",
-                 self.rid, self.mid, self.node.zid, self.settings.listen,
-                 self.settings.connect, self.warm_s)
+                 self.rid, self.mid, self.node.zid, self.session.settings.listen,
+                 self.session.settings.connect, self.session.warm_s)
 
     def loop(self) -> None:
         """Everything until the broker says "done" (or, with --serve, until interrupted):
         :meth:`_step` run by the processes' one loop (``agents.loop.run``; it naps itself)."""
-        self._deadline = time.monotonic() + self.wait_timeout
-        self._next_get = 0.0
+        self.contact.deadline = time.monotonic() + self.config.wait_timeout
+        self.contact.next_get = 0.0
         run(self._step)
 
     def _step(self) -> bool | None:
         """One look at everything: True when the robot leaves."""
         k = self.node.keys
         check_alive(self)
-        for m in self.mission_box.drain():
+        for m in self.session.boxes.mission.drain():
             on_mission(self, m)
         now = time.monotonic()
         if self.mission is None:
-            if now >= self._next_get:
+            if now >= self.contact.next_get:
                 m = self.node.get_message(k.mission, ("mission",), timeout=1.0)
                 if m is not None:
                     on_mission(self, m)
                 # the broker there repeats its mission to whoever lacks it: asking
                 # is for a broker not heard of yet (32 robots asking a broker that
                 # prepares a large mission took its GIL 30 times a second)
-                self._next_get = time.monotonic() + (MISSION_ASK_S if self.broker_present
+                self.contact.next_get = time.monotonic() + (MISSION_ASK_S if self.contact.present
                                                      else 0.5)
-            if self.broker_present:  # alive, preparing: --wait-timeout counts from
-                self._deadline = now + self.wait_timeout  # when it was last there
-            if self.mission is None and now > self._deadline:
+            if self.contact.present:  # alive, preparing: --wait-timeout counts from
+                self.contact.deadline = now + self.config.wait_timeout  # when it was last there
+            if self.mission is None and now > self.contact.deadline:
                 raise RobotFailure(f"robot {self.rid}: no mission {self.mid!r} from a "
-                                   f"broker within {self.wait_timeout:g} s (connect: "
-                                   f"{', '.join(self.settings.connect) or 'none'})",
+                                   f"broker within {self.config.wait_timeout:g} s (connect: "
+                                   f"{', '.join(self.session.settings.connect) or 'none'})",
                                    Exit.LOST)
-        elif self.agent is None and now > self._deadline:
+        elif self.agent is None and now > self.contact.deadline:
             raise RobotFailure(f"robot {self.rid} is in no roster of mission {self.mid} "
-                               f"within {self.wait_timeout:g} s (roster: "
+                               f"within {self.config.wait_timeout:g} s (roster: "
                                f"{', '.join(self.mission.robots)})")
         if not repairing.step(self):  # a repair's search paces the loop itself
             self._search_step()
@@ -244,12 +201,12 @@ class Robot:
         controls(self)
         proposals(self)
         plans(self)
-        if self.done_seen:
+        if self.contact.done_seen:
             if not self.serve:
                 self.set_phase(RobotPhase.LEAVING)
                 progress(self, force=True)
                 return True
-            if not self._serving:
+            if not self.contact.serving:
                 self._start_serving()
             if self.executor is not None and self.executor.step():
                 log.info("the broker says the execution is over")
@@ -273,19 +230,19 @@ class Robot:
             progress(self, force=True)
             searching = False
         if out is not None:
-            self.pending_elites = out  # the newest supersedes older ones
+            self.gossip.pending = out  # the newest supersedes older ones
         now = time.monotonic()
         if not searching:
-            self.pending_elites = None
-        elif self.pending_elites is not None and now >= self.next_elites:
-            size = publish_elites(self, self.pending_elites)
-            self.pending_elites = None
+            self.gossip.pending = None
+        elif self.gossip.pending is not None and now >= self.gossip.next_at:
+            size = publish_elites(self, self.gossip.pending)
+            self.gossip.pending = None
             team = len(self.mission.robots) if self.mission is not None else 1
-            self.next_elites = now + elites_interval(team, size)
+            self.gossip.next_at = now + elites_interval(team, size)
         t0 = time.perf_counter()
         self._nap(searching)
         if not searching:
-            self.idle_s += time.perf_counter() - t0
+            self.record.idle_s += time.perf_counter() - t0
 
     def _nap(self, searching: bool) -> None:
         """Until something is for this loop: a message in an inbox or the search's elites
@@ -302,14 +259,14 @@ class Robot:
     def _start_serving(self) -> None:
         from transport.node import json_bytes
 
-        self._serving = True
+        self.contact.serving = True
         self.set_phase(RobotPhase.SERVING)
-        if self.t_search_end == 0.0:
-            self.t_search_end = time.perf_counter()
+        if self.record.t_search_end == 0.0:
+            self.record.t_search_end = time.perf_counter()
 
         def answer() -> bytes:
             return json_bytes({"robot": self.rid, "mission_id": self.mid,
-                               "acknowledged": self.proposal_ok,
+                               "acknowledged": self.agreed.ok,
                                "plan_revision": max(self.plan_revision, 0),
                                "schedule": self.own_schedule})
 
@@ -328,7 +285,7 @@ class Robot:
         except Leave:
             return Exit.OK
         except RobotFailure as exc:
-            self.error = str(exc)
+            self.record.error = str(exc)
             self.set_phase(RobotPhase.ERROR)
             print(f"mrplan robot {self.rid}: {exc}", file=sys.stderr)
             if self.node is not None:
@@ -339,8 +296,7 @@ class Robot:
             return exc.code
         finally:
             self.worker.close()
-            if self.node is not None:
-                self.node.close()
+            self.session.close()
 
 
 def cmd_robot(config: RobotConfig) -> int:

@@ -41,27 +41,27 @@ ASKS_PER_S = 8.0
 
 
 def check_alive(r: Robot) -> None:
-    if r.parent.gone():
+    if r.session.parent.gone():
         raise RobotFailure("the launcher is gone", Exit.LOST)
-    for _key, alive in r.broker_watch.drain():
-        r.broker_present = alive
+    for _key, alive in r.session.broker_watch.drain():
+        r.contact.present = alive
         if alive:
-            if r.broker_lost_at is not None:
+            if r.contact.lost_at is not None:
                 log.warning("the broker is back after %.2f s",
-                            time.monotonic() - r.broker_lost_at)
-            r.broker_lost_at = None
-        elif r.broker_lost_at is None:
-            r.broker_lost_at = time.monotonic()
+                            time.monotonic() - r.contact.lost_at)
+            r.contact.lost_at = None
+        elif r.contact.lost_at is None:
+            r.contact.lost_at = time.monotonic()
             log.warning("the broker's token is gone (phase %s): %s", r.phase,
                         "going on" if r.phase != RobotPhase.SERVING else "serving still")
             if r.phase in (RobotPhase.FINAL, RobotPhase.ACKED, RobotPhase.REJECTED) and r.agent is not None:
                 # keep searching (and the last consensus) until a broker comes back
                 r.set_phase(RobotPhase.SEARCHING)
                 r.worker.resume()
-    if r.broker_lost_at is not None and r.phase != RobotPhase.SERVING:
-        gone = time.monotonic() - r.broker_lost_at
-        if gone > r.wait_timeout:
-            if r.proposal is not None and r.proposal_ok:
+    if r.contact.lost_at is not None and r.phase != RobotPhase.SERVING:
+        gone = time.monotonic() - r.contact.lost_at
+        if gone > r.config.wait_timeout:
+            if r.agreed.proposal is not None and r.agreed.ok:
                 log.warning("no broker for %.0f s: leaving with my last consensus", gone)
                 raise Leave()
             raise RobotFailure(f"the broker has been gone for {gone:.0f} s", Exit.LOST)
@@ -144,16 +144,16 @@ def take_elites(r: Robot) -> None:
 
 def controls(r: Robot) -> None:
     stop = False
-    for m in r.control_box.drain():
+    for m in r.session.boxes.control.drain():
         if m.sender != BROKER:
             r.ignored += 1
             continue
         if m.robots is not None and r.rid not in m.robots:
             continue
         if m.command == "done":
-            if not r.done_seen:
+            if not r.contact.done_seen:
                 log.info("the broker is done (%s)", m.reason or "consensus")
-            r.done_seen = True
+            r.contact.done_seen = True
         elif m.command == "stop":
             if m.revision != r.revision or r.agent is None or \
                     r.phase in (RobotPhase.BENCHED, RobotPhase.SERVING, RobotPhase.WAITING):
@@ -165,7 +165,7 @@ def controls(r: Robot) -> None:
 
 
 def proposals(r: Robot) -> None:
-    for p in r.proposal_box.drain():
+    for p in r.session.boxes.proposal.drain():
         if p.sender != BROKER:
             r.ignored += 1
             continue
@@ -174,18 +174,18 @@ def proposals(r: Robot) -> None:
             r.stale += 1
             continue
         ok, reason = check_proposal(r, p)
-        if r.acked_seq != p.seq:
+        if r.agreed.acked_seq != p.seq:
             log.info("proposal %d (revision %d): %s (%s)", p.seq, p.revision,
                      "ack" if ok else "REJECT", reason)
-        r.acked_seq = p.seq
-        r.proposal_ok = ok
+        r.agreed.acked_seq = p.seq
+        r.agreed.ok = ok
         if ok:
             with r.state_lock:
-                r.proposal = p
-        if r.t_search_end == 0.0 or r.phase in SEARCHING:
-            r.t_search_end = time.perf_counter()
+                r.agreed.proposal = p
+        if r.record.t_search_end == 0.0 or r.phase in SEARCHING:
+            r.record.t_search_end = time.perf_counter()
         r.set_phase(RobotPhase.ACKED if ok else RobotPhase.REJECTED)
-        r.next_ask = time.monotonic() + 1.0
+        r.contact.next_ask = time.monotonic() + 1.0
         r.node.publish(r.node.keys.ack(r.rid),
                           AckMsg(sender=r.rid, mission_id=r.mid,
                                  seq=r.node.next_seq(), revision=r.revision,
@@ -201,7 +201,7 @@ def check_proposal(r: Robot, p: ProposalMsg) -> tuple[bool, str]:
     routes = agent.valid_genotype(p.routes)
     if routes is None:
         return False, "the proposal's routes are not a plan of this mission"
-    ev = r.check_ev  # this thread's (the agent's evaluator is the search thread's)
+    ev = r.agreed.check_ev  # this thread's (the agent's evaluator is the search thread's)
     assert ev is not None
     sched = ev.schedule(routes)
     if sched.status != OK:
@@ -229,13 +229,13 @@ def check_proposal(r: Robot, p: ProposalMsg) -> tuple[bool, str]:
 
 
 def plans(r: Robot) -> None:
-    for m in r.plan_box.drain():
+    for m in r.session.boxes.plan.drain():
         if m.sender != BROKER:
             r.ignored += 1
             continue
         keep_plan(r, m.plan, m.plan_revision)
         if r.plan_revision == m.plan_revision and r.node.signed is not None:
-            r.plan_envelope = r.node.signed.payload_of(m)
+            r.agreed.plan_envelope = r.node.signed.payload_of(m)
 
 
 def keep_plan(r: Robot, data: Any, revision: int) -> None:
@@ -274,19 +274,19 @@ def ask_broker(r: Robot) -> None:
     the broker's status: any phase after consensus is "done"; a plan revision newer than
     the one in force is fetched from ``result``; ``execution.over`` ends the execution."""
     now = time.monotonic()
-    if now < r.next_ask or r.broker_lost_at is not None:
+    if now < r.contact.next_ask or r.contact.lost_at is not None:
         return
     if r.phase in (RobotPhase.ACKED, RobotPhase.REJECTED, RobotPhase.FINAL) \
-            and not r.done_seen:
+            and not r.contact.done_seen:
         # each robot once a second up to 8 of them, then the team 8 times a second: the
         # broker answers on its own time, while it merges 32 archives
         team = len(r.mission.robots) if r.mission is not None else 1
-        r.next_ask = now + max(1.0, team / ASKS_PER_S)
+        r.contact.next_ask = now + max(1.0, team / ASKS_PER_S)
         if broker_status(r).status in AFTER_CONSENSUS:
             log.info("the broker is past consensus (its status): done")
-            r.done_seen = True
-    elif r.serve and r.done_seen:
-        r.next_ask = now + 2.0
+            r.contact.done_seen = True
+    elif r.serve and r.contact.done_seen:
+        r.contact.next_ask = now + 2.0
         st = broker_status(r)
         rev = st.revision
         if r.executor is not None and st.over:
@@ -308,7 +308,7 @@ def fetch_plan(r: Robot, rev: int) -> None:
             was = r.plan_revision
             keep_plan(r, plan, int(plan.get("revision", rev) or 0))
             if r.plan_revision != was:  # not from a signed PlanMsg: none to hand back
-                r.plan_envelope = None
+                r.agreed.plan_envelope = None
 
 
 def check_in(r: Robot, wait_repair: bool = True) -> int | None:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from mission.problem import Problem
@@ -65,22 +65,26 @@ class RepairJob:
         return self.final is None and time.perf_counter() < self.until
 
 
-def open_boxes(r: Robot) -> None:
-    """The repair's inboxes (with the session: a repair may come at any time)."""
-    k = r.node.keys
-    r.repair_box = r.node.inbox(k.repair, ("mission",), size=4)
-    r.repair_elites_box = r.node.inbox(k.repair_elites("*"), ("elites",), size=512)
+@dataclass
+class Repairs:
+    """A robot's repairs by the team: the one it searches or searched for, and the ids of
+    those it could not take part in (their inboxes are the session's: ``repair``,
+    ``repair_elites``)."""
+
+    job: RepairJob | None = None
+    refused: set[int] = field(default_factory=set)
 
 
 def step(r: Robot) -> bool:
     """Everything of a repair due now; True while this robot searches for one (the loop's
     pacing is then done here)."""
-    if r.repair_box is None:
+    box = r.session.boxes
+    if box.repair is None:
         return False
-    for m in r.repair_box.drain():
+    for m in box.repair.drain():
         _on_problem(r, m)
-    job: RepairJob | None = r.repair_job
-    peers = r.repair_elites_box.drain()
+    job = r.repairs.job
+    peers = box.repair_elites.drain()
     if job is None or not job.searching():
         if job is not None and job.final is None:
             _send_final(r, job)
@@ -109,7 +113,7 @@ def _on_problem(r: Robot, msg: MissionMsg) -> None:
         return
     if r.rid not in msg.robots or r.executor is None:
         return  # not asked, or not executing
-    job: RepairJob | None = r.repair_job
+    job = r.repairs.job
     if job is not None and (spec.id < job.spec.id or (
             spec.id == job.spec.id and msg.digest == job.msg.digest)):
         if spec.id == job.spec.id and job.final is not None and \
@@ -118,7 +122,7 @@ def _on_problem(r: Robot, msg: MissionMsg) -> None:
         elif spec.id < job.spec.id:
             r.stale += 1
         return
-    if spec.id in r.repair_refused:
+    if spec.id in r.repairs.refused:
         return
     if mission_digest(msg.mission, msg.criteria_override) != msg.digest:
         r.bad_missions += 1
@@ -126,7 +130,7 @@ def _on_problem(r: Robot, msg: MissionMsg) -> None:
     try:
         _start(r, msg, spec)
     except RobotFailure as exc:  # a repair this robot cannot take part in: not the end
-        r.repair_refused.add(spec.id)
+        r.repairs.refused.add(spec.id)
         log.warning("repair %d: not taken: %s", spec.id, exc)
 
 
@@ -144,7 +148,7 @@ def _start(r: Robot, msg: MissionMsg, spec: RepairSpec) -> None:
     quick_initialise(agent, seeds)
     until = t0 + float(msg.time_limit or 0.0)
     job = RepairJob(msg, spec, problem, agent, until, bool(seeds), time.perf_counter() - t0)
-    r.repair_job = job
+    r.repairs.job = job
     r.worker.use(agent, searching=job.searching, budget=lambda: None, until=until,
                  slice_s=REPAIR_SLICE_S)
     log.warning("repair %d (plan revision %d): %d actions left for %s; agent built in "

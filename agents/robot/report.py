@@ -29,13 +29,13 @@ def counter(r: Robot, name: str) -> int:
     now = 0
     if a is not None:
         now = a.ctx.evaluator.evaluations if name == "evaluations" else getattr(a, name)
-    return int(r.totals[name] + now)
+    return int(r.record.totals[name] + now)
 
 
 def stats(r: Robot) -> dict[str, Any]:
     tr = r.node.traffic
-    end = r.t_search_end or time.perf_counter()
-    search_wall = max(end - r.t_search0, 1e-9) if r.t_search0 else 0.0
+    end = r.record.t_search_end or time.perf_counter()
+    search_wall = max(end - r.record.t_search0, 1e-9) if r.record.t_search0 else 0.0
     out: dict[str, Any] = {
         "robot": r.rid,
         "phase": str(r.phase),
@@ -49,21 +49,21 @@ def stats(r: Robot) -> dict[str, Any]:
         "search_s": round(r.search_s, 4),
         "receive_s": round(r.receive_s, 4),
         "transport_s": round(r.node.busy_s, 4),
-        "idle_s": round(r.idle_s, 4),
+        "idle_s": round(r.record.idle_s, 4),
         "search_wall_s": round(search_wall, 4),
-        "kernels_s": round(r.warm_s, 3),
-        "first_plans_taken": r.first_plans_taken,
-        "split_plans_taken": r.split_plans_taken,
-        "stage1_taken": r.stage1_taken,
-        "preloaded": r.preloaded,
+        "kernels_s": round(r.session.warm_s, 3),
+        "first_plans_taken": r.record.first_plans_taken,
+        "split_plans_taken": r.record.split_plans_taken,
+        "stage1_taken": r.record.stage1_taken,
+        "preloaded": r.record.preloaded,
         "forked": forked(),
-        "build_cpu_s": round(r.build_cpu_s, 4),
-        "build_s": round(r.build_s, 4),
-        "ready_cpu_s": round(r.ready_cpu_s, 4),
+        "build_cpu_s": round(r.record.build_cpu_s, 4),
+        "build_s": round(r.record.build_s, 4),
+        "ready_cpu_s": round(r.record.ready_cpu_s, 4),
         "ignored": r.ignored,
         "stale": r.stale,
         "bad_missions": r.bad_missions,
-        "rebuilds": list(r.rebuilds),
+        "rebuilds": list(r.record.rebuilds),
         "decode": r.node.codec.stats.as_dict(),
         "refused": refused(r),
         "link_filter": r.node.link_filter.stats(),
@@ -121,9 +121,9 @@ def progress(r: Robot, force: bool = False, revision: int | None = None) -> None
     """Progress, at most PROGRESS_HZ a second unless ``force``; ``revision``: the mission
     revision just received (not built yet: still ``waiting``)."""
     now = time.perf_counter()
-    if not force and now - r.last_progress < 1.0 / PROGRESS_HZ:
+    if not force and now - r.contact.last_progress < 1.0 / PROGRESS_HZ:
         return
-    r.last_progress = now
+    r.contact.last_progress = now
     a = r.agent
     best = a.best if a is not None and r.phase != RobotPhase.BENCHED else None
     tr = r.node.traffic
@@ -141,9 +141,9 @@ def progress(r: Robot, force: bool = False, revision: int | None = None) -> None
         msgs_in=tr.msgs_in, msgs_out=tr.msgs_out, bytes_in=tr.bytes_in,
         bytes_out=tr.bytes_out, dropped=r.node.codec.stats.total_dropped,
         drops=reasons(r.node.codec.stats.dropped), refused=reasons(refused(r)),
-        elapsed_s=(now - r.t_mission) if r.t_mission else 0.0,
+        elapsed_s=(now - r.record.t_mission) if r.record.t_mission else 0.0,
         search_s=r.search_s, transport_s=r.node.busy_s, receive_s=r.receive_s,
-        cpu_s=time.process_time(), error=r.error,
+        cpu_s=time.process_time(), error=r.record.error,
     )
     r.node.publish(r.node.keys.progress(r.rid), msg)
 
@@ -182,7 +182,7 @@ def send_final(r: Robot) -> None:
     archive = final_archive(agent, _snapshot(r).archive,
                             len(r.mission.robots) if r.mission is not None else 1)
     if r.phase in SEARCHING or r.phase == RobotPhase.DONE:
-        r.t_search_end = time.perf_counter()
+        r.record.t_search_end = time.perf_counter()
     if r.phase not in (RobotPhase.ACKED, RobotPhase.REJECTED):
         r.set_phase(RobotPhase.FINAL)
         r.worker.lower()  # the cycle in flight gives way to consensus
@@ -208,16 +208,16 @@ def answer_state(r: Robot) -> bytes:
                       for routes, mk, c in snap.elites]
             archive = [Elite(routes=[list(rt) for rt in e.routes], makespan=e.makespan,
                              cost=e.cost) for e in snap.archive]
-        search_s = (time.perf_counter() - r.t_search0) if r.t_search0 else 0.0
+        search_s = (time.perf_counter() - r.record.t_search0) if r.record.t_search0 else 0.0
         msg = StateMsg(
             sender=r.rid, mission_id=r.mid, seq=r.node.next_seq(),
             revision=r.revision, phase=r.phase.wire,
             digest=None if m is None else m.digest,
             robots=[] if m is None else list(m.robots),
             elites=elites, archive=archive, search_s=search_s,
-            proposal=r.proposal if r.proposal_ok else None,
+            proposal=r.agreed.proposal if r.agreed.ok else None,
             plan=None if r.plan is None else r.plan.to_json(),
-            plan_revision=max(r.plan_revision, 0), plan_envelope=r.plan_envelope,
+            plan_revision=max(r.plan_revision, 0), plan_envelope=r.agreed.plan_envelope,
             execution={} if r.executor is None else r.executor.snapshot(),
             stats={"iterations": counter(r, "iterations"),
                    "evaluations": counter(r, "evaluations"),
