@@ -13,7 +13,7 @@ the fork. The broker's first start is forked too; a restarted one (the launcher 
 session open by then) is a fresh interpreter.
 
 :func:`can_fork` says when it is safe: Linux, one Python thread in the launcher and no
-Zenoh session opened yet (a fork copies only the calling thread: a session's threads, or
+Zenoh session opened yet, nor Zenoh's runtime threads there (a fork copies only the calling thread: a session's threads, or
 any other thread's locks, would be left broken in the child), and ``MRPLAN_FORK`` not
 ``0``. Otherwise, and for the other children (a restarted broker, controllers, the
 console), ``subprocess.Popen`` as before.
@@ -25,6 +25,7 @@ console), ``subprocess.Popen`` as before.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -35,6 +36,9 @@ from typing import IO, Any
 FORK_ENV = "MRPLAN_FORK"
 #: set in a forked child's environment (its stats say ``forked``)
 FORKED_ENV = "MRPLAN_FORKED"
+#: the names of Zenoh's runtime threads (``app-0``, ``net-0``, ``rx-1``, ...): started by the
+#: first session a process opens, by whatever opened it, and there for good after it closes
+ZENOH_THREAD = re.compile(r"(app|net|rx|tx|acc)-\d+")
 
 
 def forked() -> bool:
@@ -53,7 +57,24 @@ def can_fork() -> bool:
     node = sys.modules.get("transport.node")
     return (sys.platform.startswith("linux") and hasattr(os, "fork")
             and os.environ.get(FORK_ENV, "1") != "0" and threading.active_count() == 1
-            and (node is None or not node.Node.opened))
+            and (node is None or not node.Node.opened) and not zenoh_started())
+
+
+def zenoh_started() -> bool:
+    """Whether Zenoh's runtime threads are in this process: a session was opened here, by a
+    ``Node`` or not (a test, a library), and a forked child's own session would be dead."""
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return False
+    for t in tasks:
+        try:
+            with open(f"/proc/self/task/{t}/comm", encoding="utf-8") as f:
+                if ZENOH_THREAD.fullmatch(f.read().strip()):
+                    return True
+        except OSError:
+            continue
+    return False
 
 
 class Forked:

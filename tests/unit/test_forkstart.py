@@ -3,20 +3,47 @@ for them before the fork (``agents.preload``)."""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-
-import pytest
 
 from agents import forkstart, preload
 
 
 def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+def _fresh(scenario: Callable[[Path], None], tmp_path: Path) -> None:
+    """``scenario`` in a fresh interpreter (``spawn``): a fork is safe only where no Zenoh
+    session was ever opened, and this test process may have opened one in another test."""
+    ctx = multiprocessing.get_context("spawn")
+    p = ctx.Process(target=scenario, args=(tmp_path,))
+    p.start()
+    p.join(timeout=600)
+    if p.is_alive():
+        p.kill()
+        p.join()
+    out = (tmp_path / "scenario.txt").read_text(encoding="utf-8") \
+        if (tmp_path / "scenario.txt").exists() else "no result"
+    assert p.exitcode == 0 and out == "ok", out
+
+
+def _report(tmp_path: Path, body: Callable[[], None]) -> None:
+    """The scenario's result into its file: ``ok``, or the failure's text."""
+    import traceback
+
+    try:
+        body()
+        text = "ok"
+    except BaseException:  # the parent's assertion shows it
+        text = traceback.format_exc()
+    (tmp_path / "scenario.txt").write_text(text, encoding="utf-8")
 
 
 def test_a_child_is_popen_unless_it_may_be_forked(tmp_path: Path) -> None:
@@ -34,12 +61,19 @@ def test_a_child_is_popen_unless_it_may_be_forked(tmp_path: Path) -> None:
         del os.environ[forkstart.FORK_ENV]
 
 
-@pytest.mark.skipif(not forkstart.can_fork(), reason="this process may not fork (threads, "
-                    "a Zenoh session opened, not Linux)")
 def test_a_forked_child_runs_the_command_in_its_own_session_with_its_log(tmp_path: Path) -> None:
     """The command's output is in its log, its status is the command's, it runs in a
     session of its own (a signal to its group reaches it alone), with the environment it
     was given, and SIGTERM ends it with 130 as any mrplan process."""
+    _fresh(_own_session, tmp_path)
+
+
+def _own_session(tmp_path: Path) -> None:
+    _report(tmp_path, lambda: _check_own_session(tmp_path))
+
+
+def _check_own_session(tmp_path: Path) -> None:
+    assert forkstart.can_fork()
     log_path = tmp_path / "robot.log"
     from agents.runtime import NICE_ENV
 
@@ -57,16 +91,26 @@ def test_a_forked_child_runs_the_command_in_its_own_session_with_its_log(tmp_pat
     assert Path(f"/proc/{p.pid}/comm").read_text().strip() == "mrplan r1"
     assert os.getpriority(os.PRIO_PROCESS, p.pid) == min(os.getpriority(os.PRIO_PROCESS, 0)
                                                           + 3, 19)
-    with pytest.raises(subprocess.TimeoutExpired):
+    try:
         p.wait(timeout=0.1)
+        raise AssertionError("the child ended at once")
+    except subprocess.TimeoutExpired:
+        pass
     os.killpg(p.pid, signal.SIGTERM)
     assert p.wait(timeout=30) == 130, log_path.read_text(encoding="utf-8")
     assert p.poll() == 130 and p.returncode == 130
 
 
 def test_a_forked_childs_status_and_signal_death(tmp_path: Path) -> None:
-    if not forkstart.can_fork():
-        pytest.skip("this process may not fork")
+    _fresh(_status_and_death, tmp_path)
+
+
+def _status_and_death(tmp_path: Path) -> None:
+    _report(tmp_path, lambda: _check_status_and_death(tmp_path))
+
+
+def _check_status_and_death(tmp_path: Path) -> None:
+    assert forkstart.can_fork()
     with open(tmp_path / "log", "w", encoding="utf-8") as f:
         p = forkstart.Forked(["--version"], f, _env())
         assert p.wait(timeout=60) == 0
@@ -75,6 +119,24 @@ def test_a_forked_childs_status_and_signal_death(tmp_path: Path) -> None:
         os.kill(q.pid, signal.SIGKILL)
         assert q.wait(timeout=30) == -signal.SIGKILL
     assert (tmp_path / "log").read_text(encoding="utf-8").strip()  # --version's line
+
+
+def test_no_fork_once_zenohs_runtime_runs_here_whoever_opened_a_session(tmp_path: Path) -> None:
+    """A session opened outside ``Node`` (``Node.opened`` does not know of it) still starts
+    Zenoh's runtime threads, which outlive it: a child forked then would have a dead session."""
+    _fresh(_after_a_session, tmp_path)
+
+
+def _after_a_session(tmp_path: Path) -> None:
+    def body() -> None:
+        import zenoh
+
+        assert forkstart.can_fork() and not forkstart.zenoh_started()
+        cfg = zenoh.Config()
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        zenoh.open(cfg).close()
+        assert forkstart.zenoh_started() and not forkstart.can_fork()
+    _report(tmp_path, body)
 
 
 def test_the_launchers_compile_is_taken_for_that_mission_only() -> None:
