@@ -16,6 +16,8 @@ PORT ?= 7447
 CONSOLE ?=
 EXECUTE ?=
 SPEEDUP ?= 20
+# workers for the unit tests (pytest-xdist): one per core
+TEST_WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 
 .PHONY: install test test-fast run-greenhouse bench paper lint typecheck clean
 
@@ -29,12 +31,18 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# the unit tests on every core (pytest-xdist, a file per worker: module fixtures stay in one
+# process), then the process-spawning tests one at a time (their processes use the cores);
+# both parts run, and a failure in either fails the target
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=30 tests/unit tests/integration tests/console
+	@st=0; \
+	$(BIN)/python -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile tests/unit || st=1; \
+	$(BIN)/python -m pytest -q --durations=30 tests/integration tests/console || st=1; \
+	exit $$st
 
-# the unit tests only (no process spawned, no Zenoh session): about a minute
+# the unit tests only (no robot process spawned), on every core
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q tests/unit
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests/unit
 
 run-greenhouse: $(STAMP)
 	$(BIN)/mrplan run greenhouse --setup $(SETUP) --seed $(SEED) --time-limit $(TIME_LIMIT) $(if $(FAULTS),--faults '$(FAULTS)',) $(if $(SERVE),--serve --listen tcp/127.0.0.1:$(PORT),) $(if $(EXECUTE),--execute --speedup $(SPEEDUP),) $(if $(CONSOLE),--console=$(if $(filter 1,$(CONSOLE)),8080,$(CONSOLE)),) --out out/greenhouse/setup-$(SETUP)/plan.json
