@@ -26,6 +26,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from mission.schedule import Interrupted
+
 from ..search.cbm import CBMAgent, Message
 from ..search.fitness import Entry
 
@@ -85,6 +87,10 @@ class SearchWorker:
         self._thread = threading.Thread(target=self._run, name="mrplan-search", daemon=True)
         #: the thread's niceness before :meth:`lower`, while lowered
         self._nice: int | None = None
+        #: the cycle in flight is given up at its next evaluation (:meth:`lower`)
+        self._give_up = False
+        #: cycles given up so far
+        self.given_up = 0
 
     # ------------------------------------------------------------------ main thread
 
@@ -104,6 +110,7 @@ class SearchWorker:
             self._elites.clear()
             self._snap = _snapshot(agent)
             self._paused = False
+            self._give_up = False  # this agent's search is wanted
             self._cond.notify_all()
         if not self._thread.is_alive() and not self._closed:
             self._thread.start()
@@ -120,12 +127,15 @@ class SearchWorker:
 
     def lower(self) -> None:
         """The search is over for now (its archive sent): the cycle in flight, whose result
-        nobody takes, runs at :data:`IDLE_NICE`, behind this robot's own loop and Zenoh
-        threads (its proposal check, its keep-alives). One operator application in flight
-        is seconds of CPU at 1,000 plants: 32 robots on 2 cores spent 2.8 CPU-s each on
-        them during consensus. Against the broker it does not help where the kernel's
-        autogroups are on (CPU is shared between sessions first, and each robot leads its
-        own: docs/distributed.md)."""
+        nobody takes, is given up at its next evaluation (the agent's evaluator raises
+        ``Interrupted``: one operator application in flight is seconds of CPU at 1,000
+        plants, and 32 robots on 2 cores spent 1.5-2.8 CPU-s each on them during
+        consensus, which left the broker's merge 11-13 s of wall for 0.3 s of CPU where
+        the kernel's autogroups share the CPU between sessions first: docs/distributed.md);
+        until then it runs at :data:`IDLE_NICE`, behind this robot's own loop and Zenoh
+        threads (its proposal check, its keep-alives). :meth:`resume` searches again, from
+        what the last finished cycle left."""
+        self._give_up = True
         tid = self._thread.native_id
         if tid is None or self._nice is not None:
             return
@@ -138,6 +148,7 @@ class SearchWorker:
     def resume(self) -> None:
         """Searching again: the thread's niceness back (where the system allows lowering
         it: otherwise it stays low) and the thread woken."""
+        self._give_up = False
         tid, nice = self._thread.native_id, self._nice
         if tid is not None and nice is not None:
             self._nice = None
@@ -226,11 +237,34 @@ class SearchWorker:
             agent.receive(self._peers.popleft())
         self.receive_s += time.perf_counter() - t0
 
+    def _check(self) -> None:
+        """The agent's evaluator's ``check`` during a cycle: the cycle is given up once
+        :meth:`lower` said so (at an evaluation's entry: the agent and its evaluators stay
+        as the last call that returned left them)."""
+        if self._give_up:
+            raise Interrupted("the search is over for now")
+
     def _cycle(self, agent: CBMAgent) -> None:
-        self.take_in(agent)
+        ev = agent.ctx.evaluator
+        ev.check = self._check
         t1 = time.perf_counter()
-        deadline = t1 + self._slice
-        agent.run_cycle(deadline=deadline if self._until is None else min(deadline, self._until))
+        try:
+            self.take_in(agent)
+            t1 = time.perf_counter()
+            deadline = t1 + self._slice
+            agent.run_cycle(deadline=deadline if self._until is None
+                            else min(deadline, self._until))
+        except Interrupted:
+            # nobody takes this cycle's result: what the last finished one left stands
+            # (the snapshot, the outbox); the agent's population and archive hold only
+            # what whole steps added
+            self.given_up += 1
+            self.search_s += time.perf_counter() - t1
+            log.info("the cycle in flight given up after %.2f s (the search is over for now)",
+                     time.perf_counter() - t1)
+            return
+        finally:
+            ev.check = None
         self.search_s += time.perf_counter() - t1
         out, agent.outbox = agent.outbox, []
         if out:

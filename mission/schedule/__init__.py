@@ -18,7 +18,7 @@ re-exported here.
 """
 
 from .arrays import InsertScratch, ProblemArrays, RouteLists, Routes, Scratch
-from .evaluator import Evaluator, Schedule, ScheduleEntry, reference_scales
+from .evaluator import Evaluator, Interrupted, Schedule, ScheduleEntry, reference_scales
 from .incremental import FULL, INCREMENTAL, SKIPPED, IncrementalEvaluator, incremental_kernel
 from .kernels import _earliest as _earliest
 from .kernels import _hpop as _hpop
@@ -45,6 +45,7 @@ __all__ = [
     "DEADLOCK", "DUPLICATE", "FULL", "INCAPABLE", "INCREMENTAL", "IncrementalEvaluator", "MOVE", "OK", "OVERLOAD", "OVERTIME",
     "RESOURCE_DEADLOCK",
     "REVERSE", "SKIPPED", "STATUS_TEXT", "SWAP", "UNREACHABLE", "Evaluator", "InsertScratch",
+    "Interrupted",
     "ProblemArrays", "RouteLists", "Routes", "Schedule", "ScheduleEntry", "Scratch",
     "incremental_kernel", "insertion_kernel", "reference_scales", "route_move_kernel", "schedule_kernel",
 ]

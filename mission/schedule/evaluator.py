@@ -4,7 +4,7 @@ the `Schedule` it produces."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from itertools import chain
 
@@ -60,6 +60,14 @@ class Schedule:
                           float(self.travel[a]), float(self.entry_cost[a]))
             for a in self.routes[robot]
         ]
+
+
+class Interrupted(Exception):
+    """Raised by an :class:`Evaluator` whose ``check`` says its caller's work is no longer
+    wanted (a robot's search after its archive went out: ``agents.robot.worker``). It comes
+    at the entry of an evaluation, before anything of the evaluator (or of an
+    :class:`IncrementalEvaluator` on it) changed: every call that returned stays as it left
+    things."""
 
 
 class Evaluator:
@@ -120,6 +128,9 @@ class Evaluator:
         #: (``insertion.screened_best_insertion``); 0: never
         self.screen_above = 1000
         self._inc: IncrementalEvaluator | None = None
+        #: called at the entry of every evaluation (``evaluate``, ``best_insertion``,
+        #: ``first_route_move``, an incremental one): it may raise :class:`Interrupted`
+        self.check: Callable[[], None] | None = None
         w_q, w_m, w_c = p.criteria
         if w_m + w_c <= 0:
             w_m = w_c = 0.5
@@ -140,6 +151,8 @@ class Evaluator:
 
     def evaluate(self, routes: RouteLists) -> tuple[int, float, float]:
         """(status, makespan, cost) of a genotype; status OK (0) when it is a valid order."""
+        if self.check is not None:
+            self.check()
         if len(routes) != self.problem.n_robots:
             raise ValueError(f"{len(routes)} routes for {self.problem.n_robots} robots")
         ptr, act = self.flatten(routes)
@@ -160,6 +173,8 @@ class Evaluator:
         self, routes: RouteLists, action: int, robots: Sequence[int] | None = None
     ) -> tuple[int, int, float, float]:
         """Best feasible (robot, position, makespan, cost) for ``action``; robot -1 if none."""
+        if self.check is not None:
+            self.check()
         ptr, act = self.flatten(routes)
         if robots is None:
             allowed = self._all_robots
@@ -190,6 +205,8 @@ class Evaluator:
     ) -> tuple[int, float, int]:
         """First move of ``moves`` ((m, 2) array of (i, j)) on ``robot``'s route that scores
         below ``best``: (move index or -1, its score, candidates tried)."""
+        if self.check is not None:
+            self.check()
         ptr, act = self.flatten(routes)
         w_mk, w_c = self.weights
         m, sc, _, _, tried = route_move_kernel(

@@ -123,6 +123,8 @@ class IncrementalEvaluator:
         """:meth:`evaluate` on the changes as arrays (robots, CSR of their new routes)."""
         assert self.base is not None
         ev = self.evaluator
+        if ev.check is not None:  # it may raise evaluator.Interrupted: nothing changed yet
+            ev.check()
         if times:
             out_s, out_f, out_t = ev.start, ev.finish, ev.travel
         else:
