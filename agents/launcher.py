@@ -197,8 +197,15 @@ class Launcher:
         self._make_keys()
         # every kernel in numba's cache before the children start: they only load it
         log.info("schedule kernels ready in %.2f s", warm_all())
-        if forkstart.can_fork():  # the forked robots take this compile (agents/preload.py)
-            preload.prepare(self.problem, self.robots, self.config.source.criteria)
+        if forkstart.can_fork():  # the forked broker and robots take it (agents/preload.py)
+            from transport.messages import SearchConfig
+
+            from .broker.rosters import start_of
+
+            pc = self.config.planning
+            log.info("mission compiled for the children in %.2f s", preload.prepare(
+                self.problem, self.robots, self.config.source.criteria,
+                lambda p: start_of(p, pc.mu, pc.k, SearchConfig().given().get("big"))))
         env = self._env()
         self.children["broker"] = Child("broker", self.broker_cmd(), self.logs / "broker.log", env,
                                         fork=True)  # at the start (a restart: Popen)

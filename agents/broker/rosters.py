@@ -15,9 +15,10 @@ from mission.decompose import Decomposition, decompose
 from mission.errors import MissionError
 from mission.problem import Problem
 from mission.schedule import OK, Evaluator
-from transport.messages import Elite, MissionMsg, mission_digest
+from transport.messages import Elite, MissionMsg, SearchConfig, mission_digest
 
 from ..phases import RobotPhase
+from ..preload import Start, take_start
 from ..roster import in_base_order, roster_mission, roster_problem
 from ..runtime import BROKER, alternatives_ids
 from ..search.cbm import CBMConfig
@@ -34,9 +35,17 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
     published). False (and ``blocked`` says why) when they cannot complete it."""
     t0 = time.perf_counter()
     pc = b.planning
+    data = roster_mission(b.base, robots)
+    digest = mission_digest(data, b.criteria)
+    # the launcher's compile and start of this very mission, made before it forked the
+    # broker and the robots (agents/preload.py): the same code, not made again
+    pre = take_start(digest, b.base.source, pc.mu, pc.k, SearchConfig().given().get("big"))
     try:
-        problem = roster_problem(b.base, robots, b.criteria)
-        dec = decompose(problem, mu=pc.mu, k=pc.k)
+        if pre is not None and pre.start is not None:
+            problem, dec = pre.problem, pre.start.dec
+        else:
+            problem = roster_problem(b.base, robots, b.criteria)
+            dec = decompose(problem, mu=pc.mu, k=pc.k)
     except MissionError as err:
         detail = str(err.issues[0]) if err.issues else str(err)
         block(b, f"robots {', '.join(robots) or 'none'} cannot complete the mission: {detail}")
@@ -44,7 +53,6 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
     if not dec.alternatives:
         block(b, f"stage 1 found no way to complete the mission with {', '.join(robots)}")
         return False
-    data = roster_mission(b.base, robots)
     rs = b.rs
     rev = rs.revision + 1 if revision is None else revision
     if not rs.history and revision is None:
@@ -53,19 +61,16 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
     msg = MissionMsg(
         sender=BROKER, mission_id=b.mid, seq=b.net.next_seq(), revision=rev,
         mission=data, source=b.base.source, criteria_override=b.criteria,
-        digest=mission_digest(data, b.criteria), robots=list(robots), seed=b.seed,
+        digest=digest, robots=list(robots), seed=b.seed,
         mu=pc.mu, k=pc.k, alternatives=alternatives_ids(problem, dec.alternatives),
         time_limit=pc.time_limit, iterations=pc.iterations, faults=pc.faults or None,
     )
     t1 = time.perf_counter()
-    msg.first_plans = first_plans(problem, dec, ev, msg.config.given().get("big"))
-    first_s = time.perf_counter() - t1
-    msg.split_plans = split_plans(problem, ev) if msg.first_plans else []
-    if msg.first_plans:  # a large mission: the robots take stage 1 too (agents.stage1wire)
-        from ..stage1wire import pack_stage1
-
-        msg.stage1 = pack_stage1(problem, dec)
-    split_s = time.perf_counter() - t1 - first_s
+    start = pre.start if pre is not None and pre.start is not None else \
+        start_of(problem, pc.mu, pc.k, msg.config.given().get("big"), dec)
+    msg.first_plans, msg.split_plans = start.first_plans, start.split_plans
+    msg.stage1 = start.stage1
+    start_s = time.perf_counter() - t1
     with b.lock:
         rs.problem, rs.dec, rs.ev = problem, dec, ev
         rs.roster, rs.revision, rs.mission_msg = list(robots), rev, msg
@@ -80,11 +85,33 @@ def set_roster(b: BrokerState, robots: list[str], reason: str,
                        "compile_s": round(time.perf_counter() - t0, 4),
                        "stage1_s": round(dec.elapsed_s, 4),
                        "alternatives": len(dec.alternatives),
-                       "first_plans": len(msg.first_plans), "first_plans_s": round(first_s, 4),
+                       "preloaded": pre is not None,
+                       "first_plans": len(msg.first_plans),
                        "first_plans_makespan_s": [round(e.makespan, 1) for e in msg.first_plans],
-                       "split_plans": len(msg.split_plans), "split_plans_s": round(split_s, 4),
-                       "split_plans_makespan_s": [round(e.makespan, 1) for e in msg.split_plans]})
+                       "split_plans": len(msg.split_plans),
+                       "split_plans_makespan_s": [round(e.makespan, 1) for e in msg.split_plans],
+                       # the first plans, the split and stage 1 packed (0 if preloaded)
+                       "start_s": round(start_s, 4)})
     return True
+
+
+def start_of(problem: Problem, mu: int, k: int, big: int | None,
+             dec: Decomposition | None = None) -> Start:
+    """What goes with the mission besides it: stage 1 (``dec``, or run here), and for a
+    large mission the first plans of its alternatives, the relaxation's split and stage 1
+    packed for the robots (``agents.stage1wire``). The launcher makes it before it forks
+    (``agents.preload``), the broker otherwise."""
+    if dec is None:
+        dec = decompose(problem, mu=mu, k=k)
+    ev = Evaluator(problem)
+    first = first_plans(problem, dec, ev, big) if dec.alternatives else []
+    split = split_plans(problem, ev) if first else []
+    stage1 = None
+    if first:  # a large mission: the robots take stage 1 too (agents.stage1wire)
+        from ..stage1wire import pack_stage1
+
+        stage1 = pack_stage1(problem, dec)
+    return Start(mu, k, big, dec, stage1, first, split)
 
 
 def first_plans(problem: Problem, dec: Decomposition, ev: Evaluator,

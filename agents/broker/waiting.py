@@ -120,8 +120,9 @@ def start_planning(b: BrokerState) -> None:
     b.net.link_filter.start()
     publish_mission(b)
     h = b.rs.history[-1]
-    log.info("stage 1: %d alternatives in %.3f s (their first plans: %d in %.3f s); mission "
-             "published (%d bytes); planning for %s", len(dec.alternatives), dec.elapsed_s,
-             h.get("first_plans", 0), h.get("first_plans_s", 0.0),
+    log.info("stage 1: %d alternatives in %.3f s (their first plans and the split: %d in "
+             "%.3f s%s); mission published (%d bytes); planning for %s", len(dec.alternatives),
+             dec.elapsed_s, h.get("first_plans", 0) + h.get("split_plans", 0),
+             h.get("start_s", 0.0), ", made by the launcher" if h.get("preloaded") else "",
              len(b.rs.mission_bytes or b""),
              f"{b.planning.time_limit:g} s" if b.planning.time_limit is not None else "ever")

@@ -18,6 +18,7 @@ from mission.schedule import OK, Evaluator, Routes
 from transport.faults import LinkFilter, parse_faults
 from transport.messages import MissionMsg
 
+from ..preload import known_plan
 from ..roster import carried_seeds, quick_initialise
 from ..runtime import alternatives_ids
 from ..search.cbm import CBMAgent, CBMConfig
@@ -49,9 +50,13 @@ def compile_checked(r: Robot, msg: MissionMsg) -> tuple[Problem, Decomposition]:
         raise RobotFailure(f"the broker's mission does not compile here: {err}") from None
     if problem.robot_ids != msg.robots:
         raise RobotFailure(f"robots differ: here {problem.robot_ids}, broker {msg.robots}")
+    from ..preload import stage1_for
     from ..stage1wire import unpack_stage1
 
-    given = unpack_stage1(problem, msg.stage1, msg.mu, msg.k, msg.alternatives)
+    # the launcher's own stage 1 when the broker's is exactly it, else the broker's checked
+    given = stage1_for(problem, msg.stage1, msg.mu, msg.k) if r.record.preloaded else None
+    if given is None:
+        given = unpack_stage1(problem, msg.stage1, msg.mu, msg.k, msg.alternatives)
     r.record.stage1_taken = given is not None
     dec = given if given is not None else decompose(problem, mu=msg.mu, k=msg.k)
     mine = alternatives_ids(problem, dec.alternatives)
@@ -82,7 +87,7 @@ def checked_first_plans(msg: MissionMsg, problem: Problem, dec: Decomposition) -
         return []
     out: list[Routes] = []
     for plan, alt in zip(plans, alts):
-        routes = valid_genotype(problem, plan.routes)
+        routes = known_plan(problem, plan.routes) or valid_genotype(problem, plan.routes)
         if routes is None or sorted(a for r in routes for a in r) != sorted(alt.actions):
             log.warning("the broker's first plans are not plans of my stage 1: building mine")
             return []
@@ -94,7 +99,7 @@ def checked_split_plans(msg: MissionMsg, problem: Problem) -> list[Routes]:
     """``msg.split_plans`` that are genotypes of this mission (the others dropped, said)."""
     out: list[Routes] = []
     for plan in msg.split_plans:
-        routes = valid_genotype(problem, plan.routes)
+        routes = known_plan(problem, plan.routes) or valid_genotype(problem, plan.routes)
         if routes is None:
             log.warning("the broker's split plan is not a plan of this mission: dropped")
             continue

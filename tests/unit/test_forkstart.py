@@ -162,3 +162,53 @@ def test_the_launchers_compile_is_taken_for_that_mission_only() -> None:
     preload.prepare(base, robots, {"makespan": 1.0, "cost": 0.0})  # another override
     assert preload.take(digest, base.source) is None
 
+
+
+def test_a_large_missions_start_is_made_once_and_taken_only_when_it_is_the_brokers() -> None:
+    """Above ``CBMConfig.big`` actions the launcher also makes the mission's start (stage 1,
+    the first plans, the split: ``agents.broker.rosters.start_of``) before the fork; the
+    broker takes it for the same mu, k and big; a robot takes the stage 1 only when the
+    broker's is exactly it, and a plan unchecked only when it is one made and checked here."""
+    import math
+
+    from agents.broker.rosters import start_of
+    from agents.roster import roster_mission
+    from agents.stage1wire import pack_stage1
+    from mission.check import valid_genotype
+    from mission.decompose import decompose
+    from mission.problem import compile_mission
+    from scenarios.greenhouse import generate_greenhouse
+    from transport.messages import mission_digest
+
+    data = generate_greenhouse(60, math.ceil(60 / 4), {"ugv": 2, "mobile_manipulator": 1,
+                                                      "stationary_manipulator": 1}, 1)
+    data["name"] = "big4"
+    base = compile_mission(data, "big4")
+    robots = list(base.robot_ids)
+    preload.prepare(base, robots, None, lambda p: start_of(p, 10, 5, None))
+    digest = mission_digest(roster_mission(base, robots), None)
+    assert preload.take_start(digest, base.source, 10, 4, None) is None  # another k
+    pre = preload.take_start(digest, base.source, 10, 5, None)
+    assert pre is not None and pre.start is not None and pre.start.first_plans
+    assert pre.start.split_plans and pre.start.stage1 is not None
+    assert preload.take_start(digest, base.source, 10, 5, None) is None  # once
+    start = pre.start
+    # a robot (its own copy of the launcher's memory): the compile, then the start
+    preload.prepare(base, robots, None, lambda p: start_of(p, 10, 5, None))
+    problem = preload.take(digest, base.source)
+    assert problem is not None
+    own = compile_mission(roster_mission(base, robots), base.source, None)
+    broker_stage1 = pack_stage1(own, decompose(own, mu=10, k=5))  # the broker's, on the wire
+    dec = preload.stage1_for(problem, broker_stage1, 10, 5)
+    assert dec is not None and dec.problem is problem
+    assert preload.stage1_for(problem, broker_stage1, 10, 4) is None
+    other = broker_stage1.model_copy(update={"est": [x + 1.0 for x in broker_stage1.est]})
+    assert preload.stage1_for(problem, other, 10, 5) is None  # not exactly it: checked
+    assert preload.stage1_for(own, broker_stage1, 10, 5) is None  # not the compile taken
+    plan = start.first_plans[0].routes
+    assert preload.known_plan(problem, plan) == valid_genotype(problem, plan)
+    changed = [list(r) for r in plan]
+    moved = next(i for i, r in enumerate(changed) if r)
+    changed[(moved + 1) % len(changed)].append(changed[moved].pop())
+    assert preload.known_plan(problem, changed) is None  # not one made here: checked
+    assert preload.known_plan(own, plan) is None
