@@ -197,7 +197,10 @@ def build(r: Robot, msg: MissionMsg) -> None:
                     took, len(seeds), None if agent.best is None else
                     f"{agent.best[1]:.1f} s / {agent.best[2]:.2f} kJ")
     r.set_phase(RobotPhase.SEARCHING)
-    r.worker.resume()  # it waits for the phase to say so
     if not r.record.t_search0:
         r.record.t_search0 = time.perf_counter()
+    # "searching" goes out before the search thread starts: one of its kernel calls holds
+    # the GIL for up to seconds of CPU at 1,000 plants (a sixteenth of a core each, 32
+    # robots on 2 cores), and the broker starts the time limit when every robot searches
     progress(r, force=True)
+    r.worker.resume()  # it waits for the phase to say so

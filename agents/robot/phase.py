@@ -8,6 +8,11 @@ from agents.exits import Exit
 from ..phases import RobotPhase
 
 PROGRESS_HZ = 2.0
+#: progress of the whole team, messages a second: a robot of n publishes it at most
+#: min(PROGRESS_HZ, TEAM_PROGRESS_PER_S / n) times a second (a phase change at once), so
+#: that the broker, which decodes every one, takes in at most this many whatever the team
+#: (32 robots at 2 Hz: 64 a second, into a broker that had 1/33 of two cores)
+TEAM_PROGRESS_PER_S = 16.0
 #: gossip budget of the whole team: elites messages per second and bytes per second. Each
 #: robot of n sends at most one elites message every max(n / E, n * size / B) seconds (the
 #: newest waits, superseding older ones), so that what a robot sends falls as 1/n and what
@@ -39,6 +44,12 @@ def elites_interval(team: int, size: int) -> float:
     bytes): the team's gossip budget shared among its robots."""
     n = max(team, 1)
     return max(n / TEAM_ELITES_PER_S, n * size / TEAM_ELITE_BYTES_PER_S)
+
+
+def progress_interval(team: int) -> float:
+    """Seconds between two progress messages of one robot of ``team`` (phase changes aside):
+    the team's progress budget shared among its robots, at most PROGRESS_HZ a second."""
+    return max(1.0 / PROGRESS_HZ, max(team, 1) / TEAM_PROGRESS_PER_S)
 
 
 def final_plans(team: int) -> int:

@@ -15,7 +15,7 @@ from ..forkstart import forked
 from ..runtime import cpu_times, peak_rss_mb, thread_count
 from ..search.cbm import CBMAgent, Message, wire_weights
 from ..search.fitness import Entry
-from .phase import PROGRESS_HZ, SEARCHING, RobotPhase, final_plans
+from .phase import SEARCHING, RobotPhase, final_plans, progress_interval
 from .worker import Snapshot
 
 if TYPE_CHECKING:
@@ -118,10 +118,12 @@ def _cpu(r: Robot) -> dict[str, float]:
 
 
 def progress(r: Robot, force: bool = False, revision: int | None = None) -> None:
-    """Progress, at most PROGRESS_HZ a second unless ``force``; ``revision``: the mission
-    revision just received (not built yet: still ``waiting``)."""
+    """Progress, at most PROGRESS_HZ a second (a large team: its share of the team's
+    budget, ``progress_interval``) unless ``force``; ``revision``: the mission revision just
+    received (not built yet: still ``waiting``)."""
     now = time.perf_counter()
-    if not force and now - r.contact.last_progress < 1.0 / PROGRESS_HZ:
+    team = len(r.mission.robots) if r.mission is not None else 1
+    if not force and now - r.contact.last_progress < progress_interval(team):
         return
     r.contact.last_progress = now
     a = r.agent

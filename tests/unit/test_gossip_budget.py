@@ -8,10 +8,13 @@ import pytest
 from agents.robot.phase import (
     FINAL_MIN,
     FINAL_PLANS,
+    PROGRESS_HZ,
     TEAM_ELITE_BYTES_PER_S,
     TEAM_ELITES_PER_S,
+    TEAM_PROGRESS_PER_S,
     elites_interval,
     final_plans,
+    progress_interval,
 )
 
 
@@ -32,3 +35,15 @@ def test_small_teams_keep_their_pace_and_archives_are_bounded_in_total() -> None
     for team in (16, 32, 64, 200):
         assert final_plans(team) * team <= max(FINAL_PLANS, FINAL_MIN * team)
     assert final_plans(1000) == FINAL_MIN
+
+
+@pytest.mark.parametrize("team", [1, 3, 8, 16, 32, 64])
+def test_progress_the_broker_takes_in_stays_within_the_team_budget(team: int) -> None:
+    """Small teams keep 2 Hz; a large one shares the team's budget (32 robots: every 2 s)."""
+    every = progress_interval(team)
+    assert every >= 1.0 / PROGRESS_HZ
+    assert team / every <= max(TEAM_PROGRESS_PER_S, team * PROGRESS_HZ) + 1e-9
+    assert team / every <= TEAM_PROGRESS_PER_S + 1e-9 or every == 1.0 / PROGRESS_HZ
+    if team <= TEAM_PROGRESS_PER_S / PROGRESS_HZ:
+        assert every == 1.0 / PROGRESS_HZ
+    assert progress_interval(32) == pytest.approx(2.0)
