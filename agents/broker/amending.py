@@ -32,10 +32,10 @@ def take_amendments(b: BrokerState, sup: Supervision) -> str | None:
     """Every amendment that came (several may come between two looks: each is applied in
     turn to the mission as the ones before it left it, a refused one changes nothing);
     the cause of the one revision that plans them, when one was taken, else None."""
-    if b.amend_box is None:
+    if b.session.amend_box is None:
         return None
     taken: list[str] = []
-    for m in b.amend_box.drain():
+    for m in b.session.amend_box.drain():
         if any(a["request"] == m.request for a in sup.amendments) \
                 or len(sup.amendments) >= MAX_AMENDMENTS:
             continue

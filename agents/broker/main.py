@@ -77,15 +77,14 @@ class Broker:
             with b.phase_change(Phase.FAILED, str(exc)):
                 b.error = str(exc)
             print(f"mrplan broker: {exc}", file=sys.stderr)
-            if b.planning.serve and b.node is not None and exc.code != Exit.INPUT:
+            if b.planning.serve and b.session.node is not None and exc.code != Exit.INPUT:
                 try:
                     serve_forever(b)
                 except KeyboardInterrupt:
                     pass
             return exc.code
         finally:
-            if b.node is not None:
-                b.node.close()
+            b.session.close()
 
     @staticmethod
     def _plan(b: BrokerState) -> None:

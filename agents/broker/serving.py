@@ -134,7 +134,7 @@ def _serving_step(b: BrokerState, handled: set[str]) -> bool | None:
         if dead:
             handled.update(dead)
             replan_after(b, dead)
-    return True if b.parent.gone() else None
+    return True if b.session.parent.gone() else None
 
 
 def replan_after(b: BrokerState, dead: list[str]) -> None:

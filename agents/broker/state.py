@@ -21,14 +21,14 @@ from typing import TYPE_CHECKING, Any
 from agents.exits import Exit
 from mission.decompose import Decomposition
 from mission.plan import Plan
-from mission.plan import mission_id as make_mission_id
+from mission.plan import mission_id as make_mid
 from mission.problem import Problem
 from mission.schedule import Evaluator
 from transport.config import DEFAULT_BROKER_ENDPOINT
 from transport.faults import FaultPlan, parse_faults
 from transport.messages import AckMsg, FinalMsg, MissionMsg, ProgressMsg
 
-from ..config import BrokerConfig
+from ..config import BrokerConfig, PlanningConfig
 from ..phases import Phase
 from ..runtime import BROKER, ParentWatch, check_ids
 
@@ -191,6 +191,30 @@ class Served:
     restored: dict[str, Any] | None = None
 
 
+@dataclass
+class BrokerSession:
+    """The broker's connection to its team: the Zenoh settings, its identity (signing on),
+    the link faults its node applies, the launcher's watch, the node and every inbox (the
+    phases' own, the execution's events, amendments and the repairs by the team: opened by
+    ``waiting.open_session``, ``supervision.open_events`` and ``teamrepair``)."""
+
+    settings: Any
+    identity: Any
+    faults: FaultPlan
+    parent: ParentWatch = field(default_factory=ParentWatch)
+    node: Node | None = None
+    inboxes: Inboxes | None = None
+    #: ``--execute``: the robots' events and ``mrplan amend``'s inboxes
+    exec_box: Any = None
+    amend_box: Any = None
+    #: the repairs by the team: the robots' plans inbox, the next id (``teamrepair``)
+    team_repair: Any = None
+
+    def close(self) -> None:
+        if self.node is not None:
+            self.node.close()
+
+
 def check_team(team: Any, mid: str, robots: list[str]) -> None:
     """A team file that cannot sign for this mission is an operator's error (exit 2)."""
     from mission.errors import Issue, MissionError
@@ -212,36 +236,38 @@ class BrokerState:
 
     def __init__(self, config: BrokerConfig, problem: Problem) -> None:
         self.config = config
-        self.planning = config.planning
         self.base = problem
-        self.mid = make_mission_id(problem, config.mission_id)
+        self.mid = make_mid(problem, config.mission_id)
         #: every robot of the mission (the roster's superset), in the mission's order
         self.robots = list(problem.robot_ids)
         check_ids(self.mid, self.robots)
-        self.settings = config.transport.settings(default_listen=[DEFAULT_BROKER_ENDPOINT])
         #: signing on (``--team``/``--key``): the broker's identity, checked against the mission
-        self.identity = config.transport.identity(BROKER)
-        if self.identity is not None:
-            check_team(self.identity.team, self.mid, self.robots)
-        self.faults: FaultPlan = parse_faults(config.planning.faults, self.robots)
-        self.parent = ParentWatch()
+        identity = config.transport.identity(BROKER)
+        if identity is not None:
+            check_team(identity.team, self.mid, self.robots)
+        self.session = BrokerSession(
+            config.transport.settings(default_listen=[DEFAULT_BROKER_ENDPOINT]), identity,
+            parse_faults(config.planning.faults, self.robots))
         self.lock = threading.Lock()
         self.phase = Phase.WAITING
         self.error: str | None = None
-        self.node: Node | None = None
-        self.inboxes: Inboxes | None = None
         self.team = Team()
         self.heard = Heard()
         self.best = Best()
         self.clock = Clock()
         self.rs = RosterState(problem, Evaluator(problem), list(self.robots))
         self.served = Served()
-        #: ``--execute``: the events inbox and the execution kept (agents.broker.supervision)
-        self.exec_box: Any = None
-        self.amend_box: Any = None
+        #: ``--execute``: the execution kept (agents.broker.supervision)
         self.execution: Supervision | None = None
-        #: the repairs by the team: the robots' plans inbox, the next id (``teamrepair``)
-        self.team_repair: Any = None
+
+    @property
+    def planning(self) -> PlanningConfig:
+        return self.config.planning
+
+    @property
+    def exec_box(self) -> Any:
+        """``--execute``: the robots' events inbox (the session's)."""
+        return self.session.exec_box
 
     @property
     def seed(self) -> int:
@@ -254,14 +280,14 @@ class BrokerState:
 
     @property
     def net(self) -> Node:
-        """The open session (after ``waiting.open_session``)."""
-        assert self.node is not None
-        return self.node
+        """The open session's node (after ``waiting.open_session``)."""
+        assert self.session.node is not None
+        return self.session.node
 
     @property
     def box(self) -> Inboxes:
-        assert self.inboxes is not None
-        return self.inboxes
+        assert self.session.inboxes is not None
+        return self.session.inboxes
 
     def live(self) -> list[str]:
         """Robots of the roster that are present and not lost."""
@@ -291,6 +317,6 @@ class BrokerState:
 
     def tick(self) -> None:
         """Between two looks at the inboxes; ends the broker whose launcher died."""
-        if self.parent.gone():
+        if self.session.parent.gone():
             raise BrokerFailure("the launcher is gone", Exit.LOST)
         time.sleep(0.02)

@@ -14,7 +14,7 @@ from .state import BrokerState
 
 def fault_stats(b: BrokerState) -> dict[str, Any]:
     """What the faults were and what they did: signals, detection, rosters, link counts."""
-    out: dict[str, Any] = {"spec": b.faults.spec or None, "plan": b.faults.describe()}
+    out: dict[str, Any] = {"spec": b.session.faults.spec or None, "plan": b.session.faults.describe()}
     process = _process_faults(b)
     out["process"] = process
     out["liveliness"] = [{k: v for k, v in e.items() if k != "wall"} for e in b.team.events]

@@ -14,7 +14,7 @@ def status(b: BrokerState) -> StatusDoc:
     """The phase, every robot's state, the best so far; the plan's objectives when done."""
     now = time.perf_counter()
     rs, clock, heard, team = b.rs, b.clock, b.heard, b.team
-    node = b.node
+    node = b.session.node
     claim = b.best.claim
     plan = b.served.plan
     return StatusDoc(

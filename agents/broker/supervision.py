@@ -114,8 +114,8 @@ def open_events(b: BrokerState) -> None:
     """The events inbox and the ``execution`` queryable, opened with the session (a robot
     may report its first action at once after consensus)."""
     node = b.net
-    b.exec_box = node.inbox(node.keys.events("*"), ("event",), size=4096)
-    b.amend_box = node.inbox(node.keys.amend, ("amend",), size=16, filtered=False)
+    b.session.exec_box = node.inbox(node.keys.events("*"), ("event",), size=4096)
+    b.session.amend_box = node.inbox(node.keys.amend, ("amend",), size=16, filtered=False)
     node.queryable(node.keys.execution, lambda: _answer(b), kind="execution")
 
 

@@ -55,12 +55,12 @@ class TeamRepairs:
 
 
 def _repairs(b: BrokerState) -> TeamRepairs:
-    if b.team_repair is None:
+    if b.session.team_repair is None:
         node = b.net
-        b.team_repair = TeamRepairs(node.inbox(node.keys.repair_final("*"), ("final",),
+        b.session.team_repair = TeamRepairs(node.inbox(node.keys.repair_final("*"), ("final",),
                                                size=256))
-    assert isinstance(b.team_repair, TeamRepairs)
-    return b.team_repair
+    assert isinstance(b.session.team_repair, TeamRepairs)
+    return b.session.team_repair
 
 
 def problem_message(b: BrokerState, rem: Remainder, rev: int, rid: int

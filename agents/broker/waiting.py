@@ -32,23 +32,24 @@ def open_session(b: BrokerState) -> None:
     warm_up()
     seed = b.seed * 1000 + 999
     try:
-        b.node = Node(b.settings, BROKER, b.mid, LinkFilter(BROKER, b.faults, seed=seed),
-                      identity=b.identity, run=new_run_id() if b.identity else None)
+        b.session.node = Node(b.session.settings, BROKER, b.mid, LinkFilter(BROKER, b.session.faults, seed=seed),
+                      identity=b.session.identity,
+                              run=new_run_id() if b.session.identity else None)
     except TransportError:  # a --listen address in use: exit 2, the endpoint named
         raise
     except Exception as exc:  # zenoh.ZError: an endpoint in use, unreachable, bad config
-        raise BrokerFailure(f"cannot open the Zenoh session (listen {b.settings.listen}, "
-                            f"connect {b.settings.connect}): {str(exc).split(' at ')[0]}",
+        raise BrokerFailure(f"cannot open the Zenoh session (listen {b.session.settings.listen}, "
+                            f"connect {b.session.settings.connect}): {str(exc).split(' at ')[0]}",
                             Exit.LOST) from None
-    node = b.node
+    node = b.net
     k = node.keys
-    b.inboxes = open_inboxes(b)
+    b.session.inboxes = open_inboxes(b)
     node.queryable(k.result, lambda: answer_result(b), kind="result")
     node.queryable(k.status, lambda: answer_status(b), kind="status")
     node.queryable(k.mission, lambda: answer_mission(b))
     node.token(k.broker)
     log.info("READY broker mission %s robots %s listen %s connect %s zid %s%s",
-             b.mid, ",".join(b.robots), b.settings.listen, b.settings.connect, node.zid,
+             b.mid, ",".join(b.robots), b.session.settings.listen, b.session.settings.connect, node.zid,
              f" signed run {node.signed.run}" if node.signed else "")
 
 
