@@ -36,8 +36,8 @@ def take_amendments(b: BrokerState, sup: Supervision) -> str | None:
         return None
     taken: list[str] = []
     for m in b.session.amend_box.drain():
-        if any(a["request"] == m.request for a in sup.amendments) \
-                or len(sup.amendments) >= MAX_AMENDMENTS:
+        if any(a["request"] == m.request for a in sup.history.amendments) \
+                or len(sup.history.amendments) >= MAX_AMENDMENTS:
             continue
         record: dict[str, Any] = {"request": m.request, "from": m.sender}
         if m.out_of_service is not None:
@@ -49,13 +49,13 @@ def take_amendments(b: BrokerState, sup: Supervision) -> str | None:
             record.update(ok=False, error=str(err))
             log.warning("amendment %s refused: %s", m.request, err)
             with b.lock:
-                sup.amendments.append(record)
+                sup.history.amendments.append(record)
             continue
         record.update(ok=True, added=added, cancelled=cancelled)
         with b.lock:
             b.base = problem
             sup.state.preds = precedence(problem)
-            sup.amendments.append(record)
+            sup.history.amendments.append(record)
         log.warning("amendment %s: %d actions added, %d cancelled", m.request, len(added),
                     len(cancelled))
         taken.append(m.request)
@@ -76,7 +76,7 @@ def _take_out(b: BrokerState, sup: Supervision, m: AmendMsg, record: dict[str, A
         record.update(ok=True, out_of_service=robot, added=[], cancelled=[])
         out_of_service(b, sup, robot, why=f"taken out by an operator ({m.request})")
     with b.lock:
-        sup.amendments.append(record)
+        sup.history.amendments.append(record)
 
 
 def _amended(b: BrokerState, sup: Supervision, m: AmendMsg) -> tuple[Any, list[str], list[str]]:

@@ -130,7 +130,7 @@ def _stuck(b: BrokerState, sup: Supervision) -> bool:
     if any(s.status == "running" for s in st.actions.values()):
         return False
     return time.monotonic() - sup.last_taken > STUCK_S and \
-        time.monotonic() - sup.last_in_force > STUCK_S
+        time.monotonic() - sup.repairs.last_in_force > STUCK_S
 
 
 def _healed_stall(b: BrokerState, sup: Supervision) -> bool:
@@ -171,9 +171,9 @@ def no_progress(b: BrokerState, sup: Supervision) -> tuple[str, int] | None:
     if _nobody(b, sup) and sup.nobody_since is not None and now - sup.nobody_since > STUCK_S:
         return (f"nobody is left: every robot of the mission is lost "
                 f"({', '.join(sorted(b.team.lost))})", Exit.LOST)
-    if sup.failed_repairs >= MAX_FAILED_REPAIRS and sup.last_taken < sup.failing_since:
-        last = next((r.get("error") for r in reversed(sup.revisions) if r.get("error")), "")
-        return (f"no progress: {sup.failed_repairs} repairs in a row failed and no event was "
+    if sup.repairs.failed >= MAX_FAILED_REPAIRS and sup.last_taken < sup.repairs.failing_since:
+        last = next((r.get("error") for r in reversed(sup.history.revisions) if r.get("error")), "")
+        return (f"no progress: {sup.repairs.failed} repairs in a row failed and no event was "
                 f"taken since the first ({last})", Exit.NO_PLAN)
     return None
 
@@ -207,9 +207,9 @@ def _checked(b: BrokerState, sup: Supervision, executed: Plan, in_force: Plan
     with why) and ``rules``: the plan as executed against every rule of the mission in
     force, the impossible tasks and the actions reported not done excused."""
     impossible = list(in_force.replan.impossible) if in_force.replan is not None else []
-    not_done = [a["action"] for a in sup.abandoned]
+    not_done = [a["action"] for a in sup.history.abandoned]
     found = breaches(b.base, executed, excused=[i["task"] for i in impossible] + not_done)
-    amended = sum(1 for a in sup.amendments if a.get("ok"))
+    amended = sum(1 for a in sup.history.amendments if a.get("ok"))
     rules = {**summary(found), "mission": b.base.name, "amendments": amended,
              "excused": {"impossible": [i["task"] for i in impossible], "not_done": not_done}}
     for i in impossible:
@@ -232,24 +232,24 @@ def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
     lost = set(b.team.lost)
     for a in rep["not_done"]:
         robot = st.actions[a].robot
-        sup.abandoned.append({"action": a, "robot": robot, "why": (
+        sup.history.abandoned.append({"action": a, "robot": robot, "why": (
             f"its robot {robot} was lost and no revision took it over" if robot in lost
             else "it waits on an action that will not be done")})
     in_force = b.served.plan
     assert in_force is not None
-    cancelled = sorted({a for am in sup.amendments if am.get("ok")
+    cancelled = sorted({a for am in sup.history.amendments if am.get("ok")
                         for a in am.get("cancelled") or []})
     report = {**rep, "why": why, "t0": sup.t0,
               "planned_makespan_s": sup.planned_makespan,
               "planned": planned_figures(in_force),
-              "revisions": sup.revisions, "abandoned": sup.abandoned,
-              "amendments": sup.amendments, "restarts": sup.restarts,
+              "revisions": sup.history.revisions, "abandoned": sup.history.abandoned,
+              "amendments": sup.history.amendments, "restarts": sup.history.restarts,
               "cancelled": [_cancelled(st, a) for a in cancelled],
               "refused_from": {r: dict(c) for r, c in st.refused_from.items()},
               "out_of_service": dict(sup.out_of_service),
               "executed_once": not rep["done_more_than_once"],
               "durations": duration_stats(rep["executed"])}
-    if any(a.get("ok") for a in sup.amendments):  # the mission in force, for whoever checks
+    if any(a.get("ok") for a in sup.history.amendments):  # the mission in force, for whoever checks
         report["mission"] = b.base.mission.model_dump(mode="json", exclude_none=True)
     # the plan as executed over the whole mission: its figures are the execution's
     executed = executed_plan(b.base, st)
@@ -260,7 +260,7 @@ def _finish(b: BrokerState, sup: Supervision, why: str) -> None:
         sup.over = True
     serve(b, plan)
     log.info("execution over (%s) at %.1f s: %d revisions, %d actions not done", why,
-             rep["completion_s"] or sup.now(), len(sup.revisions), len(rep["not_done"]))
+             rep["completion_s"] or sup.now(), len(sup.history.revisions), len(rep["not_done"]))
     write(b, plan)
     tell_over(b, why)
     serve_audited(b, plan)  # again: the robots' last counters (stats.audit) came in

@@ -79,11 +79,11 @@ def repair_cause(b: BrokerState, sup: Supervision) -> str | None:
         back = [r for r in awaited(b, sup) if r in b.team.present and r not in b.team.lost
                 and _executing(b, r)]
         return "back " + ", ".join(back) if back else None
-    lost = [r for r in st.queues if r in b.team.lost and r not in sup.handled_lost]
+    lost = [r for r in st.queues if r in b.team.lost and r not in sup.repairs.handled_lost]
     for r in lost:
         if st.next_for(r) is None:
-            sup.handled_lost.add(r)  # nothing left for it: no revision needed
-    lost = [r for r in lost if r not in sup.handled_lost]
+            sup.repairs.handled_lost.add(r)  # nothing left for it: no revision needed
+    lost = [r for r in lost if r not in sup.repairs.handled_lost]
     if lost:
         return "lost " + ", ".join(sorted(lost))
     roster = set(b.served.plan.roster or []) if b.served.plan is not None else set()
@@ -93,7 +93,7 @@ def repair_cause(b: BrokerState, sup: Supervision) -> str | None:
         return "back " + ", ".join(back)
     now = sup.now()
     planned = b.served.plan.makespan_s if b.served.plan is not None else sup.planned_makespan
-    if time.monotonic() - sup.last_revision > DELAY_QUIET_S and planned > 0:
+    if time.monotonic() - sup.repairs.last_revision > DELAY_QUIET_S and planned > 0:
         end = st.projected_end(now)
         if end > planned * (1 + b.planning.repair_delay) and end != float("inf"):
             return f"{DELAY}: projected end {end:.1f} s against {planned:.1f} s"
@@ -212,7 +212,7 @@ def _dressed(b: BrokerState, sup: Supervision, merged: Plan, alive: list[str],
     # whole mission when the revision gives work to a robot out of the roster they hold (one
     # restarted during planning and back now: their mission does not know it)
     outside = any(es for r, es in merged.schedules.items() if r not in b.rs.roster)
-    if outside or any(a.get("ok") for a in sup.amendments):
+    if outside or any(a.get("ok") for a in sup.history.amendments):
         extra["mission"] = b.base.mission.model_dump(mode="json", exclude_none=True)
     return merged.with_execution(speedup=sup.speedup, **extra)
 
@@ -345,12 +345,12 @@ def repair(b: BrokerState, sup: Supervision, cause: str) -> None:
     dead = sorted(r for r in sup.state.queues if r in b.team.lost)
     log.warning("execution: the plan cannot hold (%s): repairing", cause)
     with b.lock:
-        sup.repairing = True
+        sup.repairs.under_way = True
     try:
         _repair(b, sup, cause, t0, fault_wall, dead)
     finally:
         with b.lock:
-            sup.repairing = False
+            sup.repairs.under_way = False
 
 
 def _repair(b: BrokerState, sup: Supervision, cause: str, t0: float, fault_wall: float,
@@ -382,9 +382,9 @@ def _repair(b: BrokerState, sup: Supervision, cause: str, t0: float, fault_wall:
         log.error("repair failed: %s; the plan in force stays", info["error"])
         _record(b, sup, info, dead)
         with b.lock:
-            if sup.failed_repairs == 0:
-                sup.failing_since = time.monotonic()
-            sup.failed_repairs += 1
+            if sup.repairs.failed == 0:
+                sup.repairs.failing_since = time.monotonic()
+            sup.repairs.failed += 1
         exec_control(b, "go", "no revision")
         return
     with b.lock:
@@ -406,7 +406,7 @@ def _repair(b: BrokerState, sup: Supervision, cause: str, t0: float, fault_wall:
                  "makespan_s": round(new.makespan_s, 3), "cost_kj": round(new.cost_kj, 3)})
     _record(b, sup, info, dead)
     with b.lock:
-        sup.failed_repairs, sup.last_in_force = 0, time.monotonic()
+        sup.repairs.failed, sup.repairs.last_in_force = 0, time.monotonic()
     log.warning("revision %d in force (%s): makespan %.1f s, %d actions kept, %d to do again, "
                 "%d abandoned; planned by %s; %.2f s from the fault", new.revision, cause,
                 new.makespan_s, len(split.kept_actions), len(split.lost), len(split.abandoned),
@@ -421,9 +421,9 @@ def _who(by: dict[str, Any]) -> str:
 
 def _record(b: BrokerState, sup: Supervision, info: dict[str, Any], dead: list[str]) -> None:
     with b.lock:
-        sup.revisions.append(info)
-        sup.handled_lost.update(dead)
-        sup.last_revision = time.monotonic()
+        sup.history.revisions.append(info)
+        sup.repairs.handled_lost.update(dead)
+        sup.repairs.last_revision = time.monotonic()
 
 
 def _acknowledged(b: BrokerState, sup: Supervision, plan: Plan, alive: list[str],

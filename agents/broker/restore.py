@@ -233,10 +233,10 @@ def resume_execution(b: BrokerState, states: list[StateMsg]) -> Supervision:
               "done": sum(1 for x in sup.state.actions.values() if x.status == DONE),
               "running": sum(1 for x in sup.state.actions.values() if x.status == RUNNING),
               "behind": behind}
-    sup.restarts.append(record)
+    sup.history.restarts.append(record)
     if amended is not None:  # its revisions carry the amended mission on to the robots
         now = set(amended.action_ids)
-        sup.amendments.append({"request": "(before the restart)", "from": "the plan held",
+        sup.history.amendments.append({"request": "(before the restart)", "from": "the plan held",
                                "ok": True, "added": sorted(now - before),
                                "cancelled": sorted(before - now)})
     if restored is not None:

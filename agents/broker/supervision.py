@@ -34,6 +34,37 @@ HEAL_STALE_S = 0.25
 
 
 @dataclass
+class History:
+    """What happened to the plan while it was carried out (the report's and the status's
+    records)."""
+
+    revisions: list[dict[str, Any]] = field(default_factory=list)
+    abandoned: list[dict[str, Any]] = field(default_factory=list)
+    #: operators' amendments: {"request", "from", "ok", "error" | "added", "cancelled"}
+    amendments: list[dict[str, Any]] = field(default_factory=list)
+    #: this broker restarted mid-execution: what it took back (``restore.resume_execution``)
+    restarts: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass
+class RepairWatch:
+    """The repairs while executing (``repair``): what they handled, how they fare."""
+
+    #: robots lost or back already handled by a revision
+    handled_lost: set[str] = field(default_factory=set)
+    #: the last revision made (monotonic)
+    last_revision: float = 0.0
+    #: repairs failed in a row, and the wall time (monotonic) of the first of them
+    failed: int = 0
+    failing_since: float = 0.0
+    #: the last revision that went in force (monotonic; a failed repair is not one)
+    last_in_force: float = field(default_factory=time.monotonic)
+    #: a repair is under way (the status says so: a robot that was out of touch waits for
+    #: its revision before it starts or ends anything, ``agents.robot.execute``)
+    under_way: bool = False
+
+
+@dataclass
 class Supervision:
     """The broker's side of the execution."""
 
@@ -43,35 +74,20 @@ class Supervision:
     t0: float
     #: the plan of revision 0, as planned (the fault-free figures)
     planned_makespan: float
-    revisions: list[dict[str, Any]] = field(default_factory=list)
     #: robot -> the last plan revision it acknowledged
     acks: dict[str, int] = field(default_factory=dict)
-    abandoned: list[dict[str, Any]] = field(default_factory=list)
-    #: robots lost or back already handled by a revision
-    handled_lost: set[str] = field(default_factory=set)
     last_taken: float = field(default_factory=time.monotonic)
-    last_revision: float = 0.0
     over: bool = False
     report: dict[str, Any] | None = None
-    #: operators' amendments: {"request", "from", "ok", "error" | "added", "cancelled"}
-    amendments: list[dict[str, Any]] = field(default_factory=list)
-    #: this broker restarted mid-execution: what it took back (``restore.resume_execution``)
-    restarts: list[dict[str, Any]] = field(default_factory=list)
     #: robots put out of service for impossible events: robot -> {"at_s", "refused"}
     out_of_service: dict[str, dict[str, Any]] = field(default_factory=dict)
-    #: repairs failed in a row, and the wall time (monotonic) of the first of them
-    failed_repairs: int = 0
-    failing_since: float = 0.0
-    #: the last revision that went in force (monotonic; a failed repair is not one)
-    last_in_force: float = field(default_factory=time.monotonic)
     #: since when nobody of the mission is alive with work left (monotonic), or None
     nobody_since: float | None = None
-    #: a repair is under way (the status says so: a robot that was out of touch waits for
-    #: its revision before it starts or ends anything, ``agents.robot.execute``)
-    repairing: bool = False
     #: since when the plan in force is done while a robot out of it could still do a task
     #: it left out as impossible (monotonic), or None (``execution.awaited``)
     awaiting_since: float | None = None
+    history: History = field(default_factory=lambda: History())
+    repairs: RepairWatch = field(default_factory=lambda: RepairWatch())
 
     def __post_init__(self) -> None:
         #: events on their way (an event that a message still in flight may clear waits;
@@ -94,11 +110,11 @@ class Supervision:
                 "speedup": self.speedup, "t0": self.t0, "over": self.over,
                 "robots": {r: {**st.counts(r), "current": st.running(r)}
                            for r in st.queues},
-                "revisions": len(self.revisions), "repairing": self.repairing,
+                "revisions": len(self.history.revisions), "repairing": self.repairs.under_way,
                 "refused": dict(st.refused),
                 "refused_from": {r: dict(c) for r, c in st.refused_from.items()},
                 "out_of_service": dict(self.out_of_service),
-                "amendments": list(self.amendments), "restarts": list(self.restarts)}
+                "amendments": list(self.history.amendments), "restarts": list(self.history.restarts)}
 
     def answer(self) -> dict[str, Any]:
         """The ``execution`` queryable: the report once over, else every action's state
@@ -106,7 +122,7 @@ class Supervision:
         gets them)."""
         if self.report is not None:
             return self.report
-        return {**self.summary(), "revision_records": list(self.revisions),
+        return {**self.summary(), "revision_records": list(self.history.revisions),
                 "actions": {a: s.as_dict() for a, s in self.state.actions.items()}}
 
 
