@@ -167,17 +167,11 @@ def parse_precedence(text: str, name: str = "precedence") -> list[tuple[int, int
     return pairs
 
 
-def mdvrp_mission(
-    inst: MDVRPInstance,
-    precedence: list[tuple[int, int]] | None = None,
-    closed: bool = True,
-    best: float | None = None,
-    capacitated: bool = False,
-) -> dict[str, Any]:
-    """The mission of an instance. With ``capacitated`` each vehicle's `payload` is the
-    depot's capacity Q and each customer's `load` its demand, so a route carries at most Q
-    (Cordeau's problem, as the authors' implementation solves it)."""
-    locations: dict[str, list[float | int]] = {}
+def _vehicles(inst: MDVRPInstance, closed: bool, capacitated: bool,
+              locations: dict[str, list[float | int]]
+              ) -> tuple[list[dict[str, Any]], list[list[str]]]:
+    """Every depot's vehicles (robots) and their ids by depot; each depot's place added to
+    ``locations``."""
     robots: list[dict[str, Any]] = []
     by_depot: list[list[str]] = []
     for k, (x, y) in enumerate(inst.depots):
@@ -199,6 +193,21 @@ def mdvrp_mission(
                 r["end"] = loc
             robots.append(r)
         by_depot.append(ids)
+    return robots, by_depot
+
+
+def mdvrp_mission(
+    inst: MDVRPInstance,
+    precedence: list[tuple[int, int]] | None = None,
+    closed: bool = True,
+    best: float | None = None,
+    capacitated: bool = False,
+) -> dict[str, Any]:
+    """The mission of an instance. With ``capacitated`` each vehicle's `payload` is the
+    depot's capacity Q and each customer's `load` its demand, so a route carries at most Q
+    (Cordeau's problem, as the authors' implementation solves it)."""
+    locations: dict[str, list[float | int]] = {}
+    robots, by_depot = _vehicles(inst, closed, capacitated, locations)
     actions = []
     all_depots = list(range(len(inst.depots)))
     for c in inst.customers:

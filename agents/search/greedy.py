@@ -37,6 +37,27 @@ def _mean_duration(problem: Problem) -> np.ndarray:
     return np.where(cap, problem.duration, 0.0).sum(axis=1) / np.maximum(cap.sum(axis=1), 1)
 
 
+def _held_releases(problem: Problem, chosen: set[int]) -> set[int]:
+    """Units already held (after a replan): the releases that return them, with their
+    ancestors among ``chosen``, which ``topological_order`` puts first."""
+    needed: set[int] = set()
+    held = set(np.flatnonzero(problem.res_init).tolist())
+    for a in chosen:
+        rel = held.intersection(
+            problem.release_res[problem.release_ptr[a] : problem.release_ptr[a + 1]].tolist())
+        if not rel:
+            continue
+        # a release whose own task holds no claim of that location returns a held unit
+        # (a plant already in the workspace: its delivery is done)
+        parent = problem.nodes[int(problem.leaf_of[a])].parent
+        siblings = problem.nodes[parent].actions if parent >= 0 else []
+        if not any(rel.intersection(problem.claim_res[problem.claim_ptr[b] :
+                                                      problem.claim_ptr[b + 1]].tolist())
+                   for b in siblings if b in chosen):
+            needed |= _ancestors_in(problem, a, chosen) | {a}
+    return needed
+
+
 def topological_order(
     problem: Problem, actions: Sequence[int], rng: np.random.Generator | None = None
 ) -> list[int]:
@@ -78,21 +99,7 @@ def topological_order(
         return (cls, claim, -float(mean_d[a]), a)
 
     if resources and problem.res_init.size and problem.res_init.any():
-        # units already held (after a replan): their releases come first
-        held = set(np.flatnonzero(problem.res_init).tolist())
-        for a in chosen:
-            rel = held.intersection(
-                problem.release_res[problem.release_ptr[a] : problem.release_ptr[a + 1]].tolist())
-            if not rel:
-                continue
-            # a release whose own task holds no claim of that location returns a held unit
-            # (a plant already in the workspace: its delivery is done)
-            parent = problem.nodes[int(problem.leaf_of[a])].parent
-            siblings = problem.nodes[parent].actions if parent >= 0 else []
-            if not any(rel.intersection(problem.claim_res[problem.claim_ptr[b] :
-                                                          problem.claim_ptr[b + 1]].tolist())
-                       for b in siblings if b in chosen):
-                needed |= _ancestors_in(problem, a, chosen) | {a}
+        needed |= _held_releases(problem, chosen)
     ready = [(key(a), a) for a in chosen if indeg[a] == 0]
     heapq.heapify(ready)
     out: list[int] = []

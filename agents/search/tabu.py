@@ -74,6 +74,10 @@ def _move_key(route: tuple[int, ...], move: Move) -> tuple[int, int]:
     return (route[i], route[i])
 
 
+#: a step's pick: (score, plan, the move's tabu key)
+_Choice = tuple[float, Routes, tuple[int, int]]
+
+
 def _reassignments(cur: Routes, path: list[int], ctx: Context, rng: Rng, reassign: int,
                    tabu: dict[tuple[int, int], int], step: int, best_score: float,
                    ) -> tuple[float, Routes, tuple[int, int]] | None:
@@ -104,6 +108,28 @@ def _step_budget(routes: Routes, max_steps: int) -> int:
     from .granular import size_budget
 
     return size_budget(sum(len(r) for r in routes), max_steps, STEP_WORK, MIN_STEPS)
+
+
+def _best_move(cur: Routes, moves: list[tuple[int, Move]], ctx: Context, rng: Rng,
+               tabu: dict[tuple[int, int], int], step: int, best_score: float,
+               choice: _Choice | None) -> _Choice | None:
+    """``critical_tabu``'s step: the best of ``choice`` (the reassignments' best, or None)
+    and the block ``moves`` that are not tabu (a tabu one that beats the walk's best
+    overrides), ties at random: (score, plan, move key), or None."""
+    for r, mv in moves:
+        key = _move_key(cur[r], mv)
+        trial = cur[:r] + (apply_move(cur[r], mv),) + cur[r + 1 :]
+        st, mk2, c2 = ctx.evaluate(trial)
+        if st != OK:
+            continue
+        sc = ctx.score(mk2, c2)
+        if tabu.get(key, -1) >= step and sc >= best_score - 1e-12:
+            continue  # tabu, and not good enough to override
+        if choice is None or sc < choice[0] - 1e-12 or (
+            abs(sc - choice[0]) <= 1e-12 and rng.random() < 0.5
+        ):
+            choice = (sc, trial, key)
+    return choice
 
 
 def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
@@ -154,20 +180,9 @@ def critical_tabu(routes: Routes, ctx: Context, rng: Rng, steps: int = 60,
         moves = [(r, mv) for r, lo, hi in blocks_of(cur, path) for mv in gen(lo, hi)]
         if not moves:
             break
-        choice = _reassignments(cur, path, ctx, rng, reassign, tabu, step, best_score)
-        for r, mv in moves:
-            key = _move_key(cur[r], mv)
-            trial = cur[:r] + (apply_move(cur[r], mv),) + cur[r + 1 :]
-            st, mk2, c2 = ctx.evaluate(trial)
-            if st != OK:
-                continue
-            sc = ctx.score(mk2, c2)
-            if tabu.get(key, -1) >= step and sc >= best_score - 1e-12:
-                continue  # tabu, and not good enough to override
-            if choice is None or sc < choice[0] - 1e-12 or (
-                abs(sc - choice[0]) <= 1e-12 and rng.random() < 0.5
-            ):
-                choice = (sc, trial, key)
+        choice = _best_move(cur, moves, ctx, rng, tabu, step, best_score,
+                            _reassignments(cur, path, ctx, rng, reassign, tabu, step,
+                                           best_score))
         if choice is None:
             break
         sc, cur, key = choice

@@ -187,6 +187,21 @@ def build_greenhouse(
     return mission
 
 
+def _check_generated(plants: int, groups: int, holders: int, makespan_weight: float) -> None:
+    """``generate_greenhouse``'s arguments, each problem a ValueError."""
+    whole("plants", plants, 1)
+    whole("groups", groups, 1)
+    if groups > plants:
+        raise ValueError(f"groups ({groups}) must not exceed plants ({plants}): no empty groups")
+    if math.ceil(plants / groups) > holders:
+        raise ValueError(
+            f"{plants} plants in {groups} groups puts more than {holders} plants (the "
+            f"workspace's holders) in a group; use at least {math.ceil(plants / holders)} groups"
+        )
+    if not 0.0 <= float(makespan_weight) <= 1.0:
+        raise ValueError(f"makespan_weight must lie in [0, 1], got {makespan_weight}")
+
+
 def generate_greenhouse(
     plants: int,
     groups: int,
@@ -200,19 +215,7 @@ def generate_greenhouse(
     per side, ``groups`` batch groups of at most the workspace's holders (4), the same robot
     types, speeds, powers and per-plant template. Deterministic for a given seed."""
     data = load_greenhouse_data() if data is None else data
-    holders = int(data["workspace"].get("holders", 4))
-    whole("plants", plants, 1)
-    whole("groups", groups, 1)
-    if groups > plants:
-        raise ValueError(f"groups ({groups}) must not exceed plants ({plants}): no empty groups")
-    if math.ceil(plants / groups) > holders:
-        raise ValueError(
-            f"{plants} plants in {groups} groups puts more than {holders} plants (the "
-            f"workspace's holders) in a group; use at least {math.ceil(plants / holders)} groups"
-        )
-    if not 0.0 <= float(makespan_weight) <= 1.0:
-        raise ValueError(f"makespan_weight must lie in [0, 1], got {makespan_weight}")
-
+    _check_generated(plants, groups, int(data["workspace"].get("holders", 4)), makespan_weight)
     rng = np.random.default_rng(seed)
     n_tables = max(1, math.ceil(plants / (_SLOTS_PER_TABLE * _FILL)))
     cols = math.ceil(math.sqrt(2 * n_tables))  # 8 tables -> 4 x 2, like the real one
