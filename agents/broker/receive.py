@@ -152,18 +152,26 @@ def _take_fault(b: BrokerState, m: FaultMsg) -> None:
 
 
 def _take_elites(b: BrokerState, m: ElitesMsg) -> None:
+    """A robot's elites: kept as claimed (the merge re-evaluates every plan it takes:
+    ``agents.search.merge.merge_plans``), and the ones claimed better than the coalition's
+    best re-evaluated here, best claim first, while they claim so: they may become it. Each
+    re-evaluation is a tree check and a schedule (about 0.02 CPU-s at 1,000 plants); every
+    plan of every message was re-evaluated before, and a broker with 1/33 of two cores (32
+    robot processes) ended planning 10 s after its time limit, behind its backlog."""
     if m.sender not in b.rs.roster:
         return
-    kept: list[Claim] = []
-    for e in m.elites:
-        got = evaluate_claim(b.rs.problem, b.rs.ev, e.routes)
+    ev = b.rs.ev
+    claims: list[Claim] = [(e.routes, e.makespan, e.cost) for e in m.elites]
+    if claims:
+        b.heard.last_elites[m.sender] = claims
+    for routes, mk, c in sorted(claims, key=lambda x: ev.score(x[1], x[2])):
+        if ev.score(mk, c) >= b.best.score - 1e-12:
+            break  # claimed no better than the best: the merge sees it
+        got = evaluate_claim(b.rs.problem, ev, routes)
         if got is None:
             b.heard.elites_rejected += 1
             continue
-        kept.append(got)
         offer(b, got, m.sender)
-    if kept:
-        b.heard.last_elites[m.sender] = kept
 
 
 def offer(b: BrokerState, got: Claim, sender: str) -> None:
