@@ -247,7 +247,9 @@ class Inbox(_Subscribed):
             log.warning("inbox %s: %s", self.key, exc)
         if self._waiting or any(self._queues.values()):
             node.arrived.set()  # the loop naps on it
-        node.busy_s += time.thread_time() - t0
+        dt = time.thread_time() - t0
+        node.busy_s += dt
+        node.screen_s += dt
         return out
 
     def _take(self, payload: bytes, key: str) -> None:

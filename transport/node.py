@@ -127,6 +127,9 @@ class Node:
         self.link_filter = link_filter or LinkFilter(me)
         self.traffic = Traffic()
         self.busy_s = 0.0
+        #: of ``busy_s``, the inboxes' own threads' (screening: ``Inbox._take_samples``); a
+        #: process's CPU outside its main and search threads counts it already
+        self.screen_s = 0.0
         #: seconds its inboxes were not subscribed, shed in a flood (:meth:`Inbox._shed`)
         self.shed_s = 0.0
         #: set by every inbox that queues a message: a loop with nothing to do waits on it

@@ -106,8 +106,11 @@ def _shares(s: dict[str, Any], plan_wall: float) -> None:
         s["receive_share"] = round(s.get("receive_s", 0) / busy, 5)
     pc, mc = s.get("process_cpu_s"), s.get("main_thread_cpu_s")
     if pc and mc is not None:
+        # the threads other than the main and search ones: Zenoh's and the inboxes' (their
+        # screening, ``screen_s``, is in ``transport_s`` too: counted once)
         s["zenoh_threads_cpu_s"] = round(max(pc - mc, 0.0), 4)
-        s["messaging_cpu_share"] = round((max(pc - mc, 0.0) + s.get("transport_s", 0)) / pc, 5)
+        main_transport = max(s.get("transport_s", 0) - s.get("screen_s", 0), 0.0)
+        s["messaging_cpu_share"] = round((max(pc - mc, 0.0) + main_transport) / pc, 5)
 
 
 def build_stats(b: BrokerState, extra: dict[str, Any], consensus: dict[str, Any]) -> dict[str, Any]:

@@ -49,6 +49,7 @@ def stats(r: Robot) -> dict[str, Any]:
         "search_s": round(r.search_s, 4),
         "receive_s": round(r.receive_s, 4),
         "transport_s": round(r.node.busy_s, 4),
+        "screen_s": round(r.node.screen_s, 4),
         "idle_s": round(r.record.idle_s, 4),
         "search_wall_s": round(search_wall, 4),
         "kernels_s": round(r.session.warm_s, 3),

@@ -246,7 +246,7 @@ def test_a_delayed_message_is_screened_by_the_key_it_came_on(team, keys) -> None
     sub = SimpleNamespace(handler=SimpleNamespace(recv=closed))
     node = SimpleNamespace(
         session=SimpleNamespace(declare_subscriber=lambda *a, **k: sub), link_filter=lf,
-        rx_lock=threading.RLock(), traffic=Traffic(), busy_s=0.0, signed=broker,
+        rx_lock=threading.RLock(), traffic=Traffic(), busy_s=0.0, screen_s=0.0, signed=broker,
         codec=broker, report_drops=lambda: None, arrived=threading.Event())
     box = Inbox(node, Keys(MID).events("*"), ("event",), 16)  # type: ignore[arg-type]
     ugv, mm = codec(team, keys, "ugv-1", run), codec(team, keys, "mm-1", run)
