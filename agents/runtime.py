@@ -121,7 +121,8 @@ def kernels_cold() -> bool:
 def warm_all(seed: int = 0) -> float:
     """Compile every kernel into numba's cache once, in this process: each operator once on
     a generated greenhouse of 406 actions (large enough for the operators of large
-    missions), then stage 1 and the construction.
+    missions), then stage 1 and the construction, then each operator once on a small
+    routing mission (the fast path's kernels: 13 ms once cached).
 
     The launcher calls it before it starts the robots: 32 processes compiling the same
     kernels at the same moment write numba's cache over each other (measured: four robots
@@ -144,7 +145,19 @@ def warm_all(seed: int = 0) -> float:
     agent = CBMAgent("warm-up", p, decompose(p, mu=10, k=5), np.random.default_rng(seed),
                      CBMConfig(population=4))
     agent.initialise()
-    rng = np.random.default_rng(seed + 1)
+    _apply_every_operator(agent, np.random.default_rng(seed + 1))
+    # a routing mission (no precedence): the fast path's kernels (route search, O(1) moves),
+    # which no greenhouse uses; else the first routing run or test compiles them, each
+    # process of a team (or worker of the tests) at the same moment
+    routing = compile_mission(_warm_routing(np.random.default_rng(seed)), "warm-up routing")
+    agent = CBMAgent("warm-up", routing, decompose(routing, mu=10, k=5),
+                     np.random.default_rng(seed), CBMConfig(population=4))
+    agent.initialise()
+    _apply_every_operator(agent, np.random.default_rng(seed + 2))
+    return time.perf_counter() - t0
+
+
+def _apply_every_operator(agent: Any, rng: Any) -> None:
     if agent.population:
         first, last = agent.population[0], agent.population[-1]
         for op in agent.ops:
@@ -153,7 +166,19 @@ def warm_all(seed: int = 0) -> float:
                     op.fn(first, last, agent.ctx, rng)
                 else:
                     op.fn(first, agent.ctx, rng)
-    return time.perf_counter() - t0
+
+
+def _warm_routing(rng: Any) -> dict[str, Any]:
+    """A 12-customer, 2-depot capacitated routing mission with a working-time limit."""
+    from scenarios.cmdvrp import Customer, MDVRPInstance, mdvrp_mission
+
+    xy = rng.uniform(0.0, 50.0, size=(14, 2)).round(1)
+    customers = [Customer(id=i + 1, x=float(x), y=float(y), service=2.0, demand=3.0,
+                          depots=[0, 1])
+                 for i, (x, y) in enumerate(xy[2:])]
+    inst = MDVRPInstance("warm-up", 2, customers, [(float(x), float(y)) for x, y in xy[:2]],
+                         [(400.0, 20.0), (400.0, 20.0)])
+    return mdvrp_mission(inst, capacitated=True)
 
 
 # --------------------------------------------------------------------------- processes

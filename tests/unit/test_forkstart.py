@@ -212,3 +212,23 @@ def test_a_large_missions_start_is_made_once_and_taken_only_when_it_is_the_broke
     changed[(moved + 1) % len(changed)].append(changed[moved].pop())
     assert preload.known_plan(problem, changed) is None  # not one made here: checked
     assert preload.known_plan(own, plan) is None
+
+
+def test_the_kernels_warmed_before_the_fork_include_the_routing_fast_paths() -> None:
+    """``warm_all``'s routing mission is one the fast path applies to (route search, O(1)
+    moves): else a routing run's robots, or the test workers, each compile those kernels at
+    the same moment (a unit test under xdist ran past pytest-timeout's 300 s compiling)."""
+    import numpy as np
+
+    from agents import runtime
+    from agents.search.cbm import CBMAgent, CBMConfig
+    from agents.search.routing import routing_applicable
+    from mission.decompose import decompose
+    from mission.problem import compile_mission
+
+    p = compile_mission(runtime._warm_routing(np.random.default_rng(0)), "warm-up routing")
+    agent = CBMAgent("w", p, decompose(p, mu=10, k=5), np.random.default_rng(0),
+                     CBMConfig(population=4))
+    agent.initialise()
+    assert routing_applicable(agent.ctx)
+    assert "route_search" in {op.name for op in agent.ops if op.applicable(agent.ctx)}
