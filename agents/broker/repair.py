@@ -36,12 +36,13 @@ from mission.horizon import frozen_horizon, with_frozen
 from mission.plan import Plan
 from mission.problem import Problem
 from mission.replan import Split, remaining_mission
+from mission.result import Result
 from transport.messages import ExecMsg, PlanMsg
 
 from ..phases import RobotPhase
 from ..retransmit import retransmit_until
 from ..runtime import BROKER
-from ..search.replan import ReplanFailed, RevisionRejected, merged_plan, remainder
+from ..search.replan import Planner, ReplanFailed, remainder
 from .loop import run_until
 from .publish import exec_control
 from .serving import as_revision, broker_replan, replan_failure
@@ -161,33 +162,49 @@ def _settle(b: BrokerState, seconds: float) -> None:
               look=lambda: poll_events(b))
 
 
+#: the team's plan in the replan's chain (``teamrepair``), before the broker's CBM and greedy
+TEAM = "cbm-team"
+
+
 def _new_plan(b: BrokerState, sup: Supervision, at: float, alive: list[str],
               frozen: dict[str, tuple[float, float]]) -> tuple[Plan, ReplanInfo, dict[str, Any]]:
-    """What is left at ``at`` planned for ``alive`` (by their agents together,
-    ``teamrepair``; by the broker's own search if no valid plan came) and merged: the next
+    """What is left at ``at`` planned for ``alive`` and merged, through the replan's one
+    chain (``agents.search.replan.plan_chain``): their agents together (``teamrepair``),
+    then the broker's CBM, then the greedy build, until a valid plan comes: the next
     revision, and who planned it."""
     rev = sup.state.revision + 1
     executed = executed_with(b.base, sup.state, at, frozen)
     by: dict[str, Any] = {"by": "broker"}
+    rejected: list[dict[str, Any]] = []
+    team: list[Planner] = []
+    t1 = 0.0
+    switched = False
+
+    def by_team(_rest: Problem) -> Result | None:
+        nonlocal by
+        result, by = team_plan(b, rem, rev)
+        return result
+
+    def before(name: str) -> None:
+        """Past the team's plan in the chain: the broker plans the rest itself."""
+        nonlocal by, t1, switched
+        if team and name != TEAM and not switched:
+            switched = True
+            if any(r.get("solver") == TEAM for r in rejected):
+                by = {**by, "by": "broker", "why": "the team's plan breaks a rule"}
+            log.warning("repair: %s: the broker plans the rest itself", by.get("why"))
+            t1 = time.perf_counter()
+
     try:
         rem = remainder(b.base, executed, at, alive, b.criteria, frozen=set(frozen),
                         not_before=at + _horizon(b, sup), history=sup.state.history())
-        rejected: list[dict[str, Any]] = []
-        if rem.rest is not None and b.planning.replan_time > 0:
-            result, by = team_plan(b, rem, rev)
-            if result is not None:
-                try:
-                    merged, info = merged_plan(b.base, rem, result, "cbm-team", b.seed, rev,
-                                               b.mid)
-                    return _dressed(b, sup, merged, alive, rev, info.split.kept_actions), \
-                        info, by
-                except RevisionRejected as exc:
-                    rejected.append(exc.record())
-                    by = {**by, "by": "broker", "why": "the team's plan breaks a rule"}
-            log.warning("repair: %s: the broker plans the rest itself", by.get("why"))
         t1 = time.perf_counter()
+        if rem.rest is not None and b.planning.replan_time > 0:
+            team.append((TEAM, by_team))
         merged, info = broker_replan(b, b.base, executed, at, alive, rev, rem=rem,
-                                     rejected=rejected)
+                                     rejected=rejected, first=team, before=before)
+        if info.solver == TEAM:
+            return _dressed(b, sup, merged, alive, rev, info.split.kept_actions), info, by
         if rejected:
             by["rejected"] = rejected
         by["broker_s"] = round(time.perf_counter() - t1, 3)

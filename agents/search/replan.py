@@ -14,8 +14,10 @@ not compile raises the :class:`~mission.errors.MissionError` of ``compile_missio
 Every merged plan is checked against the whole mission before it is answered
 (:func:`check_revision`, ``mission.rules``: precedence, capacity, payload, each action once,
 the tree with the tasks reported impossible): one that breaks a rule is never answered, it
-is logged and the next planner is tried (the CBM's, then the greedy build's), and when none
-is left :class:`RevisionRejected` (a :class:`ReplanFailed`) names the breaches. Tasks that
+is logged and the next planner of the chain is tried (:func:`plan_chain`: in a repair while
+executing the team's plan, then the broker's CBM, then the greedy build; elsewhere the CBM,
+then the greedy build), and when none is left :class:`RevisionRejected` (a
+:class:`ReplanFailed`) names the breaches. Tasks that
 can no longer be done legally (``mission.replan``: an action that would come after a kept
 successor) are in ``ReplanInfo.impossible`` and the plan's ``replan.impossible``.
 """
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -190,6 +192,56 @@ def merged_plan(problem: Problem, rem: Remainder, result: Result | None, used: s
     return merged, info
 
 
+#: a planner of a replan's chain: its name (the plan's ``solver``, ``ReplanInfo.solver``) and
+#: what it makes of the compiled remaining mission (None: nothing, the next one is tried)
+Planner = tuple[str, Callable[[Problem], "Result | None"]]
+
+
+def plan_chain(problem: Problem, rem: Remainder, planners: Sequence[Planner], *,
+               seed: int | None, revision: int | None = None, mission_id: str | None = None,
+               rejected: list[dict[str, Any]] | None = None,
+               before: Callable[[str], object] | None = None) -> tuple[Plan, ReplanInfo]:
+    """The one replan: ``rem`` (nothing left: what is kept, merged) planned by each of
+    ``planners`` in turn (``before(name)`` first) until one's plan is feasible and keeps
+    every rule once merged (:func:`merged_plan`); a plan refused is recorded in
+    ``rejected`` and the next planner tried. The last planner's answer is final
+    (:class:`ReplanFailed`: nothing feasible; :class:`RevisionRejected`: a rule broken)."""
+    if not planners:
+        raise ValueError("a replan needs at least one planner")
+    if rem.rest is None:
+        return merged_plan(problem, rem, None, "none", seed, revision, mission_id)
+    for i, (name, plan_rest) in enumerate(planners):
+        last = i == len(planners) - 1
+        if before is not None:
+            before(name)
+        result = plan_rest(rem.rest)
+        if not last and (result is None or not result.feasible):
+            continue
+        try:
+            return merged_plan(problem, rem, result, name, seed, revision, mission_id)
+        except RevisionRejected as exc:  # logged: the next planner is tried
+            if rejected is not None:
+                rejected.append(exc.record())
+            if last:
+                raise
+    raise AssertionError("unreachable: the last planner answers or raises")
+
+
+def own_planners(solver: str, stop: StoppingCriterion | None, seed: int | None,
+                 agents: int = 3, mu: int = 10, k: int = 5,
+                 fallback: bool = True) -> list[Planner]:
+    """The chain's planners in this process: the CBM (stopped by ``stop``), then, with
+    ``fallback`` (or alone, ``solver="greedy"``), the greedy build."""
+    if solver not in ("cbm", "greedy"):
+        raise ValueError(f"replan solver must be 'cbm' or 'greedy', got {solver!r}")
+    cbm: Planner = ("cbm", lambda rest: _solve_rest(rest, "cbm", stop, seed, agents, mu, k))
+    greedy: Planner = ("greedy",
+                       lambda rest: _solve_rest(rest, "greedy", stop, seed, agents, mu, k))
+    if solver == "greedy":
+        return [greedy]
+    return [cbm, greedy] if fallback else [cbm]
+
+
 def replan(
     problem: Problem,
     plan: Plan | Mapping[str, Any],
@@ -208,8 +260,11 @@ def replan(
     mission_id: str | None = None,
     rem: Remainder | None = None,
     rejected: list[dict[str, Any]] | None = None,
+    first: Sequence[Planner] = (),
+    before: Callable[[str], object] | None = None,
 ) -> tuple[Plan, ReplanInfo]:
-    """Plan what is left of ``plan`` at ``at_s`` with the robots ``alive`` and merge it.
+    """Plan what is left of ``plan`` at ``at_s`` with the robots ``alive`` and merge it
+    (:func:`plan_chain` over ``first``, then :func:`own_planners`).
 
     ``solver``: ``"cbm"`` (stopped by ``stop``; default: 10 s or 200 idle iterations) or
     ``"greedy"``; ``fallback``: try the greedy build when the CBM finds nothing feasible.
@@ -217,31 +272,15 @@ def replan(
     ``compile_mission`` does. ``mission_id``: the merged plan's (default: the plan's).
     ``rem``: the :func:`remainder` already made (``plan``, ``at_s`` and ``alive`` its own).
     ``rejected``: each plan refused by :func:`check_revision` is recorded there (solver,
-    number of breaches, the first ones).
+    number of breaches, the first ones). ``first``: planners tried before this process's
+    own (the broker's repair: the team's); ``before``: told each planner's name before it
+    plans.
     """
-    if solver not in ("cbm", "greedy"):
-        raise ValueError(f"replan solver must be 'cbm' or 'greedy', got {solver!r}")
+    own = own_planners(solver, stop, seed, agents, mu, k, fallback)
     if rem is None:
         rem = remainder(problem, plan, at_s, alive, criteria)
-    if rem.rest is None:
-        return merged_plan(problem, rem, None, "none", seed, revision, mission_id)
-    if solver == "cbm":
-        result = _solve_rest(rem.rest, "cbm", stop, seed, agents, mu, k)
-        if not fallback:
-            return merged_plan(problem, rem, result, "cbm", seed, revision, mission_id)
-        if result.feasible:
-            try:
-                return merged_plan(problem, rem, result, "cbm", seed, revision, mission_id)
-            except RevisionRejected as exc:  # logged: the greedy build is tried
-                if rejected is not None:
-                    rejected.append(exc.record())
-    result = _solve_rest(rem.rest, "greedy", stop, seed, agents, mu, k)
-    try:
-        return merged_plan(problem, rem, result, "greedy", seed, revision, mission_id)
-    except RevisionRejected as exc:
-        if rejected is not None:
-            rejected.append(exc.record())
-        raise
+    return plan_chain(problem, rem, [*first, *own], seed=seed, revision=revision,
+                      mission_id=mission_id, rejected=rejected, before=before)
 
 
 def _solve_rest(rest: Problem, solver: str, stop: StoppingCriterion | None, seed: int | None,
