@@ -387,10 +387,15 @@ class SignedCodec(Codec):
             self._count_ok(-1)
             self._drop("sender_mismatch", f"{msg.kind}/{msg.sender} in {kind}/{sender}")
             return None
+        self.remember(msg, payload)
+        return msg
+
+    def remember(self, msg: Any, payload: bytes) -> None:
+        """``payload`` as the signed bytes ``msg`` came in (:meth:`payload_of`)."""
         self._raw[id(msg)] = payload
+        self._raw.move_to_end(id(msg))
         while len(self._raw) > RAW_KEPT:
             self._raw.popitem(last=False)
-        return msg
 
     def payload_of(self, msg: Any) -> bytes | None:
         """The signed bytes a message just decoded came in (a robot keeps the broker's

@@ -57,6 +57,10 @@ class _Subscribed:
             pass
 
 
+#: payloads this large or larger are remembered by ``Inbox.drain``: a byte-identical repeat
+#: is the message decoded last, not decoded again
+REUSE_FROM = 64 * 1024
+
 class Inbox(_Subscribed):
     """A subscriber whose messages are screened in batches as they arrive and decoded when
     drained.
@@ -102,6 +106,11 @@ class Inbox(_Subscribed):
         self._shed_for = SHED_S
         #: until when (monotonic) what was put on the key may have been lost here (:meth:`stale`)
         self.stale_until = 0.0
+        #: the last large message decoded here (by its bytes) and the message: a repeat of
+        #: exactly those bytes (the broker repeats a 688-kB mission to robots that have not
+        #: said they have it; each decode was 0.1-0.17 CPU-s of a robot's) is not decoded
+        #: again
+        self._last: tuple[Any, Any] | None = None
         self.sub = self._declare()
         self._thread = threading.Thread(target=self._receive, args=(self.sub.handler,),
                                         name=f"inbox {key}", daemon=True)
@@ -250,6 +259,7 @@ class Inbox(_Subscribed):
         dt = time.thread_time() - t0
         node.busy_s += dt
         node.screen_s += dt
+        node.busy_by["screen"] += dt
         return out
 
     def _take(self, payload: bytes, key: str) -> None:
@@ -315,15 +325,29 @@ class Inbox(_Subscribed):
         out: list[Any] = []
         signed = node.signed
         for e in taken:
-            msg = (signed.decode_opened(e.head, e.payload, self.kinds)
-                   if signed is not None and e.head is not None
-                   else node.codec.decode(e.payload, self.kinds))
+            # signed: the message's own bytes (the envelope's differ from one put to the
+            # next) and who the envelope says sent what; unsigned: the payload
+            same: Any = ((e.head[0], e.head[1], bytes(e.head[4]))
+                         if signed is not None and e.head is not None else e.payload)
+            last = self._last
+            if last is not None and len(e.payload) >= REUSE_FROM and same == last[0]:
+                msg = last[1]  # the very message decoded last, come again
+                if signed is not None:
+                    signed.remember(msg, e.payload)
+            else:
+                msg = (signed.decode_opened(e.head, e.payload, self.kinds)
+                       if signed is not None and e.head is not None
+                       else node.codec.decode(e.payload, self.kinds))
+                if msg is not None and len(e.payload) >= REUSE_FROM:
+                    self._last = (same, msg)
             if msg is not None and self.filtered and node.link_filter.loses(msg):
                 continue  # a ``lose`` fault: this one never arrived
             if msg is not None:
                 node.traffic.by_kind_in[msg.kind] = node.traffic.by_kind_in.get(msg.kind, 0) + 1
                 out.append(msg)
-        node.busy_s += time.thread_time() - t0
+        dt = time.thread_time() - t0
+        node.busy_s += dt
+        node.busy_by["drain"] += dt
         node.report_drops()
         return out
 

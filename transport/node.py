@@ -22,7 +22,7 @@ import logging
 import threading
 import time
 import weakref
-from collections import Counter
+from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -100,7 +100,9 @@ class LivelinessWatch(_Subscribed):
             if s is None:
                 break
             out.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT))
-        self.node.busy_s += time.thread_time() - t0
+        dt = time.thread_time() - t0
+        self.node.busy_s += dt
+        self.node.busy_by["watch"] += dt
         return out
 
 
@@ -130,6 +132,8 @@ class Node:
         #: of ``busy_s``, the inboxes' own threads' (screening: ``Inbox._take_samples``); a
         #: process's CPU outside its main and search threads counts it already
         self.screen_s = 0.0
+        #: ``busy_s`` by call: publish, drain (decoding), screen, watch, query
+        self.busy_by: defaultdict[str, float] = defaultdict(float)
         #: seconds its inboxes were not subscribed, shed in a flood (:meth:`Inbox._shed`)
         self.shed_s = 0.0
         #: set by every inbox that queues a message: a loop with nothing to do waits on it
@@ -202,7 +206,9 @@ class Node:
         self.traffic.bytes_out += len(payload)
         kind = getattr(msg, "kind", "?")
         self.traffic.by_kind_out[kind] = self.traffic.by_kind_out.get(kind, 0) + 1
-        self.busy_s += time.thread_time() - t0
+        dt = time.thread_time() - t0
+        self.busy_s += dt
+        self.busy_by["publish"] += dt
         return len(payload)
 
     # ------------------------------------------------------------------ receiving
@@ -227,7 +233,9 @@ class Node:
                 if reply.ok is not None:
                     out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
         finally:
-            self.busy_s += time.thread_time() - t0
+            dt = time.thread_time() - t0
+            self.busy_s += dt
+            self.busy_by["query"] += dt
         return out
 
     @property
@@ -278,7 +286,9 @@ class Node:
                                       str(rid.zid) if rid is not None else "?",
                                       att.to_bytes() if att is not None else None))
         finally:
-            self.busy_s += time.thread_time() - t0
+            dt = time.thread_time() - t0
+            self.busy_s += dt
+            self.busy_by["query"] += dt
         return out
 
     def get_raw(self, key: str, kind: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:

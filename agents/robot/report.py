@@ -50,6 +50,7 @@ def stats(r: Robot) -> dict[str, Any]:
         "receive_s": round(r.receive_s, 4),
         "transport_s": round(r.node.busy_s, 4),
         "screen_s": round(r.node.screen_s, 4),
+        "transport_by": {k: round(v, 4) for k, v in r.node.busy_by.items()},
         "idle_s": round(r.record.idle_s, 4),
         "search_wall_s": round(search_wall, 4),
         "kernels_s": round(r.session.warm_s, 3),

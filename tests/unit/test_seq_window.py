@@ -228,6 +228,7 @@ def test_a_delayed_message_is_screened_by_the_key_it_came_on(team, keys) -> None
     sender's) or at a drain: each is screened by its own key (ugv-1's event released with
     mm-1's is no ``wrong_key``), and one released at a drain keeps its chain (no budget)."""
     import threading
+    from collections import defaultdict
     from types import SimpleNamespace
 
     from transport.faults import FaultPlan, LinkFilter
@@ -246,8 +247,8 @@ def test_a_delayed_message_is_screened_by_the_key_it_came_on(team, keys) -> None
     sub = SimpleNamespace(handler=SimpleNamespace(recv=closed))
     node = SimpleNamespace(
         session=SimpleNamespace(declare_subscriber=lambda *a, **k: sub), link_filter=lf,
-        rx_lock=threading.RLock(), traffic=Traffic(), busy_s=0.0, screen_s=0.0, signed=broker,
-        codec=broker, report_drops=lambda: None, arrived=threading.Event())
+        rx_lock=threading.RLock(), traffic=Traffic(), busy_s=0.0, screen_s=0.0,
+        busy_by=defaultdict(float), signed=broker, codec=broker, report_drops=lambda: None, arrived=threading.Event())
     box = Inbox(node, Keys(MID).events("*"), ("event",), 16)  # type: ignore[arg-type]
     ugv, mm = codec(team, keys, "ugv-1", run), codec(team, keys, "mm-1", run)
 
