@@ -54,6 +54,7 @@ from .driving import (
     step_of,
     work_duration,
 )
+from .state import Doing, Drive, Hold, Joining, Room
 
 if TYPE_CHECKING:
     from .main import Robot
@@ -109,45 +110,25 @@ class Executor:
         self.faults: FaultPlan = FaultPlan()
         self.clock = MissionClock(time.time())
         self.revision = -1
-        self.hold_since: float | None = None
-        #: held: the actions it may still start (the broker's frozen horizon)
-        self.allow: set[str] = set()
-        #: mission time the last hold was lifted (nothing held starts before it)
-        self.released_at = 0.0
-        #: my action in progress: its id, its step (travel, wait, run) and when that ends
+        #: the broker's hold (``exec`` ``hold``) while it makes a revision
+        self.hold = Hold()
+        #: my action in progress: its id and its step (travel, wait, run); the rest of it
         self.cur: str | None = None
         self.step_name = ""
-        #: when the robot got to the current action's place (mission time)
-        self.t_end = 0.0
-        #: my last action done (action, start, finish), carried by my next ``started``
-        self.last_done: Done | None = None
-        self.waited = False
-        #: the driver (made with the first plan: it runs on its clock), its command in
-        #: flight (id, step kind), a finish held to the tolerance's bound, refusals by action
+        self.doing = Doing()
+        #: the driver (made with the first plan: it runs on its clock), and what it was asked
         self.driver: Driver | None = None
         self.live = Liveness(r)
-        self.cmd: tuple[str, str] | None = None
-        self.finish_at: float | None = None
-        self.refusals: dict[str, int] = {}
-        #: where the robot is (its start place, then each step's end): a driver that does
-        #: not know its pose yet starts from there
-        self.where: tuple[float, float] | None = None
+        self.drive = Drive()
         self.over = False
         self.next_ask = 0.0
-        #: the capacities (of which problem), and the action last seen waiting for room
-        self.caps: tuple[Problem, Capacities] | None = None
-        self.full: str | None = None
+        self.room = Room()
         #: out of touch (:meth:`_out_of_touch`): the last step, the last control from the
         #: broker, whether I must check in, and when I may ask next (monotonic)
         self.last_step = self.heard_at = time.monotonic()
         self.unsure = False
         self.next_check = 0.0
-        #: I must also wait out a revision under way: I was frozen (taken for lost, my
-        #: running action may be given away) or I join; a robot merely cut off goes on
-        #: once the broker answered (its records told the repair what I run)
-        self.wait_repair = False
-        #: my first plan is a revision of an execution under way: I learn what is done
-        self.joining = False
+        self.join = Joining()
 
     def now(self) -> float:
         return self.clock.now()
@@ -157,9 +138,9 @@ class Executor:
         carried an amended mission)."""
         amended = self.r.amended
         problem = amended[1] if amended is not None else self._problem()
-        if self.caps is None or self.caps[0] is not problem:
-            self.caps = (problem, capacities(problem))
-        return self.caps[1]
+        if self.room.caps is None or self.room.caps[0] is not problem:
+            self.room.caps = (problem, capacities(problem))
+        return self.room.caps[1]
 
     def _problem(self) -> Problem:
         if self.problem is None:
@@ -179,10 +160,10 @@ class Executor:
     def step(self) -> bool:
         """Everything due now; True once the broker said the execution is over."""
         now = time.monotonic()
-        if now - self.last_step > GAP_S and not self.wait_repair:
+        if now - self.last_step > GAP_S and not self.join.wait_repair:
             log.warning("%.1f s since my last step (frozen?): I check in with the broker "
                         "before I start or end anything", now - self.last_step)
-            self.unsure = self.wait_repair = True
+            self.unsure = self.join.wait_repair = True
         self.last_step = now
         self._take_plan()
         if self.state is None:
@@ -194,9 +175,9 @@ class Executor:
                       late.why)
         for c in self.r.exec_box.drain():
             self._take_control(c)
-        if self.hold_since is not None and time.monotonic() - self.hold_since > HOLD_MAX_S:
+        if self.hold.since is not None and time.monotonic() - self.hold.since > HOLD_MAX_S:
             log.warning("held for %.0f s without a new revision: going on", HOLD_MAX_S)
-            self.hold_since = None
+            self.hold.since = None
         self._advance()
         return self.over
 
@@ -214,13 +195,13 @@ class Executor:
                                                                    early=early))
             self.driver = make_driver(r, self.clock, self.faults,
                                       robot_speed(self._problem(), self.rid))
-            self.where = start_xy(self._problem(), self.rid)
+            self.drive.where = start_xy(self._problem(), self.rid)
             self.arrivals = Arrivals(self.state)
             log.info("executing plan revision %d: %d actions for me, speed-up %g", rev,
                      len(self.state.queues.get(self.rid, [])), self.clock.speedup)
             # joining an execution under way (restarted, or benched and back): what is
             # done already comes from the broker before anything starts (_out_of_touch)
-            self.joining = self.unsure = self.wait_repair = rev > 0
+            self.join.joining = self.unsure = self.join.wait_repair = rev > 0
         else:
             self.state.revise(plan)
             self._take_preds(plan)
@@ -291,15 +272,15 @@ class Executor:
         elif c.command == "hold" and c.plan_revision >= self.revision:
             if c.plan_revision == self.revision:  # the broker may not have my ack yet
                 self._publish("ack", "", self.now())
-            if self.hold_since is None:
+            if self.hold.since is None:
                 log.info("hold: %s", c.reason or "a revision is being made")
-            self.hold_since = time.monotonic()
-            self.allow = set(c.allow)
+            self.hold.since = time.monotonic()
+            self.hold.allow = set(c.allow)
         elif c.command == "go" and c.plan_revision <= self.revision:
-            if self.hold_since is not None:
-                self.released_at = self.now()
-            self.hold_since = None
-            self.allow = set()
+            if self.hold.since is not None:
+                self.hold.released_at = self.now()
+            self.hold.since = None
+            self.hold.allow = set()
 
     # ------------------------------------------------------------------ the driver
 
@@ -313,15 +294,15 @@ class Executor:
         if kind == "work":
             expected = work_duration(problem, self.rid, a, expected)
         step = step_of(problem, self.rid, kind, a,  # type: ignore[arg-type]
-                       expected, start_at, self.where)
-        self.cmd = (self.driver.start(step, self.now()), kind)
-        self.where = step.target_xy or self.where
+                       expected, start_at, self.drive.where)
+        self.drive.cmd = (self.driver.start(step, self.now()), kind)
+        self.drive.where = step.target_xy or self.drive.where
 
     def _cancel(self) -> None:
         """My action in progress is not mine any more: the driver stops it."""
-        if self.cmd is not None and self.driver is not None:
-            self.driver.cancel(self.cmd[0], self.now())
-        self.cmd, self.cur, self.finish_at = None, None, None
+        if self.drive.cmd is not None and self.driver is not None:
+            self.driver.cancel(self.drive.cmd[0], self.now())
+        self.drive.cmd, self.cur, self.drive.finish_at = None, None, None
 
     def _travel(self, action: str) -> float:
         assert self.state is not None
@@ -351,7 +332,7 @@ class Executor:
                 self.step_name = "run"
                 self._drive("work", a, st.start, st.planned_duration)
                 return
-            self.step_name, self.waited = "travel", False
+            self.step_name, self.doing.waited = "travel", False
             self._drive("travel", a, now, self._travel(a))
             self._take_driver(driver.poll(now))  # no drive at all: there at once
         a = self.cur
@@ -363,26 +344,26 @@ class Executor:
         if self.step_name == "wait":
             self._try_start(a, now)
             self._take_driver(driver.poll(now))  # an action of no duration ends at once
-        if self.step_name == "run" and self.finish_at is not None and now >= self.finish_at \
+        if self.step_name == "run" and self.drive.finish_at is not None and now >= self.drive.finish_at \
                 and self.cur is not None:
-            self._end(self.cur, self.finish_at)
+            self._end(self.cur, self.drive.finish_at)
 
     def _take_driver(self, events: list[DriverEvent]) -> None:
         """The driver's events of the command in flight (others' are stale: ignored)."""
         for ev in events:
-            if self.cmd is None or ev.command != self.cmd[0] or self.cur is None:
+            if self.drive.cmd is None or ev.command != self.drive.cmd[0] or self.cur is None:
                 continue
-            a, kind = self.cur, self.cmd[1]
+            a, kind = self.cur, self.drive.cmd[1]
             if ev.event == "started" and kind == "work":
                 self._started(a, ev.t)
             elif ev.event == "finished":
-                self.cmd = None
+                self.drive.cmd = None
                 if kind == "travel":
-                    self.step_name, self.t_end = "wait", ev.t
+                    self.step_name, self.doing.t_end = "wait", ev.t
                 else:
                     self._end(a, ev.t)
             elif ev.event == "failed":
-                self.cmd = None
+                self.drive.cmd = None
                 self._failed(a, kind, ev.t, ev.reason)
 
     def _out_of_touch(self) -> bool:
@@ -408,38 +389,38 @@ class Executor:
         if now < self.next_check:
             return True
         self.next_check = now + CHECK_EVERY_S
-        rev = self.r.check_in(self.wait_repair)
+        rev = self.r.check_in(self.join.wait_repair)
         if rev is None or rev > self.r.plan_revision or self.r.plan_revision != self.revision:
             return True  # no answer, or a newer plan to take first (the next step)
-        if self.joining:  # what the execution has done, from the broker's state
+        if self.join.joining:  # what the execution has done, from the broker's state
             if not self._ask_broker(force=True):
                 return True
-            self.joining = False
+            self.join.joining = False
         log.info("checked in: revision %d is in force", rev)
-        self.unsure = self.wait_repair = False
+        self.unsure = self.join.wait_repair = False
         self.heard_at = time.monotonic()
         return False
 
     def _try_start(self, a: str, now: float) -> None:
         state = self.state
         assert state is not None
-        if (self.hold_since is not None and a not in self.allow) or not state.ready(a):
-            self.waited = True
+        if (self.hold.since is not None and a not in self.hold.allow) or not state.ready(a):
+            self.doing.waited = True
             self._ask_broker()
             return
         if not state.room_for(a, self._capacities()):
-            if self.full != a:
-                self.full = a
+            if self.room.full != a:
+                self.room.full = a
                 log.info("%s waits for room at its place (capacity)", a)
-            self.waited = True
+            self.doing.waited = True
             self._ask_broker()  # a release it missed
             return
-        if self.waited:
+        if self.doing.waited:
             start = now
         else:  # ready on arrival: start when the robot got there
             pred_ends = [state.actions[p].finish or 0.0 for p in state.preds.get(a, ())
                          if p in state.actions]
-            start = min(max([self.t_end, *pred_ends, self.released_at]), now)
+            start = min(max([self.doing.t_end, *pred_ends, self.hold.released_at]), now)
         self.step_name = "starting"
         self._drive("work", a, start, state.actions[a].planned_duration)
 
@@ -450,7 +431,7 @@ class Executor:
         if state.actions[a].status == RUNNING:  # already reported (kept across a revision)
             return
         state.apply(self.rid, "started", a, t)
-        self._publish("started", a, t, prev=self.last_done)
+        self._publish("started", a, t, prev=self.doing.last_done)
 
     def _failed(self, a: str, kind: str, t: float, reason: str) -> None:
         """A step failed (the driver's reason): an action reported failed (started first
@@ -458,21 +439,21 @@ class Executor:
         the same action refused MAX_REFUSALS times: the driver is given up."""
         state = self.state
         assert state is not None
-        self.finish_at = None
-        self.refusals[a] = self.refusals.get(a, 0) + (kind == "travel")
+        self.drive.finish_at = None
+        self.drive.refusals[a] = self.drive.refusals.get(a, 0) + (kind == "travel")
         if kind == "travel":
             log.warning("the drive to %s failed at %.1f s (%s): trying again", a, t, reason)
             self.step_name, self.cur = "travel", None
         else:
             if state.actions[a].status != RUNNING:  # refused before it started
-                self.refusals[a] = self.refusals.get(a, 0) + 1
+                self.drive.refusals[a] = self.drive.refusals.get(a, 0) + 1
                 state.apply(self.rid, "started", a, t)
                 self._publish("started", a, t, quiet=True)
             state.apply(self.rid, "failed", a, t)
             self._publish("failed", a, t, reason=reason)
             log.warning("%s failed at %.1f s (%s): doing it again", a, t, reason)
-            self.step_name, self.waited, self.t_end = "wait", False, t
-        if self.refusals.get(a, 0) >= MAX_REFUSALS:
+            self.step_name, self.doing.waited, self.doing.t_end = "wait", False, t
+        if self.drive.refusals.get(a, 0) >= MAX_REFUSALS:
             self.live.withdraw(t, f"my driver refused {a} {MAX_REFUSALS} times ({reason})",
                                for_good=True)
             self._cancel()
@@ -482,18 +463,18 @@ class Executor:
         assert state is not None
         soonest = state.earliest_finish(a)
         if t < soonest:  # my driver says sooner than the action can take: not believed
-            if self.finish_at is None:
+            if self.drive.finish_at is None:
                 log.warning("%s: finished at %.1f s is sooner than its duration allows: "
                             "reported at %.1f s", a, t, soonest)
-            self.finish_at = soonest  # it ends there (a report ahead of the clock is refused)
+            self.drive.finish_at = soonest  # it ends there (a report ahead of the clock is refused)
             return
-        self.finish_at = None
+        self.drive.finish_at = None
         began = state.actions[a].start
         why = state.apply(self.rid, "finished", a, t)
         if why is not None:
             log.error("my own finished %s at %.1f s refused here: %s", a, t, why)
         self._publish("finished", a, t, started=began)
-        self.last_done = (a, began, t)
+        self.doing.last_done = (a, began, t)
         self.cur = None
 
     def _ask_broker(self, force: bool = False) -> bool:
@@ -569,7 +550,7 @@ class Executor:
             ds = self.driver.state()
             out["driver"] = {"name": self.driver.name, "alive": ds.alive,
                              "pose": ds.pose, "status": ds.status,
-                             "refusals": dict(self.refusals), "lost": list(self.live.lost),
+                             "refusals": dict(self.drive.refusals), "lost": list(self.live.lost),
                              "forged": getattr(self.driver, "forged", 0),
                              "poses": getattr(self.driver, "poses", 0)}
         return out

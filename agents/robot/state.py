@@ -1,13 +1,18 @@
 """What a robot keeps besides its session, its agent and the plan in force, in small typed
 parts: what it reports about its run (:class:`RunRecord`), what passed with the broker
 (:class:`BrokerContact`), its answer to the last proposal (:class:`Agreement`) and its
-gossip (:class:`Gossip`). :class:`~agents.robot.main.Robot` holds one of each."""
+gossip (:class:`Gossip`): :class:`~agents.robot.main.Robot` holds one of each; and the
+executor's parts (:class:`Hold`, :class:`Doing`, :class:`Drive`, :class:`Room`,
+:class:`Joining`), which :class:`~agents.robot.execute.Executor` holds."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
 
+from mission.arrivals import Done
+from mission.execution import Capacities
+from mission.problem import Problem
 from mission.schedule import Evaluator
 from transport.messages import ProposalMsg
 
@@ -90,3 +95,58 @@ class Gossip:
 
     pending: Message | None = None
     next_at: float = 0.0
+
+
+@dataclass
+class Hold:
+    """The executor held by the broker (``exec`` ``hold``) while it makes a revision."""
+
+    #: since when (monotonic), or None: not held
+    since: float | None = None
+    #: the actions it may still start (the broker's frozen horizon)
+    allow: set[str] = field(default_factory=set)
+    #: mission time the last hold was lifted (nothing held starts before it)
+    released_at: float = 0.0
+
+
+@dataclass
+class Doing:
+    """The executor's own action in progress beyond its id and step (``Executor.cur``,
+    ``step_name``): when it got to the action's place, whether it waited for room, and
+    its last action done (carried by its next ``started``)."""
+
+    t_end: float = 0.0
+    waited: bool = False
+    last_done: Done | None = None
+
+
+@dataclass
+class Drive:
+    """What the executor asked of its driver: the command in flight (id, step kind), a
+    finish held to the tolerance's bound, refusals by action, and where the robot is (its
+    start place, then each step's end: a driver that does not know its pose starts there)."""
+
+    cmd: tuple[str, str] | None = None
+    finish_at: float | None = None
+    refusals: dict[str, int] = field(default_factory=dict)
+    where: tuple[float, float] | None = None
+
+
+@dataclass
+class Room:
+    """The locations' capacities (of which problem), and the action last seen waiting for
+    room."""
+
+    caps: tuple[Problem, Capacities] | None = None
+    full: str | None = None
+
+
+@dataclass
+class Joining:
+    """A robot that must catch up: its first plan is a revision of an execution under way
+    (``joining``: it learns what is done), or it must wait out a revision under way
+    (``wait_repair``: it was frozen, taken for lost, or it joins; a robot merely cut off
+    goes on once the broker answered)."""
+
+    joining: bool = False
+    wait_repair: bool = False
