@@ -173,7 +173,7 @@ def _child(spec: dict[str, Any]) -> None:
     _emit(ev="problem", **{k: rec[k] for k in ("n_actions", "n_nodes", "n_robots", "mode")})
 
     if solver == "cbm":
-        res, history = _run_cbm(problem, ev, spec, rec, t0)
+        res, history = _run_cbm(problem, ev, spec, rec, t0, c0)
     elif solver == "cpsat":
         res, history = _run_cpsat(problem, spec, rec)
     elif solver == "pyvrp":
@@ -302,11 +302,12 @@ def _eval_rates(problem: Any, routes: list[list[int]], rec: dict[str, Any],
                incremental_skipped=inc.skipped / max(inc.incremental + inc.skipped, 1))
 
 
-def _run_cbm(problem: Any, ev: Any, spec: dict[str, Any], rec: dict[str, Any], t0: float
-             ) -> tuple[Any, list[tuple[float, float, float]]]:
-    """The CBM until the time limit (counted from ``t0``) or the spec's ``stop_makespan``."""
+def _run_cbm(problem: Any, ev: Any, spec: dict[str, Any], rec: dict[str, Any], t0: float,
+             c0: float) -> tuple[Any, list[tuple[float, float, float]]]:
+    """The CBM until the time limit (counted from ``t0``, or from the CPU clock's ``c0``) or
+    the spec's ``stop_makespan``."""
     from agents.search import solve
-    from agents.search.stop import AnyOf, MaxRuntime
+    from agents.search.stop import AnyOf, MaxCpuTime, MaxRuntime
 
     seconds = float(spec["seconds"])
     target = spec.get("stop_makespan")
@@ -317,8 +318,13 @@ def _run_cbm(problem: Any, ev: Any, spec: dict[str, Any], rec: dict[str, Any], t
 
     offset = time.perf_counter() - t0
     # a MaxRuntime, not a plain function, so that the coalition knows its deadline and stops
-    # its intensification at it (with none, a cycle ran on past the limit: docs/search.md)
-    stop = AnyOf(MaxRuntime(max(seconds - offset, 0.0)), at_target)
+    # its intensification at it (with none, a cycle ran on past the limit: docs/search.md);
+    # ``"clock": "cpu"``: the same budget in this process's CPU seconds, counted from the
+    # same point (the compile included), for runs on a shared machine
+    limit: MaxRuntime | MaxCpuTime = MaxRuntime(max(seconds - offset, 0.0))
+    if spec.get("clock") == "cpu":
+        limit = MaxCpuTime(max(seconds - (time.process_time() - c0), 0.0))
+    stop = AnyOf(limit, at_target)
 
     def progress(t: float, mk: float, c: float) -> None:
         _emit(ev="progress", t=t + offset, mk=mk, c=c, score=ev.score(mk, c))

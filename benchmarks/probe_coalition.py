@@ -100,7 +100,8 @@ def score_bound(problem: Any, routes: Routes, ev: Any) -> float:
 
 def run(mission: str, agents: int, iterations: int, seed: int, every: int,
         config: CBMConfig, drop: tuple[str, ...] = (), split: bool = True,
-        cpu: float | None = None, marks: tuple[float, ...] = ()) -> dict[str, Any]:
+        cpu: float | None = None, marks: tuple[float, ...] = (), whole: bool = False
+        ) -> dict[str, Any]:
     problem = load_problem(mission)
     t0 = time.process_time()
     dec = decompose(problem, mu=10, k=5)
@@ -130,7 +131,9 @@ def run(mission: str, agents: int, iterations: int, seed: int, every: int,
     longest = 0.0  # the longest round (one cycle of each agent), CPU seconds
     c_search = time.process_time()
     if isinstance(stop, MaxCpuTime):
-        stop.t0 = c_search  # the budget covers the first cycle too
+        # the budget covers the first cycle too; ``whole``: stage 1 and the set-up too, as
+        # the bench's time limit (the marks still count from the search's start)
+        stop.t0 = t0 if whole else c_search
     while not done:
         rounds += 1
         c_round = time.process_time()
@@ -189,6 +192,8 @@ def main() -> None:
     ap.add_argument("--no-split", action="store_true", help="every agent the whole population")
     ap.add_argument("--cpu", type=float, default=None,
                     help="budget in CPU seconds of the search (instead of --iterations)")
+    ap.add_argument("--whole", action="store_true",
+                    help="the --cpu budget covers stage 1 and the set-up too (as the bench)")
     ap.add_argument("--marks", default="10,30,60", help="CPU seconds to report the best at")
     ap.add_argument("--json", action="store_true", help="the whole record as JSON")
     args = ap.parse_args()
@@ -196,7 +201,7 @@ def main() -> None:
     rec = run(args.mission, args.agents, args.iterations, args.seed, args.every,
               CBMConfig(population=args.population), drop,
               not args.no_split, args.cpu,
-              tuple(float(x) for x in args.marks.split(",") if x))
+              tuple(float(x) for x in args.marks.split(",") if x), args.whole)
     if args.json:
         print(json.dumps(rec))
         return
