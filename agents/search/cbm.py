@@ -63,6 +63,14 @@ class CBMConfig:
     #: the population grows to its size as the search adds plans. The robots of a team use
     #: 12: 38 mutations and evaluations fewer each, before it searches (agents/robot/build)
     big_fill: int | None = None
+    #: on pure routing (the fast path), the population's random-order builds, each a
+    #: descent from a fresh plan, stop once they have placed this many actions (at least 4
+    #: builds; 0: no bound); the rest of the population is filled by ruins of its members,
+    #: each descended from the optimum it was ruined from (the warm start: a tenth of a
+    #: fresh descent's CPU at 360 customers). 2,500: 6 builds an agent at 360 customers;
+    #: none cut up to 166 customers with 3 agents (15 builds each), nor on p01 with one
+    #: agent's population of 50 (docs/search.md, "At the bench's budget")
+    fresh_work: int = 2500
     #: the walk: a cycle starts from the agent's current solution instead of a tournament
     #: parent, and its result becomes the current one by simulated annealing (SISR's rule:
     #: taken if below current - T ln u); T relative to the best score, cooled from
@@ -206,9 +214,15 @@ class CBMAgent:
         # given seeds stand for the plain greedy builds of the alternatives
         k = len(alts) if seeds else 0
         attempts = 0
+        fast = fast_arrays(self.ctx) is not None
+        work = self.config.fresh_work
+        fresh = max(4, work // max(self.problem.n_actions, 1)) if work > 0 else -1
         while len(self.population) < self.config.population and attempts < 4 * self.config.population:
             attempts += 1
             if not alts:
+                break
+            if fast and self.population and 0 <= fresh <= k - len(alts):
+                self._fill_by_ruin()
                 break
             alt = alts[(self._alt_offset + k) % len(alts)]
             k += 1
@@ -250,6 +264,23 @@ class CBMAgent:
             out = segment_reversal(base, self.ctx, self.rng)
             if out is not None:
                 self._consider(out)
+
+    def _fill_by_ruin(self) -> None:
+        """Fill the population with ruins of its members (``ruin_recreate``), each
+        descended by the routing fast path's local search."""
+        names = [op.name for op in self.ops]
+        if "ruin_recreate" not in names or "route_search" not in names:
+            return
+        ruin = self.ops[names.index("ruin_recreate")].fn
+        search = self.ops[names.index("route_search")].fn
+        tries = 0
+        while len(self.population) < self.config.population and tries < 4 * self.config.population:
+            tries += 1
+            base = self.population[int(self.rng.integers(len(self.population)))]
+            out = ruin(base, self.ctx, self.rng)
+            if out is None:
+                continue
+            self._consider(search(out, self.ctx, self.rng) or out)
 
     def _random_order(self, actions: Sequence[int]) -> list[int]:
         """A random topological order: predecessors still come first."""

@@ -36,8 +36,10 @@ log = logging.getLogger(__name__)
 Rng = np.random.Generator
 Routes = tuple[tuple[int, ...], ...]
 
-#: near neighbours each action's moves are tried with (HGS's granularity)
-NEIGHBOURS = 20
+#: near neighbours each action's moves are tried with (HGS's granularity; HGS takes 20:
+#: here a value costs ~0.7 us, and at a fixed budget 10 give twice the descents, which
+#: pays more than the moves the other 10 would find: p21 at 60 CPU-s, docs/search.md)
+NEIGHBOURS = 10
 #: SWAP* between route pairs linked by near neighbours, after each pass of the node moves
 SWAP_STAR = True
 #: moves a call may take, per action of the plan (a descent from a poor plan takes about

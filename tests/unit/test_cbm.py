@@ -267,3 +267,30 @@ def test_weights_travel_by_name_and_other_operators_are_not_imitated(greenhouse)
     before = twin.weights.copy()
     twin.receive(Message("b", b.best_score, b.elites(), wrong))
     assert twin.imitations == 1 and np.array_equal(twin.weights, before)
+
+
+def test_routing_population_is_filled_by_ruins_of_a_few_fresh_builds(monkeypatch):
+    """On pure routing the random-order builds stop after ``fresh_work`` actions placed (at
+    least 4 builds); the rest of the population are ruins of its members, each descended:
+    all valid by the builder, all distinct, the population full."""
+    from agents.search import cbm as cbm_mod
+    from scenarios import load
+
+    p = load("cmdvrp:p01:closed:cap")
+    dec = decompose(p)
+    builds = []
+    real = cbm_mod.fast_insertion
+    monkeypatch.setattr(cbm_mod, "fast_insertion",
+                        lambda ctx, order, rng: builds.append(1) or real(ctx, order, rng))
+    a = CBMAgent("a", p, dec, np.random.default_rng(3), CBMConfig(population=12, fresh_work=1))
+    a.initialise()
+    assert len(builds) == 4  # max(4, 1 // 50) random-order builds
+    assert len(a.population) == 12 and len(set(a.population)) == 12
+    for routes in a.population:
+        st, mk, c = a.ctx.evaluate(routes)
+        assert st == 0
+        assert (mk, c) in a.objs
+    builds.clear()
+    b = CBMAgent("b", p, dec, np.random.default_rng(3), CBMConfig(population=12, fresh_work=0))
+    b.initialise()
+    assert len(builds) >= 12 - len(dec.alternatives)  # no bound: every member a fresh build
