@@ -272,13 +272,21 @@ def test_a_refused_action_is_reported_failed_and_done_again(noisy) -> None:  # t
 
 def test_a_controller_that_stops_answering_is_caught_within_the_lease(noisy) -> None:  # type: ignore[no-untyped-def]
     plan, _w, tmp = noisy
-    ctl = next(ln for ln in _log(tmp, "ugv-1.controller").splitlines()
-               if "fault: not answering" in ln)
+    ex = plan["execution"]
+    ctl = next((ln for ln in _log(tmp, "ugv-1.controller").splitlines()
+                if "fault: not answering" in ln), None)
+    # the stall begins at the first moment from 150 s on with a command in flight: none
+    # there is a plan that gave ugv-1 nothing in 150-400 s (said, for the next look)
+    assert ctl is not None, (
+        "ugv-1's controller never stalled; ugv-1 executed "
+        f"{[(e['action'], e['start_s'], e['finish_s']) for e in ex['executed'].get('ugv-1', [])]}"
+        f", revisions {[(r['cause'], r.get('at_s')) for r in ex['revisions']]}\n"
+        f"{_log(tmp, 'ugv-1.controller')[-3000:]}")
     robot = next(ln for ln in _log(tmp, "ugv-1").splitlines()
                  if "my driver stopped answering" in ln)
     caught = _wall(robot) - _wall(ctl)
     assert 0 < caught <= LEASE_S + 1.0, (ctl, robot)
-    causes = [r["cause"] for r in plan["execution"]["revisions"]]
+    causes = [r["cause"] for r in ex["revisions"]]
     assert "lost ugv-1" in causes, causes
     # it answered again, and its robot came back into the plan
     assert "my driver answers again" in _log(tmp, "ugv-1")
