@@ -356,11 +356,13 @@ def test_a_console_started_late_gets_the_whole_history(run: Run, browser: Any) -
              f"s => s.textContent.includes('lost {run.victim}'))", 60,
              "the late console's revisions", run)
     revs = run.get(url, "api/revisions")["revisions"]
+    # against the viewer's console, there from the start: the run's own ends with the run,
+    # which on a loaded machine can be before this test (CI at load 20-50: refused)
     assert [r["cause"] for r in revs] == \
-        [r["cause"] for r in run.get(run.url, "api/revisions")["revisions"]]
+        [r["cause"] for r in run.get(run.viewer_url, "api/revisions")["revisions"]]
     assert all(r["planned_by"] for r in revs), revs
-    # the same plan in force: at least the bars the run's console had done by now
-    rows = run.get(run.url, "api/gantt")["rows"]
+    # the same plan in force: at least the bars the viewer's console had done by now
+    rows = run.get(run.viewer_url, "api/gantt")["rows"]
     done = sum(a["status"] == "done" for es in rows.values() for a in es)
     assert done > 0
     _wait_js(pg, f"document.querySelectorAll('#gantt rect[data-status=\"done\"]').length >= "
