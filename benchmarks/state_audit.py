@@ -82,6 +82,8 @@ def _built(value: ast.AST | None) -> str | None:
             for kw in value.keywords:
                 if kw.arg == "default_factory" and isinstance(kw.value, ast.Name):
                     return kw.value.id
+                if kw.arg == "default_factory" and isinstance(kw.value, ast.Lambda):
+                    return _built(kw.value.body)
             return None
         if isinstance(f, ast.Name):
             return f.id
