@@ -45,7 +45,15 @@ from .launch_driver import controller_children, driver_fields, key_members
 from .phases import Phase
 from .report import execution_breaks_rules, replan_line, report
 from .runkeys import private_run_keys, remove_run_keys, run_keys
-from .runtime import NICE_ENV, check_ids, crowding, mrplan_command, terminate_on_sigterm, warm_all
+from .runtime import (
+    NICE_ENV,
+    check_ids,
+    crowding,
+    mrplan_command,
+    routing_possible,
+    terminate_on_sigterm,
+    warm_all,
+)
 from .statusdoc import StatusDoc
 
 log = logging.getLogger("mrplan.run")
@@ -196,7 +204,8 @@ class Launcher:
             log.warning("%s", crowded)
         self._make_keys()
         # every kernel in numba's cache before the children start: they only load it
-        log.info("schedule kernels ready in %.2f s", warm_all())
+        log.info("schedule kernels ready in %.2f s",
+                 warm_all(routing=routing_possible(self.problem)))
         if forkstart.can_fork():  # the forked broker and robots take it (agents/preload.py)
             from transport.messages import SearchConfig
 

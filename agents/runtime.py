@@ -118,11 +118,13 @@ def kernels_cold() -> bool:
     return not any(cache.glob("kernels.*.nbi"))
 
 
-def warm_all(seed: int = 0) -> float:
+def warm_all(seed: int = 0, routing: bool = True) -> float:
     """Compile every kernel into numba's cache once, in this process: each operator once on
     a generated greenhouse of 406 actions (large enough for the operators of large
     missions), then stage 1 and the construction, then each operator once on a small
-    routing mission (the fast path's kernels: 13 ms once cached).
+    routing mission (the fast path's kernels: 13 ms once cached, about 130 s of CPU to
+    compile on this 2-core machine, so ``routing=False`` leaves them out where the mission
+    cannot use them: :func:`routing_possible`).
 
     The launcher calls it before it starts the robots: 32 processes compiling the same
     kernels at the same moment write numba's cache over each other (measured: four robots
@@ -146,15 +148,23 @@ def warm_all(seed: int = 0) -> float:
                      CBMConfig(population=4))
     agent.initialise()
     _apply_every_operator(agent, np.random.default_rng(seed + 1))
+    if not routing:
+        return time.perf_counter() - t0
     # a routing mission (no precedence): the fast path's kernels (route search, O(1) moves),
     # which no greenhouse uses; else the first routing run or test compiles them, each
     # process of a team (or worker of the tests) at the same moment
-    routing = compile_mission(_warm_routing(np.random.default_rng(seed)), "warm-up routing")
-    agent = CBMAgent("warm-up", routing, decompose(routing, mu=10, k=5),
+    rp = compile_mission(_warm_routing(np.random.default_rng(seed)), "warm-up routing")
+    agent = CBMAgent("warm-up", rp, decompose(rp, mu=10, k=5),
                      np.random.default_rng(seed), CBMConfig(population=4))
     agent.initialise()
     _apply_every_operator(agent, np.random.default_rng(seed + 2))
     return time.perf_counter() - t0
+
+
+def routing_possible(problem: Problem) -> bool:
+    """Whether the routing fast path may apply (no precedence at all): else its kernels
+    need no warming before a run."""
+    return int(problem.pred_ptr[-1]) == 0
 
 
 def _apply_every_operator(agent: Any, rng: Any) -> None:

@@ -232,3 +232,7 @@ def test_the_kernels_warmed_before_the_fork_include_the_routing_fast_paths() -> 
     agent.initialise()
     assert routing_applicable(agent.ctx)
     assert "route_search" in {op.name for op in agent.ops if op.applicable(agent.ctx)}
+    # the launcher warms them only for a mission they may serve: not a greenhouse
+    from scenarios import load
+
+    assert runtime.routing_possible(p) and not runtime.routing_possible(load("greenhouse", 4))
