@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev,exact,console]'
-	@echo "compiling the schedule kernels into numba's cache (once per install: about 3 minutes on 2 cores, the routing fast path's 2 of them)"
+	@echo "compiling the schedule kernels into numba's cache (once per install: about 3 minutes on 2 cores, 2 of them the routing fast path's)"
 	@$(BIN)/python -c "from agents.runtime import warm_all; print(f'schedule kernels ready in {warm_all():.0f} s')"
 	touch $(STAMP)
 
